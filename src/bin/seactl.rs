@@ -1,0 +1,4 @@
+fn main() {
+    eprintln!("seactl: not built yet");
+    std::process::exit(1);
+}

@@ -1,0 +1,42 @@
+//! Force controllers. Pure: each is a plain struct stepped with the sample period passed in; no IO, no clock,
+//! no allocation in `step`.
+
+/// The desired force and its first two derivatives (N, N/s, N/s²).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Reference {
+    pub f: f64,
+    pub df: f64,
+    pub ddf: f64,
+}
+
+/// What a controller currently believes (for telemetry); fields it does not estimate are NaN-free zeros.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Estimates {
+    /// Filtered / observed force (N).
+    pub force: f64,
+    /// Observed force rate (N/s).
+    pub force_rate: f64,
+    /// Lumped disturbance d̂ (N/s²).
+    pub disturbance: f64,
+    /// Input gain α̂ (N/s² per Nm).
+    pub alpha: f64,
+}
+
+/// A controller refused to produce a command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ControlFault {
+    #[error("controller state became non-finite ({0})")]
+    NonFinite(&'static str),
+}
+
+/// The contract every force controller keeps.
+pub trait ForceController {
+    /// One control period: the measured force (N), the reference, the sample period (s). Returns the motor
+    /// torque command (Nm), already within the controller's limit; the controller's own state has seen exactly
+    /// this limited command (anti-windup).
+    fn step(&mut self, force_n: f64, reference: &Reference, dt: f64) -> Result<f64, ControlFault>;
+    /// Bumpless hand-over: re-initialise from a measured force and the command that was last applied.
+    fn reset_to(&mut self, force_n: f64, applied_u: f64);
+    /// Current estimates, for telemetry.
+    fn estimates(&self) -> Estimates;
+}
