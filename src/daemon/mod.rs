@@ -1,1 +1,3 @@
-//! (being built)
+//! The daemon: configuration, the safety supervisor, the real-time loop and its non-real-time side.
+
+pub mod config;

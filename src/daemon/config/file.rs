@@ -1,0 +1,121 @@
+//! The TOML file as written by people: serde structs, every table closed to unknown keys. Nothing here is
+//! trusted; `validate` turns it into `Settings`.
+
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct File {
+    pub bus: Bus,
+    pub drive: Drive,
+    pub sensor: Sensor,
+    pub actuator: Actuator,
+    pub limits: Limits,
+    pub controller: Controller,
+    pub reference: Reference,
+    #[serde(rename = "loop")]
+    pub cycle: Loop,
+    pub socket: Socket,
+    #[serde(default)]
+    pub telemetry: Telemetry,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bus {
+    pub kind: String,
+    pub iface: Option<String>,
+    pub seed: Option<u64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Drive {
+    pub node_id: i64,
+    pub rated_torque_nm: f64,
+    pub heartbeat_timeout_ms: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    pub frame_id: i64,
+    pub stale_cycles: i64,
+    pub stuck_cycles: i64,
+    pub force_range_n: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    pub spring_stiffness_n_per_m: f64,
+    pub screw_lead_m: f64,
+    pub joint_radius_m: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    pub force_n: f64,
+    pub deflection_m: f64,
+    pub torque_nm: f64,
+    pub setpoint_force_n: f64,
+    pub setpoint_rate_n_per_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Controller {
+    pub kind: String,
+    pub wc: f64,
+    pub wo: f64,
+    pub alpha0: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    pub kind: String,
+    #[serde(default)]
+    pub force_n: f64,
+    #[serde(default)]
+    pub amplitude_n: f64,
+    #[serde(default)]
+    pub frequency_hz: f64,
+    #[serde(default)]
+    pub offset_n: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Loop {
+    pub period_us: i64,
+    pub collect_deadline_us: i64,
+    pub priority: i64,
+    pub cpu: Option<i64>,
+    pub overrun: String,
+    pub overrun_fault_after: i64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Socket {
+    pub path: String,
+    pub group: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Telemetry {
+    pub queue_len: i64,
+    pub status_line: bool,
+}
+
+impl Default for Telemetry {
+    fn default() -> Self {
+        Self {
+            queue_len: 4096,
+            status_line: true,
+        }
+    }
+}
