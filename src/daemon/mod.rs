@@ -1,3 +1,5 @@
 //! The daemon: configuration, the safety supervisor, the real-time loop and its non-real-time side.
 
 pub mod config;
+pub mod limiter;
+pub mod supervisor;
