@@ -1,0 +1,406 @@
+//! Fault injection: what goes wrong, and when, in simulated time.
+//!
+//! `FaultsConfig` is the serde form (a `[faults]` TOML section, or built by `sea-sim run` from its flags);
+//! `Faults` is the validated schedule the node consults each cycle. Times are seconds since the node started.
+
+use serde::Deserialize;
+
+use crate::bus::CanErrorKind;
+
+/// Which sensor-board channel a fault acts on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorChannel {
+    Encoder,
+    Spring,
+    Joint,
+}
+
+/// Error-frame kinds as the config names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ErrorKindConfig {
+    BusOff,
+    ErrorPassive,
+    ErrorWarning,
+    LostArbitration,
+    NoAck,
+    #[default]
+    Protocol,
+}
+
+impl From<ErrorKindConfig> for CanErrorKind {
+    fn from(k: ErrorKindConfig) -> Self {
+        match k {
+            ErrorKindConfig::BusOff => CanErrorKind::BusOff,
+            ErrorKindConfig::ErrorPassive => CanErrorKind::ErrorPassive,
+            ErrorKindConfig::ErrorWarning => CanErrorKind::ErrorWarning,
+            ErrorKindConfig::LostArbitration => CanErrorKind::LostArbitration,
+            ErrorKindConfig::NoAck => CanErrorKind::NoAck,
+            ErrorKindConfig::Protocol => CanErrorKind::Protocol,
+        }
+    }
+}
+
+/// `[faults.drop_sensor]`: drop every `every`-th sensor frame between `from_s` and `to_s`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DropConfig {
+    pub from_s: f64,
+    pub to_s: Option<f64>,
+    #[serde(default = "one")]
+    pub every: u32,
+}
+
+fn one() -> u32 {
+    1
+}
+
+/// `[faults.delay_sensor]`: hold sensor frames back by `delay_s`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DelayConfig {
+    pub from_s: f64,
+    pub to_s: Option<f64>,
+    pub delay_s: f64,
+}
+
+/// `[faults.freeze_sensor]`: one channel keeps the value it had when the window opened.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FreezeConfig {
+    pub from_s: f64,
+    pub to_s: Option<f64>,
+    pub channel: SensorChannel,
+}
+
+/// `[faults.noise_burst]`: uniform noise of ± `amplitude` raw counts on one channel.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    pub from_s: f64,
+    pub to_s: Option<f64>,
+    pub channel: SensorChannel,
+    pub amplitude: u32,
+}
+
+/// `[faults.drive_fault]`: the drive faults at `at_s` with error code `code` (default 0x2310, continuous
+/// over-current); the fault condition lasts `duration_s` (default: until the first fault reset).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveFaultConfig {
+    pub at_s: f64,
+    #[serde(default = "overcurrent")]
+    pub code: u16,
+    pub duration_s: Option<f64>,
+}
+
+fn overcurrent() -> u16 {
+    0x2310
+}
+
+/// `[faults.heartbeat_loss]`: the drive stops producing heartbeats.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindowConfig {
+    pub from_s: f64,
+    pub to_s: Option<f64>,
+}
+
+/// `[faults.error_frames]`: `count` error frames at `at_s`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ErrorFramesConfig {
+    pub at_s: f64,
+    pub count: u16,
+    #[serde(default)]
+    pub kind: ErrorKindConfig,
+}
+
+/// The `[faults]` section. Each fault kind at most once.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsConfig {
+    pub drop_sensor: Option<DropConfig>,
+    pub delay_sensor: Option<DelayConfig>,
+    pub freeze_sensor: Option<FreezeConfig>,
+    pub noise_burst: Option<NoiseConfig>,
+    pub drive_fault: Option<DriveFaultConfig>,
+    pub heartbeat_loss: Option<WindowConfig>,
+    pub error_frames: Option<ErrorFramesConfig>,
+}
+
+/// Why a fault schedule was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum FaultConfigError {
+    #[error("{0}: times must be finite and non-negative")]
+    BadTime(&'static str),
+    #[error("{0}: the window ends before it starts")]
+    EmptyWindow(&'static str),
+    #[error("drop_sensor.every must be at least 1")]
+    ZeroEvery,
+    #[error("delay_sensor.delay_s must be finite and positive")]
+    BadDelay,
+    #[error("error_frames.count must be 1..=32")]
+    BadCount,
+}
+
+/// A half-open window [start, end) in ns of node time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    pub start_ns: u64,
+    pub end_ns: u64,
+}
+
+impl Window {
+    pub fn contains(&self, t_ns: u64) -> bool {
+        (self.start_ns..self.end_ns).contains(&t_ns)
+    }
+}
+
+/// Sensor faults that shape one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Drop {
+    pub window: Window,
+    pub every: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Delay {
+    pub window: Window,
+    pub delay_ns: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Freeze {
+    pub window: Window,
+    pub channel: SensorChannel,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Noise {
+    pub window: Window,
+    pub channel: SensorChannel,
+    pub amplitude: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveFault {
+    pub at_ns: u64,
+    pub code: u16,
+    /// When the fault condition goes away by itself; `None`: at the first fault reset.
+    pub clears_at_ns: Option<u64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorBurst {
+    pub at_ns: u64,
+    pub count: u16,
+    pub kind: CanErrorKind,
+}
+
+/// The validated schedule.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Faults {
+    pub drop_sensor: Option<Drop>,
+    pub delay_sensor: Option<Delay>,
+    pub freeze_sensor: Option<Freeze>,
+    pub noise_burst: Option<Noise>,
+    pub drive_fault: Option<DriveFault>,
+    pub heartbeat_loss: Option<Window>,
+    pub error_frames: Option<ErrorBurst>,
+}
+
+fn to_ns(what: &'static str, s: f64) -> Result<u64, FaultConfigError> {
+    if !s.is_finite() || s < 0.0 || s > 1.0e9 {
+        return Err(FaultConfigError::BadTime(what));
+    }
+    Ok((s * 1e9).round() as u64)
+}
+
+fn window(what: &'static str, from_s: f64, to_s: Option<f64>) -> Result<Window, FaultConfigError> {
+    let start_ns = to_ns(what, from_s)?;
+    let end_ns = match to_s {
+        Some(t) => to_ns(what, t)?,
+        None => u64::MAX,
+    };
+    if end_ns <= start_ns {
+        return Err(FaultConfigError::EmptyWindow(what));
+    }
+    Ok(Window { start_ns, end_ns })
+}
+
+impl FaultsConfig {
+    pub fn validate(&self) -> Result<Faults, FaultConfigError> {
+        let drop_sensor = self
+            .drop_sensor
+            .map(|c| {
+                if c.every == 0 {
+                    return Err(FaultConfigError::ZeroEvery);
+                }
+                Ok(Drop {
+                    window: window("drop_sensor", c.from_s, c.to_s)?,
+                    every: c.every,
+                })
+            })
+            .transpose()?;
+        let delay_sensor = self
+            .delay_sensor
+            .map(|c| {
+                if !c.delay_s.is_finite() || c.delay_s <= 0.0 || c.delay_s > 10.0 {
+                    return Err(FaultConfigError::BadDelay);
+                }
+                Ok(Delay {
+                    window: window("delay_sensor", c.from_s, c.to_s)?,
+                    delay_ns: to_ns("delay_sensor", c.delay_s)?,
+                })
+            })
+            .transpose()?;
+        let freeze_sensor = self
+            .freeze_sensor
+            .map(|c| {
+                Ok(Freeze {
+                    window: window("freeze_sensor", c.from_s, c.to_s)?,
+                    channel: c.channel,
+                })
+            })
+            .transpose()?;
+        let noise_burst = self
+            .noise_burst
+            .map(|c| {
+                Ok(Noise {
+                    window: window("noise_burst", c.from_s, c.to_s)?,
+                    channel: c.channel,
+                    amplitude: c.amplitude,
+                })
+            })
+            .transpose()?;
+        let drive_fault = self
+            .drive_fault
+            .map(|c| {
+                let at_ns = to_ns("drive_fault", c.at_s)?;
+                let clears_at_ns = c
+                    .duration_s
+                    .map(|d| to_ns("drive_fault", d).map(|d| at_ns.saturating_add(d)))
+                    .transpose()?;
+                Ok(DriveFault {
+                    at_ns,
+                    code: c.code,
+                    clears_at_ns,
+                })
+            })
+            .transpose()?;
+        let heartbeat_loss = self
+            .heartbeat_loss
+            .map(|c| window("heartbeat_loss", c.from_s, c.to_s))
+            .transpose()?;
+        let error_frames = self
+            .error_frames
+            .map(|c| {
+                if !(1..=32).contains(&c.count) {
+                    return Err(FaultConfigError::BadCount);
+                }
+                Ok(ErrorBurst {
+                    at_ns: to_ns("error_frames", c.at_s)?,
+                    count: c.count,
+                    kind: c.kind.into(),
+                })
+            })
+            .transpose()?;
+        Ok(Faults {
+            drop_sensor,
+            delay_sensor,
+            freeze_sensor,
+            noise_burst,
+            drive_fault,
+            heartbeat_loss,
+            error_frames,
+        })
+    }
+}
+
+/// A small deterministic generator for noise bursts (SplitMix64), seeded from the simulation seed.
+#[derive(Clone, Copy, Debug)]
+pub struct NoiseGen(u64);
+
+impl NoiseGen {
+    pub fn new(seed: u64) -> Self {
+        Self(seed ^ 0x5EA5_1A7E_D00D_F00D)
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [-amplitude, amplitude].
+    pub fn offset(&mut self, amplitude: u32) -> i64 {
+        let span = 2 * u64::from(amplitude) + 1;
+        (self.next_u64() % span) as i64 - i64::from(amplitude)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_section_validates_into_a_schedule() {
+        let c: FaultsConfig = toml::from_str(
+            r#"
+            drop_sensor = { from_s = 1.0, to_s = 1.5, every = 2 }
+            freeze_sensor = { from_s = 2.0, channel = "spring" }
+            drive_fault = { at_s = 3.0, code = 0x3210, duration_s = 0.5 }
+            error_frames = { at_s = 0.25, count = 4, kind = "bus-off" }
+            "#,
+        )
+        .unwrap();
+        let f = c.validate().unwrap();
+        let d = f.drop_sensor.unwrap();
+        assert_eq!(
+            (d.window.start_ns, d.window.end_ns, d.every),
+            (1_000_000_000, 1_500_000_000, 2)
+        );
+        assert_eq!(f.freeze_sensor.unwrap().window.end_ns, u64::MAX);
+        assert_eq!(f.drive_fault.unwrap().clears_at_ns, Some(3_500_000_000));
+        assert_eq!(f.error_frames.unwrap().kind, CanErrorKind::BusOff);
+        assert!(f.delay_sensor.is_none() && f.heartbeat_loss.is_none());
+    }
+
+    #[test]
+    fn rejects_unknown_keys_and_bad_values() {
+        assert!(
+            toml::from_str::<FaultsConfig>("drop_sensor = { from_s = 1.0, evry = 2 }").is_err()
+        );
+        let bad = |s: &str| toml::from_str::<FaultsConfig>(s).unwrap().validate();
+        assert_eq!(
+            bad("heartbeat_loss = { from_s = 2.0, to_s = 1.0 }"),
+            Err(FaultConfigError::EmptyWindow("heartbeat_loss"))
+        );
+        assert_eq!(
+            bad("drop_sensor = { from_s = 0.0, every = 0 }"),
+            Err(FaultConfigError::ZeroEvery)
+        );
+        assert_eq!(
+            bad("delay_sensor = { from_s = 0.0, delay_s = -1.0 }"),
+            Err(FaultConfigError::BadDelay)
+        );
+        assert_eq!(
+            bad("drive_fault = { at_s = nan }"),
+            Err(FaultConfigError::BadTime("drive_fault"))
+        );
+    }
+
+    #[test]
+    fn noise_stays_within_amplitude_and_covers_it() {
+        let mut g = NoiseGen::new(7);
+        let xs: Vec<i64> = (0..2000).map(|_| g.offset(3)).collect();
+        assert!(xs.iter().all(|x| (-3..=3).contains(x)));
+        for v in -3..=3 {
+            assert!(xs.contains(&v), "value {v} never drawn");
+        }
+    }
+}
