@@ -212,7 +212,7 @@ pub struct Faults {
 }
 
 fn to_ns(what: &'static str, s: f64) -> Result<u64, FaultConfigError> {
-    if !s.is_finite() || s < 0.0 || s > 1.0e9 {
+    if !(0.0..=1.0e9).contains(&s) {
         return Err(FaultConfigError::BadTime(what));
     }
     Ok((s * 1e9).round() as u64)
