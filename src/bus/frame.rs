@@ -42,6 +42,20 @@ impl CanFrame {
         Self::build(id, true, data)
     }
 
+    /// A standard frame from an id and payload that the protocol code built itself: the id is masked to 11
+    /// bits and the payload cut to 8 bytes, so it cannot fail (callers construct both within range).
+    pub(crate) fn std_from_parts(id: u32, data: &[u8]) -> Self {
+        let len = data.len().min(8);
+        let mut buf = [0u8; 8];
+        buf[..len].copy_from_slice(&data[..len]);
+        Self {
+            id: id & STD_ID_MAX,
+            extended: false,
+            len: len as u8,
+            data: buf,
+        }
+    }
+
     fn build(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
         if data.len() > 8 {
             return Err(FrameError::TooLong(data.len()));
@@ -106,7 +120,10 @@ mod tests {
     fn rejects_bad_ids_and_lengths() {
         assert_eq!(
             CanFrame::new(0x800, &[]),
-            Err(FrameError::IdOutOfRange { id: 0x800, bits: 11 })
+            Err(FrameError::IdOutOfRange {
+                id: 0x800,
+                bits: 11
+            })
         );
         assert_eq!(CanFrame::new(0x10, &[0; 9]), Err(FrameError::TooLong(9)));
         let f = CanFrame::new(0x181, &[1, 2, 3]).unwrap();

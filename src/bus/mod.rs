@@ -2,7 +2,9 @@
 //! codecs and state machines (sensor board, CANopen master, CiA 402), candump logs, and the transports
 //! (SocketCAN, in-process).
 
+pub mod canopen;
 pub mod frame;
+pub mod sensor_board;
 
 pub use frame::{CanFrame, FrameError};
 
