@@ -42,6 +42,20 @@ impl CanFrame {
         Self::build(id, true, data)
     }
 
+    /// A standard frame from an id and payload that the protocol code built itself: the id is masked to 11
+    /// bits and the payload cut to 8 bytes, so it cannot fail (callers construct both within range).
+    pub(crate) fn std_from_parts(id: u32, data: &[u8]) -> Self {
+        let len = data.len().min(8);
+        let mut buf = [0u8; 8];
+        buf[..len].copy_from_slice(&data[..len]);
+        Self {
+            id: id & STD_ID_MAX,
+            extended: false,
+            len: len as u8,
+            data: buf,
+        }
+    }
+
     fn build(id: u32, extended: bool, data: &[u8]) -> Result<Self, FrameError> {
         if data.len() > 8 {
             return Err(FrameError::TooLong(data.len()));
