@@ -68,8 +68,8 @@ impl State {
 /// A decoded sensor frame, as far as the supervisor cares.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SensorReading {
-    /// The raw force channel (ADC counts), to spot a stuck converter.
-    pub raw_force: u32,
+    /// The raw sample (encoder and both ADCs) packed into one word, to spot a stuck board.
+    pub fingerprint: u64,
     pub force_n: f64,
     pub deflection_m: f64,
 }
@@ -79,6 +79,8 @@ pub struct SensorReading {
 pub struct Observation {
     /// The sensor frame received this cycle, if one came.
     pub sensor: Option<SensorReading>,
+    /// A sensor frame came but its ADC readings were outside the plausible range (broken wire, pot at a stop).
+    pub sensor_implausible: bool,
     /// The drive reports a fault (CiA 402 fault state or an EMCY).
     pub drive_fault: bool,
     /// A drive heartbeat arrived this cycle.
@@ -144,7 +146,7 @@ pub struct Supervisor {
     state: State,
     missed_sensor: u32,
     same_raw: u32,
-    last_raw: Option<u32>,
+    last_raw: Option<u64>,
     since_heartbeat: u32,
     overruns_in_a_row: u32,
     /// The cause seen in the latest `observe` (or reported since), used to refuse a reset.
@@ -277,13 +279,17 @@ impl Supervisor {
             None => self.missed_sensor = self.missed_sensor.saturating_add(1),
             Some(s) => {
                 self.missed_sensor = 0;
-                self.same_raw = if self.last_raw == Some(s.raw_force) {
+                self.same_raw = if self.last_raw == Some(s.fingerprint) {
                     self.same_raw + 1
                 } else {
                     0
                 };
-                self.last_raw = Some(s.raw_force);
+                self.last_raw = Some(s.fingerprint);
             }
+        }
+        if o.sensor_implausible {
+            // A rejected frame is still a frame: the stream is alive, the reading is not.
+            self.missed_sensor = 0;
         }
         let sensor_fault = o.sensor.and_then(|s| {
             if !s.force_n.is_finite()
@@ -309,6 +315,8 @@ impl Supervisor {
             Some(Fault::HeartbeatLost)
         } else if self.missed_sensor >= p.stale_cycles {
             Some(Fault::SensorStale)
+        } else if o.sensor_implausible {
+            Some(Fault::SensorOutOfRange)
         } else if sensor_fault.is_some() {
             sensor_fault
         } else if self.overruns_in_a_row >= p.overrun_cycles {

@@ -40,9 +40,16 @@ pub struct Drive {
 #[serde(deny_unknown_fields)]
 pub struct Sensor {
     pub frame_id: i64,
+    pub dbc: Option<String>,
+    pub encoder_counts_per_rev: i64,
+    pub spring_m_per_lsb: f64,
+    pub spring_zero_lsb: f64,
+    pub joint_rad_per_lsb: f64,
+    pub joint_zero_lsb: f64,
+    pub adc_min: i64,
+    pub adc_max: i64,
     pub stale_cycles: i64,
     pub stuck_cycles: i64,
-    pub force_range_n: f64,
 }
 
 #[derive(Debug, Deserialize)]

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::bus::frame::STD_ID_MAX;
+use crate::bus::sensor_board::{Linear, SHIPPED_DBC, SensorLayout, SensorParams};
 
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -52,14 +53,17 @@ pub struct DriveSettings {
     pub heartbeat_timeout: Duration,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SensorSettings {
-    pub frame_id: u32,
+    /// The sensor board's frame layout, from a DBC file (the shipped one unless `sensor.dbc` names another).
+    pub layout: SensorLayout,
+    /// Frame id and the raw → SI scaling (force in N via the spring stiffness).
+    pub params: SensorParams,
     /// Missing sensor frames tolerated in a row before the fault.
     pub stale_cycles: u32,
-    /// Identical raw readings in a row taken as a stuck sensor (0 = check off).
+    /// Identical raw samples in a row taken as a stuck sensor (0 = check off).
     pub stuck_cycles: u32,
-    /// Physical range of the force channel; a reading beyond it means a broken sensor.
+    /// Force the spring potentiometer can report at its ends (N); a reading beyond it means a broken sensor.
     pub force_range_n: f64,
 }
 
@@ -166,29 +170,43 @@ pub struct Settings {
 impl Settings {
     /// Read and validate a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text)
+        let text = read(path)?;
+        Checker {
+            text: &text,
+            dir: path.parent(),
+        }
+        .parse()
     }
 
-    /// Parse and validate TOML text.
+    /// Parse and validate TOML text; a relative `sensor.dbc` is taken from the working directory.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        let raw: file::File = toml::from_str(text).map_err(|e| ConfigError::Syntax {
-            line: e.span().map(|s| locate::line_of_offset(text, s.start)),
-            message: e.message().to_string(),
-        })?;
-        Checker { text }.settings(raw)
+        Checker { text, dir: None }.parse()
     }
+}
+
+fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Validation with access to the source text, to point at the offending line.
 struct Checker<'a> {
     text: &'a str,
+    /// Folder of the config file, against which a relative DBC path is resolved.
+    dir: Option<&'a Path>,
 }
 
 impl Checker<'_> {
+    fn parse(&self) -> Result<Settings, ConfigError> {
+        let raw: file::File = toml::from_str(self.text).map_err(|e| ConfigError::Syntax {
+            line: e.span().map(|s| locate::line_of_offset(self.text, s.start)),
+            message: e.message().to_string(),
+        })?;
+        self.settings(raw)
+    }
+
     fn invalid(
         &self,
         key: &'static str,
@@ -222,12 +240,19 @@ impl Checker<'_> {
     fn settings(&self, f: file::File) -> Result<Settings, ConfigError> {
         let limits = self.limits(&f.limits)?;
         let cycle = self.cycle(&f.cycle)?;
-        let sensor = self.sensor(&f.sensor)?;
-        if limits.force_n > sensor.force_range_n {
+        let k_l = self.positive(
+            "actuator.spring_stiffness_n_per_m",
+            f.actuator.spring_stiffness_n_per_m,
+        )?;
+        let sensor = self.sensor(&f.sensor, k_l)?;
+        if limits.force_n >= sensor.force_range_n {
             return Err(self.invalid(
                 "limits.force_n",
                 limits.force_n,
-                "must not exceed sensor.force_range_n (the sensor could not see the limit)",
+                format!(
+                    "must be below the force the spring potentiometer can report ({:.1} N): the sensor could not see the limit",
+                    sensor.force_range_n
+                ),
             ));
         }
         Ok(Settings {
@@ -235,10 +260,7 @@ impl Checker<'_> {
             drive: self.drive(&f.drive, cycle.period)?,
             sensor,
             actuator: ActuatorSettings {
-                spring_stiffness_n_per_m: self.positive(
-                    "actuator.spring_stiffness_n_per_m",
-                    f.actuator.spring_stiffness_n_per_m,
-                )?,
+                spring_stiffness_n_per_m: k_l,
                 screw_lead_m: self.positive("actuator.screw_lead_m", f.actuator.screw_lead_m)?,
                 joint_radius_m: self
                     .positive("actuator.joint_radius_m", f.actuator.joint_radius_m)?,
@@ -299,13 +321,81 @@ impl Checker<'_> {
         })
     }
 
-    fn sensor(&self, s: &file::Sensor) -> Result<SensorSettings, ConfigError> {
+    fn sensor(&self, s: &file::Sensor, k_l: f64) -> Result<SensorSettings, ConfigError> {
+        let layout = self.layout(s.dbc.as_deref())?;
+        let adc_top = layout
+            .spring
+            .max_unsigned()
+            .min(layout.joint.max_unsigned()) as i64;
+        let adc_min = self.count("sensor.adc_min", s.adc_min, 0, adc_top)? as u16;
+        let adc_max =
+            self.count("sensor.adc_max", s.adc_max, i64::from(adc_min) + 1, adc_top)? as u16;
+        let cpr = self.count(
+            "sensor.encoder_counts_per_rev",
+            s.encoder_counts_per_rev,
+            1,
+            1 << 30,
+        )?;
+        let spring_scale = k_l * self.positive("sensor.spring_m_per_lsb", s.spring_m_per_lsb)?;
+        let spring_zero = self.finite("sensor.spring_zero_lsb", s.spring_zero_lsb)?;
+        let joint_scale = self.positive("sensor.joint_rad_per_lsb", s.joint_rad_per_lsb)?;
+        let joint_zero = self.finite("sensor.joint_zero_lsb", s.joint_zero_lsb)?;
+        let params = SensorParams {
+            can_id: self.count("sensor.frame_id", s.frame_id, 0, i64::from(STD_ID_MAX))?,
+            encoder: Linear {
+                scale: 2.0 * std::f64::consts::PI / f64::from(cpr),
+                offset: 0.0,
+            },
+            spring: Linear {
+                scale: spring_scale,
+                offset: -spring_zero * spring_scale,
+            },
+            joint: Linear {
+                scale: joint_scale,
+                offset: -joint_zero * joint_scale,
+            },
+            spring_adc_range: (adc_min, adc_max),
+            joint_adc_range: (adc_min, adc_max),
+        };
+        params
+            .validate(&layout)
+            .map_err(|e| self.invalid("sensor", "(scaling)", e.to_string()))?;
+        let force_range_n = params
+            .spring
+            .apply(f64::from(adc_min))
+            .abs()
+            .min(params.spring.apply(f64::from(adc_max)).abs());
         Ok(SensorSettings {
-            frame_id: self.count("sensor.frame_id", s.frame_id, 0, i64::from(STD_ID_MAX))?,
+            layout,
+            params,
             stale_cycles: self.count("sensor.stale_cycles", s.stale_cycles, 1, 1000)?,
             stuck_cycles: self.count("sensor.stuck_cycles", s.stuck_cycles, 0, 1_000_000)?,
-            force_range_n: self.positive("sensor.force_range_n", s.force_range_n)?,
+            force_range_n,
         })
+    }
+
+    fn layout(&self, dbc: Option<&str>) -> Result<SensorLayout, ConfigError> {
+        let Some(name) = dbc else {
+            return SensorLayout::from_dbc(SHIPPED_DBC)
+                .map_err(|e| self.invalid("sensor.dbc", "(shipped)", e.to_string()));
+        };
+        let path = match self.dir {
+            Some(dir) if Path::new(name).is_relative() => dir.join(name),
+            _ => PathBuf::from(name),
+        };
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            self.invalid("sensor.dbc", path.display(), format!("cannot be read: {e}"))
+        })?;
+        SensorLayout::from_dbc(&text)
+            .map_err(|e| self.invalid("sensor.dbc", path.display(), e.to_string()))
+    }
+
+    fn finite(&self, key: &'static str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be a finite number"))
+        }
     }
 
     fn limits(&self, l: &file::Limits) -> Result<Limits, ConfigError> {
@@ -485,7 +575,11 @@ impl Checker<'_> {
 
 /// Validate controller gains alone (for SIGHUP reloads and socket requests), with the same messages.
 pub fn validate_gains(wc: f64, wo: f64, alpha0: f64) -> Result<Gains, ConfigError> {
-    Checker { text: "" }.gains(wc, wo, alpha0)
+    Checker {
+        text: "",
+        dir: None,
+    }
+    .gains(wc, wo, alpha0)
 }
 
 #[cfg(test)]

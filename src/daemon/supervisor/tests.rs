@@ -10,7 +10,7 @@ fn params() -> SupervisorParams {
 fn ok(n: u32) -> Observation {
     Observation {
         sensor: Some(SensorReading {
-            raw_force: 2000 + n % 7,
+            fingerprint: u64::from(2000 + n % 7),
             force_n: 10.0,
             deflection_m: 10.0 / 24000.0,
         }),
@@ -74,7 +74,7 @@ fn trips(bad: Observation, cause: Fault) -> Supervisor {
 fn with_sensor(force_n: f64, deflection_m: f64) -> Observation {
     Observation {
         sensor: Some(SensorReading {
-            raw_force: 1,
+            fingerprint: 1,
             force_n,
             deflection_m,
         }),
@@ -128,6 +128,12 @@ fn out_of_range_and_non_finite_sensor() {
     trips(with_sensor(p_range() + 1.0, 0.0), Fault::SensorOutOfRange);
     trips(with_sensor(f64::NAN, 0.0), Fault::SensorOutOfRange);
     trips(with_sensor(0.0, f64::INFINITY), Fault::SensorOutOfRange);
+    let rejected = Observation {
+        sensor: None,
+        sensor_implausible: true,
+        ..ok(1)
+    };
+    trips(rejected, Fault::SensorOutOfRange);
 }
 
 fn p_range() -> f64 {
@@ -206,8 +212,8 @@ fn overrun_budget() {
 #[test]
 fn reset_only_once_the_cause_is_gone() {
     let l = params().limits;
-    let mut s = trips(with_sensor(l.force_n * 2.0, 0.0), Fault::ForceOverLimit);
-    s.observe(&with_sensor(l.force_n * 2.0, 0.0));
+    let mut s = trips(with_sensor(l.force_n * 1.1, 0.0), Fault::ForceOverLimit);
+    s.observe(&with_sensor(l.force_n * 1.1, 0.0));
     assert_eq!(s.reset(), Err(Refusal::CauseActive(Fault::ForceOverLimit)));
     s.observe(&ok(5));
     assert_eq!(s.reset(), Ok(()));
