@@ -3,5 +3,6 @@
 pub mod config;
 pub mod histogram;
 pub mod limiter;
+pub mod protocol;
 pub mod rt;
 pub mod supervisor;
