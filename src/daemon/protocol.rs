@@ -149,7 +149,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             (ModeName::ZeroForce, None) => Command::ZeroForce,
             (ModeName::Impedance, k) => {
                 let k = k.unwrap_or(DEFAULT_STIFFNESS_NM_PER_DEG);
-                if !(k.is_finite() && k >= 0.0 && k <= 1.0) {
+                if !(0.0..=1.0).contains(&k) {
                     return Err(RequestError::Invalid {
                         field: "stiffness_nm_per_deg",
                         value: k,
