@@ -106,7 +106,10 @@ mod tests {
     fn rejects_bad_ids_and_lengths() {
         assert_eq!(
             CanFrame::new(0x800, &[]),
-            Err(FrameError::IdOutOfRange { id: 0x800, bits: 11 })
+            Err(FrameError::IdOutOfRange {
+                id: 0x800,
+                bits: 11
+            })
         );
         assert_eq!(CanFrame::new(0x10, &[0; 9]), Err(FrameError::TooLong(9)));
         let f = CanFrame::new(0x181, &[1, 2, 3]).unwrap();

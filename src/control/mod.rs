@@ -1,5 +1,35 @@
 //! Force controllers. Pure: each is a plain struct stepped with the sample period passed in; no IO, no clock,
 //! no allocation in `step`.
+//!
+//! The laws: EESO-MFFC (`eeso`, the paper's controller), LESO-MFFC (`leso`), PID with friction compensation
+//! (`pid_fc`) and DOBC (`dobc`). `Controller` (`switching`) holds any of them and retunes or switches at run
+//! time without a command step. `reference` and `modes` produce F_d, F_d', F_d''. Parameters are validated
+//! (`params`) before anything is built.
+
+mod bumpless;
+pub mod dobc;
+pub mod eeso;
+pub mod eso;
+pub mod filters;
+pub mod ipd;
+pub mod leso;
+pub mod modes;
+pub mod params;
+pub mod pid_fc;
+pub mod reference;
+pub mod switching;
+
+pub use dobc::Dobc;
+pub use eeso::EesoMffc;
+pub use leso::LesoMffc;
+pub use modes::{ImpedanceParams, JointState, Mode};
+pub use params::{
+    AlphaAdaptation, ControlConfigError, Discretization, DobcParams, EesoParams, FrictionModel,
+    K_M_NM_PER_A, LesoParams, NominalModel, PidFcParams,
+};
+pub use pid_fc::PidFc;
+pub use reference::{PrefilterParams, SetpointFilter, Trajectory};
+pub use switching::{Controller, ControllerKind, Gains};
 
 /// The desired force and its first two derivatives (N, N/s, N/s²).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -27,6 +57,19 @@ pub struct Estimates {
 pub enum ControlFault {
     #[error("controller state became non-finite ({0})")]
     NonFinite(&'static str),
+    #[error("sample period must be finite and > 0")]
+    BadPeriod,
+}
+
+/// Refuse non-finite inputs and a bad period before any state is touched.
+pub(crate) fn finite_inputs(force_n: f64, r: &Reference, dt: f64) -> Result<(), ControlFault> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(ControlFault::BadPeriod);
+    }
+    if !(force_n.is_finite() && r.f.is_finite() && r.df.is_finite() && r.ddf.is_finite()) {
+        return Err(ControlFault::NonFinite("input"));
+    }
+    Ok(())
 }
 
 /// The contract every force controller keeps.

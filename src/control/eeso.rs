@@ -1,0 +1,134 @@
+//! EESO-MFFC (31)-(33): the observer tracks (F, F', F''), a projected gradient estimator splits the observed
+//! acceleration into d̂ + α̂·u, and the iPD law (33) divides by α̂.
+//!
+//! Adaptation beyond the paper. The paper's single γ for θ = (d, α) cannot span α0 = 1e4 … 1e8: with u in Nm
+//! (|u| ≲ 0.1) the α direction of the regressor (1, u) is 1e-2 … 1e-6 of the d direction, and the α̂ that
+//! has to be reached differs by four decades. So d̂ and α̂ have separate gains, and the default adapts ln α̂
+//! with a normalized step
+//!
+//!   (ln α̂)' = γ_α · w·α̂u / (ν² + w² + (α̂u)²),   w = x̂3 − d̂ − α̂u,
+//!
+//! which is the gradient of ½w² in ln α̂ divided by the squared size of the signals. It is a relative change
+//! of α̂, invariant to the scale of α0 and of u, and bounded by γ_α/2 per second, so the same γ_α moves α̂
+//! from 1e4 or from 1e8 towards the working value in a comparable time; ν (N/s²) keeps observer noise at
+//! rest from random-walking α̂. The projection ln α̂ ≥ ln α_low keeps the law (33) non-singular. This makes
+//! one tuning (ωc = 10, ωo = 200) robust across α0 = 1e4 … 1e8 (see `sea-sim experiment alpha-sweep`);
+//! `AlphaAdaptation::Gradient` keeps the paper's form for comparison.
+
+use super::bumpless::Bump;
+use super::eso::Eso3;
+use super::ipd::IpdGains;
+use super::params::{AlphaAdaptation, ControlConfigError, EesoParams};
+use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EesoMffc {
+    params: EesoParams,
+    gains: IpdGains,
+    eso: Eso3,
+    d_hat: f64,
+    alpha_hat: f64,
+    u_prev: f64,
+    bump: Bump,
+}
+
+impl EesoMffc {
+    pub fn new(params: EesoParams) -> Result<Self, ControlConfigError> {
+        let params = params.validate()?;
+        Ok(EesoMffc {
+            params,
+            gains: IpdGains::from_bandwidth(params.wc),
+            eso: Eso3::new(params.wo, params.discretization),
+            d_hat: 0.0,
+            alpha_hat: params.alpha0,
+            u_prev: 0.0,
+            bump: Bump::default(),
+        })
+    }
+
+    pub fn params(&self) -> &EesoParams {
+        &self.params
+    }
+
+    /// New gains at run time, keeping the estimates (α̂ is kept; α0 only matters at construction and
+    /// `reset_alpha`). The command is continuous across the change.
+    pub fn retune(&mut self, params: EesoParams) -> Result<(), ControlConfigError> {
+        let params = params.validate()?;
+        self.params = params;
+        self.gains = IpdGains::from_bandwidth(params.wc);
+        self.eso.set_bandwidth(params.wo, params.discretization);
+        self.alpha_hat = self.alpha_hat.max(params.alpha_low);
+        self.bump.arm(self.u_prev);
+        Ok(())
+    }
+
+    /// Restart the input-gain estimate from α0.
+    pub fn reset_alpha(&mut self) {
+        self.alpha_hat = self.params.alpha0;
+        self.bump.arm(self.u_prev);
+    }
+
+    fn adapt_alpha(&self, w: f64, u: f64, dt: f64) -> f64 {
+        let low = self.params.alpha_low;
+        match self.params.adaptation {
+            AlphaAdaptation::Gradient { gamma } => (self.alpha_hat + dt * gamma * w * u).max(low),
+            AlphaAdaptation::LogNormalized { gamma, nu } => {
+                let au = self.alpha_hat * u;
+                let step = dt * gamma * w * au / (nu * nu + w * w + au * au);
+                (self.alpha_hat.ln() + step).exp().max(low)
+            }
+        }
+    }
+}
+
+impl ForceController for EesoMffc {
+    fn step(&mut self, force_n: f64, r: &Reference, dt: f64) -> Result<f64, ControlFault> {
+        finite_inputs(force_n, r, dt)?;
+        let mut eso = self.eso;
+        if !eso.update(force_n, 0.0, dt) {
+            return Err(ControlFault::NonFinite("observer"));
+        }
+        let [_, rate, accel] = eso.state();
+        // Prediction error of the regression x3 = d + α·u on the command that really acted.
+        let w = accel - self.d_hat - self.alpha_hat * self.u_prev;
+        let d_hat = self.d_hat + dt * self.params.gamma_d * w;
+        let alpha_hat = self.adapt_alpha(w, self.u_prev, dt);
+        let v = self.gains.desired_accel(r, force_n, rate);
+        let mut bump = self.bump;
+        let lim = self.params.torque_limit_nm;
+        let u = bump.apply((v - d_hat) / alpha_hat, dt).clamp(-lim, lim);
+        if !(u.is_finite() && d_hat.is_finite() && alpha_hat.is_finite()) {
+            return Err(ControlFault::NonFinite("eeso estimates"));
+        }
+        self.eso = eso;
+        self.d_hat = d_hat;
+        self.alpha_hat = alpha_hat;
+        self.bump = bump;
+        self.u_prev = u;
+        Ok(u)
+    }
+
+    fn reset_to(&mut self, force_n: f64, applied_u: f64) {
+        let u = if applied_u.is_finite() {
+            applied_u
+        } else {
+            0.0
+        };
+        let f = if force_n.is_finite() { force_n } else { 0.0 };
+        self.eso.set_state([f, 0.0, 0.0]);
+        // At rest the observed acceleration is zero, so d̂ explains the applied command.
+        self.d_hat = -self.alpha_hat * u;
+        self.u_prev = u;
+        self.bump.arm(u);
+    }
+
+    fn estimates(&self) -> Estimates {
+        let [force, force_rate, _] = self.eso.state();
+        Estimates {
+            force,
+            force_rate,
+            disturbance: self.d_hat,
+            alpha: self.alpha_hat,
+        }
+    }
+}

@@ -1,0 +1,316 @@
+//! Parameter structs the daemon maps its configuration onto, and their validation. Every constructor in
+//! `control/` validates first, so a controller can never be built from a bad parameter set.
+
+/// A parameter failed validation; `field` names it as the params struct spells it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ControlConfigError {
+    #[error("{field}: {reason}")]
+    Invalid {
+        field: &'static str,
+        reason: &'static str,
+    },
+    #[error("observer discretization failed: {0}")]
+    Discretization(&'static str),
+}
+
+pub(crate) fn positive(field: &'static str, v: f64) -> Result<(), ControlConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ControlConfigError::Invalid {
+            field,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+pub(crate) fn non_negative(field: &'static str, v: f64) -> Result<(), ControlConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ControlConfigError::Invalid {
+            field,
+            reason: "must be finite and >= 0",
+        })
+    }
+}
+
+/// Motor torque constant of the paper's SEA (Nm/A): drive current i = u / K_M.
+pub const K_M_NM_PER_A: f64 = 0.0276;
+
+/// How the extended state observer is turned into a difference equation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Discretization {
+    /// Forward Euler of (17)/(31), as the paper runs it; unstable once ωo·T ≥ 2.
+    Euler,
+    /// Exact zero-order-hold model in current-estimator form, poles at exp(−ωo·T): no ωo·T limit.
+    #[default]
+    Zoh,
+}
+
+/// How EESO-MFFC adapts its input gain α̂.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AlphaAdaptation {
+    /// The paper's projected gradient (31): α̂' = γ·w·u. Its scale depends on α0 and on u in Nm.
+    Gradient { gamma: f64 },
+    /// Projected normalized gradient on ln α̂: (ln α̂)' = γ·w·α̂u / (ν² + w² + (α̂u)²). The step is a relative
+    /// change bounded by γ/2 per second whatever the magnitude of α0; ν (N/s²) stops noise at rest from
+    /// driving it.
+    LogNormalized { gamma: f64, nu: f64 },
+}
+
+impl AlphaAdaptation {
+    fn validate(&self) -> Result<(), ControlConfigError> {
+        match *self {
+            AlphaAdaptation::Gradient { gamma } => non_negative("adaptation.gamma", gamma),
+            AlphaAdaptation::LogNormalized { gamma, nu } => {
+                non_negative("adaptation.gamma", gamma)?;
+                positive("adaptation.nu", nu)
+            }
+        }
+    }
+}
+
+/// EESO-MFFC (31)-(33).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EesoParams {
+    /// Control bandwidth ωc (rad/s): kp = ωc², kd = 2ωc (14).
+    pub wc: f64,
+    /// Observer bandwidth ωo (rad/s): l = (3ωo, 3ωo², ωo³) (37).
+    pub wo: f64,
+    pub discretization: Discretization,
+    /// Initial input gain α0 (N/s² per Nm).
+    pub alpha0: f64,
+    /// Projection bound α̂ ≥ α_low (> 0).
+    pub alpha_low: f64,
+    /// Gain of d̂' = γ_d·w (1/s).
+    pub gamma_d: f64,
+    pub adaptation: AlphaAdaptation,
+    /// |u| ≤ this (Nm); the observer and the estimator see the limited command.
+    pub torque_limit_nm: f64,
+}
+
+impl Default for EesoParams {
+    fn default() -> Self {
+        EesoParams {
+            wc: 10.0,
+            wo: 200.0,
+            discretization: Discretization::Zoh,
+            alpha0: 1e6,
+            alpha_low: 1e3,
+            gamma_d: 20.0,
+            adaptation: AlphaAdaptation::LogNormalized {
+                gamma: 20.0,
+                nu: 200.0,
+            },
+            torque_limit_nm: 5.0 * K_M_NM_PER_A,
+        }
+    }
+}
+
+impl EesoParams {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        positive("wc", self.wc)?;
+        positive("wo", self.wo)?;
+        positive("alpha0", self.alpha0)?;
+        positive("alpha_low", self.alpha_low)?;
+        if self.alpha0 < self.alpha_low {
+            return Err(ControlConfigError::Invalid {
+                field: "alpha0",
+                reason: "must be >= alpha_low",
+            });
+        }
+        non_negative("gamma_d", self.gamma_d)?;
+        self.adaptation.validate()?;
+        positive("torque_limit_nm", self.torque_limit_nm)?;
+        Ok(self)
+    }
+}
+
+/// LESO-MFFC (17)-(19) with a fixed α.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LesoParams {
+    pub wc: f64,
+    pub wo: f64,
+    pub discretization: Discretization,
+    /// Input gain α (N/s² per Nm).
+    pub alpha: f64,
+    pub torque_limit_nm: f64,
+}
+
+impl Default for LesoParams {
+    fn default() -> Self {
+        LesoParams {
+            wc: 10.0,
+            wo: 200.0,
+            discretization: Discretization::Zoh,
+            alpha: 1e6,
+            torque_limit_nm: 5.0 * K_M_NM_PER_A,
+        }
+    }
+}
+
+impl LesoParams {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        positive("wc", self.wc)?;
+        positive("wo", self.wo)?;
+        positive("alpha", self.alpha)?;
+        positive("torque_limit_nm", self.torque_limit_nm)?;
+        Ok(self)
+    }
+}
+
+/// The static friction model (62) in amps of drive current as a function of force velocity v (N/s):
+/// i(v) = scale·(coulomb + stribeck·e^(−|v/v_s|) + viscous·|v|)·sat(v/v_s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrictionModel {
+    pub scale: f64,
+    pub coulomb_a: f64,
+    pub stribeck_a: f64,
+    /// A per N/s.
+    pub viscous: f64,
+    /// Velocity scale v_s (N/s) of both the Stribeck decay and the saturation.
+    pub v_s: f64,
+}
+
+impl Default for FrictionModel {
+    fn default() -> Self {
+        FrictionModel {
+            scale: 2.0,
+            coulomb_a: 0.22,
+            stribeck_a: 0.08,
+            viscous: 0.0005,
+            v_s: 2.0,
+        }
+    }
+}
+
+impl FrictionModel {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        non_negative("friction.scale", self.scale)?;
+        non_negative("friction.coulomb_a", self.coulomb_a)?;
+        non_negative("friction.stribeck_a", self.stribeck_a)?;
+        non_negative("friction.viscous", self.viscous)?;
+        positive("friction.v_s", self.v_s)?;
+        Ok(self)
+    }
+
+    /// Compensating current (A) at force velocity `v` (N/s).
+    pub fn current_a(&self, v: f64) -> f64 {
+        let mag = self.coulomb_a
+            + self.stribeck_a * (-(v / self.v_s).abs()).exp()
+            + self.viscous * v.abs();
+        self.scale * mag * (v / self.v_s).clamp(-1.0, 1.0)
+    }
+}
+
+/// PID with friction compensation (63).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PidFcParams {
+    /// Nm/N.
+    pub kp: f64,
+    /// Nm/(N s).
+    pub ki: f64,
+    /// Nm s/N.
+    pub kd: f64,
+    /// Bandwidth (rad/s) of the first-order filtered derivative of the force.
+    pub derivative_bw: f64,
+    /// `None` turns the compensation off (plain PID).
+    pub friction: Option<FrictionModel>,
+    pub torque_limit_nm: f64,
+}
+
+impl Default for PidFcParams {
+    fn default() -> Self {
+        PidFcParams {
+            kp: 4.0e-3,
+            ki: 2.0e-2,
+            kd: 1.0e-4,
+            derivative_bw: 150.0,
+            friction: Some(FrictionModel::default()),
+            torque_limit_nm: 5.0 * K_M_NM_PER_A,
+        }
+    }
+}
+
+impl PidFcParams {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        non_negative("kp", self.kp)?;
+        non_negative("ki", self.ki)?;
+        non_negative("kd", self.kd)?;
+        positive("derivative_bw", self.derivative_bw)?;
+        if let Some(f) = self.friction {
+            f.validate()?;
+        }
+        positive("torque_limit_nm", self.torque_limit_nm)?;
+        Ok(self)
+    }
+}
+
+/// The identified nominal force model (61): P_n(s) = b / (s² + a1·s + a2), F in N, u in Nm.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NominalModel {
+    pub b: f64,
+    pub a1: f64,
+    pub a2: f64,
+}
+
+impl Default for NominalModel {
+    fn default() -> Self {
+        NominalModel {
+            b: 5.915e5,
+            a1: 7.738,
+            a2: 188.36,
+        }
+    }
+}
+
+impl NominalModel {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        positive("model.b", self.b)?;
+        non_negative("model.a1", self.a1)?;
+        non_negative("model.a2", self.a2)?;
+        Ok(self)
+    }
+}
+
+/// Disturbance-observer-based control (fig 9): PD on the nominal model plus a DOB with a 2nd-order Q filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DobcParams {
+    pub model: NominalModel,
+    /// Q(s) = ωq² / (s² + 2ζωq·s + ωq²).
+    pub q_bw: f64,
+    pub q_damping: f64,
+    /// Outer PD (Nm/N, Nm s/N).
+    pub kp: f64,
+    pub kd: f64,
+    pub derivative_bw: f64,
+    pub torque_limit_nm: f64,
+}
+
+impl Default for DobcParams {
+    fn default() -> Self {
+        DobcParams {
+            model: NominalModel::default(),
+            q_bw: 60.0,
+            q_damping: core::f64::consts::FRAC_1_SQRT_2,
+            kp: 4.0e-3,
+            kd: 1.0e-4,
+            derivative_bw: 150.0,
+            torque_limit_nm: 5.0 * K_M_NM_PER_A,
+        }
+    }
+}
+
+impl DobcParams {
+    pub fn validate(self) -> Result<Self, ControlConfigError> {
+        self.model.validate()?;
+        positive("q_bw", self.q_bw)?;
+        positive("q_damping", self.q_damping)?;
+        non_negative("kp", self.kp)?;
+        non_negative("kd", self.kd)?;
+        positive("derivative_bw", self.derivative_bw)?;
+        positive("torque_limit_nm", self.torque_limit_nm)?;
+        Ok(self)
+    }
+}
