@@ -4,7 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::daemon::config::{Gains, Limits, validate_gains};
+use crate::control::Gains;
+use crate::daemon::config::{GainKeys, Limits};
 use crate::daemon::histogram::Percentiles;
 
 /// What a client may ask, as it arrives on the wire. Argument-less requests are empty struct variants so that
@@ -31,10 +32,20 @@ pub enum Request {
         #[serde(default)]
         offset_n: f64,
     },
+    /// Only the keys given change; which keys apply depends on the running law.
     Gains {
-        wc: f64,
-        wo: f64,
-        alpha0: f64,
+        #[serde(default)]
+        wc: Option<f64>,
+        #[serde(default)]
+        wo: Option<f64>,
+        #[serde(default)]
+        alpha0: Option<f64>,
+        #[serde(default)]
+        kp: Option<f64>,
+        #[serde(default)]
+        ki: Option<f64>,
+        #[serde(default)]
+        kd: Option<f64>,
     },
     Record {
         path: String,
@@ -79,6 +90,7 @@ pub enum Command {
         stiffness_nm_per_rad: f64,
     },
     Track(Target),
+    /// A complete, validated parameter set (same law: retune; another law: bumpless switch).
     Gains(Gains),
 }
 
@@ -87,9 +99,13 @@ pub enum Command {
 pub enum Action {
     Status,
     Loop(Command),
+    /// Gain keys to apply over the running law's parameters (checked against them before the loop sees them).
+    Gains(GainKeys),
     Record(String),
     RecordStop,
-    Subscribe { decimation: u32 },
+    Subscribe {
+        decimation: u32,
+    },
 }
 
 /// Largest telemetry decimation a subscriber may ask (one sample per 10 s at 1 kHz).
@@ -109,8 +125,8 @@ pub enum RequestError {
         value: f64,
         problem: &'static str,
     },
-    #[error("{0}")]
-    Gains(String),
+    #[error("a gains request needs at least one of wc, wo, alpha0, kp, ki, kd")]
+    NoGains,
     #[error("record path must be an absolute path to a .csv file, got {0:?}")]
     RecordPath(String),
 }
@@ -200,9 +216,27 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
                 offset_n,
             }))
         }
-        Request::Gains { wc, wo, alpha0 } => Action::Loop(Command::Gains(
-            validate_gains(wc, wo, alpha0).map_err(|e| RequestError::Gains(e.to_string()))?,
-        )),
+        Request::Gains {
+            wc,
+            wo,
+            alpha0,
+            kp,
+            ki,
+            kd,
+        } => {
+            let keys = GainKeys {
+                wc,
+                wo,
+                alpha0,
+                kp,
+                ki,
+                kd,
+            };
+            if keys == GainKeys::default() {
+                return Err(RequestError::NoGains);
+            }
+            Action::Gains(keys)
+        }
         Request::Record { path } => {
             if !path.starts_with('/') || !path.ends_with(".csv") || path.contains('\0') {
                 return Err(RequestError::RecordPath(path));

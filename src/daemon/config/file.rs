@@ -74,9 +74,25 @@ pub struct Limits {
 #[serde(deny_unknown_fields)]
 pub struct Controller {
     pub kind: String,
-    pub wc: f64,
-    pub wo: f64,
-    pub alpha0: f64,
+    pub wc: Option<f64>,
+    pub wo: Option<f64>,
+    pub alpha0: Option<f64>,
+    pub kp: Option<f64>,
+    pub ki: Option<f64>,
+    pub kd: Option<f64>,
+}
+
+impl Controller {
+    pub fn keys(&self) -> super::GainKeys {
+        super::GainKeys {
+            wc: self.wc,
+            wo: self.wo,
+            alpha0: self.alpha0,
+            kp: self.kp,
+            ki: self.ki,
+            kd: self.kd,
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]

@@ -2,13 +2,17 @@
 //! yields one `ConfigError` naming the key, the value, what is wrong and, where known, the line.
 
 mod file;
+mod gains;
 mod locate;
+
+pub use gains::{GainError, GainKeys, apply as apply_gains};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::bus::frame::STD_ID_MAX;
 use crate::bus::sensor_board::{Linear, SHIPPED_DBC, SensorLayout, SensorParams};
+use crate::control::{ControllerKind, Gains};
 
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -84,30 +88,6 @@ pub struct Limits {
     pub setpoint_rate_n_per_s: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ControllerKind {
-    EesoMffc,
-    LesoMffc,
-    PidFc,
-    Dobc,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Gains {
-    /// Controller bandwidth (rad/s).
-    pub wc: f64,
-    /// Observer bandwidth (rad/s).
-    pub wo: f64,
-    /// Nominal (initial) input gain α0 (N/s² per Nm).
-    pub alpha0: f64,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ControllerSettings {
-    pub kind: ControllerKind,
-    pub gains: Gains,
-}
-
 /// The built-in force reference the daemon tracks at start.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ReferenceSettings {
@@ -160,7 +140,8 @@ pub struct Settings {
     pub sensor: SensorSettings,
     pub actuator: ActuatorSettings,
     pub limits: Limits,
-    pub controller: ControllerSettings,
+    /// The law and its full, validated parameters.
+    pub controller: Gains,
     pub reference: ReferenceSettings,
     pub cycle: LoopSettings,
     pub socket: SocketSettings,
@@ -266,7 +247,7 @@ impl Checker<'_> {
                     .positive("actuator.joint_radius_m", f.actuator.joint_radius_m)?,
             },
             limits,
-            controller: self.controller(&f.controller)?,
+            controller: self.controller(&f.controller, limits.torque_nm)?,
             reference: self.reference(&f.reference, &limits)?,
             cycle,
             socket: self.socket(&f.socket)?,
@@ -417,41 +398,26 @@ impl Checker<'_> {
         Ok(limits)
     }
 
-    fn controller(&self, c: &file::Controller) -> Result<ControllerSettings, ConfigError> {
-        let kind = match c.kind.as_str() {
-            "eeso-mffc" => ControllerKind::EesoMffc,
-            "leso-mffc" => ControllerKind::LesoMffc,
-            "pid-fc" => ControllerKind::PidFc,
-            "dobc" => ControllerKind::Dobc,
-            other => {
-                return Err(self.invalid(
-                    "controller.kind",
-                    other,
-                    "must be one of \"eeso-mffc\", \"leso-mffc\", \"pid-fc\", \"dobc\"",
-                ));
-            }
-        };
-        Ok(ControllerSettings {
-            kind,
-            gains: self.gains(c.wc, c.wo, c.alpha0)?,
-        })
-    }
-
-    /// Gains, checked the same way at start-up, on SIGHUP and from the control socket.
-    fn gains(&self, wc: f64, wo: f64, alpha0: f64) -> Result<Gains, ConfigError> {
-        let g = Gains {
-            wc: self.positive("controller.wc", wc)?,
-            wo: self.positive("controller.wo", wo)?,
-            alpha0: self.positive("controller.alpha0", alpha0)?,
-        };
-        if g.wo < g.wc {
+    fn controller(&self, c: &file::Controller, torque_limit_nm: f64) -> Result<Gains, ConfigError> {
+        let Some(kind) = ControllerKind::from_name(&c.kind) else {
             return Err(self.invalid(
-                "controller.wo",
-                g.wo,
-                "the observer must be at least as fast as the controller (wo >= wc)",
+                "controller.kind",
+                &c.kind,
+                "must be one of \"eeso-mffc\", \"leso-mffc\", \"pid-fc\", \"dobc\"",
             ));
-        }
-        Ok(g)
+        };
+        let keys = c.keys();
+        gains::apply(Gains::default_for(kind), &keys, torque_limit_nm).map_err(|e| {
+            let value = keys
+                .value_of(e.key())
+                .map_or_else(|| "(set)".to_string(), |v| v.to_string());
+            ConfigError::Invalid {
+                key: e.key(),
+                value,
+                problem: e.problem(),
+                line: locate::line_of_key(self.text, e.key()),
+            }
+        })
     }
 
     fn reference(
@@ -571,15 +537,6 @@ impl Checker<'_> {
             group,
         })
     }
-}
-
-/// Validate controller gains alone (for SIGHUP reloads and socket requests), with the same messages.
-pub fn validate_gains(wc: f64, wo: f64, alpha0: f64) -> Result<Gains, ConfigError> {
-    Checker {
-        text: "",
-        dir: None,
-    }
-    .gains(wc, wo, alpha0)
 }
 
 #[cfg(test)]

@@ -17,7 +17,7 @@ fn with(table: &str, key: &str, line: &str) -> String {
         }
         out.push('\n');
     }
-    assert_ne!(out, SIM, "{table}.{key} not in sim.toml");
+    assert!(out != SIM, "{table}.{key} not in sim.toml");
     out
 }
 
@@ -82,8 +82,8 @@ fn wrong_type_points_at_the_line() {
 
 #[test]
 fn missing_key_is_named() {
-    let text = with("controller", "wo", "");
-    assert!(error(&text).contains("`wo`"), "{}", error(&text));
+    let text = with("limits", "torque_nm", "");
+    assert!(error(&text).contains("`torque_nm`"), "{}", error(&text));
 }
 
 #[test]
@@ -202,14 +202,35 @@ fn socket_path_must_be_absolute_and_short() {
 }
 
 #[test]
-fn gains_alone_are_checked_like_the_file() {
-    assert!(validate_gains(10.0, 200.0, 1e6).is_ok());
-    let e = validate_gains(10.0, 2.0, 1e6)
+fn gains_are_checked_for_the_law() {
+    let e = error(&with("controller", "wo", "kp = 0.1"));
+    assert!(
+        e.contains("controller.kp = 0.1: does not apply to the eeso-mffc controller"),
+        "{e}"
+    );
+    let base = Settings::parse(SIM).expect("sim").controller;
+    let keys = GainKeys {
+        wo: Some(2.0),
+        ..GainKeys::default()
+    };
+    let e = apply_gains(base, &keys, 0.1)
         .expect_err("wo < wc")
         .to_string();
     assert_eq!(
         e,
         "controller.wo = 2: the observer must be at least as fast as the controller (wo >= wc)"
     );
-    assert!(validate_gains(f64::NAN, 200.0, 1e6).is_err());
+    let keys = GainKeys {
+        wc: Some(f64::NAN),
+        ..GainKeys::default()
+    };
+    assert!(apply_gains(base, &keys, 0.1).is_err());
+    let keys = GainKeys {
+        wc: Some(12.0),
+        ..GainKeys::default()
+    };
+    let Gains::Eeso(p) = apply_gains(base, &keys, 0.1).expect("retune") else {
+        panic!("law changed");
+    };
+    assert_eq!((p.wc, p.wo, p.torque_limit_nm), (12.0, 200.0, 0.1));
 }

@@ -50,12 +50,12 @@ fn every_request_kind_parses() {
         }))
     );
     assert_eq!(
-        ok(r#"{"cmd":"gains","wc":12,"wo":240,"alpha0":1e6}"#),
-        Action::Loop(Command::Gains(Gains {
-            wc: 12.0,
-            wo: 240.0,
-            alpha0: 1e6
-        }))
+        ok(r#"{"cmd":"gains","wc":12,"wo":240}"#),
+        Action::Gains(GainKeys {
+            wc: Some(12.0),
+            wo: Some(240.0),
+            ..GainKeys::default()
+        })
     );
     assert_eq!(
         ok(r#"{"cmd":"record","path":"/tmp/r.csv"}"#),
@@ -102,8 +102,8 @@ fn out_of_limit_requests_are_refused() {
     );
     assert!(err(r#"{"cmd":"sine","amplitude_n":100,"frequency_hz":10}"#).contains("peak rate"));
     assert!(err(r#"{"cmd":"sine","amplitude_n":1,"frequency_hz":0}"#).contains("frequency_hz = 0"));
-    assert!(err(r#"{"cmd":"gains","wc":10,"wo":5,"alpha0":1e6}"#).contains("controller.wo = 5"));
-    assert!(err(r#"{"cmd":"gains","wc":-1,"wo":5,"alpha0":1e6}"#).contains("controller.wc = -1"));
+    assert!(err(r#"{"cmd":"gains"}"#).contains("at least one"));
+    assert!(err(r#"{"cmd":"gains","gain":3}"#).starts_with("malformed"));
     assert!(
         err(r#"{"cmd":"mode","mode":"impedance","stiffness_nm_per_deg":5}"#).contains("stiffness")
     );

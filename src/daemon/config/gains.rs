@@ -1,0 +1,185 @@
+//! Controller gains as people give them (a few named keys) applied over a law's full parameter set, checked
+//! the same way at start-up, on SIGHUP and from the control socket.
+
+use serde::Deserialize;
+
+use crate::control::{ControlConfigError, Controller, Gains};
+
+/// The gain keys a person may set; which apply depends on the law.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GainKeys {
+    /// Controller bandwidth ωc (rad/s), MFFC laws.
+    pub wc: Option<f64>,
+    /// Observer bandwidth ωo (rad/s), MFFC laws.
+    pub wo: Option<f64>,
+    /// Input gain α0 (EESO: initial value; LESO: the fixed α), N/s² per Nm.
+    pub alpha0: Option<f64>,
+    /// PID-FC and DOBC gains (Nm/N, Nm/(N s), Nm s/N).
+    pub kp: Option<f64>,
+    pub ki: Option<f64>,
+    pub kd: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum GainError {
+    #[error("{key} does not apply to the {law} controller")]
+    NotForLaw {
+        key: &'static str,
+        law: &'static str,
+    },
+    #[error("{key} = {value}: {problem}")]
+    Invalid {
+        key: &'static str,
+        value: f64,
+        problem: &'static str,
+    },
+    #[error("controller.{field}: {reason}")]
+    Law {
+        field: &'static str,
+        reason: &'static str,
+    },
+    #[error("controller: {0}")]
+    Discretization(&'static str),
+}
+
+impl GainError {
+    pub fn key(&self) -> &'static str {
+        match self {
+            GainError::NotForLaw { key, .. } | GainError::Invalid { key, .. } => key,
+            GainError::Law { .. } | GainError::Discretization(_) => "controller",
+        }
+    }
+}
+
+fn set(slot: &mut f64, key: &'static str, v: Option<f64>) -> Result<(), GainError> {
+    if let Some(v) = v {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(GainError::Invalid {
+                key,
+                value: v,
+                problem: "must be a finite number greater than 0",
+            });
+        }
+        *slot = v;
+    }
+    Ok(())
+}
+
+fn refuse(law: &'static str, pairs: &[(&'static str, Option<f64>)]) -> Result<(), GainError> {
+    match pairs.iter().find(|(_, v)| v.is_some()) {
+        Some((key, _)) => Err(GainError::NotForLaw { key, law }),
+        None => Ok(()),
+    }
+}
+
+/// `base` with the given keys replaced; the result is a valid parameter set for the law or an error naming
+/// the key. `torque_limit_nm` (the configured limit) always overrides the law's own.
+pub fn apply(base: Gains, k: &GainKeys, torque_limit_nm: f64) -> Result<Gains, GainError> {
+    let law = base.kind().name();
+    let mut g = base;
+    match &mut g {
+        Gains::Eeso(p) => {
+            refuse(
+                law,
+                &[
+                    ("controller.kp", k.kp),
+                    ("controller.ki", k.ki),
+                    ("controller.kd", k.kd),
+                ],
+            )?;
+            set(&mut p.wc, "controller.wc", k.wc)?;
+            set(&mut p.wo, "controller.wo", k.wo)?;
+            set(&mut p.alpha0, "controller.alpha0", k.alpha0)?;
+            p.torque_limit_nm = torque_limit_nm;
+            observer_faster(p.wc, p.wo)?;
+        }
+        Gains::Leso(p) => {
+            refuse(
+                law,
+                &[
+                    ("controller.kp", k.kp),
+                    ("controller.ki", k.ki),
+                    ("controller.kd", k.kd),
+                ],
+            )?;
+            set(&mut p.wc, "controller.wc", k.wc)?;
+            set(&mut p.wo, "controller.wo", k.wo)?;
+            set(&mut p.alpha, "controller.alpha0", k.alpha0)?;
+            p.torque_limit_nm = torque_limit_nm;
+            observer_faster(p.wc, p.wo)?;
+        }
+        Gains::PidFc(p) => {
+            refuse(
+                law,
+                &[
+                    ("controller.wc", k.wc),
+                    ("controller.wo", k.wo),
+                    ("controller.alpha0", k.alpha0),
+                ],
+            )?;
+            set(&mut p.kp, "controller.kp", k.kp)?;
+            set(&mut p.ki, "controller.ki", k.ki)?;
+            set(&mut p.kd, "controller.kd", k.kd)?;
+            p.torque_limit_nm = torque_limit_nm;
+        }
+        Gains::Dobc(p) => {
+            refuse(
+                law,
+                &[
+                    ("controller.wc", k.wc),
+                    ("controller.wo", k.wo),
+                    ("controller.alpha0", k.alpha0),
+                    ("controller.ki", k.ki),
+                ],
+            )?;
+            set(&mut p.kp, "controller.kp", k.kp)?;
+            set(&mut p.kd, "controller.kd", k.kd)?;
+            p.torque_limit_nm = torque_limit_nm;
+        }
+    }
+    // The law's own checks (and its discretisation) decide the rest.
+    Controller::new(g).map_err(|e| match e {
+        ControlConfigError::Invalid { field, reason } => GainError::Law { field, reason },
+        ControlConfigError::Discretization(why) => GainError::Discretization(why),
+    })?;
+    Ok(g)
+}
+
+fn observer_faster(wc: f64, wo: f64) -> Result<(), GainError> {
+    if wo < wc {
+        return Err(GainError::Invalid {
+            key: "controller.wo",
+            value: wo,
+            problem: "the observer must be at least as fast as the controller (wo >= wc)",
+        });
+    }
+    Ok(())
+}
+
+impl GainError {
+    /// What is wrong, without the key (for messages that name the key themselves).
+    pub fn problem(&self) -> String {
+        match self {
+            GainError::NotForLaw { law, .. } => format!("does not apply to the {law} controller"),
+            GainError::Invalid { problem, .. } => (*problem).to_string(),
+            GainError::Law { field, reason } => format!("{field}: {reason}"),
+            GainError::Discretization(why) => (*why).to_string(),
+        }
+    }
+}
+
+impl GainKeys {
+    /// The value given for a dotted key such as `controller.wc`.
+    pub fn value_of(&self, key: &str) -> Option<f64> {
+        match key.strip_prefix("controller.")? {
+            "wc" => self.wc,
+            "wo" => self.wo,
+            "alpha0" => self.alpha0,
+            "kp" => self.kp,
+            "ki" => self.ki,
+            "kd" => self.kd,
+            _ => None,
+        }
+    }
+}
