@@ -1,50 +1,15 @@
 //! The drive side of the CiA 402 power state machine: controlword in, state and statusword out.
 //!
-//! The master's view of the same machine (reading the statusword, sequencing the controlword) lives in
-//! `bus/`; this is the device that answers it. Pure: no clock, no frames.
+//! The transition table is the shared one in `bus::canopen::cia402`; this adds what only a device has:
+//! the automatic transitions (power-up, fault reaction), a fault condition that blocks fault reset while it
+//! lasts, the rising-edge detection of controlword bit 7, and the statusword's extra bits. Pure: no clock,
+//! no frames.
 
-/// The CiA 402 power states.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PowerState {
-    NotReadyToSwitchOn,
-    SwitchOnDisabled,
-    ReadyToSwitchOn,
-    SwitchedOn,
-    OperationEnabled,
-    QuickStopActive,
-    FaultReactionActive,
-    Fault,
-}
+pub use crate::bus::canopen::cia402::Cia402State as PowerState;
+use crate::bus::canopen::cia402::{Command, cw, sw, transition};
 
-/// The commands a controlword encodes (CiA 402 table "device control commands").
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Command {
-    Shutdown,
-    SwitchOn,
-    SwitchOnEnable,
-    DisableVoltage,
-    QuickStop,
-}
-
-fn command(cw: u16) -> Command {
-    let bit = |n: u16| cw & (1 << n) != 0;
-    let (so, ev, qs, eo) = (bit(0), bit(1), bit(2), bit(3));
-    if !ev {
-        return Command::DisableVoltage;
-    }
-    if !qs {
-        return Command::QuickStop;
-    }
-    // "Disable operation" is the "switch on" pattern sent in operation enabled.
-    match (so, eo) {
-        (false, _) => Command::Shutdown,
-        (true, false) => Command::SwitchOn,
-        (true, true) => Command::SwitchOnEnable,
-    }
-}
-
-/// Controlword bit 7: a rising edge resets a fault.
-const FAULT_RESET: u16 = 1 << 7;
+/// Statusword bit 12 in cyclic synchronous modes: the drive follows the target value.
+const CST_FOLLOWING: u16 = 1 << 12;
 
 /// The drive's power state machine.
 #[derive(Clone, Copy, Debug)]
@@ -104,44 +69,15 @@ impl Drive402 {
 
     /// A new controlword (from an RPDO or an SDO write). Returns `true` when a fault reset edge was seen in
     /// `Fault`, so the owner can clear its error code.
-    pub fn controlword(&mut self, cw: u16) -> bool {
-        use PowerState::*;
-        let reset_edge = cw & FAULT_RESET != 0 && self.last_cw & FAULT_RESET == 0;
-        self.last_cw = cw;
-        if self.state == Fault {
-            if reset_edge && !self.fault_present {
-                self.state = SwitchOnDisabled; // transition 15
-                return true;
-            }
+    pub fn controlword(&mut self, word: u16) -> bool {
+        let reset_edge = word & cw::FAULT_RESET != 0 && self.last_cw & cw::FAULT_RESET == 0;
+        self.last_cw = word;
+        if self.state == PowerState::Fault && self.fault_present {
             return false;
         }
-        if cw & FAULT_RESET != 0 {
-            // While bit 7 is high outside `Fault` no other command is acted on.
-            return false;
-        }
-        let cmd = command(cw);
-        self.state = match (self.state, cmd) {
-            (NotReadyToSwitchOn | FaultReactionActive | Fault, _) => self.state,
-            (SwitchOnDisabled, Command::Shutdown) => ReadyToSwitchOn, // 2
-            (SwitchOnDisabled, _) => SwitchOnDisabled,
-            (ReadyToSwitchOn, Command::SwitchOn) => SwitchedOn, // 3
-            (ReadyToSwitchOn, Command::SwitchOnEnable) => OperationEnabled, // 3 + 4
-            (ReadyToSwitchOn, Command::DisableVoltage | Command::QuickStop) => SwitchOnDisabled, // 7
-            (ReadyToSwitchOn, _) => ReadyToSwitchOn,
-            (SwitchedOn, Command::SwitchOnEnable) => OperationEnabled, // 4
-            (SwitchedOn, Command::Shutdown) => ReadyToSwitchOn,        // 6
-            (SwitchedOn, Command::DisableVoltage | Command::QuickStop) => SwitchOnDisabled, // 10
-            (SwitchedOn, _) => SwitchedOn,
-            (OperationEnabled, Command::SwitchOn) => SwitchedOn, // 5
-            (OperationEnabled, Command::Shutdown) => ReadyToSwitchOn, // 8
-            (OperationEnabled, Command::DisableVoltage) => SwitchOnDisabled, // 9
-            (OperationEnabled, Command::QuickStop) => QuickStopActive, // 11
-            (OperationEnabled, Command::SwitchOnEnable) => OperationEnabled,
-            (QuickStopActive, Command::DisableVoltage) => SwitchOnDisabled, // 12
-            (QuickStopActive, Command::SwitchOnEnable) => OperationEnabled, // 16
-            (QuickStopActive, _) => QuickStopActive,
-        };
-        false
+        let before = self.state;
+        self.state = transition(self.state, Command::from_controlword(word), reset_edge);
+        before == PowerState::Fault && self.state != PowerState::Fault
     }
 
     /// Torque may only be produced in `OperationEnabled`.
@@ -149,33 +85,27 @@ impl Drive402 {
         self.state == PowerState::OperationEnabled
     }
 
-    /// The statusword for the current state. `remote`: bit 9 (the drive follows the bus);
-    /// `following`: bit 12 in CST (the drive follows the target torque).
+    /// The statusword for the current state; `internal_limit` when the torque command was clamped.
     pub fn statusword(&self, warning: bool, internal_limit: bool) -> u16 {
         use PowerState::*;
-        // bits: 0 ready to switch on, 1 switched on, 2 operation enabled, 3 fault, 4 voltage enabled,
-        // 5 quick stop (active low), 6 switch on disabled.
-        let base: u16 = match self.state {
-            NotReadyToSwitchOn => 0x0000,
-            SwitchOnDisabled => 0x0040,
-            ReadyToSwitchOn => 0x0031,
-            SwitchedOn => 0x0033,
-            OperationEnabled => 0x0037,
-            QuickStopActive => 0x0017,
-            FaultReactionActive => 0x001F,
-            Fault => 0x0018,
-        };
-        let mut sw = base | (1 << 9);
+        let mut word = self.state.statusword_bits() | sw::REMOTE;
+        // Voltage is applied from "ready to switch on" on, and during a fault reaction.
+        if matches!(
+            self.state,
+            ReadyToSwitchOn | SwitchedOn | OperationEnabled | QuickStopActive | FaultReactionActive
+        ) {
+            word |= sw::VOLTAGE_ENABLED;
+        }
         if warning {
-            sw |= 1 << 7;
+            word |= sw::WARNING;
         }
         if internal_limit {
-            sw |= 1 << 11;
+            word |= sw::INTERNAL_LIMIT_ACTIVE;
         }
         if self.state == OperationEnabled {
-            sw |= 1 << 12;
+            word |= CST_FOLLOWING;
         }
-        sw
+        word
     }
 }
 

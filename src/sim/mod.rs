@@ -1,5 +1,14 @@
 //! The simulated SEA on the bus: an emulated CiA 402 drive and sensor board backed by the physical plant.
+//!
+//! `SimNode` is the sans-IO core (frames in, frames out, time passed in); `SimBus` runs it in-process as a
+//! `Bus` (the daemon's embedded default); `sea-sim run` puts the same node on a SocketCAN interface.
 
+pub mod bus;
 pub mod drive402;
 pub mod faults;
+pub mod node;
 pub mod od;
+pub mod queue;
+
+pub use bus::SimBus;
+pub use node::{SimError, SimNode, SimOutput, SimParams, SimStats, Timing};

@@ -4,10 +4,12 @@
 //! writing and PDO packing are plain bit copies. Architecture invariant: no allocation, no IO; the table is
 //! built once in `ObjectDictionary::new`.
 
+use crate::bus::canopen::pdo::{MappingEntry, RPDO1_MAPPING, TPDO1_MAPPING};
+use crate::bus::canopen::sdo::SdoAbort;
+
 /// CiA 402 device type: bits 0..15 the profile (402), bits 16..23 the type (2 = servo drive).
 pub const DEVICE_TYPE_SERVO_402: u32 = 0x0002_0192;
-/// Mode of operation "cyclic synchronous torque".
-pub const MODE_CST: i8 = 10;
+pub use crate::bus::canopen::cia402::MODE_CST;
 /// Supported drive modes (0x6502): bit 9 = cyclic synchronous torque, the only mode this drive has.
 pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
 
@@ -63,28 +65,24 @@ pub enum OdError {
     ValueTooHigh,
     #[error("value too low")]
     ValueTooLow,
-    #[error("object cannot be mapped to a PDO")]
+    #[error("this drive's PDO mapping is fixed; the object cannot be mapped there")]
     NotMappable,
-    #[error("mapped objects exceed the PDO length")]
-    PdoTooLong,
     #[error("not allowed in the present device state")]
     DeviceState,
 }
 
-impl OdError {
-    /// The CiA 301 SDO abort code (table 22) for this error.
-    pub fn abort_code(self) -> u32 {
-        match self {
-            OdError::NoObject => 0x0602_0000,
-            OdError::NoSubIndex => 0x0609_0011,
-            OdError::ReadOnly => 0x0601_0002,
-            OdError::LengthMismatch => 0x0607_0010,
-            OdError::InvalidValue => 0x0609_0030,
-            OdError::ValueTooHigh => 0x0609_0031,
-            OdError::ValueTooLow => 0x0609_0032,
-            OdError::NotMappable => 0x0604_0041,
-            OdError::PdoTooLong => 0x0604_0042,
-            OdError::DeviceState => 0x0800_0022,
+impl From<OdError> for SdoAbort {
+    fn from(e: OdError) -> Self {
+        match e {
+            OdError::NoObject => SdoAbort::NoSuchObject,
+            OdError::NoSubIndex => SdoAbort::NoSuchSubIndex,
+            OdError::ReadOnly => SdoAbort::ReadOnly,
+            OdError::LengthMismatch => SdoAbort::LengthMismatch,
+            OdError::InvalidValue => SdoAbort::InvalidValue,
+            OdError::ValueTooHigh => SdoAbort::ValueTooHigh,
+            OdError::ValueTooLow => SdoAbort::ValueTooLow,
+            OdError::NotMappable => SdoAbort::NotMappable,
+            OdError::DeviceState => SdoAbort::WrongDeviceState,
         }
     }
 }
@@ -96,25 +94,17 @@ struct Entry {
     access: Access,
     /// Size in bytes: 1, 2 or 4.
     size: u8,
-    /// May appear in a PDO mapping.
-    pdo: bool,
     value: u32,
 }
 
-const fn e(index: u16, sub: u8, access: Access, size: u8, pdo: bool, value: u32) -> Entry {
+const fn e(index: u16, sub: u8, access: Access, size: u8, value: u32) -> Entry {
     Entry {
         index,
         sub,
         access,
         size,
-        pdo,
         value,
     }
-}
-
-/// A PDO mapping entry value: index << 16 | sub << 8 | length in bits.
-pub const fn map_entry(index: u16, sub: u8, bits: u8) -> u32 {
-    ((index as u32) << 16) | ((sub as u32) << 8) | bits as u32
 }
 
 /// Number of mapping sub-indices each PDO mapping object offers.
@@ -144,51 +134,44 @@ impl ObjectDictionary {
         use idx::*;
         let id = u32::from(d.node_id);
         let entries = [
-            e(DEVICE_TYPE, 0, Const, 4, false, DEVICE_TYPE_SERVO_402),
-            e(ERROR_REGISTER, 0, Ro, 1, true, 0),
-            e(HEARTBEAT_TIME, 0, Rw, 2, false, u32::from(d.heartbeat_ms)),
-            e(IDENTITY, 0, Const, 1, false, 4),
-            e(IDENTITY, 1, Const, 4, false, 0), // vendor id: none registered
-            e(IDENTITY, 2, Const, 4, false, 0x5EA0_0001), // product code
-            e(IDENTITY, 3, Const, 4, false, 0x0001_0000), // revision
-            e(IDENTITY, 4, Const, 4, false, 0), // serial
-            e(RPDO1_COMM, 0, Const, 1, false, 2),
-            e(RPDO1_COMM, 1, Rw, 4, false, 0x200 + id),
-            e(RPDO1_COMM, 2, Rw, 1, false, 255),
-            e(RPDO1_MAP, 0, Rw, 1, false, 2),
-            e(RPDO1_MAP, 1, Rw, 4, false, map_entry(CONTROLWORD, 0, 16)),
-            e(RPDO1_MAP, 2, Rw, 4, false, map_entry(TARGET_TORQUE, 0, 16)),
-            e(RPDO1_MAP, 3, Rw, 4, false, 0),
-            e(RPDO1_MAP, 4, Rw, 4, false, 0),
-            e(TPDO1_COMM, 0, Const, 1, false, 2),
-            e(TPDO1_COMM, 1, Rw, 4, false, 0x180 + id),
-            e(TPDO1_COMM, 2, Rw, 1, false, 1),
-            e(TPDO1_MAP, 0, Rw, 1, false, 3),
-            e(TPDO1_MAP, 1, Rw, 4, false, map_entry(STATUSWORD, 0, 16)),
-            e(TPDO1_MAP, 2, Rw, 4, false, map_entry(TORQUE_ACTUAL, 0, 16)),
-            e(
-                TPDO1_MAP,
-                3,
-                Rw,
-                4,
-                false,
-                map_entry(POSITION_ACTUAL, 0, 32),
-            ),
-            e(TPDO1_MAP, 4, Rw, 4, false, 0),
-            e(ERROR_CODE, 0, Ro, 2, true, 0),
-            e(CONTROLWORD, 0, Rw, 2, true, 0),
-            e(STATUSWORD, 0, Ro, 2, true, 0),
-            e(QUICK_STOP_OPTION, 0, Const, 2, false, 5), // slow down, stay in quick stop active
-            e(MODE, 0, Rw, 1, true, 0),
-            e(MODE_DISPLAY, 0, Ro, 1, true, 0),
-            e(POSITION_ACTUAL, 0, Ro, 4, true, 0),
-            e(TARGET_TORQUE, 0, Rw, 2, true, 0),
-            e(MAX_TORQUE, 0, Rw, 2, true, u32::from(d.max_torque_permille)),
-            e(RATED_CURRENT, 0, Const, 4, false, d.rated_current_ma),
-            e(RATED_TORQUE, 0, Const, 4, false, d.rated_torque_mnm),
-            e(TORQUE_ACTUAL, 0, Ro, 2, true, 0),
-            e(CURRENT_ACTUAL, 0, Ro, 2, true, 0),
-            e(SUPPORTED_MODES, 0, Const, 4, false, SUPPORTED_MODES_CST),
+            e(DEVICE_TYPE, 0, Const, 4, DEVICE_TYPE_SERVO_402),
+            e(ERROR_REGISTER, 0, Ro, 1, 0),
+            e(HEARTBEAT_TIME, 0, Rw, 2, u32::from(d.heartbeat_ms)),
+            e(IDENTITY, 0, Const, 1, 4),
+            e(IDENTITY, 1, Const, 4, 0), // vendor id: none registered
+            e(IDENTITY, 2, Const, 4, 0x5EA0_0001), // product code
+            e(IDENTITY, 3, Const, 4, 0x0001_0000), // revision
+            e(IDENTITY, 4, Const, 4, 0), // serial
+            e(RPDO1_COMM, 0, Const, 1, 2),
+            e(RPDO1_COMM, 1, Rw, 4, 0x200 + id),
+            e(RPDO1_COMM, 2, Rw, 1, 255), // asynchronous: applied on receipt
+            e(RPDO1_MAP, 0, Rw, 1, 2),
+            e(RPDO1_MAP, 1, Rw, 4, RPDO1_MAPPING[0].raw()),
+            e(RPDO1_MAP, 2, Rw, 4, RPDO1_MAPPING[1].raw()),
+            e(RPDO1_MAP, 3, Rw, 4, 0),
+            e(RPDO1_MAP, 4, Rw, 4, 0),
+            e(TPDO1_COMM, 0, Const, 1, 2),
+            e(TPDO1_COMM, 1, Rw, 4, 0x180 + id),
+            e(TPDO1_COMM, 2, Rw, 1, 1),
+            e(TPDO1_MAP, 0, Rw, 1, 3),
+            e(TPDO1_MAP, 1, Rw, 4, TPDO1_MAPPING[0].raw()),
+            e(TPDO1_MAP, 2, Rw, 4, TPDO1_MAPPING[1].raw()),
+            e(TPDO1_MAP, 3, Rw, 4, TPDO1_MAPPING[2].raw()),
+            e(TPDO1_MAP, 4, Rw, 4, 0),
+            e(ERROR_CODE, 0, Ro, 2, 0),
+            e(CONTROLWORD, 0, Rw, 2, 0),
+            e(STATUSWORD, 0, Ro, 2, 0),
+            e(QUICK_STOP_OPTION, 0, Const, 2, 5), // slow down, stay in quick stop active
+            e(MODE, 0, Rw, 1, 0),
+            e(MODE_DISPLAY, 0, Ro, 1, 0),
+            e(POSITION_ACTUAL, 0, Ro, 4, 0),
+            e(TARGET_TORQUE, 0, Rw, 2, 0),
+            e(MAX_TORQUE, 0, Rw, 2, u32::from(d.max_torque_permille)),
+            e(RATED_CURRENT, 0, Const, 4, d.rated_current_ma),
+            e(RATED_TORQUE, 0, Const, 4, d.rated_torque_mnm),
+            e(TORQUE_ACTUAL, 0, Ro, 2, 0),
+            e(CURRENT_ACTUAL, 0, Ro, 2, 0),
+            e(SUPPORTED_MODES, 0, Const, 4, SUPPORTED_MODES_CST),
         ];
         Self {
             node_id: d.node_id,
@@ -301,83 +284,55 @@ impl ObjectDictionary {
         Ok(())
     }
 
+    /// This drive has one fixed mapping per PDO (the one `bus::canopen::pdo` names). A master may rewrite it
+    /// the CiA 301 way (sub 0 = 0, entries, sub 0 = n) as long as it writes that mapping, or switch the PDO off
+    /// with sub 0 = 0.
     fn check_mapping(&self, index: u16, sub: u8, value: u32) -> Result<(), OdError> {
+        let fixed: &[MappingEntry] = if index == idx::RPDO1_MAP {
+            &RPDO1_MAPPING
+        } else {
+            &TPDO1_MAPPING
+        };
         if sub == 0 {
             if value > u32::from(MAP_SLOTS) {
                 return Err(OdError::ValueTooHigh);
             }
-            let mut bits = 0u32;
-            for s in 1..=value as u8 {
-                let m = self.get(index, s);
-                self.check_mapped_object(index, m)?;
-                bits += m & 0xFF;
+            let n = value as usize;
+            if n != 0 && n != fixed.len() {
+                return Err(OdError::InvalidValue);
             }
-            if bits > 64 {
-                return Err(OdError::PdoTooLong);
-            }
-            return Ok(());
+            let entries_match = (1..=n).all(|s| self.get(index, s as u8) == fixed[s - 1].raw());
+            return if entries_match {
+                Ok(())
+            } else {
+                Err(OdError::NotMappable)
+            };
         }
         // CiA 301: an entry may only change while the mapping is switched off (sub 0 = 0).
         if self.get(index, 0) != 0 {
             return Err(OdError::DeviceState);
         }
-        if value != 0 {
-            self.check_mapped_object(index, value)?;
+        match fixed.get(usize::from(sub) - 1) {
+            _ if value == 0 => Ok(()),
+            Some(m) if m.raw() == value => Ok(()),
+            _ => Err(OdError::NotMappable),
         }
-        Ok(())
     }
 
-    fn check_mapped_object(&self, map_index: u16, m: u32) -> Result<(), OdError> {
-        let (obj, sub, bits) = ((m >> 16) as u16, (m >> 8) as u8, m as u8);
-        let i = self.find(obj, sub).map_err(|_| OdError::NotMappable)?;
-        let en = &self.entries[i];
-        // An RPDO writes its objects, so they must be writable.
-        let writable = en.access == Access::Rw;
-        if !en.pdo || u32::from(bits) != u32::from(en.size) * 8 {
-            return Err(OdError::NotMappable);
-        }
-        if map_index == idx::RPDO1_MAP && !writable {
-            return Err(OdError::NotMappable);
-        }
-        Ok(())
+    /// Whether a PDO is on: its COB-ID valid (bit 31 clear) and its mapping enabled.
+    pub fn pdo_enabled(&self, comm_index: u16, map_index: u16) -> bool {
+        self.get(comm_index, 1) & (1 << 31) == 0 && self.get(map_index, 0) != 0
     }
 
-    /// Pack the objects mapped by `map_index` into PDO data; returns the length in bytes.
-    pub fn pack_pdo(&self, map_index: u16, out: &mut [u8; 8]) -> usize {
-        let mut at = 0usize;
-        for s in 1..=self.get(map_index, 0).min(u32::from(MAP_SLOTS)) as u8 {
-            let m = self.get(map_index, s);
-            let n = usize::from(m as u8 / 8);
-            if at + n > 8 {
-                break;
+    /// Put the communication objects (0x1000..=0x1FFF) back to their defaults (NMT reset communication),
+    /// or all objects (reset node).
+    pub fn reset(&mut self, defaults: &OdDefaults, communication_only: bool) {
+        let fresh = Self::new(defaults);
+        for (en, f) in self.entries.iter_mut().zip(fresh.entries.iter()) {
+            if !communication_only || (0x1000..=0x1FFF).contains(&en.index) {
+                en.value = f.value;
             }
-            let v = self.get((m >> 16) as u16, (m >> 8) as u8).to_le_bytes();
-            out[at..at + n].copy_from_slice(&v[..n]);
-            at += n;
         }
-        at
-    }
-
-    /// Unpack received PDO data into the objects mapped by `map_index`. A PDO shorter than its mapping is
-    /// rejected whole (CiA 301 says so), and `false` is returned.
-    pub fn unpack_pdo(&mut self, map_index: u16, data: &[u8]) -> bool {
-        let n_maps = self.get(map_index, 0).min(u32::from(MAP_SLOTS)) as u8;
-        let total: usize = (1..=n_maps)
-            .map(|s| usize::from(self.get(map_index, s) as u8 / 8))
-            .sum();
-        if data.len() < total {
-            return false;
-        }
-        let mut at = 0usize;
-        for s in 1..=n_maps {
-            let m = self.get(map_index, s);
-            let n = usize::from(m as u8 / 8);
-            let mut raw = [0u8; 4];
-            raw[..n].copy_from_slice(&data[at..at + n]);
-            self.set((m >> 16) as u16, (m >> 8) as u8, u32::from_le_bytes(raw));
-            at += n;
-        }
-        true
     }
 }
 

@@ -1,0 +1,132 @@
+//! `SimBus`: the simulator as an in-process `Bus`, the daemon's embedded default. Sending hands the frame
+//! to the one `SimNode` at once; what the node sends comes back from `try_recv`. No socket, no thread.
+//!
+//! Clock: in lockstep the bus's time is simulated, one period per SYNC sent (plus `advance`), so a run is
+//! deterministic; in free-run it is the monotonic time since the bus was made.
+
+use core::time::Duration;
+use std::time::Instant;
+
+use crate::bus::canopen::nmt::is_sync;
+use crate::bus::{Bus, BusError, BusEvent, CanFrame, Received};
+
+use super::node::{SimError, SimNode, SimOutput, SimParams, Timing};
+use super::queue::Fifo;
+
+/// Received events the bus holds for its reader.
+pub const RX_CAPACITY: usize = 256;
+
+pub struct SimBus {
+    node: SimNode,
+    clock: Clock,
+    rx: Fifo<Received, RX_CAPACITY>,
+    rx_overflow: u64,
+}
+
+enum Clock {
+    Simulated(u64),
+    Monotonic(Instant),
+}
+
+impl SimBus {
+    pub fn new(params: &SimParams) -> Result<Self, SimError> {
+        let node = SimNode::new(params)?;
+        let clock = match params.timing {
+            Timing::Lockstep => Clock::Simulated(0),
+            Timing::FreeRun => Clock::Monotonic(Instant::now()),
+        };
+        let mut bus = Self {
+            node,
+            clock,
+            rx: Fifo::new(),
+            rx_overflow: 0,
+        };
+        // The node's clock (heartbeat grid, free-run steps) starts with the bus's.
+        let now = bus.now_ns();
+        bus.node.poll(now);
+        bus.drain();
+        Ok(bus)
+    }
+
+    pub fn node(&self) -> &SimNode {
+        &self.node
+    }
+
+    /// Simulated time passes without a SYNC (lockstep only; a free-running bus follows the real clock):
+    /// heartbeats, delayed frames and scheduled faults come due.
+    pub fn advance(&mut self, dt: Duration) {
+        if let Clock::Simulated(t) = &mut self.clock {
+            *t += dt.as_nanos() as u64;
+        }
+        let now = self.now_ns();
+        self.node.poll(now);
+        self.drain();
+    }
+
+    /// Events lost because nobody read them.
+    pub fn rx_overflow(&self) -> u64 {
+        self.rx_overflow
+    }
+
+    pub fn now_ns(&self) -> u64 {
+        match self.clock {
+            Clock::Simulated(t) => t,
+            Clock::Monotonic(start) => start.elapsed().as_nanos() as u64,
+        }
+    }
+
+    fn drain(&mut self) {
+        let timestamp_ns = Some(self.now_ns());
+        while let Some(out) = self.node.pop() {
+            let event = match out {
+                SimOutput::Frame(f) => BusEvent::Frame(f),
+                SimOutput::Error(k) => BusEvent::Error(k),
+            };
+            if self
+                .rx
+                .push(Received {
+                    event,
+                    timestamp_ns,
+                })
+                .is_err()
+            {
+                self.rx_overflow += 1;
+            }
+        }
+    }
+
+    fn poll_free_run(&mut self) {
+        if let Clock::Monotonic(_) = self.clock {
+            let now = self.now_ns();
+            self.node.poll(now);
+            self.drain();
+        }
+    }
+}
+
+impl Bus for SimBus {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        if let Clock::Simulated(t) = &mut self.clock
+            && is_sync(frame)
+        {
+            *t += self.node.period_ns();
+        }
+        let now = self.now_ns();
+        self.node.handle(frame, now);
+        self.drain();
+        Ok(())
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
+        if self.rx.is_empty() {
+            self.poll_free_run();
+        }
+        Ok(self.rx.pop())
+    }
+
+    /// Never blocks: the simulator answers inside `send`, so whatever will arrive is already here.
+    fn wait(&mut self, _timeout: Duration) -> Result<bool, BusError> {
+        self.poll_free_run();
+        Ok(!self.rx.is_empty())
+    }
+}

@@ -1,0 +1,696 @@
+//! `SimNode`: the emulated CiA 402 drive and the sensor board on one bus, backed by one `Sea`.
+//!
+//! Sans-IO: `handle(frame, now)` takes a received frame, `poll(now)` lets time pass, `pop()` hands out what
+//! the node sends (frames, and error frames when injected). Time is the runner's, in ns. After `new`
+//! nothing allocates: the outbox and the delay line are fixed-capacity.
+//!
+//! Lockstep (the default): every SYNC advances the plant by one period, then the board and the drive
+//! sample it, so a run is the same whatever the scheduling. Free-running: the plant advances on its own
+//! grid in `poll`, and a SYNC only samples it.
+
+use crate::bus::canopen::cia402::MODE_CST;
+use crate::bus::canopen::emcy::Emcy;
+use crate::bus::canopen::nmt::{NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat};
+use crate::bus::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
+use crate::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
+use crate::bus::canopen::{BadNodeId, CobKind, NodeId, classify};
+use crate::bus::sensor_board::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
+use crate::bus::{CanErrorKind, CanFrame};
+use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParams, SensorSample};
+
+use super::drive402::{Drive402, PowerState};
+use super::faults::{FaultConfigError, Faults, FaultsConfig, NoiseGen, SensorChannel};
+use super::od::{ObjectDictionary, OdDefaults, OdError, idx};
+use super::queue::Fifo;
+
+/// Frames the node can hold for the runner between two `pop` drains.
+pub const OUTBOX_CAPACITY: usize = 64;
+/// Sensor frames the delay fault can hold back.
+pub const DELAY_CAPACITY: usize = 64;
+/// EMCY code "PDO not processed due to length error" (CiA 301).
+const EMCY_PDO_LENGTH: u16 = 0x8210;
+
+/// What advances the plant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Timing {
+    /// One period per SYNC: deterministic.
+    #[default]
+    Lockstep,
+    /// On the node's own clock (time passed to `poll`).
+    FreeRun,
+}
+
+/// Everything a simulator needs; `SimBus::new` and `sea-sim run` take this.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimParams {
+    pub sea: SeaParams,
+    pub sensors: SensorParams,
+    pub human: HumanMotion,
+    /// Seeds the sensor noise and the fault noise bursts.
+    pub seed: u64,
+    /// CANopen node id of the drive, 1..=127.
+    pub node_id: u8,
+    /// SYNC period the plant advances by in lockstep, and its step in free-run (s).
+    pub period_s: f64,
+    pub timing: Timing,
+    /// Heartbeat producer time 0x1017 at power-up (ms; 0 = off).
+    pub heartbeat_ms: u16,
+    /// Motor rated torque 0x6076 (Nm); target and actual torque are per mille of it.
+    pub rated_torque_nm: f64,
+    pub faults: FaultsConfig,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        Self {
+            sea: SeaParams::default(),
+            sensors: SensorParams::default(),
+            human: HumanMotion::Fixed,
+            seed: 1,
+            node_id: 1,
+            period_s: 1e-3,
+            timing: Timing::Lockstep,
+            heartbeat_ms: 100,
+            rated_torque_nm: 0.05,
+            faults: FaultsConfig::default(),
+        }
+    }
+}
+
+/// Why a simulator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    #[error(transparent)]
+    NodeId(#[from] BadNodeId),
+    #[error("faults: {0}")]
+    Faults(#[from] FaultConfigError),
+    #[error("sensor board layout: {0}")]
+    Layout(#[from] LayoutError),
+    #[error("period_s must be within 100 µs..=100 ms, got {0}")]
+    Period(f64),
+    #[error("rated_torque_nm must be finite, positive and below 4294 Nm, got {0}")]
+    RatedTorque(f64),
+    #[error("delay_sensor.delay_s holds back more than {DELAY_CAPACITY} sensor frames")]
+    DelayTooLong,
+}
+
+/// What the node puts on the bus.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SimOutput {
+    Frame(CanFrame),
+    /// An injected error frame; a SocketCAN runner sends it with CAN_ERR_FLAG, the in-process bus reports
+    /// it as `BusEvent::Error`.
+    Error(CanErrorKind),
+}
+
+/// Counters for the runner's log and for tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SimStats {
+    pub syncs: u64,
+    pub plant_steps: u64,
+    pub sensor_frames: u64,
+    pub sensor_dropped: u64,
+    pub sensor_delayed: u64,
+    pub heartbeats: u64,
+    pub sdo_requests: u64,
+    pub emcys: u64,
+    pub error_frames: u64,
+    /// Outputs lost because the runner did not drain the outbox.
+    pub outbox_overflow: u64,
+}
+
+/// The emulated drive + sensor board.
+pub struct SimNode {
+    sea: Sea,
+    layout: SensorLayout,
+    node: NodeId,
+    timing: Timing,
+    period_ns: u64,
+    period_s: f64,
+    k_m: f64,
+    rated_torque_nm: f64,
+    od_defaults: OdDefaults,
+    od: ObjectDictionary,
+    drive: Drive402,
+    nmt: NmtState,
+    faults: Faults,
+    noise: NoiseGen,
+    start_ns: Option<u64>,
+    now_ns: u64,
+    next_heartbeat_ns: Option<u64>,
+    next_step_ns: u64,
+    sensor_counter: u8,
+    sensor_seq: u64,
+    frozen: Option<SensorSample>,
+    drive_fault_raised: bool,
+    error_burst_sent: bool,
+    internal_limit: bool,
+    last_sdo_addr: ObjAddr,
+    outbox: Fifo<SimOutput, OUTBOX_CAPACITY>,
+    delayed: Fifo<(u64, CanFrame), DELAY_CAPACITY>,
+    stats: SimStats,
+}
+
+impl SimNode {
+    /// Validates `p`, builds the plant at rest and the drive in pre-operational, with its boot-up message
+    /// already in the outbox.
+    pub fn new(p: &SimParams) -> Result<Self, SimError> {
+        let node = NodeId::new(p.node_id)?;
+        if !(1e-4..=0.1).contains(&p.period_s) {
+            return Err(SimError::Period(p.period_s));
+        }
+        if !(p.rated_torque_nm > 0.0 && p.rated_torque_nm < 4294.0) {
+            return Err(SimError::RatedTorque(p.rated_torque_nm));
+        }
+        let faults = p.faults.validate()?;
+        let period_ns = (p.period_s * 1e9).round() as u64;
+        if let Some(d) = faults.delay_sensor
+            && d.delay_ns / period_ns >= DELAY_CAPACITY as u64
+        {
+            return Err(SimError::DelayTooLong);
+        }
+        let sea = Sea::try_new(p.sea, p.sensors, p.human, p.seed)?;
+        let layout = SensorLayout::from_dbc(SHIPPED_DBC)?;
+        let k_m = p.sea.torque_constant_nm_per_a;
+        let rated_current_a = p.rated_torque_nm / k_m;
+        // The drive's torque limit is what its current limit allows.
+        let max_torque_nm = p.sea.drive.current_limit_a * k_m;
+        let od_defaults = OdDefaults {
+            node_id: p.node_id,
+            heartbeat_ms: p.heartbeat_ms,
+            rated_torque_mnm: (p.rated_torque_nm * 1e3).round() as u32,
+            rated_current_ma: (rated_current_a * 1e3).round() as u32,
+            max_torque_permille: torque_to_per_mille(max_torque_nm, p.rated_torque_nm).max(1)
+                as u16,
+        };
+        let mut n = Self {
+            sea,
+            layout,
+            node,
+            timing: p.timing,
+            period_ns,
+            period_s: period_ns as f64 * 1e-9,
+            k_m,
+            rated_torque_nm: f64::from(od_defaults.rated_torque_mnm) * 1e-3,
+            od: ObjectDictionary::new(&od_defaults),
+            od_defaults,
+            drive: Drive402::new(),
+            nmt: NmtState::BootUp,
+            faults,
+            noise: NoiseGen::new(p.seed),
+            start_ns: None,
+            now_ns: 0,
+            next_heartbeat_ns: None,
+            next_step_ns: 0,
+            sensor_counter: 0,
+            sensor_seq: 0,
+            frozen: None,
+            drive_fault_raised: false,
+            error_burst_sent: false,
+            internal_limit: false,
+            last_sdo_addr: ObjAddr::new(0, 0),
+            outbox: Fifo::new(),
+            delayed: Fifo::new(),
+            stats: SimStats::default(),
+        };
+        n.boot(false);
+        Ok(n)
+    }
+
+    pub fn node_id(&self) -> NodeId {
+        self.node
+    }
+
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt
+    }
+
+    pub fn power_state(&self) -> PowerState {
+        self.drive.state()
+    }
+
+    pub fn plant(&self) -> &Sea {
+        &self.sea
+    }
+
+    pub fn stats(&self) -> SimStats {
+        self.stats
+    }
+
+    pub fn timing(&self) -> Timing {
+        self.timing
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// The motor current the drive commands now (A): target torque / k_m within the limits, only in
+    /// operation enabled in CST, else 0.
+    pub fn current_command_a(&self) -> f64 {
+        let mode = self.od.get(idx::MODE_DISPLAY, 0) as u8 as i8;
+        if !self.drive.torque_enabled() || mode != MODE_CST {
+            return 0.0;
+        }
+        let target = i32::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16);
+        let max = self.od.get(idx::MAX_TORQUE, 0) as i32;
+        let pm = target.clamp(-max, max);
+        f64::from(pm) * self.rated_torque_nm / 1000.0 / self.k_m
+    }
+
+    /// Simulated time (ns) the fault schedule runs on: SYNC periods in lockstep, elapsed time in free-run.
+    pub fn sim_time_ns(&self) -> u64 {
+        match self.timing {
+            Timing::Lockstep => self.stats.syncs * self.period_ns,
+            Timing::FreeRun => self.now_ns - self.start_ns.unwrap_or(self.now_ns),
+        }
+    }
+
+    /// The next thing to put on the bus.
+    pub fn pop(&mut self) -> Option<SimOutput> {
+        self.outbox.pop()
+    }
+
+    /// A frame arrived at `now_ns`.
+    pub fn handle(&mut self, frame: &CanFrame, now_ns: u64) {
+        self.clock(now_ns);
+        match classify(frame, self.node) {
+            CobKind::Nmt => self.on_nmt(frame),
+            CobKind::Sync => self.on_sync(),
+            CobKind::Rpdo1 if self.nmt == NmtState::Operational => self.on_rpdo(frame),
+            CobKind::SdoRequest
+                if matches!(self.nmt, NmtState::PreOperational | NmtState::Operational) =>
+            {
+                self.on_sdo(frame)
+            }
+            _ => {}
+        }
+        self.service();
+    }
+
+    /// Time passes without a frame: free-running plant steps, heartbeats, delayed frames, scheduled faults.
+    pub fn poll(&mut self, now_ns: u64) {
+        self.clock(now_ns);
+        if self.timing == Timing::FreeRun {
+            let t = self.sim_time_ns();
+            // Catch up at most one second; a runner that stalled longer skips the rest.
+            if t.saturating_sub(self.next_step_ns) > 1_000_000_000 {
+                self.next_step_ns = t;
+            }
+            while self.next_step_ns <= t {
+                self.step_plant();
+                self.next_step_ns += self.period_ns;
+            }
+        }
+        self.service();
+    }
+
+    fn clock(&mut self, now_ns: u64) {
+        self.start_ns.get_or_insert(now_ns);
+        self.now_ns = now_ns.max(self.now_ns);
+    }
+
+    fn push(&mut self, out: SimOutput) {
+        if self.outbox.push(out).is_err() {
+            self.stats.outbox_overflow += 1;
+        }
+    }
+
+    fn push_frame(&mut self, f: CanFrame) {
+        self.push(SimOutput::Frame(f));
+    }
+
+    /// Power-up or an NMT reset: boot-up message, then pre-operational.
+    fn boot(&mut self, communication_only: bool) {
+        self.od.reset(&self.od_defaults, communication_only);
+        if !communication_only {
+            self.drive = Drive402::new();
+            self.drive.initialised();
+            if self.drive_fault_raised
+                && self
+                    .faults
+                    .drive_fault
+                    .is_some_and(|f| f.clears_at_ns.is_some_and(|c| self.sim_time_ns() < c))
+            {
+                self.raise_drive_fault();
+            }
+        }
+        self.nmt = NmtState::BootUp;
+        self.push_frame(encode_heartbeat(self.node, NmtState::BootUp));
+        self.nmt = NmtState::PreOperational;
+        self.next_heartbeat_ns = None;
+        self.refresh_status();
+    }
+
+    fn on_nmt(&mut self, frame: &CanFrame) {
+        let Ok((cmd, target)) = decode_nmt(frame) else {
+            return;
+        };
+        if let NmtTarget::Node(n) = target
+            && n != self.node
+        {
+            return;
+        }
+        self.nmt = match cmd {
+            NmtCommand::Start => NmtState::Operational,
+            NmtCommand::Stop => NmtState::Stopped,
+            NmtCommand::EnterPreOperational => NmtState::PreOperational,
+            NmtCommand::ResetNode => return self.boot(false),
+            NmtCommand::ResetCommunication => return self.boot(true),
+        };
+    }
+
+    fn on_sync(&mut self) {
+        self.stats.syncs += 1;
+        self.service_faults();
+        if self.timing == Timing::Lockstep {
+            self.step_plant();
+        }
+        self.release_delayed();
+        let sample = self.sea.sample();
+        self.emit_sensor(sample);
+        self.refresh_actuals(sample.encoder_counts);
+        if self.nmt == NmtState::Operational && self.tpdo_due() {
+            let tpdo = Tpdo1 {
+                statusword: self.od.get(idx::STATUSWORD, 0) as u16,
+                torque_actual: self.od.get(idx::TORQUE_ACTUAL, 0) as u16 as i16,
+                position_actual: self.od.get(idx::POSITION_ACTUAL, 0) as i32,
+            };
+            self.push_frame(tpdo.encode(self.node));
+        }
+    }
+
+    fn tpdo_due(&self) -> bool {
+        if !self.od.pdo_enabled(idx::TPDO1_COMM, idx::TPDO1_MAP) {
+            return false;
+        }
+        // Types 1..=240: every n-th SYNC. Acyclic (0) and event-driven (254, 255) are sent every SYNC.
+        match self.od.get(idx::TPDO1_COMM, 2) as u64 {
+            n @ 1..=240 => self.stats.syncs.is_multiple_of(n),
+            _ => true,
+        }
+    }
+
+    fn step_plant(&mut self) {
+        let cmd = self.current_command_a();
+        self.internal_limit = self.drive.torque_enabled() && {
+            let target = i32::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16);
+            target.abs() > self.od.get(idx::MAX_TORQUE, 0) as i32
+        };
+        self.sea.step(cmd, self.period_s);
+        self.drive.tick();
+        self.stats.plant_steps += 1;
+        self.refresh_status();
+    }
+
+    fn refresh_status(&mut self) {
+        let word = self.drive.statusword(false, self.internal_limit);
+        self.od.set(idx::STATUSWORD, 0, u32::from(word));
+    }
+
+    fn refresh_actuals(&mut self, encoder_counts: i32) {
+        let current_a = self.sea.state().current_a;
+        let torque_pm = torque_to_per_mille(current_a * self.k_m, self.rated_torque_nm);
+        let rated_current_a = self.rated_torque_nm / self.k_m;
+        let current_pm = torque_to_per_mille(current_a, rated_current_a);
+        self.od
+            .set(idx::TORQUE_ACTUAL, 0, u32::from(torque_pm as u16));
+        self.od
+            .set(idx::CURRENT_ACTUAL, 0, u32::from(current_pm as u16));
+        self.od.set(idx::POSITION_ACTUAL, 0, encoder_counts as u32);
+        self.refresh_status();
+    }
+
+    /// The sensor board's frame for this SYNC, shaped by the sensor faults.
+    fn emit_sensor(&mut self, mut s: SensorSample) {
+        let t = self.sim_time_ns();
+        if let Some(f) = self.faults.freeze_sensor {
+            if f.window.contains(t) {
+                let held = *self.frozen.get_or_insert(s);
+                match f.channel {
+                    SensorChannel::Encoder => s.encoder_counts = held.encoder_counts,
+                    SensorChannel::Spring => s.spring_adc = held.spring_adc,
+                    SensorChannel::Joint => s.joint_adc = held.joint_adc,
+                }
+            } else {
+                self.frozen = None;
+            }
+        }
+        if let Some(n) = self.faults.noise_burst
+            && n.window.contains(t)
+        {
+            let d = self.noise.offset(n.amplitude);
+            let adc = |v: u16| (i64::from(v) + d).clamp(0, i64::from(ADC_MAX)) as u16;
+            match n.channel {
+                SensorChannel::Encoder => {
+                    s.encoder_counts = s.encoder_counts.wrapping_add(d as i32);
+                }
+                SensorChannel::Spring => s.spring_adc = adc(s.spring_adc),
+                SensorChannel::Joint => s.joint_adc = adc(s.joint_adc),
+            }
+        }
+        let raw = RawSample {
+            encoder_counts: s.encoder_counts,
+            spring_adc: s.spring_adc,
+            joint_adc: s.joint_adc,
+            counter: self.sensor_counter,
+        };
+        let modulus = self.layout.counter_modulus();
+        self.sensor_counter = ((u16::from(self.sensor_counter) + 1) % modulus) as u8;
+        self.sensor_seq += 1;
+        let frame = self.layout.encode(self.layout.dbc_id, &raw);
+        if let Some(d) = self.faults.drop_sensor
+            && d.window.contains(t)
+            && self.sensor_seq.is_multiple_of(u64::from(d.every))
+        {
+            self.stats.sensor_dropped += 1;
+            return;
+        }
+        if let Some(d) = self.faults.delay_sensor
+            && d.window.contains(t)
+        {
+            if self.delayed.push((t + d.delay_ns, frame)).is_err() {
+                self.stats.sensor_dropped += 1;
+            }
+            self.stats.sensor_delayed += 1;
+            return;
+        }
+        self.stats.sensor_frames += 1;
+        self.push_frame(frame);
+    }
+
+    fn release_delayed(&mut self) {
+        let t = self.sim_time_ns();
+        while let Some(&(due, frame)) = self.delayed.peek() {
+            if due > t {
+                break;
+            }
+            self.delayed.pop();
+            self.stats.sensor_frames += 1;
+            self.push_frame(frame);
+        }
+    }
+
+    fn service(&mut self) {
+        self.service_faults();
+        self.release_delayed();
+        self.heartbeat();
+    }
+
+    fn heartbeat(&mut self) {
+        let hb_ns = u64::from(self.od.get(idx::HEARTBEAT_TIME, 0) as u16) * 1_000_000;
+        if hb_ns == 0 {
+            self.next_heartbeat_ns = None;
+            return;
+        }
+        let now = self.now_ns;
+        let next = *self.next_heartbeat_ns.get_or_insert(now + hb_ns);
+        if now < next {
+            return;
+        }
+        // Keep the producer's own grid; after a long gap restart it from now.
+        self.next_heartbeat_ns = Some(if now - next >= hb_ns {
+            now + hb_ns
+        } else {
+            next + hb_ns
+        });
+        let t = self.sim_time_ns();
+        if self.faults.heartbeat_loss.is_some_and(|w| w.contains(t)) {
+            return;
+        }
+        self.stats.heartbeats += 1;
+        self.push_frame(encode_heartbeat(self.node, self.nmt));
+    }
+
+    fn service_faults(&mut self) {
+        let t = self.sim_time_ns();
+        if let Some(f) = self.faults.drive_fault {
+            if !self.drive_fault_raised && t >= f.at_ns {
+                self.drive_fault_raised = true;
+                self.raise_drive_fault();
+            }
+            // Without a duration the condition is gone at once and the fault stays latched until reset.
+            if self.drive_fault_raised && f.clears_at_ns.is_none_or(|c| t >= c) {
+                self.drive.clear_fault();
+            }
+        }
+        if let Some(b) = self.faults.error_frames
+            && !self.error_burst_sent
+            && t >= b.at_ns
+        {
+            self.error_burst_sent = true;
+            for _ in 0..b.count {
+                self.stats.error_frames += 1;
+                self.push(SimOutput::Error(b.kind));
+            }
+        }
+    }
+
+    fn raise_drive_fault(&mut self) {
+        let Some(f) = self.faults.drive_fault else {
+            return;
+        };
+        self.drive.raise_fault();
+        let register = 0x01
+            | match f.code >> 12 {
+                0x2 => 0x02, // current
+                0x3 => 0x04, // voltage
+                0x4 => 0x08, // temperature
+                _ => 0x00,
+            };
+        self.od.set(idx::ERROR_CODE, 0, u32::from(f.code));
+        self.od.set(idx::ERROR_REGISTER, 0, register);
+        self.emcy(f.code, register as u8);
+        self.refresh_status();
+    }
+
+    fn emcy(&mut self, code: u16, register: u8) {
+        if self.nmt == NmtState::Stopped {
+            return;
+        }
+        self.stats.emcys += 1;
+        let e = Emcy {
+            code,
+            register,
+            manufacturer: [0; 5],
+        };
+        self.push_frame(e.encode(self.node));
+    }
+
+    fn on_rpdo(&mut self, frame: &CanFrame) {
+        if !self.od.pdo_enabled(idx::RPDO1_COMM, idx::RPDO1_MAP) {
+            return;
+        }
+        let Ok(r) = Rpdo1::decode(frame) else {
+            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x10; // communication
+            self.emcy(EMCY_PDO_LENGTH, register);
+            return;
+        };
+        self.od
+            .set(idx::TARGET_TORQUE, 0, u32::from(r.target_torque as u16));
+        self.od.set(idx::CONTROLWORD, 0, u32::from(r.controlword));
+        self.after_write(idx::CONTROLWORD);
+    }
+
+    /// Side effects of a value the master wrote.
+    fn after_write(&mut self, index: u16) {
+        match index {
+            idx::CONTROLWORD => {
+                let word = self.od.get(idx::CONTROLWORD, 0) as u16;
+                if self.drive.controlword(word) {
+                    // Fault reset: the error is gone; say so with an EMCY "error reset".
+                    self.od.set(idx::ERROR_CODE, 0, 0);
+                    self.od.set(idx::ERROR_REGISTER, 0, 0);
+                    self.emcy(0, 0);
+                }
+                self.refresh_status();
+            }
+            idx::MODE => {
+                let mode = self.od.get(idx::MODE, 0);
+                self.od.set(idx::MODE_DISPLAY, 0, mode);
+            }
+            idx::HEARTBEAT_TIME => self.next_heartbeat_ns = None,
+            _ => {}
+        }
+    }
+
+    fn on_sdo(&mut self, frame: &CanFrame) {
+        self.stats.sdo_requests += 1;
+        let response = match SdoRequest::from_bytes(frame.data()) {
+            Ok(SdoRequest::InitiateUpload { addr }) => {
+                self.last_sdo_addr = addr;
+                self.upload(addr)
+            }
+            Ok(SdoRequest::InitiateDownload { addr, init }) => {
+                self.last_sdo_addr = addr;
+                self.download(addr, init)
+            }
+            // Every object here fits an expedited transfer, so no segmented transfer is ever open.
+            Ok(SdoRequest::DownloadSegment { .. } | SdoRequest::UploadSegment { .. }) => {
+                SdoResponse::Abort {
+                    addr: self.last_sdo_addr,
+                    abort: SdoAbort::BadCommandSpecifier,
+                }
+            }
+            Ok(SdoRequest::Abort { .. }) => return,
+            Err(_) => {
+                let d = frame.data();
+                let addr = if d.len() >= 4 {
+                    ObjAddr::new(u16::from_le_bytes([d[1], d[2]]), d[3])
+                } else {
+                    self.last_sdo_addr
+                };
+                SdoResponse::Abort {
+                    addr,
+                    abort: SdoAbort::BadCommandSpecifier,
+                }
+            }
+        };
+        self.push_frame(response.to_frame(self.node));
+    }
+
+    fn upload(&self, addr: ObjAddr) -> SdoResponse {
+        let abort = |e: OdError| SdoResponse::Abort {
+            addr,
+            abort: e.into(),
+        };
+        match self.od.read(addr.index, addr.sub) {
+            Ok((value, size)) => {
+                let bytes = value.to_le_bytes();
+                match Expedited::new(&bytes[..usize::from(size)]) {
+                    Some(e) => SdoResponse::InitiateUpload {
+                        addr,
+                        init: Initiate::Expedited(e),
+                    },
+                    None => SdoResponse::Abort {
+                        addr,
+                        abort: SdoAbort::General,
+                    },
+                }
+            }
+            Err(e) => abort(e),
+        }
+    }
+
+    fn download(&mut self, addr: ObjAddr, init: Initiate) -> SdoResponse {
+        let pre_op = self.nmt == NmtState::PreOperational;
+        let result = match init {
+            Initiate::Expedited(e) => self.od.write(addr.index, addr.sub, e.data(), pre_op),
+            // A segmented download is longer than any object here: the write of 5 bytes fails on
+            // existence, access or length, in the order CiA 301 checks them, and changes nothing.
+            Initiate::Segmented { .. } => self.od.write(addr.index, addr.sub, &[0; 5], pre_op),
+        };
+        match result {
+            Ok(()) => {
+                self.after_write(addr.index);
+                SdoResponse::InitiateDownload { addr }
+            }
+            Err(e) => SdoResponse::Abort {
+                addr,
+                abort: e.into(),
+            },
+        }
+    }
+}

@@ -1,0 +1,421 @@
+//! The simulated drive and sensor board over the in-process bus, driven frame by frame with the shared
+//! codecs: what a CiA 301/402 master sees.
+
+use core::time::Duration;
+
+use sead::bus::canopen::NodeId;
+use sead::bus::canopen::cia402::{Cia402State, Command};
+use sead::bus::canopen::emcy::Emcy;
+use sead::bus::canopen::nmt::{
+    NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt, encode_sync,
+};
+use sead::bus::canopen::pdo::{Rpdo1, Tpdo1};
+use sead::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
+use sead::bus::sensor_board::{SHIPPED_DBC, SensorLayout};
+use sead::bus::{Bus, BusEvent, CanErrorKind, CanFrame};
+use sead::plant::HumanMotion;
+use sead::sim::faults::{
+    DriveFaultConfig, DropConfig, ErrorFramesConfig, FaultsConfig, FreezeConfig, SensorChannel,
+    WindowConfig,
+};
+use sead::sim::{SimBus, SimParams};
+
+const NODE: u8 = 1;
+
+fn node() -> NodeId {
+    NodeId::new(NODE).unwrap()
+}
+
+fn drain(bus: &mut SimBus) -> Vec<BusEvent> {
+    let mut v = Vec::new();
+    while let Some(r) = bus.try_recv().unwrap() {
+        v.push(r.event);
+    }
+    v
+}
+
+fn frames_with_id(events: &[BusEvent], id: u32) -> Vec<CanFrame> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            BusEvent::Frame(f) if f.id() == id => Some(*f),
+            _ => None,
+        })
+        .collect()
+}
+
+fn sdo(bus: &mut SimBus, req: SdoRequest) -> SdoResponse {
+    bus.send(&req.to_frame(node())).unwrap();
+    let ev = drain(bus);
+    let resp = frames_with_id(&ev, 0x580 + u32::from(NODE));
+    assert_eq!(resp.len(), 1, "one SDO response per request: {ev:?}");
+    SdoResponse::from_bytes(resp[0].data()).unwrap()
+}
+
+fn read(bus: &mut SimBus, index: u16, sub: u8) -> Result<u32, SdoAbort> {
+    let addr = ObjAddr::new(index, sub);
+    match sdo(bus, SdoRequest::InitiateUpload { addr }) {
+        SdoResponse::InitiateUpload {
+            addr: a,
+            init: Initiate::Expedited(e),
+        } if a == addr => Ok(e.as_u32()),
+        SdoResponse::Abort { addr: a, abort } if a == addr => Err(abort),
+        other => panic!("unexpected response {other:?}"),
+    }
+}
+
+fn write(bus: &mut SimBus, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbort> {
+    let addr = ObjAddr::new(index, sub);
+    let init = Initiate::Expedited(Expedited::new(data).unwrap());
+    match sdo(bus, SdoRequest::InitiateDownload { addr, init }) {
+        SdoResponse::InitiateDownload { addr: a } if a == addr => Ok(()),
+        SdoResponse::Abort { addr: a, abort } if a == addr => Err(abort),
+        other => panic!("unexpected response {other:?}"),
+    }
+}
+
+/// One cycle as the daemon runs it: RPDO (if operational), SYNC; returns what came back.
+fn cycle(bus: &mut SimBus, rpdo: Option<Rpdo1>) -> Vec<BusEvent> {
+    if let Some(r) = rpdo {
+        bus.send(&r.encode(node())).unwrap();
+    }
+    bus.send(&encode_sync()).unwrap();
+    drain(bus)
+}
+
+fn tpdo(events: &[BusEvent]) -> Option<Tpdo1> {
+    frames_with_id(events, 0x180 + u32::from(NODE))
+        .first()
+        .map(|f| Tpdo1::decode(f).unwrap())
+}
+
+fn state_of(events: &[BusEvent]) -> Cia402State {
+    Cia402State::from_statusword(tpdo(events).expect("a TPDO1 each SYNC").statusword).unwrap()
+}
+
+/// NMT start and the 402 enable sequence, one command per cycle; returns the state after each.
+fn enable(bus: &mut SimBus) -> Vec<Cia402State> {
+    write(bus, 0x6060, 0, &[10]).unwrap();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::Node(node())))
+        .unwrap();
+    let mut seen = Vec::new();
+    for cmd in [
+        Command::Shutdown,
+        Command::SwitchOn,
+        Command::EnableOperation,
+    ] {
+        let r = Rpdo1 {
+            controlword: cmd.controlword(),
+            target_torque: 0,
+        };
+        seen.push(state_of(&cycle(bus, Some(r))));
+    }
+    seen
+}
+
+fn bus_with(faults: FaultsConfig) -> SimBus {
+    SimBus::new(&SimParams {
+        faults,
+        ..SimParams::default()
+    })
+    .unwrap()
+}
+
+#[test]
+fn boots_pre_operational_and_enables_in_cst() {
+    let mut bus = bus_with(FaultsConfig::default());
+    let boot = drain(&mut bus);
+    assert_eq!(
+        boot,
+        vec![BusEvent::Frame(CanFrame::new(0x701, &[0]).unwrap())]
+    );
+    // Pre-operational: SYNC brings the sensor frame but no TPDO.
+    let ev = cycle(&mut bus, None);
+    assert!(tpdo(&ev).is_none());
+    assert_eq!(frames_with_id(&ev, 0x120).len(), 1);
+    assert_eq!(read(&mut bus, 0x1000, 0), Ok(0x0002_0192));
+    let states = enable(&mut bus);
+    assert_eq!(
+        states,
+        vec![
+            Cia402State::ReadyToSwitchOn,
+            Cia402State::SwitchedOn,
+            Cia402State::OperationEnabled
+        ]
+    );
+    assert_eq!(read(&mut bus, 0x6061, 0), Ok(10));
+    assert_eq!(bus.node().nmt_state(), NmtState::Operational);
+}
+
+#[test]
+fn target_torque_drives_the_plant_only_when_enabled() {
+    let rated = SimParams::default().rated_torque_nm;
+    let mut bus = bus_with(FaultsConfig::default());
+    // 200 ‰ before enabling: no current.
+    write(&mut bus, 0x6060, 0, &[10]).unwrap();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    for _ in 0..50 {
+        cycle(
+            &mut bus,
+            Some(Rpdo1 {
+                controlword: 0,
+                target_torque: 200,
+            }),
+        );
+    }
+    assert_eq!(bus.node().plant().state().current_a, 0.0);
+    enable(&mut bus);
+    let mut last = Vec::new();
+    for _ in 0..200 {
+        last = cycle(
+            &mut bus,
+            Some(Rpdo1 {
+                controlword: Command::EnableOperation.controlword(),
+                target_torque: 1000,
+            }),
+        );
+    }
+    let expected_a = rated / SimParams::default().sea.torque_constant_nm_per_a;
+    let i = bus.node().plant().state().current_a;
+    assert!(
+        (i - expected_a).abs() < 1e-3 * expected_a,
+        "current {i} A, want {expected_a} A"
+    );
+    // Torque actual in the TPDO reports it back, per mille.
+    assert_eq!(tpdo(&last).unwrap().torque_actual, 1000);
+    // Against the clamped joint the rated torque, less the screw's friction, loads the spring.
+    let f = bus.node().plant().state().force_n;
+    assert!(f > 20.0, "force {f} N");
+}
+
+#[test]
+fn sdo_server_answers_with_cia301_abort_codes() {
+    let mut bus = bus_with(FaultsConfig::default());
+    drain(&mut bus);
+    assert_eq!(read(&mut bus, 0x2345, 0), Err(SdoAbort::NoSuchObject));
+    assert_eq!(read(&mut bus, 0x1018, 9), Err(SdoAbort::NoSuchSubIndex));
+    assert_eq!(write(&mut bus, 0x6041, 0, &[0, 0]), Err(SdoAbort::ReadOnly));
+    assert_eq!(write(&mut bus, 0x1000, 0, &[0; 4]), Err(SdoAbort::ReadOnly));
+    assert_eq!(
+        write(&mut bus, 0x1017, 0, &[1]),
+        Err(SdoAbort::LengthMismatch)
+    );
+    assert_eq!(
+        write(&mut bus, 0x6060, 0, &[3]),
+        Err(SdoAbort::InvalidValue)
+    );
+    assert_eq!(
+        write(&mut bus, 0x6072, 0, &[0, 0]),
+        Err(SdoAbort::ValueTooLow)
+    );
+    // The PDO mapping is fixed: it may be rewritten the CiA 301 way, but only as itself.
+    assert_eq!(
+        write(&mut bus, 0x1A00, 1, &0x6041_0010u32.to_le_bytes()),
+        Err(SdoAbort::WrongDeviceState)
+    );
+    write(&mut bus, 0x1A00, 0, &[0]).unwrap();
+    assert_eq!(
+        write(&mut bus, 0x1A00, 1, &0x6077_0010u32.to_le_bytes()),
+        Err(SdoAbort::NotMappable)
+    );
+    write(&mut bus, 0x1A00, 1, &0x6041_0010u32.to_le_bytes()).unwrap();
+    assert_eq!(
+        write(&mut bus, 0x1A00, 0, &[2]),
+        Err(SdoAbort::InvalidValue)
+    );
+    write(&mut bus, 0x1A00, 0, &[3]).unwrap();
+    assert_eq!(read(&mut bus, 0x1A00, 3), Ok(0x6064_0020));
+    // Reads and writes that succeed.
+    write(&mut bus, 0x1017, 0, &250u16.to_le_bytes()).unwrap();
+    assert_eq!(read(&mut bus, 0x1017, 0), Ok(250));
+    assert_eq!(read(&mut bus, 0x6076, 0), Ok(50));
+    // Segment requests outside a transfer, and garbage command specifiers.
+    let seg = SdoRequest::UploadSegment { toggle: false };
+    assert!(matches!(
+        sdo(&mut bus, seg),
+        SdoResponse::Abort {
+            abort: SdoAbort::BadCommandSpecifier,
+            ..
+        }
+    ));
+    // Once operational, PDO parameters are locked.
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    drain(&mut bus);
+    assert_eq!(
+        write(&mut bus, 0x1A00, 0, &[0]),
+        Err(SdoAbort::WrongDeviceState)
+    );
+}
+
+#[test]
+fn heartbeat_at_its_period_and_stops_when_lost() {
+    let mut bus = bus_with(FaultsConfig {
+        heartbeat_loss: Some(WindowConfig {
+            from_s: 0.5,
+            to_s: None,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    let mut beats = Vec::new();
+    for k in 1..=1000u64 {
+        for e in cycle(&mut bus, None) {
+            if let BusEvent::Frame(f) = e
+                && f.id() == 0x701
+            {
+                assert_eq!(decode_heartbeat(&f), Ok(NmtState::PreOperational));
+                beats.push(k);
+            }
+        }
+    }
+    // 100 ms producer time: at 100, 200, .., 400 ms; none from 500 ms on.
+    assert_eq!(beats, vec![100, 200, 300, 400]);
+}
+
+#[test]
+fn sensor_stream_counts_without_gaps_and_drops_when_told() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = bus_with(FaultsConfig {
+        drop_sensor: Some(DropConfig {
+            from_s: 0.1005,
+            to_s: Some(0.1105),
+            every: 2,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    let mut counters = Vec::new();
+    for _ in 0..1000 {
+        let f = frames_with_id(&cycle(&mut bus, None), 0x120);
+        counters.extend(
+            f.iter()
+                .map(|f| layout.decode_raw(f.data()).unwrap().counter),
+        );
+    }
+    // 10 SYNCs in the window, every second dropped.
+    assert_eq!(counters.len(), 995);
+    assert_eq!(bus.node().stats().sensor_dropped, 5);
+    let gaps = counters
+        .windows(2)
+        .filter(|w| w[1] != w[0].wrapping_add(1))
+        .count();
+    assert_eq!(gaps, 5);
+}
+
+#[test]
+fn frozen_channel_repeats_its_value() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = SimBus::new(&SimParams {
+        human: HumanMotion::Free,
+        faults: FaultsConfig {
+            freeze_sensor: Some(FreezeConfig {
+                from_s: 0.0,
+                to_s: None,
+                channel: SensorChannel::Spring,
+            }),
+            ..FaultsConfig::default()
+        },
+        ..SimParams::default()
+    })
+    .unwrap();
+    let spring: Vec<u16> = (0..300)
+        .flat_map(|_| frames_with_id(&cycle(&mut bus, None), 0x120))
+        .map(|f| layout.decode_raw(f.data()).unwrap().spring_adc)
+        .collect();
+    assert_eq!(spring.len(), 300);
+    assert!(spring.iter().all(|&s| s == spring[0]));
+}
+
+#[test]
+fn drive_fault_sends_emcy_and_needs_a_reset() {
+    let mut bus = bus_with(FaultsConfig {
+        drive_fault: Some(DriveFaultConfig {
+            at_s: 0.010,
+            code: 0x2310,
+            duration_s: None,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    enable(&mut bus);
+    let run = Rpdo1 {
+        controlword: Command::EnableOperation.controlword(),
+        target_torque: 100,
+    };
+    let mut emcy = Vec::new();
+    let mut states = Vec::new();
+    for _ in 0..10 {
+        let ev = cycle(&mut bus, Some(run));
+        emcy.extend(frames_with_id(&ev, 0x081));
+        states.push(state_of(&ev));
+    }
+    assert_eq!(emcy.len(), 1);
+    let e = Emcy::decode(&emcy[0]).unwrap();
+    assert_eq!((e.code, e.register), (0x2310, 0x03));
+    assert_eq!(*states.last().unwrap(), Cia402State::Fault);
+    assert_eq!(read(&mut bus, 0x603F, 0), Ok(0x2310));
+    assert_eq!(bus.node().current_command_a(), 0.0);
+    // Fault reset on the rising edge of bit 7: EMCY "error reset", then switch on disabled.
+    let ev = cycle(
+        &mut bus,
+        Some(Rpdo1 {
+            controlword: Command::FaultReset.controlword(),
+            target_torque: 0,
+        }),
+    );
+    let reset = frames_with_id(&ev, 0x081);
+    assert_eq!(reset.len(), 1);
+    assert!(Emcy::decode(&reset[0]).unwrap().is_reset());
+    assert_eq!(state_of(&ev), Cia402State::SwitchOnDisabled);
+    assert_eq!(read(&mut bus, 0x603F, 0), Ok(0));
+}
+
+#[test]
+fn error_frames_arrive_as_bus_errors() {
+    let mut bus = bus_with(FaultsConfig {
+        error_frames: Some(ErrorFramesConfig {
+            at_s: 0.003,
+            count: 4,
+            kind: sead::sim::faults::ErrorKindConfig::ErrorPassive,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    let mut errors = Vec::new();
+    for k in 1..=10 {
+        for e in cycle(&mut bus, None) {
+            if let BusEvent::Error(kind) = e {
+                errors.push((k, kind));
+            }
+        }
+    }
+    assert_eq!(errors, vec![(3, CanErrorKind::ErrorPassive); 4]);
+}
+
+#[test]
+fn nmt_reset_node_reboots_into_defaults() {
+    let mut bus = bus_with(FaultsConfig::default());
+    drain(&mut bus);
+    enable(&mut bus);
+    write(&mut bus, 0x1017, 0, &500u16.to_le_bytes()).unwrap();
+    bus.send(&encode_nmt(NmtCommand::ResetNode, NmtTarget::Node(node())))
+        .unwrap();
+    let ev = drain(&mut bus);
+    assert_eq!(frames_with_id(&ev, 0x701)[0].data(), &[0]);
+    assert_eq!(bus.node().nmt_state(), NmtState::PreOperational);
+    assert_eq!(bus.node().power_state(), Cia402State::SwitchOnDisabled);
+    assert_eq!(read(&mut bus, 0x1017, 0), Ok(100));
+    assert_eq!(read(&mut bus, 0x6060, 0), Ok(0));
+    // A command for another node is not ours.
+    bus.send(&encode_nmt(
+        NmtCommand::Start,
+        NmtTarget::Node(NodeId::new(2).unwrap()),
+    ))
+    .unwrap();
+    assert_eq!(bus.node().nmt_state(), NmtState::PreOperational);
+    // Time without SYNC still brings heartbeats.
+    bus.advance(Duration::from_millis(100));
+    assert_eq!(frames_with_id(&drain(&mut bus), 0x701).len(), 1);
+}
