@@ -4,9 +4,13 @@
 
 pub mod canopen;
 pub mod frame;
+pub mod inproc;
+pub mod outbox;
 pub mod sensor_board;
 
 pub use frame::{CanFrame, FrameError};
+pub use inproc::InProcBus;
+pub use outbox::Outbox;
 
 use core::time::Duration;
 
