@@ -4,9 +4,12 @@
 
 pub mod cia402;
 pub mod emcy;
+pub mod heartbeat;
+pub mod master;
 pub mod nmt;
 pub mod pdo;
 pub mod sdo;
+pub mod sdo_client;
 
 use super::CanFrame;
 

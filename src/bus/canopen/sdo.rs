@@ -168,6 +168,20 @@ impl Segment {
         })
     }
 
+    /// The next segment of a longer value: its first (up to) 7 bytes, and how many that took.
+    pub fn from_prefix(data: &[u8]) -> (Self, usize) {
+        let n = data.len().min(7);
+        let mut bytes = [0; 7];
+        bytes[..n].copy_from_slice(&data[..n]);
+        (
+            Self {
+                bytes,
+                len: n as u8,
+            },
+            n,
+        )
+    }
+
     pub fn data(&self) -> &[u8] {
         &self.bytes[..usize::from(self.len)]
     }
