@@ -1,8 +1,11 @@
 //! The daemon: configuration, the safety supervisor, the real-time loop and its non-real-time side.
 
+pub mod channels;
 pub mod config;
+pub mod cycle;
 pub mod histogram;
 pub mod limiter;
 pub mod protocol;
 pub mod rt;
+pub mod simulated;
 pub mod supervisor;

@@ -83,8 +83,8 @@ pub struct Observation {
     pub sensor_implausible: bool,
     /// The drive reports a fault (CiA 402 fault state or an EMCY).
     pub drive_fault: bool,
-    /// A drive heartbeat arrived this cycle.
-    pub heartbeat: bool,
+    /// The drive master saw no heartbeat within the configured timeout.
+    pub heartbeat_lost: bool,
     /// The bus reported an error (bus-off, error passive, transmit failure).
     pub bus_error: bool,
     /// This cycle started late (one or more periods missed).
@@ -119,19 +119,16 @@ pub struct SupervisorParams {
     pub stale_cycles: u32,
     /// 0 turns the stuck check off.
     pub stuck_cycles: u32,
-    pub heartbeat_cycles: u32,
     pub overrun_cycles: u32,
 }
 
 impl SupervisorParams {
     pub fn from_settings(s: &Settings) -> Self {
-        let period = s.cycle.period.as_secs_f64();
         Self {
             limits: s.limits,
             force_range_n: s.sensor.force_range_n,
             stale_cycles: s.sensor.stale_cycles,
             stuck_cycles: s.sensor.stuck_cycles,
-            heartbeat_cycles: (s.drive.heartbeat_timeout.as_secs_f64() / period).ceil() as u32,
             overrun_cycles: match s.cycle.overrun {
                 OverrunPolicy::Skip { fault_after } => fault_after,
                 OverrunPolicy::Fault => 1,
@@ -147,7 +144,6 @@ pub struct Supervisor {
     missed_sensor: u32,
     same_raw: u32,
     last_raw: Option<u64>,
-    since_heartbeat: u32,
     overruns_in_a_row: u32,
     /// The cause seen in the latest `observe` (or reported since), used to refuse a reset.
     active: Option<Fault>,
@@ -161,7 +157,6 @@ impl Supervisor {
             missed_sensor: 0,
             same_raw: 0,
             last_raw: None,
-            since_heartbeat: 0,
             overruns_in_a_row: 0,
             active: None,
         }
@@ -265,11 +260,6 @@ impl Supervisor {
 
     fn detect(&mut self, o: &Observation) -> Option<Fault> {
         let p = &self.params;
-        self.since_heartbeat = if o.heartbeat {
-            0
-        } else {
-            self.since_heartbeat.saturating_add(1)
-        };
         self.overruns_in_a_row = if o.overrun {
             self.overruns_in_a_row + 1
         } else {
@@ -311,7 +301,7 @@ impl Supervisor {
             Some(Fault::Bus)
         } else if o.drive_fault {
             Some(Fault::DriveFault)
-        } else if self.since_heartbeat >= p.heartbeat_cycles {
+        } else if o.heartbeat_lost {
             Some(Fault::HeartbeatLost)
         } else if self.missed_sensor >= p.stale_cycles {
             Some(Fault::SensorStale)

@@ -33,6 +33,7 @@ pub struct Bus {
 pub struct Drive {
     pub node_id: i64,
     pub rated_torque_nm: f64,
+    pub heartbeat_producer_ms: i64,
     pub heartbeat_timeout_ms: f64,
 }
 
@@ -118,6 +119,7 @@ pub struct Loop {
     pub cpu: Option<i64>,
     pub overrun: String,
     pub overrun_fault_after: i64,
+    pub enable_on_start: bool,
 }
 
 #[derive(Debug, Deserialize)]

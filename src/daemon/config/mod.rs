@@ -54,6 +54,8 @@ pub struct DriveSettings {
     pub node_id: u8,
     /// Motor rated torque (object 0x6076); the target torque 0x6071 is in per mille of it.
     pub rated_torque_nm: f64,
+    /// Heartbeat period the drive is told to produce (0x1017).
+    pub heartbeat_producer_ms: u16,
     pub heartbeat_timeout: Duration,
 }
 
@@ -118,6 +120,8 @@ pub struct LoopSettings {
     pub priority: i32,
     pub cpu: Option<usize>,
     pub overrun: OverrunPolicy,
+    /// Enable the drive and track the reference as soon as the drive is up (simulator setups only).
+    pub enable_on_start: bool,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -295,7 +299,21 @@ impl Checker<'_> {
                 "must be at least one loop period",
             ));
         }
+        let producer = self.count(
+            "drive.heartbeat_producer_ms",
+            d.heartbeat_producer_ms,
+            1,
+            10_000,
+        )?;
+        if f64::from(producer) * 2.0 > hb {
+            return Err(self.invalid(
+                "drive.heartbeat_producer_ms",
+                producer,
+                "must be at most half of drive.heartbeat_timeout_ms (one lost heartbeat must not be a fault)",
+            ));
+        }
         Ok(DriveSettings {
+            heartbeat_producer_ms: producer as u16,
             node_id: self.count("drive.node_id", d.node_id, 1, 127)? as u8,
             rated_torque_nm: self.positive("drive.rated_torque_nm", d.rated_torque_nm)?,
             heartbeat_timeout,
@@ -509,6 +527,7 @@ impl Checker<'_> {
             priority: self.count("loop.priority", l.priority, 1, 99)? as i32,
             cpu,
             overrun,
+            enable_on_start: l.enable_on_start,
         })
     }
 

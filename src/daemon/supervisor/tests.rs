@@ -14,7 +14,6 @@ fn ok(n: u32) -> Observation {
             force_n: 10.0,
             deflection_m: 10.0 / 24000.0,
         }),
-        heartbeat: true,
         ..Observation::default()
     }
 }
@@ -166,17 +165,13 @@ fn drive_fault_bus_error_and_heartbeat() {
         },
         Fault::Bus,
     );
-    let p = params();
-    let mut s = enabled();
-    let quiet = Observation {
-        heartbeat: false,
-        ..ok(1)
-    };
-    for _ in 1..p.heartbeat_cycles {
-        assert!(s.observe(&quiet).torque);
-    }
-    assert!(!s.observe(&quiet).torque);
-    assert_eq!(s.state().fault(), Some(Fault::HeartbeatLost));
+    trips(
+        Observation {
+            heartbeat_lost: true,
+            ..ok(1)
+        },
+        Fault::HeartbeatLost,
+    );
 }
 
 #[test]
