@@ -7,5 +7,6 @@ pub mod histogram;
 pub mod limiter;
 pub mod protocol;
 pub mod rt;
+pub mod runner;
 pub mod simulated;
 pub mod supervisor;
