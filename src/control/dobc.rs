@@ -1,4 +1,5 @@
-//! Disturbance-observer-based control (fig 9). An outer PD acts on the force error; the DOB estimates the
+//! Disturbance-observer-based control (fig 9). An outer PID acts on the force error (conditional
+//! integration); the DOB estimates the
 //! input-equivalent disturbance d̂_u = Q·P_n⁻¹·F − Q·u with the nominal model (61) and the 2nd-order low-pass
 //! Q(s) = ωq² / (s² + 2ζωq s + ωq²), which makes Q·P_n⁻¹ proper. Both filters are Tustin biquads; Q·u uses the
 //! command applied in the previous period (the limited one), which also breaks the algebraic loop.
@@ -15,6 +16,7 @@ pub struct Dobc {
     q_pinv: Biquad,
     q_u: Biquad,
     d_hat: f64,
+    integral_nm: f64,
     force: f64,
     u_prev: f64,
     /// The DOB filters start settled on the next sample (first step, after a reset or a new model).
@@ -43,6 +45,7 @@ impl Dobc {
             q_pinv,
             q_u,
             d_hat: 0.0,
+            integral_nm: 0.0,
             force: 0.0,
             u_prev: 0.0,
             settle: true,
@@ -85,10 +88,22 @@ impl ForceController for Dobc {
         }
         let v = deriv.step(force_n, dt);
         let d_hat = q_pinv.step(force_n, dt) - q_u.step(self.u_prev, dt);
-        let u_c = p.kp * (r.f - force_n) + p.kd * (r.df - v);
-        let mut bump = self.bump;
+        let m = p.model;
+        let ff = if p.feedforward {
+            (r.ddf + m.a1 * r.df + m.a2 * r.f) / m.b
+        } else {
+            0.0
+        };
+        let e = r.f - force_n;
+        let without_i = ff + p.kp * e + p.kd * (r.df - v) - d_hat;
         let lim = p.torque_limit_nm;
-        let u = bump.apply(u_c - d_hat, dt).clamp(-lim, lim);
+        let mut integral = self.integral_nm + p.ki * e * dt;
+        let trial = without_i + integral;
+        if (trial > lim && e > 0.0) || (trial < -lim && e < 0.0) {
+            integral = self.integral_nm;
+        }
+        let mut bump = self.bump;
+        let u = bump.apply(without_i + integral, dt).clamp(-lim, lim);
         if !(u.is_finite() && d_hat.is_finite()) {
             return Err(ControlFault::NonFinite("dobc command"));
         }
@@ -97,6 +112,7 @@ impl ForceController for Dobc {
         self.deriv = deriv;
         self.settle = false;
         self.d_hat = d_hat;
+        self.integral_nm = integral;
         self.bump = bump;
         self.force = force_n;
         self.u_prev = u;
@@ -111,6 +127,7 @@ impl ForceController for Dobc {
         };
         self.force = if force_n.is_finite() { force_n } else { 0.0 };
         self.settle = true;
+        self.integral_nm = 0.0;
         self.bump.arm(self.u_prev);
     }
 

@@ -19,7 +19,7 @@ use super::bumpless::Bump;
 use super::eso::Eso3;
 use super::ipd::IpdGains;
 use super::params::{AlphaAdaptation, ControlConfigError, EesoParams};
-use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
+use super::{ControlFault, Estimates, ForceController, InputHistory, Reference, finite_inputs};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EesoMffc {
@@ -28,7 +28,11 @@ pub struct EesoMffc {
     eso: Eso3,
     d_hat: f64,
     alpha_hat: f64,
-    u_prev: f64,
+    /// Commands of the last periods, newest first: `hist[delay]` is the one that acted on the last sample.
+    hist: InputHistory,
+    /// The acting command through the observer's own low-pass (ωo/(s+ωo))³, so α̂·u_f lines up in time
+    /// with x̂3 (filtered regressor).
+    u_f: [f64; 3],
     bump: Bump,
 }
 
@@ -41,7 +45,8 @@ impl EesoMffc {
             eso: Eso3::new(params.wo, params.discretization),
             d_hat: 0.0,
             alpha_hat: params.alpha0,
-            u_prev: 0.0,
+            hist: InputHistory::default(),
+            u_f: [0.0; 3],
             bump: Bump::default(),
         })
     }
@@ -57,27 +62,28 @@ impl EesoMffc {
         self.params = params;
         self.gains = IpdGains::from_bandwidth(params.wc);
         self.eso.set_bandwidth(params.wo, params.discretization);
-        self.alpha_hat = self.alpha_hat.max(params.alpha_low);
-        self.bump.arm(self.u_prev);
+        self.alpha_hat = self.alpha_hat.clamp(params.alpha_low, params.alpha_high);
+        self.bump.arm(self.hist.last());
         Ok(())
     }
 
     /// Restart the input-gain estimate from α0.
     pub fn reset_alpha(&mut self) {
         self.alpha_hat = self.params.alpha0;
-        self.bump.arm(self.u_prev);
+        self.bump.arm(self.hist.last());
     }
 
     fn adapt_alpha(&self, w: f64, u: f64, dt: f64) -> f64 {
-        let low = self.params.alpha_low;
-        match self.params.adaptation {
-            AlphaAdaptation::Gradient { gamma } => (self.alpha_hat + dt * gamma * w * u).max(low),
+        let (low, high) = (self.params.alpha_low, self.params.alpha_high);
+        let next = match self.params.adaptation {
+            AlphaAdaptation::Gradient { gamma } => self.alpha_hat + dt * gamma * w * u,
             AlphaAdaptation::LogNormalized { gamma, nu } => {
                 let au = self.alpha_hat * u;
                 let step = dt * gamma * w * au / (nu * nu + w * w + au * au);
-                (self.alpha_hat.ln() + step).exp().max(low)
+                self.alpha_hat * step.exp()
             }
-        }
+        };
+        next.clamp(low, high)
     }
 }
 
@@ -89,10 +95,16 @@ impl ForceController for EesoMffc {
             return Err(ControlFault::NonFinite("observer"));
         }
         let [_, rate, accel] = eso.state();
-        // Prediction error of the regression x3 = d + α·u on the command that really acted.
-        let w = accel - self.d_hat - self.alpha_hat * self.u_prev;
+        let acting = self.hist.acting(self.params.input_delay);
+        let a = (-self.params.wo * dt).exp();
+        let mut u_f = self.u_f;
+        u_f[0] = a * u_f[0] + (1.0 - a) * acting;
+        u_f[1] = a * u_f[1] + (1.0 - a) * u_f[0];
+        u_f[2] = a * u_f[2] + (1.0 - a) * u_f[1];
+        // Prediction error of the regression x̂3 = d + α·u_f on the command that really acted.
+        let w = accel - self.d_hat - self.alpha_hat * u_f[2];
         let d_hat = self.d_hat + dt * self.params.gamma_d * w;
-        let alpha_hat = self.adapt_alpha(w, self.u_prev, dt);
+        let alpha_hat = self.adapt_alpha(w, u_f[2], dt);
         let v = self.gains.desired_accel(r, force_n, rate);
         let mut bump = self.bump;
         let lim = self.params.torque_limit_nm;
@@ -104,7 +116,8 @@ impl ForceController for EesoMffc {
         self.d_hat = d_hat;
         self.alpha_hat = alpha_hat;
         self.bump = bump;
-        self.u_prev = u;
+        self.u_f = u_f;
+        self.hist.push(u);
         Ok(u)
     }
 
@@ -118,7 +131,8 @@ impl ForceController for EesoMffc {
         self.eso.set_state([f, 0.0, 0.0]);
         // At rest the observed acceleration is zero, so d̂ explains the applied command.
         self.d_hat = -self.alpha_hat * u;
-        self.u_prev = u;
+        self.hist = InputHistory::filled(u);
+        self.u_f = [u; 3];
         self.bump.arm(u);
     }
 

@@ -5,14 +5,14 @@ use super::bumpless::Bump;
 use super::eso::Eso3;
 use super::ipd::IpdGains;
 use super::params::{ControlConfigError, LesoParams};
-use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
+use super::{ControlFault, Estimates, ForceController, InputHistory, Reference, finite_inputs};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LesoMffc {
     params: LesoParams,
     gains: IpdGains,
     eso: Eso3,
-    u_prev: f64,
+    hist: InputHistory,
     bump: Bump,
 }
 
@@ -23,7 +23,7 @@ impl LesoMffc {
             params,
             gains: IpdGains::from_bandwidth(params.wc),
             eso: Eso3::new(params.wo, params.discretization),
-            u_prev: 0.0,
+            hist: InputHistory::default(),
             bump: Bump::default(),
         })
     }
@@ -37,12 +37,12 @@ impl LesoMffc {
     pub fn retune(&mut self, params: LesoParams) -> Result<(), ControlConfigError> {
         let params = params.validate()?;
         let mut z = self.eso.state();
-        z[2] += (self.params.alpha - params.alpha) * self.u_prev;
+        z[2] += (self.params.alpha - params.alpha) * self.hist.acting(self.params.input_delay);
         self.eso.set_state(z);
         self.params = params;
         self.gains = IpdGains::from_bandwidth(params.wc);
         self.eso.set_bandwidth(params.wo, params.discretization);
-        self.bump.arm(self.u_prev);
+        self.bump.arm(self.hist.last());
         Ok(())
     }
 }
@@ -52,7 +52,11 @@ impl ForceController for LesoMffc {
         finite_inputs(force_n, r, dt)?;
         let alpha = self.params.alpha;
         let mut eso = self.eso;
-        if !eso.update(force_n, alpha * self.u_prev, dt) {
+        if !eso.update(
+            force_n,
+            alpha * self.hist.acting(self.params.input_delay),
+            dt,
+        ) {
             return Err(ControlFault::NonFinite("observer"));
         }
         let [_, rate, d_hat] = eso.state();
@@ -65,7 +69,7 @@ impl ForceController for LesoMffc {
         }
         self.eso = eso;
         self.bump = bump;
-        self.u_prev = u;
+        self.hist.push(u);
         Ok(u)
     }
 
@@ -77,7 +81,7 @@ impl ForceController for LesoMffc {
         };
         let f = if force_n.is_finite() { force_n } else { 0.0 };
         self.eso.set_state([f, 0.0, -self.params.alpha * u]);
-        self.u_prev = u;
+        self.hist = InputHistory::filled(u);
         self.bump.arm(u);
     }
 

@@ -24,8 +24,8 @@ pub use eeso::EesoMffc;
 pub use leso::LesoMffc;
 pub use modes::{ImpedanceParams, JointState, Mode};
 pub use params::{
-    AlphaAdaptation, ControlConfigError, Discretization, DobcParams, EesoParams, FrictionModel,
-    K_M_NM_PER_A, LesoParams, NominalModel, PidFcParams,
+    AlphaAdaptation, ControlConfigError, DEFAULT_BANDWIDTH, Discretization, DobcParams, EesoParams,
+    FrictionModel, K_M_NM_PER_A, LesoParams, NominalModel, PidFcParams,
 };
 pub use pid_fc::PidFc;
 pub use reference::{PrefilterParams, SetpointFilter, Trajectory};
@@ -59,6 +59,31 @@ pub enum ControlFault {
     NonFinite(&'static str),
     #[error("sample period must be finite and > 0")]
     BadPeriod,
+}
+
+/// The commands of the last few periods, newest first.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct InputHistory([f64; params::MAX_INPUT_DELAY + 1]);
+
+impl InputHistory {
+    pub(crate) fn filled(u: f64) -> Self {
+        InputHistory([u; params::MAX_INPUT_DELAY + 1])
+    }
+
+    pub(crate) fn push(&mut self, u: f64) {
+        self.0.rotate_right(1);
+        self.0[0] = u;
+    }
+
+    /// The last command returned.
+    pub(crate) fn last(&self) -> f64 {
+        self.0[0]
+    }
+
+    /// The command that acted over the last period when the drive applies commands `delay` periods late.
+    pub(crate) fn acting(&self, delay: usize) -> f64 {
+        self.0[delay.min(params::MAX_INPUT_DELAY)]
+    }
 }
 
 /// Refuse non-finite inputs and a bad period before any state is touched.

@@ -35,6 +35,20 @@ pub(crate) fn non_negative(field: &'static str, v: f64) -> Result<(), ControlCon
     }
 }
 
+/// Longest input delay (periods) the controllers model.
+pub const MAX_INPUT_DELAY: usize = 2;
+
+fn delay(field: &'static str, d: usize) -> Result<(), ControlConfigError> {
+    if d <= MAX_INPUT_DELAY {
+        Ok(())
+    } else {
+        Err(ControlConfigError::Invalid {
+            field,
+            reason: "must be 0, 1 or 2 periods",
+        })
+    }
+}
+
 /// Motor torque constant of the paper's SEA (Nm/A): drive current i = u / K_M.
 pub const K_M_NM_PER_A: f64 = 0.0276;
 
@@ -81,11 +95,15 @@ pub struct EesoParams {
     pub discretization: Discretization,
     /// Initial input gain α0 (N/s² per Nm).
     pub alpha0: f64,
-    /// Projection bound α̂ ≥ α_low (> 0).
+    /// Projection bounds α_low ≤ α̂ ≤ α_high (α_low > 0 keeps (33) non-singular).
     pub alpha_low: f64,
+    pub alpha_high: f64,
     /// Gain of d̂' = γ_d·w (1/s).
     pub gamma_d: f64,
     pub adaptation: AlphaAdaptation,
+    /// Control periods between returning a command and the drive applying it (0 ..= 2); the estimator
+    /// regresses on the command that really acted.
+    pub input_delay: usize,
     /// |u| ≤ this (Nm); the observer and the estimator see the limited command.
     pub torque_limit_nm: f64,
 }
@@ -93,16 +111,18 @@ pub struct EesoParams {
 impl Default for EesoParams {
     fn default() -> Self {
         EesoParams {
-            wc: 10.0,
-            wo: 200.0,
+            wc: DEFAULT_BANDWIDTH,
+            wo: 20.0 * DEFAULT_BANDWIDTH,
             discretization: Discretization::Zoh,
             alpha0: 1e6,
             alpha_low: 1e3,
+            alpha_high: 1e10,
             gamma_d: 20.0,
             adaptation: AlphaAdaptation::LogNormalized {
-                gamma: 20.0,
+                gamma: 300.0,
                 nu: 200.0,
             },
+            input_delay: 1,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,
         }
     }
@@ -114,14 +134,21 @@ impl EesoParams {
         positive("wo", self.wo)?;
         positive("alpha0", self.alpha0)?;
         positive("alpha_low", self.alpha_low)?;
-        if self.alpha0 < self.alpha_low {
+        if !(self.alpha_high.is_finite() && self.alpha_high >= self.alpha_low) {
+            return Err(ControlConfigError::Invalid {
+                field: "alpha_high",
+                reason: "must be finite and >= alpha_low",
+            });
+        }
+        if self.alpha0 < self.alpha_low || self.alpha0 > self.alpha_high {
             return Err(ControlConfigError::Invalid {
                 field: "alpha0",
-                reason: "must be >= alpha_low",
+                reason: "must lie in [alpha_low, alpha_high]",
             });
         }
         non_negative("gamma_d", self.gamma_d)?;
         self.adaptation.validate()?;
+        delay("input_delay", self.input_delay)?;
         positive("torque_limit_nm", self.torque_limit_nm)?;
         Ok(self)
     }
@@ -135,16 +162,19 @@ pub struct LesoParams {
     pub discretization: Discretization,
     /// Input gain α (N/s² per Nm).
     pub alpha: f64,
+    /// Control periods between returning a command and the drive applying it (0 ..= 2).
+    pub input_delay: usize,
     pub torque_limit_nm: f64,
 }
 
 impl Default for LesoParams {
     fn default() -> Self {
         LesoParams {
-            wc: 10.0,
-            wo: 200.0,
+            wc: DEFAULT_BANDWIDTH,
+            wo: 20.0 * DEFAULT_BANDWIDTH,
             discretization: Discretization::Zoh,
             alpha: 1e6,
+            input_delay: 1,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,
         }
     }
@@ -155,6 +185,7 @@ impl LesoParams {
         positive("wc", self.wc)?;
         positive("wo", self.wo)?;
         positive("alpha", self.alpha)?;
+        delay("input_delay", self.input_delay)?;
         positive("torque_limit_nm", self.torque_limit_nm)?;
         Ok(self)
     }
@@ -220,12 +251,26 @@ pub struct PidFcParams {
     pub torque_limit_nm: f64,
 }
 
+/// Feedback bandwidth (rad/s) every default tuning shares: the paper's ωc. The baselines are placed on the
+/// nominal model (61) at the same bandwidth, so the comparison is between structures, not between how hard
+/// each loop is pushed.
+pub const DEFAULT_BANDWIDTH: f64 = 10.0;
+
 impl Default for PidFcParams {
+    /// Pole placement on (61) at `DEFAULT_BANDWIDTH`, friction model (62).
     fn default() -> Self {
+        PidFcParams::pole_placement(&NominalModel::default(), DEFAULT_BANDWIDTH)
+    }
+}
+
+impl PidFcParams {
+    /// PID on b/(s² + a1 s + a2) with the closed-loop poles at a triple −ω:
+    /// s³ + (a1 + b kd) s² + (a2 + b kp) s + b ki = (s + ω)³ (gains clipped at zero).
+    pub fn pole_placement(m: &NominalModel, w: f64) -> Self {
         PidFcParams {
-            kp: 4.0e-3,
-            ki: 2.0e-2,
-            kd: 1.0e-4,
+            kp: ((3.0 * w * w - m.a2) / m.b).max(0.0),
+            ki: (w * w * w / m.b).max(0.0),
+            kd: ((3.0 * w - m.a1) / m.b).max(0.0),
             derivative_bw: 150.0,
             friction: Some(FrictionModel::default()),
             torque_limit_nm: 5.0 * K_M_NM_PER_A,
@@ -281,22 +326,29 @@ pub struct DobcParams {
     /// Q(s) = ωq² / (s² + 2ζωq·s + ωq²).
     pub q_bw: f64,
     pub q_damping: f64,
-    /// Outer PD (Nm/N, Nm s/N).
+    /// Outer PID (Nm/N, Nm/(N s), Nm s/N).
     pub kp: f64,
+    pub ki: f64,
     pub kd: f64,
     pub derivative_bw: f64,
+    /// Add the nominal model's inverse of the reference, (F_d'' + a1 F_d' + a2 F_d) / b (2-DOF).
+    pub feedforward: bool,
     pub torque_limit_nm: f64,
 }
 
 impl Default for DobcParams {
+    /// The outer PID placed like `PidFcParams::default`, Q at 100 rad/s, no reference feedforward (fig 9).
     fn default() -> Self {
+        let pid = PidFcParams::default();
         DobcParams {
             model: NominalModel::default(),
-            q_bw: 60.0,
+            q_bw: 100.0,
             q_damping: core::f64::consts::FRAC_1_SQRT_2,
-            kp: 4.0e-3,
-            kd: 1.0e-4,
-            derivative_bw: 150.0,
+            kp: pid.kp,
+            ki: pid.ki,
+            kd: pid.kd,
+            derivative_bw: pid.derivative_bw,
+            feedforward: false,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,
         }
     }
@@ -308,6 +360,7 @@ impl DobcParams {
         positive("q_bw", self.q_bw)?;
         positive("q_damping", self.q_damping)?;
         non_negative("kp", self.kp)?;
+        non_negative("ki", self.ki)?;
         non_negative("kd", self.kd)?;
         positive("derivative_bw", self.derivative_bw)?;
         positive("torque_limit_nm", self.torque_limit_nm)?;

@@ -1,1 +1,22 @@
-//! (being built)
+//! The paper's experiments on the simulated plant, as library functions `sea-sim experiment` calls: each
+//! returns rows (tables / JSON) and figures (SVG).
+
+pub mod harness;
+
+pub use harness::{DT, ExperimentError, Setup, Trace, run};
+pub mod report;
+pub mod tracking;
+
+pub use report::{Figure, Panel, Report, Row, Series, to_json, to_table};
+pub mod plot;
+
+pub use tracking::Length;
+
+/// Run an experiment by its CLI name.
+pub fn run_named(name: &str, seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    match name {
+        "alpha-sweep" => tracking::alpha_sweep(seed, len),
+        "tracking" => tracking::tracking(seed, len),
+        _ => Err(ExperimentError::Unknown),
+    }
+}

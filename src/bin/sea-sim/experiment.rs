@@ -1,6 +1,78 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `sea-sim experiment NAME [--json] [--plot DIR] [--seed N]`: run one of the paper's experiments on the
+//! simulated plant and print a table (or JSON), optionally writing SVG figures.
 
-pub fn main(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not built yet")
+use std::path::PathBuf;
+
+use anyhow::Context;
+use sead::experiments::{self, Length, Report};
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Name {
+    AlphaSweep,
+    Tracking,
+    ZeroForce,
+    Impedance,
+    Identify,
+    Bode,
+}
+
+impl Name {
+    fn as_str(self) -> &'static str {
+        match self {
+            Name::AlphaSweep => "alpha-sweep",
+            Name::Tracking => "tracking",
+            Name::ZeroForce => "zero-force",
+            Name::Impedance => "impedance",
+            Name::Identify => "identify",
+            Name::Bode => "bode",
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Which experiment.
+    #[arg(value_enum)]
+    name: Name,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Write SVG figures into this directory.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<PathBuf>,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Shorter runs (what the integration tests use).
+    #[arg(long)]
+    quick: bool,
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    let len = if args.quick {
+        Length::Quick
+    } else {
+        Length::Full
+    };
+    let name = args.name.as_str();
+    let report: Report = experiments::run_named(name, args.seed, len)
+        .with_context(|| format!("experiment {name} failed"))?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&experiments::to_json(name, &report.rows))?
+        );
+    } else {
+        print!("{}", experiments::to_table(&report.rows));
+    }
+    if let Some(dir) = args.plot {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for fig in &report.figures {
+            let path = dir.join(format!("{}.svg", fig.name));
+            experiments::plot::write_svg(fig, &path)
+                .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!("wrote {}", path.display());
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,146 @@
+//! The closed loop every experiment runs: the physical plant sampled through its sensors, a controller, and
+//! one control period of delay between computing a command and the drive applying it (as in the real loop,
+//! where the command computed after SYNC k is applied at SYNC k+1). Metrics use the plant's true force.
+
+use crate::control::{
+    ControlFault, Controller, ForceController, JointState, K_M_NM_PER_A, Mode, PrefilterParams,
+    SetpointFilter,
+};
+use crate::plant::{HumanMotion, PlantError, Sea, SeaParams, SensorParams};
+
+/// Control period of every experiment (s).
+pub const DT: f64 = 1e-3;
+
+/// Bandwidth (rad/s) of the tracking differentiator that turns the joint potentiometer into q, q', q''.
+const JOINT_FILTER_BW: f64 = 60.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("plant: {0}")]
+    Plant(#[from] PlantError),
+    #[error("controller configuration: {0}")]
+    Config(#[from] crate::control::ControlConfigError),
+    #[error("controller fault at t = {t_s} s: {fault}")]
+    Fault { t_s: f64, fault: ControlFault },
+    #[error("identification: {0}")]
+    Identify(&'static str),
+    #[error("plot: {0}")]
+    Plot(String),
+    #[error("no such experiment")]
+    Unknown,
+    #[error("io: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// What one run uses besides the controller and the mode.
+#[derive(Clone, Copy, Debug)]
+pub struct Setup {
+    pub plant: SeaParams,
+    pub sensors: SensorParams,
+    pub human: HumanMotion,
+    pub seed: u64,
+    pub duration_s: f64,
+}
+
+impl Setup {
+    /// The paper's bench: default plant, joint clamped.
+    pub fn bench(seed: u64, duration_s: f64) -> Self {
+        Setup {
+            plant: SeaParams::default(),
+            sensors: SensorParams::default(),
+            human: HumanMotion::Fixed,
+            seed,
+            duration_s,
+        }
+    }
+}
+
+/// Sampled signals of one run, one entry per control period.
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    pub t_s: Vec<f64>,
+    pub ref_n: Vec<f64>,
+    /// True spring force (N).
+    pub force_n: Vec<f64>,
+    pub cmd_nm: Vec<f64>,
+    pub alpha_hat: Vec<f64>,
+    /// True joint angle (rad).
+    pub joint_rad: Vec<f64>,
+}
+
+impl Trace {
+    /// RMS of reference − force over samples with t ≥ `from_s`.
+    pub fn rmse_from(&self, from_s: f64) -> f64 {
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for ((t, r), f) in self.t_s.iter().zip(&self.ref_n).zip(&self.force_n) {
+            if *t >= from_s {
+                sum += (r - f) * (r - f);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            f64::NAN
+        } else {
+            (sum / n as f64).sqrt()
+        }
+    }
+}
+
+/// Run `controller` against the plant for `setup.duration_s` with references from `mode`.
+pub fn run(
+    controller: &mut Controller,
+    mode: &mut Mode,
+    setup: &Setup,
+) -> Result<Trace, ExperimentError> {
+    let mut sea = Sea::try_new(setup.plant, setup.sensors, setup.human, setup.seed)?;
+    let k_l = setup.plant.spring_stiffness_n_per_m;
+    let sensors = setup.sensors;
+    let mut joint = SetpointFilter::new(
+        PrefilterParams {
+            bw: JOINT_FILTER_BW,
+            rate_limit: 1e3,
+            accel_limit: 1e6,
+        },
+        0.0,
+    )?;
+    let n = (setup.duration_s / DT).round() as usize;
+    let mut tr = Trace::default();
+    for v in [
+        &mut tr.t_s,
+        &mut tr.ref_n,
+        &mut tr.force_n,
+        &mut tr.cmd_nm,
+        &mut tr.alpha_hat,
+        &mut tr.joint_rad,
+    ] {
+        v.reserve(n);
+    }
+    let mut pending_u = 0.0;
+    for k in 0..n {
+        let t = k as f64 * DT;
+        let raw = sea.sample();
+        let truth = sea.state();
+        let force = sensors.force_from_adc(raw.spring_adc, k_l);
+        joint.set(sensors.joint_angle_from_adc(raw.joint_adc));
+        let j = joint.step(DT);
+        let js = JointState {
+            q: j.f,
+            dq: j.df,
+            ddq: j.ddf,
+        };
+        let r = mode.reference(t, &js, DT);
+        let u = controller
+            .step(force, &r, DT)
+            .map_err(|fault| ExperimentError::Fault { t_s: t, fault })?;
+        tr.t_s.push(t);
+        tr.ref_n.push(r.f);
+        tr.force_n.push(truth.force_n);
+        tr.cmd_nm.push(u);
+        tr.alpha_hat.push(controller.estimates().alpha);
+        tr.joint_rad.push(truth.joint_angle_rad);
+        sea.step(pending_u / K_M_NM_PER_A, DT);
+        pending_u = u;
+    }
+    Ok(tr)
+}

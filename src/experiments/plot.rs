@@ -1,0 +1,120 @@
+//! SVG figures with plotters (SVG backend only): the experiments' figures and daemon telemetry recordings.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::harness::ExperimentError;
+use super::report::Figure;
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(0, 0, 0),
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+];
+
+fn plot_err<E: std::fmt::Display>(e: E) -> ExperimentError {
+    ExperimentError::Plot(e.to_string())
+}
+
+fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        return (lo - 1.0, hi + 1.0);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Draw `fig` (stacked panels sharing x) into an SVG file.
+pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
+    let n = fig.panels.len().max(1);
+    let root = SVGBackend::new(path, (900, 300 * n as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let root = root
+        .titled(&fig.title, ("sans-serif", 20))
+        .map_err(plot_err)?;
+    let areas = root.split_evenly((n, 1));
+    let all_x = fig
+        .panels
+        .iter()
+        .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)));
+    let (x0, x1) = range(all_x);
+    for (panel, area) in fig.panels.iter().zip(areas.iter()) {
+        let (y0, y1) = range(
+            panel
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|q| q.1)),
+        );
+        let mut b = ChartBuilder::on(area);
+        b.margin(10).x_label_area_size(35).y_label_area_size(60);
+        if fig.log_x {
+            let lo = x0.max(1e-6);
+            let mut chart = b
+                .build_cartesian_2d((lo..x1).log_scale(), y0..y1)
+                .map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .x_desc(&fig.x_label)
+                .y_desc(&panel.y_label)
+                .draw()
+                .map_err(plot_err)?;
+            for (i, s) in panel.series.iter().enumerate() {
+                let c = COLORS[i % COLORS.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        s.points.iter().copied().filter(|p| p.0 > 0.0),
+                        c.stroke_width(2),
+                    ))
+                    .map_err(plot_err)?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(plot_err)?;
+        } else {
+            let mut chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .x_desc(&fig.x_label)
+                .y_desc(&panel.y_label)
+                .draw()
+                .map_err(plot_err)?;
+            for (i, s) in panel.series.iter().enumerate() {
+                let c = COLORS[i % COLORS.len()];
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(1)))
+                    .map_err(plot_err)?
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(plot_err)?;
+        }
+    }
+    root.present().map_err(plot_err)?;
+    Ok(())
+}

@@ -1,0 +1,175 @@
+//! What an experiment hands back: rows for the table / JSON and figures for `--plot`.
+
+use serde::Serialize;
+
+/// One result row; serialized untagged so each experiment's JSON rows carry only their own fields.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Row {
+    Tracking {
+        controller: &'static str,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        alpha: Option<f64>,
+        task_hz: f64,
+        rmse_n: f64,
+    },
+    ZeroForce {
+        controller: &'static str,
+        rms_force_n: f64,
+        peak_force_n: f64,
+    },
+    Impedance {
+        controller: &'static str,
+        rmse_n: f64,
+        /// |q| (deg) at the end of the last release, where the joint should be back at equilibrium.
+        residual_deg: f64,
+    },
+    Identify {
+        b: f64,
+        a1: f64,
+        a2: f64,
+        b_true: f64,
+        a1_true: f64,
+        a2_true: f64,
+    },
+    Bode {
+        controller: &'static str,
+        alpha: f64,
+        source: &'static str,
+        freq_hz: f64,
+        gain_db: f64,
+        phase_deg: f64,
+    },
+}
+
+impl Row {
+    /// Column names and formatted values, for the readable table.
+    pub fn cells(&self) -> Vec<(&'static str, String)> {
+        let g = |v: f64| format!("{v:.4}");
+        match self {
+            Row::Tracking {
+                controller,
+                alpha,
+                task_hz,
+                rmse_n,
+            } => vec![
+                ("controller", controller.to_string()),
+                (
+                    "alpha",
+                    alpha.map_or_else(|| "-".to_string(), |a| format!("{a:.0e}")),
+                ),
+                ("task_hz", format!("{task_hz}")),
+                ("rmse_n", g(*rmse_n)),
+            ],
+            Row::ZeroForce {
+                controller,
+                rms_force_n,
+                peak_force_n,
+            } => vec![
+                ("controller", controller.to_string()),
+                ("rms_force_n", g(*rms_force_n)),
+                ("peak_force_n", g(*peak_force_n)),
+            ],
+            Row::Impedance {
+                controller,
+                rmse_n,
+                residual_deg,
+            } => vec![
+                ("controller", controller.to_string()),
+                ("rmse_n", g(*rmse_n)),
+                ("residual_deg", g(*residual_deg)),
+            ],
+            Row::Identify {
+                b,
+                a1,
+                a2,
+                b_true,
+                a1_true,
+                a2_true,
+            } => vec![
+                ("b", format!("{b:.4e}")),
+                ("a1", g(*a1)),
+                ("a2", g(*a2)),
+                ("b_true", format!("{b_true:.4e}")),
+                ("a1_true", g(*a1_true)),
+                ("a2_true", g(*a2_true)),
+            ],
+            Row::Bode {
+                controller,
+                alpha,
+                source,
+                freq_hz,
+                gain_db,
+                phase_deg,
+            } => vec![
+                ("controller", controller.to_string()),
+                ("alpha", format!("{alpha:.0e}")),
+                ("source", source.to_string()),
+                ("freq_hz", format!("{freq_hz:.3}")),
+                ("gain_db", format!("{gain_db:.2}")),
+                ("phase_deg", format!("{phase_deg:.1}")),
+            ],
+        }
+    }
+}
+
+/// One line of a figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A figure: one or more stacked panels sharing the x axis.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    /// File stem of the SVG.
+    pub name: String,
+    pub title: String,
+    pub x_label: String,
+    pub log_x: bool,
+    pub panels: Vec<Panel>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Panel {
+    pub y_label: String,
+    pub series: Vec<Series>,
+}
+
+/// The result of one experiment.
+#[derive(Clone, Debug, Default)]
+pub struct Report {
+    pub rows: Vec<Row>,
+    pub figures: Vec<Figure>,
+}
+
+/// `{"experiment": NAME, "results": [...]}`.
+pub fn to_json(name: &str, rows: &[Row]) -> serde_json::Value {
+    serde_json::json!({ "experiment": name, "results": rows })
+}
+
+/// A readable fixed-width table.
+pub fn to_table(rows: &[Row]) -> String {
+    let mut out = String::new();
+    let mut last_header: Vec<&str> = Vec::new();
+    for row in rows {
+        let cells = row.cells();
+        let header: Vec<&str> = cells.iter().map(|c| c.0).collect();
+        if header != last_header {
+            if !out.is_empty() {
+                out.push('\n');
+            }
+            for h in &header {
+                out.push_str(&format!("{h:>14}"));
+            }
+            out.push('\n');
+            last_header = header;
+        }
+        for (_, v) in &cells {
+            out.push_str(&format!("{v:>14}"));
+        }
+        out.push('\n');
+    }
+    out
+}

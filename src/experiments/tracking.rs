@@ -1,0 +1,200 @@
+//! Sinusoidal force tracking on the clamped bench: Table 2 (`alpha_sweep`, LESO-MFFC with α and EESO-MFFC
+//! with α0 in {1e4, 1e6, 1e7, 1e8}) and figs 10-11 (`tracking`, the four controllers at 0.3 and 3 Hz).
+
+use super::harness::{ExperimentError, Setup, Trace, run};
+use super::report::{Figure, Panel, Report, Row, Series};
+use crate::control::{Controller, ControllerKind, EesoParams, Gains, LesoParams, Mode, Trajectory};
+
+/// The two task frequencies of the paper (Hz).
+pub const TASK_HZ: [f64; 2] = [0.3, 3.0];
+/// The α / α0 values of Table 2.
+pub const ALPHAS: [f64; 4] = [1e4, 1e6, 1e7, 1e8];
+/// Sine amplitude of the tracking task (N) about zero force.
+pub const AMPLITUDE_N: f64 = 40.0;
+
+/// How long to run: `full` is what the CLI reports; `quick` keeps debug-build tests short.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Length {
+    Full,
+    Quick,
+}
+
+/// Run time (s) of a task: three periods at 0.3 Hz, twelve at 3 Hz (plus the shorter quick variant).
+pub fn duration_s(hz: f64, len: Length) -> f64 {
+    let periods = match len {
+        Length::Full => 3.0,
+        Length::Quick => 2.0,
+    };
+    if hz < 1.0 {
+        periods / hz
+    } else {
+        4.0 * periods / hz
+    }
+}
+
+/// RMSE (N) over the whole run, transient included, and the trace.
+pub fn sine_run(
+    gains: Gains,
+    hz: f64,
+    seed: u64,
+    len: Length,
+) -> Result<(f64, Trace), ExperimentError> {
+    let mut c = Controller::new(gains)?;
+    let mut mode = Mode::Trajectory(Trajectory::Sine {
+        offset: 0.0,
+        amplitude: AMPLITUDE_N,
+        hz,
+    });
+    let tr = run(&mut c, &mut mode, &Setup::bench(seed, duration_s(hz, len)))?;
+    Ok((tr.rmse_from(0.0), tr))
+}
+
+fn eeso(alpha0: f64) -> Gains {
+    Gains::Eeso(EesoParams {
+        alpha0,
+        ..EesoParams::default()
+    })
+}
+
+fn leso(alpha: f64) -> Gains {
+    Gains::Leso(LesoParams {
+        alpha,
+        ..LesoParams::default()
+    })
+}
+
+fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alpha: bool) -> Figure {
+    let mut panels = vec![
+        Panel {
+            y_label: "force (N)".into(),
+            series: Vec::new(),
+        },
+        Panel {
+            y_label: "error (N)".into(),
+            series: Vec::new(),
+        },
+    ];
+    if let Some((_, first)) = runs.first() {
+        panels[0].series.push(Series {
+            label: "reference".into(),
+            points: first
+                .t_s
+                .iter()
+                .copied()
+                .zip(first.ref_n.iter().copied())
+                .collect(),
+        });
+    }
+    for (label, tr) in runs {
+        panels[0].series.push(Series {
+            label: label.clone(),
+            points: tr
+                .t_s
+                .iter()
+                .copied()
+                .zip(tr.force_n.iter().copied())
+                .collect(),
+        });
+        panels[1].series.push(Series {
+            label: label.clone(),
+            points: tr
+                .t_s
+                .iter()
+                .zip(tr.ref_n.iter().zip(&tr.force_n))
+                .map(|(t, (r, f))| (*t, r - f))
+                .collect(),
+        });
+    }
+    if with_alpha {
+        panels.push(Panel {
+            y_label: "log10 alpha_hat".into(),
+            series: runs
+                .iter()
+                .map(|(label, tr)| Series {
+                    label: label.clone(),
+                    points: tr
+                        .t_s
+                        .iter()
+                        .zip(&tr.alpha_hat)
+                        .map(|(t, a)| (*t, a.log10()))
+                        .collect(),
+                })
+                .collect(),
+        });
+    }
+    Figure {
+        name,
+        title,
+        x_label: "t (s)".into(),
+        log_x: false,
+        panels,
+    }
+}
+
+/// Table 2.
+pub fn alpha_sweep(seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    let mut rep = Report::default();
+    for hz in TASK_HZ {
+        for kind in [ControllerKind::Leso, ControllerKind::Eeso] {
+            let mut traces = Vec::new();
+            for alpha in ALPHAS {
+                let gains = if kind == ControllerKind::Eeso {
+                    eeso(alpha)
+                } else {
+                    leso(alpha)
+                };
+                let (rmse_n, tr) = sine_run(gains, hz, seed, len)?;
+                rep.rows.push(Row::Tracking {
+                    controller: kind.name(),
+                    alpha: Some(alpha),
+                    task_hz: hz,
+                    rmse_n,
+                });
+                traces.push((format!("alpha {alpha:.0e}"), tr));
+            }
+            let runs: Vec<(String, &Trace)> = traces.iter().map(|(l, t)| (l.clone(), t)).collect();
+            rep.figures.push(time_figure(
+                format!("alpha-sweep-{}-{hz}hz", kind.name()),
+                format!(
+                    "{} at {hz} Hz, alpha (LESO) / alpha0 (EESO) swept",
+                    kind.name()
+                ),
+                &runs,
+                kind == ControllerKind::Eeso,
+            ));
+        }
+    }
+    Ok(rep)
+}
+
+/// Figs 10-11: every controller with its default tuning (LESO-MFFC with the well-chosen α = 1e6).
+pub fn tracking(seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    let mut rep = Report::default();
+    for hz in TASK_HZ {
+        let mut traces = Vec::new();
+        for kind in ControllerKind::ALL {
+            let gains = Gains::default_for(kind);
+            let alpha = match gains {
+                Gains::Eeso(p) => Some(p.alpha0),
+                Gains::Leso(p) => Some(p.alpha),
+                _ => None,
+            };
+            let (rmse_n, tr) = sine_run(gains, hz, seed, len)?;
+            rep.rows.push(Row::Tracking {
+                controller: kind.name(),
+                alpha,
+                task_hz: hz,
+                rmse_n,
+            });
+            traces.push((kind.name().to_string(), tr));
+        }
+        let runs: Vec<(String, &Trace)> = traces.iter().map(|(l, t)| (l.clone(), t)).collect();
+        rep.figures.push(time_figure(
+            format!("tracking-{hz}hz"),
+            format!("{hz} Hz force tracking"),
+            &runs,
+            false,
+        ));
+    }
+    Ok(rep)
+}
