@@ -3,8 +3,8 @@
 //! where the command computed after SYNC k is applied at SYNC k+1). Metrics use the plant's true force.
 
 use crate::control::{
-    ControlFault, Controller, ForceController, JointState, K_M_NM_PER_A, Mode, PrefilterParams,
-    SetpointFilter,
+    ControlFault, Controller, ControllerKind, DobcParams, EesoParams, ForceController, Gains,
+    JointState, K_M_NM_PER_A, LesoParams, Mode, PidFcParams, PrefilterParams, SetpointFilter,
 };
 use crate::plant::{HumanMotion, PlantError, Sea, SeaParams, SensorParams};
 
@@ -30,6 +30,26 @@ pub enum ExperimentError {
     Unknown,
     #[error("io: {0}")]
     Io(#[from] std::io::Error),
+}
+
+/// The parameters of the four controllers an experiment compares (defaults: each law's `Default`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tuning {
+    pub eeso: EesoParams,
+    pub leso: LesoParams,
+    pub pid_fc: PidFcParams,
+    pub dobc: DobcParams,
+}
+
+impl Tuning {
+    pub fn gains(&self, kind: ControllerKind) -> Gains {
+        match kind {
+            ControllerKind::Eeso => Gains::Eeso(self.eeso),
+            ControllerKind::Leso => Gains::Leso(self.leso),
+            ControllerKind::PidFc => Gains::PidFc(self.pid_fc),
+            ControllerKind::Dobc => Gains::Dobc(self.dobc),
+        }
+    }
 }
 
 /// What one run uses besides the controller and the mode.

@@ -3,7 +3,9 @@
 
 pub mod harness;
 
-pub use harness::{DT, ExperimentError, Setup, Trace, run};
+pub use harness::{DT, ExperimentError, Setup, Trace, Tuning, run};
+pub mod identify;
+pub mod interaction;
 pub mod report;
 pub mod tracking;
 
@@ -13,10 +15,18 @@ pub mod plot;
 pub use tracking::Length;
 
 /// Run an experiment by its CLI name.
-pub fn run_named(name: &str, seed: u64, len: Length) -> Result<Report, ExperimentError> {
+pub fn run_named(
+    name: &str,
+    tuning: &Tuning,
+    seed: u64,
+    len: Length,
+) -> Result<Report, ExperimentError> {
     match name {
-        "alpha-sweep" => tracking::alpha_sweep(seed, len),
-        "tracking" => tracking::tracking(seed, len),
+        "alpha-sweep" => tracking::alpha_sweep(tuning, seed, len),
+        "tracking" => tracking::tracking(tuning, seed, len),
+        "zero-force" => interaction::zero_force(tuning, seed, len),
+        "impedance" => interaction::impedance(tuning, seed, len),
+        "identify" => identify::identify(seed, len),
         _ => Err(ExperimentError::Unknown),
     }
 }

@@ -1,7 +1,7 @@
 //! Sinusoidal force tracking on the clamped bench: Table 2 (`alpha_sweep`, LESO-MFFC with α and EESO-MFFC
 //! with α0 in {1e4, 1e6, 1e7, 1e8}) and figs 10-11 (`tracking`, the four controllers at 0.3 and 3 Hz).
 
-use super::harness::{ExperimentError, Setup, Trace, run};
+use super::harness::{ExperimentError, Setup, Trace, Tuning, run};
 use super::report::{Figure, Panel, Report, Row, Series};
 use crate::control::{Controller, ControllerKind, EesoParams, Gains, LesoParams, Mode, Trajectory};
 
@@ -47,20 +47,6 @@ pub fn sine_run(
     });
     let tr = run(&mut c, &mut mode, &Setup::bench(seed, duration_s(hz, len)))?;
     Ok((tr.rmse_from(0.0), tr))
-}
-
-fn eeso(alpha0: f64) -> Gains {
-    Gains::Eeso(EesoParams {
-        alpha0,
-        ..EesoParams::default()
-    })
-}
-
-fn leso(alpha: f64) -> Gains {
-    Gains::Leso(LesoParams {
-        alpha,
-        ..LesoParams::default()
-    })
 }
 
 fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alpha: bool) -> Figure {
@@ -132,16 +118,22 @@ fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alph
 }
 
 /// Table 2.
-pub fn alpha_sweep(seed: u64, len: Length) -> Result<Report, ExperimentError> {
+pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let mut rep = Report::default();
     for hz in TASK_HZ {
         for kind in [ControllerKind::Leso, ControllerKind::Eeso] {
             let mut traces = Vec::new();
             for alpha in ALPHAS {
                 let gains = if kind == ControllerKind::Eeso {
-                    eeso(alpha)
+                    Gains::Eeso(EesoParams {
+                        alpha0: alpha,
+                        ..tuning.eeso
+                    })
                 } else {
-                    leso(alpha)
+                    Gains::Leso(LesoParams {
+                        alpha,
+                        ..tuning.leso
+                    })
                 };
                 let (rmse_n, tr) = sine_run(gains, hz, seed, len)?;
                 rep.rows.push(Row::Tracking {
@@ -168,12 +160,12 @@ pub fn alpha_sweep(seed: u64, len: Length) -> Result<Report, ExperimentError> {
 }
 
 /// Figs 10-11: every controller with its default tuning (LESO-MFFC with the well-chosen α = 1e6).
-pub fn tracking(seed: u64, len: Length) -> Result<Report, ExperimentError> {
+pub fn tracking(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let mut rep = Report::default();
     for hz in TASK_HZ {
         let mut traces = Vec::new();
         for kind in ControllerKind::ALL {
-            let gains = Gains::default_for(kind);
+            let gains = tuning.gains(kind);
             let alpha = match gains {
                 Gains::Eeso(p) => Some(p.alpha0),
                 Gains::Leso(p) => Some(p.alpha),

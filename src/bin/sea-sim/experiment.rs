@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use sead::experiments::{self, Length, Report};
+use sead::experiments::{self, Length, Report, Tuning};
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Name {
@@ -55,7 +55,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Length::Full
     };
     let name = args.name.as_str();
-    let report: Report = experiments::run_named(name, args.seed, len)
+    let report: Report = experiments::run_named(name, &Tuning::default(), args.seed, len)
         .with_context(|| format!("experiment {name} failed"))?;
     if args.json {
         println!(

@@ -1,0 +1,128 @@
+//! Human-in-the-loop experiments: zero-force control while the operator moves the joint between two
+//! positions (fig 12), and joint impedance F_d = −K q / r (64, K = 0.035 Nm/deg) while the operator pushes
+//! the joint away and releases it (fig 13).
+
+use super::harness::{ExperimentError, Setup, Trace, Tuning, run};
+use super::report::{Figure, Panel, Report, Row, Series};
+use super::tracking::Length;
+use crate::control::{Controller, ControllerKind, ImpedanceParams, Mode};
+use crate::plant::{HumanMotion, SeaParams, SensorParams};
+
+const DEG: f64 = core::f64::consts::PI / 180.0;
+
+/// Operator moves the joint between ±20° in 1 s, dwelling 0.5 s.
+pub const MOVE: HumanMotion = HumanMotion::MoveBetween {
+    q_a_rad: -20.0 * DEG,
+    q_b_rad: 20.0 * DEG,
+    dwell_s: 0.5,
+    move_s: 1.0,
+};
+
+/// Operator pushes the joint to 20° in 0.8 s, holds 0.5 s, releases for 2 s.
+pub const PUSH: HumanMotion = HumanMotion::PushRelease {
+    q_rad: 20.0 * DEG,
+    push_s: 0.8,
+    hold_s: 0.5,
+    release_s: 2.0,
+};
+
+fn setup(human: HumanMotion, seed: u64, duration_s: f64) -> Setup {
+    Setup {
+        plant: SeaParams::default(),
+        sensors: SensorParams::default(),
+        human,
+        seed,
+        duration_s,
+    }
+}
+
+fn series(label: &str, tr: &Trace, f: impl Fn(usize) -> f64) -> Series {
+    Series {
+        label: label.to_string(),
+        points: (0..tr.t_s.len()).map(|k| (tr.t_s[k], f(k))).collect(),
+    }
+}
+
+/// Fig 12: reflected force while the operator moves the joint.
+pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    let duration = if len == Length::Full { 6.0 } else { 3.0 };
+    let mut rep = Report::default();
+    let mut force = Panel {
+        y_label: "force (N)".into(),
+        series: Vec::new(),
+    };
+    let mut joint = Panel {
+        y_label: "joint (deg)".into(),
+        series: Vec::new(),
+    };
+    for kind in ControllerKind::ALL {
+        let mut c = Controller::new(tuning.gains(kind))?;
+        let tr = run(&mut c, &mut Mode::ZeroForce, &setup(MOVE, seed, duration))?;
+        let n = tr.force_n.len().max(1) as f64;
+        let rms = (tr.force_n.iter().map(|f| f * f).sum::<f64>() / n).sqrt();
+        let peak = tr.force_n.iter().fold(0.0f64, |m, f| m.max(f.abs()));
+        rep.rows.push(Row::ZeroForce {
+            controller: kind.name(),
+            rms_force_n: rms,
+            peak_force_n: peak,
+        });
+        force
+            .series
+            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
+        joint
+            .series
+            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+    }
+    rep.figures.push(Figure {
+        name: "zero-force".into(),
+        title: "Zero-force control, operator moving the joint between ±20°".into(),
+        x_label: "t (s)".into(),
+        log_x: false,
+        panels: vec![force, joint],
+    });
+    Ok(rep)
+}
+
+/// Fig 13: impedance control, push and release; RMSE of force tracking and the joint's residual angle at
+/// the end of the last release.
+pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    // Two push-release cycles (3.3 s each), one in the quick variant.
+    let duration = if len == Length::Full { 6.6 } else { 3.3 };
+    let mut rep = Report::default();
+    let mut force = Panel {
+        y_label: "force (N)".into(),
+        series: Vec::new(),
+    };
+    let mut joint = Panel {
+        y_label: "joint (deg)".into(),
+        series: Vec::new(),
+    };
+    for kind in ControllerKind::ALL {
+        let mut c = Controller::new(tuning.gains(kind))?;
+        let mut mode = Mode::Impedance(ImpedanceParams::default().validate()?);
+        let tr = run(&mut c, &mut mode, &setup(PUSH, seed, duration))?;
+        let residual = tr.joint_rad.last().map_or(0.0, |q| q.abs() / DEG);
+        rep.rows.push(Row::Impedance {
+            controller: kind.name(),
+            rmse_n: tr.rmse_from(0.0),
+            residual_deg: residual,
+        });
+        if force.series.is_empty() {
+            force.series.push(series("F_d (64)", &tr, |k| tr.ref_n[k]));
+        }
+        force
+            .series
+            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
+        joint
+            .series
+            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+    }
+    rep.figures.push(Figure {
+        name: "impedance".into(),
+        title: "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release".into(),
+        x_label: "t (s)".into(),
+        log_x: false,
+        panels: vec![force, joint],
+    });
+    Ok(rep)
+}
