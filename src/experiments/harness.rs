@@ -26,6 +26,8 @@ pub enum ExperimentError {
     Identify(&'static str),
     #[error("plot: {0}")]
     Plot(String),
+    #[error("telemetry CSV line {line}: {reason}")]
+    Csv { line: usize, reason: &'static str },
     #[error("no such experiment")]
     Unknown,
     #[error("io: {0}")]

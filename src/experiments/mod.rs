@@ -1,6 +1,7 @@
 //! The paper's experiments on the simulated plant, as library functions `sea-sim experiment` calls: each
 //! returns rows (tables / JSON) and figures (SVG).
 
+pub mod bode;
 pub mod harness;
 
 pub use harness::{DT, ExperimentError, Setup, Trace, Tuning, run};
@@ -27,6 +28,7 @@ pub fn run_named(
         "zero-force" => interaction::zero_force(tuning, seed, len),
         "impedance" => interaction::impedance(tuning, seed, len),
         "identify" => identify::identify(seed, len),
+        "bode" => bode::bode(tuning, seed, len),
         _ => Err(ExperimentError::Unknown),
     }
 }

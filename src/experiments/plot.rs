@@ -5,7 +5,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::harness::ExperimentError;
-use super::report::Figure;
+use super::report::{Figure, Panel, Series};
 
 const COLORS: [RGBColor; 6] = [
     RGBColor(0, 0, 0),
@@ -117,4 +117,80 @@ pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
     }
     root.present().map_err(plot_err)?;
     Ok(())
+}
+
+/// Columns `sea-sim plot` needs from a daemon telemetry CSV (others are ignored).
+pub const TELEMETRY_COLUMNS: [&str; 5] = ["t_s", "ref_n", "force_n", "cmd_nm", "alpha_hat"];
+
+/// Parse a telemetry CSV (header names, any column order) into the figure: reference vs force, command, α̂.
+pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentError> {
+    let mut lines = csv
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines.next().ok_or(ExperimentError::Csv {
+        line: 1,
+        reason: "empty file",
+    })?;
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let mut idx = [0usize; 5];
+    for (slot, want) in idx.iter_mut().zip(TELEMETRY_COLUMNS) {
+        *slot = names
+            .iter()
+            .position(|n| *n == want)
+            .ok_or(ExperimentError::Csv {
+                line: 1,
+                reason: "missing column (need t_s, ref_n, force_n, cmd_nm, alpha_hat)",
+            })?;
+    }
+    let mut cols: [Vec<(f64, f64)>; 4] = Default::default();
+    for (no, line) in lines {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let mut v = [0.0f64; 5];
+        for (out, &i) in v.iter_mut().zip(&idx) {
+            *out =
+                fields
+                    .get(i)
+                    .and_then(|s| s.parse::<f64>().ok())
+                    .ok_or(ExperimentError::Csv {
+                        line: no + 1,
+                        reason: "missing or non-numeric field",
+                    })?;
+        }
+        for (c, val) in cols.iter_mut().zip(&v[1..]) {
+            c.push((v[0], *val));
+        }
+    }
+    let [r, f, u, a] = cols;
+    let series = |label: &str, points| Series {
+        label: label.to_string(),
+        points,
+    };
+    Ok(Figure {
+        name: "telemetry".into(),
+        title: title.to_string(),
+        x_label: "t (s)".into(),
+        log_x: false,
+        panels: vec![
+            Panel {
+                y_label: "force (N)".into(),
+                series: vec![series("reference", r), series("force", f)],
+            },
+            Panel {
+                y_label: "command (Nm)".into(),
+                series: vec![series("cmd", u)],
+            },
+            Panel {
+                y_label: "alpha_hat".into(),
+                series: vec![series("alpha_hat", a)],
+            },
+        ],
+    })
+}
+
+/// Read a telemetry CSV and write its figure as SVG.
+pub fn plot_telemetry_csv(input: &Path, output: &Path) -> Result<(), ExperimentError> {
+    let text = std::fs::read_to_string(input)?;
+    let fig = telemetry_figure(&text, &input.display().to_string())?;
+    write_svg(&fig, output)
 }

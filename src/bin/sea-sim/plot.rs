@@ -1,6 +1,22 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `sea-sim plot FILE [-o OUT.svg]`: draw a daemon telemetry recording (reference vs force, command, α̂).
 
-pub fn main(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not built yet")
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Telemetry CSV with at least the columns t_s, ref_n, force_n, cmd_nm, alpha_hat.
+    file: PathBuf,
+    /// Output SVG (default: FILE with the extension .svg).
+    #[arg(short, long)]
+    out: Option<PathBuf>,
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    let out = args.out.unwrap_or_else(|| args.file.with_extension("svg"));
+    sead::experiments::plot::plot_telemetry_csv(&args.file, &out)
+        .with_context(|| format!("plotting {}", args.file.display()))?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
 }
