@@ -1,0 +1,188 @@
+//! The paper's experiments as acceptance tests, on the simulated plant (the shorter `Quick` runs, so the
+//! debug build stays fast; `sea-sim experiment NAME` runs the full ones).
+
+use sead::experiments::{
+    Length, Row, Tuning, bode, identify, interaction, plot, to_json, tracking,
+};
+
+fn rmse(rows: &[Row], name: &str, hz: f64) -> Vec<f64> {
+    rows.iter()
+        .filter_map(|r| match r {
+            Row::Tracking {
+                controller,
+                task_hz,
+                rmse_n,
+                ..
+            } if *controller == name && *task_hz == hz => Some(*rmse_n),
+            _ => None,
+        })
+        .collect()
+}
+
+fn spread(v: &[f64]) -> f64 {
+    let max = v.iter().cloned().fold(f64::MIN, f64::max);
+    let min = v.iter().cloned().fold(f64::MAX, f64::min);
+    max / min
+}
+
+#[test]
+fn alpha_sweep_eeso_is_robust_across_four_decades_of_alpha0() {
+    let rep = tracking::alpha_sweep(&Tuning::default(), 1, Length::Quick).unwrap();
+    assert_eq!(rep.rows.len(), 16);
+    for hz in tracking::TASK_HZ {
+        let e = rmse(&rep.rows, "eeso-mffc", hz);
+        let l = rmse(&rep.rows, "leso-mffc", hz);
+        assert_eq!((e.len(), l.len()), (4, 4));
+        assert!(spread(&e) <= 1.2, "EESO at {hz} Hz: {e:?}");
+        // LESO degrades with α; by at least 3x at 0.3 Hz (at 3 Hz the friction-limited best case caps it).
+        assert!(
+            spread(&l) >= if hz < 1.0 { 3.0 } else { 1.5 },
+            "LESO at {hz} Hz: {l:?}"
+        );
+        // One tuning: EESO at its worst α0 still beats LESO at its worst α.
+        assert!(e.iter().cloned().fold(0.0, f64::max) < l.iter().cloned().fold(0.0, f64::max));
+    }
+}
+
+#[test]
+fn tracking_eeso_beats_pid_fc_and_dobc_at_both_frequencies() {
+    let rep = tracking::tracking(&Tuning::default(), 1, Length::Quick).unwrap();
+    for hz in tracking::TASK_HZ {
+        let e = rmse(&rep.rows, "eeso-mffc", hz)[0];
+        let p = rmse(&rep.rows, "pid-fc", hz)[0];
+        let d = rmse(&rep.rows, "dobc", hz)[0];
+        assert!(e < p && e < d, "{hz} Hz: eeso {e} pid-fc {p} dobc {d}");
+        assert_eq!(rmse(&rep.rows, "leso-mffc", hz).len(), 1);
+    }
+    let json = to_json("tracking", &rep.rows);
+    assert_eq!(json["experiment"], "tracking");
+    assert_eq!(json["results"].as_array().map(Vec::len), Some(8));
+    assert!(
+        json["results"][0].get("alpha").is_none(),
+        "pid-fc has no alpha: {}",
+        json["results"][0]
+    );
+    assert_eq!(json["results"][3]["controller"], "eeso-mffc");
+}
+
+#[test]
+fn identify_recovers_the_model_on_the_plant_with_friction() {
+    let rep = identify::identify(1, Length::Quick).unwrap();
+    let Row::Identify {
+        b,
+        a1,
+        a2,
+        b_true,
+        a1_true,
+        a2_true,
+    } = rep.rows[0]
+    else {
+        panic!("identify returns one Identify row");
+    };
+    assert!((b / b_true - 1.0).abs() < 0.10, "b {b} vs {b_true}");
+    assert!((a2 / a2_true - 1.0).abs() < 0.10, "a2 {a2} vs {a2_true}");
+    assert!((a1 / a1_true - 1.0).abs() < 0.25, "a1 {a1} vs {a1_true}");
+    // Against the paper's (61) as well.
+    assert!(
+        (b / 5.915e5 - 1.0).abs() < 0.10
+            && (a2 / 188.36 - 1.0).abs() < 0.10
+            && (a1 / 7.738 - 1.0).abs() < 0.25
+    );
+}
+
+#[test]
+fn impedance_eeso_tracks_better_than_pid_fc_and_returns_the_joint() {
+    let rep = interaction::impedance(&Tuning::default(), 1, Length::Quick).unwrap();
+    let get = |name: &str| {
+        rep.rows
+            .iter()
+            .find_map(|r| match r {
+                Row::Impedance {
+                    controller,
+                    rmse_n,
+                    residual_deg,
+                } if *controller == name => Some((*rmse_n, *residual_deg)),
+                _ => None,
+            })
+            .unwrap()
+    };
+    let (e, e_res) = get("eeso-mffc");
+    let (p, _) = get("pid-fc");
+    assert!(e < p, "eeso {e} pid-fc {p}");
+    assert!(e_res < 5.0, "joint back near equilibrium: {e_res} deg");
+}
+
+#[test]
+fn zero_force_reports_every_controller() {
+    let rep = interaction::zero_force(&Tuning::default(), 1, Length::Quick).unwrap();
+    assert_eq!(rep.rows.len(), 4);
+    for r in &rep.rows {
+        let Row::ZeroForce {
+            rms_force_n,
+            peak_force_n,
+            ..
+        } = r
+        else {
+            panic!("zero-force rows")
+        };
+        assert!(rms_force_n.is_finite() && *peak_force_n >= *rms_force_n);
+    }
+}
+
+#[test]
+fn bode_eeso_keeps_its_bandwidth_where_leso_loses_it() {
+    let rep = bode::bode(&Tuning::default(), 1, Length::Quick).unwrap();
+    let gain = |name: &str, alpha: f64, src: &str, f: f64| {
+        rep.rows
+            .iter()
+            .find_map(|r| match r {
+                Row::Bode {
+                    controller,
+                    alpha: a,
+                    source,
+                    freq_hz,
+                    gain_db,
+                    ..
+                } if *controller == name && *a == alpha && *source == src && *freq_hz == f => {
+                    Some(*gain_db)
+                }
+                _ => None,
+            })
+            .unwrap()
+    };
+    // (23): a large α/b cuts the bandwidth.
+    assert!(
+        gain("leso-mffc", 1e8, "analytic", 3.0) < gain("leso-mffc", 1e6, "analytic", 3.0) - 10.0
+    );
+    assert!(gain("leso-mffc", 1e8, "measured", 3.0) < -10.0);
+    for a in [1e4, 1e6, 1e7, 1e8] {
+        let g = gain("eeso-mffc", a, "measured", 3.0);
+        assert!(g > -6.0, "EESO alpha0 {a:e} at 3 Hz: {g} dB");
+    }
+}
+
+#[test]
+fn telemetry_csv_becomes_a_figure_and_bad_csv_is_an_error() {
+    let csv = "seq,t_s,force_n,ref_n,cmd_nm,alpha_hat\n0,0.000,0.1,0,0.001,1e6\n1,0.001,0.2,1,0.002,9e5\n";
+    let fig = plot::telemetry_figure(csv, "t").unwrap();
+    assert_eq!(fig.panels.len(), 3);
+    assert_eq!(
+        fig.panels[0].series[0].points,
+        vec![(0.0, 0.0), (0.001, 1.0)]
+    );
+    assert_eq!(
+        fig.panels[0].series[1].points,
+        vec![(0.0, 0.1), (0.001, 0.2)]
+    );
+    assert!(plot::telemetry_figure("t_s,ref_n\n0,1\n", "t").is_err());
+    assert!(
+        plot::telemetry_figure("t_s,ref_n,force_n,cmd_nm,alpha_hat\n0,1,x,0,1\n", "t").is_err()
+    );
+    let dir = std::env::temp_dir().join(format!("sead-plot-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("t.svg");
+    plot::write_svg(&fig, &out).unwrap();
+    let svg = std::fs::read_to_string(&out).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
