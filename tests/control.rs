@@ -86,19 +86,15 @@ fn zoh_design_matches_the_closed_form_current_estimator() {
         1.5 * (1.0 - beta).powi(2) * (1.0 + beta) / dt,
         (1.0 - beta).powi(3) / (dt * dt),
     ];
-    for i in 0..3 {
+    for (got, want) in m.l.iter().zip(l) {
         assert!(
-            (m.l[i] - l[i]).abs() <= 1e-9 * l[i].abs().max(1.0),
-            "l[{i}] {} vs {}",
-            m.l[i],
-            l[i]
+            (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+            "l {got} vs {want}"
         );
     }
     let phi = [[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]];
-    for r in 0..3 {
-        for c in 0..3 {
-            assert!((m.phi[r][c] - phi[r][c]).abs() < 1e-12);
-        }
+    for (got, want) in m.phi.iter().flatten().zip(phi.iter().flatten()) {
+        assert!((got - want).abs() < 1e-12);
     }
     assert!((m.gamma[0] - dt * dt / 2.0).abs() < 1e-12 && (m.gamma[1] - dt).abs() < 1e-12);
 }
