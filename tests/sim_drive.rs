@@ -419,3 +419,99 @@ fn nmt_reset_node_reboots_into_defaults() {
     bus.advance(Duration::from_millis(100));
     assert_eq!(frames_with_id(&drain(&mut bus), 0x701).len(), 1);
 }
+
+#[test]
+fn lockstep_runs_repeat_bit_for_bit() {
+    let run = |seed| {
+        let mut bus = SimBus::new(&SimParams {
+            seed,
+            ..SimParams::default()
+        })
+        .unwrap();
+        enable(&mut bus);
+        let mut all = Vec::new();
+        for k in 0..300i16 {
+            all.extend(cycle(
+                &mut bus,
+                Some(Rpdo1 {
+                    controlword: Command::EnableOperation.controlword(),
+                    target_torque: 3 * k,
+                }),
+            ));
+        }
+        all
+    };
+    let a = run(7);
+    assert_eq!(a, run(7));
+    assert_ne!(a, run(8), "the seed changes the sensor noise");
+}
+
+#[test]
+fn free_run_steps_on_its_own_clock_and_sync_only_samples() {
+    use sead::sim::{SimNode, Timing};
+    let mut n = SimNode::new(&SimParams {
+        timing: Timing::FreeRun,
+        ..SimParams::default()
+    })
+    .unwrap();
+    n.poll(5_000_000);
+    let start = n.stats().plant_steps;
+    n.poll(15_000_000);
+    assert_eq!(n.stats().plant_steps - start, 10);
+    n.handle(&encode_sync(), 15_100_000);
+    assert_eq!(n.stats().plant_steps - start, 10);
+    assert_eq!(n.stats().sensor_frames, 1);
+}
+
+#[test]
+fn delayed_sensor_frames_arrive_late_in_order() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = bus_with(FaultsConfig {
+        delay_sensor: Some(sead::sim::faults::DelayConfig {
+            from_s: 0.0,
+            to_s: Some(0.0105),
+            delay_s: 0.003,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    let mut per_sync = Vec::new();
+    for _ in 0..20 {
+        let c: Vec<u8> = frames_with_id(&cycle(&mut bus, None), 0x120)
+            .iter()
+            .map(|f| layout.decode_raw(f.data()).unwrap().counter)
+            .collect();
+        per_sync.push(c);
+    }
+    // SYNCs 1..=10 are held 3 periods: nothing for the first 3, then each 3 late; from SYNC 11 the new
+    // frame follows the last delayed one in the same cycle.
+    assert!(per_sync[..3].iter().all(Vec::is_empty));
+    assert_eq!(per_sync[3], vec![0]);
+    assert_eq!(per_sync[9], vec![6]);
+    assert_eq!(per_sync[10], vec![7, 10]);
+    assert_eq!(per_sync[12], vec![9, 12]);
+    assert_eq!(per_sync[13], vec![13]);
+    assert_eq!(bus.node().stats().sensor_delayed, 10);
+}
+
+#[test]
+fn noise_burst_widens_the_spread_only_in_its_window() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = bus_with(FaultsConfig {
+        noise_burst: Some(sead::sim::faults::NoiseConfig {
+            from_s: 0.2005,
+            to_s: Some(0.4005),
+            channel: SensorChannel::Spring,
+            amplitude: 300,
+        }),
+        ..FaultsConfig::default()
+    });
+    let spring: Vec<i32> = (0..600)
+        .flat_map(|_| frames_with_id(&cycle(&mut bus, None), 0x120))
+        .map(|f| i32::from(layout.decode_raw(f.data()).unwrap().spring_adc))
+        .collect();
+    let spread = |xs: &[i32]| xs.iter().max().unwrap() - xs.iter().min().unwrap();
+    assert!(spread(&spring[..200]) < 10);
+    assert!(spread(&spring[200..400]) > 300);
+    assert!(spread(&spring[400..]) < 10);
+}

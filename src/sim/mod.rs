@@ -4,6 +4,7 @@
 //! `Bus` (the daemon's embedded default); `sea-sim run` puts the same node on a SocketCAN interface.
 
 pub mod bus;
+pub mod config;
 pub mod drive402;
 pub mod faults;
 pub mod node;

@@ -1,0 +1,75 @@
+//! The simulator's per-cycle path (SYNC in, plant step, sensor frame + TPDO out, RPDO in) allocates nothing.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use sead::bus::Bus;
+use sead::bus::canopen::NodeId;
+use sead::bus::canopen::cia402::Command;
+use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
+use sead::bus::canopen::pdo::Rpdo1;
+use sead::sim::faults::{FaultsConfig, NoiseConfig, SensorChannel, WindowConfig};
+use sead::sim::{SimBus, SimParams};
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_thousand_cycles_allocate_nothing() {
+    let mut bus = SimBus::new(&SimParams {
+        faults: FaultsConfig {
+            noise_burst: Some(NoiseConfig {
+                from_s: 0.0,
+                to_s: None,
+                channel: SensorChannel::Spring,
+                amplitude: 5,
+            }),
+            heartbeat_loss: Some(WindowConfig {
+                from_s: 0.5,
+                to_s: Some(0.7),
+            }),
+            ..FaultsConfig::default()
+        },
+        ..SimParams::default()
+    })
+    .unwrap();
+    let node = NodeId::default();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    let before = ALLOCS.load(Ordering::Relaxed);
+    let mut received = 0u64;
+    for k in 0..1000 {
+        let cmd = [
+            Command::Shutdown,
+            Command::SwitchOn,
+            Command::EnableOperation,
+        ][k.min(2)];
+        let r = Rpdo1 {
+            controlword: cmd.controlword(),
+            target_torque: (k % 500) as i16,
+        };
+        bus.send(&r.encode(node)).unwrap();
+        bus.send(&encode_sync()).unwrap();
+        while bus.try_recv().unwrap().is_some() {
+            received += 1;
+        }
+    }
+    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    assert_eq!(allocs, 0);
+    // Sensor frame + TPDO each cycle, plus heartbeats.
+    assert!(received >= 2000, "received {received}");
+}
