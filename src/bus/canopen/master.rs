@@ -213,6 +213,7 @@ pub struct DriveMaster {
     sdo: SdoClient,
     hb: HeartbeatConsumer,
     seen_operational: bool,
+    running_since_ns: u64,
     hb_alive_cached: bool,
     statusword: u16,
     state: Option<Cia402State>,
@@ -241,6 +242,7 @@ impl DriveMaster {
             sdo: SdoClient::new(cfg.node, cfg.sdo_timeout_ns),
             hb: HeartbeatConsumer::new(cfg.heartbeat_timeout_ns),
             seen_operational: false,
+            running_since_ns: 0,
             hb_alive_cached: true,
             statusword: 0,
             state: None,
@@ -418,9 +420,13 @@ impl DriveMaster {
         if self.phase != MasterPhase::Running {
             return;
         }
+        // A heartbeat sent just before NMT start may still say pre-operational: tolerated until the first
+        // operational one or for one heartbeat timeout. A boot-up is always a reboot.
+        let grace_over =
+            now_ns.saturating_sub(self.running_since_ns) > self.cfg.heartbeat_timeout_ns;
         if s == NmtState::Operational {
             self.seen_operational = true;
-        } else if self.seen_operational {
+        } else if self.seen_operational || grace_over || s == NmtState::BootUp {
             self.latch(DriveFault::NmtChanged(s));
         }
     }
@@ -454,6 +460,8 @@ impl DriveMaster {
                     out.push(encode_nmt(cmd, NmtTarget::Node(self.cfg.node)));
                     if cmd == NmtCommand::Start {
                         self.phase = MasterPhase::Running;
+                        self.running_since_ns = now_ns;
+                        self.seen_operational = false;
                         self.waiting_in = None;
                     }
                     self.step += 1;
