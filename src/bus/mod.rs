@@ -2,7 +2,9 @@
 //! codecs and state machines (sensor board, CANopen master, CiA 402), candump logs, and the transports
 //! (SocketCAN, in-process).
 
+pub mod candump;
 pub mod canopen;
+pub mod error_frame;
 pub mod frame;
 pub mod inproc;
 pub mod outbox;
