@@ -9,10 +9,12 @@ pub mod frame;
 pub mod inproc;
 pub mod outbox;
 pub mod sensor_board;
+pub mod socketcan;
 
 pub use frame::{CanFrame, FrameError};
 pub use inproc::InProcBus;
 pub use outbox::Outbox;
+pub use socketcan::{SocketCanBus, SocketCanOptions};
 
 use core::time::Duration;
 
@@ -53,6 +55,16 @@ pub enum BusError {
     Down,
     #[error("bus I/O failed: {0}")]
     Io(#[from] std::io::Error),
+    #[error("cannot open CAN interface {iface}: {source}")]
+    Open {
+        iface: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "cannot open CAN interface {iface}: this kernel has no CAN support (AF_CAN unavailable)"
+    )]
+    NoKernelSupport { iface: String },
 }
 
 /// The seam between the protocol code and the world. Implemented by SocketCAN and by the in-process bus;
