@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Builds and runs the tests that need a live vcan0 (`--features vcan-tests --test vcan`), one at a time.
+# Where the host kernel has vcan they run here, on vcan0; elsewhere in a QEMU guest (scripts/vm/) that
+# boots Debian's stock kernel, which has CAN. Arguments go to the test binary (e.g. a test name filter).
+#
+# Environment: VCAN_TESTS_WHERE=host|vm forces the choice; VCAN_VM_TIMEOUT (s, default 900) bounds the
+# guest; RUST_* and SEAD_* variables reach the tests in both places.
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+log() { echo "vcan-tests: $*" >&2; }
+
+# cargo prints one JSON message per artifact; the test binary is the executable of target "vcan".
+log "building the vcan test binary"
+test_bin=$(cargo test --features vcan-tests --test vcan --no-run --message-format=json-render-diagnostics |
+    python3 -c '
+import json, sys
+for line in sys.stdin:
+    message = json.loads(line)
+    if message.get("reason") == "compiler-artifact" and message["target"]["name"] == "vcan" \
+            and message.get("executable"):
+        print(message["executable"])
+')
+[[ -x $test_bin ]] || { log "cargo built no vcan test binary"; exit 1; }
+target_dir=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])')
+
+# The environment cargo test gives a test binary at run time.
+export CARGO_MANIFEST_DIR=$root CARGO_PKG_NAME=sead
+
+host_has_vcan() {
+    ip link show dev vcan0 >/dev/null 2>&1 && return 0
+    modprobe vcan 2>/dev/null || true
+    ip link add dev vcan0 type vcan 2>/dev/null
+}
+
+# The guest's console is a terminal: colour the test output only where this script writes to one.
+test_args=(--test-threads=1)
+if [[ " $* " != *" --color"* ]]; then
+    if [[ -t 1 ]]; then test_args+=(--color=always); else test_args+=(--color=never); fi
+fi
+test_args+=("$@")
+
+where=${VCAN_TESTS_WHERE:-}
+if [[ -z $where ]]; then
+    if host_has_vcan; then where=host; else where=vm; fi
+fi
+
+case $where in
+    host)
+        ip link show dev vcan0 >/dev/null 2>&1 || ip link add dev vcan0 type vcan
+        ip link set dev vcan0 up
+        log "running on the host's vcan0"
+        exec "$test_bin" "${test_args[@]}"
+        ;;
+    vm)
+        log "this kernel has no vcan: running in a QEMU guest"
+        guest=$("$root/scripts/vm/prepare.sh" "$target_dir/vcan-vm")
+        shares=(--share "$root")
+        [[ $target_dir == "$root"/* ]] || shares+=(--share "$target_dir")
+        exec "$root/scripts/vm/run.sh" --guest "$guest" "${shares[@]}" \
+            --env CARGO_MANIFEST_DIR --env CARGO_PKG_NAME -- "$test_bin" "${test_args[@]}"
+        ;;
+    *)
+        log "VCAN_TESTS_WHERE must be host or vm, not '$where'"
+        exit 2
+        ;;
+esac
