@@ -22,7 +22,7 @@ while (($#)); do
         *) usage ;;
     esac
 done
-(($#)) && [[ -n $guest ]] || usage
+if (($# == 0)) || [[ -z $guest ]]; then usage; fi
 timeout_s=${VCAN_VM_TIMEOUT:-900}
 
 run_dir=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm-run.XXXXXX")
@@ -52,7 +52,7 @@ done
 # q35 with ACPI and TCG only: KVM here is slower than emulation, and microvm or acpi=off hung some boots.
 # The filter drops the kernel's last word at power-off; everything else (panics too) reaches stdout.
 set +e
-timeout -k 10 "$timeout_s" qemu-system-x86_64 \
+timeout --foreground -k 10 "$timeout_s" qemu-system-x86_64 \
     -machine q35 -accel tcg,thread=multi -cpu max -smp "${VCAN_VM_CPUS:-2}" -m 2G \
     -display none -no-reboot -nodefaults -chardev stdio,id=console,signal=on -serial chardev:console \
     -kernel "$guest/vmlinux" -initrd "$guest/initramfs.cpio" \
