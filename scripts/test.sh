@@ -36,11 +36,17 @@ cargo clippy --all-targets -- -D warnings
 section "cargo clippy --all-targets --features vcan-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests -- -D warnings
 
+# The test steps' output is kept too, to add up their "test result:" lines at the end.
+results=$(mktemp "${TMPDIR:-/tmp}/sead-test-results.XXXXXX")
+trap 'rm -f "$results"' EXIT
+
 section "cargo test"
-cargo test
+cargo test 2>&1 | tee -a "$results"
 
 section "vcan tests (scripts/vcan-tests.sh)"
-scripts/vcan-tests.sh "$@"
+scripts/vcan-tests.sh "$@" 2>&1 | tee -a "$results"
 
-section "all steps passed"
-printf 'total %d s\n' $((SECONDS - started))
+section "all steps passed in $((SECONDS - started)) s"
+sed 's/\x1b\[[0-9;]*m//g' "$results" | awk '
+    /^test result: / { passed += $4; failed += $6 }
+    END { printf "tests: %d passed, %d failed\n", passed, failed }'
