@@ -13,11 +13,22 @@ host_packages=(qemu-system-x86 busybox-static kmod can-utils iproute2)
 
 log() { echo "vcan-vm: $*" >&2; }
 
+# Runs a command with its output held back, and shown only if it fails.
+quietly() {
+    local output status=0
+    output=$("$@" 2>&1) || status=$?
+    if ((status != 0)); then
+        printf '%s\n' "$output" >&2
+        log "failed ($status): $*"
+    fi
+    return "$status"
+}
+
 apt_updated=false
 apt_update() {
     if ! $apt_updated; then
         log "apt-get update"
-        apt-get update -qq >&2
+        quietly apt-get update -qq
         apt_updated=true
     fi
 }
@@ -32,7 +43,7 @@ install_missing_packages() {
     ((${#missing[@]} == 0)) && return
     apt_update
     log "installing ${missing[*]}"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >&2
+    quietly env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
 }
 
 # The versioned package behind the linux-image-amd64 metapackage, e.g. linux-image-6.1.0-58-amd64.
@@ -53,9 +64,10 @@ fetch_kernel() {
     local dest=$1 pkg=$2 version=$3
     staging=$(mktemp -d "$cache_root/staging.XXXXXX")
     log "downloading $pkg"
-    if ! (cd "$staging" && apt-get download -qq "$pkg" 2>/dev/null); then
+    # A stale package list names a file the mirror no longer has: refresh it once and retry.
+    if ! (cd "$staging" && apt-get download -qq "$pkg" >/dev/null 2>&1); then
         apt_update
-        (cd "$staging" && apt-get download -qq "$pkg" 2>/dev/null)
+        (cd "$staging" && quietly apt-get download -qq "$pkg")
     fi
     dpkg-deb -x "$staging"/*.deb "$staging/root"
     python3 "$here/extract-vmlinux.py" "$staging/root/boot/vmlinuz-$version" "$staging/vmlinux"
@@ -77,6 +89,11 @@ fetch_kernel() {
     mkdir -p "$dest"
     mv "$staging/vmlinux" "$staging/modules" "$dest/"
     rm -rf "$staging"
+    # Kernels of earlier package lists are of no further use.
+    local old
+    for old in "$cache_root"/*/vmlinux; do
+        [[ $old == "$dest/vmlinux" ]] || rm -rf "$(dirname "$old")"
+    done
 }
 
 # The initramfs: static busybox, the modules and scripts/vm/init. Cheap, so rebuilt when an input changes.
