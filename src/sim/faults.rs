@@ -231,6 +231,21 @@ fn window(what: &'static str, from_s: f64, to_s: Option<f64>) -> Result<Window, 
 }
 
 impl FaultsConfig {
+    /// Adds (or replaces) one fault given on the command line: `kind` is its key in `[faults]`
+    /// (`drop_sensor`), `fields` the inside of its inline table (`from_s = 2.0, every = 3`).
+    pub fn with_flag(self, kind: &str, fields: &str) -> Result<Self, toml::de::Error> {
+        let one: FaultsConfig = toml::from_str(&format!("{kind} = {{ {fields} }}"))?;
+        Ok(Self {
+            drop_sensor: one.drop_sensor.or(self.drop_sensor),
+            delay_sensor: one.delay_sensor.or(self.delay_sensor),
+            freeze_sensor: one.freeze_sensor.or(self.freeze_sensor),
+            noise_burst: one.noise_burst.or(self.noise_burst),
+            drive_fault: one.drive_fault.or(self.drive_fault),
+            heartbeat_loss: one.heartbeat_loss.or(self.heartbeat_loss),
+            error_frames: one.error_frames.or(self.error_frames),
+        })
+    }
+
     pub fn validate(&self) -> Result<Faults, FaultConfigError> {
         let drop_sensor = self
             .drop_sensor
@@ -392,6 +407,20 @@ mod tests {
             bad("drive_fault = { at_s = nan }"),
             Err(FaultConfigError::BadTime("drive_fault"))
         );
+    }
+
+    #[test]
+    fn command_line_flags_add_to_the_file() {
+        let base: FaultsConfig = toml::from_str("heartbeat_loss = { from_s = 1.0 }").unwrap();
+        let c = base
+            .with_flag("drop_sensor", "from_s = 2.0, every = 3")
+            .unwrap()
+            .with_flag("heartbeat_loss", "from_s = 5.0, to_s = 6.0")
+            .unwrap();
+        assert_eq!(c.drop_sensor.unwrap().every, 3);
+        assert_eq!(c.heartbeat_loss.unwrap().from_s, 5.0);
+        assert!(base.with_flag("drop_sensor", "from = 2.0").is_err());
+        assert!(base.with_flag("no_such_fault", "at_s = 1.0").is_err());
     }
 
     #[test]

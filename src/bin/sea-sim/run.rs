@@ -1,6 +1,281 @@
-#[derive(clap::Args)]
-pub struct Args {}
+//! `sea-sim run`: the simulated drive and sensor board (`sead::sim::SimNode`) on a SocketCAN interface.
+//! Thin: arguments and config in, then a loop that feeds received frames and the monotonic clock to the
+//! node and sends what it produces. Logs to stderr; SIGINT / SIGTERM end it.
 
-pub fn main(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("not built yet")
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, bail};
+use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+use sead::bus::candump::{MAX_LINE, write_line};
+use sead::bus::error_frame;
+use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::bus::{Bus, BusError, BusEvent, CanErrorKind};
+use sead::sim::config::SimConfig;
+use sead::sim::{SimNode, SimOutput, SimParams, Timing};
+use socketcan::{CanErrorFrame, CanSocket, Socket};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// CAN interface to put the simulated devices on.
+    #[arg(long, default_value = "vcan0")]
+    iface: String,
+    /// TOML file (see tests/data/sea-sim.toml); flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Each SYNC advances the plant one period (the default).
+    #[arg(long, conflicts_with = "free_run")]
+    lockstep: bool,
+    /// The plant runs on its own 1 kHz clock; SYNC only samples it.
+    #[arg(long)]
+    free_run: bool,
+    #[arg(long)]
+    node_id: Option<u8>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Write all traffic, both directions, as a candump log.
+    #[arg(long)]
+    candump: Option<PathBuf>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Fault: drop sensor frames, e.g. 'from_s = 2.0, to_s = 2.1, every = 3'.
+    #[arg(long, value_name = "FIELDS")]
+    drop_sensor: Option<String>,
+    /// Fault: delay sensor frames, e.g. 'from_s = 3.0, to_s = 3.1, delay_s = 0.003'.
+    #[arg(long, value_name = "FIELDS")]
+    delay_sensor: Option<String>,
+    /// Fault: freeze a sensor channel, e.g. 'from_s = 4.0, channel = "spring"'.
+    #[arg(long, value_name = "FIELDS")]
+    freeze_sensor: Option<String>,
+    /// Fault: noise burst, e.g. 'from_s = 5.0, to_s = 5.2, channel = "spring", amplitude = 200'.
+    #[arg(long, value_name = "FIELDS")]
+    noise_burst: Option<String>,
+    /// Fault: drive fault with EMCY, e.g. 'at_s = 6.0, code = 0x2310'.
+    #[arg(long, value_name = "FIELDS")]
+    drive_fault: Option<String>,
+    /// Fault: stop the heartbeat, e.g. 'from_s = 8.0'.
+    #[arg(long, value_name = "FIELDS")]
+    heartbeat_loss: Option<String>,
+    /// Fault: error frames, e.g. 'at_s = 7.0, count = 5, kind = "error-passive"'.
+    #[arg(long, value_name = "FIELDS")]
+    error_frames: Option<String>,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn install_signal_handlers() -> anyhow::Result<()> {
+    let action = SigAction::new(
+        SigHandler::Handler(on_signal),
+        SaFlags::empty(),
+        SigSet::empty(),
+    );
+    for sig in [Signal::SIGINT, Signal::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe { sigaction(sig, &action) }.with_context(|| format!("installing {sig} handler"))?;
+    }
+    Ok(())
+}
+
+fn params(args: &Args) -> anyhow::Result<SimParams> {
+    let mut cfg = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            SimConfig::parse(&text).with_context(|| format!("parsing {}", path.display()))?
+        }
+        None => SimConfig::default(),
+    };
+    for (kind, fields) in [
+        ("drop_sensor", &args.drop_sensor),
+        ("delay_sensor", &args.delay_sensor),
+        ("freeze_sensor", &args.freeze_sensor),
+        ("noise_burst", &args.noise_burst),
+        ("drive_fault", &args.drive_fault),
+        ("heartbeat_loss", &args.heartbeat_loss),
+        ("error_frames", &args.error_frames),
+    ] {
+        if let Some(fields) = fields {
+            cfg.faults = cfg
+                .faults
+                .with_flag(kind, fields)
+                .with_context(|| format!("--{}", kind.replace('_', "-")))?;
+        }
+    }
+    let mut p = cfg.params();
+    if args.lockstep {
+        p.timing = Timing::Lockstep;
+    }
+    if args.free_run {
+        p.timing = Timing::FreeRun;
+    }
+    p.node_id = args.node_id.unwrap_or(p.node_id);
+    p.seed = args.seed.unwrap_or(p.seed);
+    Ok(p)
+}
+
+/// A candump log of everything sent and received.
+struct Dump {
+    out: BufWriter<File>,
+    iface: String,
+}
+
+impl Dump {
+    fn write(&mut self, timestamp_ns: u64, event: &BusEvent) -> anyhow::Result<()> {
+        let mut buf = [0u8; MAX_LINE];
+        let n = write_line(&mut buf, timestamp_ns, &self.iface, event)?;
+        self.out.write_all(&buf[..n])?;
+        Ok(())
+    }
+}
+
+fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Where the node's output goes: data frames on the bus, error frames through a second raw socket
+/// (SocketCanBus sends data frames only), everything into the candump log.
+struct Sink {
+    bus: SocketCanBus,
+    iface: String,
+    err_socket: Option<CanSocket>,
+    dump: Option<Dump>,
+    tx_full: u64,
+    err_frames_refused: u64,
+}
+
+impl Sink {
+    fn drain(&mut self, node: &mut SimNode) -> anyhow::Result<()> {
+        while let Some(out) = node.pop() {
+            let event = match out {
+                SimOutput::Frame(f) => {
+                    match self.bus.send(&f) {
+                        Ok(()) => {}
+                        Err(BusError::TxFull) => {
+                            self.tx_full += 1;
+                            continue;
+                        }
+                        Err(e) => return Err(e).context("sending"),
+                    }
+                    BusEvent::Frame(f)
+                }
+                SimOutput::Error(kind) => {
+                    self.send_error_frame(kind)?;
+                    BusEvent::Error(kind)
+                }
+            };
+            if let Some(d) = &mut self.dump {
+                d.write(wall_ns(), &event)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn send_error_frame(&mut self, kind: CanErrorKind) -> anyhow::Result<()> {
+        if self.err_socket.is_none() {
+            let s = CanSocket::open(&self.iface)
+                .with_context(|| format!("opening a second socket on {}", self.iface))?;
+            self.err_socket = Some(s);
+        }
+        let (class, data) = error_frame::encode(kind);
+        let frame = CanErrorFrame::new_error(class, &data)
+            .map_err(|e| anyhow::anyhow!("building an error frame: {e:?}"))?;
+        if let Some(s) = &self.err_socket
+            && let Err(e) = s.write_frame(&frame)
+        {
+            if self.err_frames_refused == 0 {
+                tracing::warn!("the kernel refused an error frame from user space: {e}");
+            }
+            self.err_frames_refused += 1;
+        }
+        Ok(())
+    }
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let p = params(&args)?;
+    let mut node = SimNode::new(&p).context("simulator parameters")?;
+    install_signal_handlers()?;
+    let bus = SocketCanBus::open(&args.iface, &SocketCanOptions::default())?;
+    let dump = match &args.candump {
+        Some(path) => Some(Dump {
+            out: BufWriter::new(
+                File::create(path).with_context(|| format!("creating {}", path.display()))?,
+            ),
+            iface: args.iface.clone(),
+        }),
+        None => None,
+    };
+    let mut sink = Sink {
+        bus,
+        iface: args.iface.clone(),
+        err_socket: None,
+        dump,
+        tx_full: 0,
+        err_frames_refused: 0,
+    };
+    let deadline = match args.duration_s {
+        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
+        Some(s) => bail!("--duration-s must be positive, got {s}"),
+        None => None,
+    };
+    tracing::info!(
+        iface = %args.iface,
+        node = p.node_id,
+        timing = ?p.timing,
+        period_s = p.period_s,
+        "sea-sim running"
+    );
+    let start = Instant::now();
+    let mono_ns = || start.elapsed().as_nanos() as u64;
+    // The longest the loop sleeps: one period, so heartbeats and free-run steps stay on time.
+    let tick = Duration::from_nanos(node.period_ns()).min(Duration::from_millis(1));
+    node.poll(mono_ns());
+    sink.drain(&mut node)?;
+    while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| start.elapsed() < d) {
+        sink.bus.wait(tick)?;
+        while let Some(r) = sink.bus.try_recv()? {
+            if let Some(d) = &mut sink.dump {
+                d.write(r.timestamp_ns.unwrap_or_else(wall_ns), &r.event)?;
+            }
+            if let BusEvent::Frame(f) = r.event {
+                node.handle(&f, mono_ns());
+                sink.drain(&mut node)?;
+            }
+        }
+        node.poll(mono_ns());
+        sink.drain(&mut node)?;
+    }
+    if let Some(d) = &mut sink.dump {
+        d.out.flush()?;
+    }
+    let s = node.stats();
+    tracing::info!(
+        syncs = s.syncs,
+        plant_steps = s.plant_steps,
+        sensor_frames = s.sensor_frames,
+        sensor_dropped = s.sensor_dropped,
+        heartbeats = s.heartbeats,
+        sdo_requests = s.sdo_requests,
+        emcys = s.emcys,
+        error_frames = s.error_frames,
+        error_frames_refused = sink.err_frames_refused,
+        tx_full = sink.tx_full,
+        outbox_overflow = s.outbox_overflow,
+        "sea-sim stopped"
+    );
+    Ok(())
 }
