@@ -32,8 +32,10 @@ pub struct Args {
     /// The plant runs on its own 1 kHz clock; SYNC only samples it.
     #[arg(long)]
     free_run: bool,
+    /// CANopen node id of the drive (default 1).
     #[arg(long)]
     node_id: Option<u8>,
+    /// Seed of the sensor noise and the noise bursts.
     #[arg(long)]
     seed: Option<u64>,
     /// Write all traffic, both directions, as a candump log.
@@ -42,6 +44,13 @@ pub struct Args {
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
+    #[command(flatten)]
+    faults: Box<FaultFlags>,
+}
+
+/// Faults, each the fields of its `[faults]` entry in the config file.
+#[derive(clap::Args)]
+struct FaultFlags {
     /// Fault: drop sensor frames, e.g. 'from_s = 2.0, to_s = 2.1, every = 3'.
     #[arg(long, value_name = "FIELDS")]
     drop_sensor: Option<String>,
@@ -93,14 +102,15 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
         }
         None => SimConfig::default(),
     };
+    let f = &args.faults;
     for (kind, fields) in [
-        ("drop_sensor", &args.drop_sensor),
-        ("delay_sensor", &args.delay_sensor),
-        ("freeze_sensor", &args.freeze_sensor),
-        ("noise_burst", &args.noise_burst),
-        ("drive_fault", &args.drive_fault),
-        ("heartbeat_loss", &args.heartbeat_loss),
-        ("error_frames", &args.error_frames),
+        ("drop_sensor", &f.drop_sensor),
+        ("delay_sensor", &f.delay_sensor),
+        ("freeze_sensor", &f.freeze_sensor),
+        ("noise_burst", &f.noise_burst),
+        ("drive_fault", &f.drive_fault),
+        ("heartbeat_loss", &f.heartbeat_loss),
+        ("error_frames", &f.error_frames),
     ] {
         if let Some(fields) = fields {
             cfg.faults = cfg
