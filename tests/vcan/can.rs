@@ -1,1 +1,341 @@
-// (being built)
+//! The project's CANopen master against `sea-sim run` (a child process) over vcan0: the same scenarios as
+//! tests/sim_master.rs, through real sockets and the kernel. The master side runs on real monotonic time;
+//! the simulator runs lockstep, so its plant advances one period per SYNC whatever the guest's speed.
+
+#[path = "../sim_harness/mod.rs"]
+mod sim_harness;
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use sead::bus::canopen::cia402::Cia402State;
+use sead::bus::canopen::master::{DriveConfig, DriveFault, MasterPhase};
+use sead::bus::canopen::nmt::encode_sync;
+use sead::bus::canopen::sdo::{ObjAddr, SdoAbort};
+use sead::bus::canopen::sdo_client::SdoError;
+use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::bus::{Bus, BusEvent, CanErrorKind};
+use sim_harness::Rig;
+
+const IFACE: &str = "vcan0";
+/// Generous bounds for an emulated guest (15-20x slower than the host): they only stop a hung test.
+const BOOT_BOUND: Duration = Duration::from_secs(30);
+const RUN_BOUND: Duration = Duration::from_secs(30);
+/// How long a cycle waits for the simulator's answers to go quiet.
+const SETTLE: Duration = Duration::from_millis(3);
+
+/// `sea-sim run` on vcan0, stopped with SIGTERM when dropped.
+struct SeaSim(Child);
+
+impl SeaSim {
+    fn spawn(extra: &[&str]) -> Self {
+        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", IFACE, "--lockstep"])
+            .args(extra)
+            .spawn()
+            .expect("spawn sea-sim run");
+        Self(child)
+    }
+}
+
+impl Drop for SeaSim {
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(10) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn open() -> SocketCanBus {
+    SocketCanBus::open(IFACE, &SocketCanOptions::default()).expect("open vcan0")
+}
+
+/// Opens the master's socket first, then starts the simulator and waits for its boot-up message.
+fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
+    let mut bus = open();
+    let sim = SeaSim::spawn(extra);
+    let t = Instant::now();
+    while t.elapsed() < BOOT_BOUND {
+        if bus.wait(Duration::from_millis(100)).unwrap()
+            && let Some(r) = bus.try_recv().unwrap()
+            && r.event == BusEvent::Frame(sead::bus::CanFrame::new(0x701, &[0]).unwrap())
+        {
+            return (sim, bus);
+        }
+    }
+    panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
+}
+
+fn rig(bus: SocketCanBus) -> Rig<SocketCanBus> {
+    Rig::new(
+        bus,
+        DriveConfig {
+            enable_on_start: true,
+            ..DriveConfig::default()
+        },
+    )
+}
+
+struct Clock(Instant);
+
+impl Clock {
+    fn now(&self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+}
+
+/// Control cycles, each one SYNC and a settle, until `done` (returns its time) or the run bound.
+fn run_until(
+    r: &mut Rig<SocketCanBus>,
+    clock: &Clock,
+    done: impl Fn(&Rig<SocketCanBus>) -> bool,
+) -> Option<u64> {
+    let t = Instant::now();
+    while t.elapsed() < RUN_BOUND {
+        let now = clock.now();
+        r.cycle(now, SETTLE);
+        if done(r) {
+            return Some(now);
+        }
+    }
+    None
+}
+
+fn enabled(r: &Rig<SocketCanBus>) -> bool {
+    r.master.status().torque_enabled
+}
+
+#[test]
+fn master_brings_sea_sim_to_operation_enabled_in_cst() {
+    let (_sim, bus) = start(&[]);
+    let clock = Clock(Instant::now());
+    let mut r = rig(bus);
+    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    let s = r.master.status();
+    assert_eq!(s.phase, MasterPhase::Running);
+    assert_eq!(s.state, Some(Cia402State::OperationEnabled));
+    assert_eq!(s.rated_torque_nm, Some(0.05));
+    // 0x6061 was checked by the master's start-up (Expect step); read it once more over SDO.
+    let now = clock.now();
+    r.master
+        .sdo_mut()
+        .unwrap()
+        .start_upload(ObjAddr::new(0x6061, 0), now)
+        .unwrap();
+    let res = wait_sdo(&mut r, &clock);
+    assert!(res.is_ok(), "{res:?}");
+    assert_eq!(r.master.sdo_mut().unwrap().data(), &[10]);
+    // Torque reaches the drive and comes back as torque actual.
+    r.master.set_target_torque_nm(0.02);
+    run_until(&mut r, &clock, |r| {
+        (r.master.status().torque_actual_nm - 0.02).abs() < 1e-3
+    })
+    .expect("torque actual follows the target");
+}
+
+fn wait_sdo(r: &mut Rig<SocketCanBus>, clock: &Clock) -> Result<(), SdoError> {
+    let t = Instant::now();
+    while t.elapsed() < RUN_BOUND {
+        r.cycle(clock.now(), SETTLE);
+        if let Some(res) = r.master.sdo_mut().unwrap().take_result() {
+            return res.map(|_| ());
+        }
+    }
+    panic!("no SDO result");
+}
+
+fn abort_of(res: Result<(), SdoError>) -> SdoAbort {
+    match res {
+        Err(SdoError::Aborted { abort, .. }) => abort,
+        other => panic!("expected an abort, got {other:?}"),
+    }
+}
+
+#[test]
+fn sdo_reads_and_writes_with_correct_abort_codes() {
+    let (_sim, bus) = start(&[]);
+    let clock = Clock(Instant::now());
+    let mut r = rig(bus);
+    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    let upload = |r: &mut Rig<SocketCanBus>, index, sub| {
+        let now = clock.now();
+        let sdo = r.master.sdo_mut().unwrap();
+        sdo.start_upload(ObjAddr::new(index, sub), now).unwrap();
+        wait_sdo(r, &clock)
+    };
+    upload(&mut r, 0x1000, 0).unwrap();
+    assert_eq!(
+        r.master.sdo_mut().unwrap().data(),
+        &0x0002_0192u32.to_le_bytes()
+    );
+    assert_eq!(abort_of(upload(&mut r, 0x2000, 0)), SdoAbort::NoSuchObject);
+    assert_eq!(
+        abort_of(upload(&mut r, 0x1018, 9)),
+        SdoAbort::NoSuchSubIndex
+    );
+    let download = |r: &mut Rig<SocketCanBus>, index, sub, data: &[u8]| {
+        let now = clock.now();
+        let sdo = r.master.sdo_mut().unwrap();
+        sdo.start_download(ObjAddr::new(index, sub), data, now)
+            .unwrap();
+        wait_sdo(r, &clock)
+    };
+    download(&mut r, 0x6072, 0, &900u16.to_le_bytes()).unwrap();
+    assert_eq!(
+        abort_of(download(&mut r, 0x6041, 0, &[0, 0])),
+        SdoAbort::ReadOnly
+    );
+    assert_eq!(
+        abort_of(download(&mut r, 0x6060, 0, &[1])),
+        SdoAbort::InvalidValue
+    );
+    assert_eq!(
+        abort_of(download(&mut r, 0x6040, 0, &[0; 4])),
+        SdoAbort::LengthMismatch
+    );
+    assert!(enabled(&r));
+}
+
+#[test]
+fn heartbeat_loss_is_detected_within_its_timeout() {
+    // Lockstep simulated time: the heartbeat stops after 300 SYNCs.
+    let (_sim, bus) = start(&["--heartbeat-loss", "from_s = 0.3"]);
+    let clock = Clock(Instant::now());
+    let mut r = rig(bus);
+    let mut longest_cycle = 0u64;
+    let mut detected = None;
+    let t = Instant::now();
+    while t.elapsed() < RUN_BOUND {
+        let now = clock.now();
+        r.cycle(now, SETTLE);
+        longest_cycle = longest_cycle.max(clock.now() - now);
+        if r.master.status().fault == Some(DriveFault::HeartbeatLost) {
+            detected = Some(now);
+            break;
+        }
+    }
+    let detected = detected.expect("heartbeat loss detected");
+    let last_beat = r
+        .traffic
+        .iter()
+        .filter(|t| !t.sent && t.frame.id() == 0x701)
+        .map(|t| t.t_ns)
+        .max()
+        .expect("heartbeats before the loss");
+    let timeout = DriveConfig::default().heartbeat_timeout_ns;
+    let late = detected - last_beat;
+    assert!(
+        late >= timeout,
+        "declared lost {late} ns after the last beat"
+    );
+    assert!(
+        late <= timeout + 2 * longest_cycle,
+        "declared lost {late} ns after the last beat (timeout {timeout}, cycle up to {longest_cycle})"
+    );
+    assert!(!r.master.status().torque_enabled);
+}
+
+#[test]
+fn sensor_stream_at_1khz_decodes_without_loss() {
+    let (_sim, mut bus) = start(&[]);
+    let layout =
+        sead::bus::sensor_board::SensorLayout::from_dbc(sead::bus::sensor_board::SHIPPED_DBC)
+            .unwrap();
+    let mut decoder =
+        sead::bus::sensor_board::SensorDecoder::new(layout, sim_harness::sensor_params()).unwrap();
+    const N: u64 = 2000;
+    let start = Instant::now();
+    let mut sent = 0u64;
+    let mut late = 0u64;
+    let drain = |bus: &mut SocketCanBus, decoder: &mut sead::bus::sensor_board::SensorDecoder| {
+        while let Some(r) = bus.try_recv().unwrap() {
+            if let BusEvent::Frame(f) = r.event
+                && decoder.is_sensor_frame(&f)
+            {
+                decoder.decode(&f).expect("a valid sensor frame");
+            }
+        }
+    };
+    // SYNC on an absolute 1 ms grid, reading in between.
+    while sent < N {
+        let due = start + Duration::from_millis(sent);
+        let now = Instant::now();
+        if now >= due {
+            if now - due > Duration::from_millis(1) {
+                late += 1;
+            }
+            bus.send(&encode_sync()).unwrap();
+            sent += 1;
+        } else {
+            bus.wait(due - now).unwrap();
+        }
+        drain(&mut bus, &mut decoder);
+    }
+    let t = Instant::now();
+    while decoder.stats().accepted < N && t.elapsed() < RUN_BOUND {
+        bus.wait(Duration::from_millis(10)).unwrap();
+        drain(&mut bus, &mut decoder);
+    }
+    let s = decoder.stats();
+    eprintln!(
+        "sensor stream: {N} SYNCs in {:?}, {late} sent more than 1 ms late",
+        start.elapsed()
+    );
+    assert_eq!(s.accepted, N);
+    assert_eq!(
+        (s.lost, s.repeated, s.malformed, s.out_of_range),
+        (0, 0, 0, 0)
+    );
+}
+
+#[test]
+fn error_frames_from_sea_sim_are_reported() {
+    let (_sim, bus) = start(&[
+        "--error-frames",
+        "at_s = 0.05, count = 3, kind = \"error-passive\"",
+    ]);
+    let clock = Clock(Instant::now());
+    let mut r = rig(bus);
+    run_until(&mut r, &clock, |r| r.bus_errors.len() >= 3).expect("three error frames");
+    // Let stragglers in: exactly three.
+    for _ in 0..20 {
+        r.cycle(clock.now(), SETTLE);
+    }
+    assert_eq!(r.bus_errors, vec![CanErrorKind::ErrorPassive; 3]);
+    assert_eq!(r.master.status().bus_warnings, 3);
+}
+
+#[test]
+fn canplayer_replays_the_recorded_log_onto_vcan0() {
+    let log = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/enable_run_fault_reset.log"
+    );
+    let text = std::fs::read_to_string(log).unwrap();
+    let expected: Vec<_> = sead::bus::candump::read_log(&text)
+        .map(|r| r.unwrap().event)
+        .collect();
+    let mut bus = open();
+    let mut player = Command::new("canplayer")
+        .args(["-I", log, "vcan0=vcan0"])
+        .spawn()
+        .expect("canplayer (can-utils) on PATH");
+    let mut got = Vec::new();
+    let t = Instant::now();
+    while got.len() < expected.len() && t.elapsed() < RUN_BOUND {
+        bus.wait(Duration::from_millis(50)).unwrap();
+        while let Some(r) = bus.try_recv().unwrap() {
+            got.push(r.event);
+        }
+    }
+    assert!(player.wait().unwrap().success());
+    assert_eq!(got, expected);
+}
