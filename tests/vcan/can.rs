@@ -206,14 +206,21 @@ fn sdo_reads_and_writes_with_correct_abort_codes() {
 
 #[test]
 fn heartbeat_loss_is_detected_within_its_timeout() {
-    // Lockstep simulated time: the heartbeat stops after 300 SYNCs.
+    // Lockstep simulated time: the heartbeat stops after 300 SYNCs. The master's timeout is generous
+    // against the guest's scheduling stalls (a loaded 2-core host under TCG), the check exact against it.
     let (_sim, bus) = start(&["--heartbeat-loss", "from_s = 0.3"]);
     let clock = Clock(Instant::now());
-    let mut r = rig(bus);
+    let cfg = DriveConfig {
+        enable_on_start: true,
+        heartbeat_producer_ms: 100,
+        heartbeat_timeout_ns: 1_000_000_000,
+        ..DriveConfig::default()
+    };
+    let mut r = Rig::new(bus, cfg);
     let mut longest_cycle = 0u64;
     let mut detected = None;
     let t = Instant::now();
-    while t.elapsed() < RUN_BOUND {
+    while t.elapsed() < 4 * RUN_BOUND {
         let now = clock.now();
         r.cycle(now, SETTLE);
         longest_cycle = longest_cycle.max(clock.now() - now);
@@ -223,22 +230,30 @@ fn heartbeat_loss_is_detected_within_its_timeout() {
         }
     }
     let detected = detected.expect("heartbeat loss detected");
+    assert!(
+        r.syncs > 300,
+        "declared lost after {} SYNCs, before the loss",
+        r.syncs
+    );
+    // Beats handled before the master's poll of the detecting cycle.
     let last_beat = r
         .traffic
         .iter()
-        .filter(|t| !t.sent && t.frame.id() == 0x701)
+        .filter(|t| !t.sent && t.frame.id() == 0x701 && t.t_ns < detected)
         .map(|t| t.t_ns)
         .max()
         .expect("heartbeats before the loss");
-    let timeout = DriveConfig::default().heartbeat_timeout_ns;
     let late = detected - last_beat;
+    eprintln!(
+        "heartbeat: declared lost {late} ns after the last beat; cycles up to {longest_cycle} ns"
+    );
     assert!(
-        late >= timeout,
+        late >= cfg.heartbeat_timeout_ns,
         "declared lost {late} ns after the last beat"
     );
     assert!(
-        late <= timeout + 2 * longest_cycle,
-        "declared lost {late} ns after the last beat (timeout {timeout}, cycle up to {longest_cycle})"
+        late <= cfg.heartbeat_timeout_ns + 2 * longest_cycle,
+        "declared lost {late} ns after the last beat (cycles up to {longest_cycle} ns)"
     );
     assert!(!r.master.status().torque_enabled);
 }
@@ -286,7 +301,7 @@ fn sensor_stream_at_1khz_decodes_without_loss() {
     }
     let s = decoder.stats();
     eprintln!(
-        "sensor stream: {N} SYNCs in {:?}, {late} sent more than 1 ms late",
+        "sensor stream: {N} SYNCs in {:?}; {late} sent more than 1 ms behind the grid",
         start.elapsed()
     );
     assert_eq!(s.accepted, N);
