@@ -384,3 +384,51 @@ fn other_node_ids_work() {
     assert!(r.sent.iter().any(|f| f.id() == 0x205));
     assert_eq!(od_u32(&r.d, 0x1800, 1), 0x185);
 }
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngSeed};
+
+    fn event() -> impl Strategy<Value = BusEvent> {
+        // Biased towards the drive's own ids so that the running master's paths are hit.
+        let id = prop_oneof![
+            Just(0x181u32),
+            Just(0x081),
+            Just(0x701),
+            Just(0x581),
+            Just(0x000),
+            0u32..0x800
+        ];
+        prop_oneof![
+            8 => (id, proptest::collection::vec(any::<u8>(), 0..=8))
+                .prop_map(|(id, d)| BusEvent::Frame(CanFrame::new(id, &d).unwrap())),
+            1 => Just(BusEvent::Error(CanErrorKind::ErrorPassive)),
+            1 => Just(BusEvent::Error(CanErrorKind::BusOff)),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(Config { cases: 128, rng_seed: RngSeed::Fixed(7), failure_persistence: None, ..Config::default() })]
+
+        #[test]
+        fn running_master_never_sends_torque_unless_enabled(
+            events in proptest::collection::vec(event(), 1..100),
+            torque in -0.2f64..0.2,
+        ) {
+            let mut r = Rig::enabled(DriveConfig::default());
+            r.m.set_target_torque_nm(torque);
+            for ev in events {
+                r.m.handle(&ev, r.now);
+                let before = r.sent.len();
+                r.cycle();
+                let enabled = r.m.status().torque_enabled;
+                for f in &r.sent[before..] {
+                    if f.id() == 0x201 && !enabled {
+                        prop_assert_eq!(&f.data()[2..4], &[0u8, 0][..]);
+                    }
+                }
+            }
+        }
+    }
+}
