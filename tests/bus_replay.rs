@@ -47,7 +47,7 @@ fn master_reproduces_the_recorded_traffic() {
     let mut cycle = 0u64;
     let mut saw_fault = false;
     let mut saw_enabled_after_reset = false;
-    let mut poll = |m: &mut DriveMaster, cycle: u64, produced: &mut Vec<(u64, CanFrame)>| {
+    let poll = |m: &mut DriveMaster, cycle: u64, produced: &mut Vec<(u64, CanFrame)>| {
         let now = t0 + cycle * MS + POLL_OFFSET_NS;
         script(m, cycle);
         let mut out = Outbox::<8>::new();
