@@ -305,6 +305,8 @@ impl DriveMaster {
             self.phase = MasterPhase::Starting;
             self.step = 0;
             self.fault = None;
+            // Silence is not a fault again until the restarted sequence sets the producer time.
+            self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
             return;
         }
         self.reset_pending = true;
@@ -590,11 +592,14 @@ impl DriveMaster {
             return Command::QuickStop.controlword();
         }
         if !self.want_enabled {
+            // Power off, but never walk a disabled drive up the state machine.
             return match state {
-                Some(Cia402State::OperationEnabled | Cia402State::SwitchedOn) => {
-                    Command::Shutdown.controlword()
-                }
-                _ => self.last_controlword & !cw::FAULT_RESET,
+                Some(
+                    Cia402State::OperationEnabled
+                    | Cia402State::SwitchedOn
+                    | Cia402State::ReadyToSwitchOn,
+                ) => Command::Shutdown.controlword(),
+                _ => Command::DisableVoltage.controlword(),
             };
         }
         let Some(cmd) = next_enable_command(state.unwrap_or(Cia402State::SwitchOnDisabled)) else {
