@@ -1,4 +1,4 @@
-//! Replays `tests/data/enable_run_fault_reset.log` (a candump log of a whole enable → run → fault → reset →
+//! Replays `tests/data/bus_master_scripted.log` (a candump log of a whole enable → run → fault → reset →
 //! re-enable sequence, recorded with the scripted drive of `bus_support`): the drive's frames go into a fresh
 //! master at their logged times, the same operator actions happen at the same cycles, and the master must
 //! send exactly the frames the log holds for it, bit for bit.
@@ -7,7 +7,7 @@ use sead::bus::canopen::cia402::Cia402State;
 use sead::bus::canopen::master::{DriveConfig, DriveFault, DriveMaster};
 use sead::bus::{BusEvent, CanFrame, Outbox, candump};
 
-const LOG: &str = include_str!("data/enable_run_fault_reset.log");
+const LOG: &str = include_str!("data/bus_master_scripted.log");
 const MS: u64 = 1_000_000;
 /// The master polls 100 µs after each SYNC.
 const POLL_OFFSET_NS: u64 = 100_000;
