@@ -4,7 +4,8 @@
 mod bus_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bus_support::TestDrive;
 use sead::bus::canopen::master::{DriveConfig, DriveMaster};
@@ -17,12 +18,17 @@ use sead::bus::{Bus, BusEvent, InProcBus, Outbox, candump};
 
 struct Counting;
 
-static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Only this test's thread is counted: the harness's own threads allocate whenever they like.
+    // Const-initialised and without Drop, so reading it never allocates.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.with(Cell::get) {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: forwarded unchanged to the system allocator.
@@ -91,7 +97,7 @@ fn cyclic_path_does_not_allocate() {
     .encode(cfg.node);
 
     ALLOCS.store(0, Ordering::Relaxed);
-    COUNTING.store(true, Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
     for i in 0..1000u32 {
         a.set_now_ns(now);
         a.send(&encode_sync()).unwrap();
@@ -120,7 +126,7 @@ fn cyclic_path_does_not_allocate() {
         let _ = m.status();
         now += 1_000_000;
     }
-    COUNTING.store(false, Ordering::Relaxed);
+    COUNTING.with(|c| c.set(false));
     assert_eq!(ALLOCS.load(Ordering::Relaxed), 0);
     assert_eq!(dec.stats().accepted, 1000);
     assert!(m.status().torque_enabled);
