@@ -374,3 +374,60 @@ fn invalid_parameters_are_refused_by_name() {
     let err = Sea::try_new(SeaParams::default(), SensorParams::default(), bad_human, 0).err();
     assert!(err.is_some_and(|e| e.to_string().contains("human.push_s")));
 }
+
+/// Final force after 1 s of a 3 Hz current sine (held per 1 ms) with `substeps` RK4 steps per period.
+fn force_after_sine(substeps: u32, dt: f64) -> f64 {
+    let p = SeaParams {
+        substeps,
+        ..frictionless()
+    };
+    let mut sea = Sea::new(
+        p,
+        SensorParams::default(),
+        HumanMotion::Hold { q_rad: 0.1 },
+        1,
+    );
+    let n = (1.0 / dt).round() as usize;
+    for k in 0..n {
+        let t = k as f64 * dt;
+        sea.step(2.0 * (2.0 * std::f64::consts::PI * 3.0 * t).sin(), dt);
+    }
+    sea.state().force_n
+}
+
+#[test]
+fn rk4_converges_at_fourth_order_in_the_sub_step() {
+    let f4 = force_after_sine(4, DT);
+    let f8 = force_after_sine(8, DT);
+    let f16 = force_after_sine(16, DT);
+    // Observed order log2((f4 - f8) / (f8 - f16)): 4 for RK4 (about 4.5 here, as the drive's fast current
+    // mode is not yet asymptotic at 4 sub-steps); a first- or second-order scheme gives 1 or 2.
+    let order = ((f4 - f8) / (f8 - f16)).log2();
+    assert!((3.5..5.0).contains(&order), "observed order {order}");
+    assert!(
+        (f8 - f16).abs() < 1e-6,
+        "sub-step error {} N",
+        (f8 - f16).abs()
+    );
+}
+
+#[test]
+fn a_long_period_is_split_into_stable_sub_steps() {
+    let p = SeaParams {
+        substeps: 1,
+        ..SeaParams::default()
+    };
+    let mut coarse = Sea::new(p, SensorParams::default(), HumanMotion::Fixed, 1);
+    let mut fine = Sea::new(p, SensorParams::default(), HumanMotion::Fixed, 1);
+    for _ in 0..100 {
+        coarse.step(1.0, 0.02);
+        for _ in 0..20 {
+            fine.step(1.0, DT);
+        }
+    }
+    let (a, b) = (coarse.state().force_n, fine.state().force_n);
+    assert!(
+        a.is_finite() && (a - b).abs() < 1e-3 * b.abs(),
+        "{a} vs {b}"
+    );
+}

@@ -43,17 +43,54 @@ pub(crate) struct Model {
     pub j: f64,
     /// k_l G: force velocity per screw speed (N/s per rad/s), the abscissa of (62).
     pub klg: f64,
+    /// The fastest rate of the linearized dynamics (1/s): RK4 sub-steps are kept at or below its inverse.
+    pub fastest_rate_per_s: f64,
 }
 
 impl Model {
     pub(crate) fn new(p: SeaParams) -> Self {
         let g = p.screw_gain_m_per_rad();
+        let j = p.rotor_inertia_kg_m2();
+        let klg = p.spring_stiffness_n_per_m * g;
+        let f = &p.friction;
+        // Slope of the friction torque at rest, the stiffest part of the rotor's equation.
+        let friction_slope =
+            f.scale * p.torque_constant_nm_per_a * (f.coulomb_a + f.stribeck_a) * klg
+                / f.smoothing_n_per_s;
+        let rotor_decay = (p.motor_damping_nm_s_per_rad + friction_slope) / j;
+        let rotor_oscillation = (g * g * p.spring_stiffness_n_per_m / j).sqrt();
+        let link = &p.link;
+        let r = p.joint_radius_m;
+        let link_decay =
+            (link.damping_nm_s_per_rad + p.human.damping_nm_s_per_rad) / link.inertia_kg_m2;
+        let link_oscillation = ((p.spring_stiffness_n_per_m * r * r
+            + p.human.stiffness_nm_per_rad)
+            / link.inertia_kg_m2)
+            .sqrt();
+        let fastest_rate_per_s = [
+            1.0 / p.drive.current_time_constant_s,
+            rotor_decay,
+            rotor_oscillation,
+            link_decay,
+            link_oscillation,
+        ]
+        .into_iter()
+        .fold(0.0, f64::max);
         Self {
             p,
             g,
-            j: p.rotor_inertia_kg_m2(),
-            klg: p.spring_stiffness_n_per_m * g,
+            j,
+            klg,
+            fastest_rate_per_s,
         }
+    }
+
+    /// Sub-steps for one period of `dt`: the configured count, more if that is needed to keep every
+    /// sub-step within the fastest time constant (RK4 is stable to about 2.8 of them, accurate within 1).
+    pub(crate) fn substeps_for(&self, dt: f64) -> u32 {
+        // The float-to-int cast saturates; `dt` was checked finite and positive by the caller.
+        let needed = (dt * self.fastest_rate_per_s).ceil() as u32;
+        self.p.substeps.max(needed)
     }
 
     pub(crate) fn spring_deflection_m(&self, x: &State) -> f64 {
@@ -109,5 +146,24 @@ impl Model {
         next = next.plus(&k2, h / 3.0);
         next = next.plus(&k3, h / 3.0);
         next.plus(&k4, h / 6.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sub_steps_stay_within_the_fastest_time_constant() {
+        let m = Model::new(SeaParams::default());
+        // Friction's slope at rest (≈ 4.9e3 1/s) is faster than the drive's current loop (3.3e3 1/s).
+        assert!(m.fastest_rate_per_s > 4.0e3 && m.fastest_rate_per_s < 6.0e3);
+        assert_eq!(m.substeps_for(1e-3), 10);
+        let n = m.substeps_for(0.05);
+        assert!(0.05 / f64::from(n) * m.fastest_rate_per_s <= 1.0);
+        let mut p = SeaParams::default();
+        p.friction.scale = 0.0;
+        p.drive.current_time_constant_s = 1e-5;
+        assert_eq!(Model::new(p).substeps_for(1e-3), 100);
     }
 }

@@ -122,7 +122,7 @@ pub struct SeaParams {
     pub drive: DriveParams,
     pub link: LinkParams,
     pub human: HumanParams,
-    /// RK4 sub-steps inside each `Sea::step`.
+    /// RK4 sub-steps inside each `Sea::step` (a minimum: a long `dt` gets more, see `Sea::step`).
     pub substeps: u32,
 }
 

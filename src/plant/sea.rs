@@ -69,7 +69,8 @@ impl Sea {
         })
     }
 
-    /// Advances by `dt` seconds with `current_cmd_a` held (zero-order hold), in `params.substeps` RK4 steps.
+    /// Advances by `dt` seconds with `current_cmd_a` held (zero-order hold), in `params.substeps` RK4 steps
+    /// (more when `dt` is so long that a sub-step would exceed the plant's fastest time constant).
     /// The drive clamps the command to its current limit and treats a non-finite command as zero; a `dt`
     /// that is not finite and positive leaves the plant as it is.
     pub fn step(&mut self, current_cmd_a: f64, dt: f64) {
@@ -82,7 +83,7 @@ impl Sea {
         } else {
             0.0
         };
-        let n = self.model.p.substeps;
+        let n = self.model.substeps_for(dt);
         let h = dt / f64::from(n);
         for k in 0..n {
             let t = self.t_s + f64::from(k) * h;
