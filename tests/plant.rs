@@ -1,6 +1,7 @@
 //! The physical plant against physics it must obey: energy, the static gain, the small-signal transfer
 //! function (61), friction, the drive, the sensors and the human models.
 
+use proptest::prelude::*;
 use sead::plant::{HumanMotion, PlantState, Sea, SeaParams, SensorParams};
 
 const DT: f64 = 1e-3;
@@ -430,4 +431,33 @@ fn a_long_period_is_split_into_stable_sub_steps() {
         a.is_finite() && (a - b).abs() < 1e-3 * b.abs(),
         "{a} vs {b}"
     );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Whatever the commands and periods (huge, negative, NaN, zero), the state stays finite and the current
+    /// within the drive's limit.
+    #[test]
+    fn any_command_sequence_keeps_the_state_finite_and_the_current_limited(
+        cmds in proptest::collection::vec(
+            prop_oneof![-1.0e6f64..1.0e6, Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)],
+            1..200,
+        ),
+        dts in proptest::collection::vec(prop_oneof![1e-5f64..0.05, Just(0.0), Just(-1.0), Just(f64::NAN)], 1..200),
+        free in any::<bool>(),
+    ) {
+        let human = if free { HumanMotion::Free } else { HumanMotion::Fixed };
+        let mut sea = Sea::new(SeaParams::default(), SensorParams::default(), human, 5);
+        let limit = sea.params().drive.current_limit_a;
+        for (cmd, dt) in cmds.iter().zip(dts.iter().cycle()) {
+            sea.step(*cmd, *dt);
+            let s = sea.state();
+            prop_assert!(s.current_a.abs() <= limit * (1.0 + 1e-12));
+            for v in [s.t_s, s.force_n, s.motor_angle_rad, s.motor_speed_rad_s, s.joint_angle_rad,
+                      s.joint_speed_rad_s, s.friction_torque_nm, s.human_torque_nm] {
+                prop_assert!(v.is_finite());
+            }
+        }
+    }
 }

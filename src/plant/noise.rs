@@ -2,13 +2,13 @@
 
 /// Deterministic normal-variate source; the same seed gives the same sequence on every machine.
 #[derive(Clone, Debug)]
-pub struct GaussianNoise {
+pub(crate) struct GaussianNoise {
     state: u64,
     spare: Option<f64>,
 }
 
 impl GaussianNoise {
-    pub fn new(seed: u64) -> Self {
+    pub(crate) fn new(seed: u64) -> Self {
         Self {
             state: seed,
             spare: None,
@@ -29,7 +29,7 @@ impl GaussianNoise {
     }
 
     /// One standard normal variate.
-    pub fn standard_normal(&mut self) -> f64 {
+    pub(crate) fn standard_normal(&mut self) -> f64 {
         if let Some(z) = self.spare.take() {
             return z;
         }
