@@ -38,7 +38,7 @@ fn without_damping_friction_or_human_rk4_conserves_energy_over_10_s() {
         sea.step(0.0, DT);
         worst = worst.max((sea.stored_energy_j() - e0).abs() / e0);
     }
-    assert!(worst < 1e-7, "relative energy drift {worst}");
+    assert!(worst < 1e-9, "relative energy drift {worst}");
 }
 
 #[test]
