@@ -1,6 +1,7 @@
 //! The simulator's per-cycle path (SYNC in, plant step, sensor frame + TPDO out, RPDO in) allocates nothing.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use sead::bus::Bus;
@@ -15,9 +16,16 @@ struct Counting;
 
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// Only the test's own thread counts: the test harness allocates on its threads meanwhile.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        if COUNTING.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -50,7 +58,7 @@ fn a_thousand_cycles_allocate_nothing() {
     let node = NodeId::default();
     bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
         .unwrap();
-    let before = ALLOCS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
     let mut received = 0u64;
     for k in 0..1000 {
         let cmd = [
@@ -68,8 +76,8 @@ fn a_thousand_cycles_allocate_nothing() {
             received += 1;
         }
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
-    assert_eq!(allocs, 0);
+    COUNTING.with(|c| c.set(false));
+    assert_eq!(ALLOCS.load(Ordering::Relaxed), 0);
     // Sensor frame + TPDO each cycle, plus heartbeats.
     assert!(received >= 2000, "received {received}");
 }
