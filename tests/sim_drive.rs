@@ -515,3 +515,41 @@ fn noise_burst_widens_the_spread_only_in_its_window() {
     assert!(spread(&spring[200..400]) > 300);
     assert!(spread(&spring[400..]) < 10);
 }
+
+#[test]
+fn max_torque_clamps_the_command_and_sets_internal_limit() {
+    let rated = SimParams::default().rated_torque_nm;
+    let k_m = SimParams::default().sea.torque_constant_nm_per_a;
+    let mut bus = bus_with(FaultsConfig::default());
+    write(&mut bus, 0x6072, 0, &100u16.to_le_bytes()).unwrap();
+    enable(&mut bus);
+    let run = |t| Rpdo1 {
+        controlword: Command::EnableOperation.controlword(),
+        target_torque: t,
+    };
+    let ev = cycle(&mut bus, Some(run(-500)));
+    assert!((bus.node().current_command_a() + 0.1 * rated / k_m).abs() < 1e-12);
+    assert_ne!(tpdo(&ev).unwrap().statusword & (1 << 11), 0);
+    let ev = cycle(&mut bus, Some(run(50)));
+    assert!((bus.node().current_command_a() - 0.05 * rated / k_m).abs() < 1e-12);
+    assert_eq!(tpdo(&ev).unwrap().statusword & (1 << 11), 0);
+}
+
+#[test]
+fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
+    let mut bus = bus_with(FaultsConfig::default());
+    write(&mut bus, 0x1800, 1, &(0x8000_0181u32).to_le_bytes()).unwrap();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    drain(&mut bus);
+    bus.send(&CanFrame::new(0x201, &[0x06, 0x00]).unwrap())
+        .unwrap();
+    let ev = drain(&mut bus);
+    let e = Emcy::decode(&frames_with_id(&ev, 0x081)[0]).unwrap();
+    assert_eq!(e.code, 0x8210);
+    let ev = cycle(&mut bus, None);
+    assert!(tpdo(&ev).is_none());
+    assert_eq!(frames_with_id(&ev, 0x120).len(), 1);
+    // The controlword of the refused RPDO was not applied.
+    assert_eq!(bus.node().power_state(), Cia402State::SwitchOnDisabled);
+}

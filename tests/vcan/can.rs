@@ -24,13 +24,13 @@ const RUN_BOUND: Duration = Duration::from_secs(30);
 /// How long a cycle waits for the simulator's answers to go quiet.
 const SETTLE: Duration = Duration::from_millis(3);
 
-/// `sea-sim run` on vcan0, stopped with SIGTERM when dropped.
+/// `sea-sim run` on vcan0 (lockstep unless told `--free-run`), stopped with SIGTERM when dropped.
 struct SeaSim(Child);
 
 impl SeaSim {
     fn spawn(extra: &[&str]) -> Self {
         let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", IFACE, "--lockstep"])
+            .args(["run", "--iface", IFACE])
             .args(extra)
             .spawn()
             .expect("spawn sea-sim run");
@@ -139,6 +139,20 @@ fn master_brings_sea_sim_to_operation_enabled_in_cst() {
         (r.master.status().torque_actual_nm - 0.02).abs() < 1e-3
     })
     .expect("torque actual follows the target");
+}
+
+#[test]
+fn free_running_sea_sim_enables_and_follows_the_torque() {
+    let (_sim, bus) = start(&["--free-run"]);
+    let clock = Clock(Instant::now());
+    let mut r = rig(bus);
+    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    r.master.set_target_torque_nm(-0.01);
+    run_until(&mut r, &clock, |r| {
+        (r.master.status().torque_actual_nm + 0.01).abs() < 1e-3
+    })
+    .expect("torque actual follows the target");
+    assert_eq!(r.sensors.stats().lost, 0);
 }
 
 fn wait_sdo(r: &mut Rig<SocketCanBus>, clock: &Clock) -> Result<(), SdoError> {
