@@ -327,9 +327,13 @@ fn sensor_stream_at_1khz_decodes_without_loss() {
 
 #[test]
 fn error_frames_from_sea_sim_are_reported() {
-    let (_sim, bus) = start(&[
+    let dump = std::env::temp_dir().join("sead-sea-sim-error-frames.log");
+    let dump_arg = dump.to_str().unwrap().to_owned();
+    let (sim, bus) = start(&[
         "--error-frames",
         "at_s = 0.05, count = 3, kind = \"error-passive\"",
+        "--candump",
+        &dump_arg,
     ]);
     let clock = Clock(Instant::now());
     let mut r = rig(bus);
@@ -340,6 +344,26 @@ fn error_frames_from_sea_sim_are_reported() {
     }
     assert_eq!(r.bus_errors, vec![CanErrorKind::ErrorPassive; 3]);
     assert_eq!(r.master.status().bus_warnings, 3);
+    // sea-sim's own candump log (flushed at SIGTERM) has them too, in the can-utils error-frame form.
+    drop(sim);
+    let text = std::fs::read_to_string(&dump).unwrap();
+    let events: Vec<BusEvent> = sead::bus::candump::read_log(&text)
+        .map(|l| l.unwrap().event)
+        .collect();
+    let errors = events
+        .iter()
+        .filter(|e| **e == BusEvent::Error(CanErrorKind::ErrorPassive))
+        .count();
+    assert_eq!(errors, 3);
+    let syncs = events
+        .iter()
+        .filter(|e| matches!(e, BusEvent::Frame(f) if f.id() == 0x080))
+        .count();
+    assert_eq!(syncs as u64, r.syncs);
+    assert!(
+        text.contains(" 20000004#0030"),
+        "error frame line as candump writes it"
+    );
 }
 
 #[test]

@@ -179,8 +179,9 @@ impl Sink {
                     BusEvent::Frame(f)
                 }
                 SimOutput::Error(kind) => {
+                    // Logged when it comes back: the bus socket receives the second socket's error frames.
                     self.send_error_frame(kind)?;
-                    BusEvent::Error(kind)
+                    continue;
                 }
             };
             if let Some(d) = &mut self.dump {
