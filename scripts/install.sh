@@ -38,6 +38,11 @@ case "$prefix" in
     *) echo "install.sh: --prefix must be an absolute path, got '$prefix'" >&2; exit 2 ;;
 esac
 
+if [[ -z "$destdir" && $dry -eq 0 && $(id -u) -ne 0 ]]; then
+    echo "install.sh: installing into / needs root (or use --destdir DIR / --dry-run)" >&2
+    exit 1
+fi
+
 repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 [[ -f "$config" ]] || { echo "install.sh: no config file '$config'" >&2; exit 2; }
