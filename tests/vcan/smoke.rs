@@ -1,7 +1,7 @@
 //! Proves the test machine itself: a live vcan0 that carries frames between raw sockets, and the real-time
 //! privileges (locked memory, SCHED_FIFO) the daemon asks for at start-up.
 
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use nix::sys::mman::{MlockAllFlags, mlockall, munlockall};
 use socketcan::{
@@ -77,6 +77,48 @@ fn an_id_filter_passes_only_the_matching_id() {
         Id::Standard(StandardId::new(0x120).expect("11-bit id"))
     );
     assert_eq!(got.data(), &[2]);
+}
+
+#[test]
+fn a_burst_of_frames_arrives_complete_and_in_order() {
+    const BURST: u16 = 100;
+    let tx = open(IFACE);
+    let rx = open(IFACE);
+    for n in 0..BURST {
+        let [hi, lo] = n.to_be_bytes();
+        tx.write_frame(&standard(0x200 + n, &[hi, lo]))
+            .expect("send on vcan0");
+    }
+    for n in 0..BURST {
+        let got = receive(&rx);
+        assert_eq!(
+            got.id(),
+            Id::Standard(StandardId::new(0x200 + n).expect("11-bit id"))
+        );
+        assert_eq!(got.data(), &n.to_be_bytes());
+    }
+}
+
+#[test]
+fn received_frames_carry_a_kernel_timestamp() {
+    let tx = open(IFACE);
+    let rx = open(IFACE);
+    rx.set_recv_timestamp(true).expect("enable SO_TIMESTAMPNS");
+
+    let before = SystemTime::now();
+    tx.write_frame(&standard(0x181, &[7]))
+        .expect("send on vcan0");
+    let (got, stamp) = rx
+        .read_frame_with_timestamp()
+        .expect("a frame with its timestamp");
+    let after = SystemTime::now();
+
+    assert_eq!(got.data(), &[7]);
+    // The kernel stamps the frame on arrival, on the same clock, so the stamp lies between send and read.
+    assert!(
+        before <= stamp && stamp <= after,
+        "{before:?} <= {stamp:?} <= {after:?}"
+    );
 }
 
 #[test]
