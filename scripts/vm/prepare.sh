@@ -43,7 +43,7 @@ install_missing_packages() {
     ((${#missing[@]} == 0)) && return
     apt_update
     log "installing ${missing[*]}"
-    quietly env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    quietly env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends -o DPkg::Lock::Timeout=120 "${missing[@]}"
 }
 
 # The versioned package behind the linux-image-amd64 metapackage, e.g. linux-image-6.1.0-58-amd64.
