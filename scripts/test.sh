@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# The one test command, locally and in CI: formatting, lints, every test, then the vcan tests (on the host's
+# vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing step.
+# Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+started=$SECONDS
+step_started=""
+
+section() {
+    if [[ -n $step_started ]]; then
+        printf '    (%d s)\n' $((SECONDS - step_started))
+    fi
+    step_started=$SECONDS
+    printf '\n==> %s\n' "$*"
+}
+
+section "toolchain: rustfmt and clippy"
+for component in rustfmt clippy; do
+    tool=${component/rustfmt/fmt}
+    if ! cargo "$tool" --version >/dev/null 2>&1; then
+        rustup component add "$component"
+    fi
+done
+cargo --version
+rustc --version
+
+section "cargo fmt --check"
+cargo fmt --check
+
+section "cargo clippy --all-targets -- -D warnings"
+cargo clippy --all-targets -- -D warnings
+
+section "cargo clippy --all-targets --features vcan-tests -- -D warnings"
+cargo clippy --all-targets --features vcan-tests -- -D warnings
+
+# The test steps' output is kept too, to add up their "test result:" lines at the end.
+results=$(mktemp "${TMPDIR:-/tmp}/sead-test-results.XXXXXX")
+trap 'rm -f "$results"' EXIT
+
+section "cargo test"
+cargo test 2>&1 | tee -a "$results"
+
+section "vcan tests (scripts/vcan-tests.sh)"
+scripts/vcan-tests.sh "$@" 2>&1 | tee -a "$results"
+
+section "all steps passed in $((SECONDS - started)) s"
+sed 's/\x1b\[[0-9;]*m//g' "$results" | awk '
+    /^test result: / { passed += $4; failed += $6 }
+    END { printf "tests: %d passed, %d failed\n", passed, failed }'
