@@ -256,6 +256,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let tick = Duration::from_nanos(node.period_ns()).min(Duration::from_millis(1));
     node.poll(mono_ns());
     sink.drain(&mut node)?;
+    let mut shown = (node.nmt_state(), node.power_state());
     while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| start.elapsed() < d) {
         sink.bus.wait(tick)?;
         while let Some(r) = sink.bus.try_recv()? {
@@ -269,6 +270,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         node.poll(mono_ns());
         sink.drain(&mut node)?;
+        let now_shown = (node.nmt_state(), node.power_state());
+        if now_shown != shown {
+            tracing::info!(nmt = ?now_shown.0, cia402 = ?now_shown.1, "drive state");
+            shown = now_shown;
+        }
     }
     if let Some(d) = &mut sink.dump {
         d.out.flush()?;
