@@ -553,3 +553,56 @@ fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
     // The controlword of the refused RPDO was not applied.
     assert_eq!(bus.node().power_state(), Cia402State::SwitchOnDisabled);
 }
+
+#[test]
+fn segmented_upload_checks_the_toggle_bit() {
+    let mut bus = bus_with(FaultsConfig::default());
+    drain(&mut bus);
+    let addr = ObjAddr::new(0x100A, 0);
+    let r = sdo(&mut bus, SdoRequest::InitiateUpload { addr });
+    let SdoResponse::InitiateUpload {
+        init: Initiate::Segmented { size: Some(n) },
+        ..
+    } = r
+    else {
+        panic!("segmented initiate expected, got {r:?}");
+    };
+    let mut text = Vec::new();
+    let mut toggle = false;
+    loop {
+        match sdo(&mut bus, SdoRequest::UploadSegment { toggle }) {
+            SdoResponse::UploadSegment {
+                toggle: t,
+                seg,
+                last,
+            } => {
+                assert_eq!(t, toggle);
+                text.extend_from_slice(seg.data());
+                if last {
+                    break;
+                }
+            }
+            other => panic!("segment expected, got {other:?}"),
+        }
+        toggle = !toggle;
+    }
+    assert_eq!(text.len() as u32, n);
+    assert!(text.starts_with(b"sead "));
+    // A repeated toggle aborts the transfer (0x05030000); then there is no transfer at all.
+    sdo(&mut bus, SdoRequest::InitiateUpload { addr });
+    sdo(&mut bus, SdoRequest::UploadSegment { toggle: false });
+    assert!(matches!(
+        sdo(&mut bus, SdoRequest::UploadSegment { toggle: false }),
+        SdoResponse::Abort {
+            abort: SdoAbort::ToggleNotAlternated,
+            ..
+        }
+    ));
+    assert!(matches!(
+        sdo(&mut bus, SdoRequest::UploadSegment { toggle: true }),
+        SdoResponse::Abort {
+            abort: SdoAbort::BadCommandSpecifier,
+            ..
+        }
+    ));
+}

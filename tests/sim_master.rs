@@ -151,6 +151,26 @@ fn sdo_reads_and_writes_with_correct_abort_codes() {
         aborted(sdo_download(&mut r, 0x6040, 0, &[0; 6])),
         SdoAbort::LengthMismatch
     );
+    // The device name is longer than 4 bytes: a segmented upload through the shared codec.
+    let now = (r.syncs + 1) * MS;
+    let sdo = r.master.sdo_mut().unwrap();
+    sdo.start_upload(ObjAddr::new(0x1008, 0), now).unwrap();
+    assert!(matches!(
+        sdo_wait(&mut r),
+        Ok(SdoDone::Uploaded { len: 26, .. })
+    ));
+    assert_eq!(
+        r.master.sdo_mut().unwrap().data(),
+        b"sead sea-sim CiA 402 drive"
+    );
+    assert_eq!(
+        aborted(sdo_download(&mut r, 0x1008, 0, b"renamed")),
+        SdoAbort::ReadOnly
+    );
+    assert_eq!(
+        aborted(sdo_upload(&mut r, 0x100A, 1)),
+        SdoAbort::NoSuchSubIndex
+    );
     // None of it disturbed the drive.
     assert!(enabled(&r));
 }

@@ -12,7 +12,9 @@ use crate::bus::canopen::cia402::MODE_CST;
 use crate::bus::canopen::emcy::Emcy;
 use crate::bus::canopen::nmt::{NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat};
 use crate::bus::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
-use crate::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
+use crate::bus::canopen::sdo::{
+    Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
+};
 use crate::bus::canopen::{BadNodeId, CobKind, NodeId, classify};
 use crate::bus::sensor_board::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
 use crate::bus::{CanErrorKind, CanFrame};
@@ -29,6 +31,32 @@ pub const OUTBOX_CAPACITY: usize = 64;
 pub const DELAY_CAPACITY: usize = 64;
 /// EMCY code "PDO not processed due to length error" (CiA 301).
 const EMCY_PDO_LENGTH: u16 = 0x8210;
+/// The visible strings (0x1008 device name, 0x100A software version): longer than 4 bytes, so a master
+/// reads them with a segmented upload.
+const DEVICE_NAME: &[u8] = b"sead sea-sim CiA 402 drive";
+const SOFTWARE_VERSION: &[u8] = concat!("sead ", env!("CARGO_PKG_VERSION")).as_bytes();
+
+fn visible_string(addr: ObjAddr) -> Option<Result<&'static [u8], OdError>> {
+    let text = match addr.index {
+        0x1008 => DEVICE_NAME,
+        0x100A => SOFTWARE_VERSION,
+        _ => return None,
+    };
+    Some(if addr.sub == 0 {
+        Ok(text)
+    } else {
+        Err(OdError::NoSubIndex)
+    })
+}
+
+/// A segmented upload in progress.
+#[derive(Clone, Copy, Debug)]
+struct UploadTransfer {
+    addr: ObjAddr,
+    data: &'static [u8],
+    sent: usize,
+    toggle: bool,
+}
 
 /// What advances the plant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -148,6 +176,7 @@ pub struct SimNode {
     error_burst_sent: bool,
     internal_limit: bool,
     last_sdo_addr: ObjAddr,
+    upload: Option<UploadTransfer>,
     outbox: Fifo<SimOutput, OUTBOX_CAPACITY>,
     delayed: Fifo<(u64, CanFrame), DELAY_CAPACITY>,
     stats: SimStats,
@@ -211,6 +240,7 @@ impl SimNode {
             error_burst_sent: false,
             internal_limit: false,
             last_sdo_addr: ObjAddr::new(0, 0),
+            upload: None,
             outbox: Fifo::new(),
             delayed: Fifo::new(),
             stats: SimStats::default(),
@@ -618,7 +648,10 @@ impl SimNode {
 
     fn on_sdo(&mut self, frame: &CanFrame) {
         self.stats.sdo_requests += 1;
-        let response = match SdoRequest::from_bytes(frame.data()) {
+        let request = SdoRequest::from_bytes(frame.data());
+        // Any request but the next segment ends a segmented upload.
+        let transfer = self.upload.take();
+        let response = match request {
             Ok(SdoRequest::InitiateUpload { addr }) => {
                 self.last_sdo_addr = addr;
                 self.upload(addr)
@@ -627,13 +660,22 @@ impl SimNode {
                 self.last_sdo_addr = addr;
                 self.download(addr, init)
             }
-            // Every object here fits an expedited transfer, so no segmented transfer is ever open.
-            Ok(SdoRequest::DownloadSegment { .. } | SdoRequest::UploadSegment { .. }) => {
-                SdoResponse::Abort {
+            Ok(SdoRequest::UploadSegment { toggle }) => match transfer {
+                Some(t) if t.toggle == toggle => self.upload_segment(t),
+                Some(t) => SdoResponse::Abort {
+                    addr: t.addr,
+                    abort: SdoAbort::ToggleNotAlternated,
+                },
+                None => SdoResponse::Abort {
                     addr: self.last_sdo_addr,
                     abort: SdoAbort::BadCommandSpecifier,
-                }
-            }
+                },
+            },
+            // No object here takes more than 4 bytes, so no segmented download is ever open.
+            Ok(SdoRequest::DownloadSegment { .. }) => SdoResponse::Abort {
+                addr: self.last_sdo_addr,
+                abort: SdoAbort::BadCommandSpecifier,
+            },
             Ok(SdoRequest::Abort { .. }) => return,
             Err(_) => {
                 let d = frame.data();
@@ -651,11 +693,29 @@ impl SimNode {
         self.push_frame(response.to_frame(self.node));
     }
 
-    fn upload(&self, addr: ObjAddr) -> SdoResponse {
+    fn upload(&mut self, addr: ObjAddr) -> SdoResponse {
         let abort = |e: OdError| SdoResponse::Abort {
             addr,
             abort: e.into(),
         };
+        match visible_string(addr) {
+            Some(Ok(data)) => {
+                self.upload = Some(UploadTransfer {
+                    addr,
+                    data,
+                    sent: 0,
+                    toggle: false,
+                });
+                return SdoResponse::InitiateUpload {
+                    addr,
+                    init: Initiate::Segmented {
+                        size: Some(data.len() as u32),
+                    },
+                };
+            }
+            Some(Err(e)) => return abort(e),
+            None => {}
+        }
         match self.od.read(addr.index, addr.sub) {
             Ok((value, size)) => {
                 let bytes = value.to_le_bytes();
@@ -674,7 +734,29 @@ impl SimNode {
         }
     }
 
+    fn upload_segment(&mut self, mut t: UploadTransfer) -> SdoResponse {
+        let end = (t.sent + 7).min(t.data.len());
+        let Some(seg) = Segment::new(&t.data[t.sent..end]) else {
+            return SdoResponse::Abort {
+                addr: t.addr,
+                abort: SdoAbort::General,
+            };
+        };
+        let toggle = t.toggle;
+        let last = end == t.data.len();
+        t.sent = end;
+        t.toggle = !toggle;
+        if !last {
+            self.upload = Some(t);
+        }
+        SdoResponse::UploadSegment { toggle, seg, last }
+    }
+
     fn download(&mut self, addr: ObjAddr, init: Initiate) -> SdoResponse {
+        if let Some(r) = visible_string(addr) {
+            let abort = r.err().unwrap_or(OdError::ReadOnly).into();
+            return SdoResponse::Abort { addr, abort };
+        }
         let pre_op = self.nmt == NmtState::PreOperational;
         let result = match init {
             Initiate::Expedited(e) => self.od.write(addr.index, addr.sub, e.data(), pre_op),
