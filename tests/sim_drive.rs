@@ -606,3 +606,20 @@ fn segmented_upload_checks_the_toggle_bit() {
         }
     ));
 }
+
+#[test]
+fn an_unread_bus_drops_the_newest_and_counts_them() {
+    let mut bus = bus_with(FaultsConfig::default());
+    // Boot-up, one sensor frame per SYNC and the heartbeats, never read: the receive queue holds 256.
+    for _ in 0..300 {
+        bus.send(&encode_sync()).unwrap();
+    }
+    let produced = 1 + 300 + bus.node().stats().heartbeats;
+    assert_eq!(bus.node().stats().heartbeats, 3);
+    assert_eq!(bus.rx_overflow(), produced - 256);
+    let first = bus.try_recv().unwrap().unwrap();
+    assert_eq!(
+        first.event,
+        BusEvent::Frame(CanFrame::new(0x701, &[0]).unwrap())
+    );
+}

@@ -249,10 +249,6 @@ impl SimNode {
         Ok(n)
     }
 
-    pub fn node_id(&self) -> NodeId {
-        self.node
-    }
-
     pub fn nmt_state(&self) -> NmtState {
         self.nmt
     }
@@ -267,10 +263,6 @@ impl SimNode {
 
     pub fn stats(&self) -> SimStats {
         self.stats
-    }
-
-    pub fn timing(&self) -> Timing {
-        self.timing
     }
 
     pub fn period_ns(&self) -> u64 {

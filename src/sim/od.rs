@@ -196,11 +196,6 @@ impl ObjectDictionary {
         })
     }
 
-    /// Size in bytes of an object, or why there is none.
-    pub fn size_of(&self, index: u16, sub: u8) -> Result<u8, OdError> {
-        Ok(self.entries[self.find(index, sub)?].size)
-    }
-
     /// Raw value bits (little-endian in the low `size` bytes) for an SDO upload.
     pub fn read(&self, index: u16, sub: u8) -> Result<(u32, u8), OdError> {
         let en = &self.entries[self.find(index, sub)?];

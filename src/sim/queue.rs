@@ -57,10 +57,6 @@ impl<T: Copy, const N: usize> Fifo<T, N> {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
-
-    pub fn clear(&mut self) {
-        while self.pop().is_some() {}
-    }
 }
 
 #[cfg(test)]
