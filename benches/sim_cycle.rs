@@ -1,0 +1,52 @@
+//! Cost of one simulated control cycle over the in-process bus: RPDO1 and SYNC in (the plant steps one
+//! period), sensor frame and TPDO1 out and read back. What the daemon's embedded default adds per cycle.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use sead::bus::Bus;
+use sead::bus::canopen::NodeId;
+use sead::bus::canopen::cia402::Command;
+use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
+use sead::bus::canopen::pdo::Rpdo1;
+use sead::sim::{SimBus, SimParams};
+use std::hint::black_box;
+
+fn sim_cycle(c: &mut Criterion) {
+    let mut bus = SimBus::new(&SimParams::default()).unwrap();
+    let node = NodeId::default();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    for cmd in [
+        Command::Shutdown,
+        Command::SwitchOn,
+        Command::EnableOperation,
+    ] {
+        let r = Rpdo1 {
+            controlword: cmd.controlword(),
+            target_torque: 0,
+        };
+        bus.send(&r.encode(node)).unwrap();
+        bus.send(&encode_sync()).unwrap();
+    }
+    while bus.try_recv().unwrap().is_some() {}
+    let mut k = 0i16;
+    c.bench_function(
+        "SimBus cycle (RPDO + SYNC + plant step + 2 frames back)",
+        |b| {
+            b.iter(|| {
+                k = k.wrapping_add(1);
+                let r = Rpdo1 {
+                    controlword: Command::EnableOperation.controlword(),
+                    target_torque: (k % 1000).abs(),
+                };
+                bus.send(&r.encode(node)).unwrap();
+                bus.send(&encode_sync()).unwrap();
+                while let Some(ev) = bus.try_recv().unwrap() {
+                    black_box(ev);
+                }
+            })
+        },
+    );
+}
+
+criterion_group!(benches, sim_cycle);
+criterion_main!(benches);
