@@ -1,6 +1,48 @@
 //! Everything that crosses the CAN bus: the frame type, the one bus trait (the IO seam), the sans-IO protocol
 //! codecs and state machines (sensor board, CANopen master, CiA 402), candump logs, and the transports
 //! (SocketCAN, in-process).
+//!
+//! Sans-IO: the protocol types take frames and the time (`now_ns`) in and put frames into an [`Outbox`];
+//! only [`socketcan`] and [`inproc`] move them. One control cycle, generic over any [`Bus`]:
+//!
+//! ```no_run
+//! use sead::bus::canopen::master::{DriveConfig, DriveMaster};
+//! use sead::bus::canopen::nmt::encode_sync;
+//! use sead::bus::sensor_board::{Linear, SensorDecoder, SensorLayout, SensorParams, SHIPPED_DBC};
+//! use sead::bus::{Bus, BusEvent, InProcBus, Outbox};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let (mut bus, _sim_side) = InProcBus::pair(64);
+//! let layout = SensorLayout::from_dbc(SHIPPED_DBC)?; // start-up: parse once
+//! let lin = |scale| Linear { scale, offset: 0.0 };
+//! let params = SensorParams {
+//!     can_id: 0x120,
+//!     encoder: lin(1e-4),
+//!     spring: lin(0.25),
+//!     joint: lin(1e-3),
+//!     spring_adc_range: (10, 4085),
+//!     joint_adc_range: (10, 4085),
+//! };
+//! let mut sensor = SensorDecoder::new(layout, params)?;
+//! let mut drive = DriveMaster::new(DriveConfig { enable_on_start: true, ..DriveConfig::default() });
+//! let mut out = Outbox::<16>::new();
+//! let now_ns = 0; // from the loop's clock
+//! bus.send(&encode_sync())?;
+//! while let Some(rx) = bus.try_recv()? {
+//!     match rx.event {
+//!         BusEvent::Frame(f) if sensor.is_sensor_frame(&f) => {
+//!             let _sample = sensor.decode(&f); // force, angles, lost-sample count, or a typed error
+//!         }
+//!         ev => drive.handle(&ev, now_ns),
+//!     }
+//! }
+//! drive.set_target_torque_nm(0.01);
+//! drive.poll(now_ns, &mut out); // start-up traffic, then one RPDO1
+//! out.flush_to(&mut bus)?;
+//! let _status = drive.status();
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod candump;
 pub mod canopen;
