@@ -432,3 +432,27 @@ mod fuzz {
         }
     }
 }
+
+#[test]
+fn config_validation() {
+    use sead::bus::canopen::master::DriveConfigError;
+    assert_eq!(DriveConfig::default().validate(), Ok(()));
+    let c = DriveConfig {
+        heartbeat_timeout_ns: 50 * MS,
+        ..DriveConfig::default()
+    };
+    assert!(matches!(
+        c.validate(),
+        Err(DriveConfigError::HeartbeatTimeoutTooShort { .. })
+    ));
+    let c = DriveConfig {
+        heartbeat_producer_ms: 0,
+        ..DriveConfig::default()
+    };
+    assert_eq!(c.validate(), Err(DriveConfigError::NoHeartbeat));
+    let c = DriveConfig {
+        sdo_timeout_ns: 0,
+        ..DriveConfig::default()
+    };
+    assert_eq!(c.validate(), Err(DriveConfigError::ZeroTimeout("SDO")));
+}

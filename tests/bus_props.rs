@@ -289,3 +289,22 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn hand_built_signal_specs_never_panic(start in any::<u8>(), bits in any::<u8>(), signed in any::<bool>(), payload in any::<u64>(), v in any::<i64>()) {
+        let s = sead::bus::sensor_board::SignalSpec { start_bit: start, bits, signed };
+        let _ = s.extract(payload);
+        let mut p = payload;
+        s.insert(&mut p, v);
+        if u32::from(start) + u32::from(bits) <= 64 && bits > 0 && bits < 64 {
+            // In range: what is written reads back (modulo the width, sign-extended when signed).
+            let m = (1i128 << bits) - 1;
+            let want = i128::from(v) & m;
+            let want = if signed && want >> (bits - 1) == 1 { want - (1i128 << bits) } else { want };
+            prop_assert_eq!(i128::from(s.extract(p)), want);
+        }
+    }
+}

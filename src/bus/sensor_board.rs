@@ -31,20 +31,28 @@ impl SignalSpec {
         }
     }
 
-    /// The signal's raw value (sign-extended when signed).
+    /// The signal's raw value (sign-extended when signed). A spec that does not fit in 64 bits reads 0.
     pub fn extract(self, payload: u64) -> i64 {
-        let v = (payload >> self.start_bit) & self.mask();
-        if self.signed && self.bits < 64 && v >> (self.bits - 1) & 1 == 1 {
+        let v = payload.checked_shr(u32::from(self.start_bit)).unwrap_or(0) & self.mask();
+        let negative =
+            self.signed && self.bits > 0 && self.bits < 64 && (v >> (self.bits - 1)) & 1 == 1;
+        if negative {
             (v | !self.mask()) as i64
         } else {
             v as i64
         }
     }
 
-    /// Writes `value` (truncated to the signal's width) into `payload`.
+    /// Writes `value` (truncated to the signal's width) into `payload`; a spec outside 64 bits writes nothing.
     pub fn insert(self, payload: &mut u64, value: i64) {
-        let m = self.mask();
-        *payload = (*payload & !(m << self.start_bit)) | ((value as u64 & m) << self.start_bit);
+        let shift = u32::from(self.start_bit);
+        let (Some(field), Some(bits)) = (
+            self.mask().checked_shl(shift),
+            (value as u64 & self.mask()).checked_shl(shift),
+        ) else {
+            return;
+        };
+        *payload = (*payload & !field) | bits;
     }
 
     /// Largest raw value of an unsigned signal.
@@ -175,12 +183,12 @@ impl SensorLayout {
         self.joint.insert(&mut p, i64::from(raw.joint_adc));
         self.counter.insert(&mut p, i64::from(raw.counter));
         let bytes = p.to_le_bytes();
-        CanFrame::std_from_parts(id, &bytes[..usize::from(self.dlc)])
+        CanFrame::std_from_parts(id, &bytes[..usize::from(self.dlc.min(8))])
     }
 
     /// The counter's modulus (256 for 8 bits).
     pub fn counter_modulus(&self) -> u16 {
-        1u16 << self.counter.bits
+        1u16 << self.counter.bits.clamp(1, 8)
     }
 }
 

@@ -43,6 +43,38 @@ pub struct DriveConfig {
     pub enable_on_start: bool,
 }
 
+/// A [`DriveConfig`] that cannot work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DriveConfigError {
+    #[error("heartbeat producer time must be at least 1 ms")]
+    NoHeartbeat,
+    #[error("heartbeat timeout ({timeout_ns} ns) must exceed the producer time ({producer_ms} ms)")]
+    HeartbeatTimeoutTooShort { timeout_ns: u64, producer_ms: u16 },
+    #[error("{0} timeout must be non-zero")]
+    ZeroTimeout(&'static str),
+}
+
+impl DriveConfig {
+    pub fn validate(&self) -> Result<(), DriveConfigError> {
+        if self.heartbeat_producer_ms == 0 {
+            return Err(DriveConfigError::NoHeartbeat);
+        }
+        if self.heartbeat_timeout_ns <= u64::from(self.heartbeat_producer_ms) * 1_000_000 {
+            return Err(DriveConfigError::HeartbeatTimeoutTooShort {
+                timeout_ns: self.heartbeat_timeout_ns,
+                producer_ms: self.heartbeat_producer_ms,
+            });
+        }
+        if self.sdo_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("SDO"));
+        }
+        if self.transition_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("transition"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for DriveConfig {
     fn default() -> Self {
         Self {
