@@ -456,3 +456,24 @@ fn config_validation() {
     };
     assert_eq!(c.validate(), Err(DriveConfigError::ZeroTimeout("SDO")));
 }
+
+#[test]
+fn emcy_without_a_drive_fault_clears_on_reset() {
+    let mut r = Rig::enabled(DriveConfig::default());
+    r.deliver(vec![
+        sead::bus::canopen::emcy::Emcy {
+            code: 0x4210,
+            register: 0x08,
+            manufacturer: [0; 5],
+        }
+        .encode(NodeId::default()),
+    ]);
+    assert!(matches!(r.m.status().fault, Some(DriveFault::Emcy(e)) if e.code == 0x4210));
+    r.run(3);
+    assert!(!r.m.status().torque_enabled);
+    // The drive never faulted; the reset clears the latch at once, whenever in the cycle it comes.
+    r.m.request_fault_reset();
+    assert_eq!(r.m.status().fault, None);
+    r.m.request_enable();
+    assert!(r.until(20, |r| r.m.status().torque_enabled).is_some());
+}

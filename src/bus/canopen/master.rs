@@ -341,8 +341,25 @@ impl DriveMaster {
             self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
             return;
         }
-        self.reset_pending = true;
-        if !matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
+        if self.state.is_some_and(Cia402State::is_fault) {
+            // Drive-side faults stay latched until the drive has left the fault state.
+            self.reset_pending = true;
+            if !self.is_drive_side_fault() {
+                self.fault = None;
+            }
+        } else {
+            self.fault = None;
+        }
+    }
+
+    fn is_drive_side_fault(&self) -> bool {
+        matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_)))
+    }
+
+    /// The drive has left the fault state after a reset request.
+    fn finish_reset(&mut self) {
+        self.reset_pending = false;
+        if self.is_drive_side_fault() {
             self.fault = None;
         }
     }
@@ -441,11 +458,7 @@ impl DriveMaster {
                 self.latch(DriveFault::Drive(t.statusword));
             }
         } else if self.reset_pending {
-            // The drive has left the fault state: the reset is done.
-            self.reset_pending = false;
-            if matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
-                self.fault = None;
-            }
+            self.finish_reset();
         }
     }
 
@@ -618,7 +631,7 @@ impl DriveMaster {
                     Command::FaultReset.controlword()
                 };
             }
-            self.reset_pending = false;
+            self.finish_reset();
         }
         if self.quick_stop {
             return Command::QuickStop.controlword();
