@@ -35,8 +35,31 @@ pub struct SocketCanBus {
     iface: String,
 }
 
+/// Whether the kernel offers AF_CAN at all (the interface lookup fails first, with ENODEV, when it does not).
+fn kernel_has_can() -> bool {
+    // SAFETY: a plain socket(2) call; the descriptor, if any, is closed at once.
+    let fd = unsafe {
+        libc::socket(
+            libc::AF_CAN,
+            libc::SOCK_RAW | libc::SOCK_CLOEXEC,
+            libc::CAN_RAW,
+        )
+    };
+    if fd < 0 {
+        return io::Error::last_os_error().raw_os_error() != Some(libc::EAFNOSUPPORT);
+    }
+    // SAFETY: `fd` is a descriptor this function owns.
+    unsafe { libc::close(fd) };
+    true
+}
+
 fn open_error(iface: &str, source: io::Error) -> BusError {
-    if source.raw_os_error() == Some(libc::EAFNOSUPPORT) {
+    let no_af_can = match source.raw_os_error() {
+        Some(libc::EAFNOSUPPORT) => true,
+        Some(libc::ENODEV) => !kernel_has_can(),
+        _ => false,
+    };
+    if no_af_can {
         BusError::NoKernelSupport {
             iface: iface.to_owned(),
         }
@@ -174,11 +197,15 @@ mod tests {
 
     #[test]
     fn opening_a_missing_interface_names_it() {
-        // On this host AF_CAN is missing (NoKernelSupport); with CAN in the kernel the name does not exist.
-        let err = SocketCanBus::open("sead-none0", &SocketCanOptions::default())
-            .err()
-            .map(|e| e.to_string());
-        let msg = err.unwrap_or_default();
+        // Without AF_CAN (this host) the error says so; with CAN in the kernel the name does not exist.
+        let err = SocketCanBus::open("sead-none0", &SocketCanOptions::default()).err();
+        let expected_kind = if kernel_has_can() {
+            matches!(err, Some(BusError::Open { .. }))
+        } else {
+            matches!(err, Some(BusError::NoKernelSupport { .. }))
+        };
+        let msg = err.map(|e| e.to_string()).unwrap_or_default();
+        assert!(expected_kind, "{msg}");
         assert!(msg.contains("sead-none0"), "{msg}");
     }
 
