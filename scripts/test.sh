@@ -18,6 +18,11 @@ section() {
 }
 
 section "toolchain: rustfmt and clippy"
+# A non-login shell (CI) may lack rustup's PATH entry.
+if ! command -v cargo >/dev/null && [[ -f $HOME/.cargo/env ]]; then
+    # shellcheck source=/dev/null
+    source "$HOME/.cargo/env"
+fi
 for component in rustfmt clippy; do
     tool=${component/rustfmt/fmt}
     if ! cargo "$tool" --version >/dev/null 2>&1; then
