@@ -42,15 +42,17 @@ while IFS= read -r name; do env_names+=("$name"); done < <(compgen -e | grep -E 
 } >"$run_dir/cmd.sh"
 
 virtfs=(-virtfs "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap"
-        -virtfs "local,path=$run_dir,mount_tag=run,security_model=none,multidevs=remap")
+        -virtfs "local,path=${run_dir//,/,,},mount_tag=run,security_model=none,multidevs=remap")
 : >"$run_dir/shares"
 for i in "${!shares[@]}"; do
-    virtfs+=(-virtfs "local,path=${shares[i]},mount_tag=rw$i,security_model=none,multidevs=remap")
+    # qemu reads a doubled comma as a literal one.
+    virtfs+=(-virtfs "local,path=${shares[i]//,/,,},mount_tag=rw$i,security_model=none,multidevs=remap")
     printf 'rw%d %s\n' "$i" "${shares[i]}" >>"$run_dir/shares"
 done
 
 # q35 with ACPI and TCG only: KVM here is slower than emulation, and microvm or acpi=off hung some boots.
 # The filter drops the kernel's last word at power-off; everything else (panics too) reaches stdout.
+started=$SECONDS
 set +e
 timeout --foreground -k 10 "$timeout_s" qemu-system-x86_64 \
     -machine q35 -accel tcg,thread=multi -cpu max -smp "${VCAN_VM_CPUS:-2}" -m 2G \
@@ -71,4 +73,6 @@ if [[ ! -s $run_dir/exit-code ]]; then
     echo "vcan-vm: the guest stopped without reporting the command's exit status" >&2
     exit 125
 fi
-exit "$(cat "$run_dir/exit-code")"
+status=$(cat "$run_dir/exit-code")
+echo "vcan-vm: guest done in $((SECONDS - started)) s, command exit status $status" >&2
+exit "$status"
