@@ -43,6 +43,38 @@ pub struct DriveConfig {
     pub enable_on_start: bool,
 }
 
+/// A [`DriveConfig`] that cannot work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DriveConfigError {
+    #[error("heartbeat producer time must be at least 1 ms")]
+    NoHeartbeat,
+    #[error("heartbeat timeout ({timeout_ns} ns) must exceed the producer time ({producer_ms} ms)")]
+    HeartbeatTimeoutTooShort { timeout_ns: u64, producer_ms: u16 },
+    #[error("{0} timeout must be non-zero")]
+    ZeroTimeout(&'static str),
+}
+
+impl DriveConfig {
+    pub fn validate(&self) -> Result<(), DriveConfigError> {
+        if self.heartbeat_producer_ms == 0 {
+            return Err(DriveConfigError::NoHeartbeat);
+        }
+        if self.heartbeat_timeout_ns <= u64::from(self.heartbeat_producer_ms) * 1_000_000 {
+            return Err(DriveConfigError::HeartbeatTimeoutTooShort {
+                timeout_ns: self.heartbeat_timeout_ns,
+                producer_ms: self.heartbeat_producer_ms,
+            });
+        }
+        if self.sdo_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("SDO"));
+        }
+        if self.transition_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("transition"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for DriveConfig {
     fn default() -> Self {
         Self {
@@ -309,8 +341,25 @@ impl DriveMaster {
             self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
             return;
         }
-        self.reset_pending = true;
-        if !matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
+        if self.state.is_some_and(Cia402State::is_fault) {
+            // Drive-side faults stay latched until the drive has left the fault state.
+            self.reset_pending = true;
+            if !self.is_drive_side_fault() {
+                self.fault = None;
+            }
+        } else {
+            self.fault = None;
+        }
+    }
+
+    fn is_drive_side_fault(&self) -> bool {
+        matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_)))
+    }
+
+    /// The drive has left the fault state after a reset request.
+    fn finish_reset(&mut self) {
+        self.reset_pending = false;
+        if self.is_drive_side_fault() {
             self.fault = None;
         }
     }
@@ -409,11 +458,7 @@ impl DriveMaster {
                 self.latch(DriveFault::Drive(t.statusword));
             }
         } else if self.reset_pending {
-            // The drive has left the fault state: the reset is done.
-            self.reset_pending = false;
-            if matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
-                self.fault = None;
-            }
+            self.finish_reset();
         }
     }
 
@@ -586,7 +631,7 @@ impl DriveMaster {
                     Command::FaultReset.controlword()
                 };
             }
-            self.reset_pending = false;
+            self.finish_reset();
         }
         if self.quick_stop {
             return Command::QuickStop.controlword();
