@@ -419,3 +419,207 @@ fn nmt_reset_node_reboots_into_defaults() {
     bus.advance(Duration::from_millis(100));
     assert_eq!(frames_with_id(&drain(&mut bus), 0x701).len(), 1);
 }
+
+#[test]
+fn lockstep_runs_repeat_bit_for_bit() {
+    let run = |seed| {
+        let mut bus = SimBus::new(&SimParams {
+            seed,
+            ..SimParams::default()
+        })
+        .unwrap();
+        enable(&mut bus);
+        let mut all = Vec::new();
+        for k in 0..300i16 {
+            all.extend(cycle(
+                &mut bus,
+                Some(Rpdo1 {
+                    controlword: Command::EnableOperation.controlword(),
+                    target_torque: 3 * k,
+                }),
+            ));
+        }
+        all
+    };
+    let a = run(7);
+    assert_eq!(a, run(7));
+    assert_ne!(a, run(8), "the seed changes the sensor noise");
+}
+
+#[test]
+fn free_run_steps_on_its_own_clock_and_sync_only_samples() {
+    use sead::sim::{SimNode, Timing};
+    let mut n = SimNode::new(&SimParams {
+        timing: Timing::FreeRun,
+        ..SimParams::default()
+    })
+    .unwrap();
+    n.poll(5_000_000);
+    let start = n.stats().plant_steps;
+    n.poll(15_000_000);
+    assert_eq!(n.stats().plant_steps - start, 10);
+    n.handle(&encode_sync(), 15_100_000);
+    assert_eq!(n.stats().plant_steps - start, 10);
+    assert_eq!(n.stats().sensor_frames, 1);
+}
+
+#[test]
+fn delayed_sensor_frames_arrive_late_in_order() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = bus_with(FaultsConfig {
+        delay_sensor: Some(sead::sim::faults::DelayConfig {
+            from_s: 0.0,
+            to_s: Some(0.0105),
+            delay_s: 0.003,
+        }),
+        ..FaultsConfig::default()
+    });
+    drain(&mut bus);
+    let mut per_sync = Vec::new();
+    for _ in 0..20 {
+        let c: Vec<u8> = frames_with_id(&cycle(&mut bus, None), 0x120)
+            .iter()
+            .map(|f| layout.decode_raw(f.data()).unwrap().counter)
+            .collect();
+        per_sync.push(c);
+    }
+    // SYNCs 1..=10 are held 3 periods: nothing for the first 3, then each 3 late; from SYNC 11 the new
+    // frame follows the last delayed one in the same cycle.
+    assert!(per_sync[..3].iter().all(Vec::is_empty));
+    assert_eq!(per_sync[3], vec![0]);
+    assert_eq!(per_sync[9], vec![6]);
+    assert_eq!(per_sync[10], vec![7, 10]);
+    assert_eq!(per_sync[12], vec![9, 12]);
+    assert_eq!(per_sync[13], vec![13]);
+    assert_eq!(bus.node().stats().sensor_delayed, 10);
+}
+
+#[test]
+fn noise_burst_widens_the_spread_only_in_its_window() {
+    let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
+    let mut bus = bus_with(FaultsConfig {
+        noise_burst: Some(sead::sim::faults::NoiseConfig {
+            from_s: 0.2005,
+            to_s: Some(0.4005),
+            channel: SensorChannel::Spring,
+            amplitude: 300,
+        }),
+        ..FaultsConfig::default()
+    });
+    let spring: Vec<i32> = (0..600)
+        .flat_map(|_| frames_with_id(&cycle(&mut bus, None), 0x120))
+        .map(|f| i32::from(layout.decode_raw(f.data()).unwrap().spring_adc))
+        .collect();
+    let spread = |xs: &[i32]| xs.iter().max().unwrap() - xs.iter().min().unwrap();
+    assert!(spread(&spring[..200]) < 10);
+    assert!(spread(&spring[200..400]) > 300);
+    assert!(spread(&spring[400..]) < 10);
+}
+
+#[test]
+fn max_torque_clamps_the_command_and_sets_internal_limit() {
+    let rated = SimParams::default().rated_torque_nm;
+    let k_m = SimParams::default().sea.torque_constant_nm_per_a;
+    let mut bus = bus_with(FaultsConfig::default());
+    write(&mut bus, 0x6072, 0, &100u16.to_le_bytes()).unwrap();
+    enable(&mut bus);
+    let run = |t| Rpdo1 {
+        controlword: Command::EnableOperation.controlword(),
+        target_torque: t,
+    };
+    let ev = cycle(&mut bus, Some(run(-500)));
+    assert!((bus.node().current_command_a() + 0.1 * rated / k_m).abs() < 1e-12);
+    assert_ne!(tpdo(&ev).unwrap().statusword & (1 << 11), 0);
+    let ev = cycle(&mut bus, Some(run(50)));
+    assert!((bus.node().current_command_a() - 0.05 * rated / k_m).abs() < 1e-12);
+    assert_eq!(tpdo(&ev).unwrap().statusword & (1 << 11), 0);
+}
+
+#[test]
+fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
+    let mut bus = bus_with(FaultsConfig::default());
+    write(&mut bus, 0x1800, 1, &(0x8000_0181u32).to_le_bytes()).unwrap();
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    drain(&mut bus);
+    bus.send(&CanFrame::new(0x201, &[0x06, 0x00]).unwrap())
+        .unwrap();
+    let ev = drain(&mut bus);
+    let e = Emcy::decode(&frames_with_id(&ev, 0x081)[0]).unwrap();
+    assert_eq!(e.code, 0x8210);
+    let ev = cycle(&mut bus, None);
+    assert!(tpdo(&ev).is_none());
+    assert_eq!(frames_with_id(&ev, 0x120).len(), 1);
+    // The controlword of the refused RPDO was not applied.
+    assert_eq!(bus.node().power_state(), Cia402State::SwitchOnDisabled);
+}
+
+#[test]
+fn segmented_upload_checks_the_toggle_bit() {
+    let mut bus = bus_with(FaultsConfig::default());
+    drain(&mut bus);
+    let addr = ObjAddr::new(0x100A, 0);
+    let r = sdo(&mut bus, SdoRequest::InitiateUpload { addr });
+    let SdoResponse::InitiateUpload {
+        init: Initiate::Segmented { size: Some(n) },
+        ..
+    } = r
+    else {
+        panic!("segmented initiate expected, got {r:?}");
+    };
+    let mut text = Vec::new();
+    let mut toggle = false;
+    loop {
+        match sdo(&mut bus, SdoRequest::UploadSegment { toggle }) {
+            SdoResponse::UploadSegment {
+                toggle: t,
+                seg,
+                last,
+            } => {
+                assert_eq!(t, toggle);
+                text.extend_from_slice(seg.data());
+                if last {
+                    break;
+                }
+            }
+            other => panic!("segment expected, got {other:?}"),
+        }
+        toggle = !toggle;
+    }
+    assert_eq!(text.len() as u32, n);
+    assert!(text.starts_with(b"sead "));
+    // A repeated toggle aborts the transfer (0x05030000); then there is no transfer at all.
+    sdo(&mut bus, SdoRequest::InitiateUpload { addr });
+    sdo(&mut bus, SdoRequest::UploadSegment { toggle: false });
+    assert!(matches!(
+        sdo(&mut bus, SdoRequest::UploadSegment { toggle: false }),
+        SdoResponse::Abort {
+            abort: SdoAbort::ToggleNotAlternated,
+            ..
+        }
+    ));
+    assert!(matches!(
+        sdo(&mut bus, SdoRequest::UploadSegment { toggle: true }),
+        SdoResponse::Abort {
+            abort: SdoAbort::BadCommandSpecifier,
+            ..
+        }
+    ));
+}
+
+#[test]
+fn an_unread_bus_drops_the_newest_and_counts_them() {
+    let mut bus = bus_with(FaultsConfig::default());
+    // Boot-up, one sensor frame per SYNC and the heartbeats, never read: the receive queue holds 256.
+    for _ in 0..300 {
+        bus.send(&encode_sync()).unwrap();
+    }
+    let produced = 1 + 300 + bus.node().stats().heartbeats;
+    assert_eq!(bus.node().stats().heartbeats, 3);
+    assert_eq!(bus.rx_overflow(), produced - 256);
+    let first = bus.try_recv().unwrap().unwrap();
+    assert_eq!(
+        first.event,
+        BusEvent::Frame(CanFrame::new(0x701, &[0]).unwrap())
+    );
+}

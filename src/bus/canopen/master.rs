@@ -43,6 +43,38 @@ pub struct DriveConfig {
     pub enable_on_start: bool,
 }
 
+/// A [`DriveConfig`] that cannot work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DriveConfigError {
+    #[error("heartbeat producer time must be at least 1 ms")]
+    NoHeartbeat,
+    #[error("heartbeat timeout ({timeout_ns} ns) must exceed the producer time ({producer_ms} ms)")]
+    HeartbeatTimeoutTooShort { timeout_ns: u64, producer_ms: u16 },
+    #[error("{0} timeout must be non-zero")]
+    ZeroTimeout(&'static str),
+}
+
+impl DriveConfig {
+    pub fn validate(&self) -> Result<(), DriveConfigError> {
+        if self.heartbeat_producer_ms == 0 {
+            return Err(DriveConfigError::NoHeartbeat);
+        }
+        if self.heartbeat_timeout_ns <= u64::from(self.heartbeat_producer_ms) * 1_000_000 {
+            return Err(DriveConfigError::HeartbeatTimeoutTooShort {
+                timeout_ns: self.heartbeat_timeout_ns,
+                producer_ms: self.heartbeat_producer_ms,
+            });
+        }
+        if self.sdo_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("SDO"));
+        }
+        if self.transition_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("transition"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for DriveConfig {
     fn default() -> Self {
         Self {
@@ -213,6 +245,7 @@ pub struct DriveMaster {
     sdo: SdoClient,
     hb: HeartbeatConsumer,
     seen_operational: bool,
+    running_since_ns: u64,
     hb_alive_cached: bool,
     statusword: u16,
     state: Option<Cia402State>,
@@ -241,6 +274,7 @@ impl DriveMaster {
             sdo: SdoClient::new(cfg.node, cfg.sdo_timeout_ns),
             hb: HeartbeatConsumer::new(cfg.heartbeat_timeout_ns),
             seen_operational: false,
+            running_since_ns: 0,
             hb_alive_cached: true,
             statusword: 0,
             state: None,
@@ -303,10 +337,29 @@ impl DriveMaster {
             self.phase = MasterPhase::Starting;
             self.step = 0;
             self.fault = None;
+            // Silence is not a fault again until the restarted sequence sets the producer time.
+            self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
             return;
         }
-        self.reset_pending = true;
-        if !matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
+        if self.state.is_some_and(Cia402State::is_fault) {
+            // Drive-side faults stay latched until the drive has left the fault state.
+            self.reset_pending = true;
+            if !self.is_drive_side_fault() {
+                self.fault = None;
+            }
+        } else {
+            self.fault = None;
+        }
+    }
+
+    fn is_drive_side_fault(&self) -> bool {
+        matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_)))
+    }
+
+    /// The drive has left the fault state after a reset request.
+    fn finish_reset(&mut self) {
+        self.reset_pending = false;
+        if self.is_drive_side_fault() {
             self.fault = None;
         }
     }
@@ -405,11 +458,7 @@ impl DriveMaster {
                 self.latch(DriveFault::Drive(t.statusword));
             }
         } else if self.reset_pending {
-            // The drive has left the fault state: the reset is done.
-            self.reset_pending = false;
-            if matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_))) {
-                self.fault = None;
-            }
+            self.finish_reset();
         }
     }
 
@@ -418,9 +467,13 @@ impl DriveMaster {
         if self.phase != MasterPhase::Running {
             return;
         }
+        // A heartbeat sent just before NMT start may still say pre-operational: tolerated until the first
+        // operational one or for one heartbeat timeout. A boot-up is always a reboot.
+        let grace_over =
+            now_ns.saturating_sub(self.running_since_ns) > self.cfg.heartbeat_timeout_ns;
         if s == NmtState::Operational {
             self.seen_operational = true;
-        } else if self.seen_operational {
+        } else if self.seen_operational || grace_over || s == NmtState::BootUp {
             self.latch(DriveFault::NmtChanged(s));
         }
     }
@@ -454,6 +507,8 @@ impl DriveMaster {
                     out.push(encode_nmt(cmd, NmtTarget::Node(self.cfg.node)));
                     if cmd == NmtCommand::Start {
                         self.phase = MasterPhase::Running;
+                        self.running_since_ns = now_ns;
+                        self.seen_operational = false;
                         self.waiting_in = None;
                     }
                     self.step += 1;
@@ -576,17 +631,20 @@ impl DriveMaster {
                     Command::FaultReset.controlword()
                 };
             }
-            self.reset_pending = false;
+            self.finish_reset();
         }
         if self.quick_stop {
             return Command::QuickStop.controlword();
         }
         if !self.want_enabled {
+            // Power off, but never walk a disabled drive up the state machine.
             return match state {
-                Some(Cia402State::OperationEnabled | Cia402State::SwitchedOn) => {
-                    Command::Shutdown.controlword()
-                }
-                _ => self.last_controlword & !cw::FAULT_RESET,
+                Some(
+                    Cia402State::OperationEnabled
+                    | Cia402State::SwitchedOn
+                    | Cia402State::ReadyToSwitchOn,
+                ) => Command::Shutdown.controlword(),
+                _ => Command::DisableVoltage.controlword(),
             };
         }
         let Some(cmd) = next_enable_command(state.unwrap_or(Cia402State::SwitchOnDisabled)) else {
