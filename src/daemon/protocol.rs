@@ -277,6 +277,22 @@ pub struct Status {
     pub realtime: bool,
 }
 
+/// One telemetry line sent to a subscriber.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TelemetryLine {
+    pub t_s: f64,
+    pub ref_n: f64,
+    pub force_n: f64,
+    pub cmd_nm: f64,
+    pub d_hat: f64,
+    pub alpha_hat: f64,
+    pub state: String,
+    pub fault: Option<String>,
+    pub mode: String,
+    pub wake_latency_us: f64,
+    pub compute_us: f64,
+}
+
 /// One reply line.
 #[derive(Debug, Serialize, Deserialize, PartialEq)]
 pub struct Reply {
