@@ -61,7 +61,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 
 /// What handling a line produced.
 pub enum Outcome {
-    Reply(Reply),
+    Reply(Box<Reply>),
     Subscribed(Receiver<Sample>),
 }
 
@@ -160,12 +160,12 @@ impl Shared {
     pub fn handle_line(&self, line: &str) -> Outcome {
         let action = match protocol::parse(line, &self.limits) {
             Ok(a) => a,
-            Err(e) => return Outcome::Reply(Reply::error(e)),
+            Err(e) => return Outcome::Reply(Box::new(Reply::error(e))),
         };
         let done =
             |r: Result<(), String>| Outcome::Reply(r.map_or_else(Reply::error, |()| Reply::ok()));
         match action {
-            Action::Status => Outcome::Reply(Reply::status(self.status())),
+            Action::Status => Outcome::Reply(Box::new(Reply::status(self.status()))),
             Action::Loop(c) => done(self.submit(c)),
             Action::Gains(keys) => done(self.set_gains(&keys)),
             Action::Record(path) => done(self.start_recording(Path::new(&path))),
@@ -298,7 +298,7 @@ pub fn client(stream: UnixStream, shared: &Shared) {
         }
         match shared.handle_line(line.trim_end()) {
             Outcome::Reply(r) => {
-                if write_json(&mut out, &r).is_err() {
+                if write_json(&mut out, &*r).is_err() {
                     return;
                 }
             }

@@ -26,7 +26,7 @@ fn sample(cycle: u64) -> Sample {
 
 fn reply(sh: &Shared, line: &str) -> Reply {
     match sh.handle_line(line) {
-        Outcome::Reply(r) => r,
+        Outcome::Reply(r) => *r,
         Outcome::Subscribed(_) => panic!("subscribed"),
     }
 }
