@@ -162,8 +162,9 @@ impl Shared {
             Ok(a) => a,
             Err(e) => return Outcome::Reply(Box::new(Reply::error(e))),
         };
-        let done =
-            |r: Result<(), String>| Outcome::Reply(r.map_or_else(Reply::error, |()| Reply::ok()));
+        let done = |r: Result<(), String>| {
+            Outcome::Reply(Box::new(r.map_or_else(Reply::error, |()| Reply::ok())))
+        };
         match action {
             Action::Status => Outcome::Reply(Box::new(Reply::status(self.status()))),
             Action::Loop(c) => done(self.submit(c)),
