@@ -1,4 +1,167 @@
-fn main() {
-    eprintln!("sead: not built yet");
-    std::process::exit(1);
+//! `sead`: the real-time force-control daemon. Thin: parses arguments, sets up logging, calls the library.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use sead::daemon::app::{self, BenchOptions, BenchReport, Options};
+use sead::daemon::config::Settings;
+use sead::daemon::histogram::Percentiles;
+
+/// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.load(Relaxed)
+}
+
+#[derive(Parser)]
+#[command(
+    name = "sead",
+    version,
+    about = "Real-time force control of a Series Elastic Actuator"
+)]
+struct Cli {
+    /// Configuration file (TOML); see config/sim.toml.
+    #[arg(long, default_value = "config/sim.toml", global = true)]
+    config: PathBuf,
+    /// Validate the configuration and exit.
+    #[arg(long)]
+    check: bool,
+    /// Refuse to run without mlockall, SCHED_FIFO and the CPU affinity.
+    #[arg(long)]
+    require_rt: bool,
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the real loop on the in-process simulated SEA and report its timing.
+    BenchLoop {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// SCHED_FIFO priority (default: the configuration's).
+        #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+        priority: Option<i32>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Turn a telemetry recording (CSV) into an SVG figure.
+    Plot {
+        file: PathBuf,
+        /// Output file (default: the input with .svg).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn init_logging() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::filter::LevelFilter::INFO;
+    // Under systemd (JOURNAL_STREAM set) log to the journal, else to stderr.
+    let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
+    match journald {
+        Some(layer) => tracing_subscriber::registry()
+            .with(filter)
+            .with(layer)
+            .init(),
+        None => tracing_subscriber::registry()
+            .with(filter)
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .init(),
+    }
+}
+
+fn row(name: &str, p: &Percentiles) -> String {
+    format!(
+        "{name:<22} {:>9.2} {:>9.2} {:>9.2} {:>9.2}",
+        p.p50, p.p99, p.p999, p.max
+    )
+}
+
+fn print_table(r: &BenchReport) {
+    println!(
+        "sead bench-loop: {} cycles at priority {} (real-time: {})",
+        r.cycles, r.priority, r.realtime
+    );
+    println!(
+        "{:<22} {:>9} {:>9} {:>9} {:>9}",
+        "µs", "p50", "p99", "p99.9", "max"
+    );
+    println!("{}", row("wake latency", &r.wake_latency_us));
+    println!("{}", row("compute", &r.compute_us));
+    println!("{}", row("frame → command", &r.frame_to_command_us));
+    println!(
+        "overruns {}  allocations {}  minor faults {}",
+        r.overruns, r.allocations, r.minor_faults
+    );
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_logging();
+    match cli.cmd {
+        None if cli.check => {
+            Settings::load(&cli.config).with_context(|| format!("{}", cli.config.display()))?;
+            println!("{}: ok", cli.config.display());
+        }
+        None => app::run(&Options {
+            config: cli.config.clone(),
+            require_rt: cli.require_rt,
+        })
+        .with_context(|| format!("sead --config {}", cli.config.display()))?,
+        Some(Cmd::BenchLoop {
+            seconds,
+            priority,
+            json,
+        }) => {
+            let r = app::bench_loop(
+                &BenchOptions {
+                    config: cli.config,
+                    seconds,
+                    priority,
+                },
+                allocations,
+            )?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                print_table(&r);
+            }
+        }
+        Some(Cmd::Plot { file, out }) => {
+            let out = out.unwrap_or_else(|| file.with_extension("svg"));
+            sead::experiments::plot::plot_telemetry_csv(&file, &out)
+                .with_context(|| format!("plotting {}", file.display()))?;
+            println!("{}", out.display());
+        }
+    }
+    Ok(())
 }

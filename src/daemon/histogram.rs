@@ -67,6 +67,15 @@ impl Histogram {
         }
     }
 
+    /// Forget every sample (single writer: the recording thread only, e.g. after a warm-up).
+    pub fn reset(&self) {
+        for c in &self.counts {
+            c.store(0, Relaxed);
+        }
+        self.total.store(0, Relaxed);
+        self.max_ns.store(0, Relaxed);
+    }
+
     pub fn count(&self) -> u64 {
         self.total.load(Relaxed)
     }
@@ -119,6 +128,8 @@ mod tests {
         let small = Histogram::default();
         small.record(7);
         assert_eq!(small.quantile_ns(0.5), 7);
+        h.reset();
+        assert_eq!((h.count(), h.percentiles()), (0, Percentiles::default()));
     }
 
     proptest! {

@@ -1,5 +1,6 @@
 //! The daemon: configuration, the safety supervisor, the real-time loop and its non-real-time side.
 
+pub mod app;
 pub mod channels;
 pub mod config;
 pub mod cycle;
