@@ -1,0 +1,165 @@
+//! The control socket against the real loop on the in-process simulated SEA: garbage and out-of-limit
+//! requests get error replies and change nothing; valid ones apply at a cycle boundary; telemetry streams.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::net::UnixStream;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+
+use sead::daemon::channels::Channels;
+use sead::daemon::config::Settings;
+use sead::daemon::cycle::ControlCycle;
+use sead::daemon::protocol::{Reply, TelemetryLine};
+use sead::daemon::rt;
+use sead::daemon::runner::{self, RunFor};
+use sead::daemon::server::{self, Shared};
+use sead::daemon::simulated::sim_params;
+use sead::sim::SimBus;
+use sead::sim::faults::FaultsConfig;
+
+struct Client {
+    out: UnixStream,
+    lines: std::io::Lines<BufReader<UnixStream>>,
+}
+
+impl Client {
+    fn send(&mut self, line: &str) -> Reply {
+        writeln!(self.out, "{line}").expect("write");
+        let reply = self.lines.next().expect("a reply").expect("read");
+        serde_json::from_str(&reply).expect("reply is JSON")
+    }
+}
+
+#[test]
+fn socket_requests_against_the_running_loop() {
+    let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
+    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
+    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
+    let mut cycle = ControlCycle::new(bus, &s, rt::now_ns).expect("cycle");
+    let loop_ch = ch.clone();
+    let period = s.cycle.period;
+    let rt_thread = std::thread::spawn(move || {
+        runner::run(
+            &mut cycle,
+            &loop_ch,
+            period,
+            RunFor::UntilStopped,
+            &mut || {},
+        )
+    });
+
+    let dir = std::env::temp_dir().join(format!("sead-sock-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("sead.sock");
+    let listener = server::bind(&path, None).expect("bind");
+    let mode = std::fs::metadata(&path)
+        .expect("socket file")
+        .permissions()
+        .mode()
+        & 0o777;
+    assert_eq!(mode, 0o660);
+    let shared = Arc::new(Shared::new(ch.clone(), s.limits, s.controller, false));
+    let srv = shared.clone();
+    std::thread::spawn(move || server::serve(listener, srv));
+    let fan = shared.clone();
+    let fan_ch = ch.clone();
+    std::thread::spawn(move || {
+        while !fan_ch.status.finished.load(Relaxed) {
+            fan.fan_out();
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+
+    let stream = UnixStream::connect(&path).expect("connect");
+    let mut c = Client {
+        out: stream.try_clone().expect("clone"),
+        lines: BufReader::new(stream).lines(),
+    };
+    // Wait for the drive to come up and the configured sine to run.
+    let mut enabled = false;
+    for _ in 0..200 {
+        let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+        if st.state == "enabled" && st.cycles > 500 {
+            enabled = true;
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(enabled, "the loop enables on start with config/sim.toml");
+
+    for garbage in [
+        "hello",
+        "{\"cmd\":",
+        "[1,2,3]",
+        r#"{"cmd":"enable","please":true}"#,
+        r#"{"cmd":"setpoint","force_n":9999}"#,
+        r#"{"cmd":"sine","amplitude_n":100,"frequency_hz":20}"#,
+        r#"{"cmd":"gains","wc":10,"wo":1}"#,
+        r#"{"cmd":"gains","ki":1}"#,
+        r#"{"cmd":"subscribe","decimation":0}"#,
+        r#"{"cmd":"record","path":"/etc/shadow"}"#,
+    ] {
+        let r = c.send(garbage);
+        assert!(!r.ok && r.error.is_some(), "{garbage}: {r:?}");
+    }
+    let r = c.send(r#"{"cmd":"reset"}"#);
+    assert_eq!(r.error.as_deref(), Some("not in fault"));
+    std::thread::sleep(Duration::from_millis(100));
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(
+        (st.state.as_str(), st.mode.as_str()),
+        ("enabled", "tracking")
+    );
+    assert!(
+        st.reference_n.abs() <= 20.0 + 1e-9,
+        "still the configured 20 N sine: {}",
+        st.reference_n
+    );
+
+    assert!(c.send(r#"{"cmd":"setpoint","force_n":30}"#).ok);
+    // The prefilter takes the reference there within a fraction of a second of loop time.
+    let mut reference = 0.0;
+    for _ in 0..500 {
+        reference = c
+            .send(r#"{"cmd":"status"}"#)
+            .status
+            .expect("status")
+            .reference_n;
+        if (reference - 30.0).abs() < 0.01 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!((reference - 30.0).abs() < 0.01, "reference {reference}");
+    assert!(c.send(r#"{"cmd":"gains","wc":12}"#).ok);
+    assert!(c.send(r#"{"cmd":"mode","mode":"zero-force"}"#).ok);
+
+    // A second client subscribes; its samples arrive at the asked decimation.
+    let sub = UnixStream::connect(&path).expect("connect");
+    let mut sc = Client {
+        out: sub.try_clone().expect("clone"),
+        lines: BufReader::new(sub).lines(),
+    };
+    assert!(sc.send(r#"{"cmd":"subscribe","decimation":100}"#).ok);
+    let a: TelemetryLine =
+        serde_json::from_str(&sc.lines.next().expect("line").expect("read")).expect("json");
+    let b: TelemetryLine =
+        serde_json::from_str(&sc.lines.next().expect("line").expect("read")).expect("json");
+    assert_eq!(a.mode, "zero-force");
+    assert!(
+        (b.t_s - a.t_s - 0.1).abs() < 0.0105,
+        "100 cycles apart: {} {}",
+        a.t_s,
+        b.t_s
+    );
+
+    assert!(c.send(r#"{"cmd":"disable"}"#).ok);
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(st.state, "disabled");
+    ch.stop.store(true, Relaxed);
+    let report = rt_thread.join().expect("loop thread");
+    assert!(report.stopped_safely);
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
