@@ -217,6 +217,11 @@ impl<B: Bus> ControlCycle<B> {
         &self.bus
     }
 
+    /// Give the bus back (benchmarks replay what it recorded).
+    pub fn into_bus(self) -> B {
+        self.bus
+    }
+
     pub fn state(&self) -> State {
         self.supervisor.state()
     }
