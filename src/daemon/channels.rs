@@ -59,6 +59,8 @@ pub struct Sample {
     pub mode: ModeKind,
     pub wake_latency_ns: u64,
     pub compute_ns: u64,
+    /// A valid sensor frame arrived this cycle.
+    pub sensor_fresh: bool,
 }
 
 /// A command with the id its acknowledgement will carry.
@@ -241,6 +243,7 @@ mod tests {
                 mode,
                 wake_latency_ns: 0,
                 compute_ns: 0,
+                sensor_fresh: true,
             };
             st.publish(&s);
             let snap = st.snapshot();

@@ -423,6 +423,7 @@ impl<B: Bus> ControlCycle<B> {
             mode: self.mode_kind,
             wake_latency_ns: 0,
             compute_ns: 0,
+            sensor_fresh: collected.sensor.is_some(),
         };
         self.cycle += 1;
         sample

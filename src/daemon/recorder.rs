@@ -88,6 +88,7 @@ mod tests {
             mode: ModeKind::Tracking,
             wake_latency_ns: 12_345,
             compute_ns: 2_500,
+            sensor_fresh: true,
         }
     }
 

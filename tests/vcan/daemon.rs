@@ -1,1 +1,175 @@
-// (being built)
+//! The daemon's control cycle — the very code the 1 kHz loop runs — against `sea-sim run` over vcan0, only the
+//! bus differs from the embedded simulator. The simulator runs lockstep (its plant advances one period per
+//! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
+//! clock slowed 20x, because the emulated guest is 15-20x slower than the host.
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::bus::{Bus, BusEvent, CanFrame};
+use sead::daemon::channels::{Channels, Sample};
+use sead::daemon::config::Settings;
+use sead::daemon::cycle::ControlCycle;
+use sead::daemon::rt;
+use sead::daemon::simulated::sim_params;
+use sead::daemon::supervisor::{Fault, State};
+use sead::sim::SimBus;
+use sead::sim::faults::FaultsConfig;
+
+const BOOT_BOUND: Duration = Duration::from_secs(30);
+const MS: u64 = 1_000_000;
+
+fn settings() -> Settings {
+    let text = include_str!("../../config/vcan.toml")
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 900");
+    Settings::parse(&text).expect("vcan.toml")
+}
+
+fn slow_now() -> u64 {
+    rt::now_ns() / 20
+}
+
+/// `sea-sim run` on vcan0 with the seed of the in-process run; SIGTERM (or SIGKILL) when dropped.
+struct SeaSim(Child);
+
+impl SeaSim {
+    fn start(extra: &[&str]) -> (Self, SocketCanBus) {
+        let mut bus =
+            SocketCanBus::open("vcan0", &SocketCanOptions::default()).expect("open vcan0");
+        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", "vcan0", "--lockstep", "--seed", "1"])
+            .args(extra)
+            .spawn()
+            .expect("spawn sea-sim run");
+        let boot = CanFrame::new(0x701, &[0]).expect("frame");
+        let t = Instant::now();
+        while t.elapsed() < BOOT_BOUND {
+            if bus.wait(Duration::from_millis(100)).expect("wait")
+                && let Some(r) = bus.try_recv().expect("recv")
+                && r.event == BusEvent::Frame(boot)
+            {
+                return (Self(child), bus);
+            }
+        }
+        panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
+    }
+
+    fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for SeaSim {
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(10) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill();
+    }
+}
+
+fn run<B: Bus>(c: &mut ControlCycle<B>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
+    (from..from + n)
+        .map(|k| {
+            let s = c.step(k * MS, false, ch);
+            while ch.telemetry.pop().is_some() {}
+            s
+        })
+        .collect()
+}
+
+fn rmse(samples: &[Sample]) -> f64 {
+    (samples
+        .iter()
+        .map(|s| (s.ref_n - s.force_n).powi(2))
+        .sum::<f64>()
+        / samples.len() as f64)
+        .sqrt()
+}
+
+#[test]
+fn daemon_tracks_a_sine_over_vcan_like_in_process() {
+    let s = settings();
+    let ch = Channels::new(64);
+    let sim = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
+    let mut inproc = ControlCycle::new(sim, &s, slow_now).expect("cycle");
+    let local = rmse(&run(&mut inproc, &ch, 0, 6000)[2000..]);
+
+    let (_sim, bus) = SeaSim::start(&[]);
+    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    let samples = run(&mut c, &ch, 0, 6000);
+    let tail = &samples[2000..];
+    assert!(
+        tail.iter().all(|s| s.state == State::Enabled),
+        "{:?}",
+        c.state()
+    );
+    let peak = tail.iter().map(|s| s.ref_n.abs()).fold(0.0, f64::max);
+    assert!(peak > 19.0, "tracking the configured sine, peak {peak}");
+    let over_vcan = rmse(tail);
+    eprintln!("RMSE over vcan {over_vcan:.3} N, in-process {local:.3} N");
+    assert!(
+        (over_vcan - local).abs() <= 0.25 * local + 0.3,
+        "vcan {over_vcan} N vs in-process {local} N"
+    );
+}
+
+/// The first cycle without a sensor frame and the first cycle that stopped the actuator.
+fn loss_and_stop(samples: &[Sample]) -> (usize, usize) {
+    let lost = samples
+        .iter()
+        .position(|s| !s.sensor_fresh && s.cycle > 1000)
+        .expect("a lost stream");
+    let stop = samples
+        .iter()
+        .position(|s| s.state != State::Enabled && s.cycle > 1000)
+        .expect("a stop");
+    (lost, stop)
+}
+
+#[test]
+fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
+    let s = settings();
+    let ch = Channels::new(64);
+    let (_sim, bus) = SeaSim::start(&["--drop-sensor", "from_s = 3.0"]);
+    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    let samples = run(&mut c, &ch, 0, 3100);
+    let (lost, stop) = loss_and_stop(&samples);
+    assert!(
+        samples[lost - 500..lost]
+            .iter()
+            .all(|s| s.state == State::Enabled)
+    );
+    assert!(
+        stop <= lost + 1,
+        "stream lost at cycle {lost}, stopped at {stop}"
+    );
+    assert_eq!(samples[stop].state.fault(), Some(Fault::SensorStale));
+    assert!(samples[stop..].iter().all(|s| s.cmd_nm == 0.0));
+}
+
+#[test]
+fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
+    let s = settings();
+    let ch = Channels::new(64);
+    let (mut sim, bus) = SeaSim::start(&[]);
+    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    let mut samples = run(&mut c, &ch, 0, 2000);
+    sim.kill();
+    samples.extend(run(&mut c, &ch, 2000, 20));
+    let (lost, stop) = loss_and_stop(&samples);
+    assert!(
+        stop <= lost + 1,
+        "stream lost at cycle {lost}, stopped at {stop}"
+    );
+    assert!(samples[stop].state.fault().is_some());
+    assert!(samples[stop..].iter().all(|s| s.cmd_nm == 0.0));
+}

@@ -67,18 +67,27 @@ fn losing_the_sensor_stream_zeroes_torque_within_the_stale_budget() {
     };
     let (mut c, ch) = rig(faults);
     let samples = run(&mut c, &ch, 0, 3100);
-    let first_zero = samples[2990..]
+    let first_missing = samples
         .iter()
-        .position(|s| s.state != State::Enabled)
-        .expect("fault")
-        + 2990;
+        .position(|s| !s.sensor_fresh && s.cycle > 100)
+        .expect("a gap");
+    assert!(
+        samples[first_missing - 100..first_missing]
+            .iter()
+            .all(|s| s.state == State::Enabled)
+    );
+    let first_zero = samples
+        .iter()
+        .position(|s| s.state != State::Enabled && s.cycle > 100)
+        .expect("fault");
     let s = &samples[first_zero];
     assert_eq!(s.state.fault(), Some(Fault::SensorStale));
     assert_eq!(s.cmd_nm, 0.0);
-    // Frames stop at t = 3 s (the SYNC of cycle ~3000); the fault comes stale_cycles (3) later at most.
-    assert!(
-        (3000..=3004).contains(&first_zero),
-        "fault at cycle {first_zero}"
+    // Zero torque on the second cycle without a sensor frame.
+    assert_eq!(
+        first_zero,
+        first_missing + 1,
+        "fault at cycle {first_zero}, stream lost at {first_missing}"
     );
     assert!(samples[first_zero..].iter().all(|s| s.cmd_nm == 0.0));
 }

@@ -21,6 +21,7 @@ fn sample(cycle: u64) -> Sample {
         mode: ModeKind::Tracking,
         wake_latency_ns: 0,
         compute_ns: 0,
+        sensor_fresh: true,
     }
 }
 
