@@ -37,7 +37,7 @@ impl SeaSim {
     fn start(extra: &[&str]) -> (Self, SocketCanBus) {
         let mut bus =
             SocketCanBus::open("vcan0", &SocketCanOptions::default()).expect("open vcan0");
-        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
             .args(["run", "--iface", "vcan0", "--lockstep", "--seed", "1"])
             .args(extra)
             .spawn()
@@ -52,6 +52,8 @@ impl SeaSim {
                 return (Self(child), bus);
             }
         }
+        let _ = child.kill();
+        let _ = child.wait();
         panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
     }
 
