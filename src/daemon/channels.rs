@@ -104,6 +104,7 @@ pub struct LoopStatus {
     force_bits: AtomicU64,
     ref_bits: AtomicU64,
     cmd_bits: AtomicU64,
+    time_bits: AtomicU64,
     pub wake_latency: Histogram,
     pub compute: Histogram,
     pub frame_to_command: Histogram,
@@ -149,6 +150,8 @@ pub struct StatusSnapshot {
     pub force_n: f64,
     pub reference_n: f64,
     pub command_nm: f64,
+    /// Loop time of the latest cycle (s since the loop started, on its grid).
+    pub time_s: f64,
 }
 
 impl LoopStatus {
@@ -166,6 +169,7 @@ impl LoopStatus {
         self.force_bits.store(s.force_n.to_bits(), Relaxed);
         self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
         self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
+        self.time_bits.store(s.t_s.to_bits(), Relaxed);
     }
 
     /// Add one to a counter the loop alone writes.
@@ -193,6 +197,7 @@ impl LoopStatus {
             force_n: f64::from_bits(self.force_bits.load(Relaxed)),
             reference_n: f64::from_bits(self.ref_bits.load(Relaxed)),
             command_nm: f64::from_bits(self.cmd_bits.load(Relaxed)),
+            time_s: f64::from_bits(self.time_bits.load(Relaxed)),
         }
     }
 }

@@ -263,6 +263,8 @@ pub struct Status {
     pub state: String,
     pub fault: Option<String>,
     pub mode: String,
+    /// Loop time (s since the loop started): cycles / time_s is the achieved rate.
+    pub time_s: f64,
     pub cycles: u64,
     pub overruns: u64,
     pub missed_periods: u64,

@@ -85,6 +85,7 @@ impl Shared {
             state: snap.state.to_string(),
             fault: snap.fault.map(|f| f.name().to_string()),
             mode: snap.mode.name().to_string(),
+            time_s: snap.time_s,
             cycles: snap.cycles,
             overruns: snap.overruns,
             missed_periods: snap.missed_periods,
