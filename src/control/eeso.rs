@@ -33,6 +33,8 @@ pub struct EesoMffc {
     /// The acting command through the observer's own low-pass (ωo/(s+ωo))³, so α̂·u_f lines up in time
     /// with x̂3 (filtered regressor).
     u_f: [f64; 3],
+    /// (sample period, e^{−ωo·T}) the regressor filter was last computed for.
+    lag: (f64, f64),
     bump: Bump,
 }
 
@@ -47,6 +49,7 @@ impl EesoMffc {
             alpha_hat: params.alpha0,
             hist: InputHistory::default(),
             u_f: [0.0; 3],
+            lag: (0.0, 0.0),
             bump: Bump::default(),
         })
     }
@@ -62,6 +65,7 @@ impl EesoMffc {
         self.params = params;
         self.gains = IpdGains::from_bandwidth(params.wc);
         self.eso.set_bandwidth(params.wo, params.discretization);
+        self.lag = (0.0, 0.0);
         self.alpha_hat = self.alpha_hat.clamp(params.alpha_low, params.alpha_high);
         self.bump.arm(self.hist.last());
         Ok(())
@@ -90,13 +94,17 @@ impl EesoMffc {
 impl ForceController for EesoMffc {
     fn step(&mut self, force_n: f64, r: &Reference, dt: f64) -> Result<f64, ControlFault> {
         finite_inputs(force_n, r, dt)?;
-        let mut eso = self.eso;
-        if !eso.update(force_n, 0.0, dt) {
+
+        // The observer only commits a finite state, so it can advance in place.
+        if !self.eso.update(force_n, 0.0, dt) {
             return Err(ControlFault::NonFinite("observer"));
         }
-        let [_, rate, accel] = eso.state();
+        let [_, rate, accel] = self.eso.state();
         let acting = self.hist.acting(self.params.input_delay);
-        let a = (-self.params.wo * dt).exp();
+        if self.lag.0 != dt {
+            self.lag = (dt, (-self.params.wo * dt).exp());
+        }
+        let a = self.lag.1;
         let mut u_f = self.u_f;
         u_f[0] = a * u_f[0] + (1.0 - a) * acting;
         u_f[1] = a * u_f[1] + (1.0 - a) * u_f[0];
@@ -112,7 +120,6 @@ impl ForceController for EesoMffc {
         if !(u.is_finite() && d_hat.is_finite() && alpha_hat.is_finite()) {
             return Err(ControlFault::NonFinite("eeso estimates"));
         }
-        self.eso = eso;
         self.d_hat = d_hat;
         self.alpha_hat = alpha_hat;
         self.bump = bump;

@@ -51,15 +51,16 @@ impl ForceController for LesoMffc {
     fn step(&mut self, force_n: f64, r: &Reference, dt: f64) -> Result<f64, ControlFault> {
         finite_inputs(force_n, r, dt)?;
         let alpha = self.params.alpha;
-        let mut eso = self.eso;
-        if !eso.update(
+
+        // The observer only commits a finite state, so it can advance in place.
+        if !self.eso.update(
             force_n,
             alpha * self.hist.acting(self.params.input_delay),
             dt,
         ) {
             return Err(ControlFault::NonFinite("observer"));
         }
-        let [_, rate, d_hat] = eso.state();
+        let [_, rate, d_hat] = self.eso.state();
         let v = self.gains.desired_accel(r, force_n, rate);
         let mut bump = self.bump;
         let lim = self.params.torque_limit_nm;
@@ -67,7 +68,6 @@ impl ForceController for LesoMffc {
         if !u.is_finite() {
             return Err(ControlFault::NonFinite("leso command"));
         }
-        self.eso = eso;
         self.bump = bump;
         self.hist.push(u);
         Ok(u)
