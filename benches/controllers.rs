@@ -12,12 +12,12 @@ fn bench(c: &mut Criterion) {
     };
     for kind in ControllerKind::ALL {
         let mut ctrl = Controller::new(Gains::default_for(kind)).expect("default gains are valid");
-        let mut k = 0u64;
+        let refs: [Reference; 1000] = core::array::from_fn(|k| traj.eval(k as f64 * 1e-3));
+        let mut k = 0usize;
         let mut step = |ctrl: &mut Controller| {
-            let t = (k % 10_000) as f64 * 1e-3;
+            let r = &refs[k % refs.len()];
             k += 1;
-            let r: Reference = traj.eval(t);
-            ctrl.step(black_box(r.f * 0.9), black_box(&r), 1e-3)
+            ctrl.step(black_box(r.f * 0.9), black_box(r), 1e-3)
                 .unwrap_or(0.0)
         };
         for _ in 0..1000 {
