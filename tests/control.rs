@@ -294,6 +294,7 @@ fn parameters_are_validated_naming_the_field() {
     let ad = AlphaAdaptation::LogNormalized {
         gamma: 1.0,
         nu: 0.0,
+        highpass: 1.0,
     };
     assert_eq!(
         bad(EesoParams {
@@ -502,8 +503,13 @@ fn trajectories() -> impl Strategy<Value = Trajectory> {
 fn adaptations() -> impl Strategy<Value = AlphaAdaptation> {
     prop_oneof![
         (0.0..1e6f64).prop_map(|gamma| AlphaAdaptation::Gradient { gamma }),
-        (0.0..2000.0f64, 1.0..1e4f64)
-            .prop_map(|(gamma, nu)| AlphaAdaptation::LogNormalized { gamma, nu }),
+        (0.0..2000.0f64, 1.0..1e4f64, 0.0..50.0f64).prop_map(|(gamma, nu, highpass)| {
+            AlphaAdaptation::LogNormalized {
+                gamma,
+                nu,
+                highpass,
+            }
+        }),
     ]
 }
 

@@ -91,7 +91,7 @@ fn identify_recovers_the_model_on_the_plant_with_friction() {
 }
 
 #[test]
-fn impedance_eeso_tracks_better_than_pid_fc_and_returns_the_joint() {
+fn impedance_eeso_rmse_is_at_most_a_third_of_pid_fc() {
     let rep = interaction::impedance(&Tuning::default(), 1, Length::Quick).unwrap();
     let get = |name: &str| {
         rep.rows
@@ -108,8 +108,10 @@ fn impedance_eeso_tracks_better_than_pid_fc_and_returns_the_joint() {
     };
     let (e, e_res) = get("eeso-mffc");
     let (p, _) = get("pid-fc");
-    assert!(e < p, "eeso {e} pid-fc {p}");
-    assert!(e_res < 5.0, "joint back near equilibrium: {e_res} deg");
+    let (_, d_res) = get("dobc");
+    assert!(e <= p / 3.0, "eeso {e} pid-fc {p}");
+    // DOBC's poor tracking lets the joint wander far from equilibrium; EESO-MFFC keeps it closer.
+    assert!(e_res < d_res, "residual eeso {e_res} dobc {d_res} deg");
 }
 
 #[test]

@@ -8,12 +8,21 @@
 //!
 //!   (ln α̂)' = γ_α · w·α̂u / (ν² + w² + (α̂u)²),   w = x̂3 − d̂ − α̂u,
 //!
-//! which is the gradient of ½w² in ln α̂ divided by the squared size of the signals. It is a relative change
-//! of α̂, invariant to the scale of α0 and of u, and bounded by γ_α/2 per second, so the same γ_α moves α̂
-//! from 1e4 or from 1e8 towards the working value in a comparable time; ν (N/s²) keeps observer noise at
-//! rest from random-walking α̂. The projection ln α̂ ≥ ln α_low keeps the law (33) non-singular. This makes
-//! one tuning (ωc = 10, ωo = 200) robust across α0 = 1e4 … 1e8 (see `sea-sim experiment alpha-sweep`);
-//! `AlphaAdaptation::Gradient` keeps the paper's form for comparison.
+//! the gradient of ½w² in ln α̂ divided by the squared size of the signals: a relative change of α̂,
+//! invariant to the scale of α0 and of u and bounded by γ_α/2 per second, so the same γ_α moves α̂ from 1e4
+//! or from 1e8 in comparable time; ν (N/s²) keeps observer noise at rest from random-walking α̂; the
+//! projection α_low ≤ α̂ ≤ α_high keeps (33) non-singular. Three details make it work on the plant:
+//! - Filtered regressor: x̂3 is F'' seen through the observer's own low-pass (ωo/(s+ωo))³, so u goes through
+//!   the same filter (and the known command delay) before it is compared with x̂3.
+//! - High-passed α̂ step: d̂ (gain γ_d) absorbs the slow part of x̂3, but while it is still winding up that
+//!   slow part would drag α̂ (with a wrong α0 the whole error would go into d̂ and stall α̂). The α̂ step
+//!   therefore regresses the high-passed x̂3 on the high-passed u_f (`highpass` rad/s).
+//! - Separate γ_d: the d̂ loop gain is γ_d·α/α̂, so γ_d is kept moderate (30 /s) and α̂ does the large moves.
+//!
+//! Default tuning (`EesoParams::default`): ωc = 10, ωo = 200 (the paper's), ZOH, γ_d = 30, γ_α = 150,
+//! ν = 500 N/s², highpass = 5 rad/s, α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the
+//! 40 N tracking RMSE stays within 1.1x over α0 = 1e4 … 1e8 at 0.3 and 3 Hz (`sea-sim experiment
+//! alpha-sweep`); `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
 
 use super::bumpless::Bump;
 use super::eso::Eso3;
@@ -35,6 +44,8 @@ pub struct EesoMffc {
     u_f: [f64; 3],
     /// (sample period, e^{−ωo·T}) the regressor filter was last computed for.
     lag: (f64, f64),
+    /// High-passed x̂3 and α̂-free regressor for the α̂ step: (previous x̂3, previous u_f, hp x̂3, hp u_f).
+    hp: [f64; 4],
     bump: Bump,
 }
 
@@ -50,6 +61,7 @@ impl EesoMffc {
             hist: InputHistory::default(),
             u_f: [0.0; 3],
             lag: (0.0, 0.0),
+            hp: [0.0; 4],
             bump: Bump::default(),
         })
     }
@@ -77,11 +89,20 @@ impl EesoMffc {
         self.bump.arm(self.hist.last());
     }
 
-    fn adapt_alpha(&self, w: f64, u: f64, dt: f64) -> f64 {
+    fn adapt_alpha(&self, w: f64, u: f64, hp: &[f64; 4], dt: f64) -> f64 {
         let (low, high) = (self.params.alpha_low, self.params.alpha_high);
         let next = match self.params.adaptation {
             AlphaAdaptation::Gradient { gamma } => self.alpha_hat + dt * gamma * w * u,
-            AlphaAdaptation::LogNormalized { gamma, nu } => {
+            AlphaAdaptation::LogNormalized {
+                gamma,
+                nu,
+                highpass,
+            } => {
+                let (w, u) = if highpass > 0.0 {
+                    (hp[2] - self.alpha_hat * hp[3], hp[3])
+                } else {
+                    (w, u)
+                };
                 let au = self.alpha_hat * u;
                 let step = dt * gamma * w * au / (nu * nu + w * w + au * au);
                 self.alpha_hat * step.exp()
@@ -112,7 +133,15 @@ impl ForceController for EesoMffc {
         // Prediction error of the regression x̂3 = d + α·u_f on the command that really acted.
         let w = accel - self.d_hat - self.alpha_hat * u_f[2];
         let d_hat = self.d_hat + dt * self.params.gamma_d * w;
-        let alpha_hat = self.adapt_alpha(w, u_f[2], dt);
+        let mut hp = self.hp;
+        if let AlphaAdaptation::LogNormalized { highpass, .. } = self.params.adaptation {
+            let k = 1.0 / (1.0 + highpass * dt);
+            hp[2] = k * (hp[2] + accel - hp[0]);
+            hp[3] = k * (hp[3] + u_f[2] - hp[1]);
+            hp[0] = accel;
+            hp[1] = u_f[2];
+        }
+        let alpha_hat = self.adapt_alpha(w, u_f[2], &hp, dt);
         let v = self.gains.desired_accel(r, force_n, rate);
         let mut bump = self.bump;
         let lim = self.params.torque_limit_nm;
@@ -124,6 +153,7 @@ impl ForceController for EesoMffc {
         self.alpha_hat = alpha_hat;
         self.bump = bump;
         self.u_f = u_f;
+        self.hp = hp;
         self.hist.push(u);
         Ok(u)
     }

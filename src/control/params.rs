@@ -69,16 +69,22 @@ pub enum AlphaAdaptation {
     Gradient { gamma: f64 },
     /// Projected normalized gradient on ln α̂: (ln α̂)' = γ·w·α̂u / (ν² + w² + (α̂u)²). The step is a relative
     /// change bounded by γ/2 per second whatever the magnitude of α0; ν (N/s²) stops noise at rest from
-    /// driving it.
-    LogNormalized { gamma: f64, nu: f64 },
+    /// driving it. With `highpass` > 0 (rad/s) the α̂ step regresses the high-passed x̂3 on the high-passed
+    /// command, so the slowly varying part (which d̂ is still absorbing) does not drag α̂ along.
+    LogNormalized { gamma: f64, nu: f64, highpass: f64 },
 }
 
 impl AlphaAdaptation {
     fn validate(&self) -> Result<(), ControlConfigError> {
         match *self {
             AlphaAdaptation::Gradient { gamma } => non_negative("adaptation.gamma", gamma),
-            AlphaAdaptation::LogNormalized { gamma, nu } => {
+            AlphaAdaptation::LogNormalized {
+                gamma,
+                nu,
+                highpass,
+            } => {
                 non_negative("adaptation.gamma", gamma)?;
+                non_negative("adaptation.highpass", highpass)?;
                 positive("adaptation.nu", nu)
             }
         }
@@ -117,10 +123,11 @@ impl Default for EesoParams {
             alpha0: 1e6,
             alpha_low: 1e3,
             alpha_high: 1e10,
-            gamma_d: 20.0,
+            gamma_d: 30.0,
             adaptation: AlphaAdaptation::LogNormalized {
-                gamma: 300.0,
-                nu: 200.0,
+                gamma: 150.0,
+                nu: 500.0,
+                highpass: 5.0,
             },
             input_delay: 1,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,

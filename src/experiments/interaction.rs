@@ -83,8 +83,11 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
     Ok(rep)
 }
 
-/// Fig 13: impedance control, push and release; RMSE of force tracking and the joint's residual angle at
-/// the end of the last release.
+/// The last part of the final release over which the joint's residual swing is measured (s).
+const RESIDUAL_WINDOW_S: f64 = 0.5;
+
+/// Fig 13: impedance control, push and release; RMSE of force tracking and the joint's largest |q| over the
+/// last `RESIDUAL_WINDOW_S` of the final release (how far it still is from equilibrium).
 pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     // Two push-release cycles (3.3 s each), one in the quick variant.
     let duration = if len == Length::Full { 6.6 } else { 3.3 };
@@ -101,7 +104,13 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
         let mut c = Controller::new(tuning.gains(kind))?;
         let mut mode = Mode::Impedance(ImpedanceParams::default().validate()?);
         let tr = run(&mut c, &mut mode, &setup(PUSH, seed, duration))?;
-        let residual = tr.joint_rad.last().map_or(0.0, |q| q.abs() / DEG);
+        let end = tr.t_s.last().copied().unwrap_or(0.0);
+        let residual = tr
+            .t_s
+            .iter()
+            .zip(&tr.joint_rad)
+            .filter(|(t, _)| **t >= end - RESIDUAL_WINDOW_S)
+            .fold(0.0f64, |m, (_, q)| m.max(q.abs() / DEG));
         rep.rows.push(Row::Impedance {
             controller: kind.name(),
             rmse_n: tr.rmse_from(0.0),

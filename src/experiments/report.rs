@@ -21,7 +21,7 @@ pub enum Row {
     Impedance {
         controller: &'static str,
         rmse_n: f64,
-        /// |q| (deg) at the end of the last release, where the joint should be back at equilibrium.
+        /// Largest |q| (deg) over the end of the last release, where the joint should be back at equilibrium.
         residual_deg: f64,
     },
     Identify {
