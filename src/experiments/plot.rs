@@ -36,6 +36,17 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Most points drawn per series; longer series are decimated by a fixed stride (the figures are for reading,
+/// the numbers come from the full-rate data).
+const MAX_POINTS: usize = 2000;
+
+fn decimated(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
+    points
+        .iter()
+        .copied()
+        .step_by(points.len().div_ceil(MAX_POINTS).max(1))
+}
+
 /// Draw `fig` (stacked panels sharing x) into an SVG file.
 pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
     let n = fig.panels.len().max(1);
@@ -74,7 +85,7 @@ pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
                 let c = COLORS[i % COLORS.len()];
                 chart
                     .draw_series(LineSeries::new(
-                        s.points.iter().copied().filter(|p| p.0 > 0.0),
+                        decimated(&s.points).filter(|p| p.0 > 0.0),
                         c.stroke_width(2),
                     ))
                     .map_err(plot_err)?
@@ -100,7 +111,7 @@ pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
             for (i, s) in panel.series.iter().enumerate() {
                 let c = COLORS[i % COLORS.len()];
                 chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(1)))
+                    .draw_series(LineSeries::new(decimated(&s.points), c.stroke_width(1)))
                     .map_err(plot_err)?
                     .label(s.label.clone())
                     .legend(move |(x, y)| {
