@@ -10,7 +10,9 @@
 
 use crate::bus::canopen::cia402::MODE_CST;
 use crate::bus::canopen::emcy::Emcy;
-use crate::bus::canopen::nmt::{NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat};
+use crate::bus::canopen::nmt::{
+    NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat, is_sync,
+};
 use crate::bus::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
 use crate::bus::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
@@ -300,7 +302,8 @@ impl SimNode {
         self.clock(now_ns);
         match classify(frame, self.node) {
             CobKind::Nmt => self.on_nmt(frame),
-            CobKind::Sync => self.on_sync(),
+            // A SYNC carries no data or a 1-byte counter; anything longer on 0x080 is not one.
+            CobKind::Sync if is_sync(frame) => self.on_sync(),
             CobKind::Rpdo1 if self.nmt == NmtState::Operational => self.on_rpdo(frame),
             CobKind::SdoRequest
                 if matches!(self.nmt, NmtState::PreOperational | NmtState::Operational) =>
@@ -359,7 +362,6 @@ impl SimNode {
                 self.raise_drive_fault();
             }
         }
-        self.nmt = NmtState::BootUp;
         self.push_frame(encode_heartbeat(self.node, NmtState::BootUp));
         self.nmt = NmtState::PreOperational;
         self.next_heartbeat_ns = None;
