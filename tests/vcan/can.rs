@@ -74,14 +74,28 @@ fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
     panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
 }
 
+/// The master's timeouts sized for an emulated guest on a loaded host, where a process can stall for
+/// 100 ms and more: the defaults (150 ms heartbeat, 100 ms SDO) would trip on the machine, not the drive.
+fn guest_config() -> DriveConfig {
+    DriveConfig {
+        enable_on_start: true,
+        heartbeat_producer_ms: 100,
+        heartbeat_timeout_ns: 1_000_000_000,
+        sdo_timeout_ns: 1_000_000_000,
+        transition_timeout_ns: 2_000_000_000,
+        ..DriveConfig::default()
+    }
+}
+
 fn rig(bus: SocketCanBus) -> Rig<SocketCanBus> {
-    Rig::new(
-        bus,
-        DriveConfig {
-            enable_on_start: true,
-            ..DriveConfig::default()
-        },
-    )
+    Rig::new(bus, guest_config())
+}
+
+/// Runs until the drive is torque-enabled; on failure says where the master got stuck.
+fn enable(r: &mut Rig<SocketCanBus>, clock: &Clock) {
+    if run_until(r, clock, enabled).is_none() {
+        panic!("not enabled within {RUN_BOUND:?}: {:?}", r.master.status());
+    }
 }
 
 struct Clock(Instant);
@@ -118,7 +132,7 @@ fn master_brings_sea_sim_to_operation_enabled_in_cst() {
     let (_sim, bus) = start(&[]);
     let clock = Clock(Instant::now());
     let mut r = rig(bus);
-    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    enable(&mut r, &clock);
     let s = r.master.status();
     assert_eq!(s.phase, MasterPhase::Running);
     assert_eq!(s.state, Some(Cia402State::OperationEnabled));
@@ -146,7 +160,7 @@ fn free_running_sea_sim_enables_and_follows_the_torque() {
     let (_sim, bus) = start(&["--free-run"]);
     let clock = Clock(Instant::now());
     let mut r = rig(bus);
-    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    enable(&mut r, &clock);
     r.master.set_target_torque_nm(-0.01);
     run_until(&mut r, &clock, |r| {
         (r.master.status().torque_actual_nm + 0.01).abs() < 1e-3
@@ -178,7 +192,7 @@ fn sdo_reads_and_writes_with_correct_abort_codes() {
     let (_sim, bus) = start(&[]);
     let clock = Clock(Instant::now());
     let mut r = rig(bus);
-    run_until(&mut r, &clock, enabled).expect("operation enabled");
+    enable(&mut r, &clock);
     let upload = |r: &mut Rig<SocketCanBus>, index, sub| {
         let now = clock.now();
         let sdo = r.master.sdo_mut().unwrap();
@@ -224,12 +238,7 @@ fn heartbeat_loss_is_detected_within_its_timeout() {
     // against the guest's scheduling stalls (a loaded 2-core host under TCG), the check exact against it.
     let (_sim, bus) = start(&["--heartbeat-loss", "from_s = 0.3"]);
     let clock = Clock(Instant::now());
-    let cfg = DriveConfig {
-        enable_on_start: true,
-        heartbeat_producer_ms: 100,
-        heartbeat_timeout_ns: 1_000_000_000,
-        ..DriveConfig::default()
-    };
+    let cfg = guest_config();
     let mut r = Rig::new(bus, cfg);
     let mut longest_cycle = 0u64;
     let mut detected = None;
