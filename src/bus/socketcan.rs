@@ -28,6 +28,9 @@ pub struct SocketCanOptions {
     pub filters: Vec<RxFilter>,
     /// Also receive the frames this socket sends (off by default; other sockets on the host still see them).
     pub receive_own: bool,
+    /// SO_RCVBUF in bytes (the kernel doubles it); `None` keeps the system default. A larger buffer rides
+    /// out longer stalls of the reading thread before the kernel drops frames.
+    pub rx_buffer_bytes: Option<usize>,
 }
 
 pub struct SocketCanBus {
@@ -88,6 +91,10 @@ impl SocketCanBus {
             socket.set_error_filter_accept_all()?;
             socket.set_recv_own_msgs(options.receive_own)?;
             socket.set_recv_timestamp(true)?;
+            if let Some(bytes) = options.rx_buffer_bytes {
+                let bytes = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+                socket.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RCVBUF, bytes)?;
+            }
             Ok(())
         };
         configure().map_err(|e| open_error(iface, e))?;
