@@ -40,6 +40,8 @@ if [[ " $* " != *" --color"* ]]; then
     if [[ -t 1 ]]; then test_args+=(--color=always); else test_args+=(--color=never); fi
 fi
 test_args+=("$@")
+# Programs the tests start (sea-sim, sead) log through tracing, which colours unless NO_COLOR is set.
+[[ -t 1 ]] || export NO_COLOR=${NO_COLOR:-1}
 
 where=${VCAN_TESTS_WHERE:-}
 if [[ -z $where ]]; then
@@ -59,7 +61,7 @@ case $where in
         shares=(--share "$root")
         [[ $target_dir == "$root"/* ]] || shares+=(--share "$target_dir")
         exec "$root/scripts/vm/run.sh" --guest "$guest" "${shares[@]}" \
-            --env CARGO_MANIFEST_DIR --env CARGO_PKG_NAME -- "$test_bin" "${test_args[@]}"
+            --env CARGO_MANIFEST_DIR --env CARGO_PKG_NAME --env NO_COLOR -- "$test_bin" "${test_args[@]}"
         ;;
     *)
         log "VCAN_TESTS_WHERE must be host or vm, not '$where'"
