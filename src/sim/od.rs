@@ -1,0 +1,340 @@
+//! The emulated drive's object dictionary: the CiA 301 / CiA 402 objects a master uses, in a fixed table.
+//!
+//! Values are kept as raw little-endian bits in a `u32` (every object here is 1, 2 or 4 bytes), so reading,
+//! writing and PDO packing are plain bit copies. Architecture invariant: no allocation, no IO; the table is
+//! built once in `ObjectDictionary::new`.
+
+use crate::bus::canopen::pdo::{MappingEntry, RPDO1_MAPPING, TPDO1_MAPPING};
+use crate::bus::canopen::sdo::SdoAbort;
+
+/// CiA 402 device type: bits 0..15 the profile (402), bits 16..23 the type (2 = servo drive).
+pub const DEVICE_TYPE_SERVO_402: u32 = 0x0002_0192;
+pub use crate::bus::canopen::cia402::MODE_CST;
+/// Supported drive modes (0x6502): bit 9 = cyclic synchronous torque, the only mode this drive has.
+pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
+
+/// Object indices the simulator itself reads or writes.
+pub mod idx {
+    pub const DEVICE_TYPE: u16 = 0x1000;
+    pub const ERROR_REGISTER: u16 = 0x1001;
+    pub const HEARTBEAT_TIME: u16 = 0x1017;
+    pub const IDENTITY: u16 = 0x1018;
+    pub const RPDO1_COMM: u16 = 0x1400;
+    pub const RPDO1_MAP: u16 = 0x1600;
+    pub const TPDO1_COMM: u16 = 0x1800;
+    pub const TPDO1_MAP: u16 = 0x1A00;
+    pub const ERROR_CODE: u16 = 0x603F;
+    pub const CONTROLWORD: u16 = 0x6040;
+    pub const STATUSWORD: u16 = 0x6041;
+    pub const QUICK_STOP_OPTION: u16 = 0x605A;
+    pub const MODE: u16 = 0x6060;
+    pub const MODE_DISPLAY: u16 = 0x6061;
+    pub const POSITION_ACTUAL: u16 = 0x6064;
+    pub const TARGET_TORQUE: u16 = 0x6071;
+    pub const MAX_TORQUE: u16 = 0x6072;
+    pub const RATED_CURRENT: u16 = 0x6075;
+    pub const RATED_TORQUE: u16 = 0x6076;
+    pub const TORQUE_ACTUAL: u16 = 0x6077;
+    pub const CURRENT_ACTUAL: u16 = 0x6078;
+    pub const SUPPORTED_MODES: u16 = 0x6502;
+}
+
+/// Who may touch an object over SDO. `Ro` objects change inside the drive (statusword, actual values);
+/// `Const` ones never change.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    Ro,
+    Const,
+    Rw,
+}
+
+/// Why an object access failed; each maps to one CiA 301 SDO abort code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum OdError {
+    #[error("object does not exist")]
+    NoObject,
+    #[error("sub-index does not exist")]
+    NoSubIndex,
+    #[error("object is read-only")]
+    ReadOnly,
+    #[error("data length does not match the object")]
+    LengthMismatch,
+    #[error("value out of range")]
+    InvalidValue,
+    #[error("value too high")]
+    ValueTooHigh,
+    #[error("value too low")]
+    ValueTooLow,
+    #[error("this drive's PDO mapping is fixed; the object cannot be mapped there")]
+    NotMappable,
+    #[error("not allowed in the present device state")]
+    DeviceState,
+}
+
+impl From<OdError> for SdoAbort {
+    fn from(e: OdError) -> Self {
+        match e {
+            OdError::NoObject => SdoAbort::NoSuchObject,
+            OdError::NoSubIndex => SdoAbort::NoSuchSubIndex,
+            OdError::ReadOnly => SdoAbort::ReadOnly,
+            OdError::LengthMismatch => SdoAbort::LengthMismatch,
+            OdError::InvalidValue => SdoAbort::InvalidValue,
+            OdError::ValueTooHigh => SdoAbort::ValueTooHigh,
+            OdError::ValueTooLow => SdoAbort::ValueTooLow,
+            OdError::NotMappable => SdoAbort::NotMappable,
+            OdError::DeviceState => SdoAbort::WrongDeviceState,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    index: u16,
+    sub: u8,
+    access: Access,
+    /// Size in bytes: 1, 2 or 4.
+    size: u8,
+    value: u32,
+}
+
+const fn e(index: u16, sub: u8, access: Access, size: u8, value: u32) -> Entry {
+    Entry {
+        index,
+        sub,
+        access,
+        size,
+        value,
+    }
+}
+
+/// Number of mapping sub-indices each PDO mapping object offers.
+pub const MAP_SLOTS: u8 = 4;
+const N_ENTRIES: usize = 38;
+
+/// Drive-side values that size the dictionary's defaults.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OdDefaults {
+    pub node_id: u8,
+    pub heartbeat_ms: u16,
+    pub rated_torque_mnm: u32,
+    pub rated_current_ma: u32,
+    pub max_torque_permille: u16,
+}
+
+/// The dictionary: a fixed table sorted by (index, sub).
+#[derive(Clone, Debug)]
+pub struct ObjectDictionary {
+    node_id: u8,
+    entries: [Entry; N_ENTRIES],
+}
+
+impl ObjectDictionary {
+    pub fn new(d: &OdDefaults) -> Self {
+        use Access::*;
+        use idx::*;
+        let id = u32::from(d.node_id);
+        let entries = [
+            e(DEVICE_TYPE, 0, Const, 4, DEVICE_TYPE_SERVO_402),
+            e(ERROR_REGISTER, 0, Ro, 1, 0),
+            e(HEARTBEAT_TIME, 0, Rw, 2, u32::from(d.heartbeat_ms)),
+            e(IDENTITY, 0, Const, 1, 4),
+            e(IDENTITY, 1, Const, 4, 0), // vendor id: none registered
+            e(IDENTITY, 2, Const, 4, 0x5EA0_0001), // product code
+            e(IDENTITY, 3, Const, 4, 0x0001_0000), // revision
+            e(IDENTITY, 4, Const, 4, 0), // serial
+            e(RPDO1_COMM, 0, Const, 1, 2),
+            e(RPDO1_COMM, 1, Rw, 4, 0x200 + id),
+            e(RPDO1_COMM, 2, Rw, 1, 255), // asynchronous: applied on receipt
+            e(RPDO1_MAP, 0, Rw, 1, 2),
+            e(RPDO1_MAP, 1, Rw, 4, RPDO1_MAPPING[0].raw()),
+            e(RPDO1_MAP, 2, Rw, 4, RPDO1_MAPPING[1].raw()),
+            e(RPDO1_MAP, 3, Rw, 4, 0),
+            e(RPDO1_MAP, 4, Rw, 4, 0),
+            e(TPDO1_COMM, 0, Const, 1, 2),
+            e(TPDO1_COMM, 1, Rw, 4, 0x180 + id),
+            e(TPDO1_COMM, 2, Rw, 1, 1),
+            e(TPDO1_MAP, 0, Rw, 1, 3),
+            e(TPDO1_MAP, 1, Rw, 4, TPDO1_MAPPING[0].raw()),
+            e(TPDO1_MAP, 2, Rw, 4, TPDO1_MAPPING[1].raw()),
+            e(TPDO1_MAP, 3, Rw, 4, TPDO1_MAPPING[2].raw()),
+            e(TPDO1_MAP, 4, Rw, 4, 0),
+            e(ERROR_CODE, 0, Ro, 2, 0),
+            e(CONTROLWORD, 0, Rw, 2, 0),
+            e(STATUSWORD, 0, Ro, 2, 0),
+            e(QUICK_STOP_OPTION, 0, Const, 2, 5), // slow down, stay in quick stop active
+            e(MODE, 0, Rw, 1, 0),
+            e(MODE_DISPLAY, 0, Ro, 1, 0),
+            e(POSITION_ACTUAL, 0, Ro, 4, 0),
+            e(TARGET_TORQUE, 0, Rw, 2, 0),
+            e(MAX_TORQUE, 0, Rw, 2, u32::from(d.max_torque_permille)),
+            e(RATED_CURRENT, 0, Const, 4, d.rated_current_ma),
+            e(RATED_TORQUE, 0, Const, 4, d.rated_torque_mnm),
+            e(TORQUE_ACTUAL, 0, Ro, 2, 0),
+            e(CURRENT_ACTUAL, 0, Ro, 2, 0),
+            e(SUPPORTED_MODES, 0, Const, 4, SUPPORTED_MODES_CST),
+        ];
+        Self {
+            node_id: d.node_id,
+            entries,
+        }
+    }
+
+    fn find(&self, index: u16, sub: u8) -> Result<usize, OdError> {
+        let mut object_seen = false;
+        for (i, en) in self.entries.iter().enumerate() {
+            if en.index == index {
+                object_seen = true;
+                if en.sub == sub {
+                    return Ok(i);
+                }
+            }
+        }
+        Err(if object_seen {
+            OdError::NoSubIndex
+        } else {
+            OdError::NoObject
+        })
+    }
+
+    /// Raw value bits (little-endian in the low `size` bytes) for an SDO upload.
+    pub fn read(&self, index: u16, sub: u8) -> Result<(u32, u8), OdError> {
+        let en = &self.entries[self.find(index, sub)?];
+        Ok((en.value, en.size))
+    }
+
+    /// The raw value of an object the drive itself owns; 0 for an object that does not exist (never the case
+    /// for the `idx` constants, which the table always holds).
+    pub fn get(&self, index: u16, sub: u8) -> u32 {
+        self.find(index, sub).map_or(0, |i| self.entries[i].value)
+    }
+
+    /// Set a value from inside the drive, whatever the SDO access rights.
+    pub fn set(&mut self, index: u16, sub: u8, value: u32) {
+        if let Ok(i) = self.find(index, sub) {
+            let en = &mut self.entries[i];
+            en.value = value & size_mask(en.size);
+        }
+    }
+
+    /// An SDO download: checks access, length and the object's own value rules. `pre_operational` is the
+    /// NMT state, which PDO parameters require for a change.
+    pub fn write(
+        &mut self,
+        index: u16,
+        sub: u8,
+        data: &[u8],
+        pre_operational: bool,
+    ) -> Result<(), OdError> {
+        let i = self.find(index, sub)?;
+        let en = self.entries[i];
+        if en.access != Access::Rw {
+            return Err(OdError::ReadOnly);
+        }
+        if data.len() != usize::from(en.size) {
+            return Err(OdError::LengthMismatch);
+        }
+        let mut raw = [0u8; 4];
+        raw[..data.len()].copy_from_slice(data);
+        let value = u32::from_le_bytes(raw);
+        self.check_value(index, sub, value, pre_operational)?;
+        self.entries[i].value = value;
+        Ok(())
+    }
+
+    fn check_value(
+        &self,
+        index: u16,
+        sub: u8,
+        value: u32,
+        pre_operational: bool,
+    ) -> Result<(), OdError> {
+        match index {
+            idx::MODE => {
+                // 0 = no mode; the drive runs cyclic synchronous torque only.
+                let mode = value as u8 as i8;
+                if mode != 0 && mode != MODE_CST {
+                    return Err(OdError::InvalidValue);
+                }
+            }
+            idx::MAX_TORQUE if value == 0 => return Err(OdError::ValueTooLow),
+            idx::RPDO1_COMM | idx::TPDO1_COMM | idx::RPDO1_MAP | idx::TPDO1_MAP
+                if !pre_operational =>
+            {
+                return Err(OdError::DeviceState);
+            }
+            idx::RPDO1_COMM | idx::TPDO1_COMM if sub == 1 => {
+                // The COB-ID may be switched on/off (bit 31) but stays on the id this drive uses.
+                let base = if index == idx::RPDO1_COMM {
+                    0x200
+                } else {
+                    0x180
+                };
+                if value & 0x7FF != base + u32::from(self.node_id) || value & 0x3FFF_F800 != 0 {
+                    return Err(OdError::InvalidValue);
+                }
+            }
+            idx::RPDO1_MAP | idx::TPDO1_MAP => self.check_mapping(index, sub, value)?,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// This drive has one fixed mapping per PDO (the one `bus::canopen::pdo` names). A master may rewrite it
+    /// the CiA 301 way (sub 0 = 0, entries, sub 0 = n) as long as it writes that mapping, or switch the PDO off
+    /// with sub 0 = 0.
+    fn check_mapping(&self, index: u16, sub: u8, value: u32) -> Result<(), OdError> {
+        let fixed: &[MappingEntry] = if index == idx::RPDO1_MAP {
+            &RPDO1_MAPPING
+        } else {
+            &TPDO1_MAPPING
+        };
+        if sub == 0 {
+            if value > u32::from(MAP_SLOTS) {
+                return Err(OdError::ValueTooHigh);
+            }
+            let n = value as usize;
+            if n != 0 && n != fixed.len() {
+                return Err(OdError::InvalidValue);
+            }
+            let entries_match = (1..=n).all(|s| self.get(index, s as u8) == fixed[s - 1].raw());
+            return if entries_match {
+                Ok(())
+            } else {
+                Err(OdError::NotMappable)
+            };
+        }
+        // CiA 301: an entry may only change while the mapping is switched off (sub 0 = 0).
+        if self.get(index, 0) != 0 {
+            return Err(OdError::DeviceState);
+        }
+        match fixed.get(usize::from(sub) - 1) {
+            _ if value == 0 => Ok(()),
+            Some(m) if m.raw() == value => Ok(()),
+            _ => Err(OdError::NotMappable),
+        }
+    }
+
+    /// Whether a PDO is on: its COB-ID valid (bit 31 clear) and its mapping enabled.
+    pub fn pdo_enabled(&self, comm_index: u16, map_index: u16) -> bool {
+        self.get(comm_index, 1) & (1 << 31) == 0 && self.get(map_index, 0) != 0
+    }
+
+    /// Put the communication objects (0x1000..=0x1FFF) back to their defaults (NMT reset communication),
+    /// or all objects (reset node).
+    pub fn reset(&mut self, defaults: &OdDefaults, communication_only: bool) {
+        let fresh = Self::new(defaults);
+        for (en, f) in self.entries.iter_mut().zip(fresh.entries.iter()) {
+            if !communication_only || (0x1000..=0x1FFF).contains(&en.index) {
+                en.value = f.value;
+            }
+        }
+    }
+}
+
+fn size_mask(size: u8) -> u32 {
+    match size {
+        1 => 0xFF,
+        2 => 0xFFFF,
+        _ => 0xFFFF_FFFF,
+    }
+}
