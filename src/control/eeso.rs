@@ -170,6 +170,7 @@ impl ForceController for EesoMffc {
         self.d_hat = -self.alpha_hat * u;
         self.hist = InputHistory::filled(u);
         self.u_f = [u; 3];
+        self.hp = [0.0, u, 0.0, 0.0];
         self.bump.arm(u);
     }
 
