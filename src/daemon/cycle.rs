@@ -217,6 +217,11 @@ impl<B: Bus> ControlCycle<B> {
         &self.bus
     }
 
+    /// Give the bus back (benchmarks replay what it recorded).
+    pub fn into_bus(self) -> B {
+        self.bus
+    }
+
     pub fn state(&self) -> State {
         self.supervisor.state()
     }
@@ -418,6 +423,7 @@ impl<B: Bus> ControlCycle<B> {
             mode: self.mode_kind,
             wake_latency_ns: 0,
             compute_ns: 0,
+            sensor_fresh: collected.sensor.is_some(),
         };
         self.cycle += 1;
         sample
