@@ -8,12 +8,21 @@
 //!
 //!   (ln α̂)' = γ_α · w·α̂u / (ν² + w² + (α̂u)²),   w = x̂3 − d̂ − α̂u,
 //!
-//! which is the gradient of ½w² in ln α̂ divided by the squared size of the signals. It is a relative change
-//! of α̂, invariant to the scale of α0 and of u, and bounded by γ_α/2 per second, so the same γ_α moves α̂
-//! from 1e4 or from 1e8 towards the working value in a comparable time; ν (N/s²) keeps observer noise at
-//! rest from random-walking α̂. The projection ln α̂ ≥ ln α_low keeps the law (33) non-singular. This makes
-//! one tuning (ωc = 10, ωo = 200) robust across α0 = 1e4 … 1e8 (see `sea-sim experiment alpha-sweep`);
-//! `AlphaAdaptation::Gradient` keeps the paper's form for comparison.
+//! the gradient of ½w² in ln α̂ divided by the squared size of the signals: a relative change of α̂,
+//! invariant to the scale of α0 and of u and bounded by γ_α/2 per second, so the same γ_α moves α̂ from 1e4
+//! or from 1e8 in comparable time; ν (N/s²) keeps observer noise at rest from random-walking α̂; the
+//! projection α_low ≤ α̂ ≤ α_high keeps (33) non-singular. Three details make it work on the plant:
+//! - Filtered regressor: x̂3 is F'' seen through the observer's own low-pass (ωo/(s+ωo))³, so u goes through
+//!   the same filter (and the known command delay) before it is compared with x̂3.
+//! - High-passed α̂ step: d̂ (gain γ_d) absorbs the slow part of x̂3, but while it is still winding up that
+//!   slow part would drag α̂ (with a wrong α0 the whole error would go into d̂ and stall α̂). The α̂ step
+//!   therefore regresses the high-passed x̂3 on the high-passed u_f (`highpass` rad/s).
+//! - Separate γ_d: the d̂ loop gain is γ_d·α/α̂, so γ_d is kept moderate (30 /s) and α̂ does the large moves.
+//!
+//! Default tuning (`EesoParams::default`): ωc = 10, ωo = 200 (the paper's), ZOH, γ_d = 30, γ_α = 150,
+//! ν = 500 N/s², highpass = 5 rad/s, α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the
+//! 40 N tracking RMSE stays within 1.1x over α0 = 1e4 … 1e8 at 0.3 and 3 Hz (`sea-sim experiment
+//! alpha-sweep`); `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
 
 use super::bumpless::Bump;
 use super::eso::Eso3;
@@ -33,6 +42,10 @@ pub struct EesoMffc {
     /// The acting command through the observer's own low-pass (ωo/(s+ωo))³, so α̂·u_f lines up in time
     /// with x̂3 (filtered regressor).
     u_f: [f64; 3],
+    /// (sample period, e^{−ωo·T}) the regressor filter was last computed for.
+    lag: (f64, f64),
+    /// High-passed x̂3 and α̂-free regressor for the α̂ step: (previous x̂3, previous u_f, hp x̂3, hp u_f).
+    hp: [f64; 4],
     bump: Bump,
 }
 
@@ -47,6 +60,8 @@ impl EesoMffc {
             alpha_hat: params.alpha0,
             hist: InputHistory::default(),
             u_f: [0.0; 3],
+            lag: (0.0, 0.0),
+            hp: [0.0; 4],
             bump: Bump::default(),
         })
     }
@@ -62,6 +77,7 @@ impl EesoMffc {
         self.params = params;
         self.gains = IpdGains::from_bandwidth(params.wc);
         self.eso.set_bandwidth(params.wo, params.discretization);
+        self.lag = (0.0, 0.0);
         self.alpha_hat = self.alpha_hat.clamp(params.alpha_low, params.alpha_high);
         self.bump.arm(self.hist.last());
         Ok(())
@@ -73,11 +89,20 @@ impl EesoMffc {
         self.bump.arm(self.hist.last());
     }
 
-    fn adapt_alpha(&self, w: f64, u: f64, dt: f64) -> f64 {
+    fn adapt_alpha(&self, w: f64, u: f64, hp: &[f64; 4], dt: f64) -> f64 {
         let (low, high) = (self.params.alpha_low, self.params.alpha_high);
         let next = match self.params.adaptation {
             AlphaAdaptation::Gradient { gamma } => self.alpha_hat + dt * gamma * w * u,
-            AlphaAdaptation::LogNormalized { gamma, nu } => {
+            AlphaAdaptation::LogNormalized {
+                gamma,
+                nu,
+                highpass,
+            } => {
+                let (w, u) = if highpass > 0.0 {
+                    (hp[2] - self.alpha_hat * hp[3], hp[3])
+                } else {
+                    (w, u)
+                };
                 let au = self.alpha_hat * u;
                 let step = dt * gamma * w * au / (nu * nu + w * w + au * au);
                 self.alpha_hat * step.exp()
@@ -90,13 +115,17 @@ impl EesoMffc {
 impl ForceController for EesoMffc {
     fn step(&mut self, force_n: f64, r: &Reference, dt: f64) -> Result<f64, ControlFault> {
         finite_inputs(force_n, r, dt)?;
-        let mut eso = self.eso;
-        if !eso.update(force_n, 0.0, dt) {
+
+        // The observer only commits a finite state, so it can advance in place.
+        if !self.eso.update(force_n, 0.0, dt) {
             return Err(ControlFault::NonFinite("observer"));
         }
-        let [_, rate, accel] = eso.state();
+        let [_, rate, accel] = self.eso.state();
         let acting = self.hist.acting(self.params.input_delay);
-        let a = (-self.params.wo * dt).exp();
+        if self.lag.0 != dt {
+            self.lag = (dt, (-self.params.wo * dt).exp());
+        }
+        let a = self.lag.1;
         let mut u_f = self.u_f;
         u_f[0] = a * u_f[0] + (1.0 - a) * acting;
         u_f[1] = a * u_f[1] + (1.0 - a) * u_f[0];
@@ -104,7 +133,15 @@ impl ForceController for EesoMffc {
         // Prediction error of the regression x̂3 = d + α·u_f on the command that really acted.
         let w = accel - self.d_hat - self.alpha_hat * u_f[2];
         let d_hat = self.d_hat + dt * self.params.gamma_d * w;
-        let alpha_hat = self.adapt_alpha(w, u_f[2], dt);
+        let mut hp = self.hp;
+        if let AlphaAdaptation::LogNormalized { highpass, .. } = self.params.adaptation {
+            let k = 1.0 / (1.0 + highpass * dt);
+            hp[2] = k * (hp[2] + accel - hp[0]);
+            hp[3] = k * (hp[3] + u_f[2] - hp[1]);
+            hp[0] = accel;
+            hp[1] = u_f[2];
+        }
+        let alpha_hat = self.adapt_alpha(w, u_f[2], &hp, dt);
         let v = self.gains.desired_accel(r, force_n, rate);
         let mut bump = self.bump;
         let lim = self.params.torque_limit_nm;
@@ -112,11 +149,11 @@ impl ForceController for EesoMffc {
         if !(u.is_finite() && d_hat.is_finite() && alpha_hat.is_finite()) {
             return Err(ControlFault::NonFinite("eeso estimates"));
         }
-        self.eso = eso;
         self.d_hat = d_hat;
         self.alpha_hat = alpha_hat;
         self.bump = bump;
         self.u_f = u_f;
+        self.hp = hp;
         self.hist.push(u);
         Ok(u)
     }
@@ -133,6 +170,7 @@ impl ForceController for EesoMffc {
         self.d_hat = -self.alpha_hat * u;
         self.hist = InputHistory::filled(u);
         self.u_f = [u; 3];
+        self.hp = [0.0, u, 0.0, 0.0];
         self.bump.arm(u);
     }
 
