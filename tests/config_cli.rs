@@ -1,0 +1,64 @@
+//! `sead --config FILE --check`: a good file passes, a bad one stops start-up with the key, the value, the
+//! problem and the line, and a non-zero exit.
+
+use std::process::Command;
+
+fn check(text: &str, name: &str) -> (bool, String) {
+    let dir = std::env::temp_dir().join(format!("sead-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("sead.toml");
+    std::fs::write(&path, text).expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .args(["--check", "--config"])
+        .arg(&path)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("run sead");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+const SIM: &str = include_str!("../config/sim.toml");
+
+#[test]
+fn shipped_configs_pass() {
+    for (name, text) in [
+        ("sim", SIM),
+        ("vcan", include_str!("../config/vcan.toml")),
+        ("hw", include_str!("../config/sead.toml")),
+    ] {
+        let (ok, err) = check(text, name);
+        assert!(ok, "{name}: {err}");
+    }
+}
+
+#[test]
+fn a_bad_value_stops_start_up_naming_key_value_line() {
+    let text = SIM.replace("torque_nm = 0.15", "torque_nm = -2.0");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("torque_nm"))
+        .expect("line")
+        + 1;
+    let (ok, err) = check(&text, "value");
+    assert!(!ok);
+    assert!(
+        err.contains(&format!(
+            "line {line}: limits.torque_nm = -2: must be a finite number greater than 0"
+        )),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_unknown_key_stops_start_up() {
+    let (ok, err) = check(
+        &SIM.replace("[limits]\n", "[limits]\nforce_limit = 3\n"),
+        "key",
+    );
+    assert!(!ok);
+    assert!(err.contains("unknown field `force_limit`"), "{err}");
+}
