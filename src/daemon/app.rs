@@ -145,7 +145,10 @@ fn run_with<B: Bus + Send + 'static>(
         .map_err(AppError::Signal)?;
 
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));
-    let cycle = ControlCycle::new(bus, &settings, rt::now_ns)?;
+    let mut cycle = ControlCycle::new(bus, &settings, rt::now_ns)?;
+    if matches!(settings.bus, BusSettings::SocketCan { .. }) {
+        cycle.measure_from_kernel_timestamps(rt::realtime_now_ns);
+    }
     let listener = server::bind(&settings.socket.path, settings.socket.group.as_deref())?;
     let (handle, refused) = spawn_loop(
         cycle,

@@ -126,6 +126,8 @@ pub struct ControlCycle<B: Bus> {
     pending_reset: Option<PendingReset>,
     cycle: u64,
     now: fn() -> u64,
+    /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
+    stamp_clock: Option<fn() -> u64>,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -208,6 +210,7 @@ impl<B: Bus> ControlCycle<B> {
             pending_reset: None,
             cycle: 0,
             now,
+            stamp_clock: None,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -215,6 +218,12 @@ impl<B: Bus> ControlCycle<B> {
 
     pub fn bus(&self) -> &B {
         &self.bus
+    }
+
+    /// Measure frame-to-command latency from the kernel's receive timestamps, which are on `clock` (for
+    /// SocketCAN, CLOCK_REALTIME), instead of from the moment the loop read the frame.
+    pub fn measure_from_kernel_timestamps(&mut self, clock: fn() -> u64) {
+        self.stamp_clock = Some(clock);
     }
 
     /// Give the bus back (benchmarks replay what it recorded).
@@ -497,6 +506,7 @@ impl<B: Bus> ControlCycle<B> {
                         Ok(s) => {
                             c.sensor = Some(s);
                             c.sensor_rx_ns = Some((self.now)());
+                            c.sensor_stamp_ns = rx.timestamp_ns;
                         }
                         Err(SensorError::SpringOutOfRange(_) | SensorError::JointOutOfRange(_)) => {
                             c.implausible = true;
@@ -534,6 +544,8 @@ impl<B: Bus> ControlCycle<B> {
 struct Collected {
     sensor: Option<SensorSample>,
     sensor_rx_ns: Option<u64>,
+    /// The transport's receive timestamp of that frame.
+    sensor_stamp_ns: Option<u64>,
     implausible: bool,
     bus_error: bool,
 }

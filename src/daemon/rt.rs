@@ -91,6 +91,17 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CLOCK_REALTIME now, in ns: the clock of SocketCAN's kernel receive timestamps.
+pub fn realtime_now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: ts is a valid, writable timespec; CLOCK_REALTIME always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleep until the absolute CLOCK_MONOTONIC time `deadline_ns` (TIMER_ABSTIME: no drift, no accumulated error).
 pub fn sleep_until_ns(deadline_ns: u64) {
     let ts = libc::timespec {

@@ -107,7 +107,16 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
 
     let (_sim, bus) = SeaSim::start(&[]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    c.measure_from_kernel_timestamps(rt::realtime_now_ns);
+    let ch = Channels::new(64);
     let samples = run(&mut c, &ch, 0, 6000);
+    // Frame-to-command from the kernel's receive stamps: measured here, judged only on the host.
+    let f2c = ch.status.frame_to_command.percentiles();
+    assert!(
+        ch.status.frame_to_command.count() > 5000,
+        "every running cycle is measured"
+    );
+    eprintln!("frame-to-command over vcan (kernel stamps): {f2c:?}");
     let tail = &samples[2000..];
     assert!(
         tail.iter().all(|s| s.state == State::Enabled),
