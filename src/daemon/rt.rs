@@ -22,6 +22,27 @@ pub enum RtError {
     Fifo { priority: i32, source: nix::Error },
     #[error("pinning to CPU {cpu} failed: {source}")]
     Affinity { cpu: usize, source: nix::Error },
+    #[error(
+        "holding /dev/cpu_dma_latency at 0 failed: {0} (deep CPU idle states add wake-up latency)"
+    )]
+    DmaLatency(std::io::Error),
+}
+
+/// Kept open for the life of the process: the kernel honours the request only while the file is open.
+static DMA_LATENCY: std::sync::OnceLock<std::fs::File> = std::sync::OnceLock::new();
+
+/// Ask the kernel's PM QoS for a zero CPU wake-up latency (no deep idle states), as cyclictest does.
+fn hold_zero_dma_latency() -> std::io::Result<()> {
+    use std::io::Write;
+    if DMA_LATENCY.get().is_some() {
+        return Ok(());
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    f.write_all(&0i32.to_ne_bytes())?;
+    let _ = DMA_LATENCY.set(f);
+    Ok(())
 }
 
 /// What `make_realtime` obtained; each refusal is kept so the caller can warn or stop (`--require-rt`).
@@ -54,6 +75,9 @@ pub fn make_realtime(priority: i32, cpu: Option<usize>) -> RtOutcome {
     }
     if let Err(source) = set_fifo(priority) {
         refused.push(RtError::Fifo { priority, source });
+    }
+    if let Err(e) = hold_zero_dma_latency() {
+        refused.push(RtError::DmaLatency(e));
     }
     RtOutcome { refused }
 }
@@ -154,7 +178,10 @@ mod tests {
         for e in &out.refused {
             let text = e.to_string();
             assert!(
-                text.contains("mlockall") || text.contains("SCHED_FIFO") || text.contains("CPU 0"),
+                text.contains("mlockall")
+                    || text.contains("SCHED_FIFO")
+                    || text.contains("CPU 0")
+                    || text.contains("cpu_dma_latency"),
                 "{text}"
             );
         }
