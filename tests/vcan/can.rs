@@ -62,13 +62,18 @@ fn open() -> SocketCanBus {
 fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
     let mut bus = open();
     let sim = SeaSim::spawn(extra);
+    wait_boot(&mut bus);
+    (sim, bus)
+}
+
+fn wait_boot(bus: &mut SocketCanBus) {
     let t = Instant::now();
     while t.elapsed() < BOOT_BOUND {
         if bus.wait(Duration::from_millis(100)).unwrap()
             && let Some(r) = bus.try_recv().unwrap()
             && r.event == BusEvent::Frame(sead::bus::CanFrame::new(0x701, &[0]).unwrap())
         {
-            return (sim, bus);
+            return;
         }
     }
     panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
@@ -281,9 +286,30 @@ fn heartbeat_loss_is_detected_within_its_timeout() {
     assert!(!r.master.status().torque_enabled);
 }
 
+/// Counts of one id in a candump log: sea-sim logs every frame it reads and every frame it sends.
+fn count_id(log: &str, id: u32) -> u64 {
+    sead::bus::candump::read_log(log)
+        .filter(|l| matches!(l, Ok(r) if matches!(r.event, BusEvent::Frame(f) if f.id() == id)))
+        .count() as u64
+}
+
 #[test]
 fn sensor_stream_at_1khz_decodes_without_loss() {
-    let (_sim, mut bus) = start(&[]);
+    // Two losses are told apart: SYNCs the kernel drops on the way to a stalled sea-sim (the machine's;
+    // counted from sea-sim's own log), and sensor frames lost between sea-sim and the decoder (the code's,
+    // and the transport back; must be none). Both sockets get large receive buffers to ride out stalls.
+    let dump = std::env::temp_dir().join("sead-sea-sim-sensor-stream.log");
+    let dump_arg = dump.to_str().unwrap().to_owned();
+    let mut bus = SocketCanBus::open(
+        IFACE,
+        &SocketCanOptions {
+            rx_buffer_bytes: Some(4 << 20),
+            ..SocketCanOptions::default()
+        },
+    )
+    .expect("open vcan0");
+    let sim = SeaSim::spawn(&["--candump", &dump_arg]);
+    wait_boot(&mut bus);
     let layout =
         sead::bus::sensor_board::SensorLayout::from_dbc(sead::bus::sensor_board::SHIPPED_DBC)
             .unwrap();
@@ -317,20 +343,33 @@ fn sensor_stream_at_1khz_decodes_without_loss() {
         }
         drain(&mut bus, &mut decoder);
     }
+    // Stopping sea-sim flushes its log; every frame it sent is on the bus by then.
+    drop(sim);
+    let log = std::fs::read_to_string(&dump).unwrap();
+    let (syncs_in, sensor_out) = (count_id(&log, 0x080), count_id(&log, 0x120));
     let t = Instant::now();
-    while decoder.stats().accepted < N && t.elapsed() < RUN_BOUND {
+    while decoder.stats().accepted < sensor_out && t.elapsed() < RUN_BOUND {
         bus.wait(Duration::from_millis(10)).unwrap();
         drain(&mut bus, &mut decoder);
     }
     let s = decoder.stats();
     eprintln!(
-        "sensor stream: {N} SYNCs in {:?}; {late} sent more than 1 ms behind the grid",
-        start.elapsed()
+        "sensor stream: {N} SYNCs in {:?}, {late} sent more than 1 ms behind the grid; sea-sim read \
+         {syncs_in} and sent {sensor_out} sensor frames; {} decoded",
+        start.elapsed(),
+        s.accepted
     );
-    assert_eq!(s.accepted, N);
+    // sea-sim answers every SYNC it reads with one sample, and the decoder gets each of them in order.
+    assert_eq!(sensor_out, syncs_in);
+    assert_eq!(s.accepted, sensor_out);
     assert_eq!(
         (s.lost, s.repeated, s.malformed, s.out_of_range),
         (0, 0, 0, 0)
+    );
+    // The machine may drop a few SYNCs to a stalled guest process, not the stream.
+    assert!(
+        syncs_in * 10 >= N * 9,
+        "only {syncs_in} of {N} SYNCs reached sea-sim"
     );
 }
 

@@ -76,6 +76,10 @@ struct FaultFlags {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// Receive buffer asked of the kernel (capped by net.core.rmem_max): a stalled simulator must not drop the
+/// SYNCs and RPDOs a 1 kHz master keeps sending meanwhile (several seconds of them at ~1 kB per frame).
+const RX_BUFFER_BYTES: usize = 4 << 20;
+
 extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
@@ -220,7 +224,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let p = params(&args)?;
     let mut node = SimNode::new(&p).context("simulator parameters")?;
     install_signal_handlers()?;
-    let bus = SocketCanBus::open(&args.iface, &SocketCanOptions::default())?;
+    let options = SocketCanOptions {
+        rx_buffer_bytes: Some(RX_BUFFER_BYTES),
+        ..SocketCanOptions::default()
+    };
+    let bus = SocketCanBus::open(&args.iface, &options)?;
     let dump = match &args.candump {
         Some(path) => Some(Dump {
             out: BufWriter::new(
