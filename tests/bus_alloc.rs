@@ -1,11 +1,8 @@
 //! The cyclic bus path allocates nothing: once the master runs, `handle` + `poll`, the sensor decoder and
 //! encoder, the codecs, the candump writer and the in-process bus are checked with a counting allocator.
 
+mod alloc_count;
 mod bus_support;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bus_support::TestDrive;
 use sead::bus::canopen::master::{DriveConfig, DriveMaster};
@@ -15,34 +12,6 @@ use sead::bus::sensor_board::{
     Linear, SHIPPED_DBC, SensorDecoder, SensorEncoder, SensorLayout, SensorParams,
 };
 use sead::bus::{Bus, BusEvent, InProcBus, Outbox, candump};
-
-struct Counting;
-
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    // Only this test's thread is counted: the harness's own threads allocate whenever they like.
-    // Const-initialised and without Drop, so reading it never allocates.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn cyclic_path_does_not_allocate() {
@@ -96,38 +65,38 @@ fn cyclic_path_does_not_allocate() {
     }
     .encode(cfg.node);
 
-    ALLOCS.store(0, Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    for i in 0..1000u32 {
-        a.set_now_ns(now);
-        a.send(&encode_sync()).unwrap();
-        b.send(&enc.next_frame(f64::from(i) * 1e-3, 10.0, 0.1))
-            .unwrap();
-        b.send(&tpdo).unwrap();
-        if i % 10 == 0 {
-            b.send(&encode_heartbeat(cfg.node, NmtState::Operational))
+    let (allocations, ()) = alloc_count::allocations_in(|| {
+        for i in 0..1000u32 {
+            a.set_now_ns(now);
+            a.send(&encode_sync()).unwrap();
+            b.send(&enc.next_frame(f64::from(i) * 1e-3, 10.0, 0.1))
                 .unwrap();
-        }
-        while let Ok(Some(rx)) = a.try_recv() {
-            if let BusEvent::Frame(f) = rx.event
-                && dec.is_sensor_frame(&f)
-            {
-                let _ = dec.decode(&f);
-            } else {
-                m.handle(&rx.event, now);
+            b.send(&tpdo).unwrap();
+            if i % 10 == 0 {
+                b.send(&encode_heartbeat(cfg.node, NmtState::Operational))
+                    .unwrap();
             }
-            let _ = candump::write_line(&mut line, now, "vcan0", &rx.event);
+            while let Ok(Some(rx)) = a.try_recv() {
+                if let BusEvent::Frame(f) = rx.event
+                    && dec.is_sensor_frame(&f)
+                {
+                    let _ = dec.decode(&f);
+                } else {
+                    m.handle(&rx.event, now);
+                }
+                let _ = candump::write_line(&mut line, now, "vcan0", &rx.event);
+            }
+            while let Ok(Some(_)) = b.try_recv() {}
+            m.set_target_torque_nm(0.01);
+            out.clear();
+            m.poll(now, &mut out);
+            out.flush_to(&mut a).unwrap();
+            let _ = m.status();
+            now += 1_000_000;
         }
-        while let Ok(Some(_)) = b.try_recv() {}
-        m.set_target_torque_nm(0.01);
-        out.clear();
-        m.poll(now, &mut out);
-        out.flush_to(&mut a).unwrap();
-        let _ = m.status();
-        now += 1_000_000;
-    }
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCS.load(Ordering::Relaxed), 0);
+    });
+    alloc_count::assert_counting();
+    assert_eq!(allocations, 0);
     assert_eq!(dec.stats().accepted, 1000);
     assert!(m.status().torque_enabled);
 }

@@ -1,29 +1,8 @@
 //! `Sea::step`, `sample` and `state` allocate nothing: counted with a global allocator in this test binary.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+mod alloc_count;
 
 use sead::plant::{HumanMotion, Sea, SeaParams, SensorParams};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn stepping_sampling_and_reading_the_state_allocate_nothing() {
@@ -50,17 +29,19 @@ fn stepping_sampling_and_reading_the_state_allocate_nothing() {
         HumanMotion::Fixed,
         3,
     );
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    let mut checksum = 0.0;
-    for motion in motions {
-        sea.set_human(motion);
-        for k in 0..1000 {
-            sea.step(if k % 300 < 150 { 2.0 } else { -2.0 }, 1e-3);
-            let raw = sea.sample();
-            checksum += f64::from(raw.spring_adc) + sea.state().force_n;
+    let (allocations, checksum) = alloc_count::allocations_in(|| {
+        let mut checksum = 0.0;
+        for motion in motions {
+            sea.set_human(motion);
+            for k in 0..1000 {
+                sea.step(if k % 300 < 150 { 2.0 } else { -2.0 }, 1e-3);
+                let raw = sea.sample();
+                checksum += f64::from(raw.spring_adc) + sea.state().force_n;
+            }
         }
-    }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+        checksum
+    });
     assert!(checksum.is_finite());
-    assert_eq!(after - before, 0, "allocations in the plant's step path");
+    alloc_count::assert_counting();
+    assert_eq!(allocations, 0, "allocations in the plant's step path");
 }

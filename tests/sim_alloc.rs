@@ -1,8 +1,6 @@
 //! The simulator's per-cycle path (SYNC in, plant step, sensor frame + TPDO out, RPDO in) allocates nothing.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+mod alloc_count;
 
 use sead::bus::Bus;
 use sead::bus::canopen::NodeId;
@@ -11,30 +9,6 @@ use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
 use sead::bus::canopen::pdo::Rpdo1;
 use sead::sim::faults::{FaultsConfig, NoiseConfig, SensorChannel, WindowConfig};
 use sead::sim::{SimBus, SimParams};
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    /// Only the test's own thread counts: the test harness allocates on its threads meanwhile.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_thousand_cycles_allocate_nothing() {
@@ -58,26 +32,28 @@ fn a_thousand_cycles_allocate_nothing() {
     let node = NodeId::default();
     bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
         .unwrap();
-    COUNTING.with(|c| c.set(true));
-    let mut received = 0u64;
-    for k in 0..1000 {
-        let cmd = [
-            Command::Shutdown,
-            Command::SwitchOn,
-            Command::EnableOperation,
-        ][k.min(2)];
-        let r = Rpdo1 {
-            controlword: cmd.controlword(),
-            target_torque: (k % 500) as i16,
-        };
-        bus.send(&r.encode(node)).unwrap();
-        bus.send(&encode_sync()).unwrap();
-        while bus.try_recv().unwrap().is_some() {
-            received += 1;
+    let (allocations, received) = alloc_count::allocations_in(|| {
+        let mut received = 0u64;
+        for k in 0..1000 {
+            let cmd = [
+                Command::Shutdown,
+                Command::SwitchOn,
+                Command::EnableOperation,
+            ][k.min(2)];
+            let r = Rpdo1 {
+                controlword: cmd.controlword(),
+                target_torque: (k % 500) as i16,
+            };
+            bus.send(&r.encode(node)).unwrap();
+            bus.send(&encode_sync()).unwrap();
+            while bus.try_recv().unwrap().is_some() {
+                received += 1;
+            }
         }
-    }
-    COUNTING.with(|c| c.set(false));
-    assert_eq!(ALLOCS.load(Ordering::Relaxed), 0);
+        received
+    });
+    alloc_count::assert_counting();
+    assert_eq!(allocations, 0);
     // Sensor frame + TPDO each cycle, plus heartbeats.
     assert!(received >= 2000, "received {received}");
 }
