@@ -139,9 +139,13 @@ fn parse_timestamp(t: &str) -> Result<u64, LineError> {
         .ok_or(LineError::BadTimestamp)
 }
 
+/// Two hex digits. Checked by hand: `from_str_radix` would also take a sign (`+F`).
 fn hex_byte(p: &[u8]) -> Option<u8> {
-    let s = core::str::from_utf8(p).ok()?;
-    u8::from_str_radix(s, 16).ok()
+    let digit = |b: u8| char::from(b).to_digit(16);
+    match p {
+        [hi, lo] => Some((digit(*hi)? << 4 | digit(*lo)?) as u8),
+        _ => None,
+    }
 }
 
 fn parse_frame(text: &str) -> Result<BusEvent, LineError> {
@@ -280,6 +284,7 @@ mod tests {
             ("(1.0) can0", LineError::MissingFrame),
             ("(1.0) can0 123#0", LineError::BadData),
             ("(1.0) can0 123#0G", LineError::BadData),
+            ("(1.0) can0 123#+F", LineError::BadData),
             ("(1.0) can0 123#R", LineError::Unsupported("remote")),
             ("(1.0) can0 123##1AA", LineError::Unsupported("CAN FD")),
             ("(1.0) can0 123#000000000000000000", LineError::TooLong),
