@@ -221,6 +221,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
+    let deadline = match args.duration_s {
+        // try_: a huge value would make `from_secs_f64` panic.
+        Some(s) => match Duration::try_from_secs_f64(s) {
+            Ok(d) if s > 0.0 => Some(d),
+            _ => bail!("--duration-s must be a positive number of seconds, got {s}"),
+        },
+        None => None,
+    };
     let p = params(&args)?;
     let mut node = SimNode::new(&p).context("simulator parameters")?;
     install_signal_handlers()?;
@@ -245,11 +253,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         dump,
         tx_full: 0,
         err_frames_refused: 0,
-    };
-    let deadline = match args.duration_s {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => bail!("--duration-s must be positive, got {s}"),
-        None => None,
     };
     tracing::info!(
         iface = %args.iface,

@@ -1,0 +1,38 @@
+//! `sea-sim run` rejects bad arguments with an error before it opens a socket (so this runs without vcan).
+
+use std::process::Command;
+
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        .args(["run", "--iface", "sead-none0"])
+        .args(args)
+        .output()
+        .expect("spawn sea-sim");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn bad_durations_are_errors_not_panics() {
+    for bad in ["1e300", "-1", "0", "NaN", "inf"] {
+        let (code, stderr) = run(&[&format!("--duration-s={bad}")]);
+        // anyhow's error exit is 1; a panic would be 101.
+        assert_eq!(code, Some(1), "--duration-s {bad}: {stderr}");
+        assert!(
+            stderr.contains("--duration-s"),
+            "--duration-s {bad}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn bad_fault_flags_name_the_flag() {
+    let (code, stderr) = run(&["--drop-sensor", "from_s = 1.0, every = 0"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("every"), "{stderr}");
+    let (code, stderr) = run(&["--heartbeat-loss", "from_s = "]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("--heartbeat-loss"), "{stderr}");
+}
