@@ -339,11 +339,6 @@ impl SensorDecoder {
         self.stats
     }
 
-    /// Forget the last counter (after a deliberate pause, so the next sample is not counted as a gap).
-    pub fn resync(&mut self) {
-        self.last_counter = None;
-    }
-
     pub fn is_sensor_frame(&self, frame: &CanFrame) -> bool {
         !frame.is_extended() && frame.id() == self.params.can_id
     }
@@ -459,11 +454,6 @@ impl SensorEncoder {
         let raw = self.raw_from_physical(motor_angle_rad, spring_force_n, joint_angle_rad);
         self.counter = ((u16::from(self.counter) + 1) % self.layout.counter_modulus()) as u8;
         self.layout.encode(self.params.can_id, &raw)
-    }
-
-    /// The frame for an explicit raw sample (fault injection: frozen values, repeated counters).
-    pub fn frame_for(&self, raw: &RawSample) -> CanFrame {
-        self.layout.encode(self.params.can_id, raw)
     }
 }
 
