@@ -555,6 +555,21 @@ fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
 }
 
 #[test]
+fn long_rpdo_is_applied_from_its_mapped_bytes_with_an_emcy() {
+    let mut bus = bus_with(FaultsConfig::default());
+    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
+        .unwrap();
+    drain(&mut bus);
+    // Shutdown (0x0006) and 8 bytes where 4 are mapped.
+    bus.send(&CanFrame::new(0x201, &[0x06, 0x00, 0, 0, 0xAA, 0xBB, 0xCC, 0xDD]).unwrap())
+        .unwrap();
+    let ev = drain(&mut bus);
+    let e = Emcy::decode(&frames_with_id(&ev, 0x081)[0]).unwrap();
+    assert_eq!((e.code, e.register & 0x10), (0x8220, 0x10));
+    assert_eq!(bus.node().power_state(), Cia402State::ReadyToSwitchOn);
+}
+
+#[test]
 fn segmented_upload_checks_the_toggle_bit() {
     let mut bus = bus_with(FaultsConfig::default());
     drain(&mut bus);

@@ -31,8 +31,11 @@ use super::queue::Fifo;
 pub const OUTBOX_CAPACITY: usize = 64;
 /// Sensor frames the delay fault can hold back.
 pub const DELAY_CAPACITY: usize = 64;
-/// EMCY code "PDO not processed due to length error" (CiA 301).
+/// EMCY codes (CiA 301): "PDO not processed due to length error" (too short) and "PDO length exceeded".
 const EMCY_PDO_LENGTH: u16 = 0x8210;
+const EMCY_PDO_LENGTH_EXCEEDED: u16 = 0x8220;
+/// Bytes RPDO1 maps: controlword + target torque.
+const RPDO1_LEN: usize = 4;
 /// The visible strings (0x1008 device name, 0x100A software version): longer than 4 bytes, so a master
 /// reads them with a segmented upload.
 const DEVICE_NAME: &[u8] = b"sead sea-sim CiA 402 drive";
@@ -607,9 +610,21 @@ impl SimNode {
         if !self.od.pdo_enabled(idx::RPDO1_COMM, idx::RPDO1_MAP) {
             return;
         }
-        let Ok(r) = Rpdo1::decode(frame) else {
+        // CiA 301: a shorter PDO is not processed; of a longer one the mapped bytes are used.
+        let d = frame.data();
+        let code = match d.len() {
+            RPDO1_LEN => None,
+            n if n < RPDO1_LEN => Some(EMCY_PDO_LENGTH),
+            _ => Some(EMCY_PDO_LENGTH_EXCEEDED),
+        };
+        if let Some(code) = code {
             let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x10; // communication
-            self.emcy(EMCY_PDO_LENGTH, register);
+            self.emcy(code, register);
+        }
+        let Some(mapped) = d.get(..RPDO1_LEN) else {
+            return;
+        };
+        let Ok(r) = Rpdo1::decode(&CanFrame::std_from_parts(frame.id(), mapped)) else {
             return;
         };
         self.od
