@@ -555,6 +555,30 @@ fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
 }
 
 #[test]
+fn expedited_download_without_size_takes_the_objects_length() {
+    let mut bus = bus_with(FaultsConfig::default());
+    drain(&mut bus);
+    // 22 = expedited, size not indicated: 900 into the u16 0x6072, padded to 4 bytes.
+    let raw = [0x22, 0x72, 0x60, 0x00, 0x84, 0x03, 0, 0];
+    let r = sdo(
+        &mut bus,
+        SdoRequest::from_bytes(&raw).expect("a valid request"),
+    );
+    assert_eq!(
+        r,
+        SdoResponse::InitiateDownload {
+            addr: ObjAddr::new(0x6072, 0)
+        }
+    );
+    assert_eq!(read(&mut bus, 0x6072, 0), Ok(900));
+    // With the size indicated, 4 bytes into a u16 is still a length mismatch.
+    assert_eq!(
+        write(&mut bus, 0x6072, 0, &[0x84, 0x03, 0, 0]),
+        Err(SdoAbort::LengthMismatch)
+    );
+}
+
+#[test]
 fn long_rpdo_is_applied_from_its_mapped_bytes_with_an_emcy() {
     let mut bus = bus_with(FaultsConfig::default());
     bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))

@@ -768,7 +768,16 @@ impl SimNode {
         }
         let pre_op = self.nmt == NmtState::PreOperational;
         let result = match init {
-            Initiate::Expedited(e) => self.od.write(addr.index, addr.sub, e.data(), pre_op),
+            Initiate::Expedited(e) => {
+                // Without a size indicated, the object's own size says how many of the 4 bytes count.
+                let data = match self.od.read(addr.index, addr.sub) {
+                    Ok((_, size)) if !e.size_indicated() => {
+                        e.data().get(..usize::from(size)).unwrap_or(e.data())
+                    }
+                    _ => e.data(),
+                };
+                self.od.write(addr.index, addr.sub, data, pre_op)
+            }
             // A segmented download is longer than any object here: the write of 5 bytes fails on
             // existence, access or length, in the order CiA 301 checks them, and changes nothing.
             Initiate::Segmented { .. } => self.od.write(addr.index, addr.sub, &[0; 5], pre_op),

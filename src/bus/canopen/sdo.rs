@@ -121,6 +121,9 @@ impl SdoAbort {
 pub struct Expedited {
     bytes: [u8; 4],
     len: u8,
+    /// The frame gave the length (s = 1); without it all 4 bytes are carried and the object's own size
+    /// says how many count.
+    size_indicated: bool,
 }
 
 impl Expedited {
@@ -134,11 +137,16 @@ impl Expedited {
         Some(Self {
             bytes,
             len: data.len() as u8,
+            size_indicated: true,
         })
     }
 
     pub fn data(&self) -> &[u8] {
         &self.bytes[..usize::from(self.len)]
+    }
+
+    pub fn size_indicated(&self) -> bool {
+        self.size_indicated
     }
 
     /// The value as a little-endian unsigned integer (zero-extended).
@@ -269,8 +277,12 @@ fn put_addr(d: &mut [u8; 8], addr: ObjAddr) {
 fn encode_initiate(d: &mut [u8; 8], specifier: u8, init: &Initiate) {
     match init {
         Initiate::Expedited(e) => {
-            let n = 4 - e.len; // number of bytes that do NOT contain data
-            d[0] = specifier << 5 | (n & 3) << 2 | 0b11;
+            d[0] = if e.size_indicated {
+                let n = 4 - e.len; // number of bytes that do NOT contain data
+                specifier << 5 | (n & 3) << 2 | 0b11
+            } else {
+                specifier << 5 | 0b10
+            };
             d[4..8].copy_from_slice(&e.bytes);
         }
         Initiate::Segmented { size: Some(s) } => {
@@ -288,12 +300,13 @@ fn decode_initiate(d: &[u8; 8]) -> Initiate {
         let len = if size_indicated {
             4 - ((d[0] >> 2) & 3)
         } else {
-            // Size not indicated: CiA 301 says the data is "unspecified" length; take all 4 bytes.
+            // Size not indicated: CiA 301 leaves the length unspecified; carry all 4 bytes.
             4
         };
         Initiate::Expedited(Expedited {
             bytes: [d[4], d[5], d[6], d[7]],
             len,
+            size_indicated,
         })
     } else if size_indicated {
         Initiate::Segmented {
@@ -470,6 +483,24 @@ mod tests {
             } => assert_eq!(e.as_u32(), 0x1234_5678),
             other => panic!("unexpected {other:?}"),
         }
+    }
+
+    #[test]
+    fn expedited_without_size_keeps_that_on_the_wire() {
+        // 22 = initiate download, expedited, size not indicated.
+        let bytes = [0x22, 0x72, 0x60, 0x00, 0x84, 0x03, 0, 0];
+        let req = SdoRequest::from_bytes(&bytes).unwrap();
+        let SdoRequest::InitiateDownload {
+            init: Initiate::Expedited(e),
+            ..
+        } = req
+        else {
+            panic!("expedited download expected, got {req:?}");
+        };
+        assert!(!e.size_indicated());
+        assert_eq!(e.data(), &[0x84, 0x03, 0, 0]);
+        assert_eq!(req.to_bytes(), bytes);
+        assert!(Expedited::new(&[1]).unwrap().size_indicated());
     }
 
     #[test]
