@@ -8,9 +8,7 @@ use bus_support::TestDrive;
 use sead::bus::canopen::master::{DriveConfig, DriveMaster};
 use sead::bus::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
 use sead::bus::canopen::pdo::Tpdo1;
-use sead::bus::sensor_board::{
-    Linear, SHIPPED_DBC, SensorDecoder, SensorEncoder, SensorLayout, SensorParams,
-};
+use sead::bus::sensor_board::{SHIPPED_DBC, SensorDecoder, SensorEncoder, SensorLayout};
 use sead::bus::{Bus, BusEvent, InProcBus, Outbox, candump};
 
 #[test]
@@ -44,15 +42,7 @@ fn cyclic_path_does_not_allocate() {
     assert!(m.status().torque_enabled);
 
     let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
-    let lin = |scale| Linear { scale, offset: 0.0 };
-    let params = SensorParams {
-        can_id: 0x120,
-        encoder: lin(1e-4),
-        spring: lin(0.25),
-        joint: lin(1e-3),
-        spring_adc_range: (0, 4095),
-        joint_adc_range: (0, 4095),
-    };
+    let params = bus_support::sensor_params();
     let mut enc = SensorEncoder::new(layout, params).unwrap();
     let mut dec = SensorDecoder::new(layout, params).unwrap();
     let (mut a, mut b) = InProcBus::pair(64);

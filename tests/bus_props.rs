@@ -1,6 +1,8 @@
 //! Property tests for the bus codecs: every encoder round-trips through its decoder, and no decoder (nor the
 //! master or the SDO client) panics on arbitrary frames. Deterministic: fixed RNG seed.
 
+mod bus_support;
+
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
@@ -16,9 +18,7 @@ use sead::bus::canopen::sdo::{
 };
 use sead::bus::canopen::sdo_client::SdoClient;
 use sead::bus::canopen::{NodeId, classify};
-use sead::bus::sensor_board::{
-    Linear, RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorParams,
-};
+use sead::bus::sensor_board::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 use sead::bus::{BusEvent, CanErrorKind, CanFrame, Outbox, candump};
 
 fn config() -> Config {
@@ -111,18 +111,6 @@ fn node() -> impl Strategy<Value = NodeId> {
     (1u8..=127).prop_map(|n| NodeId::new(n).unwrap())
 }
 
-fn sensor_params() -> SensorParams {
-    let lin = |scale| Linear { scale, offset: 0.0 };
-    SensorParams {
-        can_id: 0x120,
-        encoder: lin(1e-4),
-        spring: lin(0.25),
-        joint: lin(1e-3),
-        spring_adc_range: (0, 4095),
-        joint_adc_range: (0, 4095),
-    }
-}
-
 proptest! {
     #![proptest_config(config())]
 
@@ -180,7 +168,7 @@ proptest! {
             f.data().get(1).copied().unwrap_or(0),
         ]));
         let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
-        let mut dec = SensorDecoder::new(layout, sensor_params()).unwrap();
+        let mut dec = SensorDecoder::new(layout, bus_support::sensor_params()).unwrap();
         if let Ok(s) = dec.decode(&f) {
             prop_assert!(s.motor_angle_rad.is_finite() && s.spring_force_n.is_finite());
         }
@@ -217,7 +205,7 @@ proptest! {
     fn sensor_counter_accounting(gaps in proptest::collection::vec(0u16..5, 1..200)) {
         // Gap 0 = repeat, 1 = next sample, k = k-1 lost.
         let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
-        let mut dec = SensorDecoder::new(layout, sensor_params()).unwrap();
+        let mut dec = SensorDecoder::new(layout, bus_support::sensor_params()).unwrap();
         let mut c: u16 = 0;
         dec.decode(&layout.encode(0x120, &RawSample { counter: 0, ..RawSample::default() })).unwrap();
         let (mut lost, mut repeated) = (0u64, 0u64);

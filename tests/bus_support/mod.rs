@@ -17,6 +17,20 @@ use sead::bus::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
 use sead::bus::canopen::{CobKind, NodeId, classify};
+use sead::bus::sensor_board::{Linear, SensorParams};
+
+/// Plain sensor scaling (no offsets) over the full 12-bit ADC range.
+pub fn sensor_params() -> SensorParams {
+    let lin = |scale| Linear { scale, offset: 0.0 };
+    SensorParams {
+        can_id: 0x120,
+        encoder: lin(1e-4),
+        spring: lin(0.25),
+        joint: lin(1e-3),
+        spring_adc_range: (0, 4095),
+        joint_adc_range: (0, 4095),
+    }
+}
 
 pub struct TestDrive {
     pub node: NodeId,
