@@ -120,7 +120,9 @@ impl SensorLayout {
             if s.byte_order != can_dbc::ByteOrder::LittleEndian {
                 return Err(LayoutError::BigEndian(name));
             }
-            if s.size == 0 || s.size > max_bits || s.start_bit + s.size > msg.size * 8 {
+            // Saturating: the start bit is whatever the file says (a huge one must not overflow).
+            if s.size == 0 || s.size > max_bits || s.start_bit.saturating_add(s.size) > msg.size * 8
+            {
                 return Err(LayoutError::DoesNotFit {
                     name,
                     start: s.start_bit,
@@ -602,6 +604,11 @@ mod tests {
         let wide = SHIPPED_DBC.replace("44|12@1+", "60|12@1+");
         assert!(matches!(
             SensorLayout::from_dbc(&wide),
+            Err(LayoutError::DoesNotFit { .. })
+        ));
+        let huge = SHIPPED_DBC.replace("56|8@1+", "18446744073709551615|8@1+");
+        assert!(matches!(
+            SensorLayout::from_dbc(&huge),
             Err(LayoutError::DoesNotFit { .. })
         ));
     }
