@@ -83,8 +83,9 @@ impl Bus for InProcBus {
         if timeout.is_zero() {
             return Ok(false);
         }
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
+        // `checked_add`: a timeout too long for an `Instant` (Duration::MAX) means "until something comes".
+        let deadline = Instant::now().checked_add(timeout);
+        while deadline.is_none_or(|d| Instant::now() < d) {
             if !self.rx.is_empty() {
                 return Ok(true);
             }
@@ -118,5 +119,16 @@ mod tests {
             Some(BusEvent::Error(CanErrorKind::BusOff))
         );
         assert!(!a.wait(Duration::from_micros(10)).unwrap());
+    }
+
+    #[test]
+    fn waiting_without_bound_returns_when_the_peer_sends() {
+        let (mut a, mut b) = InProcBus::pair(2);
+        let peer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(5));
+            b.send(&CanFrame::new(0x080, &[]).unwrap()).unwrap();
+        });
+        assert!(a.wait(Duration::MAX).unwrap());
+        peer.join().unwrap();
     }
 }
