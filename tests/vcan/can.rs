@@ -54,8 +54,13 @@ impl Drop for SeaSim {
     }
 }
 
+/// The master's socket, with room for the frames that pile up while the guest stalls this process.
 fn open() -> SocketCanBus {
-    SocketCanBus::open(IFACE, &SocketCanOptions::default()).expect("open vcan0")
+    let options = SocketCanOptions {
+        rx_buffer_bytes: Some(4 << 20),
+        ..SocketCanOptions::default()
+    };
+    SocketCanBus::open(IFACE, &options).expect("open vcan0")
 }
 
 /// Opens the master's socket first, then starts the simulator and waits for its boot-up message.
@@ -297,17 +302,10 @@ fn count_id(log: &str, id: u32) -> u64 {
 fn sensor_stream_at_1khz_decodes_without_loss() {
     // Two losses are told apart: SYNCs the kernel drops on the way to a stalled sea-sim (the machine's;
     // counted from sea-sim's own log), and sensor frames lost between sea-sim and the decoder (the code's,
-    // and the transport back; must be none). Both sockets get large receive buffers to ride out stalls.
+    // and the transport back; must be none). Both sockets have large receive buffers to ride out stalls.
     let dump = std::env::temp_dir().join("sead-sea-sim-sensor-stream.log");
     let dump_arg = dump.to_str().unwrap().to_owned();
-    let mut bus = SocketCanBus::open(
-        IFACE,
-        &SocketCanOptions {
-            rx_buffer_bytes: Some(4 << 20),
-            ..SocketCanOptions::default()
-        },
-    )
-    .expect("open vcan0");
+    let mut bus = open();
     let sim = SeaSim::spawn(&["--candump", &dump_arg]);
     wait_boot(&mut bus);
     let layout =
