@@ -25,6 +25,7 @@ mod sensors;
 
 pub use friction::screw_friction_torque_nm;
 pub use human::HumanMotion;
+pub(crate) use noise::SplitMix64;
 pub use params::{DriveParams, FrictionParams, HumanParams, LinkParams, PlantError, SeaParams};
 pub use sea::{PlantState, Sea};
 pub use sensors::{ADC_MAX, SensorParams, SensorSample};

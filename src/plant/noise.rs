@@ -1,31 +1,42 @@
-//! Seeded, allocation-free Gaussian noise for the sensors: SplitMix64 for uniform bits, Box–Muller for normals.
+//! Seeded, allocation-free noise: SplitMix64 for uniform bits (also the simulator's fault noise), Box–Muller
+//! for the sensors' normals.
 
-/// Deterministic normal-variate source; the same seed gives the same sequence on every machine.
+/// SplitMix64: 64 uniform bits per call; the same seed gives the same sequence on every machine.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SplitMix64(u64);
+
+impl SplitMix64 {
+    pub(crate) fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+/// Deterministic normal-variate source.
 #[derive(Clone, Debug)]
 pub(crate) struct GaussianNoise {
-    state: u64,
+    bits: SplitMix64,
     spare: Option<f64>,
 }
 
 impl GaussianNoise {
     pub(crate) fn new(seed: u64) -> Self {
         Self {
-            state: seed,
+            bits: SplitMix64::new(seed),
             spare: None,
         }
     }
 
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
     /// Uniform in (0, 1]: never 0, so ln() below stays finite.
     fn next_open01(&mut self) -> f64 {
-        ((self.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
+        ((self.bits.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
     /// One standard normal variate.

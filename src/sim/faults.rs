@@ -6,6 +6,7 @@
 use serde::Deserialize;
 
 use crate::bus::CanErrorKind;
+use crate::plant::SplitMix64;
 
 /// Which sensor-board channel a fault acts on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -336,25 +337,18 @@ impl FaultsConfig {
 
 /// A small deterministic generator for noise bursts (SplitMix64), seeded from the simulation seed.
 #[derive(Clone, Copy, Debug)]
-pub struct NoiseGen(u64);
+pub struct NoiseGen(SplitMix64);
 
 impl NoiseGen {
     pub fn new(seed: u64) -> Self {
-        Self(seed ^ 0x5EA5_1A7E_D00D_F00D)
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        // Its own stream, apart from the plant's sensor noise of the same seed.
+        Self(SplitMix64::new(seed ^ 0x5EA5_1A7E_D00D_F00D))
     }
 
     /// Uniform in [-amplitude, amplitude].
     pub fn offset(&mut self, amplitude: u32) -> i64 {
         let span = 2 * u64::from(amplitude) + 1;
-        (self.next_u64() % span) as i64 - i64::from(amplitude)
+        (self.0.next_u64() % span) as i64 - i64::from(amplitude)
     }
 }
 
