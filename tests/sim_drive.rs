@@ -546,7 +546,7 @@ fn short_rpdo_is_refused_with_an_emcy_and_a_disabled_tpdo_stays_quiet() {
         .unwrap();
     let ev = drain(&mut bus);
     let e = Emcy::decode(&frames_with_id(&ev, 0x081)[0]).unwrap();
-    assert_eq!(e.code, 0x8210);
+    assert_eq!((e.code, e.register & 0x11), (0x8210, 0x11));
     let ev = cycle(&mut bus, None);
     assert!(tpdo(&ev).is_none());
     assert_eq!(frames_with_id(&ev, 0x120).len(), 1);
@@ -589,7 +589,7 @@ fn long_rpdo_is_applied_from_its_mapped_bytes_with_an_emcy() {
         .unwrap();
     let ev = drain(&mut bus);
     let e = Emcy::decode(&frames_with_id(&ev, 0x081)[0]).unwrap();
-    assert_eq!((e.code, e.register & 0x10), (0x8220, 0x10));
+    assert_eq!((e.code, e.register & 0x11), (0x8220, 0x11));
     assert_eq!(bus.node().power_state(), Cia402State::ReadyToSwitchOn);
 }
 

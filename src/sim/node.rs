@@ -618,7 +618,8 @@ impl SimNode {
             _ => Some(EMCY_PDO_LENGTH_EXCEEDED),
         };
         if let Some(code) = code {
-            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x10; // communication
+            // Communication error, and the generic bit CiA 301 sets with any error.
+            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x11;
             self.emcy(code, register);
         }
         let Some(mapped) = d.get(..RPDO1_LEN) else {
