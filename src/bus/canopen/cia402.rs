@@ -131,7 +131,8 @@ impl Command {
     }
 }
 
-/// The drive's next state for a command (CiA 402 Figure 7 transitions 2-12, 15, 16). `fault_reset_edge` is
+/// The drive's next state for a command (CiA 402 Figure 7 transitions 2-12, 15, 16; 3 + 4 for "switch on +
+/// enable operation" from ready to switch on). `fault_reset_edge` is
 /// true only on the controlword whose bit 7 rose. Faults (13, 14) and the automatic transition 1 are the
 /// drive's own business and not modelled here.
 pub fn transition(state: Cia402State, command: Command, fault_reset_edge: bool) -> Cia402State {
@@ -144,6 +145,8 @@ pub fn transition(state: Cia402State, command: Command, fault_reset_edge: bool) 
         (S::SwitchOnDisabled, C::Shutdown) => S::ReadyToSwitchOn,
         (S::SwitchOnDisabled, _) => state,
         (S::ReadyToSwitchOn, C::SwitchOn) => S::SwitchedOn,
+        // "Switch on + enable operation": transition 3, then 4 at once.
+        (S::ReadyToSwitchOn, C::EnableOperation) => S::OperationEnabled,
         (S::ReadyToSwitchOn, C::DisableVoltage | C::QuickStop) => S::SwitchOnDisabled,
         (S::ReadyToSwitchOn, _) => state,
         (S::SwitchedOn, C::EnableOperation) => S::OperationEnabled,
@@ -252,6 +255,24 @@ mod tests {
         assert_eq!(
             transition(s, Command::QuickStop, false),
             Cia402State::QuickStopActive
+        );
+        // 0x0F from "ready to switch on" switches on and enables in one go; from "switch on disabled" it
+        // does nothing (that needs a shutdown first).
+        assert_eq!(
+            transition(
+                Cia402State::ReadyToSwitchOn,
+                Command::EnableOperation,
+                false
+            ),
+            Cia402State::OperationEnabled
+        );
+        assert_eq!(
+            transition(
+                Cia402State::SwitchOnDisabled,
+                Command::EnableOperation,
+                false
+            ),
+            Cia402State::SwitchOnDisabled
         );
         assert_eq!(
             transition(Cia402State::Fault, Command::FaultReset, false),
