@@ -86,7 +86,7 @@ impl Drive402 {
     }
 
     /// The statusword for the current state; `internal_limit` when the torque command was clamped.
-    pub fn statusword(&self, warning: bool, internal_limit: bool) -> u16 {
+    pub fn statusword(&self, internal_limit: bool) -> u16 {
         use PowerState::*;
         let mut word = self.state.statusword_bits() | sw::REMOTE;
         // Voltage is applied from "ready to switch on" on, and during a fault reaction.
@@ -95,9 +95,6 @@ impl Drive402 {
             ReadyToSwitchOn | SwitchedOn | OperationEnabled | QuickStopActive | FaultReactionActive
         ) {
             word |= sw::VOLTAGE_ENABLED;
-        }
-        if warning {
-            word |= sw::WARNING;
         }
         if internal_limit {
             word |= sw::INTERNAL_LIMIT_ACTIVE;
@@ -125,18 +122,18 @@ mod tests {
     #[test]
     fn enable_sequence_passes_every_state() {
         let mut d = Drive402::new();
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x00);
+        assert_eq!(d.statusword(false) & 0x6F, 0x00);
         d.initialised();
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x40);
+        assert_eq!(d.statusword(false) & 0x6F, 0x40);
         d.controlword(0x06);
         assert_eq!(d.state(), PowerState::ReadyToSwitchOn);
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x21);
+        assert_eq!(d.statusword(false) & 0x6F, 0x21);
         d.controlword(0x07);
         assert_eq!(d.state(), PowerState::SwitchedOn);
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x23);
+        assert_eq!(d.statusword(false) & 0x6F, 0x23);
         d.controlword(0x0F);
         assert_eq!(d.state(), PowerState::OperationEnabled);
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x27);
+        assert_eq!(d.statusword(false) & 0x6F, 0x27);
         assert!(d.torque_enabled());
     }
 
@@ -155,7 +152,7 @@ mod tests {
         d.controlword(0x02);
         assert_eq!(d.state(), PowerState::QuickStopActive);
         assert!(!d.torque_enabled());
-        assert_eq!(d.statusword(false, false) & 0x6F, 0x07);
+        assert_eq!(d.statusword(false) & 0x6F, 0x07);
         d.controlword(0x00);
         assert_eq!(d.state(), PowerState::SwitchOnDisabled);
         let mut d = enabled();
@@ -173,7 +170,7 @@ mod tests {
         assert!(!d.torque_enabled());
         d.tick();
         assert_eq!(d.state(), PowerState::Fault);
-        assert_eq!(d.statusword(false, false) & 0x4F, 0x08);
+        assert_eq!(d.statusword(false) & 0x4F, 0x08);
         // Fault still present: reset edge has no effect.
         assert!(!d.controlword(0x80));
         assert_eq!(d.state(), PowerState::Fault);

@@ -433,7 +433,7 @@ impl SimNode {
     }
 
     fn refresh_status(&mut self) {
-        let word = self.drive.statusword(false, self.internal_limit);
+        let word = self.drive.statusword(self.internal_limit);
         self.od.set(idx::STATUSWORD, 0, u32::from(word));
     }
 
