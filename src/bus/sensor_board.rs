@@ -120,7 +120,9 @@ impl SensorLayout {
             if s.byte_order != can_dbc::ByteOrder::LittleEndian {
                 return Err(LayoutError::BigEndian(name));
             }
-            if s.size == 0 || s.size > max_bits || s.start_bit + s.size > msg.size * 8 {
+            // Saturating: the start bit is whatever the file says (a huge one must not overflow).
+            if s.size == 0 || s.size > max_bits || s.start_bit.saturating_add(s.size) > msg.size * 8
+            {
                 return Err(LayoutError::DoesNotFit {
                     name,
                     start: s.start_bit,
@@ -339,11 +341,6 @@ impl SensorDecoder {
         self.stats
     }
 
-    /// Forget the last counter (after a deliberate pause, so the next sample is not counted as a gap).
-    pub fn resync(&mut self) {
-        self.last_counter = None;
-    }
-
     pub fn is_sensor_frame(&self, frame: &CanFrame) -> bool {
         !frame.is_extended() && frame.id() == self.params.can_id
     }
@@ -459,11 +456,6 @@ impl SensorEncoder {
         let raw = self.raw_from_physical(motor_angle_rad, spring_force_n, joint_angle_rad);
         self.counter = ((u16::from(self.counter) + 1) % self.layout.counter_modulus()) as u8;
         self.layout.encode(self.params.can_id, &raw)
-    }
-
-    /// The frame for an explicit raw sample (fault injection: frozen values, repeated counters).
-    pub fn frame_for(&self, raw: &RawSample) -> CanFrame {
-        self.layout.encode(self.params.can_id, raw)
     }
 }
 
@@ -612,6 +604,11 @@ mod tests {
         let wide = SHIPPED_DBC.replace("44|12@1+", "60|12@1+");
         assert!(matches!(
             SensorLayout::from_dbc(&wide),
+            Err(LayoutError::DoesNotFit { .. })
+        ));
+        let huge = SHIPPED_DBC.replace("56|8@1+", "18446744073709551615|8@1+");
+        assert!(matches!(
+            SensorLayout::from_dbc(&huge),
             Err(LayoutError::DoesNotFit { .. })
         ));
     }
