@@ -1,9 +1,11 @@
 //! The paper's experiments as acceptance tests, on the simulated plant (the shorter `Quick` runs, so the
 //! debug build stays fast; `sea-sim experiment NAME` runs the full ones).
 
+use sead::control::{Gains, LesoParams};
 use sead::experiments::{
-    Length, Row, Tuning, bode, identify, interaction, plot, to_json, tracking,
+    Length, Row, Setup, Tuning, bode, identify, interaction, plot, to_json, tracking,
 };
+use sead::plant::SeaParams;
 
 fn rmse(rows: &[Row], name: &str, hz: f64) -> Vec<f64> {
     rows.iter()
@@ -34,7 +36,8 @@ fn alpha_sweep_eeso_is_robust_across_four_decades_of_alpha0() {
         let l = rmse(&rep.rows, "leso-mffc", hz);
         assert_eq!((e.len(), l.len()), (4, 4));
         assert!(spread(&e) <= 1.2, "EESO at {hz} Hz: {e:?}");
-        // LESO degrades with α; by at least 3x at 0.3 Hz (at 3 Hz the friction-limited best case caps it).
+        // LESO degrades with α; by at least 3x at 0.3 Hz. At 3 Hz the screw friction floors its best case
+        // (~15 N against 28.3 N for no tracking at all), see `without_screw_friction_...`.
         assert!(
             spread(&l) >= if hz < 1.0 { 3.0 } else { 1.5 },
             "LESO at {hz} Hz: {l:?}"
@@ -115,20 +118,60 @@ fn impedance_eeso_rmse_is_at_most_a_third_of_pid_fc() {
 }
 
 #[test]
-fn zero_force_reports_every_controller() {
+fn zero_force_eeso_reflects_less_than_pid_fc_and_leso() {
     let rep = interaction::zero_force(&Tuning::default(), 1, Length::Quick).unwrap();
     assert_eq!(rep.rows.len(), 4);
-    for r in &rep.rows {
-        let Row::ZeroForce {
-            rms_force_n,
-            peak_force_n,
-            ..
-        } = r
-        else {
-            panic!("zero-force rows")
-        };
-        assert!(rms_force_n.is_finite() && *peak_force_n >= *rms_force_n);
-    }
+    let rms = |name: &str| {
+        rep.rows
+            .iter()
+            .find_map(|r| match r {
+                Row::ZeroForce {
+                    controller,
+                    rms_force_n,
+                    peak_force_n,
+                } if *controller == name => {
+                    assert!(rms_force_n.is_finite() && *peak_force_n >= *rms_force_n);
+                    Some(*rms_force_n)
+                }
+                _ => None,
+            })
+            .unwrap()
+    };
+    let (e, p, l) = (rms("eeso-mffc"), rms("pid-fc"), rms("leso-mffc"));
+    // PID-FC's friction compensation on a noisy force derivative chatters (fig 12); LESO with α = 1e6 is
+    // too sluggish for the human's motion. (DOBC, with the plant's exact nominal model, is still lower than
+    // EESO-MFFC here: the paper's claim that EESO-MFFC is best does not hold on this plant.)
+    assert!(e < p / 3.0, "eeso {e} pid-fc {p}");
+    assert!(e < l, "eeso {e} leso {l}");
+}
+
+#[test]
+fn without_screw_friction_leso_degrades_with_alpha_at_3_hz_too() {
+    // At 3 Hz LESO-MFFC's best case is floored by the screw friction; on a frictionless plant its spread
+    // over α = 1e6 … 1e8 is well above 3x, as at 0.3 Hz.
+    let mut plant = SeaParams::default();
+    plant.friction.scale = 0.0;
+    let setup = Setup {
+        plant,
+        ..Setup::bench(1, tracking::duration_s(3.0, Length::Quick))
+    };
+    let leso = |alpha| {
+        tracking::sine_run_on(
+            Gains::Leso(LesoParams {
+                alpha,
+                ..LesoParams::default()
+            }),
+            3.0,
+            &setup,
+        )
+        .unwrap()
+        .0
+    };
+    let (good, bad) = (leso(1e6), leso(1e8));
+    assert!(
+        bad >= 3.0 * good,
+        "frictionless LESO at 3 Hz: {good} vs {bad}"
+    );
 }
 
 #[test]

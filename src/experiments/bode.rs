@@ -43,7 +43,7 @@ fn measure(gains: Gains, hz: f64, seed: u64) -> Result<Complex<f64>, ExperimentE
     });
     let tr = run(&mut c, &mut mode, &Setup::bench(seed, duration))?;
     let (mut xr, mut xf) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
-    for ((t, r), f) in tr.t_s.iter().zip(&tr.ref_n).zip(&tr.force_n) {
+    for ((t, r), f) in tr.t_s.iter().zip(&tr.ref_n).zip(&tr.measured_n) {
         if *t >= SETTLE_S {
             let e = Complex::new(0.0, -TAU * hz * t).exp();
             xr += e * *r;

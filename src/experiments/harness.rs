@@ -1,6 +1,7 @@
 //! The closed loop every experiment runs: the physical plant sampled through its sensors, a controller, and
 //! one control period of delay between computing a command and the drive applying it (as in the real loop,
-//! where the command computed after SYNC k is applied at SYNC k+1). Metrics use the plant's true force.
+//! where the command computed after SYNC k is applied at SYNC k+1). Metrics use the measured force (the
+//! spring potentiometer the controller reads), as the paper's did; the true force is kept for the figures.
 
 use crate::control::{
     ControlFault, Controller, ControllerKind, DobcParams, EesoParams, ForceController, Gains,
@@ -84,6 +85,8 @@ pub struct Trace {
     pub ref_n: Vec<f64>,
     /// True spring force (N).
     pub force_n: Vec<f64>,
+    /// Force from the spring ADC, what the controller saw and what the metrics use (N).
+    pub measured_n: Vec<f64>,
     pub cmd_nm: Vec<f64>,
     pub alpha_hat: Vec<f64>,
     /// True joint angle (rad).
@@ -91,11 +94,11 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// RMS of reference − force over samples with t ≥ `from_s`.
+    /// RMS of reference − measured force over samples with t ≥ `from_s`.
     pub fn rmse_from(&self, from_s: f64) -> f64 {
         let mut sum = 0.0;
         let mut n = 0usize;
-        for ((t, r), f) in self.t_s.iter().zip(&self.ref_n).zip(&self.force_n) {
+        for ((t, r), f) in self.t_s.iter().zip(&self.ref_n).zip(&self.measured_n) {
             if *t >= from_s {
                 sum += (r - f) * (r - f);
                 n += 1;
@@ -132,6 +135,7 @@ pub fn run(
         &mut tr.t_s,
         &mut tr.ref_n,
         &mut tr.force_n,
+        &mut tr.measured_n,
         &mut tr.cmd_nm,
         &mut tr.alpha_hat,
         &mut tr.joint_rad,
@@ -158,6 +162,7 @@ pub fn run(
         tr.t_s.push(t);
         tr.ref_n.push(r.f);
         tr.force_n.push(truth.force_n);
+        tr.measured_n.push(force);
         tr.cmd_nm.push(u);
         tr.alpha_hat.push(controller.estimates().alpha);
         tr.joint_rad.push(truth.joint_angle_rad);
@@ -165,4 +170,43 @@ pub fn run(
         pending_u = u;
     }
     Ok(tr)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rmse_is_taken_against_the_measured_force() {
+        let tr = Trace {
+            t_s: vec![0.0, 1.0, 2.0],
+            ref_n: vec![1.0, 1.0, 1.0],
+            force_n: vec![1.0, 1.0, 1.0],
+            measured_n: vec![1.0, 3.0, -1.0],
+            ..Trace::default()
+        };
+        assert!((tr.rmse_from(0.0) - (8.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((tr.rmse_from(2.0) - 2.0).abs() < 1e-12);
+        assert!(tr.rmse_from(5.0).is_nan());
+    }
+
+    #[test]
+    fn the_loop_reads_the_sensor_and_records_the_truth_beside_it() {
+        let mut c = Controller::new(Gains::default_for(ControllerKind::Eeso)).unwrap();
+        let mut mode = Mode::Trajectory(crate::control::Trajectory::Sine {
+            offset: 0.0,
+            amplitude: 20.0,
+            hz: 1.0,
+        });
+        let tr = run(&mut c, &mut mode, &Setup::bench(3, 0.5)).unwrap();
+        assert_eq!(tr.measured_n.len(), tr.force_n.len());
+        // One spring-ADC step is 0.094 N; the noise is half a step.
+        let lsb = 2.4e4 * 0.016 / 4096.0;
+        let worst = tr
+            .force_n
+            .iter()
+            .zip(&tr.measured_n)
+            .fold(0.0f64, |m, (f, y)| m.max((f - y).abs()));
+        assert!(worst > 0.0 && worst < 4.0 * lsb, "sensor error {worst}");
+    }
 }

@@ -10,10 +10,12 @@ use crate::plant::{HumanMotion, SeaParams, SensorParams};
 
 const DEG: f64 = core::f64::consts::PI / 180.0;
 
-/// Operator moves the joint between ±20° in 1 s, dwelling 0.5 s.
+/// Operator moves the joint between 0° and 40° in 1 s, dwelling 0.5 s. The first dwell is where the joint
+/// rests at start-up: a first target away from it would be a step of the hand (about 7 Nm on the joint) that
+/// no operator makes and no controller can follow within the torque limit.
 pub const MOVE: HumanMotion = HumanMotion::MoveBetween {
-    q_a_rad: -20.0 * DEG,
-    q_b_rad: 20.0 * DEG,
+    q_a_rad: 0.0,
+    q_b_rad: 40.0 * DEG,
     dwell_s: 0.5,
     move_s: 1.0,
 };
@@ -58,9 +60,10 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let tr = run(&mut c, &mut Mode::ZeroForce, &setup(MOVE, seed, duration))?;
-        let n = tr.force_n.len().max(1) as f64;
-        let rms = (tr.force_n.iter().map(|f| f * f).sum::<f64>() / n).sqrt();
-        let peak = tr.force_n.iter().fold(0.0f64, |m, f| m.max(f.abs()));
+        // As measured by the spring sensor, like the paper's fig 12.
+        let n = tr.measured_n.len().max(1) as f64;
+        let rms = (tr.measured_n.iter().map(|f| f * f).sum::<f64>() / n).sqrt();
+        let peak = tr.measured_n.iter().fold(0.0f64, |m, f| m.max(f.abs()));
         rep.rows.push(Row::ZeroForce {
             controller: kind.name(),
             rms_force_n: rms,
@@ -75,7 +78,7 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
     }
     rep.figures.push(Figure {
         name: "zero-force".into(),
-        title: "Zero-force control, operator moving the joint between ±20°".into(),
+        title: "Zero-force control, operator moving the joint between 0° and 40°".into(),
         x_label: "t (s)".into(),
         log_x: false,
         panels: vec![force, joint],

@@ -3,7 +3,8 @@
 //!
 //! Conventions: every run closes the loop on `plant::Sea` through its sensors (force from the spring ADC,
 //! joint angle from the joint pot), u (Nm) → current u / k_m, applied one 1 ms period late. RMSE is taken
-//! between the reference and the plant's true spring force over the whole run, start-up transient included.
+//! between the reference and the measured force (spring ADC, as the paper measured) over the whole run,
+//! start-up transient included.
 //! Tracking tasks are 40 N sines about zero force at 0.3 Hz (3 periods) and 3 Hz (12 periods) on the
 //! clamped joint. All controllers use their `Default` tuning (`Tuning::default`): the MFFCs at the paper's
 //! ωc = 10, ωo = 200; PID-FC and DOBC pole-placed on (61) at the same bandwidth.

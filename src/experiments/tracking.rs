@@ -39,13 +39,18 @@ pub fn sine_run(
     seed: u64,
     len: Length,
 ) -> Result<(f64, Trace), ExperimentError> {
+    sine_run_on(gains, hz, &Setup::bench(seed, duration_s(hz, len)))
+}
+
+/// `sine_run` on another bench (e.g. a plant without friction), for `setup.duration_s`.
+pub fn sine_run_on(gains: Gains, hz: f64, setup: &Setup) -> Result<(f64, Trace), ExperimentError> {
     let mut c = Controller::new(gains)?;
     let mut mode = Mode::Trajectory(Trajectory::Sine {
         offset: 0.0,
         amplitude: AMPLITUDE_N,
         hz,
     });
-    let tr = run(&mut c, &mut mode, &Setup::bench(seed, duration_s(hz, len)))?;
+    let tr = run(&mut c, &mut mode, setup)?;
     Ok((tr.rmse_from(0.0), tr))
 }
 
@@ -86,7 +91,7 @@ fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alph
             points: tr
                 .t_s
                 .iter()
-                .zip(tr.ref_n.iter().zip(&tr.force_n))
+                .zip(tr.ref_n.iter().zip(&tr.measured_n))
                 .map(|(t, (r, f))| (*t, r - f))
                 .collect(),
         });
