@@ -23,6 +23,14 @@
 //! ν = 500 N/s², highpass = 5 rad/s, α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the
 //! 40 N tracking RMSE stays within 1.1x over α0 = 1e4 … 1e8 at 0.3 and 3 Hz (`sea-sim experiment
 //! alpha-sweep`); `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
+//!
+//! Known limit, zero force (F_d ≡ 0, `sea-sim experiment zero-force`): there the command mostly cancels the
+//! disturbance (friction of the spinning screw, −k_l r q̈), so the regression of x̂3 on u is biased toward
+//! "u does not move F''": α̂ wanders over 1e4 … 5e5 (b ≈ 5.9e5), lowest where the screw sticks at the ends
+//! of the operator's moves, and the raised loop gain then saturates the command.
+//! Freezing α̂ there leaves it at α0, where the d̂ loop (gain γ_d·α/α̂) is too slow; a faster γ_d or a
+//! symmetric (clamped) log step helps zero force but breaks the α0 spread. With this tuning DOBC (which
+//! has the plant's exact nominal model) reflects less force than EESO-MFFC in that experiment.
 
 use super::bumpless::Bump;
 use super::eso::Eso3;
