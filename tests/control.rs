@@ -541,10 +541,9 @@ proptest! {
         let mut c = EesoMffc::new(p).unwrap();
         for (f, (rf, rdf, rddf)) in forces.iter().zip(&refs) {
             let r = Reference { f: *rf, df: *rdf, ddf: *rddf };
-            match c.step(*f, &r, T) {
-                Ok(u) => prop_assert!(u.is_finite() && u.abs() <= limit),
-                Err(e) => prop_assert_eq!(e, ControlFault::NonFinite("eeso estimates")),
-            }
+            // Finite inputs of this size never overflow: every step must give a limited command.
+            let u = c.step(*f, &r, T);
+            prop_assert!(matches!(u, Ok(u) if u.is_finite() && u.abs() <= limit), "{:?}", u);
             let a = c.estimates().alpha;
             prop_assert!(a >= p.alpha_low && a <= p.alpha_high, "alpha_hat {}", a);
         }
@@ -559,9 +558,8 @@ proptest! {
         let mut c = Controller::new(Gains::default_for(kind)).unwrap();
         let lim = 5.0 * K_M_NM_PER_A;
         for f in forces {
-            if let Ok(u) = c.step(f, &Reference { f: target, df: 0.0, ddf: 0.0 }, T) {
-                prop_assert!(u.is_finite() && u.abs() <= lim + 1e-15);
-            }
+            let u = c.step(f, &Reference { f: target, df: 0.0, ddf: 0.0 }, T);
+            prop_assert!(matches!(u, Ok(u) if u.is_finite() && u.abs() <= lim + 1e-15), "{:?}", u);
         }
     }
 
