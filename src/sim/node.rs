@@ -31,8 +31,11 @@ use super::queue::Fifo;
 pub const OUTBOX_CAPACITY: usize = 64;
 /// Sensor frames the delay fault can hold back.
 pub const DELAY_CAPACITY: usize = 64;
-/// EMCY code "PDO not processed due to length error" (CiA 301).
+/// EMCY codes (CiA 301): "PDO not processed due to length error" (too short) and "PDO length exceeded".
 const EMCY_PDO_LENGTH: u16 = 0x8210;
+const EMCY_PDO_LENGTH_EXCEEDED: u16 = 0x8220;
+/// Bytes RPDO1 maps: controlword + target torque.
+const RPDO1_LEN: usize = 4;
 /// The visible strings (0x1008 device name, 0x100A software version): longer than 4 bytes, so a master
 /// reads them with a segmented upload.
 const DEVICE_NAME: &[u8] = b"sead sea-sim CiA 402 drive";
@@ -430,7 +433,7 @@ impl SimNode {
     }
 
     fn refresh_status(&mut self) {
-        let word = self.drive.statusword(false, self.internal_limit);
+        let word = self.drive.statusword(self.internal_limit);
         self.od.set(idx::STATUSWORD, 0, u32::from(word));
     }
 
@@ -607,9 +610,22 @@ impl SimNode {
         if !self.od.pdo_enabled(idx::RPDO1_COMM, idx::RPDO1_MAP) {
             return;
         }
-        let Ok(r) = Rpdo1::decode(frame) else {
-            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x10; // communication
-            self.emcy(EMCY_PDO_LENGTH, register);
+        // CiA 301: a shorter PDO is not processed; of a longer one the mapped bytes are used.
+        let d = frame.data();
+        let code = match d.len() {
+            RPDO1_LEN => None,
+            n if n < RPDO1_LEN => Some(EMCY_PDO_LENGTH),
+            _ => Some(EMCY_PDO_LENGTH_EXCEEDED),
+        };
+        if let Some(code) = code {
+            // Communication error, and the generic bit CiA 301 sets with any error.
+            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x11;
+            self.emcy(code, register);
+        }
+        let Some(mapped) = d.get(..RPDO1_LEN) else {
+            return;
+        };
+        let Ok(r) = Rpdo1::decode(&CanFrame::std_from_parts(frame.id(), mapped)) else {
             return;
         };
         self.od
@@ -753,7 +769,16 @@ impl SimNode {
         }
         let pre_op = self.nmt == NmtState::PreOperational;
         let result = match init {
-            Initiate::Expedited(e) => self.od.write(addr.index, addr.sub, e.data(), pre_op),
+            Initiate::Expedited(e) => {
+                // Without a size indicated, the object's own size says how many of the 4 bytes count.
+                let data = match self.od.read(addr.index, addr.sub) {
+                    Ok((_, size)) if !e.size_indicated() => {
+                        e.data().get(..usize::from(size)).unwrap_or(e.data())
+                    }
+                    _ => e.data(),
+                };
+                self.od.write(addr.index, addr.sub, data, pre_op)
+            }
             // A segmented download is longer than any object here: the write of 5 bytes fails on
             // existence, access or length, in the order CiA 301 checks them, and changes nothing.
             Initiate::Segmented { .. } => self.od.write(addr.index, addr.sub, &[0; 5], pre_op),

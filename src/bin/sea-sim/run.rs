@@ -76,6 +76,10 @@ struct FaultFlags {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// Receive buffer asked of the kernel (capped by net.core.rmem_max): a stalled simulator must not drop the
+/// SYNCs and RPDOs a 1 kHz master keeps sending meanwhile (several seconds of them at ~1 kB per frame).
+const RX_BUFFER_BYTES: usize = 4 << 20;
+
 extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
@@ -217,10 +221,22 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
+    let deadline = match args.duration_s {
+        // try_: a huge value would make `from_secs_f64` panic.
+        Some(s) => match Duration::try_from_secs_f64(s) {
+            Ok(d) if s > 0.0 => Some(d),
+            _ => bail!("--duration-s must be a positive number of seconds, got {s}"),
+        },
+        None => None,
+    };
     let p = params(&args)?;
     let mut node = SimNode::new(&p).context("simulator parameters")?;
     install_signal_handlers()?;
-    let bus = SocketCanBus::open(&args.iface, &SocketCanOptions::default())?;
+    let options = SocketCanOptions {
+        rx_buffer_bytes: Some(RX_BUFFER_BYTES),
+        ..SocketCanOptions::default()
+    };
+    let bus = SocketCanBus::open(&args.iface, &options)?;
     let dump = match &args.candump {
         Some(path) => Some(Dump {
             out: BufWriter::new(
@@ -237,11 +253,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         dump,
         tx_full: 0,
         err_frames_refused: 0,
-    };
-    let deadline = match args.duration_s {
-        Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
-        Some(s) => bail!("--duration-s must be positive, got {s}"),
-        None => None,
     };
     tracing::info!(
         iface = %args.iface,
