@@ -228,8 +228,9 @@ fn run_with<B: Bus + Send + 'static>(
     match report {
         Some(r) if r.stopped_safely => {
             tracing::info!(
-                "stopped after {} cycles: zero torque, drive disabled",
-                r.cycles
+                "stopped after {} cycles ({} minor page faults in the loop after warm-up): zero torque, drive disabled",
+                r.cycles,
+                r.minor_faults
             )
         }
         Some(r) => tracing::warn!(
