@@ -157,9 +157,10 @@ impl<B: Bus> ControlCycle<B> {
             node: NodeId::new(s.drive.node_id)?,
             heartbeat_producer_ms: s.drive.heartbeat_producer_ms,
             heartbeat_timeout_ns: s.drive.heartbeat_timeout.as_nanos() as u64,
+            sdo_timeout_ns: s.drive.sdo_timeout.as_nanos() as u64,
+            transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
-            ..DriveConfig::default()
         });
         let sensors = SensorDecoder::new(s.sensor.layout, s.sensor.params)?;
         let controller = Controller::new(s.controller)?;

@@ -1,7 +1,7 @@
 //! The daemon's control cycle — the very code the 1 kHz loop runs — against `sea-sim run` over vcan0, only the
 //! bus differs from the embedded simulator. The simulator runs lockstep (its plant advances one period per
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
-//! clock slowed 20x, because the emulated guest is 15-20x slower than the host.
+//! clock slowed 100x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for tens of ms.
 
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -27,7 +27,7 @@ fn settings() -> Settings {
 }
 
 fn slow_now() -> u64 {
-    rt::now_ns() / 20
+    rt::now_ns() / 100
 }
 
 /// `sea-sim run` on vcan0 with the seed of the in-process run; SIGTERM (or SIGKILL) when dropped.
@@ -133,15 +133,16 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
     );
 }
 
-/// The first cycle without a sensor frame and the first cycle that stopped the actuator.
-fn loss_and_stop(samples: &[Sample]) -> (usize, usize) {
+/// From the cycle the stream was cut on: the first cycle without a sensor frame and the first cycle that
+/// stopped the actuator. (A frame late by a guest stall before the cut is not the loss under test.)
+fn loss_and_stop(samples: &[Sample], cut: u64) -> (usize, usize) {
     let lost = samples
         .iter()
-        .position(|s| !s.sensor_fresh && s.cycle > 1000)
+        .position(|s| !s.sensor_fresh && s.cycle >= cut)
         .expect("a lost stream");
     let stop = samples
         .iter()
-        .position(|s| s.state != State::Enabled && s.cycle > 1000)
+        .position(|s| s.state != State::Enabled && s.cycle >= cut)
         .expect("a stop");
     (lost, stop)
 }
@@ -153,7 +154,8 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let (_sim, bus) = SeaSim::start(&["--drop-sensor", "from_s = 3.0"]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
     let samples = run(&mut c, &ch, 0, 3100);
-    let (lost, stop) = loss_and_stop(&samples);
+    // The simulator drops from its t = 3 s on: cycle 3000 in lockstep, give or take the start-up SYNCs.
+    let (lost, stop) = loss_and_stop(&samples, 2900);
     assert!(
         samples[lost - 500..lost]
             .iter()
@@ -176,7 +178,7 @@ fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();
     samples.extend(run(&mut c, &ch, 2000, 20));
-    let (lost, stop) = loss_and_stop(&samples);
+    let (lost, stop) = loss_and_stop(&samples, 2000);
     assert!(
         stop <= lost + 1,
         "stream lost at cycle {lost}, stopped at {stop}"

@@ -35,6 +35,8 @@ pub struct Drive {
     pub rated_torque_nm: f64,
     pub heartbeat_producer_ms: i64,
     pub heartbeat_timeout_ms: f64,
+    pub sdo_timeout_ms: Option<f64>,
+    pub state_timeout_ms: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -57,6 +57,10 @@ pub struct DriveSettings {
     /// Heartbeat period the drive is told to produce (0x1017).
     pub heartbeat_producer_ms: u16,
     pub heartbeat_timeout: Duration,
+    /// No answer to an SDO request within this is a start-up failure.
+    pub sdo_timeout: Duration,
+    /// The drive not reaching the next CiA 402 state within this is a fault.
+    pub state_timeout: Duration,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -312,7 +316,14 @@ impl Checker<'_> {
                 "must be at most half of drive.heartbeat_timeout_ms (one lost heartbeat must not be a fault)",
             ));
         }
+        let ms = |key, v: Option<f64>, default: f64| -> Result<Duration, ConfigError> {
+            Ok(Duration::from_secs_f64(
+                self.positive(key, v.unwrap_or(default))? / 1e3,
+            ))
+        };
         Ok(DriveSettings {
+            sdo_timeout: ms("drive.sdo_timeout_ms", d.sdo_timeout_ms, 100.0)?,
+            state_timeout: ms("drive.state_timeout_ms", d.state_timeout_ms, 200.0)?,
             heartbeat_producer_ms: producer as u16,
             node_id: self.count("drive.node_id", d.node_id, 1, 127)? as u8,
             rated_torque_nm: self.positive("drive.rated_torque_nm", d.rated_torque_nm)?,

@@ -234,3 +234,18 @@ fn gains_are_checked_for_the_law() {
     };
     assert_eq!((p.wc, p.wo, p.torque_limit_nm), (12.0, 200.0, 0.1));
 }
+
+#[test]
+fn drive_timeouts_are_read_and_checked() {
+    let s = Settings::parse(&with("drive", "sdo_timeout_ms", "sdo_timeout_ms = 750")).unwrap();
+    assert_eq!(s.drive.sdo_timeout, Duration::from_millis(750));
+    assert_eq!(s.drive.state_timeout, Duration::from_millis(200));
+    let e = error(&with("drive", "state_timeout_ms", "state_timeout_ms = 0"));
+    assert!(
+        e.contains("drive.state_timeout_ms") && e.contains('0'),
+        "{e}"
+    );
+    // Left out, they take the documented defaults.
+    let s = Settings::parse(&with("drive", "sdo_timeout_ms", "")).unwrap();
+    assert_eq!(s.drive.sdo_timeout, Duration::from_millis(100));
+}

@@ -1,0 +1,312 @@
+//! The shipped binaries on a real bus, watched by can-utils. `sea-sim run` answers `cansend` with the CiA
+//! 301/402 identifiers and layouts (NMT 0x000, SYNC 0x080, TPDO1 0x181, SDO 0x601/0x581, heartbeat 0x701, the
+//! sensor board's 0x120); the `sead` binary itself (RT thread, sleep loop, control socket, SIGTERM) drives
+//! `sea-sim run` and stops it safely, as `candump` and `seactl` see it.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use sead::bus::candump::parse_line;
+use sead::bus::canopen::pdo::Rpdo1;
+use sead::bus::{BusEvent, CanFrame};
+
+const IFACE: &str = "vcan0";
+/// Generous: the emulated guest is 15-20x slower than the host. It only stops a hung test.
+const BOUND: Duration = Duration::from_secs(30);
+
+/// A child process ended (SIGTERM, then SIGKILL) when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `candump -L vcan0`, its lines parsed into frames as they come.
+struct Candump {
+    _proc: Proc,
+    frames: Arc<Mutex<Vec<CanFrame>>>,
+}
+
+impl Candump {
+    fn start() -> Self {
+        let mut child = Command::new("stdbuf")
+            .args(["-oL", "candump", "-L", IFACE])
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("spawn candump (can-utils)");
+        let out = child.stdout.take().expect("candump stdout");
+        let frames = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&frames);
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                let rec = parse_line(&line).unwrap_or_else(|e| {
+                    panic!("candump wrote a line we cannot read: {line:?}: {e}")
+                });
+                assert_eq!(rec.iface, IFACE);
+                if let BusEvent::Frame(f) = rec.event {
+                    sink.lock().unwrap().push(f);
+                }
+            }
+        });
+        // candump has its socket bound once it has seen one frame; send one of our own until it shows up.
+        let dump = Self {
+            _proc: Proc(child),
+            frames,
+        };
+        dump.wait_for("candump to listen", || cansend("7FF#"), |f| f.id() == 0x7FF);
+        dump
+    }
+
+    /// Repeats `act` every 200 ms until a frame matching `want` has been dumped; returns that frame.
+    fn wait_for(
+        &self,
+        what: &str,
+        mut act: impl FnMut(),
+        want: impl Fn(&CanFrame) -> bool,
+    ) -> CanFrame {
+        let t = Instant::now();
+        let mut seen = 0;
+        while t.elapsed() < BOUND {
+            act();
+            let give_up = Instant::now() + Duration::from_millis(200);
+            while Instant::now() < give_up {
+                let frames = self.frames.lock().unwrap();
+                if let Some(f) = frames[seen..].iter().find(|f| want(f)) {
+                    return *f;
+                }
+                seen = frames.len();
+                drop(frames);
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        panic!("no frame for {what} within {BOUND:?}");
+    }
+}
+
+fn cansend(frame: &str) {
+    let ok = Command::new("cansend")
+        .args([IFACE, frame])
+        .status()
+        .expect("run cansend (can-utils)")
+        .success();
+    assert!(ok, "cansend {IFACE} {frame} failed");
+}
+
+#[test]
+fn sea_sim_speaks_cia_301_402_to_cansend_and_candump() {
+    let dump = Candump::start();
+    let _sim = Proc(
+        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", IFACE])
+            .spawn()
+            .expect("spawn sea-sim run"),
+    );
+
+    // Boot-up: heartbeat id 0x700 + node, one byte, state 0 (boot-up) or a later one once it is up.
+    let hb = dump.wait_for("the heartbeat", || {}, |f| f.id() == 0x701);
+    assert_eq!(hb.len(), 1, "heartbeat carries one byte: {hb}");
+
+    // SDO expedited upload of 0x1000:00 (device type): `43` = 4 bytes expedited, a 402 servo drive.
+    let up = dump.wait_for(
+        "an SDO answer to 601#40001000",
+        || cansend("601#4000100000000000"),
+        |f| f.id() == 0x581,
+    );
+    assert_eq!(
+        up.data()[..4],
+        [0x43, 0x00, 0x10, 0x00],
+        "upload response {up}"
+    );
+    let device_type = u32::from_le_bytes([up.data()[4], up.data()[5], up.data()[6], up.data()[7]]);
+    assert_eq!(
+        device_type & 0xFFFF,
+        402,
+        "device profile in 0x1000 ({device_type:#x})"
+    );
+
+    // An object that does not exist: abort `80`, same index, code 0x06020000.
+    let abort = dump.wait_for(
+        "an SDO abort for 0x5FFF",
+        || cansend("601#40FF5F0000000000"),
+        |f| f.id() == 0x581 && f.data()[0] == 0x80,
+    );
+    assert_eq!(
+        abort.data(),
+        [0x80, 0xFF, 0x5F, 0x00, 0x00, 0x00, 0x02, 0x06],
+        "abort frame {abort}"
+    );
+
+    // NMT start (0x000, [0x01, node]) → heartbeats say operational (0x05).
+    dump.wait_for(
+        "an operational heartbeat after NMT start",
+        || cansend("000#0101"),
+        |f| f.id() == 0x701 && f.data() == [0x05],
+    );
+
+    // SYNC (0x080, no data) → TPDO1 (statusword, torque actual, position actual: 8 bytes) and the sensor
+    // board's 8-byte sample.
+    let tpdo = dump.wait_for("TPDO1 after SYNC", || cansend("080#"), |f| f.id() == 0x181);
+    assert_eq!(tpdo.len(), 8, "TPDO1 {tpdo}");
+    let statusword = u16::from_le_bytes([tpdo.data()[0], tpdo.data()[1]]);
+    assert_eq!(
+        statusword & 0x004F,
+        0x0040,
+        "a fresh drive is 'switch on disabled' (statusword {statusword:#06x})"
+    );
+    let sensor = dump.wait_for(
+        "a sensor frame after SYNC",
+        || cansend("080#"),
+        |f| f.id() == 0x120,
+    );
+    assert_eq!(sensor.len(), 8, "sensor frame {sensor}");
+}
+
+/// config/vcan.toml with a socket of this test's own, and room for the emulated guest, which runs code
+/// 15-20x slower than the host and can stop a process for 100 ms and more: a 100 Hz loop (the ZOH observer
+/// has no ωo·T limit) with a 9 ms collect deadline, and stall-tolerant timeouts. The loop's timing at 1 kHz is
+/// the host's to judge (benches), not this test's.
+fn guest_config(sock: &str) -> String {
+    let shipped = include_str!("../../config/vcan.toml");
+    let text = shipped
+        .replace(
+            "path = \"/tmp/sead-vcan.sock\"",
+            &format!("path = \"{sock}\""),
+        )
+        .replace("stale_cycles = 2", "stale_cycles = 1000")
+        .replace("overrun_fault_after = 50", "overrun_fault_after = 100000")
+        .replace("heartbeat_timeout_ms = 100", "heartbeat_timeout_ms = 5000")
+        .replace("sdo_timeout_ms = 100", "sdo_timeout_ms = 5000")
+        .replace("state_timeout_ms = 200", "state_timeout_ms = 5000")
+        .replace("status_line = true", "status_line = false")
+        .replace(
+            "period_us = 1000",
+            &format!("period_us = {}", GUEST_PERIOD_MS * 1000),
+        )
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 9000");
+    assert_ne!(
+        text, shipped,
+        "config/vcan.toml changed: update guest_config"
+    );
+    text
+}
+
+/// The loop period in the guest; `sea-sim run` advances its plant by the same step per SYNC.
+const GUEST_PERIOD_MS: u64 = 10;
+
+fn status(sock: &str) -> Option<serde_json::Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_seactl"))
+        .args(["--socket", sock, "status", "--json"])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+#[test]
+fn sead_binary_drives_sea_sim_and_stops_safely() {
+    let dir = std::env::temp_dir();
+    let sock = dir.join(format!("sead-binaries-{}.sock", std::process::id()));
+    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
+    let config = dir.join(format!("sead-binaries-{}.toml", std::process::id()));
+    std::fs::write(&config, guest_config(&sock)).expect("write config");
+    let sim_config = dir.join(format!("sea-sim-binaries-{}.toml", std::process::id()));
+    let sim_toml = format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3);
+    std::fs::write(&sim_config, sim_toml).expect("write sea-sim config");
+
+    let dump = Candump::start();
+    let _sim = Proc(
+        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", IFACE, "--config"])
+            .arg(&sim_config)
+            .spawn()
+            .expect("spawn sea-sim run"),
+    );
+    dump.wait_for("sea-sim's boot-up", || {}, |f| f.id() == 0x701);
+    let mut sead = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&config)
+        .spawn()
+        .expect("spawn sead");
+
+    // Running: enabled, no fault, cycles advancing, torque actually commanded in operation enabled.
+    let t = Instant::now();
+    let first = loop {
+        assert!(
+            t.elapsed() < BOUND * 2,
+            "sead never reported enabled: {:?}",
+            status(&sock)
+        );
+        if let Some(s) = status(&sock)
+            && s["state"] == "enabled"
+            && s["cycles"].as_u64().is_some_and(|c| c > 200)
+        {
+            break s;
+        }
+        assert!(
+            sead.try_wait().expect("poll sead").is_none(),
+            "sead exited early"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(first["fault"].is_null(), "fault while running: {first}");
+    std::thread::sleep(Duration::from_secs(1));
+    let later = status(&sock).expect("status while running");
+    assert_eq!(later["state"], "enabled", "{later}");
+    assert!(
+        later["cycles"].as_u64() > first["cycles"].as_u64(),
+        "cycles do not advance: {first} then {later}"
+    );
+    let rpdos = || -> Vec<Rpdo1> {
+        let frames = dump.frames.lock().unwrap();
+        frames
+            .iter()
+            .filter(|f| f.id() == 0x201)
+            .map(|f| Rpdo1::decode(f).expect("RPDO1 is 4 bytes"))
+            .collect()
+    };
+    assert!(
+        rpdos()
+            .iter()
+            .any(|r| r.controlword & 0x000F == 0x000F && r.target_torque != 0),
+        "no torque commanded in operation enabled"
+    );
+
+    // SIGTERM: exit 0, and the last command on the bus is zero torque with the drive no longer enabled.
+    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM sead");
+    let t = Instant::now();
+    let code = loop {
+        if let Some(st) = sead.try_wait().expect("poll sead") {
+            break st;
+        }
+        assert!(t.elapsed() < BOUND, "sead did not stop within {BOUND:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(code.success(), "sead exit status {code:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    let last = *rpdos().last().expect("RPDOs were seen");
+    assert_eq!(last.target_torque, 0, "last command {last:?}");
+    assert_ne!(
+        last.controlword & 0x000F,
+        0x000F,
+        "drive still told 'enable operation': {last:?}"
+    );
+    let _ = std::fs::remove_file(&config);
+    let _ = std::fs::remove_file(&sim_config);
+}
