@@ -8,7 +8,7 @@ use core::f64::consts::TAU;
 use nalgebra::Complex;
 
 use super::harness::{ExperimentError, Setup, Tuning, run};
-use super::report::{Figure, Panel, Report, Row, Series};
+use super::report::{Figure, Hue, Panel, Report, Row, Series, Stroke};
 use super::tracking::{ALPHAS, Length};
 use crate::control::{Controller, ControllerKind, EesoParams, Gains, LesoParams, Mode, Trajectory};
 use crate::plant::SeaParams;
@@ -57,106 +57,172 @@ fn db(g: Complex<f64>) -> f64 {
     20.0 * g.norm().log10()
 }
 
-pub fn bode(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
-    let freqs: &[f64] = if len == Length::Full {
-        &FREQS_HZ
-    } else {
-        &QUICK_FREQS_HZ
-    };
+/// The phase of `g` (deg) moved by whole turns to within 180° of `near`.
+fn phase_near(g: Complex<f64>, near: f64) -> f64 {
+    let p = g.arg().to_degrees();
+    p - 360.0 * ((p - near) / 360.0).round()
+}
+
+/// Phases (deg) in order of rising frequency, each within 180° of the one before, starting from the principal
+/// value (a closed loop with unit DC gain starts near 0°).
+fn unwrap_deg(gains: &[Complex<f64>]) -> Vec<f64> {
+    let mut prev = gains.first().map_or(0.0, |g| g.arg().to_degrees());
+    gains
+        .iter()
+        .map(|g| {
+            prev = phase_near(*g, prev);
+            prev
+        })
+        .collect()
+}
+
+/// (23) on `n` log-spaced frequencies from `lo_hz` to `hi_hz`: (Hz, dB, unwrapped phase in deg).
+fn analytic_curve(p: &LesoParams, lo_hz: f64, hi_hz: f64, n: usize) -> Vec<(f64, f64, f64)> {
     let plant = SeaParams::default();
     let (b, a1, a2) = (
         plant.force_model_b(),
         plant.force_model_a1(),
         plant.force_model_a2(),
     );
+    let hz: Vec<f64> = (0..n)
+        .map(|i| lo_hz * (hi_hz / lo_hz).powf(i as f64 / (n - 1).max(1) as f64))
+        .collect();
+    let g: Vec<Complex<f64>> = hz
+        .iter()
+        .map(|f| leso_analytic(p, b, a1, a2, TAU * f))
+        .collect();
+    let phase = unwrap_deg(&g);
+    hz.iter()
+        .zip(&g)
+        .zip(phase)
+        .map(|((f, g), ph)| (*f, db(*g), ph))
+        .collect()
+}
+
+/// Frequency from which the analytic phase is unwrapped for the table rows (Hz), well below any test
+/// frequency so the rows carry the same branch as the figure.
+const UNWRAP_FROM_HZ: f64 = 0.01;
+
+pub fn bode(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
+    let freqs: &[f64] = if len == Length::Full {
+        &FREQS_HZ
+    } else {
+        &QUICK_FREQS_HZ
+    };
+    let (f_lo, f_hi) = (freqs[0] / 2.0, freqs[freqs.len() - 1] * 1.5);
     let mut rep = Report::default();
-    let mut gain = Panel {
-        y_label: "|F/F_d| (dB)".into(),
-        series: Vec::new(),
+    let gain_label = "|F/F_d| (dB)";
+    let phase_label = "phase of F/F_d (deg, unwrapped)";
+    let mut leso_gain = Panel {
+        title: "LESO-MFFC, α swept: lines (23), markers measured".into(),
+        ..Panel::new(gain_label)
     };
-    let mut phase = Panel {
-        y_label: "phase (deg)".into(),
-        series: Vec::new(),
+    let mut eeso_gain = Panel {
+        title: "EESO-MFFC, α0 swept: measured".into(),
+        ..Panel::new(gain_label)
     };
+    let mut leso_phase = Panel::new(phase_label);
+    let mut eeso_phase = Panel::new(phase_label);
     for alpha in ALPHAS {
         let p = LesoParams {
             alpha,
             ..tuning.leso
         };
-        let label = format!("leso {alpha:.0e} (23)");
-        let pts: Vec<(f64, Complex<f64>)> = (0..=60)
-            .map(|i| {
-                let hz = 0.1 * 10f64.powf(f64::from(i) / 30.0);
-                (hz, leso_analytic(&p, b, a1, a2, TAU * hz))
-            })
-            .collect();
-        gain.series.push(Series {
-            label: label.clone(),
-            points: pts.iter().map(|(f, g)| (*f, db(*g))).collect(),
-        });
-        phase.series.push(Series {
+        let label = format!("α = {alpha:.0e}, (23)");
+        let curve = analytic_curve(&p, f_lo, f_hi, 100);
+        leso_gain.series.push(Series::line(
+            label.clone(),
+            Hue::Alpha(alpha),
+            curve.iter().map(|c| (c.0, c.1)).collect(),
+        ));
+        leso_phase.series.push(Series::line(
             label,
-            points: pts
-                .iter()
-                .map(|(f, g)| (*f, g.arg().to_degrees()))
-                .collect(),
-        });
+            Hue::Alpha(alpha),
+            curve.iter().map(|c| (c.0, c.2)).collect(),
+        ));
         for &hz in freqs {
-            let g = leso_analytic(&p, b, a1, a2, TAU * hz);
+            let (_, gain_db, phase_deg) = analytic_curve(&p, UNWRAP_FROM_HZ, hz, 200)
+                .last()
+                .copied()
+                .unwrap_or((hz, f64::NAN, f64::NAN));
             rep.rows.push(Row::Bode {
                 controller: ControllerKind::Leso.name(),
                 alpha,
                 source: "analytic",
                 freq_hz: hz,
-                gain_db: db(g),
-                phase_deg: g.arg().to_degrees(),
+                gain_db,
+                phase_deg,
             });
         }
     }
     for kind in [ControllerKind::Leso, ControllerKind::Eeso] {
         for alpha in ALPHAS {
-            let gains = match kind {
-                ControllerKind::Eeso => Gains::Eeso(EesoParams {
-                    alpha0: alpha,
-                    ..tuning.eeso
-                }),
-                _ => Gains::Leso(LesoParams {
-                    alpha,
-                    ..tuning.leso
-                }),
+            let (gains, symbol) = match kind {
+                ControllerKind::Eeso => (
+                    Gains::Eeso(EesoParams {
+                        alpha0: alpha,
+                        ..tuning.eeso
+                    }),
+                    "α0",
+                ),
+                _ => (
+                    Gains::Leso(LesoParams {
+                        alpha,
+                        ..tuning.leso
+                    }),
+                    "α",
+                ),
             };
-            let mut g_pts = Vec::new();
-            let mut p_pts = Vec::new();
-            for &hz in freqs {
-                let g = measure(gains, hz, seed)?;
+            let g = freqs
+                .iter()
+                .map(|&hz| measure(gains, hz, seed))
+                .collect::<Result<Vec<_>, _>>()?;
+            // The LESO's measured phase on the branch of (23) at the same frequency (the measurement is too
+            // sparse, and at α = 1e8 too weak, to unwrap on its own); the EESO's unwrapped along frequency.
+            let phase = match gains {
+                Gains::Leso(p) => freqs
+                    .iter()
+                    .zip(&g)
+                    .map(|(&hz, g)| {
+                        let near = analytic_curve(&p, UNWRAP_FROM_HZ, hz, 200)
+                            .last()
+                            .map_or(0.0, |c| c.2);
+                        phase_near(*g, near)
+                    })
+                    .collect(),
+                _ => unwrap_deg(&g),
+            };
+            for ((&hz, g), &phase_deg) in freqs.iter().zip(&g).zip(&phase) {
                 rep.rows.push(Row::Bode {
                     controller: kind.name(),
                     alpha,
                     source: "measured",
                     freq_hz: hz,
-                    gain_db: db(g),
-                    phase_deg: g.arg().to_degrees(),
+                    gain_db: db(*g),
+                    phase_deg,
                 });
-                g_pts.push((hz, db(g)));
-                p_pts.push((hz, g.arg().to_degrees()));
             }
-            let label = format!("{} {alpha:.0e} measured", kind.name());
-            gain.series.push(Series {
-                label: label.clone(),
-                points: g_pts,
-            });
-            phase.series.push(Series {
-                label,
-                points: p_pts,
-            });
+            let label = format!("{symbol} = {alpha:.0e}, measured");
+            let measured = |pts: Vec<(f64, f64)>| {
+                Series::line(label.clone(), Hue::Alpha(alpha), pts).with_stroke(Stroke::Markers)
+            };
+            let g_pts = freqs.iter().zip(&g).map(|(f, g)| (*f, db(*g))).collect();
+            let p_pts = freqs.iter().copied().zip(phase.iter().copied()).collect();
+            let (gain, phase) = match kind {
+                ControllerKind::Eeso => (&mut eeso_gain, &mut eeso_phase),
+                _ => (&mut leso_gain, &mut leso_phase),
+            };
+            gain.series.push(measured(g_pts));
+            phase.series.push(measured(p_pts));
         }
     }
     rep.figures.push(Figure {
         name: "bode".into(),
-        title: "Closed-loop F/F_d: LESO (23) and measured LESO / EESO".into(),
-        x_label: "f (Hz)".into(),
+        title: "Closed-loop response F/F_d on the clamped bench (figs 3 and 5)".into(),
+        x_label: "frequency (Hz)".into(),
         log_x: true,
-        panels: vec![gain, phase],
+        columns: 2,
+        panels: vec![leso_gain, eeso_gain, leso_phase, eeso_phase],
     });
     Ok(rep)
 }

@@ -9,7 +9,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::harness::{DT, ExperimentError, Setup};
-use super::report::{Figure, Panel, Report, Row, Series};
+use super::report::{Figure, Hue, Panel, Report, Row, Series, Stroke};
 use super::tracking::Length;
 use crate::control::filters::Biquad;
 use crate::control::{FrictionModel, K_M_NM_PER_A, Trajectory};
@@ -134,20 +134,29 @@ pub fn identify(seed: u64, len: Length) -> Result<Report, ExperimentError> {
         title: "Identification chirp: measured force and torque command".into(),
         x_label: "t (s)".into(),
         log_x: false,
+        columns: 1,
         panels: vec![
             Panel {
-                y_label: "force (N)".into(),
-                series: vec![Series {
-                    label: "measured".into(),
-                    points: samples.iter().step_by(step).map(|s| (s.0, s.1)).collect(),
-                }],
+                series: vec![
+                    Series::line(
+                        "measured force",
+                        Hue::Plain(0),
+                        samples.iter().step_by(step).map(|s| (s.0, s.1)).collect(),
+                    )
+                    .with_stroke(Stroke::Thin),
+                ],
+                ..Panel::new("force (N)")
             },
             Panel {
-                y_label: "torque (Nm)".into(),
-                series: vec![Series {
-                    label: "command".into(),
-                    points: samples.iter().step_by(step).map(|s| (s.0, s.2)).collect(),
-                }],
+                series: vec![
+                    Series::line(
+                        "torque command u",
+                        Hue::Plain(1),
+                        samples.iter().step_by(step).map(|s| (s.0, s.2)).collect(),
+                    )
+                    .with_stroke(Stroke::Thin),
+                ],
+                ..Panel::new("motor torque u (Nm)")
             },
         ],
     });

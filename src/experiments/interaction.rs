@@ -3,7 +3,7 @@
 //! the joint away and releases it (fig 13).
 
 use super::harness::{ExperimentError, Setup, Trace, Tuning, run};
-use super::report::{Figure, Panel, Report, Row, Series};
+use super::report::{Figure, Hue, Panel, Report, Row, Series};
 use super::tracking::Length;
 use crate::control::{Controller, ControllerKind, ImpedanceParams, Mode};
 use crate::plant::{HumanMotion, SeaParams, SensorParams};
@@ -38,25 +38,20 @@ fn setup(human: HumanMotion, seed: u64, duration_s: f64) -> Setup {
     }
 }
 
-fn series(label: &str, tr: &Trace, f: impl Fn(usize) -> f64) -> Series {
-    Series {
-        label: label.to_string(),
-        points: (0..tr.t_s.len()).map(|k| (tr.t_s[k], f(k))).collect(),
-    }
+fn series(label: String, hue: Hue, tr: &Trace, f: impl Fn(usize) -> f64) -> Series {
+    Series::line(
+        label,
+        hue,
+        (0..tr.t_s.len()).map(|k| (tr.t_s[k], f(k))).collect(),
+    )
 }
 
 /// Fig 12: reflected force while the operator moves the joint.
 pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let duration = if len == Length::Full { 6.0 } else { 3.0 };
     let mut rep = Report::default();
-    let mut force = Panel {
-        y_label: "force (N)".into(),
-        series: Vec::new(),
-    };
-    let mut joint = Panel {
-        y_label: "joint (deg)".into(),
-        series: Vec::new(),
-    };
+    let mut force = Panel::new("force F (N)");
+    let mut joint = Panel::new("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let tr = run(&mut c, &mut Mode::ZeroForce, &setup(MOVE, seed, duration))?;
@@ -69,18 +64,20 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
             rms_force_n: rms,
             peak_force_n: peak,
         });
+        let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
         force
             .series
-            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
+            .push(series(label.clone(), hue, &tr, |k| tr.force_n[k]));
         joint
             .series
-            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+            .push(series(label, hue, &tr, |k| tr.joint_rad[k] / DEG));
     }
     rep.figures.push(Figure {
         name: "zero-force".into(),
         title: "Zero-force control, operator moving the joint between 0° and 40°".into(),
         x_label: "t (s)".into(),
         log_x: false,
+        columns: 1,
         panels: vec![force, joint],
     });
     Ok(rep)
@@ -95,14 +92,9 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
     // Two push-release cycles (3.3 s each), one in the quick variant.
     let duration = if len == Length::Full { 6.6 } else { 3.3 };
     let mut rep = Report::default();
-    let mut force = Panel {
-        y_label: "force (N)".into(),
-        series: Vec::new(),
-    };
-    let mut joint = Panel {
-        y_label: "joint (deg)".into(),
-        series: Vec::new(),
-    };
+    let mut force = Panel::new("force F (N)");
+    let mut error = Panel::new("error F_d - F (N)");
+    let mut joint = Panel::new("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let mut mode = Mode::Impedance(ImpedanceParams::default().validate()?);
@@ -119,22 +111,25 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
             rmse_n: tr.rmse_from(0.0),
             residual_deg: residual,
         });
-        if force.series.is_empty() {
-            force.series.push(series("F_d (64)", &tr, |k| tr.ref_n[k]));
-        }
+        // Each controller's F_d follows its own joint angle, so the figure shows each one's error.
+        let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
         force
             .series
-            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
+            .push(series(label.clone(), hue, &tr, |k| tr.force_n[k]));
+        error.series.push(series(label.clone(), hue, &tr, |k| {
+            tr.ref_n[k] - tr.measured_n[k]
+        }));
         joint
             .series
-            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+            .push(series(label, hue, &tr, |k| tr.joint_rad[k] / DEG));
     }
     rep.figures.push(Figure {
         name: "impedance".into(),
         title: "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release".into(),
         x_label: "t (s)".into(),
         log_x: false,
-        panels: vec![force, joint],
+        columns: 1,
+        panels: vec![force, error, joint],
     });
     Ok(rep)
 }

@@ -2,130 +2,314 @@
 
 use std::path::Path;
 
+use plotters::coord::Shift;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::harness::ExperimentError;
-use super::report::{Figure, Panel, Series};
+use super::report::{Figure, Hue, Panel, Series, Stroke};
+use super::tracking::ALPHAS;
+use crate::control::ControllerKind;
 
-const COLORS: [RGBColor; 6] = [
-    RGBColor(0, 0, 0),
-    RGBColor(214, 39, 40),
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-];
+/// Okabe-Ito colours (distinguishable with colour-blindness, readable on white).
+const BLUE: RGBColor = RGBColor(0, 114, 178);
+const VERMILION: RGBColor = RGBColor(213, 94, 0);
+const GREEN: RGBColor = RGBColor(0, 158, 115);
+const PURPLE: RGBColor = RGBColor(204, 121, 167);
+const ORANGE: RGBColor = RGBColor(230, 159, 0);
+const SKY: RGBColor = RGBColor(86, 180, 233);
+const PLAIN: [RGBColor; 6] = [BLUE, VERMILION, GREEN, PURPLE, SKY, ORANGE];
+/// One colour per α of `ALPHAS`, cool to warm as α grows.
+const ALPHA_COLORS: [RGBColor; 4] = [BLUE, GREEN, ORANGE, VERMILION];
+
+/// The colour of a series: by controller or α, so it is the same in every panel and figure.
+fn color(hue: Hue) -> RGBColor {
+    match hue {
+        Hue::Reference => BLACK,
+        Hue::Controller(ControllerKind::PidFc) => PURPLE,
+        Hue::Controller(ControllerKind::Dobc) => GREEN,
+        Hue::Controller(ControllerKind::Leso) => BLUE,
+        Hue::Controller(ControllerKind::Eeso) => VERMILION,
+        Hue::Alpha(a) => ALPHAS
+            .iter()
+            .position(|x| *x == a)
+            .map_or(PLAIN[a.log10().round().rem_euclid(6.0) as usize], |i| {
+                ALPHA_COLORS[i]
+            }),
+        Hue::Plain(i) => PLAIN[i % PLAIN.len()],
+    }
+}
+
+/// Marker size: shrinking along `ALPHAS`, so that measurements of several α which coincide show as rings.
+fn marker_radius(hue: Hue) -> u32 {
+    match hue {
+        Hue::Alpha(a) => ALPHAS
+            .iter()
+            .position(|x| *x == a)
+            .map_or(4, |i| 8 - 2 * i as u32),
+        _ => 4,
+    }
+}
 
 fn plot_err<E: std::fmt::Display>(e: E) -> ExperimentError {
     ExperimentError::Plot(e.to_string())
 }
 
-fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in vals.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
+/// Smallest and largest finite value, or None.
+fn extent(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    vals.filter(|v| v.is_finite())
+        .fold(None, |acc, v| match acc {
+            None => Some((v, v)),
+            Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+        })
+}
+
+/// The y range: the data with 5 % room either side.
+fn padded(ext: Option<(f64, f64)>) -> (f64, f64) {
+    match ext {
+        None => (0.0, 1.0),
+        Some((lo, hi)) if hi - lo < 1e-9 => (lo - 1.0, hi + 1.0),
+        Some((lo, hi)) => {
+            let pad = 0.05 * (hi - lo);
+            (lo - pad, hi + pad)
+        }
     }
-    if !lo.is_finite() {
-        return (0.0, 1.0);
+}
+
+/// A tick label with as many decimals as ticks `span` apart need (no "40.0").
+fn tick(v: f64, span: f64) -> String {
+    let decimals = (-(span / 8.0).log10().floor()).clamp(0.0, 6.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .trim_matches(['0', '.'])
+        .is_empty()
+    {
+        "0".into()
+    } else {
+        s
     }
-    if hi - lo < 1e-9 {
-        return (lo - 1.0, hi + 1.0);
-    }
-    let pad = 0.05 * (hi - lo);
-    (lo - pad, hi + pad)
+}
+
+/// A log-axis tick label to three significant digits ("0.2", "1", "20").
+fn log_tick(v: f64) -> String {
+    let mag = 10f64.powf(v.abs().log10().floor() - 2.0);
+    format!("{}", (v / mag).round() * mag)
+}
+
+/// `steps` × 10^k inside [lo, hi]: the ticks of a log axis.
+fn decade_points(lo: f64, hi: f64, steps: &[f64]) -> Vec<f64> {
+    let (k0, k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (k0..=k1)
+        .flat_map(|k| steps.iter().map(move |m| m * 10f64.powi(k)))
+        .filter(|v| *v >= lo * (1.0 - 1e-9) && *v <= hi * (1.0 + 1e-9))
+        .collect()
 }
 
 /// Most points drawn per series; longer series are decimated by a fixed stride (the figures are for reading,
 /// the numbers come from the full-rate data).
 const MAX_POINTS: usize = 2000;
 
-fn decimated(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
+fn decimated(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + Clone + '_ {
     points
         .iter()
         .copied()
         .step_by(points.len().div_ceil(MAX_POINTS).max(1))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
 }
 
-/// Draw `fig` (stacked panels sharing x) into an SVG file.
-pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
-    let n = fig.panels.len().max(1);
-    let root = SVGBackend::new(path, (900, 300 * n as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
-    let root = root
-        .titled(&fig.title, ("sans-serif", 20))
-        .map_err(plot_err)?;
-    let areas = root.split_evenly((n, 1));
-    let all_x = fig
-        .panels
-        .iter()
-        .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)));
-    let (x0, x1) = range(all_x);
-    for (panel, area) in fig.panels.iter().zip(areas.iter()) {
-        let (y0, y1) = range(
-            panel
-                .series
-                .iter()
-                .flat_map(|s| s.points.iter().map(|q| q.1)),
-        );
-        let mut b = ChartBuilder::on(area);
-        b.margin(10).x_label_area_size(35).y_label_area_size(60);
-        if fig.log_x {
-            let lo = x0.max(1e-6);
-            let mut chart = b
-                .build_cartesian_2d((lo..x1).log_scale(), y0..y1)
+/// Pixel sizes of the layout.
+const CELL_H: u32 = 290;
+const TITLE_H: u32 = 40;
+const LEGEND_W: u32 = 210;
+const PLOTS_W: u32 = 900;
+const FONT: &str = "sans-serif";
+
+/// One legend entry: the same label, colour and stroke appear once per figure.
+type Entry = (String, Hue, Stroke);
+
+fn draw_series<X>(
+    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, RangedCoordf64>>,
+    s: &Series,
+    log_x: bool,
+) -> Result<(), ExperimentError>
+where
+    X: Ranged<ValueType = f64>,
+{
+    let c = color(s.hue);
+    let pts = decimated(&s.points).filter(move |p| !log_x || p.0 > 0.0);
+    match s.stroke {
+        Stroke::Line => chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+            .map(|_| ()),
+        Stroke::Thin => chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(1)))
+            .map(|_| ()),
+        Stroke::Dashed => chart
+            .draw_series(DashedLineSeries::new(pts, 6, 4, c.stroke_width(2)))
+            .map(|_| ()),
+        Stroke::Markers => {
+            chart
+                .draw_series(DashedLineSeries::new(pts.clone(), 4, 4, c.stroke_width(1)))
                 .map_err(plot_err)?;
             chart
-                .configure_mesh()
-                .x_desc(&fig.x_label)
-                .y_desc(&panel.y_label)
-                .draw()
-                .map_err(plot_err)?;
-            for (i, s) in panel.series.iter().enumerate() {
-                let c = COLORS[i % COLORS.len()];
-                chart
-                    .draw_series(LineSeries::new(
-                        decimated(&s.points).filter(|p| p.0 > 0.0),
-                        c.stroke_width(2),
-                    ))
-                    .map_err(plot_err)?
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(plot_err)?;
-        } else {
-            let mut chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
-            chart
-                .configure_mesh()
-                .x_desc(&fig.x_label)
-                .y_desc(&panel.y_label)
-                .draw()
-                .map_err(plot_err)?;
-            for (i, s) in panel.series.iter().enumerate() {
-                let c = COLORS[i % COLORS.len()];
-                chart
-                    .draw_series(LineSeries::new(decimated(&s.points), c.stroke_width(1)))
-                    .map_err(plot_err)?
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(plot_err)?;
+                .draw_series(pts.map(|p| Circle::new(p, marker_radius(s.hue), c.filled())))
+                .map(|_| ())
         }
     }
+    .map_err(plot_err)
+}
+
+/// Axes, grid and the panel's series; the reference last, dashed on top of the others.
+fn draw_panel<X>(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    panel: &Panel,
+    x: X,
+    (y0, y1): (f64, f64),
+    x_label: &str,
+    log_x: bool,
+) -> Result<(), ExperimentError>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let mut b = ChartBuilder::on(area);
+    b.margin(8)
+        .margin_right(16)
+        .x_label_area_size(if x_label.is_empty() { 28 } else { 48 })
+        .y_label_area_size(70);
+    if !panel.title.is_empty() {
+        b.caption(&panel.title, (FONT, 16));
+    }
+    let mut chart = b.build_cartesian_2d(x, y0..y1).map_err(plot_err)?;
+    let span = y1 - y0;
+    let x_span = chart.x_range().end - chart.x_range().start;
+    let x_fmt = move |v: &f64| {
+        if log_x {
+            log_tick(*v)
+        } else {
+            tick(*v, x_span)
+        }
+    };
+    let y_fmt = move |v: &f64| tick(*v, span);
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(&panel.y_label)
+        .x_labels(if log_x { 14 } else { 12 })
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
+        .axis_desc_style((FONT, 15))
+        .label_style((FONT, 13))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .light_line_style(RGBColor(242, 242, 242))
+        .draw()
+        .map_err(plot_err)?;
+    let (refs, others): (Vec<&Series>, Vec<&Series>) =
+        panel.series.iter().partition(|s| s.hue == Hue::Reference);
+    for s in others.into_iter().chain(refs) {
+        draw_series(&mut chart, s, log_x)?;
+    }
+    Ok(())
+}
+
+fn draw_legend(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    entries: &[Entry],
+) -> Result<(), ExperimentError> {
+    let font = (FONT, 14).into_font();
+    for (i, (label, hue, stroke)) in entries.iter().enumerate() {
+        let y = 30 + 24 * i as i32;
+        let c = color(*hue);
+        let glyph: Vec<(i32, i32)> = match stroke {
+            Stroke::Line | Stroke::Thin => vec![(4, y), (34, y)],
+            Stroke::Dashed => vec![(4, y), (14, y)],
+            Stroke::Markers => vec![(4, y), (12, y)],
+        };
+        area.draw(&PathElement::new(glyph, c.stroke_width(2)))
+            .map_err(plot_err)?;
+        match stroke {
+            Stroke::Line | Stroke::Thin => {}
+            Stroke::Dashed => area
+                .draw(&PathElement::new(vec![(24, y), (34, y)], c.stroke_width(2)))
+                .map_err(plot_err)?,
+            Stroke::Markers => {
+                area.draw(&PathElement::new(vec![(26, y), (34, y)], c.stroke_width(1)))
+                    .map_err(plot_err)?;
+                area.draw(&Circle::new(
+                    (19, y),
+                    marker_radius(*hue).min(6),
+                    c.filled(),
+                ))
+                .map_err(plot_err)?;
+            }
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (42, y),
+            TextStyle::from(font.clone()).pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
+        .map_err(plot_err)?;
+    }
+    Ok(())
+}
+
+/// Draw `fig` into an SVG file: its panels on a grid sharing x (log or linear over the data's range), each
+/// grid row sharing y, one legend at the right.
+pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
+    let cols = fig.columns.clamp(1, fig.panels.len().max(1));
+    let rows = fig.panels.len().div_ceil(cols).max(1);
+    let height = TITLE_H + CELL_H * rows as u32;
+    let root = SVGBackend::new(path, (PLOTS_W + LEGEND_W, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let root = root.titled(&fig.title, (FONT, 20)).map_err(plot_err)?;
+    let (plots, legend) = root.split_horizontally(PLOTS_W);
+    let areas = plots.split_evenly((rows, cols));
+
+    let xs = || {
+        fig.panels
+            .iter()
+            .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)))
+    };
+    let (x0, x1) = if fig.log_x {
+        extent(xs().filter(|x| *x > 0.0)).unwrap_or((0.1, 10.0))
+    } else {
+        extent(xs()).unwrap_or((0.0, 1.0))
+    };
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let mut entries: Vec<Entry> = Vec::new();
+    for (i, (panel, area)) in fig.panels.iter().zip(areas.iter()).enumerate() {
+        let row = i / cols;
+        let row_y = fig.panels[row * cols..((row + 1) * cols).min(fig.panels.len())]
+            .iter()
+            .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.1)));
+        let y = padded(extent(row_y));
+        // The x label once, under the bottom row.
+        let x_label = if row + 1 == rows {
+            fig.x_label.as_str()
+        } else {
+            ""
+        };
+        if fig.log_x {
+            let x = LogCoord::<f64>::from((x0..x1).log_scale())
+                .with_key_points(decade_points(x0, x1, &[1.0, 2.0, 5.0]))
+                .with_light_points(decade_points(
+                    x0,
+                    x1,
+                    &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
+                ));
+            draw_panel(area, panel, x, y, x_label, true)?;
+        } else {
+            draw_panel(area, panel, RangedCoordf64::from(x0..x1), y, x_label, false)?;
+        }
+        for s in &panel.series {
+            let e = (s.label.clone(), s.hue, s.stroke);
+            if !entries.contains(&e) {
+                entries.push(e);
+            }
+        }
+    }
+    draw_legend(&legend, &entries)?;
     root.present().map_err(plot_err)?;
     Ok(())
 }
@@ -173,28 +357,29 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
         }
     }
     let [r, f, u, a] = cols;
-    let series = |label: &str, points| Series {
-        label: label.to_string(),
-        points,
+    let panel = |y_label: &str, series| Panel {
+        series,
+        ..Panel::new(y_label)
     };
     Ok(Figure {
         name: "telemetry".into(),
         title: title.to_string(),
         x_label: "t (s)".into(),
         log_x: false,
+        columns: 1,
         panels: vec![
-            Panel {
-                y_label: "force (N)".into(),
-                series: vec![series("reference", r), series("force", f)],
-            },
-            Panel {
-                y_label: "command (Nm)".into(),
-                series: vec![series("cmd", u)],
-            },
-            Panel {
-                y_label: "alpha_hat".into(),
-                series: vec![series("alpha_hat", a)],
-            },
+            panel(
+                "force (N)",
+                vec![
+                    Series::line("reference F_d", Hue::Reference, r),
+                    Series::line("force F", Hue::Plain(0), f),
+                ],
+            ),
+            panel(
+                "command u (Nm)",
+                vec![Series::line("command u", Hue::Plain(1), u)],
+            ),
+            panel("α̂ (N/(Nm s²))", vec![Series::line("α̂", Hue::Plain(2), a)]),
         ],
     })
 }

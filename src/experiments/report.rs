@@ -2,6 +2,8 @@
 
 use serde::Serialize;
 
+use crate::control::ControllerKind;
+
 /// One result row; serialized untagged so each experiment's JSON rows carry only their own fields.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
@@ -113,14 +115,61 @@ impl Row {
     }
 }
 
+/// What a series shows; it fixes the series' colour, the same in every panel and figure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Hue {
+    /// The reference (F_d): black.
+    Reference,
+    Controller(ControllerKind),
+    /// A value of α / α0.
+    Alpha(f64),
+    /// Anything else, by position.
+    Plain(usize),
+}
+
+/// How a series is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stroke {
+    Line,
+    /// A hairline, for dense oscillating signals such as a chirp.
+    Thin,
+    Dashed,
+    /// Measured points: markers joined by a thin dashed line.
+    Markers,
+}
+
 /// One line of a figure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Series {
     pub label: String,
     pub points: Vec<(f64, f64)>,
+    pub hue: Hue,
+    pub stroke: Stroke,
 }
 
-/// A figure: one or more stacked panels sharing the x axis.
+impl Series {
+    /// A solid line (dashed for the reference).
+    pub fn line(label: impl Into<String>, hue: Hue, points: Vec<(f64, f64)>) -> Self {
+        let stroke = if hue == Hue::Reference {
+            Stroke::Dashed
+        } else {
+            Stroke::Line
+        };
+        Series {
+            label: label.into(),
+            points,
+            hue,
+            stroke,
+        }
+    }
+
+    pub fn with_stroke(self, stroke: Stroke) -> Self {
+        Series { stroke, ..self }
+    }
+}
+
+/// A figure: panels on a grid of `columns` (filled row by row) sharing the x axis; panels of one grid row
+/// share the y range. One legend for the whole figure, at its right.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Figure {
     /// File stem of the SVG.
@@ -128,13 +177,26 @@ pub struct Figure {
     pub title: String,
     pub x_label: String,
     pub log_x: bool,
+    pub columns: usize,
     pub panels: Vec<Panel>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Panel {
+    /// Caption above the panel (empty: none).
+    pub title: String,
     pub y_label: String,
     pub series: Vec<Series>,
+}
+
+impl Panel {
+    pub fn new(y_label: impl Into<String>) -> Self {
+        Panel {
+            title: String::new(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+        }
+    }
 }
 
 /// The result of one experiment.

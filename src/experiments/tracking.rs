@@ -2,7 +2,7 @@
 //! with α0 in {1e4, 1e6, 1e7, 1e8}) and figs 10-11 (`tracking`, the four controllers at 0.3 and 3 Hz).
 
 use super::harness::{ExperimentError, Setup, Trace, Tuning, run};
-use super::report::{Figure, Panel, Report, Row, Series};
+use super::report::{Figure, Hue, Panel, Report, Row, Series};
 use crate::control::{Controller, ControllerKind, EesoParams, Gains, LesoParams, Mode, Trajectory};
 
 /// The two task frequencies of the paper (Hz).
@@ -54,70 +54,67 @@ pub fn sine_run_on(gains: Gains, hz: f64, setup: &Setup) -> Result<(f64, Trace),
     Ok((tr.rmse_from(0.0), tr))
 }
 
-fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alpha: bool) -> Figure {
-    let mut panels = vec![
-        Panel {
-            y_label: "force (N)".into(),
-            series: Vec::new(),
-        },
-        Panel {
-            y_label: "error (N)".into(),
-            series: Vec::new(),
-        },
-    ];
-    if let Some((_, first)) = runs.first() {
-        panels[0].series.push(Series {
-            label: "reference".into(),
-            points: first
+/// Force (with the reference) and error panels, plus log10 α̂ for the EESO; one run per `(label, hue, trace)`.
+fn time_figure(
+    name: String,
+    title: String,
+    runs: &[(String, Hue, &Trace)],
+    with_alpha: bool,
+) -> Figure {
+    let mut force = Panel::new("force (N)");
+    let mut error = Panel::new("error F_d - F (N)");
+    let mut alpha = Panel::new("log10 α̂ (α̂ in N/(Nm s²))");
+    if let Some((_, _, first)) = runs.first() {
+        force.series.push(Series::line(
+            "reference F_d",
+            Hue::Reference,
+            first
                 .t_s
                 .iter()
                 .copied()
                 .zip(first.ref_n.iter().copied())
                 .collect(),
-        });
+        ));
     }
-    for (label, tr) in runs {
-        panels[0].series.push(Series {
-            label: label.clone(),
-            points: tr
-                .t_s
+    for (label, hue, tr) in runs {
+        force.series.push(Series::line(
+            label.clone(),
+            *hue,
+            tr.t_s
                 .iter()
                 .copied()
                 .zip(tr.force_n.iter().copied())
                 .collect(),
-        });
-        panels[1].series.push(Series {
-            label: label.clone(),
-            points: tr
-                .t_s
+        ));
+        error.series.push(Series::line(
+            label.clone(),
+            *hue,
+            tr.t_s
                 .iter()
                 .zip(tr.ref_n.iter().zip(&tr.measured_n))
                 .map(|(t, (r, f))| (*t, r - f))
                 .collect(),
-        });
-    }
-    if with_alpha {
-        panels.push(Panel {
-            y_label: "log10 alpha_hat".into(),
-            series: runs
+        ));
+        alpha.series.push(Series::line(
+            label.clone(),
+            *hue,
+            tr.t_s
                 .iter()
-                .map(|(label, tr)| Series {
-                    label: label.clone(),
-                    points: tr
-                        .t_s
-                        .iter()
-                        .zip(&tr.alpha_hat)
-                        .map(|(t, a)| (*t, a.log10()))
-                        .collect(),
-                })
+                .zip(&tr.alpha_hat)
+                .map(|(t, a)| (*t, a.log10()))
                 .collect(),
-        });
+        ));
+    }
+    let mut panels = vec![force, error];
+    if with_alpha {
+        panels.push(alpha);
     }
     Figure {
         name,
         title,
         x_label: "t (s)".into(),
         log_x: false,
+        columns: 1,
         panels,
     }
 }
@@ -128,6 +125,11 @@ pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Ex
     for hz in TASK_HZ {
         for kind in [ControllerKind::Leso, ControllerKind::Eeso] {
             let mut traces = Vec::new();
+            let symbol = if kind == ControllerKind::Eeso {
+                "α0"
+            } else {
+                "α"
+            };
             for alpha in ALPHAS {
                 let gains = if kind == ControllerKind::Eeso {
                     Gains::Eeso(EesoParams {
@@ -147,14 +149,15 @@ pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Ex
                     task_hz: hz,
                     rmse_n,
                 });
-                traces.push((format!("alpha {alpha:.0e}"), tr));
+                traces.push((format!("{symbol} = {alpha:.0e}"), Hue::Alpha(alpha), tr));
             }
-            let runs: Vec<(String, &Trace)> = traces.iter().map(|(l, t)| (l.clone(), t)).collect();
+            let runs: Vec<(String, Hue, &Trace)> =
+                traces.iter().map(|(l, h, t)| (l.clone(), *h, t)).collect();
             rep.figures.push(time_figure(
                 format!("alpha-sweep-{}-{hz}hz", kind.name()),
                 format!(
-                    "{} at {hz} Hz, alpha (LESO) / alpha0 (EESO) swept",
-                    kind.name()
+                    "{} tracking a {AMPLITUDE_N} N, {hz} Hz sine, {symbol} swept",
+                    kind.name().to_uppercase()
                 ),
                 &runs,
                 kind == ControllerKind::Eeso,
@@ -183,12 +186,13 @@ pub fn tracking(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exper
                 task_hz: hz,
                 rmse_n,
             });
-            traces.push((kind.name().to_string(), tr));
+            traces.push((kind.name().to_uppercase(), Hue::Controller(kind), tr));
         }
-        let runs: Vec<(String, &Trace)> = traces.iter().map(|(l, t)| (l.clone(), t)).collect();
+        let runs: Vec<(String, Hue, &Trace)> =
+            traces.iter().map(|(l, h, t)| (l.clone(), *h, t)).collect();
         rep.figures.push(time_figure(
             format!("tracking-{hz}hz"),
-            format!("{hz} Hz force tracking"),
+            format!("Force tracking of a {AMPLITUDE_N} N, {hz} Hz sine, default tunings"),
             &runs,
             false,
         ));
