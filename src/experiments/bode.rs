@@ -226,3 +226,35 @@ pub fn bode(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Experimen
     });
     Ok(rep)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phase_unwraps_through_minus_180_degrees() {
+        let deg: Vec<f64> = (0..12).map(|i| -30.0 * f64::from(i)).collect();
+        let g: Vec<Complex<f64>> = deg
+            .iter()
+            .map(|d| Complex::from_polar(2.0, d.to_radians()))
+            .collect();
+        for (u, d) in unwrap_deg(&g).iter().zip(&deg) {
+            assert!((u - d).abs() < 1e-9, "{u} vs {d}");
+        }
+        assert!(
+            (phase_near(Complex::from_polar(1.0, 170f64.to_radians()), -200.0) + 190.0).abs()
+                < 1e-9
+        );
+    }
+
+    #[test]
+    fn analytic_phase_is_continuous_along_frequency() {
+        let p = LesoParams {
+            alpha: 1e8,
+            ..Tuning::default().leso
+        };
+        let c = analytic_curve(&p, 1e-4, 100.0, 600);
+        assert!(c.windows(2).all(|w| (w[1].2 - w[0].2).abs() < 30.0));
+        assert!(c[0].2.abs() < 10.0, "near 0° at low frequency: {}", c[0].2);
+    }
+}

@@ -390,3 +390,72 @@ pub fn plot_telemetry_csv(input: &Path, output: &Path) -> Result<(), ExperimentE
     let fig = telemetry_figure(&text, &input.display().to_string())?;
     write_svg(&fig, output)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_carry_only_the_decimals_the_span_needs() {
+        assert_eq!(tick(40.0, 100.0), "40");
+        assert_eq!(tick(0.02, 0.09), "0.02");
+        assert_eq!(tick(2.5, 4.0), "2.5");
+        assert_eq!(tick(-1e-12, 10.0), "0");
+        assert_eq!(log_tick(0.30000000000000004), "0.3");
+        assert_eq!(log_tick(20.000000000000004), "20");
+    }
+
+    #[test]
+    fn log_axis_ticks_are_one_two_five_per_decade_inside_the_range() {
+        let got = decade_points(0.1, 30.0, &[1.0, 2.0, 5.0]);
+        let want = [0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0];
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-9 * w, "{g} vs {w}");
+        }
+    }
+
+    #[test]
+    fn an_alpha_keeps_its_colour_and_distinct_alphas_differ() {
+        let c: Vec<RGBColor> = ALPHAS.iter().map(|a| color(Hue::Alpha(*a))).collect();
+        for (i, a) in c.iter().enumerate() {
+            assert!(c[i + 1..].iter().all(|b| b != a));
+        }
+        let k: Vec<RGBColor> = ControllerKind::ALL
+            .iter()
+            .map(|k| color(Hue::Controller(*k)))
+            .collect();
+        for (i, a) in k.iter().enumerate() {
+            assert!(k[i + 1..].iter().all(|b| b != a) && *a != BLACK);
+        }
+    }
+
+    #[test]
+    fn svg_has_one_legend_entry_per_series_even_when_panels_repeat_them() {
+        let s = |label: &str, hue| Series::line(label, hue, vec![(0.0, 1.0), (1.0, 2.0)]);
+        let panel = |series| Panel {
+            series,
+            ..Panel::new("y (N)")
+        };
+        let fig = Figure {
+            name: "t".into(),
+            title: "t".into(),
+            x_label: "t (s)".into(),
+            log_x: false,
+            columns: 1,
+            panels: vec![
+                panel(vec![
+                    s("reference F_d", Hue::Reference),
+                    s("legend-a", Hue::Alpha(1e4)),
+                ]),
+                panel(vec![s("legend-a", Hue::Alpha(1e4))]),
+            ],
+        };
+        let path = std::env::temp_dir().join(format!("sead-plot-unit-{}.svg", std::process::id()));
+        write_svg(&fig, &path).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(svg.matches("legend-a").count(), 1);
+        assert_eq!(svg.matches("reference F_d").count(), 1);
+    }
+}
