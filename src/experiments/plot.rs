@@ -21,8 +21,8 @@ const PURPLE: RGBColor = RGBColor(204, 121, 167);
 const ORANGE: RGBColor = RGBColor(230, 159, 0);
 const SKY: RGBColor = RGBColor(86, 180, 233);
 const PLAIN: [RGBColor; 6] = [BLUE, VERMILION, GREEN, PURPLE, SKY, ORANGE];
-/// One colour per α of `ALPHAS`, cool to warm as α grows.
-const ALPHA_COLORS: [RGBColor; 4] = [BLUE, GREEN, ORANGE, VERMILION];
+/// One colour per α of `ALPHAS`.
+const ALPHA_COLORS: [RGBColor; 4] = [BLUE, GREEN, ORANGE, PURPLE];
 
 /// The colour of a series: by controller or α, so it is the same in every panel and figure.
 fn color(hue: Hue) -> RGBColor {
