@@ -80,59 +80,23 @@ pub fn apply(base: Gains, k: &GainKeys, torque_limit_nm: f64) -> Result<Gains, G
     let mut g = base;
     match &mut g {
         Gains::Eeso(p) => {
-            refuse(
-                law,
-                &[
-                    ("controller.kp", k.kp),
-                    ("controller.ki", k.ki),
-                    ("controller.kd", k.kd),
-                ],
-            )?;
-            set(&mut p.wc, "controller.wc", k.wc)?;
-            set(&mut p.wo, "controller.wo", k.wo)?;
-            set(&mut p.alpha0, "controller.alpha0", k.alpha0)?;
+            mffc(law, k, &mut p.wc, &mut p.wo, &mut p.alpha0)?;
             p.torque_limit_nm = torque_limit_nm;
-            observer_faster(p.wc, p.wo)?;
         }
         Gains::Leso(p) => {
-            refuse(
-                law,
-                &[
-                    ("controller.kp", k.kp),
-                    ("controller.ki", k.ki),
-                    ("controller.kd", k.kd),
-                ],
-            )?;
-            set(&mut p.wc, "controller.wc", k.wc)?;
-            set(&mut p.wo, "controller.wo", k.wo)?;
-            set(&mut p.alpha, "controller.alpha0", k.alpha0)?;
+            mffc(law, k, &mut p.wc, &mut p.wo, &mut p.alpha)?;
             p.torque_limit_nm = torque_limit_nm;
-            observer_faster(p.wc, p.wo)?;
         }
         Gains::PidFc(p) => {
-            refuse(
-                law,
-                &[
-                    ("controller.wc", k.wc),
-                    ("controller.wo", k.wo),
-                    ("controller.alpha0", k.alpha0),
-                ],
-            )?;
+            refuse(law, &mffc_keys(k))?;
             set(&mut p.kp, "controller.kp", k.kp)?;
             set(&mut p.ki, "controller.ki", k.ki)?;
             set(&mut p.kd, "controller.kd", k.kd)?;
             p.torque_limit_nm = torque_limit_nm;
         }
         Gains::Dobc(p) => {
-            refuse(
-                law,
-                &[
-                    ("controller.wc", k.wc),
-                    ("controller.wo", k.wo),
-                    ("controller.alpha0", k.alpha0),
-                    ("controller.ki", k.ki),
-                ],
-            )?;
+            refuse(law, &mffc_keys(k))?;
+            refuse(law, &[("controller.ki", k.ki)])?;
             set(&mut p.kp, "controller.kp", k.kp)?;
             set(&mut p.kd, "controller.kd", k.kd)?;
             p.torque_limit_nm = torque_limit_nm;
@@ -144,6 +108,36 @@ pub fn apply(base: Gains, k: &GainKeys, torque_limit_nm: f64) -> Result<Gains, G
         ControlConfigError::Discretization(why) => GainError::Discretization(why),
     })?;
     Ok(g)
+}
+
+fn mffc_keys(k: &GainKeys) -> [(&'static str, Option<f64>); 3] {
+    [
+        ("controller.wc", k.wc),
+        ("controller.wo", k.wo),
+        ("controller.alpha0", k.alpha0),
+    ]
+}
+
+/// The two MFFC laws take the same keys; `alpha` is EESO's initial α0 or LESO's fixed α.
+fn mffc(
+    law: &'static str,
+    k: &GainKeys,
+    wc: &mut f64,
+    wo: &mut f64,
+    alpha: &mut f64,
+) -> Result<(), GainError> {
+    refuse(
+        law,
+        &[
+            ("controller.kp", k.kp),
+            ("controller.ki", k.ki),
+            ("controller.kd", k.kd),
+        ],
+    )?;
+    set(wc, "controller.wc", k.wc)?;
+    set(wo, "controller.wo", k.wo)?;
+    set(alpha, "controller.alpha0", k.alpha0)?;
+    observer_faster(*wc, *wo)
 }
 
 fn observer_faster(wc: f64, wo: f64) -> Result<(), GainError> {
