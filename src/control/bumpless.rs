@@ -31,3 +31,9 @@ impl Bump {
         u_raw + self.offset
     }
 }
+
+/// The finite (force N, command Nm) a law restarts from in `reset_to`: a non-finite value counts as zero.
+pub(crate) fn restart_point(force_n: f64, applied_u: f64) -> (f64, f64) {
+    let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+    (finite(force_n), finite(applied_u))
+}

@@ -4,9 +4,10 @@
 //! Q(s) = ωq² / (s² + 2ζωq s + ωq²), which makes Q·P_n⁻¹ proper. Both filters are Tustin biquads; Q·u uses the
 //! command applied in the previous period (the limited one), which also breaks the algebraic loop.
 
-use super::bumpless::Bump;
+use super::bumpless::{Bump, restart_point};
 use super::filters::{Biquad, FilteredDerivative};
 use super::params::{ControlConfigError, DobcParams};
+use super::pid_fc::integrate_unless_saturated;
 use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,11 +98,8 @@ impl ForceController for Dobc {
         let e = r.f - force_n;
         let without_i = ff + p.kp * e + p.kd * (r.df - v) - d_hat;
         let lim = p.torque_limit_nm;
-        let mut integral = self.integral_nm + p.ki * e * dt;
-        let trial = without_i + integral;
-        if (trial > lim && e > 0.0) || (trial < -lim && e < 0.0) {
-            integral = self.integral_nm;
-        }
+        let integral =
+            integrate_unless_saturated(self.integral_nm, p.ki * e * dt, without_i, e, lim);
         let mut bump = self.bump;
         let u = bump.apply(without_i + integral, dt).clamp(-lim, lim);
         if !(u.is_finite() && d_hat.is_finite()) {
@@ -120,12 +118,7 @@ impl ForceController for Dobc {
     }
 
     fn reset_to(&mut self, force_n: f64, applied_u: f64) {
-        self.u_prev = if applied_u.is_finite() {
-            applied_u
-        } else {
-            0.0
-        };
-        self.force = if force_n.is_finite() { force_n } else { 0.0 };
+        (self.force, self.u_prev) = restart_point(force_n, applied_u);
         self.settle = true;
         self.integral_nm = 0.0;
         self.bump.arm(self.u_prev);

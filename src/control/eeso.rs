@@ -32,7 +32,7 @@
 //! symmetric (clamped) log step helps zero force but breaks the α0 spread. With this tuning DOBC (which
 //! has the plant's exact nominal model) reflects less force than EESO-MFFC in that experiment.
 
-use super::bumpless::Bump;
+use super::bumpless::{Bump, restart_point};
 use super::eso::Eso3;
 use super::ipd::IpdGains;
 use super::params::{AlphaAdaptation, ControlConfigError, EesoParams};
@@ -167,12 +167,7 @@ impl ForceController for EesoMffc {
     }
 
     fn reset_to(&mut self, force_n: f64, applied_u: f64) {
-        let u = if applied_u.is_finite() {
-            applied_u
-        } else {
-            0.0
-        };
-        let f = if force_n.is_finite() { force_n } else { 0.0 };
+        let (f, u) = restart_point(force_n, applied_u);
         self.eso.set_state([f, 0.0, 0.0]);
         // At rest the observed acceleration is zero, so d̂ explains the applied command.
         self.d_hat = -self.alpha_hat * u;

@@ -1,7 +1,7 @@
 //! LESO-MFFC (17)-(19): the observer estimates (F, F', d_lumped) with a fixed input gain α and the iPD law
 //! cancels d̂. Its performance depends on α (23): too large lowers the bandwidth, too small makes it twitchy.
 
-use super::bumpless::Bump;
+use super::bumpless::{Bump, restart_point};
 use super::eso::Eso3;
 use super::ipd::IpdGains;
 use super::params::{ControlConfigError, LesoParams};
@@ -74,12 +74,7 @@ impl ForceController for LesoMffc {
     }
 
     fn reset_to(&mut self, force_n: f64, applied_u: f64) {
-        let u = if applied_u.is_finite() {
-            applied_u
-        } else {
-            0.0
-        };
-        let f = if force_n.is_finite() { force_n } else { 0.0 };
+        let (f, u) = restart_point(force_n, applied_u);
         self.eso.set_state([f, 0.0, -self.params.alpha * u]);
         self.hist = InputHistory::filled(u);
         self.bump.arm(u);

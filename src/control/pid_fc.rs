@@ -2,10 +2,28 @@
 //! band-limited derivative of the measured force, the friction current i_f from (62). The integrator stops
 //! while the command is saturated in the direction it would grow (conditional integration).
 
-use super::bumpless::Bump;
+use super::bumpless::{Bump, restart_point};
 use super::filters::FilteredDerivative;
 use super::params::{ControlConfigError, K_M_NM_PER_A, PidFcParams};
 use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
+
+/// Conditional integration (shared with DOBC): add `increment` to `integral` unless the command
+/// `without_i + integral` would then pass ±`lim` in the direction the error `e` pushes it.
+pub(super) fn integrate_unless_saturated(
+    integral: f64,
+    increment: f64,
+    without_i: f64,
+    e: f64,
+    lim: f64,
+) -> f64 {
+    let grown = integral + increment;
+    let trial = without_i + grown;
+    if (trial > lim && e > 0.0) || (trial < -lim && e < 0.0) {
+        integral
+    } else {
+        grown
+    }
+}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PidFc {
@@ -59,11 +77,8 @@ impl ForceController for PidFc {
         let de = r.df - v;
         let lim = p.torque_limit_nm;
         let without_i = p.kp * e + p.kd * de + self.friction_nm(v);
-        let mut integral = self.integral_nm + p.ki * e * dt;
-        let trial = without_i + integral;
-        if (trial > lim && e > 0.0) || (trial < -lim && e < 0.0) {
-            integral = self.integral_nm;
-        }
+        let integral =
+            integrate_unless_saturated(self.integral_nm, p.ki * e * dt, without_i, e, lim);
         let mut bump = self.bump;
         let u = bump.apply(without_i + integral, dt).clamp(-lim, lim);
         if !(u.is_finite() && integral.is_finite()) {
@@ -78,12 +93,7 @@ impl ForceController for PidFc {
     }
 
     fn reset_to(&mut self, force_n: f64, applied_u: f64) {
-        let u = if applied_u.is_finite() {
-            applied_u
-        } else {
-            0.0
-        };
-        let f = if force_n.is_finite() { force_n } else { 0.0 };
+        let (f, u) = restart_point(force_n, applied_u);
         self.deriv.reset(f);
         // The integrator carries the held command (the friction term is zero at rest).
         self.integral_nm = u;
