@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use sead::daemon::protocol::{Reply, Status, TelemetryLine};
-use serde_json::json;
+use sead::daemon::protocol::{ModeName, Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
 const DEFAULT_SOCKET: &str = "/tmp/sead.sock";
@@ -27,6 +26,16 @@ enum ModeArg {
     Tracking,
     ZeroForce,
     Impedance,
+}
+
+impl From<ModeArg> for ModeName {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::Tracking => ModeName::Tracking,
+            ModeArg::ZeroForce => ModeName::ZeroForce,
+            ModeArg::Impedance => ModeName::Impedance,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -90,17 +99,26 @@ fn connect(path: &Path) -> anyhow::Result<UnixStream> {
         .with_context(|| format!("cannot reach sead at {} (is it running?)", path.display()))
 }
 
-fn request(path: &Path, body: serde_json::Value) -> anyhow::Result<Reply> {
+/// Send one request line on a fresh connection; the stream is left open for what follows the reply.
+fn send(path: &Path, req: &Request) -> anyhow::Result<BufReader<UnixStream>> {
     let mut s = connect(path)?;
-    writeln!(s, "{body}")?;
-    let mut line = String::new();
-    BufReader::new(s).read_line(&mut line)?;
+    writeln!(s, "{}", serde_json::to_string(req)?)?;
+    Ok(BufReader::new(s))
+}
+
+fn read_reply(line: &str) -> anyhow::Result<Reply> {
     let reply: Reply =
-        serde_json::from_str(&line).with_context(|| format!("unexpected answer {line:?}"))?;
+        serde_json::from_str(line).with_context(|| format!("unexpected answer {line:?}"))?;
     if !reply.ok {
         bail!("sead: {}", reply.error.unwrap_or_default());
     }
     Ok(reply)
+}
+
+fn request(path: &Path, req: Request) -> anyhow::Result<Reply> {
+    let mut line = String::new();
+    send(path, &req)?.read_line(&mut line)?;
+    read_reply(&line)
 }
 
 fn print_status(s: &Status) {
@@ -143,18 +161,9 @@ fn print_status(s: &Status) {
 }
 
 fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
-    let mut s = connect(path)?;
-    writeln!(
-        s,
-        "{}",
-        json!({"cmd": "subscribe", "decimation": decimation})
-    )?;
-    let mut lines = BufReader::new(s).lines();
+    let mut lines = send(path, &Request::Subscribe { decimation })?.lines();
     let first = lines.next().context("sead closed the connection")??;
-    let reply: Reply = serde_json::from_str(&first)?;
-    if !reply.ok {
-        bail!("sead: {}", reply.error.unwrap_or_default());
-    }
+    read_reply(&first)?;
     for line in lines {
         let t: TelemetryLine = serde_json::from_str(&line?)?;
         let fault = t.fault.map(|f| format!(" ({f})")).unwrap_or_default();
@@ -178,10 +187,9 @@ fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let sock = cli.socket.as_path();
-    let simple = |cmd: &str| request(sock, json!({ "cmd": cmd })).map(|_| ());
     match cli.cmd {
         Cmd::Status { json } => {
-            let r = request(sock, json!({"cmd": "status"}))?;
+            let r = request(sock, Request::Status {})?;
             let s = r.status.context("status reply without a status")?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
@@ -189,29 +197,24 @@ fn main() -> anyhow::Result<()> {
                 print_status(&s);
             }
         }
-        Cmd::Enable => simple("enable")?,
-        Cmd::Disable => simple("disable")?,
-        Cmd::Reset => simple("reset")?,
+        Cmd::Enable => _ = request(sock, Request::Enable {})?,
+        Cmd::Disable => _ = request(sock, Request::Disable {})?,
+        Cmd::Reset => _ = request(sock, Request::Reset {})?,
         Cmd::Mode { mode, stiffness } => {
-            let name = match mode {
-                ModeArg::Tracking => "tracking",
-                ModeArg::ZeroForce => "zero-force",
-                ModeArg::Impedance => "impedance",
+            let req = Request::Mode {
+                mode: mode.into(),
+                stiffness_nm_per_deg: stiffness,
             };
-            let mut body = json!({"cmd": "mode", "mode": name});
-            if let Some(k) = stiffness {
-                body["stiffness_nm_per_deg"] = json!(k);
-            }
-            request(sock, body)?;
+            request(sock, req)?;
         }
-        Cmd::Force { newtons } => {
-            request(sock, json!({"cmd": "setpoint", "force_n": newtons}))?;
-        }
+        Cmd::Force { newtons } => _ = request(sock, Request::Setpoint { force_n: newtons })?,
         Cmd::Sine { amp, hz, offset } => {
-            request(
-                sock,
-                json!({"cmd": "sine", "amplitude_n": amp, "frequency_hz": hz, "offset_n": offset}),
-            )?;
+            let req = Request::Sine {
+                amplitude_n: amp,
+                frequency_hz: hz,
+                offset_n: offset,
+            };
+            request(sock, req)?;
         }
         Cmd::Gains {
             wc,
@@ -221,28 +224,23 @@ fn main() -> anyhow::Result<()> {
             ki,
             kd,
         } => {
-            let mut body = json!({"cmd": "gains"});
-            for (k, v) in [
-                ("wc", wc),
-                ("wo", wo),
-                ("alpha0", alpha0),
-                ("kp", kp),
-                ("ki", ki),
-                ("kd", kd),
-            ] {
-                if let Some(v) = v {
-                    body[k] = json!(v);
-                }
-            }
-            request(sock, body)?;
+            let req = Request::Gains {
+                wc,
+                wo,
+                alpha0,
+                kp,
+                ki,
+                kd,
+            };
+            request(sock, req)?;
         }
-        Cmd::Record { file } if file == "stop" => simple("record-stop")?,
+        Cmd::Record { file } if file == "stop" => _ = request(sock, Request::RecordStop {})?,
         Cmd::Record { file } => {
             let path = std::path::absolute(&file).with_context(|| file.clone())?;
-            request(
-                sock,
-                json!({"cmd": "record", "path": path.display().to_string()}),
-            )?;
+            let req = Request::Record {
+                path: path.display().to_string(),
+            };
+            request(sock, req)?;
             println!("recording to {}", path.display());
         }
         Cmd::Watch { decimation } => watch(sock, decimation)?,

@@ -8,9 +8,9 @@ use crate::control::Gains;
 use crate::daemon::config::{GainKeys, Limits};
 use crate::daemon::histogram::Percentiles;
 
-/// What a client may ask, as it arrives on the wire. Argument-less requests are empty struct variants so that
-/// unknown fields are refused for them too.
-#[derive(Debug, Deserialize, PartialEq)]
+/// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
+/// empty struct variants so that unknown fields are refused for them too.
+#[derive(Debug, Deserialize, Serialize, PartialEq)]
 #[serde(tag = "cmd", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Request {
     Status {},
@@ -20,7 +20,7 @@ pub enum Request {
     Mode {
         mode: ModeName,
         /// Impedance mode only: joint stiffness K (Nm/deg) of F_d = −K·q/r (eq 64).
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         stiffness_nm_per_deg: Option<f64>,
     },
     Setpoint {
@@ -34,17 +34,17 @@ pub enum Request {
     },
     /// Only the keys given change; which keys apply depends on the running law.
     Gains {
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         wc: Option<f64>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         wo: Option<f64>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         alpha0: Option<f64>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         kp: Option<f64>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         ki: Option<f64>,
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         kd: Option<f64>,
     },
     Record {

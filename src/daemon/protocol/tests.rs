@@ -69,6 +69,38 @@ fn every_request_kind_parses() {
 }
 
 #[test]
+fn requests_serialize_to_lines_that_parse_back() {
+    let l = limits();
+    let line = |r: &Request| serde_json::to_string(r).expect("serializes");
+    let gains = Request::Gains {
+        wc: Some(12.0),
+        wo: None,
+        alpha0: None,
+        kp: None,
+        ki: None,
+        kd: None,
+    };
+    assert_eq!(line(&gains), r#"{"cmd":"gains","wc":12.0}"#);
+    assert_eq!(
+        parse(&line(&gains), &l),
+        Ok(Action::Gains(GainKeys {
+            wc: Some(12.0),
+            ..GainKeys::default()
+        }))
+    );
+    let mode = Request::Mode {
+        mode: ModeName::ZeroForce,
+        stiffness_nm_per_deg: None,
+    };
+    assert_eq!(line(&mode), r#"{"cmd":"mode","mode":"zero-force"}"#);
+    assert_eq!(line(&Request::RecordStop {}), r#"{"cmd":"record-stop"}"#);
+    assert_eq!(
+        parse(&line(&Request::Setpoint { force_n: -3.5 }), &l),
+        Ok(Action::Loop(Command::Track(Target::Setpoint(-3.5))))
+    );
+}
+
+#[test]
 fn garbage_is_malformed() {
     for line in [
         "",
