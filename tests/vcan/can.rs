@@ -5,9 +5,10 @@
 #[path = "../sim_harness/mod.rs"]
 mod sim_harness;
 
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
+use crate::sea_sim::{IFACE, SeaSim};
 use sead::bus::canopen::cia402::Cia402State;
 use sead::bus::canopen::master::{DriveConfig, DriveFault, MasterPhase};
 use sead::bus::canopen::nmt::encode_sync;
@@ -17,42 +18,10 @@ use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::bus::{Bus, BusEvent, CanErrorKind};
 use sim_harness::Rig;
 
-const IFACE: &str = "vcan0";
-/// Generous bounds for an emulated guest (15-20x slower than the host): they only stop a hung test.
-const BOOT_BOUND: Duration = Duration::from_secs(30);
+/// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.
 const RUN_BOUND: Duration = Duration::from_secs(30);
 /// How long a cycle waits for the simulator's answers to go quiet.
 const SETTLE: Duration = Duration::from_millis(3);
-
-/// `sea-sim run` on vcan0 (lockstep unless told `--free-run`), stopped with SIGTERM when dropped.
-struct SeaSim(Child);
-
-impl SeaSim {
-    fn spawn(extra: &[&str]) -> Self {
-        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", IFACE])
-            .args(extra)
-            .spawn()
-            .expect("spawn sea-sim run");
-        Self(child)
-    }
-}
-
-impl Drop for SeaSim {
-    fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// The master's socket, with room for the frames that pile up while the guest stalls this process.
 fn open() -> SocketCanBus {
@@ -63,25 +32,11 @@ fn open() -> SocketCanBus {
     SocketCanBus::open(IFACE, &options).expect("open vcan0")
 }
 
-/// Opens the master's socket first, then starts the simulator and waits for its boot-up message.
+/// Opens the master's socket, then starts the simulator (lockstep unless told `--free-run`).
 fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
     let mut bus = open();
-    let sim = SeaSim::spawn(extra);
-    wait_boot(&mut bus);
+    let sim = SeaSim::start(&mut bus, extra);
     (sim, bus)
-}
-
-fn wait_boot(bus: &mut SocketCanBus) {
-    let t = Instant::now();
-    while t.elapsed() < BOOT_BOUND {
-        if bus.wait(Duration::from_millis(100)).unwrap()
-            && let Some(r) = bus.try_recv().unwrap()
-            && r.event == BusEvent::Frame(sead::bus::CanFrame::new(0x701, &[0]).unwrap())
-        {
-            return;
-        }
-    }
-    panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
 }
 
 /// The master's timeouts sized for an emulated guest on a loaded host, where a process can stall for
@@ -305,9 +260,7 @@ fn sensor_stream_at_1khz_decodes_without_loss() {
     // and the transport back; must be none). Both sockets have large receive buffers to ride out stalls.
     let dump = std::env::temp_dir().join("sead-sea-sim-sensor-stream.log");
     let dump_arg = dump.to_str().unwrap().to_owned();
-    let mut bus = open();
-    let sim = SeaSim::spawn(&["--candump", &dump_arg]);
-    wait_boot(&mut bus);
+    let (sim, mut bus) = start(&["--candump", &dump_arg]);
     let layout =
         sead::bus::sensor_board::SensorLayout::from_dbc(sead::bus::sensor_board::SHIPPED_DBC)
             .unwrap();

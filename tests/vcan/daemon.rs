@@ -3,11 +3,8 @@
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
 //! clock slowed 20x, because the emulated guest is 15-20x slower than the host.
 
-use std::process::{Child, Command};
-use std::time::{Duration, Instant};
-
+use sead::bus::Bus;
 use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
-use sead::bus::{Bus, BusEvent, CanFrame};
 use sead::daemon::channels::{Channels, Sample};
 use sead::daemon::config::Settings;
 use sead::daemon::cycle::ControlCycle;
@@ -17,7 +14,8 @@ use sead::daemon::supervisor::{Fault, State};
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
-const BOOT_BOUND: Duration = Duration::from_secs(30);
+use crate::sea_sim::{IFACE, SeaSim};
+
 const MS: u64 = 1_000_000;
 
 fn settings() -> Settings {
@@ -30,52 +28,16 @@ fn slow_now() -> u64 {
     rt::now_ns() / 20
 }
 
-/// `sea-sim run` on vcan0 with the seed of the in-process run; SIGTERM (or SIGKILL) when dropped.
-struct SeaSim(Child);
-
-impl SeaSim {
-    fn start(extra: &[&str]) -> (Self, SocketCanBus) {
-        let mut bus =
-            SocketCanBus::open("vcan0", &SocketCanOptions::default()).expect("open vcan0");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", "vcan0", "--lockstep", "--seed", "1"])
-            .args(extra)
-            .spawn()
-            .expect("spawn sea-sim run");
-        let boot = CanFrame::new(0x701, &[0]).expect("frame");
-        let t = Instant::now();
-        while t.elapsed() < BOOT_BOUND {
-            if bus.wait(Duration::from_millis(100)).expect("wait")
-                && let Some(r) = bus.try_recv().expect("recv")
-                && r.event == BusEvent::Frame(boot)
-            {
-                return (Self(child), bus);
-            }
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-        panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
-    }
-
-    fn kill(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Drop for SeaSim {
-    fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        self.kill();
-    }
+/// `sea-sim run` on vcan0, lockstep with the seed of the in-process run.
+fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
+    let mut bus = SocketCanBus::open(IFACE, &SocketCanOptions::default()).expect("open vcan0");
+    let args: Vec<&str> = ["--lockstep", "--seed", "1"]
+        .iter()
+        .chain(extra)
+        .copied()
+        .collect();
+    let sim = SeaSim::start(&mut bus, &args);
+    (sim, bus)
 }
 
 fn run<B: Bus>(c: &mut ControlCycle<B>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
@@ -105,7 +67,7 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
     let mut inproc = ControlCycle::new(sim, &s, slow_now).expect("cycle");
     let local = rmse(&run(&mut inproc, &ch, 0, 6000)[2000..]);
 
-    let (_sim, bus) = SeaSim::start(&[]);
+    let (_sim, bus) = start(&[]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
     c.measure_from_kernel_timestamps(rt::realtime_now_ns);
     let ch = Channels::new(64);
@@ -150,7 +112,7 @@ fn loss_and_stop(samples: &[Sample]) -> (usize, usize) {
 fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
-    let (_sim, bus) = SeaSim::start(&["--drop-sensor", "from_s = 3.0"]);
+    let (_sim, bus) = start(&["--drop-sensor", "from_s = 3.0"]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
     let samples = run(&mut c, &ch, 0, 3100);
     let (lost, stop) = loss_and_stop(&samples);
@@ -171,7 +133,7 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
 fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
-    let (mut sim, bus) = SeaSim::start(&[]);
+    let (mut sim, bus) = start(&[]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();

@@ -3,4 +3,5 @@
 
 mod can;
 mod daemon;
+mod sea_sim;
 mod smoke;

@@ -1,0 +1,60 @@
+//! `sea-sim run` on vcan0 as a child process, shared by the master's and the daemon's vcan tests.
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use sead::bus::socketcan::SocketCanBus;
+use sead::bus::{Bus, BusEvent, CanFrame};
+
+pub const IFACE: &str = "vcan0";
+/// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.
+const BOOT_BOUND: Duration = Duration::from_secs(30);
+
+/// The simulator, stopped with SIGTERM (SIGKILL after 10 s) when dropped.
+pub struct SeaSim(Child);
+
+impl SeaSim {
+    /// Runs `sea-sim run --iface vcan0 <extra>` and waits for its boot-up message on `bus`, opened before so
+    /// that the message cannot be missed.
+    pub fn start(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
+        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", IFACE])
+            .args(extra)
+            .spawn()
+            .expect("spawn sea-sim run");
+        // Owned from here: a panic below stops the child.
+        let sim = Self(child);
+        let boot = BusEvent::Frame(CanFrame::new(0x701, &[0]).expect("frame"));
+        let t = Instant::now();
+        while t.elapsed() < BOOT_BOUND {
+            if bus.wait(Duration::from_millis(100)).expect("wait")
+                && let Some(r) = bus.try_recv().expect("recv")
+                && r.event == boot
+            {
+                return sim;
+            }
+        }
+        panic!("no boot-up message from sea-sim within {BOOT_BOUND:?}");
+    }
+
+    /// SIGKILL now: the simulator vanishes from the bus mid-run.
+    pub fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for SeaSim {
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(10) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill();
+    }
+}
