@@ -10,22 +10,11 @@ use sead::bus::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
 use sead::bus::canopen::pdo::Tpdo1;
 use sead::bus::canopen::sdo::{ObjAddr, SdoRequest, SdoResponse};
 use sead::bus::canopen::{NodeId, cob};
-use sead::bus::sensor_board::{
-    Linear, RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorParams,
-};
+use sead::bus::sensor_board::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 use sead::bus::{BusEvent, CanFrame, Outbox, candump};
 
-fn params() -> SensorParams {
-    let lin = |scale| Linear { scale, offset: 0.0 };
-    SensorParams {
-        can_id: 0x120,
-        encoder: lin(1e-4),
-        spring: lin(0.25),
-        joint: lin(1e-3),
-        spring_adc_range: (0, 4095),
-        joint_adc_range: (0, 4095),
-    }
-}
+#[path = "../tests/bus_support/mod.rs"]
+mod bus_support;
 
 /// A master driven through start-up by answering its SDO requests with bare acknowledgements.
 fn running_master() -> DriveMaster {
@@ -73,7 +62,7 @@ fn running_master() -> DriveMaster {
 
 fn benches(c: &mut Criterion) {
     let layout = SensorLayout::from_dbc(SHIPPED_DBC).unwrap();
-    let mut dec = SensorDecoder::new(layout, params()).unwrap();
+    let mut dec = SensorDecoder::new(layout, bus_support::sensor_params()).unwrap();
     let mut counter = 0u8;
     c.bench_function("sensor_decode", |b| {
         b.iter(|| {
