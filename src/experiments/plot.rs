@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 
 use super::harness::ExperimentError;
@@ -47,6 +48,45 @@ fn decimated(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
         .step_by(points.len().div_ceil(MAX_POINTS).max(1))
 }
 
+/// One panel's mesh, lines (the points `keep` accepts, `width` px) and legend on a built chart.
+fn draw_panel<'a, DB, X, Y>(
+    mut chart: ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    fig: &Figure,
+    panel: &Panel,
+    keep: fn(&(f64, f64)) -> bool,
+    width: u32,
+) -> Result<(), ExperimentError>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(&fig.x_label)
+        .y_desc(&panel.y_label)
+        .draw()
+        .map_err(plot_err)?;
+    for (i, s) in panel.series.iter().enumerate() {
+        let c = COLORS[i % COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                decimated(&s.points).filter(keep),
+                c.stroke_width(width),
+            ))
+            .map_err(plot_err)?
+            .label(s.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+        .map_err(plot_err)?;
+    Ok(())
+}
+
 /// Draw `fig` (stacked panels sharing x) into an SVG file.
 pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
     let n = fig.panels.len().max(1);
@@ -72,58 +112,14 @@ pub fn write_svg(fig: &Figure, path: &Path) -> Result<(), ExperimentError> {
         b.margin(10).x_label_area_size(35).y_label_area_size(60);
         if fig.log_x {
             let lo = x0.max(1e-6);
-            let mut chart = b
+            let chart = b
                 .build_cartesian_2d((lo..x1).log_scale(), y0..y1)
                 .map_err(plot_err)?;
-            chart
-                .configure_mesh()
-                .x_desc(&fig.x_label)
-                .y_desc(&panel.y_label)
-                .draw()
-                .map_err(plot_err)?;
-            for (i, s) in panel.series.iter().enumerate() {
-                let c = COLORS[i % COLORS.len()];
-                chart
-                    .draw_series(LineSeries::new(
-                        decimated(&s.points).filter(|p| p.0 > 0.0),
-                        c.stroke_width(2),
-                    ))
-                    .map_err(plot_err)?
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(plot_err)?;
+            // A log axis has no place for x ≤ 0.
+            draw_panel(chart, fig, panel, |p| p.0 > 0.0, 2)?;
         } else {
-            let mut chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
-            chart
-                .configure_mesh()
-                .x_desc(&fig.x_label)
-                .y_desc(&panel.y_label)
-                .draw()
-                .map_err(plot_err)?;
-            for (i, s) in panel.series.iter().enumerate() {
-                let c = COLORS[i % COLORS.len()];
-                chart
-                    .draw_series(LineSeries::new(decimated(&s.points), c.stroke_width(1)))
-                    .map_err(plot_err)?
-                    .label(s.label.clone())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(plot_err)?;
+            let chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(plot_err)?;
+            draw_panel(chart, fig, panel, |_| true, 1)?;
         }
     }
     root.present().map_err(plot_err)?;
