@@ -70,14 +70,8 @@ pub fn bode(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Experimen
         plant.force_model_a2(),
     );
     let mut rep = Report::default();
-    let mut gain = Panel {
-        y_label: "|F/F_d| (dB)".into(),
-        series: Vec::new(),
-    };
-    let mut phase = Panel {
-        y_label: "phase (deg)".into(),
-        series: Vec::new(),
-    };
+    let mut gain = Panel::empty("|F/F_d| (dB)");
+    let mut phase = Panel::empty("phase (deg)");
     for alpha in ALPHAS {
         let p = LesoParams {
             alpha,

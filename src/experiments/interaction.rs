@@ -49,14 +49,8 @@ fn series(label: &str, tr: &Trace, f: impl Fn(usize) -> f64) -> Series {
 pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let duration = if len == Length::Full { 6.0 } else { 3.0 };
     let mut rep = Report::default();
-    let mut force = Panel {
-        y_label: "force (N)".into(),
-        series: Vec::new(),
-    };
-    let mut joint = Panel {
-        y_label: "joint (deg)".into(),
-        series: Vec::new(),
-    };
+    let mut force = Panel::empty("force (N)");
+    let mut joint = Panel::empty("joint (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let tr = run(&mut c, &mut Mode::ZeroForce, &setup(MOVE, seed, duration))?;
@@ -95,14 +89,8 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
     // Two push-release cycles (3.3 s each), one in the quick variant.
     let duration = if len == Length::Full { 6.6 } else { 3.3 };
     let mut rep = Report::default();
-    let mut force = Panel {
-        y_label: "force (N)".into(),
-        series: Vec::new(),
-    };
-    let mut joint = Panel {
-        y_label: "joint (deg)".into(),
-        series: Vec::new(),
-    };
+    let mut force = Panel::empty("force (N)");
+    let mut joint = Panel::empty("joint (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let mut mode = Mode::Impedance(ImpedanceParams::default().validate()?);

@@ -137,6 +137,16 @@ pub struct Panel {
     pub series: Vec<Series>,
 }
 
+impl Panel {
+    /// A panel with no series yet.
+    pub fn empty(y_label: &str) -> Self {
+        Self {
+            y_label: y_label.into(),
+            series: Vec::new(),
+        }
+    }
+}
+
 /// The result of one experiment.
 #[derive(Clone, Debug, Default)]
 pub struct Report {

@@ -55,16 +55,7 @@ pub fn sine_run_on(gains: Gains, hz: f64, setup: &Setup) -> Result<(f64, Trace),
 }
 
 fn time_figure(name: String, title: String, runs: &[(String, &Trace)], with_alpha: bool) -> Figure {
-    let mut panels = vec![
-        Panel {
-            y_label: "force (N)".into(),
-            series: Vec::new(),
-        },
-        Panel {
-            y_label: "error (N)".into(),
-            series: Vec::new(),
-        },
-    ];
+    let mut panels = vec![Panel::empty("force (N)"), Panel::empty("error (N)")];
     if let Some((_, first)) = runs.first() {
         panels[0].series.push(Series {
             label: "reference".into(),
