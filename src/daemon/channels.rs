@@ -116,19 +116,6 @@ pub struct LoopStatus {
     pub finished: AtomicBool,
 }
 
-const FAULTS: [Fault; 10] = [
-    Fault::SensorStale,
-    Fault::SensorStuck,
-    Fault::SensorOutOfRange,
-    Fault::ForceOverLimit,
-    Fault::DeflectionOverLimit,
-    Fault::DriveFault,
-    Fault::HeartbeatLost,
-    Fault::Controller,
-    Fault::Overrun,
-    Fault::Bus,
-];
-
 fn state_code(s: State) -> u8 {
     match s {
         State::Disabled => 0,
@@ -162,7 +149,7 @@ impl LoopStatus {
         let fault = s
             .state
             .fault()
-            .and_then(|f| FAULTS.iter().position(|&x| x == f))
+            .and_then(|f| Fault::ALL.iter().position(|&x| x == f))
             .map_or(0, |i| i as u8 + 1);
         self.fault.store(fault, Relaxed);
         self.mode.store(s.mode.code(), Relaxed);
@@ -180,7 +167,7 @@ impl LoopStatus {
     pub fn snapshot(&self) -> StatusSnapshot {
         let fault = match self.fault.load(Relaxed) {
             0 => None,
-            i => FAULTS.get(usize::from(i) - 1).copied(),
+            i => Fault::ALL.get(usize::from(i) - 1).copied(),
         };
         StatusSnapshot {
             state: match self.state.load(Relaxed) {
@@ -231,7 +218,7 @@ mod tests {
     #[test]
     fn status_round_trips_every_fault_and_mode() {
         let st = LoopStatus::default();
-        for (i, &f) in FAULTS.iter().enumerate() {
+        for (i, &f) in Fault::ALL.iter().enumerate() {
             let mode = [ModeKind::Tracking, ModeKind::ZeroForce, ModeKind::Impedance][i % 3];
             let s = Sample {
                 cycle: i as u64,

@@ -20,6 +20,20 @@ pub enum Fault {
 }
 
 impl Fault {
+    /// Every fault, in a fixed order (the status block stores a fault as its index here).
+    pub const ALL: [Fault; 10] = [
+        Fault::SensorStale,
+        Fault::SensorStuck,
+        Fault::SensorOutOfRange,
+        Fault::ForceOverLimit,
+        Fault::DeflectionOverLimit,
+        Fault::DriveFault,
+        Fault::HeartbeatLost,
+        Fault::Controller,
+        Fault::Overrun,
+        Fault::Bus,
+    ];
+
     /// Stable name for telemetry, the socket and recordings.
     pub fn name(self) -> &'static str {
         match self {

@@ -244,18 +244,7 @@ fn faults_latch_while_disabled_and_disable_is_immediate() {
 
 #[test]
 fn fault_names_are_distinct() {
-    let all = [
-        Fault::SensorStale,
-        Fault::SensorStuck,
-        Fault::SensorOutOfRange,
-        Fault::ForceOverLimit,
-        Fault::DeflectionOverLimit,
-        Fault::DriveFault,
-        Fault::HeartbeatLost,
-        Fault::Controller,
-        Fault::Overrun,
-        Fault::Bus,
-    ];
+    let all = Fault::ALL;
     for (i, a) in all.iter().enumerate() {
         for b in &all[i + 1..] {
             assert_ne!(a.name(), b.name());
