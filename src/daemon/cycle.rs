@@ -413,10 +413,10 @@ impl<B: Bus> ControlCycle<B> {
         if sent_at_ok.is_err() {
             self.supervisor.report(Fault::Bus);
         }
-        if let (Some(rx_ns), MasterPhase::Running) = (collected.sensor_rx_ns, st.phase) {
-            ch.status
-                .frame_to_command
-                .record((self.now)().saturating_sub(rx_ns));
+        if st.phase == MasterPhase::Running
+            && let Some(ns) = self.frame_to_command_ns(&collected)
+        {
+            ch.status.frame_to_command.record(ns);
         }
 
         let est = self.controller.estimates();
@@ -436,6 +436,15 @@ impl<B: Bus> ControlCycle<B> {
         };
         self.cycle += 1;
         sample
+    }
+
+    /// From the sensor frame's arrival to now: the kernel's receive stamp where asked for and given, else
+    /// the moment the loop read the frame.
+    fn frame_to_command_ns(&self, c: &Collected) -> Option<u64> {
+        match (self.stamp_clock, c.sensor_stamp_ns) {
+            (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
+            _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
+        }
     }
 
     fn sync_drive(&mut self, v: Verdict) {

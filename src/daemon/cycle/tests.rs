@@ -93,6 +93,33 @@ fn losing_the_sensor_stream_zeroes_torque_within_the_stale_budget() {
 }
 
 #[test]
+fn frame_to_command_uses_the_receive_stamps_when_asked() {
+    // The loop's own clock moves 50 µs per reading: from read to command is well under a second.
+    let (mut c, ch) = rig(FaultsConfig::default());
+    run(&mut c, &ch, 0, 500);
+    let f2c = &ch.status.frame_to_command;
+    assert!(f2c.count() > 0);
+    assert!(
+        f2c.quantile_ns(1.0) < 1_000_000_000,
+        "{:?}",
+        f2c.percentiles()
+    );
+
+    // SimBus stamps frames with its simulated time (under 0.5 s here); a stamp clock reading 2^39 ns makes
+    // every latency taken from the stamps larger than 2^39 − 0.5 s.
+    let (mut c, ch) = rig(FaultsConfig::default());
+    c.measure_from_kernel_timestamps(|| 1 << 39);
+    run(&mut c, &ch, 0, 500);
+    let f2c = &ch.status.frame_to_command;
+    assert!(f2c.count() > 0);
+    assert!(
+        f2c.quantile_ns(0.0) > (1 << 39) - 500_000_000,
+        "{:?}",
+        f2c.percentiles()
+    );
+}
+
+#[test]
 fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
     let (mut c, ch) = rig(FaultsConfig::default());
     run(&mut c, &ch, 0, 500);
