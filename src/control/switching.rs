@@ -135,11 +135,6 @@ impl Controller {
         &self.gains
     }
 
-    /// The last command this controller returned (Nm).
-    pub fn last_command(&self) -> f64 {
-        self.last_u
-    }
-
     /// New gains. Same law: retuned in place, estimates kept. Another law: `switch` from the last force and
     /// command. Either way the next command starts where the last one was. On error nothing changes.
     pub fn retune(&mut self, gains: Gains) -> Result<(), ControlConfigError> {

@@ -122,7 +122,6 @@ pub struct ControlCycle<B: Bus> {
     torque_limit_nm: f64,
     force_n: f64,
     drive_wanted: bool,
-    active: bool,
     pending_reset: Option<PendingReset>,
     cycle: u64,
     now: fn() -> u64,
@@ -206,7 +205,6 @@ impl<B: Bus> ControlCycle<B> {
             torque_limit_nm: s.limits.torque_nm,
             force_n: 0.0,
             drive_wanted: false,
-            active: false,
             pending_reset: None,
             cycle: 0,
             now,
@@ -465,7 +463,6 @@ impl<B: Bus> ControlCycle<B> {
             // Idle: track the measured force so that enabling is bumpless.
             self.controller.reset_to(self.force_n, 0.0);
             self.limiter.restart_at(self.force_n);
-            self.active = false;
             self.mode_start_ns = t_ns;
             if let Mode::Setpoint(sp) = &mut self.mode {
                 sp.reset(self.force_n);
@@ -481,7 +478,6 @@ impl<B: Bus> ControlCycle<B> {
                 0.0,
             );
         }
-        self.active = true;
         let t = t_ns.saturating_sub(self.mode_start_ns) as f64 * 1e-9;
         let wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
         let r = self.limiter.limit(&wanted, self.period_s);
