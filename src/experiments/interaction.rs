@@ -45,6 +45,25 @@ fn series(label: &str, tr: &Trace, f: impl Fn(usize) -> f64) -> Series {
     }
 }
 
+/// One controller's measured force and joint angle, added to the two panels of figs 12 and 13.
+fn add_traces(force: &mut Panel, joint: &mut Panel, name: &str, tr: &Trace) {
+    force.series.push(series(name, tr, |k| tr.force_n[k]));
+    joint
+        .series
+        .push(series(name, tr, |k| tr.joint_rad[k] / DEG));
+}
+
+/// Figs 12 and 13: force and joint angle against time, stacked.
+fn figure(name: &str, title: &str, force: Panel, joint: Panel) -> Figure {
+    Figure {
+        name: name.into(),
+        title: title.into(),
+        x_label: "t (s)".into(),
+        log_x: false,
+        panels: vec![force, joint],
+    }
+}
+
 /// Fig 12: reflected force while the operator moves the joint.
 pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let duration = if len == Length::Full { 6.0 } else { 3.0 };
@@ -63,20 +82,14 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
             rms_force_n: rms,
             peak_force_n: peak,
         });
-        force
-            .series
-            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
-        joint
-            .series
-            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+        add_traces(&mut force, &mut joint, kind.name(), &tr);
     }
-    rep.figures.push(Figure {
-        name: "zero-force".into(),
-        title: "Zero-force control, operator moving the joint between 0° and 40°".into(),
-        x_label: "t (s)".into(),
-        log_x: false,
-        panels: vec![force, joint],
-    });
+    rep.figures.push(figure(
+        "zero-force",
+        "Zero-force control, operator moving the joint between 0° and 40°",
+        force,
+        joint,
+    ));
     Ok(rep)
 }
 
@@ -110,19 +123,13 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
         if force.series.is_empty() {
             force.series.push(series("F_d (64)", &tr, |k| tr.ref_n[k]));
         }
-        force
-            .series
-            .push(series(kind.name(), &tr, |k| tr.force_n[k]));
-        joint
-            .series
-            .push(series(kind.name(), &tr, |k| tr.joint_rad[k] / DEG));
+        add_traces(&mut force, &mut joint, kind.name(), &tr);
     }
-    rep.figures.push(Figure {
-        name: "impedance".into(),
-        title: "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release".into(),
-        x_label: "t (s)".into(),
-        log_x: false,
-        panels: vec![force, joint],
-    });
+    rep.figures.push(figure(
+        "impedance",
+        "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release",
+        force,
+        joint,
+    ));
     Ok(rep)
 }
