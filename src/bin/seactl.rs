@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
+use sead::daemon::config::GainKeys;
 use sead::daemon::protocol::{ModeName, Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
@@ -224,14 +225,14 @@ fn main() -> anyhow::Result<()> {
             ki,
             kd,
         } => {
-            let req = Request::Gains {
+            let req = Request::Gains(GainKeys {
                 wc,
                 wo,
                 alpha0,
                 kp,
                 ki,
                 kd,
-            };
+            });
             request(sock, req)?;
         }
         Cmd::Record { file } if file == "stop" => _ = request(sock, Request::RecordStop {})?,

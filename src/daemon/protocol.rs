@@ -33,20 +33,7 @@ pub enum Request {
         offset_n: f64,
     },
     /// Only the keys given change; which keys apply depends on the running law.
-    Gains {
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        wc: Option<f64>,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        wo: Option<f64>,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        alpha0: Option<f64>,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        kp: Option<f64>,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        ki: Option<f64>,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        kd: Option<f64>,
-    },
+    Gains(GainKeys),
     Record {
         path: String,
     },
@@ -216,22 +203,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
                 offset_n,
             }))
         }
-        Request::Gains {
-            wc,
-            wo,
-            alpha0,
-            kp,
-            ki,
-            kd,
-        } => {
-            let keys = GainKeys {
-                wc,
-                wo,
-                alpha0,
-                kp,
-                ki,
-                kd,
-            };
+        Request::Gains(keys) => {
             if keys == GainKeys::default() {
                 return Err(RequestError::NoGains);
             }

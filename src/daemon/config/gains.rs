@@ -1,23 +1,29 @@
 //! Controller gains as people give them (a few named keys) applied over a law's full parameter set, checked
 //! the same way at start-up, on SIGHUP and from the control socket.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::control::{ControlConfigError, Controller, Gains};
 
-/// The gain keys a person may set; which apply depends on the law.
-#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+/// The gain keys a person may set; which apply depends on the law. Also the body of a socket `gains` request.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct GainKeys {
     /// Controller bandwidth ωc (rad/s), MFFC laws.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wc: Option<f64>,
     /// Observer bandwidth ωo (rad/s), MFFC laws.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wo: Option<f64>,
     /// Input gain α0 (EESO: initial value; LESO: the fixed α), N/s² per Nm.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub alpha0: Option<f64>,
     /// PID-FC and DOBC gains (Nm/N, Nm/(N s), Nm s/N).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub kp: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub ki: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub kd: Option<f64>,
 }
 

@@ -72,14 +72,10 @@ fn every_request_kind_parses() {
 fn requests_serialize_to_lines_that_parse_back() {
     let l = limits();
     let line = |r: &Request| serde_json::to_string(r).expect("serializes");
-    let gains = Request::Gains {
+    let gains = Request::Gains(GainKeys {
         wc: Some(12.0),
-        wo: None,
-        alpha0: None,
-        kp: None,
-        ki: None,
-        kd: None,
-    };
+        ..GainKeys::default()
+    });
     assert_eq!(line(&gains), r#"{"cmd":"gains","wc":12.0}"#);
     assert_eq!(
         parse(&line(&gains), &l),
