@@ -8,9 +8,9 @@ use crate::control::Gains;
 use crate::daemon::config::{GainKeys, Limits};
 use crate::daemon::histogram::Percentiles;
 
-/// What a client may ask, as it arrives on the wire. Argument-less requests are empty struct variants so that
-/// unknown fields are refused for them too.
-#[derive(Debug, Deserialize, PartialEq)]
+/// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
+/// empty struct variants so that unknown fields are refused for them too.
+#[derive(Debug, Deserialize, Serialize, PartialEq)]
 #[serde(tag = "cmd", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Request {
     Status {},
@@ -20,7 +20,7 @@ pub enum Request {
     Mode {
         mode: ModeName,
         /// Impedance mode only: joint stiffness K (Nm/deg) of F_d = −K·q/r (eq 64).
-        #[serde(default)]
+        #[serde(default, skip_serializing_if = "Option::is_none")]
         stiffness_nm_per_deg: Option<f64>,
     },
     Setpoint {
@@ -33,20 +33,7 @@ pub enum Request {
         offset_n: f64,
     },
     /// Only the keys given change; which keys apply depends on the running law.
-    Gains {
-        #[serde(default)]
-        wc: Option<f64>,
-        #[serde(default)]
-        wo: Option<f64>,
-        #[serde(default)]
-        alpha0: Option<f64>,
-        #[serde(default)]
-        kp: Option<f64>,
-        #[serde(default)]
-        ki: Option<f64>,
-        #[serde(default)]
-        kd: Option<f64>,
-    },
+    Gains(GainKeys),
     Record {
         path: String,
     },
@@ -216,22 +203,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
                 offset_n,
             }))
         }
-        Request::Gains {
-            wc,
-            wo,
-            alpha0,
-            kp,
-            ki,
-            kd,
-        } => {
-            let keys = GainKeys {
-                wc,
-                wo,
-                alpha0,
-                kp,
-                ki,
-                kd,
-            };
+        Request::Gains(keys) => {
             if keys == GainKeys::default() {
                 return Err(RequestError::NoGains);
             }

@@ -115,14 +115,14 @@ pub fn bode(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Experimen
     let phase_label = "phase of F/F_d (deg, unwrapped)";
     let mut leso_gain = Panel {
         title: "LESO-MFFC, α swept: lines (23), markers measured".into(),
-        ..Panel::new(gain_label)
+        ..Panel::empty(gain_label)
     };
     let mut eeso_gain = Panel {
         title: "EESO-MFFC, α0 swept: measured".into(),
-        ..Panel::new(gain_label)
+        ..Panel::empty(gain_label)
     };
-    let mut leso_phase = Panel::new(phase_label);
-    let mut eeso_phase = Panel::new(phase_label);
+    let mut leso_phase = Panel::empty(phase_label);
+    let mut eeso_phase = Panel::empty(phase_label);
     for alpha in ALPHAS {
         let p = LesoParams {
             alpha,

@@ -145,7 +145,7 @@ pub fn identify(seed: u64, len: Length) -> Result<Report, ExperimentError> {
                     )
                     .with_stroke(Stroke::Thin),
                 ],
-                ..Panel::new("force (N)")
+                ..Panel::empty("force (N)")
             },
             Panel {
                 series: vec![
@@ -156,7 +156,7 @@ pub fn identify(seed: u64, len: Length) -> Result<Report, ExperimentError> {
                     )
                     .with_stroke(Stroke::Thin),
                 ],
-                ..Panel::new("motor torque u (Nm)")
+                ..Panel::empty("motor torque u (Nm)")
             },
         ],
     });

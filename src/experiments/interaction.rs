@@ -46,12 +46,35 @@ fn series(label: String, hue: Hue, tr: &Trace, f: impl Fn(usize) -> f64) -> Seri
     )
 }
 
+/// One controller's force and joint angle, added to the force and joint panels of figs 12 and 13.
+fn add_traces(force: &mut Panel, joint: &mut Panel, kind: ControllerKind, tr: &Trace) {
+    let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
+    force
+        .series
+        .push(series(label.clone(), hue, tr, |k| tr.force_n[k]));
+    joint
+        .series
+        .push(series(label, hue, tr, |k| tr.joint_rad[k] / DEG));
+}
+
+/// Figs 12 and 13: panels against time, stacked.
+fn figure(name: &str, title: &str, panels: Vec<Panel>) -> Figure {
+    Figure {
+        name: name.into(),
+        title: title.into(),
+        x_label: "t (s)".into(),
+        log_x: false,
+        columns: 1,
+        panels,
+    }
+}
+
 /// Fig 12: reflected force while the operator moves the joint.
 pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let duration = if len == Length::Full { 6.0 } else { 3.0 };
     let mut rep = Report::default();
-    let mut force = Panel::new("force F (N)");
-    let mut joint = Panel::new("joint angle q (deg)");
+    let mut force = Panel::empty("force F (N)");
+    let mut joint = Panel::empty("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let tr = run(&mut c, &mut Mode::ZeroForce, &setup(MOVE, seed, duration))?;
@@ -64,22 +87,13 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
             rms_force_n: rms,
             peak_force_n: peak,
         });
-        let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
-        force
-            .series
-            .push(series(label.clone(), hue, &tr, |k| tr.force_n[k]));
-        joint
-            .series
-            .push(series(label, hue, &tr, |k| tr.joint_rad[k] / DEG));
+        add_traces(&mut force, &mut joint, kind, &tr);
     }
-    rep.figures.push(Figure {
-        name: "zero-force".into(),
-        title: "Zero-force control, operator moving the joint between 0° and 40°".into(),
-        x_label: "t (s)".into(),
-        log_x: false,
-        columns: 1,
-        panels: vec![force, joint],
-    });
+    rep.figures.push(figure(
+        "zero-force",
+        "Zero-force control, operator moving the joint between 0° and 40°",
+        vec![force, joint],
+    ));
     Ok(rep)
 }
 
@@ -92,9 +106,9 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
     // Two push-release cycles (3.3 s each), one in the quick variant.
     let duration = if len == Length::Full { 6.6 } else { 3.3 };
     let mut rep = Report::default();
-    let mut force = Panel::new("force F (N)");
-    let mut error = Panel::new("error F_d - F (N)");
-    let mut joint = Panel::new("joint angle q (deg)");
+    let mut force = Panel::empty("force F (N)");
+    let mut error = Panel::empty("error F_d - F (N)");
+    let mut joint = Panel::empty("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
         let mut mode = Mode::Impedance(ImpedanceParams::default().validate()?);
@@ -112,24 +126,18 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
             residual_deg: residual,
         });
         // Each controller's F_d follows its own joint angle, so the figure shows each one's error.
-        let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
-        force
-            .series
-            .push(series(label.clone(), hue, &tr, |k| tr.force_n[k]));
-        error.series.push(series(label.clone(), hue, &tr, |k| {
-            tr.ref_n[k] - tr.measured_n[k]
-        }));
-        joint
-            .series
-            .push(series(label, hue, &tr, |k| tr.joint_rad[k] / DEG));
+        error.series.push(series(
+            kind.name().to_uppercase(),
+            Hue::Controller(kind),
+            &tr,
+            |k| tr.ref_n[k] - tr.measured_n[k],
+        ));
+        add_traces(&mut force, &mut joint, kind, &tr);
     }
-    rep.figures.push(Figure {
-        name: "impedance".into(),
-        title: "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release".into(),
-        x_label: "t (s)".into(),
-        log_x: false,
-        columns: 1,
-        panels: vec![force, error, joint],
-    });
+    rep.figures.push(figure(
+        "impedance",
+        "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release",
+        vec![force, error, joint],
+    ));
     Ok(rep)
 }

@@ -359,7 +359,7 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
     let [r, f, u, a] = cols;
     let panel = |y_label: &str, series| Panel {
         series,
-        ..Panel::new(y_label)
+        ..Panel::empty(y_label)
     };
     Ok(Figure {
         name: "telemetry".into(),
@@ -435,7 +435,7 @@ mod tests {
         let s = |label: &str, hue| Series::line(label, hue, vec![(0.0, 1.0), (1.0, 2.0)]);
         let panel = |series| Panel {
             series,
-            ..Panel::new("y (N)")
+            ..Panel::empty("y (N)")
         };
         let fig = Figure {
             name: "t".into(),

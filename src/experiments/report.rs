@@ -190,8 +190,9 @@ pub struct Panel {
 }
 
 impl Panel {
-    pub fn new(y_label: impl Into<String>) -> Self {
-        Panel {
+    /// A panel with no series yet (and no title).
+    pub fn empty(y_label: &str) -> Self {
+        Self {
             title: String::new(),
             y_label: y_label.into(),
             series: Vec::new(),

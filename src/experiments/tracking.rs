@@ -61,9 +61,9 @@ fn time_figure(
     runs: &[(String, Hue, &Trace)],
     with_alpha: bool,
 ) -> Figure {
-    let mut force = Panel::new("force (N)");
-    let mut error = Panel::new("error F_d - F (N)");
-    let mut alpha = Panel::new("log10 α̂ (α̂ in N/(Nm s²))");
+    let mut force = Panel::empty("force (N)");
+    let mut error = Panel::empty("error F_d - F (N)");
+    let mut alpha = Panel::empty("log10 α̂ (α̂ in N/(Nm s²))");
     if let Some((_, _, first)) = runs.first() {
         force.series.push(Series::line(
             "reference F_d",
