@@ -78,17 +78,14 @@ fn padded(ext: Option<(f64, f64)>) -> (f64, f64) {
     }
 }
 
-/// A tick label with as many decimals as ticks `span` apart need (no "40.0").
+/// A tick label with as many decimals as ticks over `span` need (no "40.0" on an axis 100 wide).
 fn tick(v: f64, span: f64) -> String {
     let decimals = (-(span / 8.0).log10().floor()).clamp(0.0, 6.0) as usize;
     let s = format!("{v:.decimals$}");
-    if s.trim_start_matches('-')
-        .trim_matches(['0', '.'])
-        .is_empty()
-    {
-        "0".into()
-    } else {
-        s
+    match s.strip_prefix('-') {
+        // No "-0.0" for a tick that is zero up to rounding.
+        Some(abs) if abs.trim_matches(['0', '.']).is_empty() => abs.to_string(),
+        _ => s,
     }
 }
 
@@ -401,6 +398,7 @@ mod tests {
         assert_eq!(tick(0.02, 0.09), "0.02");
         assert_eq!(tick(2.5, 4.0), "2.5");
         assert_eq!(tick(-1e-12, 10.0), "0");
+        assert_eq!(tick(-1e-12, 6.6), "0.0");
         assert_eq!(log_tick(0.30000000000000004), "0.3");
         assert_eq!(log_tick(20.000000000000004), "20");
     }
