@@ -122,7 +122,6 @@ pub struct ControlCycle<B: Bus> {
     torque_limit_nm: f64,
     force_n: f64,
     drive_wanted: bool,
-    active: bool,
     pending_reset: Option<PendingReset>,
     cycle: u64,
     now: fn() -> u64,
@@ -207,7 +206,6 @@ impl<B: Bus> ControlCycle<B> {
             torque_limit_nm: s.limits.torque_nm,
             force_n: 0.0,
             drive_wanted: false,
-            active: false,
             pending_reset: None,
             cycle: 0,
             now,
@@ -414,10 +412,10 @@ impl<B: Bus> ControlCycle<B> {
         if sent_at_ok.is_err() {
             self.supervisor.report(Fault::Bus);
         }
-        if let (Some(rx_ns), MasterPhase::Running) = (collected.sensor_rx_ns, st.phase) {
-            ch.status
-                .frame_to_command
-                .record((self.now)().saturating_sub(rx_ns));
+        if st.phase == MasterPhase::Running
+            && let Some(ns) = self.frame_to_command_ns(&collected)
+        {
+            ch.status.frame_to_command.record(ns);
         }
 
         let est = self.controller.estimates();
@@ -439,6 +437,15 @@ impl<B: Bus> ControlCycle<B> {
         sample
     }
 
+    /// From the sensor frame's arrival to now: the kernel's receive stamp where asked for and given, else
+    /// the moment the loop read the frame.
+    fn frame_to_command_ns(&self, c: &Collected) -> Option<u64> {
+        match (self.stamp_clock, c.sensor_stamp_ns) {
+            (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
+            _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
+        }
+    }
+
     fn sync_drive(&mut self, v: Verdict) {
         if v.drive_enabled != self.drive_wanted {
             if v.drive_enabled {
@@ -457,7 +464,6 @@ impl<B: Bus> ControlCycle<B> {
             // Idle: track the measured force so that enabling is bumpless.
             self.controller.reset_to(self.force_n, 0.0);
             self.limiter.restart_at(self.force_n);
-            self.active = false;
             self.mode_start_ns = t_ns;
             if let Mode::Setpoint(sp) = &mut self.mode {
                 sp.reset(self.force_n);
@@ -473,7 +479,6 @@ impl<B: Bus> ControlCycle<B> {
                 0.0,
             );
         }
-        self.active = true;
         let t = t_ns.saturating_sub(self.mode_start_ns) as f64 * 1e-9;
         let wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
         let r = self.limiter.limit(&wanted, self.period_s);

@@ -4,4 +4,5 @@
 mod binaries;
 mod can;
 mod daemon;
+mod sea_sim;
 mod smoke;
