@@ -1,15 +1,19 @@
 #!/usr/bin/env bash
 # sead's loop wake latency side by side with cyclictest, the machine's own limit, at the same SCHED_FIFO
-# priority on the same CPU: first one after the other, then both at once. Needs root (or CAP_SYS_NICE and
-# CAP_IPC_LOCK) for the real-time priority and mlockall.
+# priority, interval and duration on the same CPU, both counted the same way (truncated µs, 1 µs buckets):
+# first one after the other for a few rounds (alternating which goes first; medians, since a shared
+# machine's noise drifts between runs), then both at once in the same time window, cyclictest on the whole
+# millisecond (--secaligned) and sead half a period later, so neither delays the other. Needs root (or
+# CAP_SYS_NICE and CAP_IPC_LOCK) for the real-time priority and mlockall.
 set -euo pipefail
 
 usage() {
     cat <<'EOF'
-usage: scripts/rt-bench.sh [--json] [--seconds S] [--priority P] [--config FILE] [--sead BIN]
+usage: scripts/rt-bench.sh [--json] [--seconds S] [--rounds N] [--priority P] [--config FILE] [--sead BIN]
 
   --json         print one JSON object instead of the table
   --seconds S    length of each run (default 30)
+  --rounds N     one-after-the-other rounds, medians reported (default 3)
   --priority P   SCHED_FIFO priority of both (default 80)
   --config FILE  sead config for bench-loop (default config/sim.toml); its [loop] cpu pins cyclictest too
   --sead BIN     sead binary to use (default: build target/release/sead)
@@ -18,6 +22,7 @@ EOF
 
 json=0
 seconds=30
+rounds=3
 priority=80
 config=config/sim.toml
 sead=
@@ -25,6 +30,7 @@ while [[ $# -gt 0 ]]; do
     case "$1" in
         --json) json=1; shift ;;
         --seconds) seconds=${2:?--seconds needs a number}; shift 2 ;;
+        --rounds) rounds=${2:?--rounds needs a number}; shift 2 ;;
         --priority) priority=${2:?--priority needs a number}; shift 2 ;;
         --config) config=${2:?--config needs a file}; shift 2 ;;
         --sead) sead=${2:?--sead needs a binary}; shift 2 ;;
@@ -33,6 +39,7 @@ while [[ $# -gt 0 ]]; do
     esac
 done
 [[ "$seconds" =~ ^[1-9][0-9]*$ ]] || { echo "rt-bench.sh: --seconds must be a whole number > 0" >&2; exit 2; }
+[[ "$rounds" =~ ^[1-9][0-9]*$ ]] || { echo "rt-bench.sh: --rounds must be a whole number > 0" >&2; exit 2; }
 if ! [[ "$priority" =~ ^[0-9]+$ ]] || ((priority < 1 || priority > 99)); then
     echo "rt-bench.sh: --priority must be 1..99" >&2
     exit 2
@@ -65,11 +72,16 @@ if [[ -z "$sead" ]]; then
 fi
 [[ -x "$sead" ]] || { log "'$sead' is not an executable"; exit 2; }
 
-# The CPU sead's loop thread pins itself to ([loop] cpu in the config); cyclictest runs there too.
-cpu=$(awk '
-    /^[ \t]*\[/ { in_loop = ($0 ~ /^[ \t]*\[loop\][ \t]*(#.*)?$/) }
-    in_loop && /^[ \t]*cpu[ \t]*=/ { sub(/^[^=]*=[ \t]*/, ""); sub(/[^0-9].*$/, ""); print; exit }
-' "$config")
+# A key of the config's [loop] table (digits only), e.g. cpu (sead pins its loop there; so is cyclictest).
+loop_key() { # key
+    awk -v key="$1" '
+        /^[ \t]*\[/ { in_loop = ($0 ~ /^[ \t]*\[loop\][ \t]*(#.*)?$/) }
+        in_loop && $0 ~ "^[ \t]*" key "[ \t]*=" { sub(/^[^=]*=[ \t]*/, ""); sub(/[^0-9].*$/, ""); print; exit }
+    ' "$config"
+}
+cpu=$(loop_key cpu)
+period_us=$(loop_key period_us)
+period_us=${period_us:-1000}
 affinity=()
 [[ -n "$cpu" ]] && affinity=(-a "$cpu")
 
@@ -77,12 +89,16 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 hist_max_us=20000
 
-run_cyclictest() { # output file
-    cyclictest -m -p "$priority" -i 1000 -D "$seconds" -q -t 1 "${affinity[@]}" -h "$hist_max_us" >"$1"
+run_cyclictest() { # output file, extra cyclictest options
+    local out=$1
+    shift
+    cyclictest -m -p "$priority" -i "$period_us" -D "$seconds" -q -t 1 "${affinity[@]}" -h "$hist_max_us" "$@" >"$out"
 }
 
-run_sead() { # output file
-    "$sead" bench-loop --config "$config" --seconds "$seconds" --priority "$priority" --json >"$1"
+run_sead() { # output file, extra bench-loop options
+    local out=$1
+    shift
+    "$sead" bench-loop --config "$config" --seconds "$seconds" --priority "$priority" --json "$@" >"$out"
 }
 
 # p50 / p99 / max (µs) from cyclictest's histogram ("bucket_us count" lines, overflows counted beyond).
@@ -102,8 +118,9 @@ cyclictest_stats() { # histogram file
         }' "$1"
 }
 
+# sead's wake latencies counted like cyclictest's (truncated to whole µs, 1 µs buckets, the same rule).
 sead_stats() { # bench-loop JSON file
-    jq -c '{p50_us: .wake_latency_us.p50, p99_us: .wake_latency_us.p99, max_us: .wake_latency_us.max}' "$1"
+    jq -c '.wake_latency_cyclictest_style' "$1"
 }
 
 pair() { # cyclictest stats, sead stats
@@ -112,23 +129,43 @@ pair() { # cyclictest stats, sead stats
           ratio_p99: (if $c.p99_us > 0 then ($s.p99_us / $c.p99_us) else null end)}'
 }
 
-log "cyclictest alone, ${seconds} s at priority ${priority}${cpu:+ on CPU $cpu}"
-run_cyclictest "$work/ct-alone"
-log "sead bench-loop alone"
-run_sead "$work/sead-alone"
-log "both at once"
-run_cyclictest "$work/ct-both" &
-ct_pid=$!
-run_sead "$work/sead-both" &
+median() { # jq path: the median over the rounds' values
+    jq -s "map($1) | sort | .[(length - 1) / 2 | floor]" "$work"/round-*.json
+}
+
+for ((r = 1; r <= rounds; r++)); do
+    log "round $r/$rounds: cyclictest and sead bench-loop alone, ${seconds} s each at priority ${priority}${cpu:+ on CPU $cpu}"
+    if ((r % 2 == 1)); then
+        run_cyclictest "$work/ct-alone"
+        run_sead "$work/sead-alone"
+    else
+        run_sead "$work/sead-alone"
+        run_cyclictest "$work/ct-alone"
+    fi
+    pair "$(cyclictest_stats "$work/ct-alone")" "$(sead_stats "$work/sead-alone")" >"$work/round-$r.json"
+done
+alone=$(jq -cn \
+    --argjson c50 "$(median .cyclictest.p50_us)" --argjson c99 "$(median .cyclictest.p99_us)" \
+    --argjson cmax "$(median .cyclictest.max_us)" --argjson s50 "$(median .sead.p50_us)" \
+    --argjson s99 "$(median .sead.p99_us)" --argjson smax "$(median .sead.max_us)" \
+    --argjson ratio "$(median .ratio_p99)" --argjson each "$(jq -s -c . "$work"/round-*.json)" \
+    '{cyclictest: {p50_us: $c50, p99_us: $c99, max_us: $cmax}, sead: {p50_us: $s50, p99_us: $s99, max_us: $smax},
+      ratio_p99: $ratio, rounds: $each}')
+
+log "both at once: cyclictest on the whole millisecond, sead $((period_us / 2)) µs later"
+# sead warms up for 1000 cycles first; cyclictest starts when sead's measurement does.
+run_sead "$work/sead-both" --phase-us "$((period_us / 2))" &
 sead_pid=$!
+sleep 1
+run_cyclictest "$work/ct-both" --secaligned &
+ct_pid=$!
 wait "$ct_pid"
 wait "$sead_pid"
 
-alone=$(pair "$(cyclictest_stats "$work/ct-alone")" "$(sead_stats "$work/sead-alone")")
 both=$(pair "$(cyclictest_stats "$work/ct-both")" "$(sead_stats "$work/sead-both")")
 result=$(jq -cn --argjson a "$alone" --argjson b "$both" \
-    --argjson seconds "$seconds" --argjson priority "$priority" --arg cpu "$cpu" \
-    '$a + {concurrent: $b, seconds: $seconds, priority: $priority, cpu: (if $cpu == "" then null else ($cpu | tonumber) end)}')
+    --argjson seconds "$seconds" --argjson priority "$priority" --arg cpu "$cpu" --argjson rounds "$rounds" \
+    '$a + {concurrent: $b, seconds: $seconds, rounds_run: $rounds, priority: $priority, cpu: (if $cpu == "" then null else ($cpu | tonumber) end)}')
 
 if [[ $json -eq 1 ]]; then
     echo "$result"
@@ -138,10 +175,10 @@ else
         def ratio(r): if r == null then "n/a" else (r * 100 | round / 100 | tostring) end;
         "wake latency (µs), \(.seconds) s at SCHED_FIFO \(.priority)\(if .cpu == null then "" else " on CPU \(.cpu)" end)",
         "                  p50      p99      max",
-        "one after the other",
+        "one after the other (median of \(.rounds_run) rounds; p99 ratio: median of the per-round ratios)",
         row("cyclictest"; .cyclictest), row("sead"; .sead),
         "  sead p99 / cyclictest p99 = \(ratio(.ratio_p99))",
-        "both at once",
+        "both at once (same time window, half a period apart)",
         row("cyclictest"; .concurrent.cyclictest), row("sead"; .concurrent.sead),
         "  sead p99 / cyclictest p99 = \(ratio(.concurrent.ratio_p99))"
     ' <<<"$result"

@@ -70,6 +70,10 @@ enum Cmd {
         /// SCHED_FIFO priority (default: the configuration's).
         #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
         priority: Option<i32>,
+        /// Wake at whole multiples of the period plus this phase (µs), e.g. half a period away from
+        /// `cyclictest --secaligned`, so that both can run on one CPU without waking together.
+        #[arg(long)]
+        phase_us: Option<u64>,
         #[arg(long)]
         json: bool,
     },
@@ -116,7 +120,13 @@ fn print_table(r: &BenchReport) {
         "µs", "p50", "p99", "p99.9", "max"
     );
     println!("{}", row("wake latency", &r.wake_latency_us));
-    println!("{}", row("compute", &r.compute_us));
+    let ct = &r.wake_latency_cyclictest_style;
+    println!(
+        "{:<22} {:>9} {:>9} {:>9} {:>9}",
+        "wake, cyclictest-style", ct.p50_us, ct.p99_us, "", ct.max_us
+    );
+    println!("{}", row("compute (with sim)", &r.compute_us));
+    println!("{}", row("compute (sead only)", &r.compute_without_sim_us));
     println!("{}", row("frame → command", &r.frame_to_command_us));
     println!(
         "overruns {}  allocations {}  minor faults {}",
@@ -140,6 +150,7 @@ fn main() -> anyhow::Result<()> {
         Some(Cmd::BenchLoop {
             seconds,
             priority,
+            phase_us,
             json,
         }) => {
             let r = app::bench_loop(
@@ -147,6 +158,7 @@ fn main() -> anyhow::Result<()> {
                     config: cli.config,
                     seconds,
                     priority,
+                    phase_us,
                 },
                 allocations,
             )?;

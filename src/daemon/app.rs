@@ -20,7 +20,7 @@ use crate::daemon::cycle::{ControlCycle, CycleError};
 use crate::daemon::histogram::Percentiles;
 use crate::daemon::notify::{self, Notifier};
 use crate::daemon::rt;
-use crate::daemon::runner::{self, RunFor, RunReport};
+use crate::daemon::runner::{self, Probe, RunFor, RunReport};
 use crate::daemon::server::{self, ServerError, Shared};
 use crate::daemon::simulated::sim_params;
 use crate::sim::SimBus;
@@ -75,6 +75,13 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     }
 }
 
+/// How long the loop runs, what it calls after warm-up, and the benchmark's extra measurements.
+struct Plan {
+    run_for: RunFor,
+    on_warm: Box<dyn FnMut() + Send>,
+    probe: Option<Arc<Probe>>,
+}
+
 /// Start the loop thread: real-time settings first, then the loop. Returns the join handle and what the
 /// real-time setup could not get.
 fn spawn_loop<B: Bus + Send + 'static>(
@@ -82,8 +89,7 @@ fn spawn_loop<B: Bus + Send + 'static>(
     ch: Arc<Channels>,
     settings: &Settings,
     priority: i32,
-    run_for: RunFor,
-    on_warm: Box<dyn FnMut() + Send>,
+    plan: Plan,
     require_rt: bool,
 ) -> Result<(thread::JoinHandle<Option<RunReport>>, Vec<String>), AppError> {
     let (tx, rx) = std::sync::mpsc::channel();
@@ -106,8 +112,19 @@ fn spawn_loop<B: Bus + Send + 'static>(
                 return None;
             }
             ch.status.realtime.store(full, Relaxed);
-            let mut on_warm = on_warm;
-            Some(runner::run(&mut cycle, &ch, period, run_for, &mut *on_warm))
+            let Plan {
+                run_for,
+                mut on_warm,
+                probe,
+            } = plan;
+            Some(runner::run_probed(
+                &mut cycle,
+                &ch,
+                period,
+                run_for,
+                &mut *on_warm,
+                probe.as_deref(),
+            ))
         })
         .map_err(AppError::Thread)?;
     let refused = rx.recv().unwrap_or_default();
@@ -155,8 +172,11 @@ fn run_with<B: Bus + Send + 'static>(
         ch.clone(),
         &settings,
         settings.cycle.priority,
-        RunFor::UntilStopped,
-        Box::new(|| {}),
+        Plan {
+            run_for: RunFor::UntilStopped,
+            on_warm: Box::new(|| {}),
+            probe: None,
+        },
         opts.require_rt,
     )?;
     if let Err(e) = check_rt(&refused, opts.require_rt) {
@@ -279,6 +299,16 @@ pub struct BenchOptions {
     pub config: PathBuf,
     pub seconds: f64,
     pub priority: Option<i32>,
+    /// Wake at whole multiples of the period plus this phase (µs); `None`: one period after start.
+    pub phase_us: Option<u64>,
+}
+
+/// Wake latency in whole µs read off a cyclictest-style histogram (`runner::WakeUsHistogram`).
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct WholeUs {
+    pub p50_us: u64,
+    pub p99_us: u64,
+    pub max_us: u64,
 }
 
 /// What `sead bench-loop` measured (after warm-up).
@@ -286,13 +316,44 @@ pub struct BenchOptions {
 pub struct BenchReport {
     pub cycles: u64,
     pub wake_latency_us: Percentiles,
+    /// The same wake latencies counted as cyclictest counts its own (truncated µs, 1 µs buckets).
+    pub wake_latency_cyclictest_style: WholeUs,
+    /// Wake to command sent, the embedded simulator's drive, sensor board and plant step included.
     pub compute_us: Percentiles,
+    /// `compute_us` without the time spent inside the simulator (`SimBus::send`): sead's own work.
+    pub compute_without_sim_us: Percentiles,
     pub frame_to_command_us: Percentiles,
     pub overruns: u64,
     pub allocations: u64,
     pub minor_faults: u64,
     pub realtime: bool,
     pub priority: i32,
+}
+
+/// The simulated bus, with the time spent in its `send` (where the lockstep simulator steps) added up.
+struct TimedBus<B> {
+    inner: B,
+    probe: Arc<Probe>,
+}
+
+impl<B: Bus> Bus for TimedBus<B> {
+    fn send(&mut self, frame: &crate::bus::CanFrame) -> Result<(), crate::bus::BusError> {
+        let t0 = rt::now_ns();
+        let r = self.inner.send(frame);
+        let spent = rt::now_ns().saturating_sub(t0);
+        // Single writer (the loop thread): a plain load and store, no read-modify-write.
+        let acc = &self.probe.bus_send_ns;
+        acc.store(acc.load(Relaxed) + spent, Relaxed);
+        r
+    }
+
+    fn try_recv(&mut self) -> Result<Option<crate::bus::Received>, crate::bus::BusError> {
+        self.inner.try_recv()
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<bool, crate::bus::BusError> {
+        self.inner.wait(timeout)
+    }
 }
 
 /// The real loop on the in-process simulated SEA for `seconds`; `allocations` reads the process's
@@ -303,7 +364,14 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         BusSettings::Sim { seed } => seed,
         BusSettings::SocketCan { .. } => 1,
     };
-    let bus = SimBus::new(&sim_params(&settings, seed, FaultsConfig::default()))?;
+    let probe = Arc::new(Probe {
+        grid_phase_ns: opts.phase_us.map(|us| us * 1000),
+        ..Probe::default()
+    });
+    let bus = TimedBus {
+        inner: SimBus::new(&sim_params(&settings, seed, FaultsConfig::default()))?,
+        probe: probe.clone(),
+    };
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));
     let cycle = ControlCycle::new(bus, &settings, rt::now_ns)?;
     let priority = opts.priority.unwrap_or(settings.cycle.priority);
@@ -324,8 +392,11 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         ch.clone(),
         &settings,
         priority,
-        RunFor::Cycles(cycles),
-        on_warm,
+        Plan {
+            run_for: RunFor::Cycles(cycles),
+            on_warm,
+            probe: Some(probe.clone()),
+        },
         false,
     )?;
     check_rt(&refused, false)?;
@@ -338,7 +409,13 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
     Ok(BenchReport {
         cycles,
         wake_latency_us: st.wake_latency.percentiles(),
+        wake_latency_cyclictest_style: WholeUs {
+            p50_us: probe.wake_us.percentile_us(0.50),
+            p99_us: probe.wake_us.percentile_us(0.99),
+            max_us: probe.wake_us.max_us(),
+        },
         compute_us: st.compute.percentiles(),
+        compute_without_sim_us: probe.own_compute.percentiles(),
         frame_to_command_us: st.frame_to_command.percentiles(),
         overruns: st.overruns.load(Relaxed),
         allocations: allocated,
@@ -346,4 +423,38 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         realtime: refused.is_empty(),
         priority,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bench_loop_reports_sead_alone_and_cyclictest_style_figures() {
+        let r = bench_loop(
+            &BenchOptions {
+                config: PathBuf::from("config/sim.toml"),
+                seconds: 0.2,
+                priority: Some(1),
+                phase_us: Some(500),
+            },
+            || 0,
+        )
+        .expect("bench-loop on the simulator");
+        assert_eq!(r.cycles, 200);
+        // Each cycle's own compute is its whole compute minus the simulator's share.
+        let (own, all) = (r.compute_without_sim_us, r.compute_us);
+        assert!(
+            own.p50 <= all.p50 && own.p99 <= all.p99 && own.max <= all.max,
+            "{own:?} {all:?}"
+        );
+        assert!(own.max > 0.0);
+        // Truncated whole µs never exceed the finer histogram's upper bucket bounds.
+        let (ct, fine) = (r.wake_latency_cyclictest_style, r.wake_latency_us);
+        assert!(
+            ct.p50_us as f64 <= fine.p50 && ct.p99_us as f64 <= fine.p99,
+            "{ct:?} {fine:?}"
+        );
+        assert_eq!(ct.max_us, (fine.max * 1e3) as u64 / 1000);
+    }
 }
