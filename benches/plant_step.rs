@@ -1,4 +1,4 @@
-//! Cost of one 1 ms plant period (10 RK4 sub-steps) and of one sensor read.
+//! Cost of one 1 ms plant period (4 RK4 sub-steps) and of one sensor read.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sead::plant::{HumanMotion, Sea, SeaParams, SensorParams};
@@ -13,7 +13,7 @@ fn plant_step(c: &mut Criterion) {
     };
     let mut sea = Sea::new(SeaParams::default(), SensorParams::default(), motion, 1);
     let mut k = 0u32;
-    c.bench_function("plant step 1 ms (10 RK4 sub-steps)", |b| {
+    c.bench_function("plant step 1 ms (4 RK4 sub-steps)", |b| {
         b.iter(|| {
             k = k.wrapping_add(1);
             let cmd = if k % 2000 < 1000 { 1.0 } else { -1.0 };

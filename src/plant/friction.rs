@@ -10,14 +10,62 @@ pub fn screw_friction_torque_nm(
     force_velocity_per_rad_s: f64,
     screw_speed_rad_s: f64,
 ) -> f64 {
-    if p.scale == 0.0 {
-        return 0.0;
+    ScrewFriction::new(p, torque_constant_nm_per_a, force_velocity_per_rad_s)
+        .torque_nm(screw_speed_rad_s)
+}
+
+/// The friction law with its constants folded, for the plant's right-hand side (evaluated 4× per RK4 step).
+///
+/// tanh(v/s) = (1 − e^(−2|v|/s)) / (1 + e^(−2|v|/s)) · sign v, and e^(−2|v|/s) = (e^(−|v|/v_s))² when the
+/// smoothing s equals the Stribeck velocity v_s (both 2 N/s in (62)): one `exp` serves both terms. The
+/// result equals the `tanh` form to within a few ulp of the level (≤ 1e-16 absolute in the sign factor).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ScrewFriction {
+    /// scale · k_m (Nm per A); 0 turns friction off.
+    torque_per_a: f64,
+    /// k_l G (N/s per rad/s).
+    klg: f64,
+    coulomb_a: f64,
+    stribeck_a: f64,
+    viscous_a_per_n_per_s: f64,
+    inv_stribeck_velocity: f64,
+    /// 2 / s.
+    two_over_smoothing: f64,
+    /// s = v_s: the smooth sign reuses the Stribeck exponential.
+    shared_exp: bool,
+}
+
+impl ScrewFriction {
+    pub(crate) fn new(p: &FrictionParams, torque_constant_nm_per_a: f64, klg: f64) -> Self {
+        Self {
+            torque_per_a: p.scale * torque_constant_nm_per_a,
+            klg,
+            coulomb_a: p.coulomb_a,
+            stribeck_a: p.stribeck_a,
+            viscous_a_per_n_per_s: p.viscous_a_per_n_per_s,
+            inv_stribeck_velocity: 1.0 / p.stribeck_velocity_n_per_s,
+            two_over_smoothing: 2.0 / p.smoothing_n_per_s,
+            shared_exp: p.smoothing_n_per_s == p.stribeck_velocity_n_per_s,
+        }
     }
-    let v = force_velocity_per_rad_s * screw_speed_rad_s;
-    let level = p.coulomb_a
-        + p.stribeck_a * (-v.abs() / p.stribeck_velocity_n_per_s).exp()
-        + p.viscous_a_per_n_per_s * v.abs();
-    p.scale * torque_constant_nm_per_a * level * (v / p.smoothing_n_per_s).tanh()
+
+    pub(crate) fn torque_nm(&self, screw_speed_rad_s: f64) -> f64 {
+        if self.torque_per_a == 0.0 {
+            return 0.0;
+        }
+        let v = self.klg * screw_speed_rad_s;
+        let speed = v.abs();
+        let stribeck = (-speed * self.inv_stribeck_velocity).exp();
+        let level =
+            self.coulomb_a + self.stribeck_a * stribeck + self.viscous_a_per_n_per_s * speed;
+        let e = if self.shared_exp {
+            stribeck * stribeck
+        } else {
+            (-speed * self.two_over_smoothing).exp()
+        };
+        let magnitude = self.torque_per_a * level * ((1.0 - e) / (1.0 + e));
+        if v < 0.0 { -magnitude } else { magnitude }
+    }
 }
 
 #[cfg(test)]
@@ -56,6 +104,28 @@ mod tests {
         let slow = screw_friction_torque_nm(&p, KM, KLG, 10.0 / KLG) / (10.0f64 / 2.0).tanh();
         let fast = screw_friction_torque_nm(&p, KM, KLG, 0.5 / KLG) / (0.5f64 / 2.0).tanh();
         assert!(fast > slow);
+    }
+
+    /// The tanh form of (62), written out, to check the folded constants and the shared exponential.
+    fn tanh_form(p: &FrictionParams, w: f64) -> f64 {
+        let v = KLG * w;
+        let level = p.coulomb_a
+            + p.stribeck_a * (-v.abs() / p.stribeck_velocity_n_per_s).exp()
+            + p.viscous_a_per_n_per_s * v.abs();
+        p.scale * KM * level * (v / p.smoothing_n_per_s).tanh()
+    }
+
+    proptest! {
+        #[test]
+        fn equals_the_tanh_form_with_and_without_the_shared_exp(
+            w in -500.0f64..500.0,
+            smoothing in prop_oneof![Just(2.0f64), 0.1f64..10.0],
+        ) {
+            let p = FrictionParams { smoothing_n_per_s: smoothing, ..FrictionParams::default() };
+            let full = p.scale * KM * (p.coulomb_a + p.stribeck_a);
+            let t = screw_friction_torque_nm(&p, KM, KLG, w);
+            prop_assert!((t - tanh_form(&p, w)).abs() <= 4.0 * f64::EPSILON * full);
+        }
     }
 
     #[test]

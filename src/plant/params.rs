@@ -140,7 +140,7 @@ impl Default for SeaParams {
             drive: DriveParams::default(),
             link: LinkParams::default(),
             human: HumanParams::default(),
-            substeps: 10,
+            substeps: 4,
         }
     }
 }

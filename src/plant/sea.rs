@@ -1,7 +1,7 @@
 //! `Sea`: the plant a simulation steps. Holds the state, the human and the sensor noise; no clock, no IO,
 //! no allocation after `new`.
 
-use super::dynamics::{Model, State};
+use super::dynamics::{CurrentDecay, Model, State};
 use super::human::{Human, HumanMotion};
 use super::noise::GaussianNoise;
 use super::params::{PlantError, SeaParams};
@@ -35,6 +35,8 @@ pub struct Sea {
     noise: GaussianNoise,
     x: State,
     t_s: f64,
+    /// The current's decay over the last sub-step length used (the period rarely changes).
+    decay: CurrentDecay,
 }
 
 impl Sea {
@@ -59,13 +61,16 @@ impl Sea {
         params.validate()?;
         sensors.validate()?;
         human.validate()?;
+        let model = Model::new(params);
+        let decay = model.current_decay(1e-3 / f64::from(model.substeps_for(1e-3)));
         Ok(Self {
-            model: Model::new(params),
+            model,
             sensors,
             human: Human::new(human, 0.0, 0.0),
             noise: GaussianNoise::new(seed),
             x: State::default(),
             t_s: 0.0,
+            decay,
         })
     }
 
@@ -85,10 +90,13 @@ impl Sea {
         };
         let n = self.model.substeps_for(dt);
         let h = dt / f64::from(n);
+        if self.decay.h() != h {
+            self.decay = self.model.current_decay(h);
+        }
         for k in 0..n {
             let t = self.t_s + f64::from(k) * h;
             self.human.begin_substep(t, self.x.q_rad);
-            self.x = self.model.rk4(&self.human, t, &self.x, cmd, h);
+            self.x = self.model.rk4(&self.human, t, &self.x, cmd, &self.decay);
         }
         self.t_s += dt;
     }
