@@ -19,6 +19,8 @@ pub fn screw_friction_torque_nm(
 /// tanh(v/s) = (1 − e^(−2|v|/s)) / (1 + e^(−2|v|/s)) · sign v, and e^(−2|v|/s) = (e^(−|v|/v_s))² when the
 /// smoothing s equals the Stribeck velocity v_s (both 2 N/s in (62)): one `exp` serves both terms. The
 /// result equals the `tanh` form to within a few ulp of the level (≤ 1e-16 absolute in the sign factor).
+/// Above `exact_above` (N/s) the Stribeck term is below half an ulp of the Coulomb level and the smooth sign
+/// rounds to 1, so both exponentials are skipped without changing the result.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct ScrewFriction {
     /// scale · k_m (Nm per A); 0 turns friction off.
@@ -33,6 +35,7 @@ pub(crate) struct ScrewFriction {
     two_over_smoothing: f64,
     /// s = v_s: the smooth sign reuses the Stribeck exponential.
     shared_exp: bool,
+    exact_above: f64,
 }
 
 impl ScrewFriction {
@@ -46,6 +49,7 @@ impl ScrewFriction {
             inv_stribeck_velocity: 1.0 / p.stribeck_velocity_n_per_s,
             two_over_smoothing: 2.0 / p.smoothing_n_per_s,
             shared_exp: p.smoothing_n_per_s == p.stribeck_velocity_n_per_s,
+            exact_above: exact_above_n_per_s(p),
         }
     }
 
@@ -55,6 +59,11 @@ impl ScrewFriction {
         }
         let v = self.klg * screw_speed_rad_s;
         let speed = v.abs();
+        if speed > self.exact_above {
+            let magnitude =
+                self.torque_per_a * (self.coulomb_a + self.viscous_a_per_n_per_s * speed);
+            return magnitude.copysign(v);
+        }
         let stribeck = (-speed * self.inv_stribeck_velocity).exp();
         let level =
             self.coulomb_a + self.stribeck_a * stribeck + self.viscous_a_per_n_per_s * speed;
@@ -64,8 +73,23 @@ impl ScrewFriction {
             (-speed * self.two_over_smoothing).exp()
         };
         let magnitude = self.torque_per_a * level * ((1.0 - e) / (1.0 + e));
-        if v < 0.0 { -magnitude } else { magnitude }
+        magnitude.copysign(v)
     }
+}
+
+/// The force velocity (N/s) above which stribeck · e^(−|v|/v_s) < 2^−54 coulomb and e^(−2|v|/s) < 2^−54
+/// (tanh = 1 in f64); infinite without a Coulomb level (nothing to hide the Stribeck term under).
+fn exact_above_n_per_s(p: &FrictionParams) -> f64 {
+    if p.coulomb_a == 0.0 {
+        return f64::INFINITY;
+    }
+    let half_ulp = 54.0 * std::f64::consts::LN_2;
+    let stribeck = if p.stribeck_a == 0.0 {
+        0.0
+    } else {
+        p.stribeck_velocity_n_per_s * ((p.stribeck_a / p.coulomb_a).ln() + half_ulp)
+    };
+    stribeck.max(0.5 * p.smoothing_n_per_s * half_ulp)
 }
 
 #[cfg(test)]
@@ -126,6 +150,27 @@ mod tests {
             let t = screw_friction_torque_nm(&p, KM, KLG, w);
             prop_assert!((t - tanh_form(&p, w)).abs() <= 4.0 * f64::EPSILON * full);
         }
+    }
+
+    #[test]
+    fn skipping_the_exponentials_at_speed_changes_nothing() {
+        let p = FrictionParams::default();
+        let cut = exact_above_n_per_s(&p);
+        // (62): 2 (ln(0.16 / 0.44) + 54 ln 2) ≈ 72.8 N/s.
+        assert!(cut > 70.0 && cut < 75.0, "{cut}");
+        for v in [cut * 0.999, cut * 1.001, 2.0 * cut, 1e4] {
+            let w = v / KLG;
+            assert_eq!(
+                screw_friction_torque_nm(&p, KM, KLG, w),
+                tanh_form(&p, w),
+                "v = {v}"
+            );
+        }
+        let no_coulomb = FrictionParams {
+            coulomb_a: 0.0,
+            ..p
+        };
+        assert_eq!(exact_above_n_per_s(&no_coulomb), f64::INFINITY);
     }
 
     #[test]
