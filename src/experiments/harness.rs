@@ -25,6 +25,8 @@ pub enum ExperimentError {
     Fault { t_s: f64, fault: ControlFault },
     #[error("identification: {0}")]
     Identify(&'static str),
+    #[error("an experiment run panicked")]
+    RunPanicked,
     #[error("plot: {0}")]
     Plot(String),
     #[error("telemetry CSV line {line}: {reason}")]

@@ -119,6 +119,25 @@ fn time_figure(
     }
 }
 
+/// `sine_run` of each law on its own thread: the runs share nothing, so an experiment takes the wall time
+/// of its slowest run on a machine with as many cores. Results come back in the order given.
+fn sine_runs(
+    gains: &[Gains],
+    hz: f64,
+    seed: u64,
+    len: Length,
+) -> Result<Vec<(f64, Trace)>, ExperimentError> {
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = gains
+            .iter()
+            .map(|&g| scope.spawn(move || sine_run(g, hz, seed, len)))
+            .collect();
+        runs.into_iter()
+            .map(|h| h.join().unwrap_or(Err(ExperimentError::RunPanicked)))
+            .collect()
+    })
+}
+
 /// Table 2.
 pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
     let mut rep = Report::default();
@@ -130,8 +149,8 @@ pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Ex
             } else {
                 "α"
             };
-            for alpha in ALPHAS {
-                let gains = if kind == ControllerKind::Eeso {
+            let gains = ALPHAS.map(|alpha| {
+                if kind == ControllerKind::Eeso {
                     Gains::Eeso(EesoParams {
                         alpha0: alpha,
                         ..tuning.eeso
@@ -141,8 +160,10 @@ pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Ex
                         alpha,
                         ..tuning.leso
                     })
-                };
-                let (rmse_n, tr) = sine_run(gains, hz, seed, len)?;
+                }
+            });
+            let results = sine_runs(&gains, hz, seed, len)?;
+            for (alpha, (rmse_n, tr)) in ALPHAS.into_iter().zip(results) {
                 rep.rows.push(Row::Tracking {
                     controller: kind.name(),
                     alpha: Some(alpha),
@@ -172,14 +193,15 @@ pub fn tracking(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exper
     let mut rep = Report::default();
     for hz in TASK_HZ {
         let mut traces = Vec::new();
-        for kind in ControllerKind::ALL {
-            let gains = tuning.gains(kind);
+        let gains = ControllerKind::ALL.map(|kind| tuning.gains(kind));
+        let results = sine_runs(&gains, hz, seed, len)?;
+        for ((kind, gains), (rmse_n, tr)) in ControllerKind::ALL.into_iter().zip(gains).zip(results)
+        {
             let alpha = match gains {
                 Gains::Eeso(p) => Some(p.alpha0),
                 Gains::Leso(p) => Some(p.alpha),
                 _ => None,
             };
-            let (rmse_n, tr) = sine_run(gains, hz, seed, len)?;
             rep.rows.push(Row::Tracking {
                 controller: kind.name(),
                 alpha,
