@@ -5,14 +5,22 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use sead::bus::Bus;
 use sead::bus::canopen::NodeId;
 use sead::bus::canopen::cia402::Command;
+use sead::bus::canopen::cia402::MODE_CST;
 use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
 use sead::bus::canopen::pdo::Rpdo1;
+use sead::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoRequest};
 use sead::sim::{SimBus, SimParams};
 use std::hint::black_box;
 
 fn sim_cycle(c: &mut Criterion) {
     let mut bus = SimBus::new(&SimParams::default()).unwrap();
     let node = NodeId::default();
+    // Cyclic synchronous torque, or the drive ignores the target torque and the plant runs unpowered.
+    let mode = SdoRequest::InitiateDownload {
+        addr: ObjAddr::new(0x6060, 0),
+        init: Initiate::Expedited(Expedited::new(&[MODE_CST as u8]).unwrap()),
+    };
+    bus.send(&mode.to_frame(node)).unwrap();
     bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
         .unwrap();
     for cmd in [
@@ -28,6 +36,17 @@ fn sim_cycle(c: &mut Criterion) {
         bus.send(&encode_sync()).unwrap();
     }
     while bus.try_recv().unwrap().is_some() {}
+    let torque = Rpdo1 {
+        controlword: Command::EnableOperation.controlword(),
+        target_torque: 500,
+    };
+    bus.send(&torque.encode(node)).unwrap();
+    bus.send(&encode_sync()).unwrap();
+    while bus.try_recv().unwrap().is_some() {}
+    assert!(
+        bus.node().current_command_a() != 0.0,
+        "the drive must be applying torque, or the bench measures an unpowered plant"
+    );
     let mut k = 0i16;
     c.bench_function(
         "SimBus cycle (RPDO + SYNC + plant step + 2 frames back)",
