@@ -48,23 +48,48 @@ if [[ -z $where ]]; then
     if host_has_vcan; then where=host; else where=vm; fi
 fi
 
+# How many tests the suite holds for these arguments (listing needs no vcan): the run must report that many
+# passed, so a guest that stops early, a crashed binary or a filter gone wrong fails this script.
+expected=$("$test_bin" --list --format terse "$@" 2>/dev/null | grep -c ': test$' || true)
+if ((expected == 0)); then
+    log "the vcan test binary lists no test for these arguments ($*): nothing to run is a failure"
+    exit 1
+fi
+log "the suite holds $expected test(s) for these arguments"
+
+output=$(mktemp "${TMPDIR:-/tmp}/vcan-tests-output.XXXXXX")
+trap 'rm -f "$output"' EXIT
+
+set +e
 case $where in
     host)
         ip link show dev vcan0 >/dev/null 2>&1 || ip link add dev vcan0 type vcan
         ip link set dev vcan0 up
         log "running on the host's vcan0"
-        exec "$test_bin" "${test_args[@]}"
+        "$test_bin" "${test_args[@]}" 2>&1 | tee "$output"
+        status=${PIPESTATUS[0]}
         ;;
     vm)
         log "this kernel has no vcan: running in a QEMU guest"
         guest=$("$root/scripts/vm/prepare.sh" "$target_dir/vcan-vm")
         shares=(--share "$root")
         [[ $target_dir == "$root"/* ]] || shares+=(--share "$target_dir")
-        exec "$root/scripts/vm/run.sh" --guest "$guest" "${shares[@]}" \
-            --env CARGO_MANIFEST_DIR --env CARGO_PKG_NAME --env NO_COLOR -- "$test_bin" "${test_args[@]}"
+        "$root/scripts/vm/run.sh" --guest "$guest" "${shares[@]}" \
+            --env CARGO_MANIFEST_DIR --env CARGO_PKG_NAME --env NO_COLOR -- "$test_bin" "${test_args[@]}" 2>&1 |
+            tee "$output"
+        status=${PIPESTATUS[0]}
         ;;
     *)
         log "VCAN_TESTS_WHERE must be host or vm, not '$where'"
         exit 2
         ;;
 esac
+set -e
+((status == 0)) || exit "$status"
+
+passed=$(sed 's/\x1b\[[0-9;]*m//g' "$output" | awk '/^test result: / { n += $4 } END { print n + 0 }')
+if ((passed != expected)); then
+    log "only $passed of the suite's $expected test(s) passed: failing"
+    exit 1
+fi
+log "$passed of $expected test(s) passed"
