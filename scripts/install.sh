@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Install sead on this machine: release binaries, the config, the systemd units, the can0 network file and
-# the `sead` system user. Idempotent: running it again changes only what differs, and never overwrites a
-# config file an operator has edited (the shipped version is put beside it as *.new).
+# Install sead on this machine: release binaries, the config, the systemd units, the can0 network file, the
+# udev rule for /dev/cpu_dma_latency and the `sead` system user. Idempotent: running it again changes only
+# what differs, and never overwrites a config file an operator has edited (the shipped version is put beside
+# it as *.new).
 set -euo pipefail
 
 usage() {
@@ -102,6 +103,7 @@ for unit in sead.service sead@.service; do
     put 0644 "$staged/$unit" "$unitdir/$unit"
 done
 put 0644 systemd/80-can0.network "$networkdir/80-can0.network"
+put 0644 systemd/60-sead.rules "$destdir/etc/udev/rules.d/60-sead.rules"
 
 put_config "$config" "$etcdir/sead.toml"
 for example in config/*.toml config/*.dbc; do
@@ -117,6 +119,10 @@ if [[ -z "$destdir" ]]; then
     if [[ $dry -eq 1 ]] || getent group sead >/dev/null; then
         run chown root:sead "$etcdir" "$etcdir/sead.toml"
         run chmod 0750 "$etcdir"
+    fi
+    if command -v udevadm >/dev/null && [[ -d /run/udev ]]; then
+        run udevadm control --reload
+        run udevadm trigger --action=change --sysname-match=cpu_dma_latency
     fi
     if [[ -d /run/systemd/system ]]; then
         run systemctl daemon-reload

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints, every test, then the vcan tests (on the host's
-# vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing step.
+# The one test command, locally and in CI: formatting, lints, every test, the systemd units, then the vcan
+# tests (on the host's vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
 set -euo pipefail
 
@@ -47,6 +47,9 @@ trap 'rm -f "$results"' EXIT
 
 section "cargo test"
 cargo test 2>&1 | tee -a "$results"
+
+section "systemd units (scripts/check-units.sh)"
+scripts/check-units.sh
 
 section "vcan tests (scripts/vcan-tests.sh)"
 scripts/vcan-tests.sh "$@" 2>&1 | tee -a "$results"
