@@ -3,7 +3,7 @@
 
 use sead::control::{Gains, LesoParams};
 use sead::experiments::{
-    Length, Row, Setup, Tuning, bode, identify, interaction, plot, to_json, tracking,
+    Length, Row, Setup, Tuning, bode, identify, interaction, plot, robustness, to_json, tracking,
 };
 use sead::plant::SeaParams;
 
@@ -66,6 +66,89 @@ fn tracking_eeso_beats_pid_fc_and_dobc_at_both_frequencies() {
         json["results"][0]
     );
     assert_eq!(json["results"][3]["controller"], "eeso-mffc");
+    for row in json["results"].as_array().unwrap() {
+        assert!(
+            row["cmd_tv_nm_per_s"].as_f64().is_some_and(|v| v > 0.0),
+            "{row}"
+        );
+        assert!(
+            row["at_limit_pct"]
+                .as_f64()
+                .is_some_and(|v| (0.0..=100.0).contains(&v))
+        );
+    }
+}
+
+#[test]
+fn robustness_rows_cover_every_law_and_task_with_the_issues_fields() {
+    let rep = robustness::robustness(&Tuning::default(), 1, 2, Length::Quick).unwrap();
+    assert_eq!(rep.rows.len(), 16);
+    let json = to_json("robustness", &rep.rows);
+    for row in json["results"].as_array().unwrap() {
+        let keys: Vec<&str> = row
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        assert_eq!(
+            keys,
+            [
+                "controller",
+                "median_cmd_tv_nm_per_s",
+                "median_rmse_n",
+                "task",
+                "unstable",
+                "worst_rmse_n"
+            ]
+        );
+    }
+    for r in &rep.rows {
+        let Row::Robustness {
+            controller,
+            task,
+            median_rmse_n,
+            worst_rmse_n,
+            unstable,
+            ..
+        } = r
+        else {
+            panic!("robustness rows only");
+        };
+        if *unstable < 2 {
+            assert!(median_rmse_n <= worst_rmse_n, "{controller} {task}");
+        }
+    }
+    assert_eq!(rep.figures.len(), 1);
+    assert_eq!(rep.figures[0].panels.len(), 4);
+}
+
+#[test]
+fn robustness_plants_are_seeded_and_the_default_eeso_survives_two_extra_periods_of_delay() {
+    use robustness::{Perturbation, RANGES, Task, run_one};
+    use sead::control::ControllerKind;
+    // The same seed draws the same plant; another seed another.
+    assert_eq!(
+        Perturbation::draw(7, &RANGES),
+        Perturbation::draw(7, &RANGES)
+    );
+    assert_ne!(
+        Perturbation::draw(7, &RANGES),
+        Perturbation::draw(8, &RANGES)
+    );
+    let p = Perturbation {
+        extra_delay: 2,
+        ..Perturbation::nominal(1)
+    };
+    let ok = run_one(
+        &Tuning::default(),
+        ControllerKind::Eeso,
+        Task::Tracking3,
+        &p,
+        Length::Quick,
+    )
+    .unwrap();
+    assert!(!ok.unstable && ok.rmse_n < 20.0, "{ok:?}");
 }
 
 #[test]
@@ -104,7 +187,13 @@ fn impedance_eeso_rmse_is_at_most_a_third_of_pid_fc() {
                     controller,
                     rmse_n,
                     residual_deg,
-                } if *controller == name => Some((*rmse_n, *residual_deg)),
+                    cmd_tv_nm_per_s,
+                    at_limit_pct,
+                } if *controller == name => {
+                    assert!(cmd_tv_nm_per_s.is_finite() && *cmd_tv_nm_per_s > 0.0);
+                    assert!((0.0..=100.0).contains(at_limit_pct));
+                    Some((*rmse_n, *residual_deg))
+                }
                 _ => None,
             })
             .unwrap()
@@ -129,6 +218,7 @@ fn zero_force_eeso_reflects_less_than_pid_fc_and_leso() {
                     controller,
                     rms_force_n,
                     peak_force_n,
+                    ..
                 } if *controller == name => {
                     assert!(rms_force_n.is_finite() && *peak_force_n >= *rms_force_n);
                     Some(*rms_force_n)

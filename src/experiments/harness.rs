@@ -1,7 +1,9 @@
 //! The closed loop every experiment runs: the physical plant sampled through its sensors, a controller, and
 //! one control period of delay between computing a command and the drive applying it (as in the real loop,
 //! where the command computed after SYNC k is applied at SYNC k+1). Metrics use the measured force (the
-//! spring potentiometer the controller reads), as the paper's did; the true force is kept for the figures.
+//! spring potentiometer the controller reads), as the paper's did; the true force is kept for the figures
+//! and the robustness experiment. Every trace also yields the command's smoothness: its total variation per
+//! second and the share of cycles at the torque limit.
 
 use crate::control::{
     ControlFault, Controller, ControllerKind, DobcParams, EesoParams, ForceController, Gains,
@@ -65,6 +67,22 @@ pub struct Setup {
     pub human: HumanMotion,
     pub seed: u64,
     pub duration_s: f64,
+    /// Control periods of command delay beyond the one every run has (0 ..= `MAX_EXTRA_DELAY`), unmodelled
+    /// by the controllers.
+    pub extra_delay: usize,
+}
+
+/// Longest extra command delay a `Setup` may ask for (periods).
+pub const MAX_EXTRA_DELAY: usize = 2;
+
+/// The torque limit (Nm) a law's parameters clamp its command to.
+pub fn torque_limit_nm(gains: &Gains) -> f64 {
+    match gains {
+        Gains::Eeso(p) => p.torque_limit_nm,
+        Gains::Leso(p) => p.torque_limit_nm,
+        Gains::PidFc(p) => p.torque_limit_nm,
+        Gains::Dobc(p) => p.torque_limit_nm,
+    }
 }
 
 impl Setup {
@@ -76,6 +94,7 @@ impl Setup {
             human: HumanMotion::Fixed,
             seed,
             duration_s,
+            extra_delay: 0,
         }
     }
 }
@@ -93,6 +112,8 @@ pub struct Trace {
     pub alpha_hat: Vec<f64>,
     /// True joint angle (rad).
     pub joint_rad: Vec<f64>,
+    /// The controller's torque limit (Nm), for `at_limit_pct_from`.
+    pub torque_limit_nm: f64,
 }
 
 impl Trace {
@@ -111,6 +132,67 @@ impl Trace {
         } else {
             (sum / n as f64).sqrt()
         }
+    }
+
+    /// RMS of reference − true spring force over samples with t ≥ `from_s`.
+    pub fn rmse_true_from(&self, from_s: f64) -> f64 {
+        rms(self
+            .samples_from(from_s)
+            .map(|k| self.ref_n[k] - self.force_n[k]))
+    }
+
+    /// RMS of the true spring force over samples with t ≥ `from_s` (what zero force reflects).
+    pub fn rms_true_force_from(&self, from_s: f64) -> f64 {
+        rms(self.samples_from(from_s).map(|k| self.force_n[k]))
+    }
+
+    /// Total variation of the command per second, Σ|u_k − u_{k−1}| / elapsed time (Nm/s), over t ≥ `from_s`.
+    pub fn cmd_tv_nm_per_s_from(&self, from_s: f64) -> f64 {
+        let mut ks = self.samples_from(from_s);
+        let Some(first) = ks.next() else {
+            return f64::NAN;
+        };
+        let (mut tv, mut last) = (0.0, first);
+        for k in ks {
+            tv += (self.cmd_nm[k] - self.cmd_nm[last]).abs();
+            last = k;
+        }
+        let span = self.t_s[last] - self.t_s[first];
+        if span > 0.0 { tv / span } else { f64::NAN }
+    }
+
+    /// Share of cycles (%) with t ≥ `from_s` whose command is at the torque limit.
+    pub fn at_limit_pct_from(&self, from_s: f64) -> f64 {
+        let lim = self.torque_limit_nm * (1.0 - 1e-9);
+        let (mut at, mut n) = (0usize, 0usize);
+        for k in self.samples_from(from_s) {
+            n += 1;
+            if self.cmd_nm[k].abs() >= lim {
+                at += 1;
+            }
+        }
+        if n == 0 {
+            f64::NAN
+        } else {
+            100.0 * at as f64 / n as f64
+        }
+    }
+
+    fn samples_from(&self, from_s: f64) -> impl Iterator<Item = usize> + '_ {
+        (0..self.t_s.len()).filter(move |&k| self.t_s[k] >= from_s)
+    }
+}
+
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for x in v {
+        sum += x * x;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        (sum / n as f64).sqrt()
     }
 }
 
@@ -132,7 +214,10 @@ pub fn run(
         0.0,
     )?;
     let n = (setup.duration_s / DT).round() as usize;
-    let mut tr = Trace::default();
+    let mut tr = Trace {
+        torque_limit_nm: torque_limit_nm(controller.gains()),
+        ..Trace::default()
+    };
     for v in [
         &mut tr.t_s,
         &mut tr.ref_n,
@@ -144,7 +229,9 @@ pub fn run(
     ] {
         v.reserve(n);
     }
-    let mut pending_u = 0.0;
+    // Commands on their way to the drive: `delay_line[0]` is applied at the next step.
+    let extra = setup.extra_delay.min(MAX_EXTRA_DELAY);
+    let mut delay_line = [0.0; MAX_EXTRA_DELAY + 1];
     for k in 0..n {
         let t = k as f64 * DT;
         let raw = sea.sample();
@@ -168,8 +255,9 @@ pub fn run(
         tr.cmd_nm.push(u);
         tr.alpha_hat.push(controller.estimates().alpha);
         tr.joint_rad.push(truth.joint_angle_rad);
-        sea.step(pending_u / K_M_NM_PER_A, DT);
-        pending_u = u;
+        sea.step(delay_line[0] / K_M_NM_PER_A, DT);
+        delay_line.copy_within(1..=extra, 0);
+        delay_line[extra] = u;
     }
     Ok(tr)
 }
@@ -190,6 +278,41 @@ mod tests {
         assert!((tr.rmse_from(0.0) - (8.0f64 / 3.0).sqrt()).abs() < 1e-12);
         assert!((tr.rmse_from(2.0) - 2.0).abs() < 1e-12);
         assert!(tr.rmse_from(5.0).is_nan());
+    }
+
+    #[test]
+    fn smoothness_is_total_variation_per_second_and_cycles_at_the_limit() {
+        let tr = Trace {
+            t_s: vec![0.0, 1.0, 2.0, 3.0],
+            ref_n: vec![0.0; 4],
+            force_n: vec![1.0, -1.0, 1.0, -1.0],
+            measured_n: vec![0.0; 4],
+            cmd_nm: vec![0.0, 0.1, -0.1, 0.1],
+            torque_limit_nm: 0.1,
+            ..Trace::default()
+        };
+        assert!((tr.cmd_tv_nm_per_s_from(0.0) - 0.5 / 3.0).abs() < 1e-12);
+        assert!((tr.cmd_tv_nm_per_s_from(1.0) - 0.2).abs() < 1e-12);
+        assert!((tr.at_limit_pct_from(0.0) - 75.0).abs() < 1e-12);
+        assert!((tr.rmse_true_from(0.0) - 1.0).abs() < 1e-12);
+        assert!(tr.cmd_tv_nm_per_s_from(3.0).is_nan());
+    }
+
+    #[test]
+    fn extra_delay_holds_the_command_back_by_whole_periods() {
+        // Open loop: a constant command; the drive current (and so the force) starts later with more delay.
+        let first_move = |extra| {
+            let mut c = Controller::new(Gains::default_for(ControllerKind::Leso)).unwrap();
+            let mut mode = Mode::Trajectory(crate::control::Trajectory::Constant { f: 30.0 });
+            let setup = Setup {
+                extra_delay: extra,
+                ..Setup::bench(1, 0.02)
+            };
+            let tr = run(&mut c, &mut mode, &setup).unwrap();
+            tr.force_n.iter().position(|f| f.abs() > 1e-6).unwrap()
+        };
+        assert_eq!(first_move(1), first_move(0) + 1);
+        assert_eq!(first_move(2), first_move(0) + 2);
     }
 
     #[test]

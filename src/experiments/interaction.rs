@@ -35,6 +35,7 @@ fn setup(human: HumanMotion, seed: u64, duration_s: f64) -> Setup {
         human,
         seed,
         duration_s,
+        extra_delay: 0,
     }
 }
 
@@ -46,12 +47,21 @@ fn series(label: String, hue: Hue, tr: &Trace, f: impl Fn(usize) -> f64) -> Seri
     )
 }
 
-/// One controller's force and joint angle, added to the force and joint panels of figs 12 and 13.
-fn add_traces(force: &mut Panel, joint: &mut Panel, kind: ControllerKind, tr: &Trace) {
+/// One controller's force, command and joint angle, added to the panels of figs 12 and 13.
+fn add_traces(
+    force: &mut Panel,
+    command: &mut Panel,
+    joint: &mut Panel,
+    kind: ControllerKind,
+    tr: &Trace,
+) {
     let (label, hue) = (kind.name().to_uppercase(), Hue::Controller(kind));
     force
         .series
         .push(series(label.clone(), hue, tr, |k| tr.force_n[k]));
+    command
+        .series
+        .push(series(label.clone(), hue, tr, |k| tr.cmd_nm[k]));
     joint
         .series
         .push(series(label, hue, tr, |k| tr.joint_rad[k] / DEG));
@@ -69,11 +79,22 @@ fn figure(name: &str, title: &str, panels: Vec<Panel>) -> Figure {
     }
 }
 
+/// Run time of the zero-force experiment (s): two moves there and back, one in the quick variant.
+pub fn zero_force_duration_s(len: Length) -> f64 {
+    if len == Length::Full { 6.0 } else { 3.0 }
+}
+
+/// Run time of the impedance experiment (s): two push-release cycles (3.3 s each), one in the quick variant.
+pub fn impedance_duration_s(len: Length) -> f64 {
+    if len == Length::Full { 6.6 } else { 3.3 }
+}
+
 /// Fig 12: reflected force while the operator moves the joint.
 pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
-    let duration = if len == Length::Full { 6.0 } else { 3.0 };
+    let duration = zero_force_duration_s(len);
     let mut rep = Report::default();
     let mut force = Panel::empty("force F (N)");
+    let mut command = Panel::empty("command u (Nm)");
     let mut joint = Panel::empty("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
@@ -86,13 +107,15 @@ pub fn zero_force(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exp
             controller: kind.name(),
             rms_force_n: rms,
             peak_force_n: peak,
+            cmd_tv_nm_per_s: tr.cmd_tv_nm_per_s_from(0.0),
+            at_limit_pct: tr.at_limit_pct_from(0.0),
         });
-        add_traces(&mut force, &mut joint, kind, &tr);
+        add_traces(&mut force, &mut command, &mut joint, kind, &tr);
     }
     rep.figures.push(figure(
         "zero-force",
         "Zero-force control, operator moving the joint between 0° and 40°",
-        vec![force, joint],
+        vec![force, command, joint],
     ));
     Ok(rep)
 }
@@ -103,11 +126,11 @@ const RESIDUAL_WINDOW_S: f64 = 0.5;
 /// Fig 13: impedance control, push and release; RMSE of force tracking and the joint's largest |q| over the
 /// last `RESIDUAL_WINDOW_S` of the final release (how far it still is from equilibrium).
 pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, ExperimentError> {
-    // Two push-release cycles (3.3 s each), one in the quick variant.
-    let duration = if len == Length::Full { 6.6 } else { 3.3 };
+    let duration = impedance_duration_s(len);
     let mut rep = Report::default();
     let mut force = Panel::empty("force F (N)");
     let mut error = Panel::empty("error F_d - F (N)");
+    let mut command = Panel::empty("command u (Nm)");
     let mut joint = Panel::empty("joint angle q (deg)");
     for kind in ControllerKind::ALL {
         let mut c = Controller::new(tuning.gains(kind))?;
@@ -124,6 +147,8 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
             controller: kind.name(),
             rmse_n: tr.rmse_from(0.0),
             residual_deg: residual,
+            cmd_tv_nm_per_s: tr.cmd_tv_nm_per_s_from(0.0),
+            at_limit_pct: tr.at_limit_pct_from(0.0),
         });
         // Each controller's F_d follows its own joint angle, so the figure shows each one's error.
         error.series.push(series(
@@ -132,12 +157,12 @@ pub fn impedance(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Expe
             &tr,
             |k| tr.ref_n[k] - tr.measured_n[k],
         ));
-        add_traces(&mut force, &mut joint, kind, &tr);
+        add_traces(&mut force, &mut command, &mut joint, kind, &tr);
     }
     rep.figures.push(figure(
         "impedance",
         "Impedance control F_d = -Kq/r, K = 0.035 Nm/deg: push to 20° and release",
-        vec![force, error, joint],
+        vec![force, error, command, joint],
     ));
     Ok(rep)
 }

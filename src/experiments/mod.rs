@@ -16,6 +16,7 @@ pub use harness::{DT, ExperimentError, Setup, Trace, Tuning, run};
 pub mod identify;
 pub mod interaction;
 pub mod report;
+pub mod robustness;
 pub mod tracking;
 
 pub use report::{Figure, Panel, Report, Row, Series, to_json, to_table};
@@ -37,6 +38,7 @@ pub fn run_named(
         "impedance" => interaction::impedance(tuning, seed, len),
         "identify" => identify::identify(seed, len),
         "bode" => bode::bode(tuning, seed, len),
+        "robustness" => robustness::robustness(tuning, seed, robustness::DEFAULT_PLANTS, len),
         _ => Err(ExperimentError::Unknown),
     }
 }

@@ -14,17 +14,44 @@ pub enum Row {
         alpha: Option<f64>,
         task_hz: f64,
         rmse_n: f64,
+        /// Total variation of the command per second (Nm/s).
+        cmd_tv_nm_per_s: f64,
+        /// Share of cycles with the command at the torque limit (%).
+        at_limit_pct: f64,
     },
     ZeroForce {
         controller: &'static str,
         rms_force_n: f64,
         peak_force_n: f64,
+        cmd_tv_nm_per_s: f64,
+        at_limit_pct: f64,
     },
     Impedance {
         controller: &'static str,
         rmse_n: f64,
         /// Largest |q| (deg) over the end of the last release, where the joint should be back at equilibrium.
         residual_deg: f64,
+        cmd_tv_nm_per_s: f64,
+        at_limit_pct: f64,
+    },
+    /// One law on one task over the robustness experiment's plants; RMSE on the true spring force.
+    Robustness {
+        controller: &'static str,
+        task: &'static str,
+        median_rmse_n: f64,
+        worst_rmse_n: f64,
+        median_cmd_tv_nm_per_s: f64,
+        /// Runs that faulted, became non-finite or left the force range.
+        unstable: usize,
+    },
+    /// The daemon's scenario offline (`smoothness`): one law with one tuning.
+    Smoothness {
+        controller: &'static str,
+        /// What was varied and its value (e.g. "default", "wc=8").
+        tuning: String,
+        rmse_n: f64,
+        cmd_tv_nm_per_s: f64,
+        at_limit_pct: f64,
     },
     Identify {
         b: f64,
@@ -54,6 +81,8 @@ impl Row {
                 alpha,
                 task_hz,
                 rmse_n,
+                cmd_tv_nm_per_s,
+                at_limit_pct,
             } => vec![
                 ("controller", controller.to_string()),
                 (
@@ -62,24 +91,62 @@ impl Row {
                 ),
                 ("task_hz", format!("{task_hz}")),
                 ("rmse_n", g(*rmse_n)),
+                ("cmd_tv_nm_per_s", g(*cmd_tv_nm_per_s)),
+                ("at_limit_pct", g(*at_limit_pct)),
             ],
             Row::ZeroForce {
                 controller,
                 rms_force_n,
                 peak_force_n,
+                cmd_tv_nm_per_s,
+                at_limit_pct,
             } => vec![
                 ("controller", controller.to_string()),
                 ("rms_force_n", g(*rms_force_n)),
                 ("peak_force_n", g(*peak_force_n)),
+                ("cmd_tv_nm_per_s", g(*cmd_tv_nm_per_s)),
+                ("at_limit_pct", g(*at_limit_pct)),
             ],
             Row::Impedance {
                 controller,
                 rmse_n,
                 residual_deg,
+                cmd_tv_nm_per_s,
+                at_limit_pct,
             } => vec![
                 ("controller", controller.to_string()),
                 ("rmse_n", g(*rmse_n)),
                 ("residual_deg", g(*residual_deg)),
+                ("cmd_tv_nm_per_s", g(*cmd_tv_nm_per_s)),
+                ("at_limit_pct", g(*at_limit_pct)),
+            ],
+            Row::Robustness {
+                controller,
+                task,
+                median_rmse_n,
+                worst_rmse_n,
+                median_cmd_tv_nm_per_s,
+                unstable,
+            } => vec![
+                ("controller", controller.to_string()),
+                ("task", task.to_string()),
+                ("median_rmse_n", g(*median_rmse_n)),
+                ("worst_rmse_n", g(*worst_rmse_n)),
+                ("median_tv", g(*median_cmd_tv_nm_per_s)),
+                ("unstable", unstable.to_string()),
+            ],
+            Row::Smoothness {
+                controller,
+                tuning,
+                rmse_n,
+                cmd_tv_nm_per_s,
+                at_limit_pct,
+            } => vec![
+                ("controller", controller.to_string()),
+                ("tuning", tuning.clone()),
+                ("rmse_n", g(*rmse_n)),
+                ("cmd_tv_nm_per_s", g(*cmd_tv_nm_per_s)),
+                ("at_limit_pct", g(*at_limit_pct)),
             ],
             Row::Identify {
                 b,
@@ -224,13 +291,13 @@ pub fn to_table(rows: &[Row]) -> String {
                 out.push('\n');
             }
             for h in &header {
-                out.push_str(&format!("{h:>14}"));
+                out.push_str(&format!("{h:>16}"));
             }
             out.push('\n');
             last_header = header;
         }
         for (_, v) in &cells {
-            out.push_str(&format!("{v:>14}"));
+            out.push_str(&format!("{v:>16}"));
         }
         out.push('\n');
     }

@@ -54,7 +54,7 @@ pub fn sine_run_on(gains: Gains, hz: f64, setup: &Setup) -> Result<(f64, Trace),
     Ok((tr.rmse_from(0.0), tr))
 }
 
-/// Force (with the reference) and error panels, plus log10 α̂ for the EESO; one run per `(label, hue, trace)`.
+/// Force (with the reference), error and command panels, plus log10 α̂ for the EESO; one run per `(label, hue, trace)`.
 fn time_figure(
     name: String,
     title: String,
@@ -63,6 +63,7 @@ fn time_figure(
 ) -> Figure {
     let mut force = Panel::empty("force (N)");
     let mut error = Panel::empty("error F_d - F (N)");
+    let mut command = Panel::empty("command u (Nm)");
     let mut alpha = Panel::empty("log10 α̂ (α̂ in N/(Nm s²))");
     if let Some((_, _, first)) = runs.first() {
         force.series.push(Series::line(
@@ -95,6 +96,15 @@ fn time_figure(
                 .map(|(t, (r, f))| (*t, r - f))
                 .collect(),
         ));
+        command.series.push(Series::line(
+            label.clone(),
+            *hue,
+            tr.t_s
+                .iter()
+                .copied()
+                .zip(tr.cmd_nm.iter().copied())
+                .collect(),
+        ));
         alpha.series.push(Series::line(
             label.clone(),
             *hue,
@@ -105,7 +115,7 @@ fn time_figure(
                 .collect(),
         ));
     }
-    let mut panels = vec![force, error];
+    let mut panels = vec![force, error, command];
     if with_alpha {
         panels.push(alpha);
     }
@@ -169,6 +179,8 @@ pub fn alpha_sweep(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Ex
                     alpha: Some(alpha),
                     task_hz: hz,
                     rmse_n,
+                    cmd_tv_nm_per_s: tr.cmd_tv_nm_per_s_from(0.0),
+                    at_limit_pct: tr.at_limit_pct_from(0.0),
                 });
                 traces.push((format!("{symbol} = {alpha:.0e}"), Hue::Alpha(alpha), tr));
             }
@@ -207,6 +219,8 @@ pub fn tracking(tuning: &Tuning, seed: u64, len: Length) -> Result<Report, Exper
                 alpha,
                 task_hz: hz,
                 rmse_n,
+                cmd_tv_nm_per_s: tr.cmd_tv_nm_per_s_from(0.0),
+                at_limit_pct: tr.at_limit_pct_from(0.0),
             });
             traces.push((kind.name().to_uppercase(), Hue::Controller(kind), tr));
         }

@@ -1,4 +1,4 @@
-//! `sea-sim experiment NAME [--json] [--plot DIR] [--seed N]`: run one of the paper's experiments on the
+//! `sea-sim experiment NAME [--json] [--plot DIR] [--seed N] [--plants N]`: run one of the paper's experiments on the
 //! simulated plant and print a table (or JSON), optionally writing SVG figures.
 
 use std::path::PathBuf;
@@ -14,6 +14,7 @@ pub enum Name {
     Impedance,
     Identify,
     Bode,
+    Robustness,
 }
 
 impl Name {
@@ -25,6 +26,7 @@ impl Name {
             Name::Impedance => "impedance",
             Name::Identify => "identify",
             Name::Bode => "bode",
+            Name::Robustness => "robustness",
         }
     }
 }
@@ -43,6 +45,9 @@ pub struct Args {
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Plants of the robustness experiment (seeds SEED … SEED + N − 1).
+    #[arg(long, default_value_t = experiments::robustness::DEFAULT_PLANTS)]
+    plants: usize,
     /// Shorter runs (what the integration tests use).
     #[arg(long)]
     quick: bool,
@@ -55,8 +60,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Length::Full
     };
     let name = args.name.as_str();
-    let report: Report = experiments::run_named(name, &Tuning::default(), args.seed, len)
-        .with_context(|| format!("experiment {name} failed"))?;
+    let tuning = Tuning::default();
+    let report: Report = match args.name {
+        Name::Robustness => {
+            experiments::robustness::robustness(&tuning, args.seed, args.plants.max(1), len)
+        }
+        _ => experiments::run_named(name, &tuning, args.seed, len),
+    }
+    .with_context(|| format!("experiment {name} failed"))?;
     if args.json {
         println!(
             "{}",
