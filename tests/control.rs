@@ -510,7 +510,113 @@ fn adaptations() -> impl Strategy<Value = AlphaAdaptation> {
                 highpass,
             }
         }),
+        (
+            0.0..2000.0f64,
+            1.0..1e4f64,
+            0.0..50.0f64,
+            0.0..50.0f64,
+            0.01..100.0f64
+        )
+            .prop_map(|(gamma, nu, highpass, sigma, mean_tau_s)| {
+                AlphaAdaptation::SigmaMod {
+                    gamma,
+                    nu,
+                    highpass,
+                    sigma,
+                    mean_tau_s,
+                }
+            }),
+        rls_params(),
+        (0.0..2000.0f64, 1.0..1e4f64, 0.0..50.0f64, 0.0..1e4f64).prop_map(
+            |(gamma, nu, highpass, width)| AlphaAdaptation::DeadZone {
+                gamma,
+                nu,
+                highpass,
+                width,
+            }
+        ),
     ]
+}
+
+fn rls_params() -> impl Strategy<Value = AlphaAdaptation> {
+    (
+        1.0..1e4f64,
+        0.0..50.0f64,
+        0.0..10.0f64,
+        1e-3..1e4f64,
+        1e-3..1.0f64,
+    )
+        .prop_map(
+            |(nu, highpass, drift, p_max, max_step)| AlphaAdaptation::Rls {
+                nu,
+                highpass,
+                drift,
+                p_max,
+                max_step,
+            },
+        )
+}
+
+/// Largest |Δ ln α̂| between consecutive samples.
+fn largest_log_step(alphas: &[f64]) -> f64 {
+    alphas
+        .windows(2)
+        .map(|w| (w[1] / w[0]).ln().abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn without_excitation_the_rls_update_keeps_alpha_hat_still() {
+    // A constant command carries no information on α (the high-passed regressor is zero): α̂ must not
+    // move, however large the (constant) prediction error, while the gradient-type updates are free to.
+    let mut c = EesoMffc::new(EesoParams::default()).unwrap();
+    let r = Reference {
+        f: 10.0,
+        df: 0.0,
+        ddf: 0.0,
+    };
+    // Settle on a force that never moves: the command goes to the limit and stays (constant u).
+    let mut alphas = Vec::new();
+    for _ in 0..3000 {
+        c.step(0.0, &r, T).unwrap();
+        alphas.push(c.estimates().alpha);
+    }
+    let late = &alphas[1000..];
+    assert!(
+        late.iter().all(|a| *a == late[0]),
+        "alpha_hat moved without excitation: {} .. {}",
+        late.iter().cloned().fold(f64::MAX, f64::min),
+        late.iter().cloned().fold(0.0, f64::max)
+    );
+}
+
+#[test]
+fn the_default_alpha_update_is_rls_and_the_papers_gradient_is_kept() {
+    assert!(matches!(
+        EesoParams::default().adaptation,
+        AlphaAdaptation::Rls { .. }
+    ));
+    let p = EesoParams {
+        adaptation: AlphaAdaptation::Gradient { gamma: 1e3 },
+        ..EesoParams::default()
+    };
+    let (rmse, _) = closed_loop(&mut EesoMffc::new(p).unwrap(), STEP, 2.0, false);
+    assert!(rmse.is_finite());
+    let bad = AlphaAdaptation::Rls {
+        nu: 500.0,
+        highpass: 5.0,
+        drift: 0.01,
+        p_max: 0.0,
+        max_step: 0.3,
+    };
+    assert!(
+        EesoParams {
+            adaptation: bad,
+            ..EesoParams::default()
+        }
+        .validate()
+        .is_err()
+    );
 }
 
 proptest! {
@@ -547,6 +653,28 @@ proptest! {
             let a = c.estimates().alpha;
             prop_assert!(a >= p.alpha_low && a <= p.alpha_high, "alpha_hat {}", a);
         }
+    }
+
+    #[test]
+    fn rls_steps_are_bounded_and_alpha_hat_stays_projected(
+        alpha0 in 1e3..1e9f64,
+        adaptation in rls_params(),
+        forces in proptest::collection::vec(-200.0..200.0f64, 50..300),
+        refs in proptest::collection::vec((-200.0..200.0f64, -1e4..1e4f64, -1e6..1e6f64), 50..300),
+    ) {
+        let AlphaAdaptation::Rls { max_step, .. } = adaptation else { unreachable!() };
+        let p = EesoParams { alpha0, adaptation, ..EesoParams::default() };
+        let mut c = EesoMffc::new(p).unwrap();
+        let mut alphas = vec![c.estimates().alpha];
+        for (f, (rf, rdf, rddf)) in forces.iter().zip(&refs) {
+            let r = Reference { f: *rf, df: *rdf, ddf: *rddf };
+            prop_assert!(c.step(*f, &r, T).is_ok());
+            let a = c.estimates().alpha;
+            prop_assert!(a >= p.alpha_low && a <= p.alpha_high, "alpha_hat {}", a);
+            alphas.push(a);
+        }
+        // One sample moves ln α̂ by at most max_step (a projection only shortens a step).
+        prop_assert!(largest_log_step(&alphas) <= max_step * (1.0 + 1e-9), "{}", largest_log_step(&alphas));
     }
 
     #[test]

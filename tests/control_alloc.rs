@@ -33,8 +33,34 @@ fn control_path_does_not_allocate() {
     let v: Vec<u64> = std::hint::black_box(Vec::with_capacity(4));
     assert!(ALLOCS.load(Ordering::SeqCst) > probe && v.capacity() >= 4);
 
+    let eeso_with = |adaptation| {
+        Controller::new(Gains::Eeso(EesoParams {
+            adaptation,
+            ..EesoParams::default()
+        }))
+        .unwrap()
+    };
     let mut ctrls = [
         Controller::new(Gains::default_for(ControllerKind::Eeso)).unwrap(),
+        eeso_with(AlphaAdaptation::Gradient { gamma: 1e3 }),
+        eeso_with(AlphaAdaptation::LogNormalized {
+            gamma: 150.0,
+            nu: 500.0,
+            highpass: 5.0,
+        }),
+        eeso_with(AlphaAdaptation::SigmaMod {
+            gamma: 150.0,
+            nu: 500.0,
+            highpass: 5.0,
+            sigma: 2.0,
+            mean_tau_s: 5.0,
+        }),
+        eeso_with(AlphaAdaptation::DeadZone {
+            gamma: 150.0,
+            nu: 500.0,
+            highpass: 5.0,
+            width: 1000.0,
+        }),
         Controller::new(Gains::default_for(ControllerKind::Leso)).unwrap(),
         Controller::new(Gains::default_for(ControllerKind::PidFc)).unwrap(),
         Controller::new(Gains::default_for(ControllerKind::Dobc)).unwrap(),
@@ -73,7 +99,7 @@ fn control_path_does_not_allocate() {
         }
         if k == 1000 {
             ctrls[0].retune(retuned).unwrap();
-            ctrls[1]
+            ctrls[5]
                 .switch(Gains::default_for(ControllerKind::Eeso), 1.0, 0.01)
                 .unwrap();
         }

@@ -35,7 +35,6 @@ fn alpha_sweep_eeso_is_robust_across_four_decades_of_alpha0() {
         let e = rmse(&rep.rows, "eeso-mffc", hz);
         let l = rmse(&rep.rows, "leso-mffc", hz);
         assert_eq!((e.len(), l.len()), (4, 4));
-        assert!(spread(&e) <= 1.2, "EESO at {hz} Hz: {e:?}");
         // LESO degrades with α; by at least 3x at 0.3 Hz. At 3 Hz the screw friction floors its best case
         // (~15 N against 28.3 N for no tracking at all), see `without_screw_friction_...`.
         assert!(
@@ -44,6 +43,30 @@ fn alpha_sweep_eeso_is_robust_across_four_decades_of_alpha0() {
         );
         // One tuning: EESO at its worst α0 still beats LESO at its worst α.
         assert!(e.iter().cloned().fold(0.0, f64::max) < l.iter().cloned().fold(0.0, f64::max));
+    }
+}
+
+#[test]
+fn alpha_sweep_full_eeso_spread_within_1_2x_on_five_seeds_and_no_worse_than_before() {
+    // Issue 10 on the full runs (`sea-sim experiment alpha-sweep --seed N`): max/min over α0 ≤ 1.2 at 0.3
+    // and 3 Hz for noise seeds 1–5, and on seed 1 no α0 more than 5 % worse than before the α̂ update
+    // changed (2.51/2.67/2.54/2.54 and 11.95/12.56/13.16/12.60 N for α0 = 1e4/1e6/1e7/1e8).
+    let before = [[2.51, 2.67, 2.54, 2.54], [11.95, 12.56, 13.16, 12.60]];
+    for seed in 1..=5 {
+        let rep = tracking::alpha_sweep(&Tuning::default(), seed, Length::Full).unwrap();
+        for (i, hz) in tracking::TASK_HZ.into_iter().enumerate() {
+            let e = rmse(&rep.rows, "eeso-mffc", hz);
+            assert!(spread(&e) <= 1.2, "EESO seed {seed} at {hz} Hz: {e:?}");
+            if seed == 1 {
+                for (now, was) in e.iter().zip(before[i]) {
+                    assert!(
+                        *now <= 1.05 * was,
+                        "seed 1 at {hz} Hz: {e:?} vs {:?}",
+                        before[i]
+                    );
+                }
+            }
+        }
     }
 }
 
@@ -320,4 +343,60 @@ fn telemetry_csv_becomes_a_figure_and_bad_csv_is_an_error() {
     let svg = std::fs::read_to_string(&out).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("polyline"));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn smoothness_the_default_eeso_stays_off_the_torque_limit_where_the_old_update_chattered() {
+    use sead::control::{AlphaAdaptation, EesoParams};
+    use sead::experiments::smoothness::daemon_sine;
+    let (now, _) = daemon_sine(Gains::Eeso(EesoParams::default()), 1, Length::Quick).unwrap();
+    let before = Gains::Eeso(EesoParams {
+        adaptation: AlphaAdaptation::LogNormalized {
+            gamma: 150.0,
+            nu: 500.0,
+            highpass: 5.0,
+        },
+        ..EesoParams::default()
+    });
+    let (old, _) = daemon_sine(before, 1, Length::Quick).unwrap();
+    assert_eq!(now.at_limit_pct, 0.0, "{now:?}");
+    assert!(old.at_limit_pct > 0.0, "{old:?}");
+    assert!(now.rmse_n <= 1.6, "{now:?}");
+    assert!(
+        now.cmd_tv_nm_per_s < 0.8 * old.cmd_tv_nm_per_s,
+        "{now:?} vs {old:?}"
+    );
+}
+
+#[test]
+fn robustness_eeso_has_no_unstable_run_and_the_lowest_worst_case_in_tracking() {
+    let rep = robustness::robustness(&Tuning::default(), 1, 8, Length::Quick).unwrap();
+    let get = |law: &str, task: &str| {
+        rep.rows
+            .iter()
+            .find_map(|r| match r {
+                Row::Robustness {
+                    controller,
+                    task: t,
+                    worst_rmse_n,
+                    unstable,
+                    ..
+                } if *controller == law && *t == task => Some((*worst_rmse_n, *unstable)),
+                _ => None,
+            })
+            .unwrap()
+    };
+    for task in ["tracking-0.3hz", "tracking-3hz", "zero-force", "impedance"] {
+        assert_eq!(get("eeso-mffc", task).1, 0, "{task}");
+    }
+    for task in ["tracking-0.3hz", "tracking-3hz", "impedance"] {
+        let e = get("eeso-mffc", task).0;
+        for law in ["pid-fc", "dobc", "leso-mffc"] {
+            assert!(
+                e < get(law, task).0,
+                "{task}: eeso {e} vs {law} {:?}",
+                get(law, task)
+            );
+        }
+    }
 }

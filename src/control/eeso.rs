@@ -54,6 +54,9 @@ pub struct EesoMffc {
     lag: (f64, f64),
     /// High-passed x̂3 and α̂-free regressor for the α̂ step: (previous x̂3, previous u_f, hp x̂3, hp u_f).
     hp: [f64; 4],
+    /// Slow mean of ln α̂ (`SigmaMod`) and the covariance of ln α̂ (`Rls`).
+    ln_mean: f64,
+    cov: f64,
     bump: Bump,
 }
 
@@ -70,6 +73,8 @@ impl EesoMffc {
             u_f: [0.0; 3],
             lag: (0.0, 0.0),
             hp: [0.0; 4],
+            ln_mean: params.alpha0.ln(),
+            cov: initial_cov(&params.adaptation),
             bump: Bump::default(),
         })
     }
@@ -87,6 +92,12 @@ impl EesoMffc {
         self.eso.set_bandwidth(params.wo, params.discretization);
         self.lag = (0.0, 0.0);
         self.alpha_hat = self.alpha_hat.clamp(params.alpha_low, params.alpha_high);
+        self.ln_mean = self
+            .ln_mean
+            .clamp(params.alpha_low.ln(), params.alpha_high.ln());
+        if self.cov <= 0.0 {
+            self.cov = initial_cov(&params.adaptation);
+        }
         self.bump.arm(self.hist.last());
         Ok(())
     }
@@ -94,29 +105,75 @@ impl EesoMffc {
     /// Restart the input-gain estimate from α0.
     pub fn reset_alpha(&mut self) {
         self.alpha_hat = self.params.alpha0;
+        self.ln_mean = self.alpha_hat.ln();
+        self.cov = initial_cov(&self.params.adaptation);
         self.bump.arm(self.hist.last());
     }
 
-    fn adapt_alpha(&self, w: f64, u: f64, hp: &[f64; 4], dt: f64) -> f64 {
+    /// The next (α̂, slow mean of ln α̂, covariance) from the prediction error `w` on the regressor `u`.
+    fn adapt_alpha(&self, w: f64, u: f64, hp: &[f64; 4], dt: f64) -> (f64, f64, f64) {
         let (low, high) = (self.params.alpha_low, self.params.alpha_high);
+        let (alpha, mut mean, mut cov) = (self.alpha_hat, self.ln_mean, self.cov);
+        // The regression the log-domain updates use: high-passed, or as it is.
+        let (w, u) = if self.params.adaptation.highpass() > 0.0 {
+            (hp[2] - alpha * hp[3], hp[3])
+        } else {
+            (w, u)
+        };
+        let au = alpha * u;
+        let normalized = |gamma: f64, nu: f64| dt * gamma * w * au / (nu * nu + w * w + au * au);
         let next = match self.params.adaptation {
-            AlphaAdaptation::Gradient { gamma } => self.alpha_hat + dt * gamma * w * u,
-            AlphaAdaptation::LogNormalized {
+            AlphaAdaptation::Gradient { gamma } => alpha + dt * gamma * w * u,
+            AlphaAdaptation::LogNormalized { gamma, nu, .. } => alpha * normalized(gamma, nu).exp(),
+            AlphaAdaptation::SigmaMod {
                 gamma,
                 nu,
-                highpass,
+                sigma,
+                mean_tau_s,
+                ..
             } => {
-                let (w, u) = if highpass > 0.0 {
-                    (hp[2] - self.alpha_hat * hp[3], hp[3])
+                let ln = alpha.ln();
+                mean += dt * (ln - mean) / mean_tau_s;
+                (ln + normalized(gamma, nu) - dt * sigma * (ln - mean)).exp()
+            }
+            AlphaAdaptation::Rls {
+                nu,
+                drift,
+                p_max,
+                max_step,
+                ..
+            } => {
+                let p = (cov + drift * dt).min(p_max);
+                let den = nu * nu + au * au * p;
+                // One sample never moves α̂ by more than a factor e^±max_step; the covariance only
+                // shrinks by the share of the least-squares step that was taken, so a clamped start
+                // (α0 decades off) keeps its gain until α̂ has got there.
+                let full = p * au * w / den;
+                let step = full.clamp(-max_step, max_step);
+                let taken = if full == 0.0 { 1.0 } else { step / full };
+                cov = p - taken * (p - p * nu * nu / den);
+                alpha * step.exp()
+            }
+            AlphaAdaptation::DeadZone {
+                gamma, nu, width, ..
+            } => {
+                let keep = if w.abs() > width {
+                    1.0 - (width / w).powi(2)
                 } else {
-                    (w, u)
+                    0.0
                 };
-                let au = self.alpha_hat * u;
-                let step = dt * gamma * w * au / (nu * nu + w * w + au * au);
-                self.alpha_hat * step.exp()
+                alpha * (keep * normalized(gamma, nu)).exp()
             }
         };
-        next.clamp(low, high)
+        (next.clamp(low, high), mean, cov)
+    }
+}
+
+/// RLS starts as uncertain as it may be; the other updates carry no covariance.
+fn initial_cov(a: &AlphaAdaptation) -> f64 {
+    match *a {
+        AlphaAdaptation::Rls { p_max, .. } => p_max,
+        _ => 0.0,
     }
 }
 
@@ -142,14 +199,15 @@ impl ForceController for EesoMffc {
         let w = accel - self.d_hat - self.alpha_hat * u_f[2];
         let d_hat = self.d_hat + dt * self.params.gamma_d * w;
         let mut hp = self.hp;
-        if let AlphaAdaptation::LogNormalized { highpass, .. } = self.params.adaptation {
+        let highpass = self.params.adaptation.highpass();
+        if highpass > 0.0 {
             let k = 1.0 / (1.0 + highpass * dt);
             hp[2] = k * (hp[2] + accel - hp[0]);
             hp[3] = k * (hp[3] + u_f[2] - hp[1]);
             hp[0] = accel;
             hp[1] = u_f[2];
         }
-        let alpha_hat = self.adapt_alpha(w, u_f[2], &hp, dt);
+        let (alpha_hat, ln_mean, cov) = self.adapt_alpha(w, u_f[2], &hp, dt);
         let v = self.gains.desired_accel(r, force_n, rate);
         let mut bump = self.bump;
         let lim = self.params.torque_limit_nm;
@@ -159,6 +217,8 @@ impl ForceController for EesoMffc {
         }
         self.d_hat = d_hat;
         self.alpha_hat = alpha_hat;
+        self.ln_mean = ln_mean;
+        self.cov = cov;
         self.bump = bump;
         self.u_f = u_f;
         self.hp = hp;

@@ -72,6 +72,43 @@ pub enum AlphaAdaptation {
     /// driving it. With `highpass` > 0 (rad/s) the α̂ step regresses the high-passed x̂3 on the high-passed
     /// command, so the slowly varying part (which d̂ is still absorbing) does not drag α̂ along.
     LogNormalized { gamma: f64, nu: f64, highpass: f64 },
+    /// `LogNormalized` plus σ-modification toward a slow mean m of ln α̂:
+    /// (ln α̂)' = normalized step − σ·(ln α̂ − m), m' = (ln α̂ − m)/τ_m. A dip that the regression only
+    /// supports for a moment (a friction reversal) is pulled back; a move the data keeps asking for
+    /// drags m along and stays.
+    SigmaMod {
+        gamma: f64,
+        nu: f64,
+        highpass: f64,
+        /// Leak rate σ toward the mean (1/s).
+        sigma: f64,
+        /// Time constant τ_m of the slow mean (s).
+        mean_tau_s: f64,
+    },
+    /// Scalar recursive least squares on θ = ln α̂ with the regressor φ = α̂·u_f (high-passed like
+    /// `LogNormalized`): gain K = Pφ/(ν² + φ²P), P ← P·ν²/(ν² + φ²P), then P grows by `drift`·dt up to
+    /// `p_max`. Without excitation (φ ≈ 0) θ does not move and P stays bounded; with it the step is the
+    /// least-squares one, weighted by how much the data has already said.
+    Rls {
+        /// Prediction-error noise ν (N/s²).
+        nu: f64,
+        highpass: f64,
+        /// Random-walk rate of ln α assumed between samples ((ln units)² per s).
+        drift: f64,
+        /// Covariance bound ((ln units)²).
+        p_max: f64,
+        /// Largest change of ln α̂ in one sample.
+        max_step: f64,
+    },
+    /// `LogNormalized` with a dead zone: the step is scaled by max(0, 1 − (δ/w)²) on the high-passed
+    /// prediction error w, so errors within the observer's noise level δ (N/s²) move nothing.
+    DeadZone {
+        gamma: f64,
+        nu: f64,
+        highpass: f64,
+        /// Dead-zone width δ (N/s²).
+        width: f64,
+    },
 }
 
 impl AlphaAdaptation {
@@ -87,6 +124,54 @@ impl AlphaAdaptation {
                 non_negative("adaptation.highpass", highpass)?;
                 positive("adaptation.nu", nu)
             }
+            AlphaAdaptation::SigmaMod {
+                gamma,
+                nu,
+                highpass,
+                sigma,
+                mean_tau_s,
+            } => {
+                non_negative("adaptation.gamma", gamma)?;
+                non_negative("adaptation.highpass", highpass)?;
+                positive("adaptation.nu", nu)?;
+                non_negative("adaptation.sigma", sigma)?;
+                positive("adaptation.mean_tau_s", mean_tau_s)
+            }
+            AlphaAdaptation::Rls {
+                nu,
+                highpass,
+                drift,
+                p_max,
+                max_step,
+            } => {
+                positive("adaptation.nu", nu)?;
+                non_negative("adaptation.highpass", highpass)?;
+                non_negative("adaptation.drift", drift)?;
+                positive("adaptation.p_max", p_max)?;
+                positive("adaptation.max_step", max_step)
+            }
+            AlphaAdaptation::DeadZone {
+                gamma,
+                nu,
+                highpass,
+                width,
+            } => {
+                non_negative("adaptation.gamma", gamma)?;
+                non_negative("adaptation.highpass", highpass)?;
+                positive("adaptation.nu", nu)?;
+                non_negative("adaptation.width", width)
+            }
+        }
+    }
+
+    /// High-pass corner (rad/s) of the α̂ regression; 0 for the paper's gradient.
+    pub fn highpass(&self) -> f64 {
+        match *self {
+            AlphaAdaptation::Gradient { .. } => 0.0,
+            AlphaAdaptation::LogNormalized { highpass, .. }
+            | AlphaAdaptation::SigmaMod { highpass, .. }
+            | AlphaAdaptation::Rls { highpass, .. }
+            | AlphaAdaptation::DeadZone { highpass, .. } => highpass,
         }
     }
 }
@@ -124,10 +209,12 @@ impl Default for EesoParams {
             alpha_low: 1e3,
             alpha_high: 1e10,
             gamma_d: 30.0,
-            adaptation: AlphaAdaptation::LogNormalized {
-                gamma: 150.0,
+            adaptation: AlphaAdaptation::Rls {
                 nu: 500.0,
                 highpass: 5.0,
+                drift: 0.01,
+                p_max: 1000.0,
+                max_step: 0.3,
             },
             input_delay: 1,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,

@@ -67,13 +67,15 @@ pub struct Setup {
     pub human: HumanMotion,
     pub seed: u64,
     pub duration_s: f64,
-    /// Control periods of command delay beyond the one every run has (0 ..= `MAX_EXTRA_DELAY`), unmodelled
-    /// by the controllers.
-    pub extra_delay: usize,
+    /// Control periods between computing a command and the drive applying it (0 ..= `MAX_COMMAND_DELAY`).
+    /// 1 is the real loop (computed after SYNC k, applied at SYNC k+1) and what the controllers model; 0 is
+    /// the daemon's embedded lockstep simulator, which applies a command over the period before the next
+    /// sample; more is delay the controllers do not model.
+    pub command_delay: usize,
 }
 
-/// Longest extra command delay a `Setup` may ask for (periods).
-pub const MAX_EXTRA_DELAY: usize = 2;
+/// Longest command delay a `Setup` may ask for (periods).
+pub const MAX_COMMAND_DELAY: usize = 3;
 
 /// The torque limit (Nm) a law's parameters clamp its command to.
 pub fn torque_limit_nm(gains: &Gains) -> f64 {
@@ -94,7 +96,7 @@ impl Setup {
             human: HumanMotion::Fixed,
             seed,
             duration_s,
-            extra_delay: 0,
+            command_delay: 1,
         }
     }
 }
@@ -229,9 +231,9 @@ pub fn run(
     ] {
         v.reserve(n);
     }
-    // Commands on their way to the drive: `delay_line[0]` is applied at the next step.
-    let extra = setup.extra_delay.min(MAX_EXTRA_DELAY);
-    let mut delay_line = [0.0; MAX_EXTRA_DELAY + 1];
+    // Commands on their way to the drive: `delay_line[0]` is applied over the next period.
+    let delay = setup.command_delay.min(MAX_COMMAND_DELAY);
+    let mut delay_line = [0.0; MAX_COMMAND_DELAY + 1];
     for k in 0..n {
         let t = k as f64 * DT;
         let raw = sea.sample();
@@ -255,9 +257,9 @@ pub fn run(
         tr.cmd_nm.push(u);
         tr.alpha_hat.push(controller.estimates().alpha);
         tr.joint_rad.push(truth.joint_angle_rad);
+        delay_line[delay] = u;
         sea.step(delay_line[0] / K_M_NM_PER_A, DT);
-        delay_line.copy_within(1..=extra, 0);
-        delay_line[extra] = u;
+        delay_line.copy_within(1..=delay, 0);
     }
     Ok(tr)
 }
@@ -299,20 +301,20 @@ mod tests {
     }
 
     #[test]
-    fn extra_delay_holds_the_command_back_by_whole_periods() {
+    fn command_delay_holds_the_command_back_by_whole_periods() {
         // Open loop: a constant command; the drive current (and so the force) starts later with more delay.
-        let first_move = |extra| {
+        let first_move = |delay| {
             let mut c = Controller::new(Gains::default_for(ControllerKind::Leso)).unwrap();
             let mut mode = Mode::Trajectory(crate::control::Trajectory::Constant { f: 30.0 });
             let setup = Setup {
-                extra_delay: extra,
+                command_delay: delay,
                 ..Setup::bench(1, 0.02)
             };
             let tr = run(&mut c, &mut mode, &setup).unwrap();
             tr.force_n.iter().position(|f| f.abs() > 1e-6).unwrap()
         };
         assert_eq!(first_move(1), first_move(0) + 1);
-        assert_eq!(first_move(2), first_move(0) + 2);
+        assert_eq!(first_move(3), first_move(0) + 3);
     }
 
     #[test]

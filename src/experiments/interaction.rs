@@ -35,7 +35,7 @@ fn setup(human: HumanMotion, seed: u64, duration_s: f64) -> Setup {
         human,
         seed,
         duration_s,
-        extra_delay: 0,
+        command_delay: 1,
     }
 }
 

@@ -9,6 +9,7 @@
 //! clamped joint. All controllers use their `Default` tuning (`Tuning::default`): the MFFCs at the paper's
 //! ωc = 10, ωo = 200; PID-FC and DOBC pole-placed on (61) at the same bandwidth.
 
+pub mod alpha_update;
 pub mod bode;
 pub mod harness;
 
@@ -17,6 +18,7 @@ pub mod identify;
 pub mod interaction;
 pub mod report;
 pub mod robustness;
+pub mod smoothness;
 pub mod tracking;
 
 pub use report::{Figure, Panel, Report, Row, Series, to_json, to_table};
@@ -38,6 +40,7 @@ pub fn run_named(
         "impedance" => interaction::impedance(tuning, seed, len),
         "identify" => identify::identify(seed, len),
         "bode" => bode::bode(tuning, seed, len),
+        "smoothness" => smoothness::smoothness(tuning, seed, len),
         "robustness" => robustness::robustness(tuning, seed, robustness::DEFAULT_PLANTS, len),
         _ => Err(ExperimentError::Unknown),
     }

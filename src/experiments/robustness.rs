@@ -154,7 +154,7 @@ impl Perturbation {
             human,
             seed: self.seed,
             duration_s,
-            extra_delay: self.extra_delay,
+            command_delay: 1 + self.extra_delay,
         }
     }
 }
@@ -461,7 +461,7 @@ mod tests {
         assert_eq!(s.adc_noise_lsb, 3.0 * s0.adc_noise_lsb);
         // b = G k_l / J scales with stiffness over inertia.
         assert!((p.force_model_b() / p0.force_model_b() - 1.5 / 0.7).abs() < 1e-12);
-        assert_eq!(d.setup(HumanMotion::Fixed, 1.0).extra_delay, 2);
+        assert_eq!(d.setup(HumanMotion::Fixed, 1.0).command_delay, 3);
         assert_eq!(Perturbation::nominal(1).apply(p0, s0), (p0, s0));
     }
 

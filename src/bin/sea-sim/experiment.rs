@@ -15,6 +15,8 @@ pub enum Name {
     Identify,
     Bode,
     Robustness,
+    Smoothness,
+    AlphaUpdate,
 }
 
 impl Name {
@@ -27,6 +29,8 @@ impl Name {
             Name::Identify => "identify",
             Name::Bode => "bode",
             Name::Robustness => "robustness",
+            Name::Smoothness => "smoothness",
+            Name::AlphaUpdate => "alpha-update",
         }
     }
 }
@@ -61,6 +65,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     };
     let name = args.name.as_str();
     let tuning = Tuning::default();
+    if let Name::AlphaUpdate = args.name {
+        return alpha_update(args.plants.max(1), len, args.json);
+    }
     let report: Report = match args.name {
         Name::Robustness => {
             experiments::robustness::robustness(&tuning, args.seed, args.plants.max(1), len)
@@ -84,6 +91,57 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("writing {}", path.display()))?;
             eprintln!("wrote {}", path.display());
         }
+    }
+    Ok(())
+}
+
+/// `alpha-update`: the EESO's α̂ updates compared (one line or JSON object per candidate).
+fn alpha_update(plants: usize, len: Length, json: bool) -> anyhow::Result<()> {
+    let cands = experiments::alpha_update::compare(plants, len).context("alpha-update failed")?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "experiment": "alpha-update",
+                "results": cands,
+            }))?
+        );
+        return Ok(());
+    }
+    println!(
+        "{:<32} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>4}",
+        "update",
+        "d_rmse",
+        "d_tv",
+        "d_lim%",
+        "spr0.3",
+        "spr3",
+        "ratio",
+        "w_0.3",
+        "w_3",
+        "w_zf",
+        "w_imp",
+        "zf_med",
+        "unst"
+    );
+    for c in &cands {
+        let w = c.robust_worst_n;
+        println!(
+            "{:<32} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>4}",
+            c.update,
+            c.daemon_rmse_n,
+            c.daemon_cmd_tv_nm_per_s,
+            c.daemon_at_limit_pct,
+            c.spread_03,
+            c.spread_3,
+            c.worst_ratio_to_before,
+            w[0],
+            w[1],
+            w[2],
+            w[3],
+            c.zero_force_median_n,
+            c.unstable
+        );
     }
     Ok(())
 }
