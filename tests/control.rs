@@ -545,14 +545,16 @@ fn rls_params() -> impl Strategy<Value = AlphaAdaptation> {
         0.0..10.0f64,
         1e-3..1e4f64,
         1e-3..1.0f64,
+        0.0..3000.0f64,
     )
         .prop_map(
-            |(nu, highpass, drift, p_max, max_step)| AlphaAdaptation::Rls {
+            |(nu, highpass, drift, p_max, max_step, dead_zone)| AlphaAdaptation::Rls {
                 nu,
                 highpass,
                 drift,
                 p_max,
                 max_step,
+                dead_zone,
             },
         )
 }
@@ -608,6 +610,7 @@ fn the_default_alpha_update_is_rls_and_the_papers_gradient_is_kept() {
         drift: 0.01,
         p_max: 0.0,
         max_step: 0.3,
+        dead_zone: 0.0,
     };
     assert!(
         EesoParams {

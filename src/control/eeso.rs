@@ -3,8 +3,8 @@
 //!
 //! Adaptation beyond the paper. The paper's single γ for θ = (d, α) cannot span α0 = 1e4 … 1e8: with u in Nm
 //! (|u| ≲ 0.1) the α direction of the regressor (1, u) is 1e-2 … 1e-6 of the d direction, and the α̂ that
-//! has to be reached differs by four decades. So d̂ and α̂ have separate gains, and the default adapts ln α̂
-//! with a normalized step
+//! has to be reached differs by four decades. So d̂ and α̂ have separate gains, and `LogNormalized` (the
+//! default until issue 10, kept) adapts ln α̂ with a normalized step
 //!
 //!   (ln α̂)' = γ_α · w·α̂u / (ν² + w² + (α̂u)²),   w = x̂3 − d̂ − α̂u,
 //!
@@ -19,18 +19,66 @@
 //!   therefore regresses the high-passed x̂3 on the high-passed u_f (`highpass` rad/s).
 //! - Separate γ_d: the d̂ loop gain is γ_d·α/α̂, so γ_d is kept moderate (30 /s) and α̂ does the large moves.
 //!
-//! Default tuning (`EesoParams::default`): ωc = 10, ωo = 200 (the paper's), ZOH, γ_d = 30, γ_α = 150,
-//! ν = 500 N/s², highpass = 5 rad/s, α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the
-//! 40 N tracking RMSE stays within 1.1x over α0 = 1e4 … 1e8 at 0.3 and 3 Hz (`sea-sim experiment
-//! alpha-sweep`); `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
+//! The α̂ update that knows when it has no information (issue 10). With the normalized gradient above,
+//! α̂ dipped at every friction reversal of a slow sine (there u ≈ −d: the screw sticks, the command moves
+//! and F'' does not, and the regression reads "α is small"); in the daemon's run (20 N, 0.5 Hz) it fell to
+//! ~2e4, 1/α̂ raised the loop gain and the command chattered into the torque limit on ~1 % of the cycles.
+//! The default is now a bounded-covariance recursive least squares on θ = ln α̂ (`AlphaAdaptation::Rls`),
+//! on the same filtered, high-passed regression (regressor φ = α̂·u_f, error w):
 //!
-//! Known limit, zero force (F_d ≡ 0, `sea-sim experiment zero-force`): there the command mostly cancels the
-//! disturbance (friction of the spinning screw, −k_l r q̈), so the regression of x̂3 on u is biased toward
-//! "u does not move F''": α̂ wanders over 1e4 … 5e5 (b ≈ 5.9e5), lowest where the screw sticks at the ends
-//! of the operator's moves, and the raised loop gain then saturates the command.
-//! Freezing α̂ there leaves it at α0, where the d̂ loop (gain γ_d·α/α̂) is too slow; a faster γ_d or a
-//! symmetric (clamped) log step helps zero force but breaks the α0 spread. With this tuning DOBC (which
-//! has the plant's exact nominal model) reflects less force than EESO-MFFC in that experiment.
+//!   P⁻ = min(P + q·T, P_max),   K = P⁻φ / (ν² + φ²P⁻),   Δθ = clamp(K·w, ±step_max),
+//!   P  = P⁻ − (taken share of the step)·(P⁻ − P⁻ν²/(ν² + φ²P⁻)).
+//!
+//! Without excitation (φ ≈ 0: a constant command, u ≈ −d at rest) K ≈ 0 and α̂ does not move, while P
+//! grows only slowly (q) and never beyond P_max; with excitation the step is the least-squares one weighted
+//! by what the data has already said, so one reversal cannot undo what seconds of tracking established.
+//! Clamping a step also limits how much the covariance shrinks, so a start decades off α0 keeps its gain
+//! until α̂ has arrived. Default: ν = 500 N/s², q = 0.01 /s, P_max = 1000, step_max = 0.3, highpass 5 rad/s,
+//! no dead zone.
+//!
+//! How it was chosen (`sea-sim experiment alpha-update --plants 50`; the robustness plants were fixed
+//! before any of this was tuned). Columns: the daemon's run offline (`smoothness`: RMSE N, command TV
+//! Nm/s, % cycles at the 0.15 Nm limit), the largest max/min over α0 of the full alpha sweep on noise seeds
+//! 1-5 (0.3 / 3 Hz), the largest RMSE ratio to the old update at the same α0, Hz and seed, and EESO-MFFC's
+//! worst RMSE on the 50 robustness plants (tracking 0.3 / 3 Hz, zero force, impedance), its zero-force
+//! median (DOBC's: 7.00 N) and unstable runs:
+//!
+//! | update | RMSE | TV | lim% | spread .3/3 | ratio | worst .3 / 3 / zf / imp | zf med | unst |
+//! |---|---|---|---|---|---|---|---|---|
+//! | log-normalized γ 150 (before) | 1.52 | 3.74 | 1.07 | 1.12 / 1.11 | 1.00 | 6.2 / 13.5 / 51.9 / 28.9 | 10.5 | 0 |
+//! | gradient (paper) γ 1e8 | 192 | 101 | 50 | - | 77 | all 200 runs unstable | - | 200 |
+//! | σ-mod σ 2, τ 5 s | 1.55 | 2.66 | 0.03 | 1.26 / 1.06 | 1.16 | 6.7 / 13.7 / 41.1 / 28.8 | 10.5 | 0 |
+//! | σ-mod σ 5, τ 5 s | 1.61 | 2.17 | 0 | 1.41 / 1.08 | 1.40 | 7.0 / 13.8 / 37.9 / 26.1 | 10.7 | 0 |
+//! | dead zone δ 1000 | 1.40 | 2.50 | 0 | 1.32 / 1.09 | 1.02 | 4.6 / 13.9 / 50.9 / 30.2 | 8.9 | 0 |
+//! | dead zone δ 2000 | 1.46 | 1.98 | 0 | 1.42 / 1.05 | 1.16 | 4.4 / 13.8 / 40.0 / 20.9 | 7.1 | 0 |
+//! | dead zone δ 3000 | 3.07 | 0.72 | 0 | 1.23 / 1.04 | 1.68 | 4.2 / 13.8 / 32.8 / 15.2 | 6.9 | 0 |
+//! | RLS ν 1000, q .01, P≤10, step .05 | 1.38 | 2.60 | 0 | 1.44 / 1.06 | 1.06 | 4.2 / 14.5 / 20.9 / 13.2 | 6.1 | 0 |
+//! | **RLS ν 500, q .01, P≤1000, step .3** | 1.38 | 2.58 | 0 | 1.20 / 1.16 | 1.05 | 4.0 / 14.2 / 34.4 / 15.4 | 6.9 | 0 |
+//! | RLS ν 500, q .03, P≤1000, step .3 | 1.32 | 2.61 | 0 | 1.21 / 1.16 | 1.09 | 4.0 / 15.3 / 34.2 / 41.0 | 9.0 | 1 |
+//! | RLS ν 500, q .003, P≤1000, step .3 | 1.37 | 2.60 | 0 | 1.20 / 1.15 | 1.07 | 4.2 / 13.7 / 17.5 / 10.6 | 6.1 | 0 |
+//! | RLS … q .01 + dead zone δ 1000 | 1.36 | 2.43 | 0 | 1.51 / 1.18 | 1.09 | 5.0 / 14.9 / 46.2 / 14.4 | 7.8 | 0 |
+//!
+//! The chosen RLS is the only candidate that keeps the α0 spread ≤ 1.2 and every sweep RMSE within 5 % of the
+//! old update, and it removes the cycles at the limit, lowers the worst case in three of four robustness
+//! tasks and brings the zero-force median below DOBC's. Lower q (0.003) is more robust on the perturbed
+//! plants but 7 % worse than before at α0 = 1e8, 3 Hz; σ-modification and the dead zones trade the α0
+//! spread for smoothness. What none of them changes: with a frozen α̂ the command's variation is the gain
+//! 1/α̂ on the quantized, noisy force (0.094 N/LSB spring pot, differentiated by the ωo = 200 observer), so
+//! with ωc, ωo and the limits fixed it falls only as the tracking error rises. `sea-sim experiment
+//! smoothness` shows each law's front on the daemon's run: at ≤ 1.6 N none gets below ~1.4-1.7 Nm/s on this
+//! pot (EESO frozen α̂ 8e4: 1.70 N / 1.39 Nm/s, 6e4: 1.28 / 2.39; DOBC ω 15: 2.13 / 1.71, ω 20: 0.98 /
+//! 2.01; LESO α 2e5: 1.55 / 2.13); with a 4x finer pot a frozen α̂ = 6e4 gives 1.30 N at 0.71 Nm/s, while
+//! the adaptive default only drops to 2.04 Nm/s: the rest of its variation is α̂'s own motion.
+//! `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
+//!
+//! Default tuning (`EesoParams::default`): ωc = 10, ωo = 200 (the paper's), ZOH, γ_d = 30, the RLS above,
+//! α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the 40 N tracking RMSE stays within 1.2x
+//! over α0 = 1e4 … 1e8 at 0.3 and 3 Hz on noise seeds 1-5 (`sea-sim experiment alpha-sweep --seed N`).
+//!
+//! Known limit, zero force on stiff, delayed plants: in `robustness` the worst zero-force runs are plants
+//! with a stiffer spring and lighter rotor (b ×1.7 … 1.9), friction ×1.7 and current lag ×2 … 2.4 plus two
+//! extra periods of delay; EESO-MFFC's higher effective loop gain (α̂ settles near 6e4 … 1e5, below b)
+//! loses phase there and reflects up to 34 N RMS where DOBC's lower-gain loop stays below 15 N.
 
 use super::bumpless::{Bump, restart_point};
 use super::eso::Eso3;
@@ -141,31 +189,41 @@ impl EesoMffc {
                 drift,
                 p_max,
                 max_step,
+                dead_zone,
                 ..
             } => {
                 let p = (cov + drift * dt).min(p_max);
                 let den = nu * nu + au * au * p;
+                let keep = dead_zone_weight(w, dead_zone);
                 // One sample never moves α̂ by more than a factor e^±max_step; the covariance only
                 // shrinks by the share of the least-squares step that was taken, so a clamped start
                 // (α0 decades off) keeps its gain until α̂ has got there.
-                let full = p * au * w / den;
+                let full = keep * p * au * w / den;
                 let step = full.clamp(-max_step, max_step);
-                let taken = if full == 0.0 { 1.0 } else { step / full };
+                let taken = if full == 0.0 {
+                    keep
+                } else {
+                    keep * step / full
+                };
                 cov = p - taken * (p - p * nu * nu / den);
                 alpha * step.exp()
             }
             AlphaAdaptation::DeadZone {
                 gamma, nu, width, ..
-            } => {
-                let keep = if w.abs() > width {
-                    1.0 - (width / w).powi(2)
-                } else {
-                    0.0
-                };
-                alpha * (keep * normalized(gamma, nu)).exp()
-            }
+            } => alpha * (dead_zone_weight(w, width) * normalized(gamma, nu)).exp(),
         };
         (next.clamp(low, high), mean, cov)
+    }
+}
+
+/// max(0, 1 − (δ/w)²): 0 inside the dead zone |w| ≤ δ, → 1 far outside it.
+fn dead_zone_weight(w: f64, width: f64) -> f64 {
+    if width <= 0.0 {
+        1.0
+    } else if w.abs() > width {
+        1.0 - (width / w).powi(2)
+    } else {
+        0.0
     }
 }
 
@@ -245,5 +303,44 @@ impl ForceController for EesoMffc {
             disturbance: self.d_hat,
             alpha: self.alpha_hat,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dead_zone_weight_is_zero_inside_and_tends_to_one_outside() {
+        assert_eq!(dead_zone_weight(5.0, 0.0), 1.0);
+        assert_eq!(dead_zone_weight(-999.0, 1000.0), 0.0);
+        assert_eq!(dead_zone_weight(1000.0, 1000.0), 0.0);
+        assert!((dead_zone_weight(-2000.0, 1000.0) - 0.75).abs() < 1e-12);
+        assert!(dead_zone_weight(1e6, 1000.0) > 0.999);
+    }
+
+    #[test]
+    fn rls_covariance_stays_within_zero_and_its_bound() {
+        let p = EesoParams::default();
+        let AlphaAdaptation::Rls { p_max, .. } = p.adaptation else {
+            panic!("the default is RLS");
+        };
+        let mut c = EesoMffc::new(p).unwrap();
+        assert_eq!(c.cov, p_max);
+        let mut seen_shrink = false;
+        for k in 0..5000 {
+            let t = k as f64 * 1e-3;
+            let r = Reference {
+                f: 20.0 * (3.0 * t).sin(),
+                df: 60.0 * (3.0 * t).cos(),
+                ddf: -180.0 * (3.0 * t).sin(),
+            };
+            // A crude plant: the force follows the command with a gain and some noise.
+            let f = 0.9 * r.f + 0.3 * ((k * 7919) % 13) as f64 / 13.0;
+            c.step(f, &r, 1e-3).unwrap();
+            assert!(c.cov > 0.0 && c.cov <= p_max, "P = {}", c.cov);
+            seen_shrink |= c.cov < 0.5 * p_max;
+        }
+        assert!(seen_shrink, "excitation never reduced P");
     }
 }

@@ -62,7 +62,7 @@ pub enum Discretization {
     Zoh,
 }
 
-/// How EESO-MFFC adapts its input gain α̂.
+/// How EESO-MFFC adapts its input gain α̂ (the default, `Rls`, and how it was chosen: `control::eeso`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum AlphaAdaptation {
     /// The paper's projected gradient (31): α̂' = γ·w·u. Its scale depends on α0 and on u in Nm.
@@ -99,6 +99,9 @@ pub enum AlphaAdaptation {
         p_max: f64,
         /// Largest change of ln α̂ in one sample.
         max_step: f64,
+        /// Dead zone δ (N/s²) on the prediction error: the sample's information is weighted by
+        /// max(0, 1 − (δ/w)²), so errors within the observer's noise teach nothing (0: off).
+        dead_zone: f64,
     },
     /// `LogNormalized` with a dead zone: the step is scaled by max(0, 1 − (δ/w)²) on the high-passed
     /// prediction error w, so errors within the observer's noise level δ (N/s²) move nothing.
@@ -143,12 +146,14 @@ impl AlphaAdaptation {
                 drift,
                 p_max,
                 max_step,
+                dead_zone,
             } => {
                 positive("adaptation.nu", nu)?;
                 non_negative("adaptation.highpass", highpass)?;
                 non_negative("adaptation.drift", drift)?;
                 positive("adaptation.p_max", p_max)?;
-                positive("adaptation.max_step", max_step)
+                positive("adaptation.max_step", max_step)?;
+                non_negative("adaptation.dead_zone", dead_zone)
             }
             AlphaAdaptation::DeadZone {
                 gamma,
@@ -215,6 +220,7 @@ impl Default for EesoParams {
                 drift: 0.01,
                 p_max: 1000.0,
                 max_step: 0.3,
+                dead_zone: 0.0,
             },
             input_delay: 1,
             torque_limit_nm: 5.0 * K_M_NM_PER_A,

@@ -17,6 +17,9 @@
 //! - 0 … 2 extra periods of command delay (unmodelled by every law);
 //! - sensor noise ×0.5 … 3 (spring and joint pots).
 //!
+//! Cost: 16 runs (106 s simulated) per plant; 50 plants take 1.9-5.3 s wall (3.6-5.0 s CPU) in a release
+//! build on this 2-vCPU machine, 200 plants 19 s with one core free.
+//!
 //! A run is unstable if the controller faulted, a state became non-finite, or the true force left
 //! ±`FORCE_LIMIT_N` (where the daemon's supervisor stops the actuator). Unstable runs are counted and left
 //! out of the RMSE statistics (an RMSE of a diverging run says nothing but that it diverged).
