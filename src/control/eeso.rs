@@ -58,6 +58,9 @@
 //! | RLS ν 500, q .003, P≤1000, step .3 | 1.37 | 2.60 | 0 | 1.20 / 1.15 | 1.07 | 4.2 / 13.7 / 17.5 / 10.6 | 6.1 | 0 |
 //! | RLS … q .01 + dead zone δ 1000 | 1.36 | 2.43 | 0 | 1.51 / 1.18 | 1.09 | 5.0 / 14.9 / 46.2 / 14.4 | 7.8 | 0 |
 //!
+//! Also measured and dropped: the law dividing by a low-passed α̂ (τ = 0.01 … 0.3 s on ln α̂, the estimator
+//! unchanged): TV 2.46 … 2.73 Nm/s, α0 spread 1.57 … 3.47 at 0.3 Hz, worst 3 Hz RMSE 19.8 … 38.6 N.
+//!
 //! The chosen RLS is the only candidate that keeps the α0 spread ≤ 1.2 and every sweep RMSE within 5 % of the
 //! old update, and it removes the cycles at the limit, lowers the worst case in three of four robustness
 //! tasks and brings the zero-force median below DOBC's. Lower q (0.003) is more robust on the perturbed
@@ -70,6 +73,11 @@
 //! 2.01; LESO α 2e5: 1.55 / 2.13); with a 4x finer pot a frozen α̂ = 6e4 gives 1.30 N at 0.71 Nm/s, while
 //! the adaptive default only drops to 2.04 Nm/s: the rest of its variation is α̂'s own motion.
 //! `AlphaAdaptation::Gradient` keeps the paper's form (31) for comparison.
+//!
+//! How firm the spread is: the friction plant makes these runs sensitive to the last bit; dividing by
+//! exp(ln α̂) instead of α̂ moved the old update's 0.3 Hz spread from 1.12 to 1.20. The chosen update's is
+//! 1.20 at most on seeds 1-5 (which the choice used) but 1.26 and 1.21 on seeds 6 and 7 (1.08 … 1.14 on 8-10);
+//! its worst RMSE over α0 there (2.03 N) is still below the old update's best (2.51 N on seed 1).
 //!
 //! Default tuning (`EesoParams::default`): ωc = 10, ωo = 200 (the paper's), ZOH, γ_d = 30, the RLS above,
 //! α0 = 1e6, α ∈ [1e3, 1e10], one period of input delay. With it the 40 N tracking RMSE stays within 1.2x

@@ -43,9 +43,9 @@ pub struct Candidate {
     pub sweep_rmse_n: Vec<f64>,
 }
 
-/// The candidates compared, by name.
-pub fn candidates() -> Vec<(String, AlphaAdaptation)> {
-    let mut v = vec![
+/// The candidates compared, by name (each with the rest of `EesoParams::default`).
+pub fn candidates() -> Vec<(String, EesoParams)> {
+    let mut v: Vec<(String, AlphaAdaptation)> = vec![
         ("log-normalized (before)".to_string(), BEFORE),
         (
             "gradient (paper) γ=1e8".to_string(),
@@ -61,6 +61,17 @@ pub fn candidates() -> Vec<(String, AlphaAdaptation)> {
                 highpass: 5.0,
                 sigma,
                 mean_tau_s: tau,
+            },
+        ));
+    }
+    for width in [1000.0, 2000.0, 3000.0] {
+        v.push((
+            format!("dead-zone δ={width}"),
+            AlphaAdaptation::DeadZone {
+                gamma: 150.0,
+                nu: 500.0,
+                highpass: 5.0,
+                width,
             },
         ));
     }
@@ -93,18 +104,17 @@ pub fn candidates() -> Vec<(String, AlphaAdaptation)> {
             },
         ));
     }
-    for width in [1000.0, 2000.0, 3000.0] {
-        v.push((
-            format!("dead-zone δ={width}"),
-            AlphaAdaptation::DeadZone {
-                gamma: 150.0,
-                nu: 500.0,
-                highpass: 5.0,
-                width,
-            },
-        ));
-    }
-    v
+    v.into_iter()
+        .map(|(n, adaptation)| {
+            (
+                n,
+                EesoParams {
+                    adaptation,
+                    ..EesoParams::default()
+                },
+            )
+        })
+        .collect()
 }
 
 fn sweep(eeso: EesoParams, len: Length) -> Result<Vec<f64>, ExperimentError> {
@@ -134,15 +144,11 @@ fn spread(v: &[f64]) -> f64 {
 /// Measure one candidate; `before` is `sweep` of `BEFORE` (for the ratios).
 pub fn measure(
     name: &str,
-    adaptation: AlphaAdaptation,
+    eeso: EesoParams,
     before: &[f64],
     plants: usize,
     len: Length,
 ) -> Result<Candidate, ExperimentError> {
-    let eeso = EesoParams {
-        adaptation,
-        ..EesoParams::default()
-    };
     let d = match daemon_sine(Gains::Eeso(eeso), 1, len) {
         Ok((d, _)) => d,
         Err(ExperimentError::Fault { .. }) => super::smoothness::Smooth {
