@@ -5,13 +5,13 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
-use sead::bus::canopen::master::{DriveConfig, DriveMaster, MasterPhase};
-use sead::bus::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
-use sead::bus::canopen::pdo::Tpdo1;
-use sead::bus::canopen::sdo::{ObjAddr, SdoRequest, SdoResponse};
-use sead::bus::canopen::{NodeId, cob};
-use sead::bus::sensor_board::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
-use sead::bus::{BusEvent, CanFrame, Outbox, candump};
+use sead::io::can::{BusEvent, CanFrame, Outbox, candump};
+use sead::io::canopen::master::{DriveConfig, DriveMaster, MasterPhase};
+use sead::io::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
+use sead::io::canopen::pdo::Tpdo1;
+use sead::io::canopen::sdo::{ObjAddr, SdoRequest, SdoResponse};
+use sead::io::canopen::{NodeId, cob};
+use sead::io::sensor::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 
 #[path = "../tests/bus_support/mod.rs"]
 mod bus_support;
@@ -40,8 +40,8 @@ fn running_master() -> DriveMaster {
                         0x6076 => 100,
                         _ => 0,
                     };
-                    let init = sead::bus::canopen::sdo::Initiate::Expedited(
-                        sead::bus::canopen::sdo::Expedited::new(&value.to_le_bytes()).unwrap(),
+                    let init = sead::io::canopen::sdo::Initiate::Expedited(
+                        sead::io::canopen::sdo::Expedited::new(&value.to_le_bytes()).unwrap(),
                     );
                     SdoResponse::InitiateUpload { addr, init }
                 }

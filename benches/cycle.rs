@@ -5,14 +5,14 @@
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sead::bus::canopen::nmt::is_sync;
-use sead::bus::{Bus, BusError, CanFrame, Received};
-use sead::daemon::channels::Channels;
-use sead::daemon::config::Settings;
-use sead::daemon::cycle::ControlCycle;
-use sead::daemon::rt;
-use sead::daemon::simulated::sim_params;
-use sead::daemon::supervisor::State;
+use sead::io::can::{Bus, BusError, CanFrame, Received};
+use sead::io::canopen::nmt::is_sync;
+use sead::rt::channels::Channels;
+use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
+use sead::rt::supervisor::State;
+use sead::service::config::Settings;
+use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -87,7 +87,7 @@ fn record() -> Vec<Vec<Received>> {
         bus: SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim"),
         cycles: Vec::with_capacity(RECORDED),
     };
-    let mut c = ControlCycle::new(bus, &s, rt::now_ns).expect("cycle");
+    let mut c = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
     let ch = Channels::new(16);
     for k in 0..RECORDED as u64 {
         c.step(k * 1_000_000, false, &ch);
@@ -105,7 +105,7 @@ fn whole_cycle(cr: &mut Criterion) {
             cycle: 0,
             next: 0,
         };
-        let mut c = ControlCycle::new(bus, &s, rt::now_ns).expect("cycle");
+        let mut c = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
         let ch = Channels::new(4096);
         for k in 0..WARM as u64 {
             c.step(k * 1_000_000, false, &ch);

@@ -2,13 +2,13 @@
 //! period), sensor frame and TPDO1 out and read back. What the daemon's embedded default adds per cycle.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sead::bus::Bus;
-use sead::bus::canopen::NodeId;
-use sead::bus::canopen::cia402::Command;
-use sead::bus::canopen::cia402::MODE_CST;
-use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
-use sead::bus::canopen::pdo::Rpdo1;
-use sead::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoRequest};
+use sead::io::can::Bus;
+use sead::io::canopen::NodeId;
+use sead::io::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
+use sead::io::canopen::pdo::Rpdo1;
+use sead::io::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoRequest};
+use sead::io::cia402::Command;
+use sead::io::cia402::MODE_CST;
 use sead::sim::{SimBus, SimParams};
 use std::hint::black_box;
 

@@ -2,9 +2,11 @@
 //!
 //! See ARCHITECTURE.md for the code map and the invariants.
 
-pub mod bus;
 pub mod control;
-pub mod daemon;
 pub mod experiments;
+pub mod fixed;
+pub mod io;
 pub mod plant;
+pub mod rt;
+pub mod service;
 pub mod sim;

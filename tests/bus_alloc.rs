@@ -5,11 +5,11 @@ mod alloc_count;
 mod bus_support;
 
 use bus_support::TestDrive;
-use sead::bus::canopen::master::{DriveConfig, DriveMaster};
-use sead::bus::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
-use sead::bus::canopen::pdo::Tpdo1;
-use sead::bus::sensor_board::{SHIPPED_DBC, SensorDecoder, SensorEncoder, SensorLayout};
-use sead::bus::{Bus, BusEvent, InProcBus, Outbox, candump};
+use sead::io::can::{Bus, BusEvent, InProcBus, Outbox, candump};
+use sead::io::canopen::master::{DriveConfig, DriveMaster};
+use sead::io::canopen::nmt::{NmtState, encode_heartbeat, encode_sync};
+use sead::io::canopen::pdo::Tpdo1;
+use sead::io::sensor::{SHIPPED_DBC, SensorDecoder, SensorEncoder, SensorLayout};
 
 #[test]
 fn cyclic_path_does_not_allocate() {

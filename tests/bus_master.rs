@@ -5,13 +5,13 @@
 mod bus_support;
 
 use bus_support::TestDrive;
-use sead::bus::canopen::NodeId;
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, DriveMaster, MasterPhase, PdoSetup};
-use sead::bus::canopen::nmt::{NmtState, encode_sync};
-use sead::bus::canopen::sdo::{ObjAddr, SdoAbort};
-use sead::bus::canopen::sdo_client::SdoError;
-use sead::bus::{BusEvent, CanErrorKind, CanFrame, Outbox};
+use sead::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox};
+use sead::io::canopen::NodeId;
+use sead::io::canopen::master::{DriveConfig, DriveFault, DriveMaster, MasterPhase, PdoSetup};
+use sead::io::canopen::nmt::{NmtState, encode_sync};
+use sead::io::canopen::sdo::{ObjAddr, SdoAbort};
+use sead::io::canopen::sdo_client::SdoError;
+use sead::io::cia402::Cia402State;
 
 const MS: u64 = 1_000_000;
 
@@ -244,7 +244,7 @@ fn drive_leaving_operational_is_a_fault() {
     );
     // A reboot right after start-up is caught too.
     let mut r = Rig::enabled(DriveConfig::default());
-    r.deliver(vec![sead::bus::canopen::nmt::encode_heartbeat(
+    r.deliver(vec![sead::io::canopen::nmt::encode_heartbeat(
         NodeId::default(),
         NmtState::BootUp,
     )]);
@@ -435,7 +435,7 @@ mod fuzz {
 
 #[test]
 fn config_validation() {
-    use sead::bus::canopen::master::DriveConfigError;
+    use sead::io::canopen::master::DriveConfigError;
     assert_eq!(DriveConfig::default().validate(), Ok(()));
     let c = DriveConfig {
         heartbeat_timeout_ns: 50 * MS,
@@ -461,7 +461,7 @@ fn config_validation() {
 fn emcy_without_a_drive_fault_clears_on_reset() {
     let mut r = Rig::enabled(DriveConfig::default());
     r.deliver(vec![
-        sead::bus::canopen::emcy::Emcy {
+        sead::io::canopen::emcy::Emcy {
             code: 0x4210,
             register: 0x08,
             manufacturer: [0; 5],

@@ -6,20 +6,20 @@ mod bus_support;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 
-use sead::bus::canopen::cia402::{Cia402State, Command};
-use sead::bus::canopen::emcy::Emcy;
-use sead::bus::canopen::master::{DriveConfig, DriveMaster};
-use sead::bus::canopen::nmt::{
+use sead::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox, candump};
+use sead::io::canopen::emcy::Emcy;
+use sead::io::canopen::master::{DriveConfig, DriveMaster};
+use sead::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_heartbeat, decode_nmt, encode_heartbeat, encode_nmt,
 };
-use sead::bus::canopen::pdo::{Rpdo1, Tpdo1, per_mille_to_torque, torque_to_per_mille};
-use sead::bus::canopen::sdo::{
+use sead::io::canopen::pdo::{Rpdo1, Tpdo1, per_mille_to_torque, torque_to_per_mille};
+use sead::io::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
-use sead::bus::canopen::sdo_client::SdoClient;
-use sead::bus::canopen::{NodeId, classify};
-use sead::bus::sensor_board::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
-use sead::bus::{BusEvent, CanErrorKind, CanFrame, Outbox, candump};
+use sead::io::canopen::sdo_client::SdoClient;
+use sead::io::canopen::{NodeId, classify};
+use sead::io::cia402::{Cia402State, Command};
+use sead::io::sensor::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 
 fn config() -> Config {
     Config {
@@ -283,7 +283,7 @@ proptest! {
 
     #[test]
     fn hand_built_signal_specs_never_panic(start in any::<u8>(), bits in any::<u8>(), signed in any::<bool>(), payload in any::<u64>(), v in any::<i64>()) {
-        let s = sead::bus::sensor_board::SignalSpec { start_bit: start, bits, signed };
+        let s = sead::io::sensor::SignalSpec { start_bit: start, bits, signed };
         let _ = s.extract(payload);
         let mut p = payload;
         s.insert(&mut p, v);

@@ -3,9 +3,9 @@
 //! master at their logged times, the same operator actions happen at the same cycles, and the master must
 //! send exactly the frames the log holds for it, bit for bit.
 
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, DriveMaster};
-use sead::bus::{BusEvent, CanFrame, Outbox, candump};
+use sead::io::can::{BusEvent, CanFrame, Outbox, candump};
+use sead::io::canopen::master::{DriveConfig, DriveFault, DriveMaster};
+use sead::io::cia402::Cia402State;
 
 const LOG: &str = include_str!("data/bus_master_scripted.log");
 const MS: u64 = 1_000_000;

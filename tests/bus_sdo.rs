@@ -3,10 +3,10 @@
 mod bus_support;
 
 use bus_support::TestDrive;
-use sead::bus::canopen::NodeId;
-use sead::bus::canopen::sdo::{ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment};
-use sead::bus::canopen::sdo_client::{SdoClient, SdoDone, SdoError};
-use sead::bus::{CanFrame, Outbox};
+use sead::io::can::{CanFrame, Outbox};
+use sead::io::canopen::NodeId;
+use sead::io::canopen::sdo::{ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment};
+use sead::io::canopen::sdo_client::{SdoClient, SdoDone, SdoError};
 
 const MS: u64 = 1_000_000;
 
@@ -166,7 +166,7 @@ fn wrong_toggle_is_a_protocol_error() {
     c.poll(0, &mut out);
     let init = SdoResponse::InitiateUpload {
         addr,
-        init: sead::bus::canopen::sdo::Initiate::Segmented { size: Some(20) },
+        init: sead::io::canopen::sdo::Initiate::Segmented { size: Some(20) },
     };
     c.handle(&init.to_bytes(), 0);
     c.poll(0, &mut out);

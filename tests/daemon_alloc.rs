@@ -5,13 +5,14 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::time::Duration;
 
-use sead::daemon::channels::Channels;
-use sead::daemon::config::Settings;
-use sead::daemon::cycle::ControlCycle;
-use sead::daemon::protocol::{Command, Target};
-use sead::daemon::runner::{self, RunFor};
-use sead::daemon::simulated::sim_params;
-use sead::daemon::{channels::Envelope, rt};
+use sead::rt::channels::Channels;
+use sead::rt::channels::Envelope;
+use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
+use sead::rt::runner::{self, RunFor};
+use sead::service::config::Settings;
+use sead::service::protocol::{Command, Target};
+use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -50,7 +51,7 @@ fn cycle() -> (ControlCycle<SimBus>, Channels) {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     (
-        ControlCycle::new(bus, &s, rt::now_ns).expect("cycle"),
+        ControlCycle::new(bus, &s, os::now_ns).expect("cycle"),
         Channels::new(256),
     )
 }

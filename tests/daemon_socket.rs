@@ -8,14 +8,14 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
-use sead::daemon::channels::Channels;
-use sead::daemon::config::Settings;
-use sead::daemon::cycle::ControlCycle;
-use sead::daemon::protocol::{Reply, TelemetryLine};
-use sead::daemon::rt;
-use sead::daemon::runner::{self, RunFor};
-use sead::daemon::server::{self, Shared};
-use sead::daemon::simulated::sim_params;
+use sead::rt::channels::Channels;
+use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
+use sead::rt::runner::{self, RunFor};
+use sead::service::config::Settings;
+use sead::service::protocol::{Reply, TelemetryLine};
+use sead::service::server::{self, Shared};
+use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -37,7 +37,7 @@ fn socket_requests_against_the_running_loop() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let mut cycle = ControlCycle::new(bus, &s, rt::now_ns).expect("cycle");
+    let mut cycle = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
     let loop_ch = ch.clone();
     let period = s.cycle.period;
     let rt_thread = std::thread::spawn(move || {

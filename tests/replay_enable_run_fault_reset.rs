@@ -10,10 +10,10 @@ mod sim_harness;
 
 use core::time::Duration;
 
-use sead::bus::candump::{MAX_LINE, read_log, write_line};
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, DriveMaster};
-use sead::bus::{BusEvent, CanFrame, Outbox};
+use sead::io::can::candump::{MAX_LINE, read_log, write_line};
+use sead::io::can::{BusEvent, CanFrame, Outbox};
+use sead::io::canopen::master::{DriveConfig, DriveFault, DriveMaster};
+use sead::io::cia402::Cia402State;
 use sead::sim::faults::{DriveFaultConfig, FaultsConfig};
 use sead::sim::{SimBus, SimParams};
 use sim_harness::Rig;

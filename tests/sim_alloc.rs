@@ -2,11 +2,11 @@
 
 mod alloc_count;
 
-use sead::bus::Bus;
-use sead::bus::canopen::NodeId;
-use sead::bus::canopen::cia402::Command;
-use sead::bus::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
-use sead::bus::canopen::pdo::Rpdo1;
+use sead::io::can::Bus;
+use sead::io::canopen::NodeId;
+use sead::io::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
+use sead::io::canopen::pdo::Rpdo1;
+use sead::io::cia402::Command;
 use sead::sim::faults::{FaultsConfig, NoiseConfig, SensorChannel, WindowConfig};
 use sead::sim::{SimBus, SimParams};
 

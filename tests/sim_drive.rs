@@ -3,16 +3,16 @@
 
 use core::time::Duration;
 
-use sead::bus::canopen::NodeId;
-use sead::bus::canopen::cia402::{Cia402State, Command};
-use sead::bus::canopen::emcy::Emcy;
-use sead::bus::canopen::nmt::{
+use sead::io::can::{Bus, BusEvent, CanErrorKind, CanFrame};
+use sead::io::canopen::NodeId;
+use sead::io::canopen::emcy::Emcy;
+use sead::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt, encode_sync,
 };
-use sead::bus::canopen::pdo::{Rpdo1, Tpdo1};
-use sead::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
-use sead::bus::sensor_board::{SHIPPED_DBC, SensorLayout};
-use sead::bus::{Bus, BusEvent, CanErrorKind, CanFrame};
+use sead::io::canopen::pdo::{Rpdo1, Tpdo1};
+use sead::io::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
+use sead::io::cia402::{Cia402State, Command};
+use sead::io::sensor::{SHIPPED_DBC, SensorLayout};
 use sead::plant::HumanMotion;
 use sead::sim::faults::{
     DriveFaultConfig, DropConfig, ErrorFramesConfig, FaultsConfig, FreezeConfig, SensorChannel,

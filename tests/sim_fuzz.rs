@@ -2,8 +2,8 @@
 //! finite, limited current command, torque only in operation enabled, frames in CiA 301 shapes.
 
 use proptest::prelude::*;
-use sead::bus::CanFrame;
-use sead::bus::canopen::cia402::Cia402State;
+use sead::io::can::CanFrame;
+use sead::io::cia402::Cia402State;
 use sead::sim::{SimNode, SimOutput, SimParams};
 
 /// Frames biased toward the ids the node listens to, with any payload.

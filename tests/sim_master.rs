@@ -5,11 +5,11 @@ mod sim_harness;
 
 use core::time::Duration;
 
-use sead::bus::CanErrorKind;
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, MasterPhase};
-use sead::bus::canopen::sdo::{ObjAddr, SdoAbort};
-use sead::bus::canopen::sdo_client::{SdoDone, SdoError};
+use sead::io::can::CanErrorKind;
+use sead::io::canopen::master::{DriveConfig, DriveFault, MasterPhase};
+use sead::io::canopen::sdo::{ObjAddr, SdoAbort};
+use sead::io::canopen::sdo_client::{SdoDone, SdoError};
+use sead::io::cia402::Cia402State;
 use sead::sim::faults::{
     DriveFaultConfig, ErrorFramesConfig, ErrorKindConfig, FaultsConfig, WindowConfig,
 };

@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use sead::daemon::config::GainKeys;
-use sead::daemon::protocol::{ModeName, Reply, Request, Status, TelemetryLine};
+use sead::service::config::GainKeys;
+use sead::service::protocol::{ModeName, Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
 const DEFAULT_SOCKET: &str = "/tmp/sead.sock";

@@ -6,9 +6,9 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use sead::daemon::app::{self, BenchOptions, BenchReport, Options};
-use sead::daemon::config::Settings;
-use sead::daemon::histogram::Percentiles;
+use sead::rt::histogram::Percentiles;
+use sead::service::app::{self, BenchOptions, BenchReport, Options};
+use sead::service::config::Settings;
 
 /// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
 struct Counting;

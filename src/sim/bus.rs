@@ -7,11 +7,11 @@
 use core::time::Duration;
 use std::time::Instant;
 
-use crate::bus::canopen::nmt::is_sync;
-use crate::bus::{Bus, BusError, BusEvent, CanFrame, Received};
+use crate::io::can::{Bus, BusError, BusEvent, CanFrame, Received};
+use crate::io::canopen::nmt::is_sync;
 
 use super::node::{SimError, SimNode, SimOutput, SimParams, Timing};
-use super::queue::Fifo;
+use crate::fixed::Fifo;
 
 /// Received events the bus holds for its reader.
 pub const RX_CAPACITY: usize = 256;

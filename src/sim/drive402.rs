@@ -5,8 +5,8 @@
 //! lasts, the rising-edge detection of controlword bit 7, and the statusword's extra bits. Pure: no clock,
 //! no frames.
 
-pub use crate::bus::canopen::cia402::Cia402State as PowerState;
-use crate::bus::canopen::cia402::{Command, cw, sw, transition};
+pub use crate::io::cia402::Cia402State as PowerState;
+use crate::io::cia402::{Command, cw, sw, transition};
 
 /// Statusword bit 12 in cyclic synchronous modes: the drive follows the target value.
 const CST_FOLLOWING: u16 = 1 << 12;

@@ -5,7 +5,7 @@
 
 use serde::Deserialize;
 
-use crate::bus::CanErrorKind;
+use crate::io::can::CanErrorKind;
 use crate::plant::SplitMix64;
 
 /// Which sensor-board channel a fault acts on.

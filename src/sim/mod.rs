@@ -9,7 +9,6 @@ pub mod drive402;
 pub mod faults;
 pub mod node;
 pub mod od;
-pub mod queue;
 
 pub use bus::SimBus;
 pub use node::{SimError, SimNode, SimOutput, SimParams, SimStats, Timing};

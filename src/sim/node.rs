@@ -8,24 +8,24 @@
 //! sample it, so a run is the same whatever the scheduling. Free-running: the plant advances on its own
 //! grid in `poll`, and a SYNC only samples it.
 
-use crate::bus::canopen::cia402::MODE_CST;
-use crate::bus::canopen::emcy::Emcy;
-use crate::bus::canopen::nmt::{
+use crate::io::can::{CanErrorKind, CanFrame};
+use crate::io::canopen::emcy::Emcy;
+use crate::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat, is_sync,
 };
-use crate::bus::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
-use crate::bus::canopen::sdo::{
+use crate::io::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
+use crate::io::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
-use crate::bus::canopen::{BadNodeId, CobKind, NodeId, classify};
-use crate::bus::sensor_board::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
-use crate::bus::{CanErrorKind, CanFrame};
+use crate::io::canopen::{BadNodeId, CobKind, NodeId, classify};
+use crate::io::cia402::MODE_CST;
+use crate::io::sensor::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
 use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParams, SensorSample};
 
 use super::drive402::{Drive402, PowerState};
 use super::faults::{FaultConfigError, Faults, FaultsConfig, NoiseGen, SensorChannel};
 use super::od::{ObjectDictionary, OdDefaults, OdError, idx};
-use super::queue::Fifo;
+use crate::fixed::Fifo;
 
 /// Frames the node can hold for the runner between two `pop` drains.
 pub const OUTBOX_CAPACITY: usize = 64;

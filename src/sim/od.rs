@@ -4,12 +4,12 @@
 //! writing and PDO packing are plain bit copies. Architecture invariant: no allocation, no IO; the table is
 //! built once in `ObjectDictionary::new`.
 
-use crate::bus::canopen::pdo::{MappingEntry, RPDO1_MAPPING, TPDO1_MAPPING};
-use crate::bus::canopen::sdo::SdoAbort;
+use crate::io::canopen::pdo::{MappingEntry, RPDO1_MAPPING, TPDO1_MAPPING};
+use crate::io::canopen::sdo::SdoAbort;
 
 /// CiA 402 device type: bits 0..15 the profile (402), bits 16..23 the type (2 = servo drive).
 pub const DEVICE_TYPE_SERVO_402: u32 = 0x0002_0192;
-pub use crate::bus::canopen::cia402::MODE_CST;
+pub use crate::io::cia402::MODE_CST;
 /// Supported drive modes (0x6502): bit 9 = cyclic synchronous torque, the only mode this drive has.
 pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
 

@@ -6,18 +6,18 @@
 
 use std::collections::BTreeMap;
 
-use sead::bus::CanFrame;
-use sead::bus::canopen::cia402::{Cia402State, Command, cw, transition};
-use sead::bus::canopen::emcy::Emcy;
-use sead::bus::canopen::nmt::{
+use sead::io::can::CanFrame;
+use sead::io::canopen::emcy::Emcy;
+use sead::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat, is_sync,
 };
-use sead::bus::canopen::pdo::{Rpdo1, Tpdo1};
-use sead::bus::canopen::sdo::{
+use sead::io::canopen::pdo::{Rpdo1, Tpdo1};
+use sead::io::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
-use sead::bus::canopen::{CobKind, NodeId, classify};
-use sead::bus::sensor_board::{Linear, SensorParams};
+use sead::io::canopen::{CobKind, NodeId, classify};
+use sead::io::cia402::{Cia402State, Command, cw, transition};
+use sead::io::sensor::{Linear, SensorParams};
 
 /// Plain sensor scaling (no offsets) over the full 12-bit ADC range.
 pub fn sensor_params() -> SensorParams {

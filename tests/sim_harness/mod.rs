@@ -6,11 +6,11 @@
 
 use core::time::Duration;
 
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveMaster};
-use sead::bus::canopen::nmt::encode_sync;
-use sead::bus::sensor_board::{Linear, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorParams};
-use sead::bus::{Bus, BusEvent, CanErrorKind, CanFrame, Outbox};
+use sead::io::can::{Bus, BusEvent, CanErrorKind, CanFrame, Outbox};
+use sead::io::canopen::master::{DriveConfig, DriveMaster};
+use sead::io::canopen::nmt::encode_sync;
+use sead::io::cia402::Cia402State;
+use sead::io::sensor::{Linear, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorParams};
 
 /// One frame as it crossed the bus, from the rig's side.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -8,9 +8,9 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use sead::bus::candump::parse_line;
-use sead::bus::canopen::pdo::Rpdo1;
-use sead::bus::{BusEvent, CanFrame};
+use sead::io::can::candump::parse_line;
+use sead::io::can::{BusEvent, CanFrame};
+use sead::io::canopen::pdo::Rpdo1;
 
 const IFACE: &str = "vcan0";
 /// Generous: the emulated guest is 15-20x slower than the host. It only stops a hung test.

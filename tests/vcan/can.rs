@@ -9,13 +9,13 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use crate::sea_sim::{IFACE, SeaSim};
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, MasterPhase};
-use sead::bus::canopen::nmt::encode_sync;
-use sead::bus::canopen::sdo::{ObjAddr, SdoAbort};
-use sead::bus::canopen::sdo_client::SdoError;
-use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
-use sead::bus::{Bus, BusEvent, CanErrorKind};
+use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::io::can::{Bus, BusEvent, CanErrorKind};
+use sead::io::canopen::master::{DriveConfig, DriveFault, MasterPhase};
+use sead::io::canopen::nmt::encode_sync;
+use sead::io::canopen::sdo::{ObjAddr, SdoAbort};
+use sead::io::canopen::sdo_client::SdoError;
+use sead::io::cia402::Cia402State;
 use sim_harness::Rig;
 
 /// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.
@@ -248,7 +248,7 @@ fn heartbeat_loss_is_detected_within_its_timeout() {
 
 /// Counts of one id in a candump log: sea-sim logs every frame it reads and every frame it sends.
 fn count_id(log: &str, id: u32) -> u64 {
-    sead::bus::candump::read_log(log)
+    sead::io::can::candump::read_log(log)
         .filter(|l| matches!(l, Ok(r) if matches!(r.event, BusEvent::Frame(f) if f.id() == id)))
         .count() as u64
 }
@@ -261,16 +261,14 @@ fn sensor_stream_at_1khz_decodes_without_loss() {
     let dump = std::env::temp_dir().join("sead-sea-sim-sensor-stream.log");
     let dump_arg = dump.to_str().unwrap().to_owned();
     let (sim, mut bus) = start(&["--candump", &dump_arg]);
-    let layout =
-        sead::bus::sensor_board::SensorLayout::from_dbc(sead::bus::sensor_board::SHIPPED_DBC)
-            .unwrap();
+    let layout = sead::io::sensor::SensorLayout::from_dbc(sead::io::sensor::SHIPPED_DBC).unwrap();
     let mut decoder =
-        sead::bus::sensor_board::SensorDecoder::new(layout, sim_harness::sensor_params()).unwrap();
+        sead::io::sensor::SensorDecoder::new(layout, sim_harness::sensor_params()).unwrap();
     const N: u64 = 2000;
     let start = Instant::now();
     let mut sent = 0u64;
     let mut late = 0u64;
-    let drain = |bus: &mut SocketCanBus, decoder: &mut sead::bus::sensor_board::SensorDecoder| {
+    let drain = |bus: &mut SocketCanBus, decoder: &mut sead::io::sensor::SensorDecoder| {
         while let Some(r) = bus.try_recv().unwrap() {
             if let BusEvent::Frame(f) = r.event
                 && decoder.is_sensor_frame(&f)
@@ -346,7 +344,7 @@ fn error_frames_from_sea_sim_are_reported() {
     // sea-sim's own candump log (flushed at SIGTERM) has them too, in the can-utils error-frame form.
     drop(sim);
     let text = std::fs::read_to_string(&dump).unwrap();
-    let events: Vec<BusEvent> = sead::bus::candump::read_log(&text)
+    let events: Vec<BusEvent> = sead::io::can::candump::read_log(&text)
         .map(|l| l.unwrap().event)
         .collect();
     let errors = events
@@ -372,7 +370,7 @@ fn canplayer_replays_the_recorded_log_onto_vcan0() {
         "/tests/data/enable_run_fault_reset.log"
     );
     let text = std::fs::read_to_string(log).unwrap();
-    let expected: Vec<_> = sead::bus::candump::read_log(&text)
+    let expected: Vec<_> = sead::io::can::candump::read_log(&text)
         .map(|r| r.unwrap().event)
         .collect();
     let mut bus = open();

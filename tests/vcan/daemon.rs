@@ -3,14 +3,14 @@
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
 //! clock slowed 100x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for tens of ms.
 
-use sead::bus::Bus;
-use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
-use sead::daemon::channels::{Channels, Sample};
-use sead::daemon::config::Settings;
-use sead::daemon::cycle::ControlCycle;
-use sead::daemon::rt;
-use sead::daemon::simulated::sim_params;
-use sead::daemon::supervisor::{Fault, State};
+use sead::io::can::Bus;
+use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::rt::channels::{Channels, Sample};
+use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
+use sead::rt::supervisor::{Fault, State};
+use sead::service::config::Settings;
+use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -25,7 +25,7 @@ fn settings() -> Settings {
 }
 
 fn slow_now() -> u64 {
-    rt::now_ns() / 100
+    os::now_ns() / 100
 }
 
 /// `sea-sim run` on vcan0, lockstep with the seed of the in-process run.
@@ -69,7 +69,7 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
 
     let (_sim, bus) = start(&[]);
     let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
-    c.measure_from_kernel_timestamps(rt::realtime_now_ns);
+    c.measure_from_kernel_timestamps(os::realtime_now_ns);
     let ch = Channels::new(64);
     let samples = run(&mut c, &ch, 0, 6000);
     // Frame-to-command from the kernel's receive stamps: measured here, judged only on the host.

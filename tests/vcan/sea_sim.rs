@@ -3,8 +3,8 @@
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use sead::bus::socketcan::SocketCanBus;
-use sead::bus::{Bus, BusEvent, CanFrame};
+use sead::io::can::socketcan::SocketCanBus;
+use sead::io::can::{Bus, BusEvent, CanFrame};
 
 pub const IFACE: &str = "vcan0";
 /// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.

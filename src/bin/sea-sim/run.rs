@@ -10,10 +10,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, bail};
 use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
-use sead::bus::candump::{MAX_LINE, write_line};
-use sead::bus::error_frame;
-use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
-use sead::bus::{Bus, BusError, BusEvent, CanErrorKind};
+use sead::io::can::candump::{MAX_LINE, write_line};
+use sead::io::can::error_frame;
+use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::io::can::{Bus, BusError, BusEvent, CanErrorKind};
 use sead::sim::config::SimConfig;
 use sead::sim::{SimNode, SimOutput, SimParams, Timing};
 use socketcan::{CanErrorFrame, CanSocket, Socket};

@@ -1,0 +1,666 @@
+//! The CANopen master for one CiA 402 drive, sans-IO. Start-up: NMT pre-operational → device type check →
+//! heartbeat producer time → PDO communication and mapping (configured or verified) → mode of operation 10
+//! (checked via 0x6061) → rated torque 0x6076 → NMT start. Then, cyclically, one RPDO1 per `poll` carrying
+//! the controlword (the 402 enable / disable / quick-stop / fault-reset sequencing) and the target torque,
+//! while `handle` digests TPDO1, heartbeat, EMCY, SDO responses and bus errors.
+//!
+//! Architecture invariant: reads no clock and owns no socket; `poll` and `handle` allocate nothing. On any
+//! fault the torque sent is zero and the drive is asked to disable.
+
+use super::emcy::Emcy;
+use super::heartbeat::HeartbeatConsumer;
+use super::nmt::{NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt};
+use super::pdo::{
+    RPDO1_MAPPING, Rpdo1, TPDO1_MAPPING, TRANSMISSION_SYNC_EVERY, Tpdo1, per_mille_to_torque,
+    torque_to_per_mille,
+};
+use super::sdo::ObjAddr;
+use super::sdo_client::{SdoClient, SdoDone, SdoError};
+use super::{CobKind, NodeId, classify, cob};
+use crate::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox};
+use crate::io::cia402::{Cia402State, Command, MODE_CST, cw, next_enable_command};
+
+/// Whether start-up writes the PDO configuration or only checks that the drive already has it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PdoSetup {
+    Configure,
+    Verify,
+}
+
+/// The master's parameters (validated by the daemon's config layer).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveConfig {
+    pub node: NodeId,
+    /// Written to the drive's 0x1017.
+    pub heartbeat_producer_ms: u16,
+    /// The master declares the drive dead after this long without a heartbeat.
+    pub heartbeat_timeout_ns: u64,
+    pub sdo_timeout_ns: u64,
+    /// Longest wait for one step of the 402 enable sequence.
+    pub transition_timeout_ns: u64,
+    pub pdo_setup: PdoSetup,
+    /// Run the enable sequence as soon as start-up is done.
+    pub enable_on_start: bool,
+}
+
+/// A [`DriveConfig`] that cannot work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DriveConfigError {
+    #[error("heartbeat producer time must be at least 1 ms")]
+    NoHeartbeat,
+    #[error("heartbeat timeout ({timeout_ns} ns) must exceed the producer time ({producer_ms} ms)")]
+    HeartbeatTimeoutTooShort { timeout_ns: u64, producer_ms: u16 },
+    #[error("{0} timeout must be non-zero")]
+    ZeroTimeout(&'static str),
+}
+
+impl DriveConfig {
+    pub fn validate(&self) -> Result<(), DriveConfigError> {
+        if self.heartbeat_producer_ms == 0 {
+            return Err(DriveConfigError::NoHeartbeat);
+        }
+        if self.heartbeat_timeout_ns <= u64::from(self.heartbeat_producer_ms) * 1_000_000 {
+            return Err(DriveConfigError::HeartbeatTimeoutTooShort {
+                timeout_ns: self.heartbeat_timeout_ns,
+                producer_ms: self.heartbeat_producer_ms,
+            });
+        }
+        if self.sdo_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("SDO"));
+        }
+        if self.transition_timeout_ns == 0 {
+            return Err(DriveConfigError::ZeroTimeout("transition"));
+        }
+        Ok(())
+    }
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            node: NodeId::default(),
+            heartbeat_producer_ms: 50,
+            heartbeat_timeout_ns: 150_000_000,
+            sdo_timeout_ns: 100_000_000,
+            transition_timeout_ns: 200_000_000,
+            pdo_setup: PdoSetup::Configure,
+            enable_on_start: false,
+        }
+    }
+}
+
+/// Why the master stopped trusting the drive. The first cause is latched until a fault reset.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DriveFault {
+    #[error("start-up SDO failed: {0}")]
+    Sdo(SdoError),
+    #[error("object {index:#06x}:{sub} is {got:#x}, expected {expected:#x}", index = .addr.index, sub = .addr.sub)]
+    Mismatch {
+        addr: ObjAddr,
+        expected: u32,
+        got: u32,
+    },
+    #[error("device type {0:#010x} is not a CiA 402 drive")]
+    NotCia402(u32),
+    #[error("motor rated torque 0x6076 is zero")]
+    NoRatedTorque,
+    #[error("drive heartbeat lost")]
+    HeartbeatLost,
+    #[error("drive left NMT operational (now {0:?})")]
+    NmtChanged(NmtState),
+    #[error("drive reports a fault (statusword {0:#06x})")]
+    Drive(u16),
+    #[error("drive emergency {:#06x}", .0.code)]
+    Emcy(Emcy),
+    #[error("enable sequence stuck in {0:?}")]
+    EnableTimeout(Cia402State),
+    #[error("CAN bus error: {0:?}")]
+    Bus(CanErrorKind),
+}
+
+/// Where the master is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MasterPhase {
+    Starting,
+    Running,
+    Failed,
+}
+
+/// A snapshot for the control loop and telemetry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveStatus {
+    pub phase: MasterPhase,
+    pub state: Option<Cia402State>,
+    pub statusword: u16,
+    pub nmt: Option<NmtState>,
+    pub heartbeat_alive: bool,
+    pub last_emcy: Option<Emcy>,
+    pub torque_actual_nm: f64,
+    pub position_actual_counts: i32,
+    /// Receive time of the last TPDO1 and how many have come.
+    pub last_tpdo_ns: Option<u64>,
+    pub tpdo_count: u64,
+    pub rated_torque_nm: Option<f64>,
+    pub fault: Option<DriveFault>,
+    /// The drive is in operation enabled, asked to be, and nothing is latched: torque commands pass.
+    pub torque_enabled: bool,
+    /// Error-passive / warning / other non-fatal bus error events seen.
+    pub bus_warnings: u64,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Step {
+    Nmt(NmtCommand),
+    Write {
+        addr: ObjAddr,
+        value: u32,
+        len: u8,
+    },
+    /// Part of PDO (re)configuration only: skipped when verifying.
+    PdoWrite {
+        addr: ObjAddr,
+        value: u32,
+        len: u8,
+        intermediate: bool,
+    },
+    Expect {
+        addr: ObjAddr,
+        value: u32,
+        mask: u32,
+    },
+    DeviceType,
+    RatedTorque,
+}
+
+const STEPS: usize = 22;
+const COB_ID_DISABLED: u32 = 0x8000_0000;
+/// Bit 30 of a PDO COB-ID (RTR allowed) is the drive's business.
+const COB_ID_MASK: u32 = 0xBFFF_FFFF;
+const PROFILE_402: u32 = 402;
+
+fn addr(index: u16, sub: u8) -> ObjAddr {
+    ObjAddr::new(index, sub)
+}
+
+fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
+    let rpdo = cfg.node.cob_id(cob::RPDO1);
+    let tpdo = cfg.node.cob_id(cob::TPDO1);
+    let pw = |index, sub, value, len, intermediate| Step::PdoWrite {
+        addr: addr(index, sub),
+        value,
+        len,
+        intermediate,
+    };
+    let t = u32::from(TRANSMISSION_SYNC_EVERY);
+    [
+        Step::Nmt(NmtCommand::EnterPreOperational),
+        Step::DeviceType,
+        Step::Write {
+            addr: addr(0x1017, 0),
+            value: u32::from(cfg.heartbeat_producer_ms),
+            len: 2,
+        },
+        pw(0x1400, 1, COB_ID_DISABLED | rpdo, 4, true),
+        pw(0x1400, 2, t, 1, false),
+        pw(0x1600, 0, 0, 1, true),
+        pw(0x1600, 1, RPDO1_MAPPING[0].raw(), 4, false),
+        pw(0x1600, 2, RPDO1_MAPPING[1].raw(), 4, false),
+        pw(0x1600, 0, RPDO1_MAPPING.len() as u32, 1, false),
+        pw(0x1400, 1, rpdo, 4, false),
+        pw(0x1800, 1, COB_ID_DISABLED | tpdo, 4, true),
+        pw(0x1800, 2, t, 1, false),
+        pw(0x1A00, 0, 0, 1, true),
+        pw(0x1A00, 1, TPDO1_MAPPING[0].raw(), 4, false),
+        pw(0x1A00, 2, TPDO1_MAPPING[1].raw(), 4, false),
+        pw(0x1A00, 3, TPDO1_MAPPING[2].raw(), 4, false),
+        pw(0x1A00, 0, TPDO1_MAPPING.len() as u32, 1, false),
+        pw(0x1800, 1, tpdo, 4, false),
+        Step::Write {
+            addr: addr(0x6060, 0),
+            value: MODE_CST as u8 as u32,
+            len: 1,
+        },
+        Step::Expect {
+            addr: addr(0x6061, 0),
+            value: MODE_CST as u8 as u32,
+            mask: 0xFF,
+        },
+        Step::RatedTorque,
+        Step::Nmt(NmtCommand::Start),
+    ]
+}
+
+fn le_u32(data: &[u8]) -> u32 {
+    let mut b = [0u8; 4];
+    let n = data.len().min(4);
+    b[..n].copy_from_slice(&data[..n]);
+    u32::from_le_bytes(b)
+}
+
+pub struct DriveMaster {
+    cfg: DriveConfig,
+    steps: [Step; STEPS],
+    phase: MasterPhase,
+    step: usize,
+    sdo: SdoClient,
+    hb: HeartbeatConsumer,
+    seen_operational: bool,
+    running_since_ns: u64,
+    hb_alive_cached: bool,
+    statusword: u16,
+    state: Option<Cia402State>,
+    tpdo: Tpdo1,
+    last_tpdo_ns: Option<u64>,
+    tpdo_count: u64,
+    last_emcy: Option<Emcy>,
+    rated_torque_nm: Option<f64>,
+    fault: Option<DriveFault>,
+    bus_warnings: u64,
+    want_enabled: bool,
+    quick_stop: bool,
+    reset_pending: bool,
+    last_controlword: u16,
+    target_torque_nm: f64,
+    /// The state the enable sequence is waiting to leave, and since when.
+    waiting_in: Option<(Option<Cia402State>, u64)>,
+}
+
+impl DriveMaster {
+    pub fn new(cfg: DriveConfig) -> Self {
+        Self {
+            steps: startup_steps(&cfg),
+            phase: MasterPhase::Starting,
+            step: 0,
+            sdo: SdoClient::new(cfg.node, cfg.sdo_timeout_ns),
+            hb: HeartbeatConsumer::new(cfg.heartbeat_timeout_ns),
+            seen_operational: false,
+            running_since_ns: 0,
+            hb_alive_cached: true,
+            statusword: 0,
+            state: None,
+            tpdo: Tpdo1::default(),
+            last_tpdo_ns: None,
+            tpdo_count: 0,
+            last_emcy: None,
+            rated_torque_nm: None,
+            fault: None,
+            bus_warnings: 0,
+            want_enabled: cfg.enable_on_start,
+            quick_stop: false,
+            reset_pending: false,
+            last_controlword: 0,
+            target_torque_nm: 0.0,
+            waiting_in: None,
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &DriveConfig {
+        &self.cfg
+    }
+
+    /// The SDO client, free for the caller's own transfers once the master is running.
+    pub fn sdo_mut(&mut self) -> Option<&mut SdoClient> {
+        (self.phase == MasterPhase::Running).then_some(&mut self.sdo)
+    }
+
+    /// The motor torque to command (Nm); non-finite values command zero. Sent only while torque-enabled.
+    pub fn set_target_torque_nm(&mut self, torque_nm: f64) {
+        self.target_torque_nm = if torque_nm.is_finite() {
+            torque_nm
+        } else {
+            0.0
+        };
+    }
+
+    pub fn request_enable(&mut self) {
+        self.want_enabled = true;
+        self.quick_stop = false;
+        self.waiting_in = None;
+    }
+
+    pub fn request_disable(&mut self) {
+        self.want_enabled = false;
+        self.quick_stop = false;
+    }
+
+    pub fn quick_stop(&mut self) {
+        self.want_enabled = false;
+        self.quick_stop = true;
+    }
+
+    /// Clears the latched fault (it re-latches if its cause persists) and resets a faulted drive with a
+    /// rising edge of controlword bit 7. After a failed start-up, starts over. Does not re-enable.
+    pub fn request_fault_reset(&mut self) {
+        self.want_enabled = false;
+        if self.phase == MasterPhase::Failed {
+            self.phase = MasterPhase::Starting;
+            self.step = 0;
+            self.fault = None;
+            // Silence is not a fault again until the restarted sequence sets the producer time.
+            self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
+            return;
+        }
+        if self.state.is_some_and(Cia402State::is_fault) {
+            // Drive-side faults stay latched until the drive has left the fault state.
+            self.reset_pending = true;
+            if !self.is_drive_side_fault() {
+                self.fault = None;
+            }
+        } else {
+            self.fault = None;
+        }
+    }
+
+    fn is_drive_side_fault(&self) -> bool {
+        matches!(self.fault, Some(DriveFault::Drive(_) | DriveFault::Emcy(_)))
+    }
+
+    /// The drive has left the fault state after a reset request.
+    fn finish_reset(&mut self) {
+        self.reset_pending = false;
+        if self.is_drive_side_fault() {
+            self.fault = None;
+        }
+    }
+
+    pub fn status(&self) -> DriveStatus {
+        let rated = self.rated_torque_nm;
+        DriveStatus {
+            phase: self.phase,
+            state: self.state,
+            statusword: self.statusword,
+            nmt: self.hb.state(),
+            heartbeat_alive: self.hb_alive_cached,
+            last_emcy: self.last_emcy,
+            torque_actual_nm: rated
+                .map_or(0.0, |r| per_mille_to_torque(self.tpdo.torque_actual, r)),
+            position_actual_counts: self.tpdo.position_actual,
+            last_tpdo_ns: self.last_tpdo_ns,
+            tpdo_count: self.tpdo_count,
+            rated_torque_nm: rated,
+            fault: self.fault,
+            torque_enabled: self.torque_enabled(),
+            bus_warnings: self.bus_warnings,
+        }
+    }
+
+    fn torque_enabled(&self) -> bool {
+        self.phase == MasterPhase::Running
+            && self.fault.is_none()
+            && self.want_enabled
+            && self.state == Some(Cia402State::OperationEnabled)
+    }
+
+    fn latch(&mut self, fault: DriveFault) {
+        if self.fault.is_none() {
+            self.fault = Some(fault);
+        }
+        self.want_enabled = false;
+    }
+
+    fn fail_startup(&mut self, fault: DriveFault) {
+        self.latch(fault);
+        self.phase = MasterPhase::Failed;
+    }
+
+    /// A received frame or bus error.
+    pub fn handle(&mut self, event: &BusEvent, now_ns: u64) {
+        match event {
+            BusEvent::Frame(f) => self.handle_frame(f, now_ns),
+            BusEvent::Error(CanErrorKind::BusOff) => {
+                self.latch(DriveFault::Bus(CanErrorKind::BusOff))
+            }
+            BusEvent::Error(_) => self.bus_warnings += 1,
+        }
+    }
+
+    fn handle_frame(&mut self, f: &CanFrame, now_ns: u64) {
+        match classify(f, self.cfg.node) {
+            CobKind::SdoResponse => self.sdo.handle(f.data(), now_ns),
+            CobKind::Tpdo1 => {
+                if let Ok(t) = Tpdo1::decode(f) {
+                    self.on_tpdo(t, now_ns);
+                }
+            }
+            CobKind::Heartbeat => {
+                if let Ok(s) = decode_heartbeat(f) {
+                    self.on_heartbeat(s, now_ns);
+                }
+            }
+            CobKind::Emcy => {
+                if let Ok(e) = Emcy::decode(f) {
+                    self.last_emcy = Some(e);
+                    if !e.is_reset() && !self.reset_pending {
+                        self.latch(DriveFault::Emcy(e));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn on_tpdo(&mut self, t: Tpdo1, now_ns: u64) {
+        let was_fault = self.state.is_some_and(Cia402State::is_fault);
+        self.tpdo = t;
+        self.statusword = t.statusword;
+        self.last_tpdo_ns = Some(now_ns);
+        self.tpdo_count += 1;
+        let Some(state) = Cia402State::from_statusword(t.statusword) else {
+            return; // undefined pattern: keep the last known state
+        };
+        if self.state != Some(state) {
+            self.waiting_in = None;
+        }
+        self.state = Some(state);
+        if state.is_fault() {
+            if !was_fault && !self.reset_pending {
+                self.latch(DriveFault::Drive(t.statusword));
+            }
+        } else if self.reset_pending {
+            self.finish_reset();
+        }
+    }
+
+    fn on_heartbeat(&mut self, s: NmtState, now_ns: u64) {
+        self.hb.on_heartbeat(s, now_ns);
+        if self.phase != MasterPhase::Running {
+            return;
+        }
+        // A heartbeat sent just before NMT start may still say pre-operational: tolerated until the first
+        // operational one or for one heartbeat timeout. A boot-up is always a reboot.
+        let grace_over =
+            now_ns.saturating_sub(self.running_since_ns) > self.cfg.heartbeat_timeout_ns;
+        if s == NmtState::Operational {
+            self.seen_operational = true;
+        } else if self.seen_operational || grace_over || s == NmtState::BootUp {
+            self.latch(DriveFault::NmtChanged(s));
+        }
+    }
+
+    /// Produces the frames to send now: start-up traffic, then one RPDO1 per call.
+    pub fn poll<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        self.sdo.poll(now_ns, out);
+        if self.phase == MasterPhase::Starting {
+            if let Some(r) = self.sdo.take_result() {
+                self.on_step_result(r, now_ns);
+            }
+            if self.phase == MasterPhase::Starting && !self.sdo.is_busy() {
+                self.run_step(now_ns, out);
+            }
+            self.sdo.poll(now_ns, out);
+        }
+        self.hb_alive_cached = self.hb.is_alive(now_ns);
+        if !self.hb_alive_cached {
+            self.latch(DriveFault::HeartbeatLost);
+        }
+        if self.phase == MasterPhase::Running {
+            self.cyclic(now_ns, out);
+        }
+    }
+
+    fn run_step<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        while self.step < STEPS {
+            let verify = self.cfg.pdo_setup == PdoSetup::Verify;
+            let started = match self.steps[self.step] {
+                Step::Nmt(cmd) => {
+                    out.push(encode_nmt(cmd, NmtTarget::Node(self.cfg.node)));
+                    if cmd == NmtCommand::Start {
+                        self.phase = MasterPhase::Running;
+                        self.running_since_ns = now_ns;
+                        self.seen_operational = false;
+                        self.waiting_in = None;
+                    }
+                    self.step += 1;
+                    // One NMT command per poll, so that the node sees it before the next request.
+                    return;
+                }
+                Step::Write { addr, value, len } => self.download(addr, value, len, now_ns),
+                Step::PdoWrite {
+                    intermediate: true, ..
+                } if verify => {
+                    self.step += 1;
+                    continue;
+                }
+                Step::PdoWrite { addr, .. } if verify => self.sdo.start_upload(addr, now_ns),
+                Step::PdoWrite {
+                    addr, value, len, ..
+                } => self.download(addr, value, len, now_ns),
+                Step::Expect { addr, .. } => self.sdo.start_upload(addr, now_ns),
+                Step::DeviceType => self.sdo.start_upload(addr(0x1000, 0), now_ns),
+                Step::RatedTorque => self.sdo.start_upload(addr(0x6076, 0), now_ns),
+            };
+            if let Err(e) = started {
+                self.fail_startup(DriveFault::Sdo(e));
+            }
+            return;
+        }
+    }
+
+    fn download(&mut self, a: ObjAddr, value: u32, len: u8, now_ns: u64) -> Result<(), SdoError> {
+        let bytes = value.to_le_bytes();
+        self.sdo
+            .start_download(a, &bytes[..usize::from(len.clamp(1, 4))], now_ns)
+    }
+
+    fn on_step_result(&mut self, r: Result<SdoDone, SdoError>, now_ns: u64) {
+        let done = match r {
+            Ok(d) => d,
+            Err(e) => return self.fail_startup(DriveFault::Sdo(e)),
+        };
+        let got = le_u32(self.sdo.data());
+        let check = |addr, expected: u32, mask: u32| {
+            if got & mask == expected & mask {
+                Ok(())
+            } else {
+                Err(DriveFault::Mismatch {
+                    addr,
+                    expected,
+                    got,
+                })
+            }
+        };
+        let outcome = match (self.steps[self.step], done) {
+            (Step::Write { addr, .. }, SdoDone::Downloaded { .. }) => {
+                if addr.index == 0x1017 {
+                    // The producer time is set: from now on silence is a fault.
+                    self.hb.arm(now_ns);
+                }
+                Ok(())
+            }
+            (Step::PdoWrite { .. }, SdoDone::Downloaded { .. }) => Ok(()),
+            (Step::PdoWrite { addr, value, .. }, SdoDone::Uploaded { .. }) => {
+                let mask = if addr.sub == 1 && matches!(addr.index, 0x1400 | 0x1800) {
+                    COB_ID_MASK
+                } else {
+                    u32::MAX
+                };
+                check(addr, value, mask)
+            }
+            (Step::Expect { addr, value, mask }, SdoDone::Uploaded { .. }) => {
+                check(addr, value, mask)
+            }
+            (Step::DeviceType, SdoDone::Uploaded { .. }) => {
+                if got & 0xFFFF == PROFILE_402 {
+                    Ok(())
+                } else {
+                    Err(DriveFault::NotCia402(got))
+                }
+            }
+            (Step::RatedTorque, SdoDone::Uploaded { .. }) => {
+                if got == 0 {
+                    Err(DriveFault::NoRatedTorque)
+                } else {
+                    // 0x6076 is in mNm.
+                    self.rated_torque_nm = Some(f64::from(got) / 1000.0);
+                    Ok(())
+                }
+            }
+            _ => Ok(()),
+        };
+        match outcome {
+            Ok(()) => self.step += 1,
+            Err(f) => self.fail_startup(f),
+        }
+    }
+
+    fn cyclic<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        let controlword = self.next_controlword(now_ns);
+        self.last_controlword = controlword;
+        let target_torque = match (self.torque_enabled(), self.rated_torque_nm) {
+            (true, Some(rated)) => torque_to_per_mille(self.target_torque_nm, rated),
+            _ => 0,
+        };
+        out.push(
+            Rpdo1 {
+                controlword,
+                target_torque,
+            }
+            .encode(self.cfg.node),
+        );
+    }
+
+    fn next_controlword(&mut self, now_ns: u64) -> u16 {
+        let state = self.state;
+        if self.reset_pending {
+            if state.is_some_and(Cia402State::is_fault) {
+                // A rising edge: bit 7 low for one cycle if it was high, then high.
+                return if self.last_controlword & cw::FAULT_RESET != 0 {
+                    Command::DisableVoltage.controlword()
+                } else {
+                    Command::FaultReset.controlword()
+                };
+            }
+            self.finish_reset();
+        }
+        if self.quick_stop {
+            return Command::QuickStop.controlword();
+        }
+        if !self.want_enabled {
+            // Power off, but never walk a disabled drive up the state machine.
+            return match state {
+                Some(
+                    Cia402State::OperationEnabled
+                    | Cia402State::SwitchedOn
+                    | Cia402State::ReadyToSwitchOn,
+                ) => Command::Shutdown.controlword(),
+                _ => Command::DisableVoltage.controlword(),
+            };
+        }
+        let Some(cmd) = next_enable_command(state.unwrap_or(Cia402State::SwitchOnDisabled)) else {
+            return Command::EnableOperation.controlword();
+        };
+        match self.waiting_in {
+            Some((s, since)) if s == state => {
+                if now_ns.saturating_sub(since) > self.cfg.transition_timeout_ns {
+                    self.latch(DriveFault::EnableTimeout(
+                        state.unwrap_or(Cia402State::NotReadyToSwitchOn),
+                    ));
+                    return Command::Shutdown.controlword();
+                }
+            }
+            _ => self.waiting_in = Some((state, now_ns)),
+        }
+        cmd.controlword()
+    }
+}

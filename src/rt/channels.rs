@@ -1,0 +1,252 @@
+//! What crosses between the real-time loop and the rest of the daemon: bounded lock-free queues (commands in,
+//! acknowledgements and telemetry out) and a status block of atomics. All storage is sized before the loop
+//! starts; the loop never blocks on any of it.
+
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
+
+use crossbeam::queue::ArrayQueue;
+
+use crate::control::ControlConfigError;
+use crate::io::canopen::master::DriveFault;
+use crate::rt::histogram::Histogram;
+use crate::rt::supervisor::{Fault, Refusal, State};
+use crate::service::protocol::Command;
+
+/// Commands waiting for the next cycle boundary.
+pub const COMMAND_QUEUE: usize = 64;
+
+/// How the reference is produced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModeKind {
+    Tracking,
+    ZeroForce,
+    Impedance,
+}
+
+impl ModeKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModeKind::Tracking => "tracking",
+            ModeKind::ZeroForce => "zero-force",
+            ModeKind::Impedance => "impedance",
+        }
+    }
+
+    fn code(self) -> u8 {
+        self as u8
+    }
+
+    fn from_code(c: u8) -> Self {
+        match c {
+            1 => ModeKind::ZeroForce,
+            2 => ModeKind::Impedance,
+            _ => ModeKind::Tracking,
+        }
+    }
+}
+
+/// One cycle's telemetry sample. `Copy`, fixed size.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub cycle: u64,
+    pub t_s: f64,
+    pub ref_n: f64,
+    pub force_n: f64,
+    pub cmd_nm: f64,
+    pub d_hat: f64,
+    pub alpha_hat: f64,
+    pub state: State,
+    pub mode: ModeKind,
+    pub wake_latency_ns: u64,
+    pub compute_ns: u64,
+    /// A valid sensor frame arrived this cycle.
+    pub sensor_fresh: bool,
+}
+
+/// A command with the id its acknowledgement will carry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Envelope {
+    pub id: u64,
+    pub command: Command,
+}
+
+/// Why the loop did not apply a command.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    #[error(transparent)]
+    Refused(#[from] Refusal),
+    #[error("refused: {0}")]
+    Invalid(#[from] ControlConfigError),
+    #[error("the drive is not running: {0}")]
+    Drive(DriveFault),
+    #[error("the drive is still starting up")]
+    DriveStarting,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ack {
+    pub id: u64,
+    pub result: Result<(), CommandError>,
+}
+
+/// Counters and latest values the loop publishes; read by `status` at any time.
+#[derive(Debug, Default)]
+pub struct LoopStatus {
+    pub cycles: AtomicU64,
+    /// Cycles that started late (a period or more missed).
+    pub overruns: AtomicU64,
+    /// Periods skipped to stay on the grid.
+    pub missed_periods: AtomicU64,
+    pub telemetry_dropped: AtomicU64,
+    state: AtomicU8,
+    fault: AtomicU8,
+    mode: AtomicU8,
+    force_bits: AtomicU64,
+    ref_bits: AtomicU64,
+    cmd_bits: AtomicU64,
+    time_bits: AtomicU64,
+    pub wake_latency: Histogram,
+    pub compute: Histogram,
+    pub frame_to_command: Histogram,
+    /// Set once the loop has run its first cycle.
+    pub running: AtomicBool,
+    /// Set when the loop thread got all of its real-time settings.
+    pub realtime: AtomicBool,
+    /// Set by the loop when it has stopped the actuator and left.
+    pub finished: AtomicBool,
+}
+
+fn state_code(s: State) -> u8 {
+    match s {
+        State::Disabled => 0,
+        State::Enabled => 1,
+        State::Fault { .. } => 2,
+    }
+}
+
+/// A consistent-enough copy of the status block (each field read once).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StatusSnapshot {
+    pub state: &'static str,
+    pub fault: Option<Fault>,
+    pub mode: ModeKind,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub missed_periods: u64,
+    pub telemetry_dropped: u64,
+    pub force_n: f64,
+    pub reference_n: f64,
+    pub command_nm: f64,
+    /// Loop time of the latest cycle (s since the loop started, on its grid).
+    pub time_s: f64,
+}
+
+impl LoopStatus {
+    /// Publish one cycle's values (plain atomic stores, no read-modify-write beyond the single writer's).
+    pub fn publish(&self, s: &Sample) {
+        self.cycles.store(s.cycle + 1, Relaxed);
+        self.state.store(state_code(s.state), Relaxed);
+        let fault = s
+            .state
+            .fault()
+            .and_then(|f| Fault::ALL.iter().position(|&x| x == f))
+            .map_or(0, |i| i as u8 + 1);
+        self.fault.store(fault, Relaxed);
+        self.mode.store(s.mode.code(), Relaxed);
+        self.force_bits.store(s.force_n.to_bits(), Relaxed);
+        self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
+        self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
+        self.time_bits.store(s.t_s.to_bits(), Relaxed);
+    }
+
+    /// Add one to a counter the loop alone writes.
+    pub fn bump(counter: &AtomicU64, by: u64) {
+        counter.store(counter.load(Relaxed) + by, Relaxed);
+    }
+
+    pub fn snapshot(&self) -> StatusSnapshot {
+        let fault = match self.fault.load(Relaxed) {
+            0 => None,
+            i => Fault::ALL.get(usize::from(i) - 1).copied(),
+        };
+        StatusSnapshot {
+            state: match self.state.load(Relaxed) {
+                1 => "enabled",
+                2 => "fault",
+                _ => "disabled",
+            },
+            fault,
+            mode: ModeKind::from_code(self.mode.load(Relaxed)),
+            cycles: self.cycles.load(Relaxed),
+            overruns: self.overruns.load(Relaxed),
+            missed_periods: self.missed_periods.load(Relaxed),
+            telemetry_dropped: self.telemetry_dropped.load(Relaxed),
+            force_n: f64::from_bits(self.force_bits.load(Relaxed)),
+            reference_n: f64::from_bits(self.ref_bits.load(Relaxed)),
+            command_nm: f64::from_bits(self.cmd_bits.load(Relaxed)),
+            time_s: f64::from_bits(self.time_bits.load(Relaxed)),
+        }
+    }
+}
+
+/// The queues between the loop and the rest, allocated once.
+pub struct Channels {
+    pub commands: ArrayQueue<Envelope>,
+    pub acks: ArrayQueue<Ack>,
+    pub telemetry: ArrayQueue<Sample>,
+    pub status: LoopStatus,
+    /// Asks the loop to stop safely (zero torque, drive disabled) and return.
+    pub stop: AtomicBool,
+}
+
+impl Channels {
+    pub fn new(telemetry_len: usize) -> Self {
+        Self {
+            commands: ArrayQueue::new(COMMAND_QUEUE),
+            acks: ArrayQueue::new(COMMAND_QUEUE),
+            telemetry: ArrayQueue::new(telemetry_len.max(1)),
+            status: LoopStatus::default(),
+            stop: AtomicBool::new(false),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_round_trips_every_fault_and_mode() {
+        let st = LoopStatus::default();
+        for (i, &f) in Fault::ALL.iter().enumerate() {
+            let mode = [ModeKind::Tracking, ModeKind::ZeroForce, ModeKind::Impedance][i % 3];
+            let s = Sample {
+                cycle: i as u64,
+                t_s: 0.0,
+                ref_n: 1.5,
+                force_n: -2.5,
+                cmd_nm: 0.01,
+                d_hat: 0.0,
+                alpha_hat: 0.0,
+                state: State::Fault {
+                    cause: f,
+                    drive_off: true,
+                },
+                mode,
+                wake_latency_ns: 0,
+                compute_ns: 0,
+                sensor_fresh: true,
+            };
+            st.publish(&s);
+            let snap = st.snapshot();
+            assert_eq!(
+                (snap.state, snap.fault, snap.mode),
+                ("fault", Some(f), mode)
+            );
+            assert_eq!(
+                (snap.cycles, snap.force_n, snap.reference_n),
+                (i as u64 + 1, -2.5, 1.5)
+            );
+        }
+    }
+}

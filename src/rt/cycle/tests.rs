@@ -1,0 +1,220 @@
+use super::*;
+use crate::service::simulated::sim_params;
+use crate::sim::SimBus;
+use crate::sim::faults::{DropConfig, FaultsConfig};
+
+const MS: u64 = 1_000_000;
+
+fn settings() -> Settings {
+    Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml")
+}
+
+/// A clock that moves 50 µs per reading: a collect phase waiting for a frame that never comes ends after a
+/// few readings, as it would in real time.
+fn ticking() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static T: AtomicU64 = AtomicU64::new(0);
+    T.fetch_add(50_000, Ordering::Relaxed)
+}
+
+fn rig(faults: FaultsConfig) -> (ControlCycle<SimBus>, Channels) {
+    let s = settings();
+    let bus = SimBus::new(&sim_params(&s, 1, faults)).expect("sim");
+    (
+        ControlCycle::new(bus, &s, ticking).expect("cycle"),
+        Channels::new(64),
+    )
+}
+
+fn run(c: &mut ControlCycle<SimBus>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
+    (from..from + n)
+        .map(|k| c.step(k * MS, false, ch))
+        .collect()
+}
+
+fn rmse(samples: &[Sample]) -> f64 {
+    let sq: f64 = samples.iter().map(|s| (s.ref_n - s.force_n).powi(2)).sum();
+    (sq / samples.len() as f64).sqrt()
+}
+
+#[test]
+fn starts_the_drive_and_tracks_the_configured_sine() {
+    let (mut c, ch) = rig(FaultsConfig::default());
+    let samples = run(&mut c, &ch, 0, 6000);
+    assert_eq!(c.state(), State::Enabled);
+    let tail = &samples[2000..];
+    assert!(tail.iter().all(|s| s.state == State::Enabled));
+    let peak = tail.iter().map(|s| s.ref_n.abs()).fold(0.0, f64::max);
+    assert!(
+        peak > 19.0,
+        "the reference is the configured 20 N sine, peak {peak}"
+    );
+    let e = rmse(tail);
+    // Within 20 % of the amplitude (the paper's hardware: 3.05 N RMSE for EESO-MFFC).
+    assert!(e < 4.0, "RMSE {e} N");
+    assert!(tail.iter().all(|s| s.cmd_nm.abs() <= 0.15));
+}
+
+#[test]
+fn losing_the_sensor_stream_zeroes_torque_within_the_stale_budget() {
+    let faults = FaultsConfig {
+        drop_sensor: Some(DropConfig {
+            from_s: 3.0,
+            to_s: None,
+            every: 1,
+        }),
+        ..FaultsConfig::default()
+    };
+    let (mut c, ch) = rig(faults);
+    let samples = run(&mut c, &ch, 0, 3100);
+    let first_missing = samples
+        .iter()
+        .position(|s| !s.sensor_fresh && s.cycle > 100)
+        .expect("a gap");
+    assert!(
+        samples[first_missing - 100..first_missing]
+            .iter()
+            .all(|s| s.state == State::Enabled)
+    );
+    let first_zero = samples
+        .iter()
+        .position(|s| s.state != State::Enabled && s.cycle > 100)
+        .expect("fault");
+    let s = &samples[first_zero];
+    assert_eq!(s.state.fault(), Some(Fault::SensorStale));
+    assert_eq!(s.cmd_nm, 0.0);
+    // Zero torque on the second cycle without a sensor frame.
+    assert_eq!(
+        first_zero,
+        first_missing + 1,
+        "fault at cycle {first_zero}, stream lost at {first_missing}"
+    );
+    assert!(samples[first_zero..].iter().all(|s| s.cmd_nm == 0.0));
+}
+
+#[test]
+fn frame_to_command_uses_the_receive_stamps_when_asked() {
+    // The loop's own clock moves 50 µs per reading: from read to command is well under a second.
+    let (mut c, ch) = rig(FaultsConfig::default());
+    run(&mut c, &ch, 0, 500);
+    let f2c = &ch.status.frame_to_command;
+    assert!(f2c.count() > 0);
+    assert!(
+        f2c.quantile_ns(1.0) < 1_000_000_000,
+        "{:?}",
+        f2c.percentiles()
+    );
+
+    // SimBus stamps frames with its simulated time (under 0.5 s here); a stamp clock reading 2^39 ns makes
+    // every latency taken from the stamps larger than 2^39 − 0.5 s.
+    let (mut c, ch) = rig(FaultsConfig::default());
+    c.measure_from_kernel_timestamps(|| 1 << 39);
+    run(&mut c, &ch, 0, 500);
+    let f2c = &ch.status.frame_to_command;
+    assert!(f2c.count() > 0);
+    assert!(
+        f2c.quantile_ns(0.0) > (1 << 39) - 500_000_000,
+        "{:?}",
+        f2c.percentiles()
+    );
+}
+
+#[test]
+fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
+    let (mut c, ch) = rig(FaultsConfig::default());
+    run(&mut c, &ch, 0, 500);
+    let send = |id, command| ch.commands.push(Envelope { id, command }).expect("queue");
+    send(1, Command::Track(Target::Setpoint(30.0)));
+    let samples = run(&mut c, &ch, 500, 2500);
+    assert_eq!(
+        ch.acks.pop(),
+        Some(Ack {
+            id: 1,
+            result: Ok(())
+        })
+    );
+    let last = samples.last().expect("samples");
+    assert!(
+        (last.ref_n - 30.0).abs() < 1e-6 && (last.force_n - 30.0).abs() < 1.5,
+        "{last:?}"
+    );
+    // The reference never steps: the prefilter and the limiter bound its rate.
+    let max_step = samples
+        .windows(2)
+        .map(|w| (w[1].ref_n - w[0].ref_n).abs())
+        .fold(0.0, f64::max);
+    assert!(max_step <= 2000.0 * 1e-3 + 1e-9, "step {max_step} N");
+
+    send(2, Command::Reset);
+    run(&mut c, &ch, 3000, 1);
+    assert_eq!(
+        ch.acks.pop(),
+        Some(Ack {
+            id: 2,
+            result: Err(Refusal::NotFaulted.into())
+        })
+    );
+
+    send(3, Command::Disable);
+    let samples = run(&mut c, &ch, 3001, 50);
+    assert_eq!(
+        ch.acks.pop(),
+        Some(Ack {
+            id: 3,
+            result: Ok(())
+        })
+    );
+    assert!(
+        samples
+            .iter()
+            .all(|s| s.cmd_nm == 0.0 && s.state == State::Disabled)
+    );
+    assert!(c.drive_idle());
+}
+
+#[test]
+fn a_drive_fault_latches_and_resets_once_cleared() {
+    use crate::sim::faults::DriveFaultConfig;
+    let faults = FaultsConfig {
+        drive_fault: Some(DriveFaultConfig {
+            at_s: 1.0,
+            code: 0x2310,
+            duration_s: Some(0.1),
+        }),
+        ..FaultsConfig::default()
+    };
+    let (mut c, ch) = rig(faults);
+    let samples = run(&mut c, &ch, 0, 1500);
+    assert_eq!(c.state().fault(), Some(Fault::DriveFault));
+    assert!(samples[1010..].iter().all(|s| s.cmd_nm == 0.0));
+    ch.commands
+        .push(Envelope {
+            id: 9,
+            command: Command::Reset,
+        })
+        .expect("queue");
+    run(&mut c, &ch, 1500, 300);
+    assert_eq!(
+        ch.acks.pop(),
+        Some(Ack {
+            id: 9,
+            result: Ok(())
+        })
+    );
+    assert_eq!(c.state(), State::Disabled);
+    ch.commands
+        .push(Envelope {
+            id: 10,
+            command: Command::Enable,
+        })
+        .expect("queue");
+    let samples = run(&mut c, &ch, 1800, 1000);
+    assert_eq!(
+        ch.acks.pop(),
+        Some(Ack {
+            id: 10,
+            result: Ok(())
+        })
+    );
+    assert_eq!(samples.last().map(|s| s.state), Some(State::Enabled));
+}

@@ -1,0 +1,11 @@
+//! The real-time side: what runs on the 1 kHz thread (the cycle, the supervisor, the limiter, the runner,
+//! the queues to the rest, the histograms, the loop's OS code). No allocation, no lock, no blocking after
+//! start-up.
+
+pub mod channels;
+pub mod cycle;
+pub mod histogram;
+pub mod limiter;
+pub mod os;
+pub mod runner;
+pub mod supervisor;

@@ -1,0 +1,335 @@
+//! The safety supervisor: pure logic, stepped once per cycle with what the loop observed. It decides whether
+//! torque may reach the motor and whether the drive stays enabled. Any fault means zero torque in the same
+//! cycle, then the drive disabled; the fault latches until an explicit reset once its cause is gone.
+
+use crate::service::config::{Limits, OverrunPolicy, Settings};
+
+/// Why the supervisor stopped the actuator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    SensorStale,
+    SensorStuck,
+    SensorOutOfRange,
+    ForceOverLimit,
+    DeflectionOverLimit,
+    DriveFault,
+    HeartbeatLost,
+    Controller,
+    Overrun,
+    Bus,
+}
+
+impl Fault {
+    /// Every fault, in a fixed order (the status block stores a fault as its index here).
+    pub const ALL: [Fault; 10] = [
+        Fault::SensorStale,
+        Fault::SensorStuck,
+        Fault::SensorOutOfRange,
+        Fault::ForceOverLimit,
+        Fault::DeflectionOverLimit,
+        Fault::DriveFault,
+        Fault::HeartbeatLost,
+        Fault::Controller,
+        Fault::Overrun,
+        Fault::Bus,
+    ];
+
+    /// Stable name for telemetry, the socket and recordings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fault::SensorStale => "sensor-stale",
+            Fault::SensorStuck => "sensor-stuck",
+            Fault::SensorOutOfRange => "sensor-out-of-range",
+            Fault::ForceOverLimit => "force-over-limit",
+            Fault::DeflectionOverLimit => "deflection-over-limit",
+            Fault::DriveFault => "drive-fault",
+            Fault::HeartbeatLost => "heartbeat-lost",
+            Fault::Controller => "controller",
+            Fault::Overrun => "overrun",
+            Fault::Bus => "bus-error",
+        }
+    }
+}
+
+/// The actuator's state as users see it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum State {
+    /// Drive disabled, no fault: ready to enable.
+    Disabled,
+    /// Drive enabled, controller in charge.
+    Enabled,
+    /// Stopped by a fault; `drive_off` once the drive has been told to disable.
+    Fault { cause: Fault, drive_off: bool },
+}
+
+impl State {
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Disabled => "disabled",
+            State::Enabled => "enabled",
+            State::Fault { .. } => "fault",
+        }
+    }
+
+    pub fn fault(self) -> Option<Fault> {
+        match self {
+            State::Fault { cause, .. } => Some(cause),
+            _ => None,
+        }
+    }
+}
+
+/// A decoded sensor frame, as far as the supervisor cares.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorReading {
+    /// The raw sample (encoder and both ADCs) packed into one word, to spot a stuck board.
+    pub fingerprint: u64,
+    pub force_n: f64,
+    pub deflection_m: f64,
+}
+
+/// What the loop saw this cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Observation {
+    /// The sensor frame received this cycle, if one came.
+    pub sensor: Option<SensorReading>,
+    /// A sensor frame came but its ADC readings were outside the plausible range (broken wire, pot at a stop).
+    pub sensor_implausible: bool,
+    /// The drive reports a fault (CiA 402 fault state or an EMCY).
+    pub drive_fault: bool,
+    /// The drive master saw no heartbeat within the configured timeout.
+    pub heartbeat_lost: bool,
+    /// The bus reported an error (bus-off, error passive, transmit failure).
+    pub bus_error: bool,
+    /// This cycle started late (one or more periods missed).
+    pub overrun: bool,
+}
+
+/// What the supervisor allows this cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Verdict {
+    /// The controller's torque may be sent; otherwise the command is exactly zero.
+    pub torque: bool,
+    /// The drive should be (or stay) enabled.
+    pub drive_enabled: bool,
+}
+
+/// Why a request was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum Refusal {
+    #[error("in fault ({}): reset first", .0.name())]
+    Faulted(Fault),
+    #[error("the fault's cause ({}) is still present", .0.name())]
+    CauseActive(Fault),
+    #[error("not in fault")]
+    NotFaulted,
+}
+
+/// Thresholds, in cycles and SI units, taken from the validated settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SupervisorParams {
+    pub limits: Limits,
+    pub force_range_n: f64,
+    pub stale_cycles: u32,
+    /// 0 turns the stuck check off.
+    pub stuck_cycles: u32,
+    pub overrun_cycles: u32,
+}
+
+impl SupervisorParams {
+    pub fn from_settings(s: &Settings) -> Self {
+        Self {
+            limits: s.limits,
+            force_range_n: s.sensor.force_range_n,
+            stale_cycles: s.sensor.stale_cycles,
+            stuck_cycles: s.sensor.stuck_cycles,
+            overrun_cycles: match s.cycle.overrun {
+                OverrunPolicy::Skip { fault_after } => fault_after,
+                OverrunPolicy::Fault => 1,
+            },
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Supervisor {
+    params: SupervisorParams,
+    state: State,
+    missed_sensor: u32,
+    same_raw: u32,
+    last_raw: Option<u64>,
+    overruns_in_a_row: u32,
+    /// The cause seen in the latest `observe` (or reported since), used to refuse a reset.
+    active: Option<Fault>,
+}
+
+impl Supervisor {
+    pub fn new(params: SupervisorParams) -> Self {
+        Self {
+            params,
+            state: State::Disabled,
+            missed_sensor: 0,
+            same_raw: 0,
+            last_raw: None,
+            overruns_in_a_row: 0,
+            active: None,
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// Step once per cycle, before the controller. Returns what is allowed this cycle.
+    pub fn observe(&mut self, o: &Observation) -> Verdict {
+        if let State::Fault {
+            cause,
+            drive_off: false,
+        } = self.state
+        {
+            // The zero-torque cycle has been sent; now disable the drive.
+            self.state = State::Fault {
+                cause,
+                drive_off: true,
+            };
+        }
+        self.active = self.detect(o);
+        if let Some(cause) = self.active {
+            self.trip(cause);
+        }
+        self.verdict()
+    }
+
+    /// A fault found after `observe` (the controller's output was not finite): zero torque this cycle.
+    pub fn report(&mut self, cause: Fault) -> Verdict {
+        self.active = Some(cause);
+        self.trip(cause);
+        self.verdict()
+    }
+
+    pub fn enable(&mut self) -> Result<(), Refusal> {
+        match self.state {
+            State::Fault { cause, .. } => Err(Refusal::Faulted(cause)),
+            _ => {
+                self.state = State::Enabled;
+                Ok(())
+            }
+        }
+    }
+
+    pub fn disable(&mut self) {
+        if self.state == State::Enabled {
+            self.state = State::Disabled;
+        }
+    }
+
+    /// Leave the fault state, only once the cycle just observed showed no cause.
+    pub fn reset(&mut self) -> Result<(), Refusal> {
+        match (self.state, self.active) {
+            (State::Fault { .. }, Some(active)) => Err(Refusal::CauseActive(active)),
+            (State::Fault { .. }, None) => {
+                self.state = State::Disabled;
+                self.overruns_in_a_row = 0;
+                Ok(())
+            }
+            _ => Err(Refusal::NotFaulted),
+        }
+    }
+
+    fn trip(&mut self, cause: Fault) {
+        match self.state {
+            State::Fault { .. } => {}
+            // Already disabled: nothing to ramp down, the drive is off.
+            State::Disabled => {
+                self.state = State::Fault {
+                    cause,
+                    drive_off: true,
+                }
+            }
+            State::Enabled => {
+                self.state = State::Fault {
+                    cause,
+                    drive_off: false,
+                }
+            }
+        }
+    }
+
+    fn verdict(&self) -> Verdict {
+        match self.state {
+            State::Enabled => Verdict {
+                torque: true,
+                drive_enabled: true,
+            },
+            State::Disabled => Verdict {
+                torque: false,
+                drive_enabled: false,
+            },
+            State::Fault { drive_off, .. } => Verdict {
+                torque: false,
+                drive_enabled: !drive_off,
+            },
+        }
+    }
+
+    fn detect(&mut self, o: &Observation) -> Option<Fault> {
+        let p = &self.params;
+        self.overruns_in_a_row = if o.overrun {
+            self.overruns_in_a_row + 1
+        } else {
+            0
+        };
+        match o.sensor {
+            None => self.missed_sensor = self.missed_sensor.saturating_add(1),
+            Some(s) => {
+                self.missed_sensor = 0;
+                self.same_raw = if self.last_raw == Some(s.fingerprint) {
+                    self.same_raw + 1
+                } else {
+                    0
+                };
+                self.last_raw = Some(s.fingerprint);
+            }
+        }
+        if o.sensor_implausible {
+            // A rejected frame is still a frame: the stream is alive, the reading is not.
+            self.missed_sensor = 0;
+        }
+        let sensor_fault = o.sensor.and_then(|s| {
+            if !s.force_n.is_finite()
+                || s.force_n.abs() > p.force_range_n
+                || !s.deflection_m.is_finite()
+            {
+                Some(Fault::SensorOutOfRange)
+            } else if p.stuck_cycles > 0 && self.same_raw >= p.stuck_cycles {
+                Some(Fault::SensorStuck)
+            } else if s.force_n.abs() > p.limits.force_n {
+                Some(Fault::ForceOverLimit)
+            } else if s.deflection_m.abs() > p.limits.deflection_m {
+                Some(Fault::DeflectionOverLimit)
+            } else {
+                None
+            }
+        });
+        if o.bus_error {
+            Some(Fault::Bus)
+        } else if o.drive_fault {
+            Some(Fault::DriveFault)
+        } else if o.heartbeat_lost {
+            Some(Fault::HeartbeatLost)
+        } else if self.missed_sensor >= p.stale_cycles {
+            Some(Fault::SensorStale)
+        } else if o.sensor_implausible {
+            Some(Fault::SensorOutOfRange)
+        } else if sensor_fault.is_some() {
+            sensor_fault
+        } else if self.overruns_in_a_row >= p.overrun_cycles {
+            Some(Fault::Overrun)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,253 @@
+use super::*;
+use crate::service::config::Settings;
+
+fn params() -> SupervisorParams {
+    let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
+    SupervisorParams::from_settings(&s)
+}
+
+/// A healthy cycle; `n` varies the raw reading so the stuck check stays quiet.
+fn ok(n: u32) -> Observation {
+    Observation {
+        sensor: Some(SensorReading {
+            fingerprint: u64::from(2000 + n % 7),
+            force_n: 10.0,
+            deflection_m: 10.0 / 24000.0,
+        }),
+        ..Observation::default()
+    }
+}
+
+fn enabled() -> Supervisor {
+    let mut s = Supervisor::new(params());
+    assert_eq!(
+        s.observe(&ok(0)),
+        Verdict {
+            torque: false,
+            drive_enabled: false
+        }
+    );
+    s.enable().expect("enable");
+    assert_eq!(
+        s.observe(&ok(1)),
+        Verdict {
+            torque: true,
+            drive_enabled: true
+        }
+    );
+    s
+}
+
+const ZERO_THEN_ON: Verdict = Verdict {
+    torque: false,
+    drive_enabled: true,
+};
+const OFF: Verdict = Verdict {
+    torque: false,
+    drive_enabled: false,
+};
+
+/// Feeds `bad` once: zero torque at once with the drive still on, then the drive off; latched.
+fn trips(bad: Observation, cause: Fault) -> Supervisor {
+    let mut s = enabled();
+    assert_eq!(s.observe(&bad), ZERO_THEN_ON, "{cause:?}");
+    assert_eq!(
+        s.state(),
+        State::Fault {
+            cause,
+            drive_off: false
+        }
+    );
+    assert_eq!(s.observe(&ok(2)), OFF);
+    assert_eq!(
+        s.state(),
+        State::Fault {
+            cause,
+            drive_off: true
+        }
+    );
+    assert_eq!(s.enable(), Err(Refusal::Faulted(cause)));
+    s
+}
+
+fn with_sensor(force_n: f64, deflection_m: f64) -> Observation {
+    Observation {
+        sensor: Some(SensorReading {
+            fingerprint: 1,
+            force_n,
+            deflection_m,
+        }),
+        ..ok(3)
+    }
+}
+
+#[test]
+fn healthy_cycles_keep_torque_on() {
+    let mut s = enabled();
+    for n in 0..10_000 {
+        assert_eq!(
+            s.observe(&ok(n)),
+            Verdict {
+                torque: true,
+                drive_enabled: true
+            }
+        );
+    }
+}
+
+#[test]
+fn stale_sensor_after_the_configured_cycles() {
+    let p = params();
+    let mut s = enabled();
+    let missing = Observation {
+        sensor: None,
+        ..ok(0)
+    };
+    for _ in 1..p.stale_cycles {
+        assert!(s.observe(&missing).torque, "tolerated gap");
+    }
+    assert_eq!(s.observe(&missing), ZERO_THEN_ON);
+    assert_eq!(s.state().fault(), Some(Fault::SensorStale));
+}
+
+#[test]
+fn stuck_sensor() {
+    let p = params();
+    let mut s = enabled();
+    let same = with_sensor(10.0, 0.0);
+    for _ in 0..p.stuck_cycles {
+        assert!(s.observe(&same).torque);
+    }
+    assert!(!s.observe(&same).torque);
+    assert_eq!(s.state().fault(), Some(Fault::SensorStuck));
+}
+
+#[test]
+fn out_of_range_and_non_finite_sensor() {
+    trips(with_sensor(p_range() + 1.0, 0.0), Fault::SensorOutOfRange);
+    trips(with_sensor(f64::NAN, 0.0), Fault::SensorOutOfRange);
+    trips(with_sensor(0.0, f64::INFINITY), Fault::SensorOutOfRange);
+    let rejected = Observation {
+        sensor: None,
+        sensor_implausible: true,
+        ..ok(1)
+    };
+    trips(rejected, Fault::SensorOutOfRange);
+}
+
+fn p_range() -> f64 {
+    params().force_range_n
+}
+
+#[test]
+fn force_and_deflection_over_limit() {
+    let l = params().limits;
+    trips(with_sensor(-(l.force_n + 0.1), 0.0), Fault::ForceOverLimit);
+    trips(
+        with_sensor(0.0, l.deflection_m * 1.01),
+        Fault::DeflectionOverLimit,
+    );
+}
+
+#[test]
+fn drive_fault_bus_error_and_heartbeat() {
+    trips(
+        Observation {
+            drive_fault: true,
+            ..ok(1)
+        },
+        Fault::DriveFault,
+    );
+    trips(
+        Observation {
+            bus_error: true,
+            ..ok(1)
+        },
+        Fault::Bus,
+    );
+    trips(
+        Observation {
+            heartbeat_lost: true,
+            ..ok(1)
+        },
+        Fault::HeartbeatLost,
+    );
+}
+
+#[test]
+fn controller_fault_zeroes_the_same_cycle() {
+    let mut s = enabled();
+    assert!(s.observe(&ok(1)).torque);
+    assert_eq!(s.report(Fault::Controller), ZERO_THEN_ON);
+    assert_eq!(s.observe(&ok(2)), OFF);
+    // The cause is gone at the next clean cycle: reset works.
+    assert_eq!(s.reset(), Ok(()));
+    assert_eq!(s.state(), State::Disabled);
+}
+
+#[test]
+fn overrun_budget() {
+    let p = params();
+    let mut s = enabled();
+    let late = Observation {
+        overrun: true,
+        ..ok(1)
+    };
+    for _ in 1..p.overrun_cycles {
+        assert!(s.observe(&late).torque);
+    }
+    assert!(s.observe(&ok(2)).torque, "a clean cycle restarts the count");
+    for _ in 1..p.overrun_cycles {
+        assert!(s.observe(&late).torque);
+    }
+    assert!(!s.observe(&late).torque);
+    assert_eq!(s.state().fault(), Some(Fault::Overrun));
+}
+
+#[test]
+fn reset_only_once_the_cause_is_gone() {
+    let l = params().limits;
+    let mut s = trips(with_sensor(l.force_n * 1.1, 0.0), Fault::ForceOverLimit);
+    s.observe(&with_sensor(l.force_n * 1.1, 0.0));
+    assert_eq!(s.reset(), Err(Refusal::CauseActive(Fault::ForceOverLimit)));
+    s.observe(&ok(5));
+    assert_eq!(s.reset(), Ok(()));
+    assert_eq!(s.reset(), Err(Refusal::NotFaulted));
+    assert_eq!(s.observe(&ok(6)), OFF, "reset leaves the drive disabled");
+    s.enable().expect("enable after reset");
+    assert!(s.observe(&ok(7)).torque);
+}
+
+#[test]
+fn faults_latch_while_disabled_and_disable_is_immediate() {
+    let mut s = Supervisor::new(params());
+    assert_eq!(
+        s.observe(&Observation {
+            drive_fault: true,
+            ..ok(0)
+        }),
+        OFF
+    );
+    assert_eq!(
+        s.state(),
+        State::Fault {
+            cause: Fault::DriveFault,
+            drive_off: true
+        }
+    );
+    assert_eq!(s.enable(), Err(Refusal::Faulted(Fault::DriveFault)));
+    let mut s = enabled();
+    s.disable();
+    assert_eq!(s.observe(&ok(2)), OFF);
+    assert_eq!(s.state(), State::Disabled);
+}
+
+#[test]
+fn fault_names_are_distinct() {
+    let all = Fault::ALL;
+    for (i, a) in all.iter().enumerate() {
+        for b in &all[i + 1..] {
+            assert_ne!(a.name(), b.name());
+        }
+    }
+}

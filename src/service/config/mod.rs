@@ -1,0 +1,573 @@
+//! Configuration: the TOML file (`file`) validated into typed `Settings` before anything starts. A bad file
+//! yields one `ConfigError` naming the key, the value, what is wrong and, where known, the line.
+
+mod file;
+mod gains;
+mod locate;
+
+pub use gains::{GainError, GainKeys, apply as apply_gains};
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::control::{ControllerKind, Gains};
+use crate::io::can::frame::STD_ID_MAX;
+use crate::io::sensor::{Linear, SHIPPED_DBC, SensorLayout, SensorParams};
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}{message}", line_prefix(*line))]
+    Syntax {
+        line: Option<usize>,
+        message: String,
+    },
+    #[error("{}{key} = {value}: {problem}", line_prefix(*line))]
+    Invalid {
+        key: &'static str,
+        value: String,
+        problem: String,
+        line: Option<usize>,
+    },
+}
+
+fn line_prefix(line: Option<usize>) -> String {
+    line.map(|l| format!("line {l}: ")).unwrap_or_default()
+}
+
+/// Where the SEA is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BusSettings {
+    /// The in-process simulated SEA (no CAN); `seed` picks the noise realisation.
+    Sim { seed: u64 },
+    /// A SocketCAN interface (real bus, or vcan with `sea-sim run`).
+    SocketCan { iface: String },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveSettings {
+    pub node_id: u8,
+    /// Motor rated torque (object 0x6076); the target torque 0x6071 is in per mille of it.
+    pub rated_torque_nm: f64,
+    /// Heartbeat period the drive is told to produce (0x1017).
+    pub heartbeat_producer_ms: u16,
+    pub heartbeat_timeout: Duration,
+    /// No answer to an SDO request within this is a start-up failure.
+    pub sdo_timeout: Duration,
+    /// The drive not reaching the next CiA 402 state within this is a fault.
+    pub state_timeout: Duration,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorSettings {
+    /// The sensor board's frame layout, from a DBC file (the shipped one unless `sensor.dbc` names another).
+    pub layout: SensorLayout,
+    /// Frame id and the raw → SI scaling (force in N via the spring stiffness).
+    pub params: SensorParams,
+    /// Missing sensor frames tolerated in a row before the fault.
+    pub stale_cycles: u32,
+    /// Identical raw samples in a row taken as a stuck sensor (0 = check off).
+    pub stuck_cycles: u32,
+    /// Force the spring potentiometer can report at its ends (N); a reading beyond it means a broken sensor.
+    pub force_range_n: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActuatorSettings {
+    pub spring_stiffness_n_per_m: f64,
+    pub screw_lead_m: f64,
+    pub joint_radius_m: f64,
+}
+
+/// Safety limits; every setpoint is clamped to them, every measurement checked against them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    pub force_n: f64,
+    pub deflection_m: f64,
+    pub torque_nm: f64,
+    pub setpoint_force_n: f64,
+    pub setpoint_rate_n_per_s: f64,
+}
+
+/// The built-in force reference the daemon tracks at start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ReferenceSettings {
+    Constant {
+        force_n: f64,
+    },
+    Sine {
+        amplitude_n: f64,
+        frequency_hz: f64,
+        offset_n: f64,
+    },
+    ZeroForce,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OverrunPolicy {
+    /// Skip the missed periods and stay on the grid; fault after `fault_after` consecutive overruns.
+    Skip { fault_after: u32 },
+    /// Fault at the first overrun.
+    Fault,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopSettings {
+    pub period: Duration,
+    /// How long after SYNC the loop waits for the sensor and drive frames.
+    pub collect_deadline: Duration,
+    pub priority: i32,
+    pub cpu: Option<usize>,
+    pub overrun: OverrunPolicy,
+    /// Enable the drive and track the reference as soon as the drive is up (simulator setups only).
+    pub enable_on_start: bool,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SocketSettings {
+    pub path: PathBuf,
+    pub group: Option<String>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TelemetrySettings {
+    pub queue_len: usize,
+    pub status_line: bool,
+}
+
+/// A configuration every part of the daemon may trust.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    pub bus: BusSettings,
+    pub drive: DriveSettings,
+    pub sensor: SensorSettings,
+    pub actuator: ActuatorSettings,
+    pub limits: Limits,
+    /// The law and its full, validated parameters.
+    pub controller: Gains,
+    pub reference: ReferenceSettings,
+    pub cycle: LoopSettings,
+    pub socket: SocketSettings,
+    pub telemetry: TelemetrySettings,
+}
+
+impl Settings {
+    /// Read and validate a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = read(path)?;
+        Checker {
+            text: &text,
+            dir: path.parent(),
+        }
+        .parse()
+    }
+
+    /// Parse and validate TOML text; a relative `sensor.dbc` is taken from the working directory.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        Checker { text, dir: None }.parse()
+    }
+}
+
+fn read(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Validation with access to the source text, to point at the offending line.
+struct Checker<'a> {
+    text: &'a str,
+    /// Folder of the config file, against which a relative DBC path is resolved.
+    dir: Option<&'a Path>,
+}
+
+impl Checker<'_> {
+    fn parse(&self) -> Result<Settings, ConfigError> {
+        let raw: file::File = toml::from_str(self.text).map_err(|e| ConfigError::Syntax {
+            line: e.span().map(|s| locate::line_of_offset(self.text, s.start)),
+            message: e.message().to_string(),
+        })?;
+        self.settings(raw)
+    }
+
+    fn invalid(
+        &self,
+        key: &'static str,
+        value: impl ToString,
+        problem: impl Into<String>,
+    ) -> ConfigError {
+        ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            problem: problem.into(),
+            line: locate::line_of_key(self.text, key),
+        }
+    }
+
+    fn positive(&self, key: &'static str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be a finite number greater than 0"))
+        }
+    }
+
+    fn count(&self, key: &'static str, v: i64, min: i64, max: i64) -> Result<u32, ConfigError> {
+        if (min..=max).contains(&v) {
+            u32::try_from(v).map_err(|_| self.invalid(key, v, "out of range"))
+        } else {
+            Err(self.invalid(key, v, format!("must be an integer from {min} to {max}")))
+        }
+    }
+
+    fn settings(&self, f: file::File) -> Result<Settings, ConfigError> {
+        let limits = self.limits(&f.limits)?;
+        let cycle = self.cycle(&f.cycle)?;
+        let k_l = self.positive(
+            "actuator.spring_stiffness_n_per_m",
+            f.actuator.spring_stiffness_n_per_m,
+        )?;
+        let sensor = self.sensor(&f.sensor, k_l)?;
+        if limits.force_n >= sensor.force_range_n {
+            return Err(self.invalid(
+                "limits.force_n",
+                limits.force_n,
+                format!(
+                    "must be below the force the spring potentiometer can report ({:.1} N): the sensor could not see the limit",
+                    sensor.force_range_n
+                ),
+            ));
+        }
+        Ok(Settings {
+            bus: self.bus(&f.bus)?,
+            drive: self.drive(&f.drive, cycle.period)?,
+            sensor,
+            actuator: ActuatorSettings {
+                spring_stiffness_n_per_m: k_l,
+                screw_lead_m: self.positive("actuator.screw_lead_m", f.actuator.screw_lead_m)?,
+                joint_radius_m: self
+                    .positive("actuator.joint_radius_m", f.actuator.joint_radius_m)?,
+            },
+            limits,
+            controller: self.controller(&f.controller, limits.torque_nm)?,
+            reference: self.reference(&f.reference, &limits)?,
+            cycle,
+            socket: self.socket(&f.socket)?,
+            telemetry: TelemetrySettings {
+                queue_len: self.count("telemetry.queue_len", f.telemetry.queue_len, 16, 1 << 20)?
+                    as usize,
+                status_line: f.telemetry.status_line,
+            },
+        })
+    }
+
+    fn bus(&self, b: &file::Bus) -> Result<BusSettings, ConfigError> {
+        match b.kind.as_str() {
+            "sim" => Ok(BusSettings::Sim {
+                seed: b.seed.unwrap_or(1),
+            }),
+            "socketcan" => match &b.iface {
+                Some(i)
+                    if !i.is_empty() && i.len() < 16 && i.bytes().all(|c| c.is_ascii_graphic()) =>
+                {
+                    Ok(BusSettings::SocketCan { iface: i.clone() })
+                }
+                Some(i) => Err(self.invalid(
+                    "bus.iface",
+                    i,
+                    "must be an interface name of 1 to 15 characters",
+                )),
+                None => Err(self.invalid(
+                    "bus.iface",
+                    "(missing)",
+                    "is required when bus.kind = \"socketcan\"",
+                )),
+            },
+            other => Err(self.invalid("bus.kind", other, "must be \"sim\" or \"socketcan\"")),
+        }
+    }
+
+    fn drive(&self, d: &file::Drive, period: Duration) -> Result<DriveSettings, ConfigError> {
+        let hb = self.positive("drive.heartbeat_timeout_ms", d.heartbeat_timeout_ms)?;
+        let heartbeat_timeout = Duration::from_secs_f64(hb / 1e3);
+        if heartbeat_timeout < period {
+            return Err(self.invalid(
+                "drive.heartbeat_timeout_ms",
+                hb,
+                "must be at least one loop period",
+            ));
+        }
+        let producer = self.count(
+            "drive.heartbeat_producer_ms",
+            d.heartbeat_producer_ms,
+            1,
+            10_000,
+        )?;
+        if f64::from(producer) * 2.0 > hb {
+            return Err(self.invalid(
+                "drive.heartbeat_producer_ms",
+                producer,
+                "must be at most half of drive.heartbeat_timeout_ms (one lost heartbeat must not be a fault)",
+            ));
+        }
+        let ms = |key, v: Option<f64>, default: f64| -> Result<Duration, ConfigError> {
+            Ok(Duration::from_secs_f64(
+                self.positive(key, v.unwrap_or(default))? / 1e3,
+            ))
+        };
+        Ok(DriveSettings {
+            sdo_timeout: ms("drive.sdo_timeout_ms", d.sdo_timeout_ms, 100.0)?,
+            state_timeout: ms("drive.state_timeout_ms", d.state_timeout_ms, 200.0)?,
+            heartbeat_producer_ms: producer as u16,
+            node_id: self.count("drive.node_id", d.node_id, 1, 127)? as u8,
+            rated_torque_nm: self.positive("drive.rated_torque_nm", d.rated_torque_nm)?,
+            heartbeat_timeout,
+        })
+    }
+
+    fn sensor(&self, s: &file::Sensor, k_l: f64) -> Result<SensorSettings, ConfigError> {
+        let layout = self.layout(s.dbc.as_deref())?;
+        let adc_top = layout
+            .spring
+            .max_unsigned()
+            .min(layout.joint.max_unsigned()) as i64;
+        let adc_min = self.count("sensor.adc_min", s.adc_min, 0, adc_top)? as u16;
+        let adc_max =
+            self.count("sensor.adc_max", s.adc_max, i64::from(adc_min) + 1, adc_top)? as u16;
+        let cpr = self.count(
+            "sensor.encoder_counts_per_rev",
+            s.encoder_counts_per_rev,
+            1,
+            1 << 30,
+        )?;
+        let spring_scale = k_l * self.positive("sensor.spring_m_per_lsb", s.spring_m_per_lsb)?;
+        let spring_zero = self.finite("sensor.spring_zero_lsb", s.spring_zero_lsb)?;
+        let joint_scale = self.positive("sensor.joint_rad_per_lsb", s.joint_rad_per_lsb)?;
+        let joint_zero = self.finite("sensor.joint_zero_lsb", s.joint_zero_lsb)?;
+        let params = SensorParams {
+            can_id: self.count("sensor.frame_id", s.frame_id, 0, i64::from(STD_ID_MAX))?,
+            encoder: Linear {
+                scale: 2.0 * std::f64::consts::PI / f64::from(cpr),
+                offset: 0.0,
+            },
+            spring: Linear {
+                scale: spring_scale,
+                offset: -spring_zero * spring_scale,
+            },
+            joint: Linear {
+                scale: joint_scale,
+                offset: -joint_zero * joint_scale,
+            },
+            spring_adc_range: (adc_min, adc_max),
+            joint_adc_range: (adc_min, adc_max),
+        };
+        params
+            .validate(&layout)
+            .map_err(|e| self.invalid("sensor", "(scaling)", e.to_string()))?;
+        let force_range_n = params
+            .spring
+            .apply(f64::from(adc_min))
+            .abs()
+            .min(params.spring.apply(f64::from(adc_max)).abs());
+        Ok(SensorSettings {
+            layout,
+            params,
+            stale_cycles: self.count("sensor.stale_cycles", s.stale_cycles, 1, 1000)?,
+            stuck_cycles: self.count("sensor.stuck_cycles", s.stuck_cycles, 0, 1_000_000)?,
+            force_range_n,
+        })
+    }
+
+    fn layout(&self, dbc: Option<&str>) -> Result<SensorLayout, ConfigError> {
+        let Some(name) = dbc else {
+            return SensorLayout::from_dbc(SHIPPED_DBC)
+                .map_err(|e| self.invalid("sensor.dbc", "(shipped)", e.to_string()));
+        };
+        let path = match self.dir {
+            Some(dir) if Path::new(name).is_relative() => dir.join(name),
+            _ => PathBuf::from(name),
+        };
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            self.invalid("sensor.dbc", path.display(), format!("cannot be read: {e}"))
+        })?;
+        SensorLayout::from_dbc(&text)
+            .map_err(|e| self.invalid("sensor.dbc", path.display(), e.to_string()))
+    }
+
+    fn finite(&self, key: &'static str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, "must be a finite number"))
+        }
+    }
+
+    fn limits(&self, l: &file::Limits) -> Result<Limits, ConfigError> {
+        let limits = Limits {
+            force_n: self.positive("limits.force_n", l.force_n)?,
+            deflection_m: self.positive("limits.deflection_m", l.deflection_m)?,
+            torque_nm: self.positive("limits.torque_nm", l.torque_nm)?,
+            setpoint_force_n: self.positive("limits.setpoint_force_n", l.setpoint_force_n)?,
+            setpoint_rate_n_per_s: self
+                .positive("limits.setpoint_rate_n_per_s", l.setpoint_rate_n_per_s)?,
+        };
+        if limits.setpoint_force_n > limits.force_n {
+            return Err(self.invalid(
+                "limits.setpoint_force_n",
+                limits.setpoint_force_n,
+                "must not exceed limits.force_n (a legal setpoint would trip the supervisor)",
+            ));
+        }
+        Ok(limits)
+    }
+
+    fn controller(&self, c: &file::Controller, torque_limit_nm: f64) -> Result<Gains, ConfigError> {
+        let Some(kind) = ControllerKind::from_name(&c.kind) else {
+            return Err(self.invalid(
+                "controller.kind",
+                &c.kind,
+                "must be one of \"eeso-mffc\", \"leso-mffc\", \"pid-fc\", \"dobc\"",
+            ));
+        };
+        let keys = c.keys();
+        gains::apply(Gains::default_for(kind), &keys, torque_limit_nm).map_err(|e| {
+            let value = keys
+                .value_of(e.key())
+                .map_or_else(|| "(set)".to_string(), |v| v.to_string());
+            ConfigError::Invalid {
+                key: e.key(),
+                value,
+                problem: e.problem(),
+                line: locate::line_of_key(self.text, e.key()),
+            }
+        })
+    }
+
+    fn reference(
+        &self,
+        r: &file::Reference,
+        limits: &Limits,
+    ) -> Result<ReferenceSettings, ConfigError> {
+        let within = |key: &'static str, v: f64| {
+            if v.is_finite() && v.abs() <= limits.setpoint_force_n {
+                Ok(v)
+            } else {
+                Err(self.invalid(key, v, "must be within ±limits.setpoint_force_n"))
+            }
+        };
+        match r.kind.as_str() {
+            "constant" => Ok(ReferenceSettings::Constant {
+                force_n: within("reference.force_n", r.force_n)?,
+            }),
+            "zero-force" => Ok(ReferenceSettings::ZeroForce),
+            "sine" => {
+                let amplitude_n = within("reference.amplitude_n", r.amplitude_n)?;
+                let frequency_hz = self.positive("reference.frequency_hz", r.frequency_hz)?;
+                let offset_n = within("reference.offset_n", r.offset_n)?;
+                if amplitude_n.abs() + offset_n.abs() > limits.setpoint_force_n {
+                    return Err(self.invalid(
+                        "reference.amplitude_n",
+                        amplitude_n,
+                        "amplitude plus offset must be within limits.setpoint_force_n",
+                    ));
+                }
+                let peak_rate = 2.0 * std::f64::consts::PI * frequency_hz * amplitude_n.abs();
+                if peak_rate > limits.setpoint_rate_n_per_s {
+                    return Err(self.invalid(
+                        "reference.frequency_hz",
+                        frequency_hz,
+                        "the sine's peak rate 2π·f·A exceeds limits.setpoint_rate_n_per_s",
+                    ));
+                }
+                Ok(ReferenceSettings::Sine {
+                    amplitude_n,
+                    frequency_hz,
+                    offset_n,
+                })
+            }
+            other => Err(self.invalid(
+                "reference.kind",
+                other,
+                "must be one of \"constant\", \"sine\", \"zero-force\"",
+            )),
+        }
+    }
+
+    fn cycle(&self, l: &file::Loop) -> Result<LoopSettings, ConfigError> {
+        let period_us = self.count("loop.period_us", l.period_us, 100, 100_000)?;
+        let deadline_us = self.count(
+            "loop.collect_deadline_us",
+            l.collect_deadline_us,
+            1,
+            100_000,
+        )?;
+        if deadline_us >= period_us {
+            return Err(self.invalid(
+                "loop.collect_deadline_us",
+                deadline_us,
+                "must be shorter than loop.period_us (compute needs the rest)",
+            ));
+        }
+        let cpu = match l.cpu {
+            None => None,
+            Some(c) => Some(self.count("loop.cpu", c, 0, 1023)? as usize),
+        };
+        let overrun = match l.overrun.as_str() {
+            "skip" => OverrunPolicy::Skip {
+                fault_after: self.count(
+                    "loop.overrun_fault_after",
+                    l.overrun_fault_after,
+                    1,
+                    1_000_000,
+                )?,
+            },
+            "fault" => OverrunPolicy::Fault,
+            other => {
+                return Err(self.invalid("loop.overrun", other, "must be \"skip\" or \"fault\""));
+            }
+        };
+        Ok(LoopSettings {
+            period: Duration::from_micros(u64::from(period_us)),
+            collect_deadline: Duration::from_micros(u64::from(deadline_us)),
+            priority: self.count("loop.priority", l.priority, 1, 99)? as i32,
+            cpu,
+            overrun,
+            enable_on_start: l.enable_on_start,
+        })
+    }
+
+    fn socket(&self, s: &file::Socket) -> Result<SocketSettings, ConfigError> {
+        // sun_path holds 108 bytes including the terminating NUL.
+        if s.path.is_empty() || s.path.len() > 107 || !s.path.starts_with('/') {
+            return Err(self.invalid(
+                "socket.path",
+                &s.path,
+                "must be an absolute path of at most 107 bytes",
+            ));
+        }
+        let group = match &s.group {
+            Some(g) if g.is_empty() => None,
+            Some(g)
+                if g.bytes()
+                    .all(|c| c.is_ascii_alphanumeric() || c == b'_' || c == b'-') =>
+            {
+                Some(g.clone())
+            }
+            Some(g) => return Err(self.invalid("socket.group", g, "must be a plain group name")),
+            None => None,
+        };
+        Ok(SocketSettings {
+            path: PathBuf::from(&s.path),
+            group,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

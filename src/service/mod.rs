@@ -1,0 +1,10 @@
+//! The service side of the daemon: configuration, the process, the control socket and its wire format,
+//! recording, systemd notification. May allocate and block; talks to the loop only through `rt::channels`.
+
+pub mod app;
+pub mod config;
+pub mod notify;
+pub mod protocol;
+pub mod recorder;
+pub mod server;
+pub mod simulated;

@@ -1,0 +1,307 @@
+//! The control socket's wire format (docs/control-socket.md): one JSON object per line each way. Parsing and
+//! validation are pure; a request that is malformed or beyond the limits becomes an error reply and changes
+//! nothing.
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::Gains;
+use crate::rt::histogram::Percentiles;
+use crate::service::config::{GainKeys, Limits};
+
+/// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
+/// empty struct variants so that unknown fields are refused for them too.
+#[derive(Debug, Deserialize, Serialize, PartialEq)]
+#[serde(tag = "cmd", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Request {
+    Status {},
+    Enable {},
+    Disable {},
+    Reset {},
+    Mode {
+        mode: ModeName,
+        /// Impedance mode only: joint stiffness K (Nm/deg) of F_d = −K·q/r (eq 64).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stiffness_nm_per_deg: Option<f64>,
+    },
+    Setpoint {
+        force_n: f64,
+    },
+    Sine {
+        amplitude_n: f64,
+        frequency_hz: f64,
+        #[serde(default)]
+        offset_n: f64,
+    },
+    /// Only the keys given change; which keys apply depends on the running law.
+    Gains(GainKeys),
+    Record {
+        path: String,
+    },
+    RecordStop {},
+    Subscribe {
+        decimation: u32,
+    },
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModeName {
+    Tracking,
+    ZeroForce,
+    Impedance,
+}
+
+/// The force reference the loop should follow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Target {
+    /// A streamed constant setpoint (N), smoothed by the prefilter.
+    Setpoint(f64),
+    Sine {
+        amplitude_n: f64,
+        frequency_hz: f64,
+        offset_n: f64,
+    },
+}
+
+/// A validated instruction for the loop, applied at the next cycle boundary. `Copy`: it crosses a lock-free
+/// queue.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Command {
+    Enable,
+    Disable,
+    Reset,
+    Tracking,
+    ZeroForce,
+    /// Joint stiffness K in Nm/rad.
+    Impedance {
+        stiffness_nm_per_rad: f64,
+    },
+    Track(Target),
+    /// A complete, validated parameter set (same law: retune; another law: bumpless switch).
+    Gains(Gains),
+}
+
+/// A validated request: either for the loop or for the non-real-time side.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Action {
+    Status,
+    Loop(Command),
+    /// Gain keys to apply over the running law's parameters (checked against them before the loop sees them).
+    Gains(GainKeys),
+    Record(String),
+    RecordStop,
+    Subscribe {
+        decimation: u32,
+    },
+}
+
+/// Largest telemetry decimation a subscriber may ask (one sample per 10 s at 1 kHz).
+pub const MAX_DECIMATION: u32 = 10_000;
+
+/// The paper's impedance stiffness (eq 64), used when a mode request does not give one.
+pub const DEFAULT_STIFFNESS_NM_PER_DEG: f64 = 0.035;
+
+/// Why a request line was refused.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum RequestError {
+    #[error("malformed request: {0}")]
+    Malformed(String),
+    #[error("{field} = {value}: {problem}")]
+    Invalid {
+        field: &'static str,
+        value: f64,
+        problem: &'static str,
+    },
+    #[error("a gains request needs at least one of wc, wo, alpha0, kp, ki, kd")]
+    NoGains,
+    #[error("record path must be an absolute path to a .csv file, got {0:?}")]
+    RecordPath(String),
+}
+
+/// Parse and validate one request line against the limits.
+pub fn parse(line: &str, limits: &Limits) -> Result<Action, RequestError> {
+    let req: Request =
+        serde_json::from_str(line).map_err(|e| RequestError::Malformed(e.to_string()))?;
+    validate(req, limits)
+}
+
+fn within(field: &'static str, value: f64, max: f64) -> Result<f64, RequestError> {
+    if value.is_finite() && value.abs() <= max {
+        Ok(value)
+    } else {
+        Err(RequestError::Invalid {
+            field,
+            value,
+            problem: "beyond the configured setpoint limit (or not finite)",
+        })
+    }
+}
+
+pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
+    let max_f = limits.setpoint_force_n;
+    Ok(match req {
+        Request::Status {} => Action::Status,
+        Request::Enable {} => Action::Loop(Command::Enable),
+        Request::Disable {} => Action::Loop(Command::Disable),
+        Request::Reset {} => Action::Loop(Command::Reset),
+        Request::Mode {
+            mode,
+            stiffness_nm_per_deg,
+        } => Action::Loop(match (mode, stiffness_nm_per_deg) {
+            (ModeName::Tracking, None) => Command::Tracking,
+            (ModeName::ZeroForce, None) => Command::ZeroForce,
+            (ModeName::Impedance, k) => {
+                let k = k.unwrap_or(DEFAULT_STIFFNESS_NM_PER_DEG);
+                if !(0.0..=1.0).contains(&k) {
+                    return Err(RequestError::Invalid {
+                        field: "stiffness_nm_per_deg",
+                        value: k,
+                        problem: "must be between 0 and 1 Nm/deg",
+                    });
+                }
+                Command::Impedance {
+                    stiffness_nm_per_rad: k.to_degrees(),
+                }
+            }
+            (_, Some(k)) => {
+                return Err(RequestError::Invalid {
+                    field: "stiffness_nm_per_deg",
+                    value: k,
+                    problem: "only applies to mode impedance",
+                });
+            }
+        }),
+        Request::Setpoint { force_n } => Action::Loop(Command::Track(Target::Setpoint(within(
+            "force_n", force_n, max_f,
+        )?))),
+        Request::Sine {
+            amplitude_n,
+            frequency_hz,
+            offset_n,
+        } => {
+            let amplitude_n = within("amplitude_n", amplitude_n, max_f)?;
+            let offset_n = within("offset_n", offset_n, max_f)?;
+            within("amplitude_n", amplitude_n.abs() + offset_n.abs(), max_f)?;
+            if !(frequency_hz.is_finite() && frequency_hz > 0.0 && frequency_hz <= 100.0) {
+                return Err(RequestError::Invalid {
+                    field: "frequency_hz",
+                    value: frequency_hz,
+                    problem: "must be in (0, 100] Hz",
+                });
+            }
+            let peak_rate = 2.0 * std::f64::consts::PI * frequency_hz * amplitude_n.abs();
+            if peak_rate > limits.setpoint_rate_n_per_s {
+                return Err(RequestError::Invalid {
+                    field: "frequency_hz",
+                    value: frequency_hz,
+                    problem: "the sine's peak rate 2π·f·A exceeds the configured setpoint rate limit",
+                });
+            }
+            Action::Loop(Command::Track(Target::Sine {
+                amplitude_n,
+                frequency_hz,
+                offset_n,
+            }))
+        }
+        Request::Gains(keys) => {
+            if keys == GainKeys::default() {
+                return Err(RequestError::NoGains);
+            }
+            Action::Gains(keys)
+        }
+        Request::Record { path } => {
+            if !path.starts_with('/') || !path.ends_with(".csv") || path.contains('\0') {
+                return Err(RequestError::RecordPath(path));
+            }
+            Action::Record(path)
+        }
+        Request::RecordStop {} => Action::RecordStop,
+        Request::Subscribe { decimation } => {
+            if !(1..=MAX_DECIMATION).contains(&decimation) {
+                return Err(RequestError::Invalid {
+                    field: "decimation",
+                    value: f64::from(decimation),
+                    problem: "must be 1 to 10000",
+                });
+            }
+            Action::Subscribe { decimation }
+        }
+    })
+}
+
+/// Everything `status` reports.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Status {
+    pub state: String,
+    pub fault: Option<String>,
+    pub mode: String,
+    /// Loop time (s since the loop started): cycles / time_s is the achieved rate.
+    pub time_s: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub missed_periods: u64,
+    pub telemetry_dropped: u64,
+    pub force_n: f64,
+    pub reference_n: f64,
+    pub command_nm: f64,
+    pub wake_latency_us: Percentiles,
+    pub compute_us: Percentiles,
+    pub frame_to_command_us: Percentiles,
+    pub recording: Option<String>,
+    pub realtime: bool,
+}
+
+/// One telemetry line sent to a subscriber.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TelemetryLine {
+    pub t_s: f64,
+    pub ref_n: f64,
+    pub force_n: f64,
+    pub cmd_nm: f64,
+    pub d_hat: f64,
+    pub alpha_hat: f64,
+    pub state: String,
+    pub fault: Option<String>,
+    pub mode: String,
+    pub wake_latency_us: f64,
+    pub compute_us: f64,
+}
+
+/// One reply line.
+#[derive(Debug, Serialize, Deserialize, PartialEq)]
+pub struct Reply {
+    pub ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub error: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub status: Option<Status>,
+}
+
+impl Reply {
+    pub fn ok() -> Self {
+        Self {
+            ok: true,
+            error: None,
+            status: None,
+        }
+    }
+
+    pub fn error(e: impl ToString) -> Self {
+        Self {
+            ok: false,
+            error: Some(e.to_string()),
+            status: None,
+        }
+    }
+
+    pub fn status(s: Status) -> Self {
+        Self {
+            ok: true,
+            error: None,
+            status: Some(s),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,177 @@
+use super::*;
+use crate::service::config::Settings;
+use proptest::prelude::*;
+
+fn limits() -> Limits {
+    Settings::parse(include_str!("../../../config/sim.toml"))
+        .expect("sim.toml")
+        .limits
+}
+
+fn err(line: &str) -> String {
+    parse(line, &limits())
+        .expect_err("should be refused")
+        .to_string()
+}
+
+#[test]
+fn every_request_kind_parses() {
+    let l = limits();
+    let ok = |line: &str| parse(line, &l).expect(line);
+    assert_eq!(ok(r#"{"cmd":"status"}"#), Action::Status);
+    assert_eq!(ok(r#"{"cmd":"enable"}"#), Action::Loop(Command::Enable));
+    assert_eq!(ok(r#"{"cmd":"disable"}"#), Action::Loop(Command::Disable));
+    assert_eq!(ok(r#"{"cmd":"reset"}"#), Action::Loop(Command::Reset));
+    assert_eq!(
+        ok(r#"{"cmd":"mode","mode":"zero-force"}"#),
+        Action::Loop(Command::ZeroForce)
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"mode","mode":"tracking"}"#),
+        Action::Loop(Command::Tracking)
+    );
+    let Action::Loop(Command::Impedance {
+        stiffness_nm_per_rad,
+    }) = ok(r#"{"cmd":"mode","mode":"impedance"}"#)
+    else {
+        panic!("impedance");
+    };
+    assert!((stiffness_nm_per_rad - 0.035 * 180.0 / std::f64::consts::PI).abs() < 1e-12);
+    assert_eq!(
+        ok(r#"{"cmd":"setpoint","force_n":-12.5}"#),
+        Action::Loop(Command::Track(Target::Setpoint(-12.5)))
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"sine","amplitude_n":10,"frequency_hz":1}"#),
+        Action::Loop(Command::Track(Target::Sine {
+            amplitude_n: 10.0,
+            frequency_hz: 1.0,
+            offset_n: 0.0
+        }))
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"gains","wc":12,"wo":240}"#),
+        Action::Gains(GainKeys {
+            wc: Some(12.0),
+            wo: Some(240.0),
+            ..GainKeys::default()
+        })
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"record","path":"/tmp/r.csv"}"#),
+        Action::Record("/tmp/r.csv".into())
+    );
+    assert_eq!(ok(r#"{"cmd":"record-stop"}"#), Action::RecordStop);
+    assert_eq!(
+        ok(r#"{"cmd":"subscribe","decimation":10}"#),
+        Action::Subscribe { decimation: 10 }
+    );
+}
+
+#[test]
+fn requests_serialize_to_lines_that_parse_back() {
+    let l = limits();
+    let line = |r: &Request| serde_json::to_string(r).expect("serializes");
+    let gains = Request::Gains(GainKeys {
+        wc: Some(12.0),
+        ..GainKeys::default()
+    });
+    assert_eq!(line(&gains), r#"{"cmd":"gains","wc":12.0}"#);
+    assert_eq!(
+        parse(&line(&gains), &l),
+        Ok(Action::Gains(GainKeys {
+            wc: Some(12.0),
+            ..GainKeys::default()
+        }))
+    );
+    let mode = Request::Mode {
+        mode: ModeName::ZeroForce,
+        stiffness_nm_per_deg: None,
+    };
+    assert_eq!(line(&mode), r#"{"cmd":"mode","mode":"zero-force"}"#);
+    assert_eq!(line(&Request::RecordStop {}), r#"{"cmd":"record-stop"}"#);
+    assert_eq!(
+        parse(&line(&Request::Setpoint { force_n: -3.5 }), &l),
+        Ok(Action::Loop(Command::Track(Target::Setpoint(-3.5))))
+    );
+}
+
+#[test]
+fn garbage_is_malformed() {
+    for line in [
+        "",
+        "hello",
+        "{",
+        "[]",
+        "null",
+        r#"{"cmd":"launch"}"#,
+        r#"{"cmd":"enable","now":true}"#,
+        r#"{"cmd":"setpoint"}"#,
+        r#"{"cmd":"setpoint","force_n":"ten"}"#,
+        r#"{"cmd":"subscribe","decimation":-1}"#,
+        r#"{"mode":"tracking"}"#,
+        "\u{0}\u{1}\u{2}",
+    ] {
+        assert!(
+            err(line).starts_with("malformed request:"),
+            "{line:?}: {}",
+            err(line)
+        );
+    }
+}
+
+#[test]
+fn out_of_limit_requests_are_refused() {
+    assert!(err(r#"{"cmd":"setpoint","force_n":1000}"#).starts_with("force_n = 1000: beyond"));
+    assert!(err(r#"{"cmd":"setpoint","force_n":1e400}"#).starts_with("malformed"));
+    assert!(
+        err(r#"{"cmd":"sine","amplitude_n":100,"frequency_hz":1,"offset_n":50}"#)
+            .contains("amplitude_n")
+    );
+    assert!(err(r#"{"cmd":"sine","amplitude_n":100,"frequency_hz":10}"#).contains("peak rate"));
+    assert!(err(r#"{"cmd":"sine","amplitude_n":1,"frequency_hz":0}"#).contains("frequency_hz = 0"));
+    assert!(err(r#"{"cmd":"gains"}"#).contains("at least one"));
+    assert!(err(r#"{"cmd":"gains","gain":3}"#).starts_with("malformed"));
+    assert!(
+        err(r#"{"cmd":"mode","mode":"impedance","stiffness_nm_per_deg":5}"#).contains("stiffness")
+    );
+    assert!(
+        err(r#"{"cmd":"mode","mode":"tracking","stiffness_nm_per_deg":0.1}"#)
+            .contains("only applies")
+    );
+    assert!(err(r#"{"cmd":"record","path":"relative.csv"}"#).contains("absolute"));
+    assert!(err(r#"{"cmd":"record","path":"/etc/passwd"}"#).contains(".csv"));
+    assert!(err(r#"{"cmd":"subscribe","decimation":0}"#).contains("decimation = 0"));
+}
+
+#[test]
+fn replies_round_trip() {
+    let status = Status {
+        state: "enabled".into(),
+        cycles: 7,
+        ..Status::default()
+    };
+    for r in [Reply::ok(), Reply::error("nope"), Reply::status(status)] {
+        let line = serde_json::to_string(&r).expect("serialise");
+        assert!(!line.contains('\n'));
+        assert_eq!(serde_json::from_str::<Reply>(&line).expect("parse"), r);
+    }
+}
+
+proptest! {
+    #[test]
+    fn arbitrary_bytes_never_panic_and_accepted_setpoints_are_in_limits(s in ".{0,200}") {
+        let _ = parse(&s, &limits());
+    }
+
+    #[test]
+    fn setpoints_accepted_only_within_limits(f in -1e6f64..1e6) {
+        let l = limits();
+        let line = format!(r#"{{"cmd":"setpoint","force_n":{f}}}"#);
+        match parse(&line, &l) {
+            Ok(Action::Loop(Command::Track(Target::Setpoint(v)))) => prop_assert!(v.abs() <= l.setpoint_force_n),
+            Ok(other) => prop_assert!(false, "{other:?}"),
+            Err(_) => prop_assert!(f.abs() > l.setpoint_force_n),
+        }
+    }
+}

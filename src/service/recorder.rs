@@ -1,0 +1,138 @@
+//! Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what the plot code
+//! (`experiments::plot`) reads.
+
+use std::fs::{File, OpenOptions};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::rt::channels::Sample;
+
+pub const HEADER: &str =
+    "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us";
+
+/// Write one sample as a CSV row.
+pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
+    writeln!(
+        w,
+        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3}",
+        s.t_s,
+        s.ref_n,
+        s.force_n,
+        s.cmd_nm,
+        s.d_hat,
+        s.alpha_hat,
+        s.state.name(),
+        s.state.fault().map_or("", |f| f.name()),
+        s.mode.name(),
+        s.wake_latency_ns as f64 / 1e3,
+        s.compute_ns as f64 / 1e3,
+    )
+}
+
+/// An open recording.
+pub struct Recorder {
+    path: PathBuf,
+    out: BufWriter<File>,
+    rows: u64,
+}
+
+impl Recorder {
+    /// Create a new file (never overwrites one) and write the header.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let file = OpenOptions::new().write(true).create_new(true).open(path)?;
+        let mut out = BufWriter::new(file);
+        writeln!(out, "{HEADER}")?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            out,
+            rows: 0,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    pub fn write(&mut self, s: &Sample) -> io::Result<()> {
+        self.rows += 1;
+        write_row(&mut self.out, s)
+    }
+
+    /// Flush and close.
+    pub fn finish(mut self) -> io::Result<u64> {
+        self.out.flush()?;
+        Ok(self.rows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rt::channels::ModeKind;
+    use crate::rt::supervisor::{Fault, State};
+
+    fn sample(state: State) -> Sample {
+        Sample {
+            cycle: 3,
+            t_s: 0.003,
+            ref_n: 1.5,
+            force_n: 1.25,
+            cmd_nm: -0.01,
+            d_hat: 2.0,
+            alpha_hat: 1e6,
+            state,
+            mode: ModeKind::Tracking,
+            wake_latency_ns: 12_345,
+            compute_ns: 2_500,
+            sensor_fresh: true,
+        }
+    }
+
+    #[test]
+    fn rows_match_the_header() {
+        let mut buf = Vec::new();
+        write_row(
+            &mut buf,
+            &sample(State::Fault {
+                cause: Fault::SensorStale,
+                drive_off: true,
+            }),
+        )
+        .expect("write");
+        let row = String::from_utf8(buf).expect("utf8");
+        let cols: Vec<&str> = row.trim_end().split(',').collect();
+        let names: Vec<&str> = HEADER.split(',').collect();
+        assert_eq!(cols.len(), names.len());
+        let col = |n: &str| cols[names.iter().position(|&h| h == n).expect("column")];
+        assert_eq!(col("t_s"), "0.003000");
+        assert_eq!(col("force_n"), "1.25");
+        assert_eq!(col("state"), "fault");
+        assert_eq!(col("fault"), "sensor-stale");
+        assert_eq!(col("wake_latency_us"), "12.345");
+    }
+
+    #[test]
+    fn a_recording_never_overwrites_and_is_flushed_on_finish() {
+        let dir = std::env::temp_dir().join(format!("sead-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("r.csv");
+        let _ = std::fs::remove_file(&path);
+        let mut r = Recorder::create(&path).expect("create");
+        for _ in 0..3 {
+            r.write(&sample(State::Enabled)).expect("row");
+        }
+        assert!(
+            Recorder::create(&path).is_err(),
+            "an existing file is refused"
+        );
+        assert_eq!(r.finish().expect("finish"), 3);
+        let text = std::fs::read_to_string(&path).expect("read");
+        assert_eq!(text.lines().count(), 4);
+        assert!(text.starts_with(HEADER));
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+}

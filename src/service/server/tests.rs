@@ -1,0 +1,106 @@
+use super::*;
+use crate::rt::channels::ModeKind;
+use crate::rt::supervisor::State;
+use crate::service::config::Settings;
+
+fn shared() -> Shared {
+    let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
+    Shared::new(Arc::new(Channels::new(64)), s.limits, s.controller, false)
+}
+
+fn sample(cycle: u64) -> Sample {
+    Sample {
+        cycle,
+        t_s: cycle as f64 * 1e-3,
+        ref_n: 0.0,
+        force_n: 0.0,
+        cmd_nm: 0.0,
+        d_hat: 0.0,
+        alpha_hat: 0.0,
+        state: State::Enabled,
+        mode: ModeKind::Tracking,
+        wake_latency_ns: 0,
+        compute_ns: 0,
+        sensor_fresh: true,
+    }
+}
+
+fn reply(sh: &Shared, line: &str) -> Reply {
+    match sh.handle_line(line) {
+        Outcome::Reply(r) => *r,
+        Outcome::Subscribed(_) => panic!("subscribed"),
+    }
+}
+
+#[test]
+fn garbage_and_refused_requests_queue_nothing() {
+    let sh = shared();
+    for line in [
+        "",
+        "{{{{",
+        "\u{7f}garbage",
+        r#"{"cmd":"setpoint","force_n":1e9}"#,
+        r#"{"cmd":"gains","wc":-3}"#,
+    ] {
+        let r = reply(&sh, line);
+        assert!(!r.ok && r.error.is_some(), "{line:?}");
+    }
+    assert!(sh.ch.commands.is_empty(), "nothing reached the loop");
+    let r = reply(&sh, r#"{"cmd":"gains","kp":1}"#);
+    assert!(
+        r.error
+            .as_deref()
+            .is_some_and(|e| e.contains("does not apply")),
+        "{r:?}"
+    );
+    assert!(sh.ch.commands.is_empty());
+    let r = reply(&sh, r#"{"cmd":"status"}"#);
+    assert!(r.ok && r.status.is_some());
+}
+
+#[test]
+fn subscribers_get_every_nth_sample_and_leave_when_gone() {
+    let sh = shared();
+    let Outcome::Subscribed(rx) = sh.handle_line(r#"{"cmd":"subscribe","decimation":10}"#) else {
+        panic!("not subscribed");
+    };
+    for k in 0..100 {
+        sh.ch.telemetry.push(sample(k)).expect("queue");
+        if k % 32 == 0 {
+            sh.fan_out();
+        }
+    }
+    assert_eq!(sh.fan_out(), 3);
+    let got: Vec<u64> = rx.try_iter().map(|s| s.cycle).collect();
+    assert_eq!(got, (0..10).map(|i| i * 10 + 9).collect::<Vec<_>>());
+    drop(rx);
+    sh.ch.telemetry.push(sample(100)).expect("queue");
+    for k in 101..120 {
+        sh.ch.telemetry.push(sample(k)).expect("queue");
+    }
+    sh.fan_out();
+    assert!(lock(&sh.subscribers).is_empty());
+}
+
+#[test]
+fn recording_start_stop() {
+    let sh = shared();
+    let path = std::env::temp_dir().join(format!("sead-srv-{}.csv", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    sh.start_recording(&path).expect("start");
+    assert!(
+        sh.start_recording(&path).is_err(),
+        "one recording at a time"
+    );
+    for k in 0..5 {
+        sh.ch.telemetry.push(sample(k)).expect("queue");
+    }
+    sh.fan_out();
+    assert_eq!(sh.stop_recording(), Ok(5));
+    assert!(sh.stop_recording().is_err());
+    assert_eq!(
+        std::fs::read_to_string(&path).expect("csv").lines().count(),
+        6
+    );
+    std::fs::remove_file(&path).expect("cleanup");
+}

@@ -1,0 +1,39 @@
+//! The embedded simulated SEA (`bus.kind = "sim"`): simulator parameters that agree with the daemon's own
+//! configuration (same node, scaling, spring, screw and joint), so the loop sees exactly what hardware with
+//! that configuration would send.
+
+use crate::plant::{HumanMotion, SensorParams};
+use crate::service::config::Settings;
+use crate::sim::faults::FaultsConfig;
+use crate::sim::{SimParams, Timing};
+
+/// Lockstep simulation: the plant advances one period per SYNC the loop sends.
+pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
+    let base = SimParams::default();
+    let k_l = s.actuator.spring_stiffness_n_per_m;
+    let p = &s.sensor.params;
+    let sensors = SensorParams {
+        spring_pot_m_per_lsb: p.spring.scale / k_l,
+        spring_pot_offset_lsb: -p.spring.offset / p.spring.scale,
+        encoder_counts_per_rev: (2.0 * std::f64::consts::PI / p.encoder.scale).round() as u32,
+        joint_pot_rad_per_lsb: p.joint.scale,
+        joint_pot_offset_lsb: -p.joint.offset / p.joint.scale,
+        ..base.sensors
+    };
+    let mut sea = base.sea;
+    sea.spring_stiffness_n_per_m = k_l;
+    sea.screw_pitch_m = s.actuator.screw_lead_m;
+    sea.joint_radius_m = s.actuator.joint_radius_m;
+    SimParams {
+        sea,
+        sensors,
+        human: HumanMotion::Fixed,
+        seed,
+        node_id: s.drive.node_id,
+        period_s: s.cycle.period.as_secs_f64(),
+        timing: Timing::Lockstep,
+        heartbeat_ms: s.drive.heartbeat_producer_ms,
+        rated_torque_nm: s.drive.rated_torque_nm,
+        faults,
+    }
+}
