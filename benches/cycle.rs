@@ -5,7 +5,9 @@
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use sead::io::actuator::{ActuatorIo, Axis};
 use sead::io::can::{Bus, BusError, CanFrame, Received};
+use sead::io::can_actuators::CanActuators;
 use sead::io::canopen::nmt::is_sync;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
@@ -81,19 +83,25 @@ fn settings() -> Settings {
     Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml")
 }
 
+/// The cycle on CANopen over `bus` (the recording or the replay), as the settings say.
+fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
+    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), os::now_ns).expect("io");
+    ControlCycle::new(io, s).expect("cycle")
+}
+
 fn record() -> Vec<Vec<Received>> {
     let s = settings();
     let bus = Recording {
         bus: SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim"),
         cycles: Vec::with_capacity(RECORDED),
     };
-    let mut c = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
+    let mut c = cycle(bus, &s);
     let ch = Channels::new(16);
     for k in 0..RECORDED as u64 {
         c.step(k * 1_000_000, false, &ch);
         while ch.telemetry.pop().is_some() {}
     }
-    c.into_bus().cycles
+    c.into_io().into_bus().cycles
 }
 
 fn whole_cycle(cr: &mut Criterion) {
@@ -105,7 +113,7 @@ fn whole_cycle(cr: &mut Criterion) {
             cycle: 0,
             next: 0,
         };
-        let mut c = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
+        let mut c = cycle(bus, &s);
         let ch = Channels::new(4096);
         for k in 0..WARM as u64 {
             c.step(k * 1_000_000, false, &ch);
@@ -113,7 +121,7 @@ fn whole_cycle(cr: &mut Criterion) {
         }
         // The replayed start-up brought the drive up: the measured cycles run the controller.
         assert_eq!(c.state(), State::Enabled);
-        assert!(c.master().status().torque_enabled);
+        assert!(c.io().feedback(Axis::FIRST).drive.torque_enabled);
         (c, ch, WARM as u64)
     };
     let (mut c, mut ch, mut k) = fresh();

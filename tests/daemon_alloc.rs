@@ -1,15 +1,19 @@
 //! The 1 kHz path allocates nothing after start-up: a counting global allocator (this test binary's own)
-//! watches thousands of cycles of the real cycle and the real loop on the in-process simulated SEA.
+//! watches thousands of cycles of the real cycle and the real loop, per `ActuatorIo` implementation: CANopen
+//! over the in-process simulated SEA and over a replayed recording of it.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::time::Duration;
 
+use sead::io::actuator::ActuatorIo;
+use sead::io::can::{Bus, BusError, CanFrame, Received};
+use sead::io::canopen::nmt::is_sync;
 use sead::rt::channels::Channels;
 use sead::rt::channels::Envelope;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
+use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::protocol::{Command, Target};
 use sead::service::simulated::sim_params;
@@ -47,23 +51,106 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn cycle() -> (ControlCycle<SimBus>, Channels) {
-    let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
+fn settings() -> Settings {
+    Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml")
+}
+
+fn sim_bus(s: &Settings) -> SimBus {
+    SimBus::new(&sim_params(s, 1, FaultsConfig::default())).expect("sim")
+}
+
+fn cycle<A: ActuatorIo>(io: A) -> (ControlCycle<A>, Channels) {
     (
-        ControlCycle::new(bus, &s, os::now_ns).expect("cycle"),
+        ControlCycle::new(io, &settings()).expect("cycle"),
         Channels::new(256),
     )
 }
 
-/// One test, so that no other test thread allocates while this one counts.
-#[test]
-fn the_loop_allocates_nothing_after_start_up() {
-    let (mut c, ch) = cycle();
+/// Keeps what each cycle received (a cycle starts at each SYNC sent).
+struct Recording {
+    bus: SimBus,
+    cycles: Vec<Vec<Received>>,
+}
+
+impl Bus for Recording {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        if is_sync(frame) {
+            self.cycles.push(Vec::new());
+        }
+        self.bus.send(frame)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
+        let rx = self.bus.try_recv()?;
+        if let (Some(r), Some(c)) = (rx, self.cycles.last_mut()) {
+            c.push(r);
+        }
+        Ok(rx)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<bool, BusError> {
+        self.bus.wait(timeout)
+    }
+}
+
+/// Hands back a recorded run's frames, cycle by cycle (sending goes nowhere): CANopen over a bus with no
+/// simulator behind it.
+struct Replay {
+    cycles: Vec<Vec<Received>>,
+    cycle: usize,
+    next: usize,
+}
+
+impl Bus for Replay {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        if is_sync(frame) {
+            self.cycle += 1;
+            self.next = 0;
+        }
+        Ok(())
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
+        let Some(c) = self.cycle.checked_sub(1).and_then(|i| self.cycles.get(i)) else {
+            return Ok(None);
+        };
+        let r = c.get(self.next).copied();
+        self.next += 1;
+        Ok(r)
+    }
+
+    fn wait(&mut self, _: Duration) -> Result<bool, BusError> {
+        Ok(false)
+    }
+}
+
+/// `cycles` cycles of the simulated SEA as received, recorded before anything is counted.
+fn recorded(cycles: u64) -> Replay {
+    let s = settings();
+    let bus = Recording {
+        bus: sim_bus(&s),
+        cycles: Vec::with_capacity(cycles as usize),
+    };
+    let (mut c, ch) = cycle(app::can_actuators(bus, &s).expect("actuators"));
+    for k in 0..cycles {
+        c.step(k * 1_000_000, false, &ch);
+        while ch.telemetry.pop().is_some() {}
+    }
+    Replay {
+        cycles: c.into_io().into_bus().cycles,
+        cycle: 0,
+        next: 0,
+    }
+}
+
+/// 10 000 stepped cycles after a warm-up of 1000, a command crossing the queue half-way.
+fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
+    let (mut c, ch) = cycle(io);
     for k in 0..1000 {
         c.step(k * 1_000_000, false, &ch);
         while ch.telemetry.pop().is_some() {}
     }
+    ALLOCATIONS.store(0, Relaxed);
     COUNTING.store(true, Relaxed);
     for k in 1000..11_000 {
         if k == 5000 {
@@ -80,11 +167,30 @@ fn the_loop_allocates_nothing_after_start_up() {
         // The telemetry queue fills and drops here: dropping must not allocate either.
     }
     COUNTING.store(false, Relaxed);
-    assert_eq!(ALLOCATIONS.load(Relaxed), 0, "allocations in 10 000 cycles");
-    assert!(ch.acks.pop().is_some_and(|a| a.result.is_ok()));
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations in 10 000 cycles ({what})"
+    );
+    assert!(ch.acks.pop().is_some_and(|a| a.result.is_ok()), "{what}");
+}
+
+/// One test, so that no other test thread allocates while this one counts.
+#[test]
+fn the_loop_allocates_nothing_after_start_up() {
+    let s = settings();
+    stepped_cycles_allocate_nothing(
+        app::can_actuators(sim_bus(&s), &s).expect("actuators"),
+        "CANopen over the embedded simulator",
+    );
+    stepped_cycles_allocate_nothing(
+        app::can_actuators(recorded(11_000), &s).expect("actuators"),
+        "CANopen over a replayed recording",
+    );
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
-    let (mut c, ch) = cycle();
+    let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s).expect("actuators"));
+    ALLOCATIONS.store(0, Relaxed);
     let mut start_counting = || COUNTING.store(true, Relaxed);
     let report = runner::run(
         &mut c,
@@ -106,4 +212,23 @@ fn the_loop_allocates_nothing_after_start_up() {
         "nobody drained telemetry: drops are counted"
     );
     assert_eq!(ch.status.wake_latency.count(), ch.status.compute.count());
+
+    // The running loop on the replayed recording: the drive's replayed statusword never confirms the
+    // disable, so only the allocations are judged.
+    let (mut c, ch) = cycle(app::can_actuators(recorded(3000), &s).expect("actuators"));
+    ALLOCATIONS.store(0, Relaxed);
+    let mut start_counting = || COUNTING.store(true, Relaxed);
+    runner::run(
+        &mut c,
+        &ch,
+        Duration::from_millis(1),
+        RunFor::Cycles(1500),
+        &mut start_counting,
+    );
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations in the running loop on a replayed recording"
+    );
 }

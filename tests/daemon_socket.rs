@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
+use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::protocol::{Reply, TelemetryLine};
 use sead::service::server::{self, Shared};
@@ -37,7 +37,8 @@ fn socket_requests_against_the_running_loop() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let mut cycle = ControlCycle::new(bus, &s, os::now_ns).expect("cycle");
+    let io = app::can_actuators(bus, &s).expect("actuators");
+    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
     let loop_ch = ch.clone();
     let period = s.cycle.period;
     let rt_thread = std::thread::spawn(move || {

@@ -7,7 +7,8 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use sead::rt::histogram::Percentiles;
-use sead::service::app::{self, BenchOptions, BenchReport, Options};
+use sead::service::app::{self, Options};
+use sead::service::bench::{self, BenchOptions, BenchReport};
 use sead::service::config::Settings;
 
 /// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
@@ -153,7 +154,7 @@ fn main() -> anyhow::Result<()> {
             phase_us,
             json,
         }) => {
-            let r = app::bench_loop(
+            let r = bench::bench_loop(
                 &BenchOptions {
                     config: cli.config,
                     seconds,

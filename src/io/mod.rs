@@ -1,7 +1,9 @@
 //! The actuators' inputs and outputs: transports (`can`), protocols (`canopen`, the sensor board in
 //! `sensor`) and the drive profile every drive transport shares (`cia402`).
 
+pub mod actuator;
 pub mod can;
+pub mod can_actuators;
 pub mod canopen;
 pub mod cia402;
 pub mod sensor;

@@ -1,4 +1,4 @@
-//! What crosses between the real-time loop and the rest of the daemon: bounded lock-free queues (commands in,
+//! 1 kHz path. What crosses between the real-time loop and the rest of the daemon: bounded lock-free queues (commands in,
 //! acknowledgements and telemetry out) and a status block of atomics. All storage is sized before the loop
 //! starts; the loop never blocks on any of it.
 
@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 use crossbeam::queue::ArrayQueue;
 
 use crate::control::ControlConfigError;
-use crate::io::canopen::master::DriveFault;
+use crate::io::actuator::ActuatorFault;
 use crate::rt::histogram::Histogram;
 use crate::rt::supervisor::{Fault, Refusal, State};
 use crate::service::protocol::Command;
@@ -78,7 +78,7 @@ pub enum CommandError {
     #[error("refused: {0}")]
     Invalid(#[from] ControlConfigError),
     #[error("the drive is not running: {0}")]
-    Drive(DriveFault),
+    Drive(ActuatorFault),
     #[error("the drive is still starting up")]
     DriveStarting,
 }

@@ -1,22 +1,18 @@
-//! One control cycle, the same code on every bus (in-process simulator, vcan, real CAN): SYNC → collect the
-//! sensor and drive frames until the deadline → decode → supervisor → reference → controller → limited
-//! command → RPDO1. Queued commands are applied at the cycle boundary. Allocation-free after `new`.
+//! 1 kHz path. One control cycle, the same code on every transport behind [`ActuatorIo`]: inputs →
+//! supervisor → reference → controller → limited command → outputs. Queued commands are applied at the
+//! cycle boundary. Allocation-free after `new`.
 //!
-//! Architecture invariant: the only IO is the bus; protocol state machines get the cycle's grid time as a
-//! number. The wall clock is read only to bound the collect phase and to time frame-to-command latency.
-
-use core::time::Duration;
+//! Architecture invariant: names no transport (no CAN, no CANopen) and reads no clock: the actuators get
+//! the cycle's grid time as a number and report the input-to-command latency themselves.
 
 use crate::control::filters::FilteredDerivative;
 use crate::control::{
     Controller, ForceController, ImpedanceParams, JointState, Mode, PrefilterParams, Reference,
     SetpointFilter, Trajectory,
 };
-use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
-use crate::io::canopen::master::{DriveConfig, DriveFault, DriveMaster, MasterPhase, PdoSetup};
-use crate::io::canopen::nmt::encode_sync;
-use crate::io::canopen::{CobKind, NodeId, classify};
-use crate::io::sensor::{SensorDecoder, SensorError, SensorSample};
+use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
+use crate::io::cia402::Cia402State;
+use crate::io::sensor::SensorMeasurement;
 use crate::rt::channels::{Ack, Channels, CommandError, Envelope, ModeKind, Sample};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
@@ -25,8 +21,8 @@ use crate::rt::supervisor::{
 use crate::service::config::{ReferenceSettings, Settings};
 use crate::service::protocol::{Command, Target};
 
-/// Frames one cycle may queue (SYNC, RPDO1, SDO traffic during start-up).
-const OUTBOX: usize = 16;
+/// The one axis this cycle controls.
+const AXIS: Axis = Axis::FIRST;
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
 /// Bandwidth of the joint velocity / acceleration estimate used by the impedance mode (rad/s).
@@ -35,10 +31,6 @@ const JOINT_DIFF_BW: f64 = 60.0;
 /// Why the cycle could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum CycleError {
-    #[error("sensor board: {0}")]
-    Sensor(#[from] crate::io::sensor::SensorParamError),
-    #[error("drive node id: {0}")]
-    Node(#[from] crate::io::canopen::BadNodeId),
     #[error("controller: {0}")]
     Control(#[from] crate::control::ControlConfigError),
     #[error("reference: {0}")]
@@ -80,14 +72,14 @@ struct Deflection {
 }
 
 impl Deflection {
-    fn of(&mut self, s: &SensorSample) -> f64 {
+    fn of(&mut self, s: &SensorMeasurement) -> f64 {
         let raw = self.lead_per_rad * s.motor_angle_rad - self.radius_m * s.joint_angle_rad;
         let offset = *self.offset.get_or_insert(raw - s.spring_force_n / self.k_l);
         raw - offset
     }
 }
 
-fn fingerprint(s: &SensorSample) -> u64 {
+fn fingerprint(s: &SensorMeasurement) -> u64 {
     u64::from(s.raw.encoder_counts as u32)
         | u64::from(s.raw.spring_adc) << 32
         | u64::from(s.raw.joint_adc) << 48
@@ -100,10 +92,8 @@ struct PendingReset {
     cycles_left: u32,
 }
 
-pub struct ControlCycle<B: Bus> {
-    bus: B,
-    master: DriveMaster,
-    sensors: SensorDecoder,
+pub struct ControlCycle<A: ActuatorIo> {
+    io: A,
     supervisor: Supervisor,
     controller: Controller,
     limiter: SetpointLimiter,
@@ -116,17 +106,13 @@ pub struct ControlCycle<B: Bus> {
     joint: JointTracker,
     deflection: Deflection,
     radius_m: f64,
-    out: Outbox<OUTBOX>,
     period_s: f64,
-    collect: Duration,
     torque_limit_nm: f64,
     force_n: f64,
-    drive_wanted: bool,
+    /// The power last asked of the drive.
+    power: Power,
     pending_reset: Option<PendingReset>,
     cycle: u64,
-    now: fn() -> u64,
-    /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
-    stamp_clock: Option<fn() -> u64>,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -148,20 +134,10 @@ fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
     }
 }
 
-impl<B: Bus> ControlCycle<B> {
-    /// Everything sized and validated here; `now` is the monotonic clock (ns) bounding the collect phase.
-    pub fn new(bus: B, s: &Settings, now: fn() -> u64) -> Result<Self, CycleError> {
+impl<A: ActuatorIo> ControlCycle<A> {
+    /// Everything sized and validated here.
+    pub fn new(io: A, s: &Settings) -> Result<Self, CycleError> {
         let period_ns = s.cycle.period.as_nanos() as u64;
-        let master = DriveMaster::new(DriveConfig {
-            node: NodeId::new(s.drive.node_id)?,
-            heartbeat_producer_ms: s.drive.heartbeat_producer_ms,
-            heartbeat_timeout_ns: s.drive.heartbeat_timeout.as_nanos() as u64,
-            sdo_timeout_ns: s.drive.sdo_timeout.as_nanos() as u64,
-            transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
-            pdo_setup: PdoSetup::Configure,
-            enable_on_start: false,
-        });
-        let sensors = SensorDecoder::new(s.sensor.layout, s.sensor.params)?;
         let controller = Controller::new(s.controller)?;
         let prefilter = PrefilterParams {
             rate_limit: s.limits.setpoint_rate_n_per_s,
@@ -174,9 +150,7 @@ impl<B: Bus> ControlCycle<B> {
             supervisor.enable().ok();
         }
         let mut c = Self {
-            bus,
-            master,
-            sensors,
+            io,
             supervisor,
             controller,
             limiter: SetpointLimiter::new(
@@ -200,42 +174,32 @@ impl<B: Bus> ControlCycle<B> {
                 offset: None,
             },
             radius_m: s.actuator.joint_radius_m,
-            out: Outbox::new(),
             period_s: period_ns as f64 * 1e-9,
-            collect: s.cycle.collect_deadline,
             torque_limit_nm: s.limits.torque_nm,
             force_n: 0.0,
-            drive_wanted: false,
+            power: Power::Off,
             pending_reset: None,
             cycle: 0,
-            now,
-            stamp_clock: None,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
     }
 
-    pub fn bus(&self) -> &B {
-        &self.bus
+    pub fn io(&self) -> &A {
+        &self.io
     }
 
-    /// Measure frame-to-command latency from the kernel's receive timestamps, which are on `clock` (for
-    /// SocketCAN, CLOCK_REALTIME), instead of from the moment the loop read the frame.
-    pub fn measure_from_kernel_timestamps(&mut self, clock: fn() -> u64) {
-        self.stamp_clock = Some(clock);
+    pub fn io_mut(&mut self) -> &mut A {
+        &mut self.io
     }
 
-    /// Give the bus back (benchmarks replay what it recorded).
-    pub fn into_bus(self) -> B {
-        self.bus
+    /// Give the actuators back (benchmarks replay what their bus recorded).
+    pub fn into_io(self) -> A {
+        self.io
     }
 
     pub fn state(&self) -> State {
         self.supervisor.state()
-    }
-
-    pub fn master(&self) -> &DriveMaster {
-        &self.master
     }
 
     fn mode_for(&self, kind: ModeKind, stiffness_nm_per_rad: f64) -> Result<Mode, CommandError> {
@@ -282,9 +246,9 @@ impl<B: Bus> ControlCycle<B> {
     /// Apply one command; `None` when its answer comes in a later cycle (a fault reset).
     fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<(), CommandError>> {
         Some(match env.command {
-            Command::Enable => match self.master.status() {
-                s if s.phase == MasterPhase::Failed => Err(CommandError::Drive(
-                    s.fault.unwrap_or(DriveFault::HeartbeatLost),
+            Command::Enable => match self.io.feedback(AXIS).drive {
+                d if d.phase == DrivePhase::Failed => Err(CommandError::Drive(
+                    d.fault.unwrap_or(ActuatorFault::LinkLost),
                 )),
                 _ => self.supervisor.enable().map_err(CommandError::from),
             },
@@ -296,7 +260,13 @@ impl<B: Bus> ControlCycle<B> {
                 if self.supervisor.state().fault().is_none() {
                     return Some(Err(Refusal::NotFaulted.into()));
                 }
-                self.master.request_fault_reset();
+                self.io.set_command(
+                    AXIS,
+                    DriveCommand {
+                        power: Power::FaultReset,
+                        torque_nm: 0.0,
+                    },
+                );
                 self.pending_reset = Some(PendingReset {
                     id: env.id,
                     cycles_left: RESET_WAIT_CYCLES,
@@ -355,38 +325,33 @@ impl<B: Bus> ControlCycle<B> {
 
     /// The drive no longer takes torque (after `request_stop`, once the disable went through).
     pub fn drive_idle(&self) -> bool {
-        let s = self.master.status();
-        !s.torque_enabled && s.state != Some(crate::io::cia402::Cia402State::OperationEnabled)
+        let d = self.io.feedback(AXIS).drive;
+        !d.torque_enabled && d.state != Some(Cia402State::OperationEnabled)
     }
 
     /// Run one cycle at grid time `t_ns` (since the loop started). `overrun`: this cycle started late.
     pub fn step(&mut self, t_ns: u64, overrun: bool, ch: &Channels) -> Sample {
         self.apply_commands(ch, t_ns);
-        let mut bus_error = false;
 
-        // SYNC: the drive and the sensor board sample now.
-        self.out.clear();
-        self.out.push(encode_sync());
-        bus_error |= self.out.flush_to(&mut self.bus).is_err();
-
-        let collected = self.collect(t_ns);
-        bus_error |= collected.bus_error;
-        if let Some(s) = &collected.sensor {
+        // The drive and the sensors sample now; their inputs come in until the transport's deadline.
+        let link = self.io.begin_cycle(t_ns);
+        let fb = *self.io.feedback(AXIS);
+        if let Some(s) = &fb.sensor {
             self.force_n = s.spring_force_n;
             self.joint.update(s.joint_angle_rad, self.period_s);
         }
 
-        let st = self.master.status();
+        let st = fb.drive;
         let obs = Observation {
-            sensor: collected.sensor.map(|s| SensorReading {
+            sensor: fb.sensor.map(|s| SensorReading {
                 fingerprint: fingerprint(&s),
                 force_n: s.spring_force_n,
                 deflection_m: self.deflection.of(&s),
             }),
-            sensor_implausible: collected.implausible,
-            drive_fault: matches!(st.fault, Some(f) if !matches!(f, DriveFault::HeartbeatLost | DriveFault::Bus(_))),
-            heartbeat_lost: matches!(st.fault, Some(DriveFault::HeartbeatLost)),
-            bus_error: bus_error || matches!(st.fault, Some(DriveFault::Bus(_))),
+            sensor_implausible: fb.sensor_implausible,
+            drive_fault: matches!(st.fault, Some(f) if !matches!(f, ActuatorFault::LinkLost | ActuatorFault::LinkError)),
+            link_lost: matches!(st.fault, Some(ActuatorFault::LinkLost)),
+            link_error: link.error || matches!(st.fault, Some(ActuatorFault::LinkError)),
             overrun,
         };
         let mut verdict = self.supervisor.observe(&obs);
@@ -404,16 +369,18 @@ impl<B: Bus> ControlCycle<B> {
         } else {
             0.0
         };
-        self.master.set_target_torque_nm(command);
-        self.out.clear();
-        self.master.poll(t_ns, &mut self.out);
-        let sent_at_ok = self.out.flush_to(&mut self.bus);
-        if sent_at_ok.is_err() {
-            self.supervisor.report(Fault::Bus);
+        self.io.set_command(
+            AXIS,
+            DriveCommand {
+                power: self.power,
+                torque_nm: command,
+            },
+        );
+        let sent = self.io.end_cycle(t_ns);
+        if sent.error {
+            self.supervisor.report(Fault::LinkError);
         }
-        if st.phase == MasterPhase::Running
-            && let Some(ns) = self.frame_to_command_ns(&collected)
-        {
+        if let Some(ns) = sent.input_to_command_ns {
             ch.status.frame_to_command.record(ns);
         }
 
@@ -430,29 +397,27 @@ impl<B: Bus> ControlCycle<B> {
             mode: self.mode_kind,
             wake_latency_ns: 0,
             compute_ns: 0,
-            sensor_fresh: collected.sensor.is_some(),
+            sensor_fresh: fb.sensor.is_some(),
         };
         self.cycle += 1;
         sample
     }
 
-    /// From the sensor frame's arrival to now: the kernel's receive stamp where asked for and given, else
-    /// the moment the loop read the frame.
-    fn frame_to_command_ns(&self, c: &Collected) -> Option<u64> {
-        match (self.stamp_clock, c.sensor_stamp_ns) {
-            (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
-            _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
-        }
-    }
-
     fn sync_drive(&mut self, v: Verdict) {
-        if v.drive_enabled != self.drive_wanted {
-            if v.drive_enabled {
-                self.master.request_enable();
-            } else {
-                self.master.request_disable();
-            }
-            self.drive_wanted = v.drive_enabled;
+        let power = if v.drive_enabled {
+            Power::On
+        } else {
+            Power::Off
+        };
+        if power != self.power {
+            self.power = power;
+            self.io.set_command(
+                AXIS,
+                DriveCommand {
+                    power,
+                    torque_nm: 0.0,
+                },
+            );
         }
     }
 
@@ -486,73 +451,6 @@ impl<B: Bus> ControlCycle<B> {
             Err(_) => (r, f64::NAN),
         }
     }
-
-    fn collect(&mut self, t_ns: u64) -> Collected {
-        let mut c = Collected::default();
-        let want_tpdo = self.master.status().phase == MasterPhase::Running;
-        let node = self.master.config().node;
-        let deadline = (self.now)() + self.collect.as_nanos() as u64;
-        let mut got_tpdo = false;
-        loop {
-            loop {
-                let rx = match self.bus.try_recv() {
-                    Ok(Some(rx)) => rx,
-                    Ok(None) => break,
-                    Err(_) => {
-                        c.bus_error = true;
-                        break;
-                    }
-                };
-                match rx.event {
-                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) => match self
-                        .sensors
-                        .decode(&f)
-                    {
-                        Ok(s) => {
-                            c.sensor = Some(s);
-                            c.sensor_rx_ns = Some((self.now)());
-                            c.sensor_stamp_ns = rx.timestamp_ns;
-                        }
-                        Err(SensorError::SpringOutOfRange(_) | SensorError::JointOutOfRange(_)) => {
-                            c.implausible = true;
-                        }
-                        Err(_) => {}
-                    },
-                    ev => {
-                        if let BusEvent::Frame(f) = ev {
-                            got_tpdo |= classify(&f, node) == CobKind::Tpdo1;
-                        }
-                        if ev == BusEvent::Error(CanErrorKind::BusOff) {
-                            c.bus_error = true;
-                        }
-                        self.master.handle(&ev, t_ns);
-                    }
-                }
-            }
-            if c.sensor.is_some() && (got_tpdo || !want_tpdo) {
-                break;
-            }
-            let now = (self.now)();
-            if now >= deadline || c.bus_error {
-                break;
-            }
-            if self.bus.wait(Duration::from_nanos(deadline - now)).is_err() {
-                c.bus_error = true;
-                break;
-            }
-        }
-        c
-    }
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-struct Collected {
-    sensor: Option<SensorSample>,
-    sensor_rx_ns: Option<u64>,
-    /// The transport's receive timestamp of that frame.
-    sensor_stamp_ns: Option<u64>,
-    implausible: bool,
-    bus_error: bool,
 }
 
 #[cfg(test)]

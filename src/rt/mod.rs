@@ -7,5 +7,6 @@ pub mod cycle;
 pub mod histogram;
 pub mod limiter;
 pub mod os;
+pub mod probe;
 pub mod runner;
 pub mod supervisor;

@@ -1,5 +1,6 @@
-//! Real-time plumbing, the only OS-specific code of the loop: memory locking, a prefaulted stack, SCHED_FIFO,
-//! CPU affinity, the absolute-time sleep on CLOCK_MONOTONIC and the thread's page-fault counter.
+//! 1 kHz path (the loop thread's own OS calls). Real-time plumbing, the only OS-specific code of the loop:
+//! memory locking, a prefaulted stack, SCHED_FIFO, CPU affinity, the absolute-time sleep on CLOCK_MONOTONIC
+//! and the thread's page-fault counter.
 
 use nix::sched::{CpuSet, sched_setaffinity};
 use nix::sys::mman::{MlockAllFlags, mlockall};
@@ -198,9 +199,19 @@ mod tests {
 
     #[test]
     fn fault_counter_counts_touched_pages() {
+        const PAGE: usize = 4096;
+        let mut v = vec![0u8; 65 * PAGE];
+        // Another test thread may have called mlockall(MCL_FUTURE), which populates new memory up front
+        // (faults not counted to the thread): unlock and drop whole pages so that the touches below fault.
+        let skip = v.as_ptr().align_offset(PAGE);
+        let pages = &mut v[skip..skip + 64 * PAGE];
+        // SAFETY: the range is inside `v`, page-aligned, and holds plain bytes that may read back as zero.
+        unsafe {
+            libc::munlock(pages.as_ptr().cast(), pages.len());
+            libc::madvise(pages.as_mut_ptr().cast(), pages.len(), libc::MADV_DONTNEED);
+        }
         let before = thread_minor_faults();
-        let mut v = vec![0u8; 64 * 4096];
-        for p in v.chunks_mut(4096) {
+        for p in pages.chunks_mut(PAGE) {
             p[0] = 1;
         }
         std::hint::black_box(&v);

@@ -1,16 +1,15 @@
-//! The real-time thread's body: an absolute 1 ms grid on CLOCK_MONOTONIC, one `ControlCycle::step` per
+//! 1 kHz path. The real-time thread's body: an absolute 1 ms grid on CLOCK_MONOTONIC, one `ControlCycle::step` per
 //! period, wake latency and compute time into the histograms, telemetry pushed without blocking, overruns
 //! counted and skipped, and a safe stop (zero torque, drive disabled) before returning.
 
 use std::sync::atomic::Ordering::Relaxed;
-use std::sync::atomic::{AtomicU32, AtomicU64};
 use std::time::Duration;
 
-use crate::io::can::Bus;
+use crate::io::actuator::ActuatorIo;
 use crate::rt::channels::{Channels, LoopStatus};
 use crate::rt::cycle::ControlCycle;
-use crate::rt::histogram::Histogram;
 use crate::rt::os;
+use crate::rt::probe::Probe;
 
 /// Cycles after which the loop counts as started (drive start-up done, every code path touched once):
 /// page faults are counted from here.
@@ -37,96 +36,10 @@ pub struct RunReport {
     pub stopped_safely: bool,
 }
 
-/// Whole microseconds of a cyclictest histogram (`-h`); later values count as overflows, as there.
-const WAKE_US_BUCKETS: usize = 1024;
-
-/// Wake latency counted the way cyclictest counts it: truncated to whole µs, one bucket per µs, so that
-/// `scripts/rt-bench.sh` reads both programs' percentiles with the same rule. Single writer (the loop).
-#[derive(Debug)]
-pub struct WakeUsHistogram {
-    counts: [AtomicU32; WAKE_US_BUCKETS],
-    overflows: AtomicU64,
-    max_us: AtomicU64,
-}
-
-impl Default for WakeUsHistogram {
-    fn default() -> Self {
-        Self {
-            counts: [const { AtomicU32::new(0) }; WAKE_US_BUCKETS],
-            overflows: AtomicU64::new(0),
-            max_us: AtomicU64::new(0),
-        }
-    }
-}
-
-impl WakeUsHistogram {
-    pub fn record(&self, ns: u64) {
-        let us = ns / 1000;
-        match self.counts.get(us as usize) {
-            Some(c) => c.store(c.load(Relaxed).saturating_add(1), Relaxed),
-            None => self
-                .overflows
-                .store(self.overflows.load(Relaxed) + 1, Relaxed),
-        }
-        if us > self.max_us.load(Relaxed) {
-            self.max_us.store(us, Relaxed);
-        }
-    }
-
-    fn reset(&self) {
-        for c in &self.counts {
-            c.store(0, Relaxed);
-        }
-        self.overflows.store(0, Relaxed);
-        self.max_us.store(0, Relaxed);
-    }
-
-    pub fn max_us(&self) -> u64 {
-        self.max_us.load(Relaxed)
-    }
-
-    /// The first bucket (µs) where the running count reaches `p` of all samples, overflows included;
-    /// the max when that lies among the overflows (rt-bench.sh's rule for cyclictest's histogram).
-    pub fn percentile_us(&self, p: f64) -> u64 {
-        let counts = self.counts.iter().map(|c| u64::from(c.load(Relaxed)));
-        let total: u64 = counts.clone().sum::<u64>() + self.overflows.load(Relaxed);
-        let need = p * total as f64;
-        let mut cum = 0;
-        for (us, c) in counts.enumerate() {
-            cum += c;
-            if cum as f64 >= need {
-                return us as u64;
-            }
-        }
-        self.max_us()
-    }
-}
-
-/// What `sead bench-loop` measures beyond the loop's own status, reset with it at the end of warm-up.
-#[derive(Debug, Default)]
-pub struct Probe {
-    /// ns spent inside the bus's `send` so far (the embedded simulator's drive, sensor board and plant
-    /// step run there in lockstep); added by the bus wrapper on the loop thread.
-    pub bus_send_ns: AtomicU64,
-    /// Compute time minus the time inside `send`: sead's own work per cycle.
-    pub own_compute: Histogram,
-    pub wake_us: WakeUsHistogram,
-    /// Start the grid at a whole multiple of the period plus this phase (ns) instead of one period from
-    /// now: `rt-bench.sh` runs cyclictest `--secaligned` (phase 0) beside it without the two waking together.
-    pub grid_phase_ns: Option<u64>,
-}
-
-impl Probe {
-    fn reset(&self) {
-        self.own_compute.reset();
-        self.wake_us.reset();
-    }
-}
-
 /// Run the loop on the calling thread (which the caller has made real-time). `on_warm` is called once,
 /// after warm-up, from the loop thread (the benchmark starts its allocation count there).
-pub fn run<B: Bus>(
-    cycle: &mut ControlCycle<B>,
+pub fn run<A: ActuatorIo>(
+    cycle: &mut ControlCycle<A>,
     ch: &Channels,
     period: Duration,
     run_for: RunFor,
@@ -136,8 +49,8 @@ pub fn run<B: Bus>(
 }
 
 /// `run`, also filling `probe` when given.
-pub fn run_probed<B: Bus>(
-    cycle: &mut ControlCycle<B>,
+pub fn run_probed<A: ActuatorIo>(
+    cycle: &mut ControlCycle<A>,
     ch: &Channels,
     period: Duration,
     run_for: RunFor,
@@ -228,29 +141,5 @@ pub fn run_probed<B: Bus>(
         cycles: k + 1,
         minor_faults,
         stopped_safely,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn wake_histogram_counts_like_cyclictest() {
-        let h = WakeUsHistogram::default();
-        // 98 samples at 20.9 µs (counted as 20), one at 31.999 µs (31), one beyond the buckets.
-        for _ in 0..98 {
-            h.record(20_900);
-        }
-        h.record(31_999);
-        h.record(5_000_000);
-        assert_eq!(h.percentile_us(0.50), 20);
-        assert_eq!(h.percentile_us(0.98), 20);
-        assert_eq!(h.percentile_us(0.99), 31);
-        // The last sample is an overflow: the max stands in for it.
-        assert_eq!(h.percentile_us(1.0), 5000);
-        assert_eq!(h.max_us(), 5000);
-        h.reset();
-        assert_eq!((h.percentile_us(0.99), h.max_us()), (0, 0));
     }
 }

@@ -1,4 +1,4 @@
-//! The safety supervisor: pure logic, stepped once per cycle with what the loop observed. It decides whether
+//! 1 kHz path. The safety supervisor: pure logic, stepped once per cycle with what the loop observed. It decides whether
 //! torque may reach the motor and whether the drive stays enabled. Any fault means zero torque in the same
 //! cycle, then the drive disabled; the fault latches until an explicit reset once its cause is gone.
 
@@ -13,10 +13,12 @@ pub enum Fault {
     ForceOverLimit,
     DeflectionOverLimit,
     DriveFault,
-    HeartbeatLost,
+    /// The link to the drive went silent; named `heartbeat-lost` (CANopen's heartbeat) in status and docs.
+    LinkLost,
     Controller,
     Overrun,
-    Bus,
+    /// The transport failed; named `bus-error` in status and docs.
+    LinkError,
 }
 
 impl Fault {
@@ -28,10 +30,10 @@ impl Fault {
         Fault::ForceOverLimit,
         Fault::DeflectionOverLimit,
         Fault::DriveFault,
-        Fault::HeartbeatLost,
+        Fault::LinkLost,
         Fault::Controller,
         Fault::Overrun,
-        Fault::Bus,
+        Fault::LinkError,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -43,10 +45,10 @@ impl Fault {
             Fault::ForceOverLimit => "force-over-limit",
             Fault::DeflectionOverLimit => "deflection-over-limit",
             Fault::DriveFault => "drive-fault",
-            Fault::HeartbeatLost => "heartbeat-lost",
+            Fault::LinkLost => "heartbeat-lost",
             Fault::Controller => "controller",
             Fault::Overrun => "overrun",
-            Fault::Bus => "bus-error",
+            Fault::LinkError => "bus-error",
         }
     }
 }
@@ -95,12 +97,12 @@ pub struct Observation {
     pub sensor: Option<SensorReading>,
     /// A sensor frame came but its ADC readings were outside the plausible range (broken wire, pot at a stop).
     pub sensor_implausible: bool,
-    /// The drive reports a fault (CiA 402 fault state or an EMCY).
+    /// The drive reports a fault (its fault state or an emergency), left operation, or did not start.
     pub drive_fault: bool,
-    /// The drive master saw no heartbeat within the configured timeout.
-    pub heartbeat_lost: bool,
-    /// The bus reported an error (bus-off, error passive, transmit failure).
-    pub bus_error: bool,
+    /// The link to the drive went silent (CANopen: no heartbeat within the configured timeout).
+    pub link_lost: bool,
+    /// The transport reported an error (CAN: bus-off, transmit failure).
+    pub link_error: bool,
     /// This cycle started late (one or more periods missed).
     pub overrun: bool,
 }
@@ -311,12 +313,12 @@ impl Supervisor {
                 None
             }
         });
-        if o.bus_error {
-            Some(Fault::Bus)
+        if o.link_error {
+            Some(Fault::LinkError)
         } else if o.drive_fault {
             Some(Fault::DriveFault)
-        } else if o.heartbeat_lost {
-            Some(Fault::HeartbeatLost)
+        } else if o.link_lost {
+            Some(Fault::LinkLost)
         } else if self.missed_sensor >= p.stale_cycles {
             Some(Fault::SensorStale)
         } else if o.sensor_implausible {

@@ -2,6 +2,7 @@
 //! recording, systemd notification. May allocate and block; talks to the loop only through `rt::channels`.
 
 pub mod app;
+pub mod bench;
 pub mod config;
 pub mod notify;
 pub mod protocol;

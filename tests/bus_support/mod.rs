@@ -17,12 +17,12 @@ use sead::io::canopen::sdo::{
 };
 use sead::io::canopen::{CobKind, NodeId, classify};
 use sead::io::cia402::{Cia402State, Command, cw, transition};
-use sead::io::sensor::{Linear, SensorParams};
+use sead::io::sensor::{Linear, SensorScaling};
 
 /// Plain sensor scaling (no offsets) over the full 12-bit ADC range.
-pub fn sensor_params() -> SensorParams {
+pub fn sensor_params() -> SensorScaling {
     let lin = |scale| Linear { scale, offset: 0.0 };
-    SensorParams {
+    SensorScaling {
         can_id: 0x120,
         encoder: lin(1e-4),
         spring: lin(0.25),

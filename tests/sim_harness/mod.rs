@@ -10,7 +10,7 @@ use sead::io::can::{Bus, BusEvent, CanErrorKind, CanFrame, Outbox};
 use sead::io::canopen::master::{DriveConfig, DriveMaster};
 use sead::io::canopen::nmt::encode_sync;
 use sead::io::cia402::Cia402State;
-use sead::io::sensor::{Linear, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorParams};
+use sead::io::sensor::{Linear, SHIPPED_DBC, SensorDecoder, SensorLayout, SensorScaling};
 
 /// One frame as it crossed the bus, from the rig's side.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -36,8 +36,8 @@ pub struct Rig<B: Bus> {
 }
 
 /// Sensor scaling that is plausible for the simulator's defaults; the tests look at raw counters.
-pub fn sensor_params() -> SensorParams {
-    SensorParams {
+pub fn sensor_params() -> SensorScaling {
+    SensorScaling {
         can_id: 0x120,
         encoder: Linear {
             scale: 1.0,

@@ -3,8 +3,10 @@
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
 //! clock slowed 100x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for tens of ms.
 
+use sead::io::actuator::ActuatorIo;
 use sead::io::can::Bus;
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::io::can_actuators::CanActuators;
 use sead::rt::channels::{Channels, Sample};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
@@ -24,6 +26,12 @@ fn settings() -> Settings {
     Settings::parse(&text).expect("vcan.toml")
 }
 
+/// The cycle on CANopen over `bus`, as the settings say.
+fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
+    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), slow_now).expect("io");
+    ControlCycle::new(io, s).expect("cycle")
+}
+
 fn slow_now() -> u64 {
     os::now_ns() / 100
 }
@@ -40,7 +48,7 @@ fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
     (sim, bus)
 }
 
-fn run<B: Bus>(c: &mut ControlCycle<B>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
+fn run<A: ActuatorIo>(c: &mut ControlCycle<A>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
     (from..from + n)
         .map(|k| {
             let s = c.step(k * MS, false, ch);
@@ -64,12 +72,13 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
     let s = settings();
     let ch = Channels::new(64);
     let sim = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let mut inproc = ControlCycle::new(sim, &s, slow_now).expect("cycle");
+    let mut inproc = cycle(sim, &s);
     let local = rmse(&run(&mut inproc, &ch, 0, 6000)[2000..]);
 
     let (_sim, bus) = start(&[]);
-    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
-    c.measure_from_kernel_timestamps(os::realtime_now_ns);
+    let mut c = cycle(bus, &s);
+    c.io_mut()
+        .measure_from_kernel_timestamps(os::realtime_now_ns);
     let ch = Channels::new(64);
     let samples = run(&mut c, &ch, 0, 6000);
     // Frame-to-command from the kernel's receive stamps: measured here, judged only on the host.
@@ -114,7 +123,7 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (_sim, bus) = start(&["--drop-sensor", "from_s = 3.0"]);
-    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    let mut c = cycle(bus, &s);
     let samples = run(&mut c, &ch, 0, 3100);
     // The simulator drops from its t = 3 s on: cycle 3000 in lockstep, give or take the start-up SYNCs.
     let (lost, stop) = loss_and_stop(&samples, 2900);
@@ -136,7 +145,7 @@ fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (mut sim, bus) = start(&[]);
-    let mut c = ControlCycle::new(bus, &s, slow_now).expect("cycle");
+    let mut c = cycle(bus, &s);
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();
     samples.extend(run(&mut c, &ch, 2000, 20));

@@ -8,14 +8,14 @@
 //! ```no_run
 //! use sead::io::canopen::master::{DriveConfig, DriveMaster};
 //! use sead::io::canopen::nmt::encode_sync;
-//! use sead::io::sensor::{Linear, SensorDecoder, SensorLayout, SensorParams, SHIPPED_DBC};
+//! use sead::io::sensor::{Linear, SensorDecoder, SensorLayout, SensorScaling, SHIPPED_DBC};
 //! use sead::io::can::{Bus, BusEvent, InProcBus, Outbox};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let (mut bus, _sim_side) = InProcBus::pair(64);
 //! let layout = SensorLayout::from_dbc(SHIPPED_DBC)?; // start-up: parse once
 //! let lin = |scale| Linear { scale, offset: 0.0 };
-//! let params = SensorParams {
+//! let params = SensorScaling {
 //!     can_id: 0x120,
 //!     encoder: lin(1e-4),
 //!     spring: lin(0.25),

@@ -41,6 +41,9 @@ pub struct DriveConfig {
     pub pdo_setup: PdoSetup,
     /// Run the enable sequence as soon as start-up is done.
     pub enable_on_start: bool,
+    /// The motor rated torque (Nm) the configuration assumes; start-up fails when the drive's 0x6076
+    /// (whole mNm) is not this rounded to whole mNm. `None`: take whatever the drive says.
+    pub expected_rated_torque_nm: Option<f64>,
 }
 
 /// A [`DriveConfig`] that cannot work.
@@ -85,6 +88,7 @@ impl Default for DriveConfig {
             transition_timeout_ns: 200_000_000,
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
+            expected_rated_torque_nm: None,
         }
     }
 }
@@ -104,6 +108,10 @@ pub enum DriveFault {
     NotCia402(u32),
     #[error("motor rated torque 0x6076 is zero")]
     NoRatedTorque,
+    #[error(
+        "motor rated torque 0x6076 is {got_mnm} mNm, the configuration says {expected_mnm} mNm"
+    )]
+    RatedTorqueMismatch { got_mnm: u32, expected_mnm: u32 },
     #[error("drive heartbeat lost")]
     HeartbeatLost,
     #[error("drive left NMT operational (now {0:?})")]
@@ -588,8 +596,18 @@ impl DriveMaster {
                 }
             }
             (Step::RatedTorque, SdoDone::Uploaded { .. }) => {
+                // 0x6076 is in mNm.
+                let expected_mnm = self
+                    .cfg
+                    .expected_rated_torque_nm
+                    .map(|nm| (nm * 1000.0).round() as u32);
                 if got == 0 {
                     Err(DriveFault::NoRatedTorque)
+                } else if let Some(expected_mnm) = expected_mnm.filter(|&e| e != got) {
+                    Err(DriveFault::RatedTorqueMismatch {
+                        got_mnm: got,
+                        expected_mnm,
+                    })
                 } else {
                     // 0x6076 is in mNm.
                     self.rated_torque_nm = Some(f64::from(got) / 1000.0);

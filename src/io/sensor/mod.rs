@@ -226,7 +226,7 @@ impl Linear {
 
 /// Scaling and plausibility limits, from the daemon's TOML.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SensorParams {
+pub struct SensorScaling {
     /// The frame id (default 0x120).
     pub can_id: u32,
     /// Encoder counts → motor angle (rad).
@@ -251,7 +251,7 @@ pub enum SensorParamError {
     BadRange(&'static str),
 }
 
-impl SensorParams {
+impl SensorScaling {
     pub fn validate(&self, layout: &SensorLayout) -> Result<(), SensorParamError> {
         if self.can_id > crate::io::can::frame::STD_ID_MAX {
             return Err(SensorParamError::BadId(self.can_id));
@@ -279,7 +279,7 @@ impl SensorParams {
 
 /// A decoded sample in SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SensorSample {
+pub struct SensorMeasurement {
     pub raw: RawSample,
     pub motor_angle_rad: f64,
     pub spring_force_n: f64,
@@ -317,13 +317,13 @@ pub struct SensorStats {
 #[derive(Clone, Debug)]
 pub struct SensorDecoder {
     layout: SensorLayout,
-    params: SensorParams,
+    params: SensorScaling,
     last_counter: Option<u8>,
     stats: SensorStats,
 }
 
 impl SensorDecoder {
-    pub fn new(layout: SensorLayout, params: SensorParams) -> Result<Self, SensorParamError> {
+    pub fn new(layout: SensorLayout, params: SensorScaling) -> Result<Self, SensorParamError> {
         params.validate(&layout)?;
         Ok(Self {
             layout,
@@ -345,7 +345,7 @@ impl SensorDecoder {
         !frame.is_extended() && frame.id() == self.params.can_id
     }
 
-    pub fn decode(&mut self, frame: &CanFrame) -> Result<SensorSample, SensorError> {
+    pub fn decode(&mut self, frame: &CanFrame) -> Result<SensorMeasurement, SensorError> {
         if !self.is_sensor_frame(frame) {
             return Err(SensorError::WrongId(frame.id()));
         }
@@ -381,7 +381,7 @@ impl SensorDecoder {
             return Err(SensorError::JointOutOfRange(raw.joint_adc));
         }
         self.stats.accepted += 1;
-        Ok(SensorSample {
+        Ok(SensorMeasurement {
             raw,
             motor_angle_rad: self.params.encoder.apply(f64::from(raw.encoder_counts)),
             spring_force_n: self.params.spring.apply(f64::from(raw.spring_adc)),
@@ -396,12 +396,12 @@ impl SensorDecoder {
 #[derive(Clone, Debug)]
 pub struct SensorEncoder {
     layout: SensorLayout,
-    params: SensorParams,
+    params: SensorScaling,
     counter: u8,
 }
 
 impl SensorEncoder {
-    pub fn new(layout: SensorLayout, params: SensorParams) -> Result<Self, SensorParamError> {
+    pub fn new(layout: SensorLayout, params: SensorScaling) -> Result<Self, SensorParamError> {
         params.validate(&layout)?;
         Ok(Self {
             layout,
@@ -467,8 +467,8 @@ mod tests {
         SensorLayout::from_dbc(SHIPPED_DBC).unwrap()
     }
 
-    fn params() -> SensorParams {
-        SensorParams {
+    fn params() -> SensorScaling {
+        SensorScaling {
             can_id: 0x120,
             encoder: Linear {
                 scale: 1e-3,

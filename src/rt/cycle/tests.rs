@@ -1,4 +1,5 @@
 use super::*;
+use crate::io::can_actuators::CanActuators;
 use crate::service::simulated::sim_params;
 use crate::sim::SimBus;
 use crate::sim::faults::{DropConfig, FaultsConfig};
@@ -17,16 +18,16 @@ fn ticking() -> u64 {
     T.fetch_add(50_000, Ordering::Relaxed)
 }
 
-fn rig(faults: FaultsConfig) -> (ControlCycle<SimBus>, Channels) {
+type Cycle = ControlCycle<CanActuators<SimBus>>;
+
+fn rig(faults: FaultsConfig) -> (Cycle, Channels) {
     let s = settings();
     let bus = SimBus::new(&sim_params(&s, 1, faults)).expect("sim");
-    (
-        ControlCycle::new(bus, &s, ticking).expect("cycle"),
-        Channels::new(64),
-    )
+    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), ticking).expect("io");
+    (ControlCycle::new(io, &s).expect("cycle"), Channels::new(64))
 }
 
-fn run(c: &mut ControlCycle<SimBus>, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
+fn run(c: &mut Cycle, ch: &Channels, from: u64, n: u64) -> Vec<Sample> {
     (from..from + n)
         .map(|k| c.step(k * MS, false, ch))
         .collect()
@@ -108,7 +109,7 @@ fn frame_to_command_uses_the_receive_stamps_when_asked() {
     // SimBus stamps frames with its simulated time (under 0.5 s here); a stamp clock reading 2^39 ns makes
     // every latency taken from the stamps larger than 2^39 − 0.5 s.
     let (mut c, ch) = rig(FaultsConfig::default());
-    c.measure_from_kernel_timestamps(|| 1 << 39);
+    c.io_mut().measure_from_kernel_timestamps(|| 1 << 39);
     run(&mut c, &ch, 0, 500);
     let f2c = &ch.status.frame_to_command;
     assert!(f2c.count() > 0);

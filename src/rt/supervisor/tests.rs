@@ -160,17 +160,17 @@ fn drive_fault_bus_error_and_heartbeat() {
     );
     trips(
         Observation {
-            bus_error: true,
+            link_error: true,
             ..ok(1)
         },
-        Fault::Bus,
+        Fault::LinkError,
     );
     trips(
         Observation {
-            heartbeat_lost: true,
+            link_lost: true,
             ..ok(1)
         },
-        Fault::HeartbeatLost,
+        Fault::LinkLost,
     );
 }
 

@@ -12,7 +12,10 @@ use std::time::Duration;
 
 use crate::control::{ControllerKind, Gains};
 use crate::io::can::frame::STD_ID_MAX;
-use crate::io::sensor::{Linear, SHIPPED_DBC, SensorLayout, SensorParams};
+use crate::io::can_actuators::CanSetup;
+use crate::io::canopen::master::{DriveConfig, PdoSetup};
+use crate::io::canopen::{BadNodeId, NodeId};
+use crate::io::sensor::{Linear, SHIPPED_DBC, SensorLayout, SensorScaling};
 
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -68,7 +71,7 @@ pub struct SensorSettings {
     /// The sensor board's frame layout, from a DBC file (the shipped one unless `sensor.dbc` names another).
     pub layout: SensorLayout,
     /// Frame id and the raw → SI scaling (force in N via the spring stiffness).
-    pub params: SensorParams,
+    pub params: SensorScaling,
     /// Missing sensor frames tolerated in a row before the fault.
     pub stale_cycles: u32,
     /// Identical raw samples in a row taken as a stuck sensor (0 = check off).
@@ -157,6 +160,25 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// What the CANopen-over-CAN actuators need (drive node, timeouts, rated torque to check, sensor frame).
+    pub fn can_setup(&self) -> Result<CanSetup, BadNodeId> {
+        Ok(CanSetup {
+            drive: DriveConfig {
+                node: NodeId::new(self.drive.node_id)?,
+                heartbeat_producer_ms: self.drive.heartbeat_producer_ms,
+                heartbeat_timeout_ns: self.drive.heartbeat_timeout.as_nanos() as u64,
+                sdo_timeout_ns: self.drive.sdo_timeout.as_nanos() as u64,
+                transition_timeout_ns: self.drive.state_timeout.as_nanos() as u64,
+                pdo_setup: PdoSetup::Configure,
+                enable_on_start: false,
+                expected_rated_torque_nm: Some(self.drive.rated_torque_nm),
+            },
+            sensor_layout: self.sensor.layout,
+            sensor_scaling: self.sensor.params,
+            collect_deadline: self.cycle.collect_deadline,
+        })
+    }
+
     /// Read and validate a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read(path)?;
@@ -350,7 +372,7 @@ impl Checker<'_> {
         let spring_zero = self.finite("sensor.spring_zero_lsb", s.spring_zero_lsb)?;
         let joint_scale = self.positive("sensor.joint_rad_per_lsb", s.joint_rad_per_lsb)?;
         let joint_zero = self.finite("sensor.joint_zero_lsb", s.joint_zero_lsb)?;
-        let params = SensorParams {
+        let params = SensorScaling {
             can_id: self.count("sensor.frame_id", s.frame_id, 0, i64::from(STD_ID_MAX))?,
             encoder: Linear {
                 scale: 2.0 * std::f64::consts::PI / f64::from(cpr),

@@ -1,0 +1,301 @@
+//! 1 kHz path. [`CanActuators`]: the [`ActuatorIo`] of one CiA 402 drive on CANopen plus the sensor board's
+//! frame, over any [`Bus`] (the embedded simulator's `SimBus`, vcan, can0). A cycle: SYNC → collect the
+//! sensor and drive frames until the deadline → decode; then the commands → the master's RPDO1.
+//!
+//! Architecture invariant: the only IO is the bus; the protocol state machines get the cycle's grid time as
+//! a number. The wall clock is read only to bound the collect phase and to time input-to-command latency.
+//! No allocation after `new`.
+
+use core::time::Duration;
+
+use crate::fixed::FixedVec;
+use crate::io::actuator::{
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, DriveStatus, Feedback, LinkReport,
+    MAX_AXES, Power,
+};
+use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
+use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
+use crate::io::canopen::nmt::encode_sync;
+use crate::io::canopen::{CobKind, classify};
+use crate::io::sensor::{
+    SensorDecoder, SensorError, SensorLayout, SensorMeasurement, SensorParamError, SensorScaling,
+};
+
+/// Frames one cycle may queue (SYNC, RPDO1, SDO traffic during start-up).
+const OUTBOX: usize = 16;
+
+/// Everything the CAN implementation needs, validated by the configuration layer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CanSetup {
+    pub drive: DriveConfig,
+    pub sensor_layout: SensorLayout,
+    pub sensor_scaling: SensorScaling,
+    /// How long after SYNC the cycle waits for the sensor and drive frames.
+    pub collect_deadline: Duration,
+}
+
+/// Why the CAN actuators could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CanSetupError {
+    #[error("sensor board: {0}")]
+    Sensor(#[from] SensorParamError),
+    #[error("drive node id: {0}")]
+    Node(#[from] crate::io::canopen::BadNodeId),
+}
+
+/// The CANopen master's latched fault, as the loop sees it.
+pub fn neutral_fault(f: master::DriveFault) -> ActuatorFault {
+    use master::DriveFault as F;
+    match f {
+        F::Sdo(_) | F::Mismatch { .. } | F::NotCia402(_) | F::NoRatedTorque => {
+            ActuatorFault::StartUp
+        }
+        F::RatedTorqueMismatch { .. } => ActuatorFault::StartUp,
+        F::HeartbeatLost => ActuatorFault::LinkLost,
+        F::NmtChanged(_) => ActuatorFault::LeftOperation,
+        F::Drive(statusword) => ActuatorFault::Drive { code: statusword },
+        F::Emcy(e) => ActuatorFault::Drive { code: e.code },
+        F::EnableTimeout(s) => ActuatorFault::EnableTimeout(s),
+        F::Bus(_) => ActuatorFault::LinkError,
+    }
+}
+
+fn drive_status(s: &master::DriveStatus) -> DriveStatus {
+    DriveStatus {
+        phase: match s.phase {
+            MasterPhase::Starting => DrivePhase::Starting,
+            MasterPhase::Running => DrivePhase::Running,
+            MasterPhase::Failed => DrivePhase::Failed,
+        },
+        state: s.state,
+        torque_enabled: s.torque_enabled,
+        fault: s.fault.map(neutral_fault),
+        torque_actual_nm: s.torque_actual_nm,
+        position_counts: s.position_actual_counts,
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Collected {
+    sensor: Option<SensorMeasurement>,
+    sensor_rx_ns: Option<u64>,
+    /// The transport's receive timestamp of that frame.
+    sensor_stamp_ns: Option<u64>,
+    implausible: bool,
+    bus_error: bool,
+}
+
+/// One drive (CANopen, CiA 402 in cyclic synchronous torque) and one sensor board on a CAN bus: one axis.
+pub struct CanActuators<B: Bus> {
+    bus: B,
+    master: DriveMaster,
+    sensors: SensorDecoder,
+    out: Outbox<OUTBOX>,
+    collect: Duration,
+    now: fn() -> u64,
+    /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
+    stamp_clock: Option<fn() -> u64>,
+    axes: FixedVec<Feedback, MAX_AXES>,
+    /// The power last asked for (the master is told on changes only).
+    power: Power,
+    torque_nm: f64,
+    collected: Collected,
+    /// The master was running when this cycle's inputs were gathered.
+    running_at_begin: bool,
+}
+
+impl<B: Bus> CanActuators<B> {
+    /// Everything sized and validated here; `now` is the monotonic clock (ns) bounding the collect phase.
+    pub fn new(bus: B, setup: &CanSetup, now: fn() -> u64) -> Result<Self, CanSetupError> {
+        let master = DriveMaster::new(setup.drive);
+        let sensors = SensorDecoder::new(setup.sensor_layout, setup.sensor_scaling)?;
+        let mut axes = FixedVec::filled_with(Feedback::DISCONNECTED);
+        axes.push(Feedback {
+            sensor: None,
+            sensor_implausible: false,
+            drive: drive_status(&master.status()),
+        });
+        Ok(Self {
+            bus,
+            master,
+            sensors,
+            out: Outbox::new(),
+            collect: setup.collect_deadline,
+            now,
+            stamp_clock: None,
+            axes,
+            power: if setup.drive.enable_on_start {
+                Power::On
+            } else {
+                Power::Off
+            },
+            torque_nm: 0.0,
+            collected: Collected::default(),
+            running_at_begin: false,
+        })
+    }
+
+    /// Measure input-to-command latency from the kernel's receive timestamps, which are on `clock` (for
+    /// SocketCAN, CLOCK_REALTIME), instead of from the moment the cycle read the frame.
+    pub fn measure_from_kernel_timestamps(&mut self, clock: fn() -> u64) {
+        self.stamp_clock = Some(clock);
+    }
+
+    pub fn bus(&self) -> &B {
+        &self.bus
+    }
+
+    /// Give the bus back (benchmarks replay what it recorded).
+    pub fn into_bus(self) -> B {
+        self.bus
+    }
+
+    /// The CANopen master, for diagnostics beyond the transport-neutral status.
+    pub fn master(&self) -> &DriveMaster {
+        &self.master
+    }
+
+    fn refresh_drive(&mut self) {
+        let drive = drive_status(&self.master.status());
+        if let Some(f) = self.axes.get_mut(Axis::FIRST.index()) {
+            f.drive = drive;
+        }
+    }
+
+    /// From the sensor frame's arrival to now: the kernel's receive stamp where asked for and given, else
+    /// the moment the cycle read the frame.
+    fn input_to_command_ns(&self) -> Option<u64> {
+        let c = &self.collected;
+        match (self.stamp_clock, c.sensor_stamp_ns) {
+            (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
+            _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
+        }
+    }
+
+    fn collect(&mut self, t_ns: u64) -> Collected {
+        let mut c = Collected::default();
+        let want_tpdo = self.master.status().phase == MasterPhase::Running;
+        let node = self.master.config().node;
+        let deadline = (self.now)() + self.collect.as_nanos() as u64;
+        let mut got_tpdo = false;
+        loop {
+            loop {
+                let rx = match self.bus.try_recv() {
+                    Ok(Some(rx)) => rx,
+                    Ok(None) => break,
+                    Err(_) => {
+                        c.bus_error = true;
+                        break;
+                    }
+                };
+                match rx.event {
+                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) => match self
+                        .sensors
+                        .decode(&f)
+                    {
+                        Ok(s) => {
+                            c.sensor = Some(s);
+                            c.sensor_rx_ns = Some((self.now)());
+                            c.sensor_stamp_ns = rx.timestamp_ns;
+                        }
+                        Err(SensorError::SpringOutOfRange(_) | SensorError::JointOutOfRange(_)) => {
+                            c.implausible = true;
+                        }
+                        Err(_) => {}
+                    },
+                    ev => {
+                        if let BusEvent::Frame(f) = ev {
+                            got_tpdo |= classify(&f, node) == CobKind::Tpdo1;
+                        }
+                        if ev == BusEvent::Error(CanErrorKind::BusOff) {
+                            c.bus_error = true;
+                        }
+                        self.master.handle(&ev, t_ns);
+                    }
+                }
+            }
+            if c.sensor.is_some() && (got_tpdo || !want_tpdo) {
+                break;
+            }
+            let now = (self.now)();
+            if now >= deadline || c.bus_error {
+                break;
+            }
+            if self.bus.wait(Duration::from_nanos(deadline - now)).is_err() {
+                c.bus_error = true;
+                break;
+            }
+        }
+        c
+    }
+}
+
+impl<B: Bus> ActuatorIo for CanActuators<B> {
+    fn axes(&self) -> usize {
+        self.axes.len()
+    }
+
+    fn begin_cycle(&mut self, now_ns: u64) -> LinkReport {
+        // SYNC: the drive and the sensor board sample now.
+        self.out.clear();
+        self.out.push(encode_sync());
+        let mut error = self.out.flush_to(&mut self.bus).is_err();
+        self.collected = self.collect(now_ns);
+        error |= self.collected.bus_error;
+        let status = self.master.status();
+        self.running_at_begin = status.phase == MasterPhase::Running;
+        if let Some(f) = self.axes.get_mut(Axis::FIRST.index()) {
+            *f = Feedback {
+                sensor: self.collected.sensor,
+                sensor_implausible: self.collected.implausible,
+                drive: drive_status(&status),
+            };
+        }
+        LinkReport {
+            error,
+            input_to_command_ns: None,
+        }
+    }
+
+    fn feedback(&self, axis: Axis) -> &Feedback {
+        self.axes
+            .get(axis.index())
+            .unwrap_or(&Feedback::DISCONNECTED)
+    }
+
+    fn set_command(&mut self, axis: Axis, command: DriveCommand) {
+        if axis.index() >= self.axes.len() {
+            return;
+        }
+        match command.power {
+            Power::FaultReset => self.master.request_fault_reset(),
+            p if p == self.power => {}
+            p => {
+                match p {
+                    Power::On => self.master.request_enable(),
+                    Power::QuickStop => self.master.quick_stop(),
+                    _ => self.master.request_disable(),
+                }
+                self.power = p;
+            }
+        }
+        self.torque_nm = command.torque_nm;
+    }
+
+    fn end_cycle(&mut self, now_ns: u64) -> LinkReport {
+        self.master.set_target_torque_nm(self.torque_nm);
+        self.out.clear();
+        self.master.poll(now_ns, &mut self.out);
+        let error = self.out.flush_to(&mut self.bus).is_err();
+        let input_to_command_ns = if self.running_at_begin {
+            self.input_to_command_ns()
+        } else {
+            None
+        };
+        self.refresh_drive();
+        LinkReport {
+            error,
+            input_to_command_ns,
+        }
+    }
+}
