@@ -12,13 +12,14 @@ use sead::io::canopen::master::{DriveConfig, DriveMaster};
 use sead::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_heartbeat, decode_nmt, encode_heartbeat, encode_nmt,
 };
-use sead::io::canopen::pdo::{Rpdo1, Tpdo1, per_mille_to_torque, torque_to_per_mille};
+use sead::io::canopen::pdo::{Rpdo1, Tpdo1};
 use sead::io::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
 use sead::io::canopen::sdo_client::SdoClient;
 use sead::io::canopen::{NodeId, classify};
 use sead::io::cia402::{Cia402State, Command};
+use sead::io::cia402::{per_mille_to_torque, torque_to_per_mille};
 use sead::io::sensor::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 
 fn config() -> Config {

@@ -13,12 +13,13 @@ use crate::io::canopen::emcy::Emcy;
 use crate::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat, is_sync,
 };
-use crate::io::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
+use crate::io::canopen::pdo::{Rpdo1, Tpdo1};
 use crate::io::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
 use crate::io::canopen::{BadNodeId, CobKind, NodeId, classify};
 use crate::io::cia402::MODE_CST;
+use crate::io::cia402::torque_to_per_mille;
 use crate::io::sensor::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
 use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParams, SensorSample};
 

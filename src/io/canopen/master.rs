@@ -1,4 +1,4 @@
-//! The CANopen master for one CiA 402 drive, sans-IO. Start-up: NMT pre-operational → device type check →
+//! 1 kHz path (cyclic part). The CANopen master for one CiA 402 drive, sans-IO. Start-up: NMT pre-operational → device type check →
 //! heartbeat producer time → PDO communication and mapping (configured or verified) → mode of operation 10
 //! (checked via 0x6061) → rated torque 0x6076 → NMT start. Then, cyclically, one RPDO1 per `poll` carrying
 //! the controlword (the 402 enable / disable / quick-stop / fault-reset sequencing) and the target torque,
@@ -10,15 +10,13 @@
 use super::emcy::Emcy;
 use super::heartbeat::HeartbeatConsumer;
 use super::nmt::{NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt};
-use super::pdo::{
-    RPDO1_MAPPING, Rpdo1, TPDO1_MAPPING, TRANSMISSION_SYNC_EVERY, Tpdo1, per_mille_to_torque,
-    torque_to_per_mille,
-};
+use super::pdo::{RPDO1_MAPPING, Rpdo1, TPDO1_MAPPING, TRANSMISSION_SYNC_EVERY, Tpdo1};
 use super::sdo::ObjAddr;
 use super::sdo_client::{SdoClient, SdoDone, SdoError};
 use super::{CobKind, NodeId, classify, cob};
 use crate::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox};
-use crate::io::cia402::{Cia402State, Command, MODE_CST, cw, next_enable_command};
+use crate::io::cia402::sequencer::{Sequencer, StatusEvent, gated_torque_per_mille};
+use crate::io::cia402::{Cia402State, MODE_CST, obj, per_mille_to_torque};
 
 /// Whether start-up writes the PDO configuration or only checks that the drive already has it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -224,12 +222,12 @@ fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
         pw(0x1A00, 0, TPDO1_MAPPING.len() as u32, 1, false),
         pw(0x1800, 1, tpdo, 4, false),
         Step::Write {
-            addr: addr(0x6060, 0),
+            addr: addr(obj::MODES_OF_OPERATION, 0),
             value: MODE_CST as u8 as u32,
             len: 1,
         },
         Step::Expect {
-            addr: addr(0x6061, 0),
+            addr: addr(obj::MODES_OF_OPERATION_DISPLAY, 0),
             value: MODE_CST as u8 as u32,
             mask: 0xFF,
         },
@@ -255,8 +253,8 @@ pub struct DriveMaster {
     seen_operational: bool,
     running_since_ns: u64,
     hb_alive_cached: bool,
-    statusword: u16,
-    state: Option<Cia402State>,
+    /// The CiA 402 power sequencing (statusword → state, controlword, torque gate).
+    seq: Sequencer,
     tpdo: Tpdo1,
     last_tpdo_ns: Option<u64>,
     tpdo_count: u64,
@@ -264,13 +262,7 @@ pub struct DriveMaster {
     rated_torque_nm: Option<f64>,
     fault: Option<DriveFault>,
     bus_warnings: u64,
-    want_enabled: bool,
-    quick_stop: bool,
-    reset_pending: bool,
-    last_controlword: u16,
     target_torque_nm: f64,
-    /// The state the enable sequence is waiting to leave, and since when.
-    waiting_in: Option<(Option<Cia402State>, u64)>,
 }
 
 impl DriveMaster {
@@ -284,8 +276,7 @@ impl DriveMaster {
             seen_operational: false,
             running_since_ns: 0,
             hb_alive_cached: true,
-            statusword: 0,
-            state: None,
+            seq: Sequencer::new(cfg.transition_timeout_ns, cfg.enable_on_start),
             tpdo: Tpdo1::default(),
             last_tpdo_ns: None,
             tpdo_count: 0,
@@ -293,12 +284,7 @@ impl DriveMaster {
             rated_torque_nm: None,
             fault: None,
             bus_warnings: 0,
-            want_enabled: cfg.enable_on_start,
-            quick_stop: false,
-            reset_pending: false,
-            last_controlword: 0,
             target_torque_nm: 0.0,
-            waiting_in: None,
             cfg,
         }
     }
@@ -322,26 +308,22 @@ impl DriveMaster {
     }
 
     pub fn request_enable(&mut self) {
-        self.want_enabled = true;
-        self.quick_stop = false;
-        self.waiting_in = None;
+        self.seq.request_enable();
     }
 
     pub fn request_disable(&mut self) {
-        self.want_enabled = false;
-        self.quick_stop = false;
+        self.seq.request_disable();
     }
 
     pub fn quick_stop(&mut self) {
-        self.want_enabled = false;
-        self.quick_stop = true;
+        self.seq.quick_stop();
     }
 
     /// Clears the latched fault (it re-latches if its cause persists) and resets a faulted drive with a
     /// rising edge of controlword bit 7. After a failed start-up, starts over. Does not re-enable.
     pub fn request_fault_reset(&mut self) {
-        self.want_enabled = false;
         if self.phase == MasterPhase::Failed {
+            self.seq.force_off();
             self.phase = MasterPhase::Starting;
             self.step = 0;
             self.fault = None;
@@ -349,13 +331,8 @@ impl DriveMaster {
             self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
             return;
         }
-        if self.state.is_some_and(Cia402State::is_fault) {
-            // Drive-side faults stay latched until the drive has left the fault state.
-            self.reset_pending = true;
-            if !self.is_drive_side_fault() {
-                self.fault = None;
-            }
-        } else {
+        // Drive-side faults stay latched until the drive has left the fault state.
+        if !self.seq.request_fault_reset() || !self.is_drive_side_fault() {
             self.fault = None;
         }
     }
@@ -366,7 +343,6 @@ impl DriveMaster {
 
     /// The drive has left the fault state after a reset request.
     fn finish_reset(&mut self) {
-        self.reset_pending = false;
         if self.is_drive_side_fault() {
             self.fault = None;
         }
@@ -376,8 +352,8 @@ impl DriveMaster {
         let rated = self.rated_torque_nm;
         DriveStatus {
             phase: self.phase,
-            state: self.state,
-            statusword: self.statusword,
+            state: self.seq.state(),
+            statusword: self.seq.statusword(),
             nmt: self.hb.state(),
             heartbeat_alive: self.hb_alive_cached,
             last_emcy: self.last_emcy,
@@ -394,17 +370,14 @@ impl DriveMaster {
     }
 
     fn torque_enabled(&self) -> bool {
-        self.phase == MasterPhase::Running
-            && self.fault.is_none()
-            && self.want_enabled
-            && self.state == Some(Cia402State::OperationEnabled)
+        self.phase == MasterPhase::Running && self.fault.is_none() && self.seq.operation_enabled()
     }
 
     fn latch(&mut self, fault: DriveFault) {
         if self.fault.is_none() {
             self.fault = Some(fault);
         }
-        self.want_enabled = false;
+        self.seq.force_off();
     }
 
     fn fail_startup(&mut self, fault: DriveFault) {
@@ -439,7 +412,7 @@ impl DriveMaster {
             CobKind::Emcy => {
                 if let Ok(e) = Emcy::decode(f) {
                     self.last_emcy = Some(e);
-                    if !e.is_reset() && !self.reset_pending {
+                    if !e.is_reset() && !self.seq.reset_pending() {
                         self.latch(DriveFault::Emcy(e));
                     }
                 }
@@ -449,24 +422,13 @@ impl DriveMaster {
     }
 
     fn on_tpdo(&mut self, t: Tpdo1, now_ns: u64) {
-        let was_fault = self.state.is_some_and(Cia402State::is_fault);
         self.tpdo = t;
-        self.statusword = t.statusword;
         self.last_tpdo_ns = Some(now_ns);
         self.tpdo_count += 1;
-        let Some(state) = Cia402State::from_statusword(t.statusword) else {
-            return; // undefined pattern: keep the last known state
-        };
-        if self.state != Some(state) {
-            self.waiting_in = None;
-        }
-        self.state = Some(state);
-        if state.is_fault() {
-            if !was_fault && !self.reset_pending {
-                self.latch(DriveFault::Drive(t.statusword));
-            }
-        } else if self.reset_pending {
-            self.finish_reset();
+        match self.seq.on_statusword(t.statusword) {
+            Some(StatusEvent::Faulted { statusword }) => self.latch(DriveFault::Drive(statusword)),
+            Some(StatusEvent::ResetDone) => self.finish_reset(),
+            None => {}
         }
     }
 
@@ -517,7 +479,7 @@ impl DriveMaster {
                         self.phase = MasterPhase::Running;
                         self.running_since_ns = now_ns;
                         self.seen_operational = false;
-                        self.waiting_in = None;
+                        self.seq.restart_timing();
                     }
                     self.step += 1;
                     // One NMT command per poll, so that the node sees it before the next request.
@@ -536,7 +498,7 @@ impl DriveMaster {
                 } => self.download(addr, value, len, now_ns),
                 Step::Expect { addr, .. } => self.sdo.start_upload(addr, now_ns),
                 Step::DeviceType => self.sdo.start_upload(addr(0x1000, 0), now_ns),
-                Step::RatedTorque => self.sdo.start_upload(addr(0x6076, 0), now_ns),
+                Step::RatedTorque => self.sdo.start_upload(addr(obj::RATED_TORQUE, 0), now_ns),
             };
             if let Err(e) = started {
                 self.fail_startup(DriveFault::Sdo(e));
@@ -623,62 +585,24 @@ impl DriveMaster {
     }
 
     fn cyclic<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
-        let controlword = self.next_controlword(now_ns);
-        self.last_controlword = controlword;
-        let target_torque = match (self.torque_enabled(), self.rated_torque_nm) {
-            (true, Some(rated)) => torque_to_per_mille(self.target_torque_nm, rated),
-            _ => 0,
-        };
+        let d = self.seq.next_controlword(now_ns);
+        if d.reset_done {
+            self.finish_reset();
+        }
+        if let Some(stuck) = d.enable_timeout {
+            self.latch(DriveFault::EnableTimeout(stuck));
+        }
+        let target_torque = gated_torque_per_mille(
+            self.torque_enabled(),
+            self.target_torque_nm,
+            self.rated_torque_nm,
+        );
         out.push(
             Rpdo1 {
-                controlword,
+                controlword: d.controlword,
                 target_torque,
             }
             .encode(self.cfg.node),
         );
-    }
-
-    fn next_controlword(&mut self, now_ns: u64) -> u16 {
-        let state = self.state;
-        if self.reset_pending {
-            if state.is_some_and(Cia402State::is_fault) {
-                // A rising edge: bit 7 low for one cycle if it was high, then high.
-                return if self.last_controlword & cw::FAULT_RESET != 0 {
-                    Command::DisableVoltage.controlword()
-                } else {
-                    Command::FaultReset.controlword()
-                };
-            }
-            self.finish_reset();
-        }
-        if self.quick_stop {
-            return Command::QuickStop.controlword();
-        }
-        if !self.want_enabled {
-            // Power off, but never walk a disabled drive up the state machine.
-            return match state {
-                Some(
-                    Cia402State::OperationEnabled
-                    | Cia402State::SwitchedOn
-                    | Cia402State::ReadyToSwitchOn,
-                ) => Command::Shutdown.controlword(),
-                _ => Command::DisableVoltage.controlword(),
-            };
-        }
-        let Some(cmd) = next_enable_command(state.unwrap_or(Cia402State::SwitchOnDisabled)) else {
-            return Command::EnableOperation.controlword();
-        };
-        match self.waiting_in {
-            Some((s, since)) if s == state => {
-                if now_ns.saturating_sub(since) > self.cfg.transition_timeout_ns {
-                    self.latch(DriveFault::EnableTimeout(
-                        state.unwrap_or(Cia402State::NotReadyToSwitchOn),
-                    ));
-                    return Command::Shutdown.controlword();
-                }
-            }
-            _ => self.waiting_in = Some((state, now_ns)),
-        }
-        cmd.controlword()
     }
 }

@@ -1,10 +1,11 @@
-//! The two process-data objects the daemon maps (fixed layout, verified over SDO at start-up):
+//! 1 kHz path. The two process-data objects the daemon maps (fixed layout, verified over SDO at start-up):
 //! TPDO1 0x180 + id, drive → master on each SYNC: statusword 0x6041 u16, torque actual 0x6077 i16 (‰ of rated
 //! torque), position actual 0x6064 i32 (counts). RPDO1 0x200 + id, master → drive: controlword 0x6040 u16,
 //! target torque 0x6071 i16 (‰ of rated torque 0x6076).
 
 use super::{NodeId, WrongLength, cob, need_len, std_frame};
 use crate::io::can::CanFrame;
+use crate::io::cia402::obj;
 
 /// One mapped object: index, sub-index, length in bits; the value of a PDO mapping entry 0x1600/0x1A00:n.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,15 +36,15 @@ impl MappingEntry {
 
 /// TPDO1 mapping 0x1A00:1..=3.
 pub const TPDO1_MAPPING: [MappingEntry; 3] = [
-    MappingEntry::new(0x6041, 0, 16),
-    MappingEntry::new(0x6077, 0, 16),
-    MappingEntry::new(0x6064, 0, 32),
+    MappingEntry::new(obj::STATUSWORD, 0, 16),
+    MappingEntry::new(obj::TORQUE_ACTUAL, 0, 16),
+    MappingEntry::new(obj::POSITION_ACTUAL, 0, 32),
 ];
 
 /// RPDO1 mapping 0x1600:1..=2.
 pub const RPDO1_MAPPING: [MappingEntry; 2] = [
-    MappingEntry::new(0x6040, 0, 16),
-    MappingEntry::new(0x6071, 0, 16),
+    MappingEntry::new(obj::CONTROLWORD, 0, 16),
+    MappingEntry::new(obj::TARGET_TORQUE, 0, 16),
 ];
 
 /// Transmission type 1: the PDO is sent (TPDO) or applied (RPDO) on every SYNC.
@@ -106,22 +107,6 @@ impl Rpdo1 {
     }
 }
 
-/// Torque in Nm → per mille of `rated_nm`, rounded and saturated to i16 (NaN → 0).
-pub fn torque_to_per_mille(torque_nm: f64, rated_nm: f64) -> i16 {
-    let pm = (torque_nm / rated_nm * 1000.0).round();
-    if pm.is_nan() {
-        0
-    } else {
-        // `as` saturates for out-of-range floats.
-        pm.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
-    }
-}
-
-/// Per mille of `rated_nm` → Nm.
-pub fn per_mille_to_torque(per_mille: i16, rated_nm: f64) -> f64 {
-    f64::from(per_mille) * rated_nm / 1000.0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,14 +132,5 @@ mod tests {
         assert_eq!(Rpdo1::decode(&f), Ok(r));
         assert_eq!(MappingEntry::new(0x6041, 0, 16).raw(), 0x6041_0010);
         assert_eq!(MappingEntry::from_raw(0x6064_0020), TPDO1_MAPPING[2]);
-    }
-
-    #[test]
-    fn per_mille_conversion() {
-        // rated 0.1 Nm: 0.025 Nm is 250 ‰.
-        assert_eq!(torque_to_per_mille(0.025, 0.1), 250);
-        assert_eq!(torque_to_per_mille(-1e9, 0.1), i16::MIN);
-        assert_eq!(torque_to_per_mille(f64::NAN, 0.1), 0);
-        assert!((per_mille_to_torque(250, 0.1) - 0.025).abs() < 1e-12);
     }
 }

@@ -1,6 +1,39 @@
-//! CiA 402 drive profile: statusword / controlword bits, the power state decoded from the statusword, the
-//! device-control commands encoded into (and decoded from) the controlword, and the drive-side transition
-//! function (used by the simulated drive; the master only decodes states and sends commands).
+//! 1 kHz path. The CiA 402 drive profile, shared by every drive transport (CANopen today, EtherCAT CoE
+//! next) and by the simulated drive: the objects used, statusword / controlword bits, the power state
+//! decoded from the statusword, the device-control commands encoded into (and decoded from) the
+//! controlword, the drive-side transition function, the master-side sequencing (`sequencer`) and the torque
+//! scaling in per mille of the rated torque.
+
+pub mod sequencer;
+
+/// The 402 objects sead uses (index; sub-index 0).
+pub mod obj {
+    pub const CONTROLWORD: u16 = 0x6040;
+    pub const STATUSWORD: u16 = 0x6041;
+    pub const MODES_OF_OPERATION: u16 = 0x6060;
+    pub const MODES_OF_OPERATION_DISPLAY: u16 = 0x6061;
+    pub const POSITION_ACTUAL: u16 = 0x6064;
+    pub const TARGET_TORQUE: u16 = 0x6071;
+    /// Motor rated torque, mNm: the unit of 0x6071 and 0x6077 is a per mille of it.
+    pub const RATED_TORQUE: u16 = 0x6076;
+    pub const TORQUE_ACTUAL: u16 = 0x6077;
+}
+
+/// Torque in Nm → per mille of `rated_nm`, rounded and saturated to i16 (NaN → 0).
+pub fn torque_to_per_mille(torque_nm: f64, rated_nm: f64) -> i16 {
+    let pm = (torque_nm / rated_nm * 1000.0).round();
+    if pm.is_nan() {
+        0
+    } else {
+        // `as` saturates for out-of-range floats.
+        pm.clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+    }
+}
+
+/// Per mille of `rated_nm` → Nm.
+pub fn per_mille_to_torque(per_mille: i16, rated_nm: f64) -> f64 {
+    f64::from(per_mille) * rated_nm / 1000.0
+}
 
 /// Statusword 0x6041 bits.
 pub mod sw {
@@ -191,6 +224,15 @@ mod tests {
         Cia402State::FaultReactionActive,
         Cia402State::Fault,
     ];
+
+    #[test]
+    fn per_mille_conversion() {
+        // rated 0.1 Nm: 0.025 Nm is 250 ‰.
+        assert_eq!(torque_to_per_mille(0.025, 0.1), 250);
+        assert_eq!(torque_to_per_mille(-1e9, 0.1), i16::MIN);
+        assert_eq!(torque_to_per_mille(f64::NAN, 0.1), 0);
+        assert!((per_mille_to_torque(250, 0.1) - 0.025).abs() < 1e-12);
+    }
 
     #[test]
     fn statusword_patterns_decode_as_documented() {
