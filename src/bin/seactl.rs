@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
+use sead::control::ModeKind;
 use sead::service::config::GainKeys;
-use sead::service::protocol::{ModeName, Reply, Request, Status, TelemetryLine};
+use sead::service::protocol::{Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
 const DEFAULT_SOCKET: &str = "/tmp/sead.sock";
@@ -29,12 +30,12 @@ enum ModeArg {
     Impedance,
 }
 
-impl From<ModeArg> for ModeName {
+impl From<ModeArg> for ModeKind {
     fn from(m: ModeArg) -> Self {
         match m {
-            ModeArg::Tracking => ModeName::Tracking,
-            ModeArg::ZeroForce => ModeName::ZeroForce,
-            ModeArg::Impedance => ModeName::Impedance,
+            ModeArg::Tracking => ModeKind::Tracking,
+            ModeArg::ZeroForce => ModeKind::ZeroForce,
+            ModeArg::Impedance => ModeKind::Impedance,
         }
     }
 }

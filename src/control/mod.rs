@@ -22,7 +22,7 @@ pub mod switching;
 pub use dobc::Dobc;
 pub use eeso::EesoMffc;
 pub use leso::LesoMffc;
-pub use modes::{ImpedanceParams, JointState, Mode};
+pub use modes::{ImpedanceParams, JointState, Mode, ModeKind};
 pub use params::{
     AlphaAdaptation, ControlConfigError, DEFAULT_BANDWIDTH, Discretization, DobcParams, EesoParams,
     FrictionModel, K_M_NM_PER_A, LesoParams, NominalModel, PidFcParams,

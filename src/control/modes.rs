@@ -66,6 +66,33 @@ impl ImpedanceParams {
     }
 }
 
+/// Which kind of reference the loop follows, as users name it (socket, status, recordings). A [`Mode`] is
+/// one of these with its parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModeKind {
+    /// A streamed setpoint or a trajectory.
+    Tracking,
+    ZeroForce,
+    Impedance,
+}
+
+impl ModeKind {
+    pub const ALL: [ModeKind; 3] = [ModeKind::Tracking, ModeKind::ZeroForce, ModeKind::Impedance];
+
+    /// Stable name for the socket, status and recordings.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModeKind::Tracking => "tracking",
+            ModeKind::ZeroForce => "zero-force",
+            ModeKind::Impedance => "impedance",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == name)
+    }
+}
+
 /// Where the force reference comes from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Mode {
@@ -76,6 +103,14 @@ pub enum Mode {
 }
 
 impl Mode {
+    pub fn kind(&self) -> ModeKind {
+        match self {
+            Mode::Trajectory(_) | Mode::Setpoint(_) => ModeKind::Tracking,
+            Mode::ZeroForce => ModeKind::ZeroForce,
+            Mode::Impedance(_) => ModeKind::Impedance,
+        }
+    }
+
     /// The reference for this period. `t` is the time since the mode started (s); `joint` is only read by
     /// the impedance mode.
     pub fn reference(&mut self, t: f64, joint: &JointState, dt: f64) -> Reference {

@@ -6,42 +6,24 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 
 use crossbeam::queue::ArrayQueue;
 
-use crate::control::ControlConfigError;
+use crate::control::{ControlConfigError, ModeKind};
 use crate::io::actuator::ActuatorFault;
+use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::protocol::Command;
 
 /// Commands waiting for the next cycle boundary.
 pub const COMMAND_QUEUE: usize = 64;
 
-/// How the reference is produced.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ModeKind {
-    Tracking,
-    ZeroForce,
-    Impedance,
+fn mode_code(m: ModeKind) -> u8 {
+    m as u8
 }
 
-impl ModeKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ModeKind::Tracking => "tracking",
-            ModeKind::ZeroForce => "zero-force",
-            ModeKind::Impedance => "impedance",
-        }
-    }
-
-    fn code(self) -> u8 {
-        self as u8
-    }
-
-    fn from_code(c: u8) -> Self {
-        match c {
-            1 => ModeKind::ZeroForce,
-            2 => ModeKind::Impedance,
-            _ => ModeKind::Tracking,
-        }
+fn mode_from_code(c: u8) -> ModeKind {
+    match c {
+        1 => ModeKind::ZeroForce,
+        2 => ModeKind::Impedance,
+        _ => ModeKind::Tracking,
     }
 }
 
@@ -152,7 +134,7 @@ impl LoopStatus {
             .and_then(|f| Fault::ALL.iter().position(|&x| x == f))
             .map_or(0, |i| i as u8 + 1);
         self.fault.store(fault, Relaxed);
-        self.mode.store(s.mode.code(), Relaxed);
+        self.mode.store(mode_code(s.mode), Relaxed);
         self.force_bits.store(s.force_n.to_bits(), Relaxed);
         self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
         self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
@@ -176,7 +158,7 @@ impl LoopStatus {
                 _ => "disabled",
             },
             fault,
-            mode: ModeKind::from_code(self.mode.load(Relaxed)),
+            mode: mode_from_code(self.mode.load(Relaxed)),
             cycles: self.cycles.load(Relaxed),
             overruns: self.overruns.load(Relaxed),
             missed_periods: self.missed_periods.load(Relaxed),

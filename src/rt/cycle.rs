@@ -7,19 +7,19 @@
 
 use crate::control::filters::FilteredDerivative;
 use crate::control::{
-    Controller, ForceController, ImpedanceParams, JointState, Mode, PrefilterParams, Reference,
-    SetpointFilter, Trajectory,
+    Controller, ForceController, ImpedanceParams, JointState, Mode, ModeKind, PrefilterParams,
+    Reference, SetpointFilter, Trajectory,
 };
 use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
 use crate::io::cia402::Cia402State;
 use crate::io::sensor::SensorMeasurement;
-use crate::rt::channels::{Ack, Channels, CommandError, Envelope, ModeKind, Sample};
+use crate::rt::channels::{Ack, Channels, CommandError, Envelope, Sample};
+use crate::rt::command::{Command, Target};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
     Fault, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams, Verdict,
 };
 use crate::service::config::{ReferenceSettings, Settings};
-use crate::service::protocol::{Command, Target};
 
 /// The one axis this cycle controls.
 const AXIS: Axis = Axis::FIRST;
@@ -97,8 +97,8 @@ pub struct ControlCycle<A: ActuatorIo> {
     supervisor: Supervisor,
     controller: Controller,
     limiter: SetpointLimiter,
+    /// The reference in force; its kind is what status and telemetry report.
     mode: Mode,
-    mode_kind: ModeKind,
     /// The tracking target, kept while another mode runs.
     target: Target,
     mode_start_ns: u64,
@@ -158,7 +158,6 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 s.limits.setpoint_rate_n_per_s,
             ),
             mode: Mode::ZeroForce,
-            mode_kind,
             target,
             mode_start_ns: 0,
             prefilter,
@@ -238,7 +237,6 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
     fn set_mode(&mut self, kind: ModeKind, stiffness: f64, t_ns: u64) -> Result<(), CommandError> {
         self.mode = self.mode_for(kind, stiffness)?;
-        self.mode_kind = kind;
         self.mode_start_ns = t_ns;
         Ok(())
     }
@@ -273,11 +271,10 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 });
                 return None;
             }
-            Command::Tracking => self.set_mode(ModeKind::Tracking, 0.0, t_ns),
-            Command::ZeroForce => self.set_mode(ModeKind::ZeroForce, 0.0, t_ns),
-            Command::Impedance {
+            Command::Mode {
+                mode,
                 stiffness_nm_per_rad,
-            } => self.set_mode(ModeKind::Impedance, stiffness_nm_per_rad, t_ns),
+            } => self.set_mode(mode, stiffness_nm_per_rad, t_ns),
             Command::Track(target) => {
                 if let (Target::Setpoint(f), Mode::Setpoint(sp)) = (target, &mut self.mode) {
                     // A new streamed setpoint: the prefilter carries on from where it is.
@@ -394,7 +391,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             d_hat: est.disturbance,
             alpha_hat: est.alpha,
             state: self.supervisor.state(),
-            mode: self.mode_kind,
+            mode: self.mode.kind(),
             wake_latency_ns: 0,
             compute_ns: 0,
             sensor_fresh: fb.sensor.is_some(),

@@ -3,6 +3,7 @@
 //! start-up.
 
 pub mod channels;
+pub mod command;
 pub mod cycle;
 pub mod histogram;
 pub mod limiter;

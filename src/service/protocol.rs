@@ -1,10 +1,11 @@
-//! The control socket's wire format (docs/control-socket.md): one JSON object per line each way. Parsing and
+//! Service side. The control socket's wire format (docs/control-socket.md): one JSON object per line each way. Parsing and
 //! validation are pure; a request that is malformed or beyond the limits becomes an error reply and changes
 //! nothing.
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::Gains;
+use crate::control::ModeKind;
+use crate::rt::command::{Command, Target};
 use crate::rt::histogram::Percentiles;
 use crate::service::config::{GainKeys, Limits};
 
@@ -18,7 +19,8 @@ pub enum Request {
     Disable {},
     Reset {},
     Mode {
-        mode: ModeName,
+        #[serde(with = "mode_name")]
+        mode: ModeKind,
         /// Impedance mode only: joint stiffness K (Nm/deg) of F_d = −K·q/r (eq 64).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         stiffness_nm_per_deg: Option<f64>,
@@ -43,42 +45,22 @@ pub enum Request {
     },
 }
 
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "kebab-case")]
-pub enum ModeName {
-    Tracking,
-    ZeroForce,
-    Impedance,
-}
+/// A mode on the wire is its name (`ModeKind::name`): "tracking", "zero-force", "impedance".
+mod mode_name {
+    use serde::de::Error;
+    use serde::{Deserialize, Deserializer, Serializer};
 
-/// The force reference the loop should follow.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Target {
-    /// A streamed constant setpoint (N), smoothed by the prefilter.
-    Setpoint(f64),
-    Sine {
-        amplitude_n: f64,
-        frequency_hz: f64,
-        offset_n: f64,
-    },
-}
+    use crate::control::ModeKind;
 
-/// A validated instruction for the loop, applied at the next cycle boundary. `Copy`: it crosses a lock-free
-/// queue.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Command {
-    Enable,
-    Disable,
-    Reset,
-    Tracking,
-    ZeroForce,
-    /// Joint stiffness K in Nm/rad.
-    Impedance {
-        stiffness_nm_per_rad: f64,
-    },
-    Track(Target),
-    /// A complete, validated parameter set (same law: retune; another law: bumpless switch).
-    Gains(Gains),
+    pub fn serialize<S: Serializer>(mode: &ModeKind, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(mode.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<ModeKind, D::Error> {
+        const NAMES: [&str; 3] = ["tracking", "zero-force", "impedance"];
+        let name = String::deserialize(d)?;
+        ModeKind::from_name(&name).ok_or_else(|| D::Error::unknown_variant(&name, &NAMES))
+    }
 }
 
 /// A validated request: either for the loop or for the non-real-time side.
@@ -148,9 +130,11 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             mode,
             stiffness_nm_per_deg,
         } => Action::Loop(match (mode, stiffness_nm_per_deg) {
-            (ModeName::Tracking, None) => Command::Tracking,
-            (ModeName::ZeroForce, None) => Command::ZeroForce,
-            (ModeName::Impedance, k) => {
+            (mode @ (ModeKind::Tracking | ModeKind::ZeroForce), None) => Command::Mode {
+                mode,
+                stiffness_nm_per_rad: 0.0,
+            },
+            (ModeKind::Impedance, k) => {
                 let k = k.unwrap_or(DEFAULT_STIFFNESS_NM_PER_DEG);
                 if !(0.0..=1.0).contains(&k) {
                     return Err(RequestError::Invalid {
@@ -159,7 +143,8 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
                         problem: "must be between 0 and 1 Nm/deg",
                     });
                 }
-                Command::Impedance {
+                Command::Mode {
+                    mode: ModeKind::Impedance,
                     stiffness_nm_per_rad: k.to_degrees(),
                 }
             }

@@ -72,7 +72,7 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rt::channels::ModeKind;
+    use crate::control::ModeKind;
     use crate::rt::supervisor::{Fault, State};
 
     fn sample(state: State) -> Sample {

@@ -13,8 +13,9 @@ use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 
 use crate::control::Gains;
 use crate::rt::channels::{Channels, Envelope, Sample};
+use crate::rt::command::Command;
 use crate::service::config::{Limits, apply_gains};
-use crate::service::protocol::{self, Action, Command, Reply, Status, TelemetryLine};
+use crate::service::protocol::{self, Action, Reply, Status, TelemetryLine};
 use crate::service::recorder::Recorder;
 
 /// Longest request line accepted (bytes).

@@ -24,13 +24,20 @@ fn every_request_kind_parses() {
     assert_eq!(ok(r#"{"cmd":"reset"}"#), Action::Loop(Command::Reset));
     assert_eq!(
         ok(r#"{"cmd":"mode","mode":"zero-force"}"#),
-        Action::Loop(Command::ZeroForce)
+        Action::Loop(Command::Mode {
+            mode: ModeKind::ZeroForce,
+            stiffness_nm_per_rad: 0.0
+        })
     );
     assert_eq!(
         ok(r#"{"cmd":"mode","mode":"tracking"}"#),
-        Action::Loop(Command::Tracking)
+        Action::Loop(Command::Mode {
+            mode: ModeKind::Tracking,
+            stiffness_nm_per_rad: 0.0
+        })
     );
-    let Action::Loop(Command::Impedance {
+    let Action::Loop(Command::Mode {
+        mode: ModeKind::Impedance,
         stiffness_nm_per_rad,
     }) = ok(r#"{"cmd":"mode","mode":"impedance"}"#)
     else {
@@ -85,7 +92,7 @@ fn requests_serialize_to_lines_that_parse_back() {
         }))
     );
     let mode = Request::Mode {
-        mode: ModeName::ZeroForce,
+        mode: ModeKind::ZeroForce,
         stiffness_nm_per_deg: None,
     };
     assert_eq!(line(&mode), r#"{"cmd":"mode","mode":"zero-force"}"#);

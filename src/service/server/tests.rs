@@ -1,5 +1,5 @@
 use super::*;
-use crate::rt::channels::ModeKind;
+use crate::control::ModeKind;
 use crate::rt::supervisor::State;
 use crate::service::config::Settings;
 

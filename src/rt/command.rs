@@ -1,0 +1,34 @@
+//! 1 kHz path. The loop's own instructions: what the service side may ask of the cycle, validated before
+//! they cross the command queue (`Copy`, fixed size) and applied at the next cycle boundary. The control
+//! socket's wire format (`service::protocol`) converts into these; the loop never sees the wire.
+
+use crate::control::{Gains, ModeKind};
+
+/// The force reference the loop should follow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Target {
+    /// A streamed constant setpoint (N), smoothed by the prefilter.
+    Setpoint(f64),
+    Sine {
+        amplitude_n: f64,
+        frequency_hz: f64,
+        offset_n: f64,
+    },
+}
+
+/// A validated instruction for the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Command {
+    Enable,
+    Disable,
+    Reset,
+    /// Switch the kind of reference; tracking resumes the kept target.
+    Mode {
+        mode: ModeKind,
+        /// Joint stiffness K in Nm/rad; read by the impedance mode only.
+        stiffness_nm_per_rad: f64,
+    },
+    Track(Target),
+    /// A complete, validated parameter set (same law: retune; another law: bumpless switch).
+    Gains(Gains),
+}
