@@ -1,5 +1,5 @@
-//! The actuators' inputs and outputs: transports (`can`), protocols (`canopen`, the sensor board in
-//! `sensor`) and the drive profile every drive transport shares (`cia402`).
+//! 1 kHz path. The actuators' inputs and outputs: transports (`can`), protocols (`canopen`, the sensor board
+//! in `sensor`) and the drive profile every drive transport shares (`cia402`).
 
 pub mod actuator;
 pub mod can;

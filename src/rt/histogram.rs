@@ -1,6 +1,7 @@
-//! A fixed-size latency histogram (log-linear buckets, 32 per octave, about 3 % resolution, no allocation).
-//! One writer (the real-time loop) records with plain atomic loads and stores, no lock and no read-modify-write;
-//! any thread reads percentiles at any time (a reading taken mid-update is off by at most one sample).
+//! 1 kHz path (written by the loop; read by the service side). A fixed-size latency histogram (log-linear
+//! buckets, 32 per octave, about 3 % resolution, no allocation). One writer (the real-time loop) records with
+//! plain atomic loads and stores, no lock and no read-modify-write; any thread reads percentiles at any time
+//! (a reading taken mid-update is off by at most one sample).
 
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 

@@ -1,5 +1,5 @@
-//! Setpoint limits, enforced not trusted: whatever the trajectory, the socket or a prefilter asks for, the
-//! reference reaching the controller stays within ±force and changes at most rate·dt per cycle.
+//! 1 kHz path. Setpoint limits, enforced not trusted: whatever the trajectory, the socket or a prefilter asks
+//! for, the reference reaching the controller stays within ±force and changes at most rate·dt per cycle.
 
 use crate::control::Reference;
 

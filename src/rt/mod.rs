@@ -1,6 +1,6 @@
-//! The real-time side: what runs on the 1 kHz thread (the cycle, the supervisor, the limiter, the runner,
-//! the queues to the rest, the histograms, the loop's OS code). No allocation, no lock, no blocking after
-//! start-up.
+//! 1 kHz path. The real-time side: what runs on the 1 kHz thread (the cycle, the supervisor, the limiter, the
+//! runner, the queues to the rest, the histograms, the loop's OS code). No allocation, no lock, no blocking
+//! after start-up.
 
 pub mod channels;
 pub mod command;

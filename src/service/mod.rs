@@ -1,5 +1,6 @@
-//! The service side of the daemon: configuration, the process, the control socket and its wire format,
-//! recording, systemd notification. May allocate and block; talks to the loop only through `rt::channels`.
+//! Service side. The service side of the daemon: configuration, the process, the control socket and its wire
+//! format, recording, systemd notification. May allocate and block; talks to the loop only through
+//! `rt::channels`.
 
 pub mod app;
 pub mod bench;

@@ -1,5 +1,5 @@
-//! systemd notification logic: READY=1 once the loop runs, WATCHDOG=1 only while the loop makes progress,
-//! STOPPING=1 at the end. The decisions are pure; `send` is the thin edge to sd-notify.
+//! Service side. systemd notification logic: READY=1 once the loop runs, WATCHDOG=1 only while the loop makes
+//! progress, STOPPING=1 at the end. The decisions are pure; `send` is the thin edge to sd-notify.
 
 /// What to tell systemd at one check.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

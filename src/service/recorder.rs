@@ -1,5 +1,5 @@
-//! Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what the plot code
-//! (`experiments::plot`) reads.
+//! Service side. Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what
+//! the plot code (`experiments::plot`) reads.
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};

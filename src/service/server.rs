@@ -1,5 +1,6 @@
-//! The non-real-time side of the daemon: the control socket (newline-delimited JSON), telemetry fan-out to
-//! the recorder and subscribers, and the command path into the loop (validated here, applied there).
+//! Service side. The non-real-time side of the daemon: the control socket (newline-delimited JSON), telemetry
+//! fan-out to the recorder and subscribers, and the command path into the loop (validated here, applied
+//! there).
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::fs::PermissionsExt;

@@ -1,6 +1,6 @@
-//! The embedded simulated SEA (`bus.kind = "sim"`): simulator parameters that agree with the daemon's own
-//! configuration (same node, scaling, spring, screw and joint), so the loop sees exactly what hardware with
-//! that configuration would send.
+//! Service side (start-up). The embedded simulated SEA (`bus.kind = "sim"`): simulator parameters that agree
+//! with the daemon's own configuration (same node, scaling, spring, screw and joint), so the loop sees
+//! exactly what hardware with that configuration would send.
 
 use crate::plant::{HumanMotion, SensorParams};
 use crate::service::config::Settings;

@@ -1,7 +1,8 @@
-//! candump log format (`candump -L`): `(1700000000.123456) can0 123#DEADBEEF`, one event per line. The
-//! writer formats into a caller's buffer (no allocation; fine off the RT thread on a drained queue); the
-//! reader parses a whole log for replay tests, with typed errors that carry line numbers. Error frames are
-//! written as can-utils does, with the `CAN_ERR_FLAG` id in 8 hex digits; canplayer and log2asc read both.
+//! Not on the 1 kHz path (tests, tools, logs). candump log format (`candump -L`): `(1700000000.123456) can0
+//! 123#DEADBEEF`, one event per line. The writer formats into a caller's buffer (no allocation; fine off the
+//! RT thread on a drained queue); the reader parses a whole log for replay tests, with typed errors that
+//! carry line numbers. Error frames are written as can-utils does, with the `CAN_ERR_FLAG` id in 8 hex
+//! digits; canplayer and log2asc read both.
 
 use core::fmt::Write as _;
 

@@ -1,5 +1,6 @@
-//! Linux SocketCAN error frames (linux/can/error.h): the class bits in the id and the controller-status byte,
-//! mapped to [`CanErrorKind`] and back (candump logs and the transports both carry them).
+//! 1 kHz path. Linux SocketCAN error frames (linux/can/error.h): the class bits in the id and the
+//! controller-status byte, mapped to [`CanErrorKind`] and back (candump logs and the transports both carry
+//! them).
 
 use super::CanErrorKind;
 

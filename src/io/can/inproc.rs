@@ -1,6 +1,7 @@
-//! An in-process bus: two endpoints joined by fixed-capacity lock-free queues, for unit tests and the
-//! daemon's embedded simulator. Each frame is stamped with a simulated clock the owner sets; both endpoints
-//! share that clock. Frames sent on one endpoint are received on the other, never on the sender itself.
+//! 1 kHz path. An in-process bus: two endpoints joined by fixed-capacity lock-free queues, for unit tests and
+//! the daemon's embedded simulator. Each frame is stamped with a simulated clock the owner sets; both
+//! endpoints share that clock. Frames sent on one endpoint are received on the other, never on the sender
+//! itself.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};

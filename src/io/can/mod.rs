@@ -1,9 +1,10 @@
-//! Everything that crosses the CAN bus: the frame type, the one bus trait (the IO seam), the sans-IO protocol
-//! codecs and state machines (sensor board, CANopen master, CiA 402), candump logs, and the transports
-//! (SocketCAN, in-process).
+//! 1 kHz path. The CAN transport layer: the frame type, the one bus trait (the seam below the protocols),
+//! the outbox, candump logs, and the transports (SocketCAN, in-process). The embedded simulator's `SimBus`
+//! is another [`Bus`].
 //!
-//! Sans-IO: the protocol types take frames and the time (`now_ns`) in and put frames into an [`Outbox`];
-//! only [`socketcan`] and [`inproc`] move them. One control cycle, generic over any [`Bus`]:
+//! Sans-IO: the protocol types (`io::canopen`, `io::sensor`) take frames and the time (`now_ns`) in and put
+//! frames into an [`Outbox`]; only [`socketcan`] and [`inproc`] move them. One cycle by hand, generic over
+//! any [`Bus`] (the daemon's loop does this through `io::can_actuators::CanActuators`):
 //!
 //! ```no_run
 //! use sead::io::canopen::master::{DriveConfig, DriveMaster};

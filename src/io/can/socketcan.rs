@@ -1,6 +1,7 @@
-//! SocketCAN transport (Linux): a raw CAN socket, non-blocking, with receive filters, all error frames
-//! reported as [`BusEvent::Error`], kernel receive timestamps (SO_TIMESTAMPNS, CLOCK_REALTIME) and
-//! `wait` via ppoll(2). The only module in `bus/` that touches the OS; no protocol logic lives here.
+//! 1 kHz path (`open` at start-up). SocketCAN transport (Linux): a raw CAN socket, non-blocking, with receive
+//! filters, all error frames reported as [`BusEvent::Error`], kernel receive timestamps (SO_TIMESTAMPNS,
+//! CLOCK_REALTIME) and `wait` via ppoll(2). The only module in `bus/` that touches the OS; no protocol logic
+//! lives here.
 
 use std::io;
 use std::os::fd::AsRawFd;

@@ -1,4 +1,5 @@
-//! Emergency (EMCY) frames, 0x080 + node id: error code u16 LE, error register u8, 5 manufacturer bytes.
+//! 1 kHz path. Emergency (EMCY) frames, 0x080 + node id: error code u16 LE, error register u8, 5 manufacturer
+//! bytes.
 
 use super::{NodeId, WrongLength, cob, need_len, std_frame};
 use crate::io::can::CanFrame;

@@ -1,4 +1,4 @@
-//! Heartbeat consumer (timeout → dead), stepped with the time passed in.
+//! 1 kHz path. Heartbeat consumer (timeout → dead), stepped with the time passed in.
 
 use super::nmt::NmtState;
 

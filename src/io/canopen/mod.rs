@@ -1,6 +1,6 @@
-//! CANopen (CiA 301) and the CiA 402 drive profile, sans-IO: wire codecs for NMT, SYNC, heartbeat, EMCY, SDO
-//! and the two PDOs the daemon maps, plus the statusword / controlword bits. Nothing here owns a socket or
-//! reads a clock.
+//! 1 kHz path. CANopen (CiA 301), sans-IO: wire codecs for NMT, SYNC, heartbeat, EMCY, SDO and the two
+//! PDOs the daemon maps, and the master of one drive. The CiA 402 profile it carries is `io::cia402`'s.
+//! Nothing here owns a socket or reads a clock.
 
 pub mod emcy;
 pub mod heartbeat;

@@ -1,4 +1,4 @@
-//! NMT node control (0x000), SYNC (0x080) and heartbeat (0x700 + id) frames.
+//! 1 kHz path. NMT node control (0x000), SYNC (0x080) and heartbeat (0x700 + id) frames.
 
 use super::{NodeId, WrongLength, cob, need_len, std_frame};
 use crate::io::can::CanFrame;

@@ -1,6 +1,7 @@
-//! The SDO wire codec (CiA 301 §7.2.4.3): command specifiers, toggle bits, expedited and segmented
-//! transfers and the abort frame, for both directions. Shared by the master's SDO client and the
-//! simulator's SDO server. Block transfer is not supported (answered with "bad command specifier").
+//! 1 kHz path (start-up transfers run inside the cycle). The SDO wire codec (CiA 301 §7.2.4.3): command
+//! specifiers, toggle bits, expedited and segmented transfers and the abort frame, for both directions.
+//! Shared by the master's SDO client and the simulator's SDO server. Block transfer is not supported
+//! (answered with "bad command specifier").
 
 use super::{NodeId, cob, std_frame};
 use crate::io::can::CanFrame;

@@ -1,6 +1,6 @@
-//! SDO client, sans-IO: one transfer at a time (expedited or segmented, upload or download), driven by
-//! `handle` (a received SDO response) and `poll` (sends the pending request, checks the timeout). The
-//! payload lives in a fixed buffer; nothing allocates.
+//! 1 kHz path. SDO client, sans-IO: one transfer at a time (expedited or segmented, upload or download),
+//! driven by `handle` (a received SDO response) and `poll` (sends the pending request, checks the timeout).
+//! The payload lives in a fixed buffer; nothing allocates.
 
 use super::NodeId;
 use super::sdo::{

@@ -1,6 +1,7 @@
-//! The sensor board's sample frame (not CANopen): encoder counts, spring and joint potentiometer ADCs and a
-//! sample counter, laid out as `config/sensor_board.dbc` describes. The DBC is parsed once at start-up into
-//! a [`SensorLayout`] (bit offsets, lengths, signedness); decoding and encoding then allocate nothing.
+//! 1 kHz path (the DBC is parsed at start-up). The sensor board's sample frame (not CANopen): encoder counts,
+//! spring and joint potentiometer ADCs and a sample counter, laid out as `config/sensor_board.dbc` describes.
+//! The DBC is parsed once at start-up into a [`SensorLayout`] (bit offsets, lengths, signedness); decoding
+//! and encoding then allocate nothing.
 
 use crate::io::can::CanFrame;
 

@@ -1,5 +1,5 @@
-//! The TOML file as written by people: serde structs, every table closed to unknown keys. Nothing here is
-//! trusted; `validate` turns it into `Settings`.
+//! Service side. The TOML file as written by people: serde structs, every table closed to unknown keys.
+//! Nothing here is trusted; `validate` turns it into `Settings`.
 
 use serde::Deserialize;
 

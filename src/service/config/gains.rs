@@ -1,5 +1,5 @@
-//! Controller gains as people give them (a few named keys) applied over a law's full parameter set, checked
-//! the same way at start-up, on SIGHUP and from the control socket.
+//! Service side. Controller gains as people give them (a few named keys) applied over a law's full parameter
+//! set, checked the same way at start-up, on SIGHUP and from the control socket.
 
 use serde::{Deserialize, Serialize};
 

@@ -1,4 +1,4 @@
-//! Point at the line of a TOML source that holds a value, for error messages.
+//! Service side. Point at the line of a TOML source that holds a value, for error messages.
 
 /// 1-based line number of a byte offset.
 pub fn line_of_offset(text: &str, offset: usize) -> usize {

@@ -1,5 +1,6 @@
-//! Configuration: the TOML file (`file`) validated into typed `Settings` before anything starts. A bad file
-//! yields one `ConfigError` naming the key, the value, what is wrong and, where known, the line.
+//! Service side. Configuration: the TOML file (`file`) validated into typed `Settings` before anything
+//! starts. A bad file yields one `ConfigError` naming the key, the value, what is wrong and, where known, the
+//! line.
 
 mod file;
 mod gains;
