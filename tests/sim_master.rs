@@ -269,3 +269,37 @@ fn drive_fault_latches_and_a_reset_brings_it_back() {
     r.master.request_enable();
     run_until(&mut r, 100, enabled).expect("re-enabled after the reset");
 }
+
+#[test]
+fn a_drive_reporting_another_rated_torque_than_configured_fails_start_up() {
+    let bus = SimBus::new(&SimParams::default()).unwrap();
+    let cfg = DriveConfig {
+        enable_on_start: true,
+        expected_rated_torque_nm: Some(0.1),
+        ..DriveConfig::default()
+    };
+    let mut r = Rig::new(bus, cfg);
+    run_until(&mut r, 500, |r| {
+        r.master.status().phase == MasterPhase::Failed
+    })
+    .expect("start-up fails");
+    let s = r.master.status();
+    assert_eq!(
+        s.fault,
+        Some(DriveFault::RatedTorqueMismatch {
+            got_mnm: 50,
+            expected_mnm: 100
+        })
+    );
+    assert!(!s.torque_enabled);
+
+    // The configured value matches what the simulated drive reports: it starts.
+    let bus = SimBus::new(&SimParams::default()).unwrap();
+    let cfg = DriveConfig {
+        enable_on_start: true,
+        expected_rated_torque_nm: Some(0.05),
+        ..DriveConfig::default()
+    };
+    let mut r = Rig::new(bus, cfg);
+    run_until(&mut r, 500, enabled).expect("enabled within 0.5 s");
+}
