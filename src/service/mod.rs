@@ -10,3 +10,4 @@ pub mod protocol;
 pub mod recorder;
 pub mod server;
 pub mod simulated;
+pub mod telemetry;

@@ -10,21 +10,19 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
+use crossbeam::channel::Receiver;
 
 use crate::control::Gains;
 use crate::rt::channels::{Channels, Envelope, Sample};
 use crate::rt::command::Command;
 use crate::service::config::{Limits, apply_gains};
 use crate::service::protocol::{self, Action, Reply, Status, TelemetryLine};
-use crate::service::recorder::Recorder;
+use crate::service::telemetry::Fanout;
 
 /// Longest request line accepted (bytes).
 pub const MAX_LINE: u64 = 4096;
 /// How long a client waits for the loop to acknowledge a command.
 const ACK_TIMEOUT: Duration = Duration::from_secs(2);
-/// Samples buffered per subscriber before its samples are dropped.
-const SUBSCRIBER_QUEUE: usize = 1024;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
@@ -39,20 +37,14 @@ pub enum ServerError {
     Chown(nix::Error),
 }
 
-struct Subscriber {
-    tx: Sender<Sample>,
-    decimation: u32,
-    count: u32,
-}
-
 /// What the socket threads share.
 pub struct Shared {
     pub ch: Arc<Channels>,
     limits: Limits,
     gains: Mutex<Gains>,
     next_id: Mutex<u64>,
-    recorder: Mutex<Option<Recorder>>,
-    subscribers: Mutex<Vec<Subscriber>>,
+    /// The recorder and the subscribers.
+    telemetry: Mutex<Fanout>,
     realtime: bool,
 }
 
@@ -74,8 +66,7 @@ impl Shared {
             limits,
             gains: Mutex::new(gains),
             next_id: Mutex::new(0),
-            recorder: Mutex::new(None),
-            subscribers: Mutex::new(Vec::new()),
+            telemetry: Mutex::new(Fanout::default()),
             realtime,
         }
     }
@@ -98,9 +89,9 @@ impl Shared {
             wake_latency_us: st.wake_latency.percentiles(),
             compute_us: st.compute.percentiles(),
             frame_to_command_us: st.frame_to_command.percentiles(),
-            recording: lock(&self.recorder)
-                .as_ref()
-                .map(|r| r.path().display().to_string()),
+            recording: lock(&self.telemetry)
+                .recording()
+                .map(|p| p.display().to_string()),
             realtime: self.realtime,
         }
     }
@@ -143,21 +134,12 @@ impl Shared {
     }
 
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
-        let mut r = lock(&self.recorder);
-        if let Some(old) = r.as_ref() {
-            return Err(format!("already recording to {}", old.path().display()));
-        }
-        *r = Some(Recorder::create(path).map_err(|e| format!("{}: {e}", path.display()))?);
-        Ok(())
+        lock(&self.telemetry).start_recording(path)
     }
 
     /// Stop and flush the recording; the number of rows written.
     pub fn stop_recording(&self) -> Result<u64, String> {
-        let r = lock(&self.recorder).take();
-        match r {
-            Some(r) => r.finish().map_err(|e| e.to_string()),
-            None => Err("not recording".into()),
-        }
+        lock(&self.telemetry).stop_recording()
     }
 
     pub fn handle_line(&self, line: &str) -> Outcome {
@@ -175,43 +157,14 @@ impl Shared {
             Action::Record(path) => done(self.start_recording(Path::new(&path))),
             Action::RecordStop => done(self.stop_recording().map(|_| ())),
             Action::Subscribe { decimation } => {
-                let (tx, rx) = bounded(SUBSCRIBER_QUEUE);
-                lock(&self.subscribers).push(Subscriber {
-                    tx,
-                    decimation,
-                    count: 0,
-                });
-                Outcome::Subscribed(rx)
+                Outcome::Subscribed(lock(&self.telemetry).subscribe(decimation))
             }
         }
     }
 
-    /// Move telemetry from the loop's queue to the recorder and the subscribers; returns samples moved.
+    /// Move telemetry from the loop's queue to the recorder and every subscriber; returns samples moved.
     pub fn fan_out(&self) -> usize {
-        let mut n = 0;
-        let mut rec = lock(&self.recorder);
-        let mut subs = lock(&self.subscribers);
-        while let Some(s) = self.ch.telemetry.pop() {
-            n += 1;
-            if let Some(r) = rec.as_mut()
-                && let Err(e) = r.write(&s)
-            {
-                tracing::error!(
-                    "recording to {} failed: {e}; recording stopped",
-                    r.path().display()
-                );
-                *rec = None;
-            }
-            subs.retain_mut(|sub| {
-                sub.count += 1;
-                if sub.count < sub.decimation {
-                    return true;
-                }
-                sub.count = 0;
-                !matches!(sub.tx.try_send(s), Err(TrySendError::Disconnected(_)))
-            });
-        }
-        n
+        lock(&self.telemetry).drain(&self.ch.telemetry)
     }
 }
 

@@ -79,7 +79,7 @@ fn subscribers_get_every_nth_sample_and_leave_when_gone() {
         sh.ch.telemetry.push(sample(k)).expect("queue");
     }
     sh.fan_out();
-    assert!(lock(&sh.subscribers).is_empty());
+    assert_eq!(lock(&sh.telemetry).subscribers(), 0);
 }
 
 #[test]
