@@ -13,6 +13,7 @@ use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::supervisor::State;
+use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
@@ -85,7 +86,7 @@ fn settings() -> Settings {
 
 /// The cycle on CANopen over `bus` (the recording or the replay), as the settings say.
 fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
-    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), os::now_ns).expect("io");
+    let io = app::can_actuators(bus, s, os::now_ns).expect("actuators");
     ControlCycle::new(io, s).expect("cycle")
 }
 

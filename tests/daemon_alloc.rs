@@ -13,6 +13,7 @@ use sead::rt::channels::Channels;
 use sead::rt::channels::Envelope;
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::Settings;
@@ -131,7 +132,7 @@ fn recorded(cycles: u64) -> Replay {
         bus: sim_bus(&s),
         cycles: Vec::with_capacity(cycles as usize),
     };
-    let (mut c, ch) = cycle(app::can_actuators(bus, &s).expect("actuators"));
+    let (mut c, ch) = cycle(app::can_actuators(bus, &s, os::now_ns).expect("actuators"));
     for k in 0..cycles {
         c.step(k * 1_000_000, false, &ch);
         while ch.telemetry.pop().is_some() {}
@@ -180,16 +181,16 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
 fn the_loop_allocates_nothing_after_start_up() {
     let s = settings();
     stepped_cycles_allocate_nothing(
-        app::can_actuators(sim_bus(&s), &s).expect("actuators"),
+        app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"),
         "CANopen over the embedded simulator",
     );
     stepped_cycles_allocate_nothing(
-        app::can_actuators(recorded(11_000), &s).expect("actuators"),
+        app::can_actuators(recorded(11_000), &s, os::now_ns).expect("actuators"),
         "CANopen over a replayed recording",
     );
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
-    let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s).expect("actuators"));
+    let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));
     ALLOCATIONS.store(0, Relaxed);
     let mut start_counting = || COUNTING.store(true, Relaxed);
     let report = runner::run(
@@ -215,7 +216,7 @@ fn the_loop_allocates_nothing_after_start_up() {
 
     // The running loop on the replayed recording: the drive's replayed statusword never confirms the
     // disable, so only the allocations are judged.
-    let (mut c, ch) = cycle(app::can_actuators(recorded(3000), &s).expect("actuators"));
+    let (mut c, ch) = cycle(app::can_actuators(recorded(3000), &s, os::now_ns).expect("actuators"));
     ALLOCATIONS.store(0, Relaxed);
     let mut start_counting = || COUNTING.store(true, Relaxed);
     runner::run(

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::Settings;
@@ -37,7 +38,7 @@ fn socket_requests_against_the_running_loop() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let io = app::can_actuators(bus, &s).expect("actuators");
+    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
     let mut cycle = ControlCycle::new(io, &s).expect("cycle");
     let loop_ch = ch.clone();
     let period = s.cycle.period;

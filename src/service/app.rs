@@ -15,7 +15,9 @@ use nix::sys::signalfd::{SfdFlags, SignalFd};
 use crate::io::actuator::ActuatorIo;
 use crate::io::can::Bus;
 use crate::io::can::socketcan::{SocketCanBus, SocketCanOptions};
-use crate::io::can_actuators::{CanActuators, CanSetupError};
+use crate::io::can_actuators::{CanActuators, CanSetup, CanSetupError};
+use crate::io::canopen::master::{DriveConfig, PdoSetup};
+use crate::io::canopen::{BadNodeId, NodeId};
 use crate::rt::channels::{Channels, StatusSnapshot};
 use crate::rt::cycle::{ControlCycle, CycleError};
 use crate::rt::histogram::Percentiles;
@@ -70,25 +72,46 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
         BusSettings::Sim { seed } => {
             let bus = SimBus::new(&sim_params(&settings, *seed, FaultsConfig::default()))?;
             tracing::info!("bus: embedded simulated SEA (seed {seed})");
-            let io = can_actuators(bus, &settings)?;
+            let io = can_actuators(bus, &settings, os::now_ns)?;
             run_with(io, settings, opts)
         }
         BusSettings::SocketCan { iface } => {
             let bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
             tracing::info!("bus: SocketCAN {iface}");
-            let mut io = can_actuators(bus, &settings)?;
+            let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
             run_with(io, settings, opts)
         }
     }
 }
 
-/// CANopen over CAN on `bus`, as the settings describe it.
+/// What the CANopen-over-CAN actuators need from the settings (drive node, timeouts, the rated torque to
+/// check, the sensor frame).
+pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
+    Ok(CanSetup {
+        drive: DriveConfig {
+            node: NodeId::new(s.drive.node_id)?,
+            heartbeat_producer_ms: s.drive.heartbeat_producer_ms,
+            heartbeat_timeout_ns: s.drive.heartbeat_timeout.as_nanos() as u64,
+            sdo_timeout_ns: s.drive.sdo_timeout.as_nanos() as u64,
+            transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
+            pdo_setup: PdoSetup::Configure,
+            enable_on_start: false,
+            expected_rated_torque_nm: Some(s.drive.rated_torque_nm),
+        },
+        sensor_layout: s.sensor.layout,
+        sensor_scaling: s.sensor.params,
+        collect_deadline: s.cycle.collect_deadline,
+    })
+}
+
+/// CANopen over CAN on `bus`, as the settings describe it; `now` (ns, monotonic) bounds the collect phase.
 pub fn can_actuators<B: Bus>(
     bus: B,
     settings: &Settings,
+    now: fn() -> u64,
 ) -> Result<CanActuators<B>, CanSetupError> {
-    CanActuators::new(bus, &settings.can_setup()?, os::now_ns)
+    CanActuators::new(bus, &can_setup(settings)?, now)
 }
 
 /// How long the loop runs, what it calls after warm-up, and the benchmark's extra measurements.

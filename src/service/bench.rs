@@ -99,7 +99,7 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         probe: probe.clone(),
     };
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));
-    let cycle = ControlCycle::new(can_actuators(bus, &settings)?, &settings)?;
+    let cycle = ControlCycle::new(can_actuators(bus, &settings, os::now_ns)?, &settings)?;
     let priority = opts.priority.unwrap_or(settings.cycle.priority);
     let cycles = (opts.seconds.max(0.001) / settings.cycle.period.as_secs_f64()).round() as u64;
     let at_warm = Arc::new(std::sync::atomic::AtomicU64::new(0));

@@ -11,6 +11,7 @@ use sead::rt::channels::{Channels, Sample};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::supervisor::{Fault, State};
+use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
@@ -28,7 +29,7 @@ fn settings() -> Settings {
 
 /// The cycle on CANopen over `bus`, as the settings say.
 fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
-    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), slow_now).expect("io");
+    let io = app::can_actuators(bus, s, slow_now).expect("actuators");
     ControlCycle::new(io, s).expect("cycle")
 }
 

@@ -1,5 +1,6 @@
 use super::*;
 use crate::io::can_actuators::CanActuators;
+use crate::service::app::can_actuators;
 use crate::service::simulated::sim_params;
 use crate::sim::SimBus;
 use crate::sim::faults::{DropConfig, FaultsConfig};
@@ -23,7 +24,7 @@ type Cycle = ControlCycle<CanActuators<SimBus>>;
 fn rig(faults: FaultsConfig) -> (Cycle, Channels) {
     let s = settings();
     let bus = SimBus::new(&sim_params(&s, 1, faults)).expect("sim");
-    let io = CanActuators::new(bus, &s.can_setup().expect("node id"), ticking).expect("io");
+    let io = can_actuators(bus, &s, ticking).expect("actuators");
     (ControlCycle::new(io, &s).expect("cycle"), Channels::new(64))
 }
 

@@ -13,9 +13,6 @@ use std::time::Duration;
 
 use crate::control::{ControllerKind, Gains};
 use crate::io::can::frame::STD_ID_MAX;
-use crate::io::can_actuators::CanSetup;
-use crate::io::canopen::master::{DriveConfig, PdoSetup};
-use crate::io::canopen::{BadNodeId, NodeId};
 use crate::io::sensor::{Linear, SHIPPED_DBC, SensorLayout, SensorScaling};
 
 /// Why a configuration was refused.
@@ -161,25 +158,6 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// What the CANopen-over-CAN actuators need (drive node, timeouts, rated torque to check, sensor frame).
-    pub fn can_setup(&self) -> Result<CanSetup, BadNodeId> {
-        Ok(CanSetup {
-            drive: DriveConfig {
-                node: NodeId::new(self.drive.node_id)?,
-                heartbeat_producer_ms: self.drive.heartbeat_producer_ms,
-                heartbeat_timeout_ns: self.drive.heartbeat_timeout.as_nanos() as u64,
-                sdo_timeout_ns: self.drive.sdo_timeout.as_nanos() as u64,
-                transition_timeout_ns: self.drive.state_timeout.as_nanos() as u64,
-                pdo_setup: PdoSetup::Configure,
-                enable_on_start: false,
-                expected_rated_torque_nm: Some(self.drive.rated_torque_nm),
-            },
-            sensor_layout: self.sensor.layout,
-            sensor_scaling: self.sensor.params,
-            collect_deadline: self.cycle.collect_deadline,
-        })
-    }
-
     /// Read and validate a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read(path)?;
