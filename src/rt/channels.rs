@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
 use crossbeam::queue::ArrayQueue;
 
 use crate::control::{ControlConfigError, ModeKind};
-use crate::io::actuator::ActuatorFault;
+use crate::io::actuator::{ActuatorFault, Axis};
 use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
 use crate::rt::supervisor::{Fault, Refusal, State};
@@ -27,9 +27,11 @@ fn mode_from_code(c: u8) -> ModeKind {
     }
 }
 
-/// One cycle's telemetry sample. `Copy`, fixed size.
+/// One axis' telemetry for one cycle, the one sample type every consumer (status block, socket, recorder)
+/// reads. `Copy`, fixed size; loop-wide fields (state, latencies) are repeated in each axis' sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
+    pub axis: Axis,
     pub cycle: u64,
     pub t_s: f64,
     pub ref_n: f64,
@@ -218,6 +220,7 @@ mod tests {
                 wake_latency_ns: 0,
                 compute_ns: 0,
                 sensor_fresh: true,
+                axis: Axis::FIRST,
             };
             st.publish(&s);
             let snap = st.snapshot();

@@ -116,6 +116,7 @@ mod tests {
             wake_latency_ns: 0,
             compute_ns: 0,
             sensor_fresh: true,
+            axis: crate::io::actuator::Axis::FIRST,
         }
     }
 
