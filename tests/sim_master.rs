@@ -5,11 +5,11 @@ mod sim_harness;
 
 use core::time::Duration;
 
-use sead::bus::CanErrorKind;
-use sead::bus::canopen::cia402::Cia402State;
-use sead::bus::canopen::master::{DriveConfig, DriveFault, MasterPhase};
-use sead::bus::canopen::sdo::{ObjAddr, SdoAbort};
-use sead::bus::canopen::sdo_client::{SdoDone, SdoError};
+use sead::io::can::CanErrorKind;
+use sead::io::canopen::master::{DriveConfig, DriveFault, MasterPhase};
+use sead::io::canopen::sdo::{ObjAddr, SdoAbort};
+use sead::io::canopen::sdo_client::{SdoDone, SdoError};
+use sead::io::cia402::Cia402State;
 use sead::sim::faults::{
     DriveFaultConfig, ErrorFramesConfig, ErrorKindConfig, FaultsConfig, WindowConfig,
 };
@@ -268,4 +268,38 @@ fn drive_fault_latches_and_a_reset_brings_it_back() {
     assert_eq!(r.master.status().fault, None);
     r.master.request_enable();
     run_until(&mut r, 100, enabled).expect("re-enabled after the reset");
+}
+
+#[test]
+fn a_drive_reporting_another_rated_torque_than_configured_fails_start_up() {
+    let bus = SimBus::new(&SimParams::default()).unwrap();
+    let cfg = DriveConfig {
+        enable_on_start: true,
+        expected_rated_torque_nm: Some(0.1),
+        ..DriveConfig::default()
+    };
+    let mut r = Rig::new(bus, cfg);
+    run_until(&mut r, 500, |r| {
+        r.master.status().phase == MasterPhase::Failed
+    })
+    .expect("start-up fails");
+    let s = r.master.status();
+    assert_eq!(
+        s.fault,
+        Some(DriveFault::RatedTorqueMismatch {
+            got_mnm: 50,
+            expected_mnm: 100
+        })
+    );
+    assert!(!s.torque_enabled);
+
+    // The configured value matches what the simulated drive reports: it starts.
+    let bus = SimBus::new(&SimParams::default()).unwrap();
+    let cfg = DriveConfig {
+        enable_on_start: true,
+        expected_rated_torque_nm: Some(0.05),
+        ..DriveConfig::default()
+    };
+    let mut r = Rig::new(bus, cfg);
+    run_until(&mut r, 500, enabled).expect("enabled within 0.5 s");
 }
