@@ -34,6 +34,7 @@ pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
         timing: Timing::Lockstep,
         heartbeat_ms: s.drive.heartbeat_producer_ms,
         rated_torque_nm: s.drive.rated_torque_nm,
+        sensor_frame_id: p.can_id,
         faults,
     }
 }

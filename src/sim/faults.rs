@@ -118,6 +118,17 @@ pub struct ErrorFramesConfig {
     pub kind: ErrorKindConfig,
 }
 
+/// `[faults.drive_reboot]` and `[faults.sensor_reboot]`: the device loses power at `at_s`, stays silent for
+/// `down_s` (default 0), then boots: the drive with its boot-up message and every object at its default,
+/// the sensor board with its encoder count and frame counter back at 0.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RebootConfig {
+    pub at_s: f64,
+    #[serde(default)]
+    pub down_s: f64,
+}
+
 /// The `[faults]` section. Each fault kind at most once.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -129,6 +140,18 @@ pub struct FaultsConfig {
     pub drive_fault: Option<DriveFaultConfig>,
     pub heartbeat_loss: Option<WindowConfig>,
     pub error_frames: Option<ErrorFramesConfig>,
+    /// The drive power-cycles (its own reboot, not an NMT command).
+    pub drive_reboot: Option<RebootConfig>,
+    /// The drive's quick-stop input is active in the window: quick stop (0x605A), no operation meanwhile.
+    pub quick_stop: Option<WindowConfig>,
+    /// Safe torque off in the window: no torque, statusword bit 4 (voltage enabled) clear, no operation.
+    pub sto: Option<WindowConfig>,
+    pub sensor_reboot: Option<RebootConfig>,
+    /// The drive sends no TPDO1 in the window (it keeps its heartbeat and answers SDO).
+    pub tpdo_stop: Option<WindowConfig>,
+    /// The drive's CAN controller is bus-off in the window: it sends and receives nothing, reacts as 0x6007
+    /// says, and on recovery (`to_s`) sends EMCY 0x8140. The sensor board stays on the bus.
+    pub bus_off: Option<WindowConfig>,
 }
 
 /// Why a fault schedule was rejected.
@@ -144,6 +167,8 @@ pub enum FaultConfigError {
     BadDelay,
     #[error("error_frames.count must be 1..=32")]
     BadCount,
+    #[error("{0}.down_s must be within 0..=60 s")]
+    BadDownTime(&'static str),
 }
 
 /// A half-open window [start, end) in ns of node time.
@@ -200,6 +225,13 @@ pub struct ErrorBurst {
     pub kind: CanErrorKind,
 }
 
+/// A power cycle: off at `at_ns`, booted at `up_ns`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Reboot {
+    pub at_ns: u64,
+    pub up_ns: u64,
+}
+
 /// The validated schedule.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Faults {
@@ -210,6 +242,12 @@ pub struct Faults {
     pub drive_fault: Option<DriveFault>,
     pub heartbeat_loss: Option<Window>,
     pub error_frames: Option<ErrorBurst>,
+    pub drive_reboot: Option<Reboot>,
+    pub quick_stop: Option<Window>,
+    pub sto: Option<Window>,
+    pub sensor_reboot: Option<Reboot>,
+    pub tpdo_stop: Option<Window>,
+    pub bus_off: Option<Window>,
 }
 
 fn to_ns(what: &'static str, s: f64) -> Result<u64, FaultConfigError> {
@@ -231,6 +269,17 @@ fn window(what: &'static str, from_s: f64, to_s: Option<f64>) -> Result<Window, 
     Ok(Window { start_ns, end_ns })
 }
 
+fn reboot(what: &'static str, c: RebootConfig) -> Result<Reboot, FaultConfigError> {
+    let at_ns = to_ns(what, c.at_s)?;
+    if !(0.0..=60.0).contains(&c.down_s) {
+        return Err(FaultConfigError::BadDownTime(what));
+    }
+    Ok(Reboot {
+        at_ns,
+        up_ns: at_ns + (c.down_s * 1e9).round() as u64,
+    })
+}
+
 impl FaultsConfig {
     /// Adds (or replaces) one fault given on the command line: `kind` is its key in `[faults]`
     /// (`drop_sensor`), `fields` the inside of its inline table (`from_s = 2.0, every = 3`).
@@ -244,6 +293,12 @@ impl FaultsConfig {
             drive_fault: one.drive_fault.or(self.drive_fault),
             heartbeat_loss: one.heartbeat_loss.or(self.heartbeat_loss),
             error_frames: one.error_frames.or(self.error_frames),
+            drive_reboot: one.drive_reboot.or(self.drive_reboot),
+            quick_stop: one.quick_stop.or(self.quick_stop),
+            sto: one.sto.or(self.sto),
+            sensor_reboot: one.sensor_reboot.or(self.sensor_reboot),
+            tpdo_stop: one.tpdo_stop.or(self.tpdo_stop),
+            bus_off: one.bus_off.or(self.bus_off),
         })
     }
 
@@ -323,6 +378,8 @@ impl FaultsConfig {
                 })
             })
             .transpose()?;
+        let win =
+            |what, c: Option<WindowConfig>| c.map(|c| window(what, c.from_s, c.to_s)).transpose();
         Ok(Faults {
             drop_sensor,
             delay_sensor,
@@ -331,6 +388,18 @@ impl FaultsConfig {
             drive_fault,
             heartbeat_loss,
             error_frames,
+            drive_reboot: self
+                .drive_reboot
+                .map(|c| reboot("drive_reboot", c))
+                .transpose()?,
+            quick_stop: win("quick_stop", self.quick_stop)?,
+            sto: win("sto", self.sto)?,
+            sensor_reboot: self
+                .sensor_reboot
+                .map(|c| reboot("sensor_reboot", c))
+                .transpose()?,
+            tpdo_stop: win("tpdo_stop", self.tpdo_stop)?,
+            bus_off: win("bus_off", self.bus_off)?,
         })
     }
 }
@@ -401,6 +470,47 @@ mod tests {
             bad("drive_fault = { at_s = nan }"),
             Err(FaultConfigError::BadTime("drive_fault"))
         );
+        assert_eq!(
+            bad("sensor_reboot = { at_s = 1.0, down_s = -0.1 }"),
+            Err(FaultConfigError::BadDownTime("sensor_reboot"))
+        );
+        assert_eq!(
+            bad("sto = { from_s = 3.0, to_s = 3.0 }"),
+            Err(FaultConfigError::EmptyWindow("sto"))
+        );
+        assert_eq!(
+            bad("bus_off = { from_s = -1.0 }"),
+            Err(FaultConfigError::BadTime("bus_off"))
+        );
+        assert!(toml::from_str::<FaultsConfig>("drive_reboot = { from_s = 1.0 }").is_err());
+    }
+
+    #[test]
+    fn the_lifecycle_faults_validate() {
+        let c: FaultsConfig = toml::from_str(
+            r#"
+            drive_reboot = { at_s = 1.0, down_s = 0.25 }
+            quick_stop = { from_s = 2.0, to_s = 2.5 }
+            sto = { from_s = 3.0 }
+            sensor_reboot = { at_s = 4.0 }
+            tpdo_stop = { from_s = 5.0, to_s = 6.0 }
+            bus_off = { from_s = 7.0, to_s = 7.5 }
+            "#,
+        )
+        .unwrap();
+        let f = c.validate().unwrap();
+        assert_eq!(
+            f.drive_reboot,
+            Some(Reboot {
+                at_ns: 1_000_000_000,
+                up_ns: 1_250_000_000
+            })
+        );
+        assert_eq!(f.sensor_reboot.unwrap().up_ns, 4_000_000_000);
+        assert_eq!(f.sto.unwrap().end_ns, u64::MAX);
+        assert_eq!(f.quick_stop.unwrap().end_ns, 2_500_000_000);
+        assert_eq!(f.tpdo_stop.unwrap().start_ns, 5_000_000_000);
+        assert_eq!(f.bus_off.unwrap().end_ns, 7_500_000_000);
     }
 
     #[test]

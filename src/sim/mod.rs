@@ -5,6 +5,7 @@
 
 pub mod bus;
 pub mod config;
+pub mod consumer;
 pub mod drive402;
 pub mod faults;
 pub mod node;

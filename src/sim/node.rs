@@ -4,11 +4,22 @@
 //! the node sends (frames, and error frames when injected). Time is the runner's, in ns. After `new`
 //! nothing allocates: the outbox and the delay line are fixed-capacity.
 //!
+//! Two clocks. The node's clock is the runner's time passed to `handle` and `poll` (`sea-sim run`: its
+//! monotonic clock, polled at least once a period even when no frame arrives; `SimBus`: its simulated
+//! clock). Everything the drive does by itself runs on it: the heartbeat producer, the consumer heartbeat
+//! (0x1016:1) that supervises the master, and its reaction (0x6007). The plant's clock depends on `Timing`.
+//!
 //! Lockstep (the default): every SYNC advances the plant by one period, then the board and the drive
-//! sample it, so a run is the same whatever the scheduling. Free-running: the plant advances on its own
-//! grid in `poll`, and a SYNC only samples it.
+//! sample it, so a run is the same whatever the scheduling. A SYNC is the master's, though, and a dead master
+//! sends none: once the consumer heartbeat has timed out, the plant runs on the node's clock (from the last
+//! SYNC on, so no time is lost), and the reaction's torque ramp and the current's decay happen in the plant
+//! as they would on hardware; the next SYNC hands the plant back to lockstep. While the master is alive and
+//! merely pauses its SYNCs, the plant waits (the drive meanwhile holds the last target torque, as a real
+//! one does). Free-running: the plant advances on the node's clock, and a SYNC only samples it.
+//!
+//! The fault schedule (`[faults]`) runs on simulated time: SYNC periods in lockstep, elapsed time in free-run.
 
-use crate::bus::canopen::cia402::MODE_CST;
+use crate::bus::canopen::cia402::{Command, MODE_CST};
 use crate::bus::canopen::emcy::Emcy;
 use crate::bus::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_nmt, encode_heartbeat, is_sync,
@@ -17,14 +28,15 @@ use crate::bus::canopen::pdo::{Rpdo1, Tpdo1, torque_to_per_mille};
 use crate::bus::canopen::sdo::{
     Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse, Segment,
 };
-use crate::bus::canopen::{BadNodeId, CobKind, NodeId, classify};
+use crate::bus::canopen::{BadNodeId, CobKind, NodeId, classify, cob};
 use crate::bus::sensor_board::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout};
 use crate::bus::{CanErrorKind, CanFrame};
 use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParams, SensorSample};
 
+use super::consumer::HeartbeatConsumer;
 use super::drive402::{Drive402, PowerState};
 use super::faults::{FaultConfigError, Faults, FaultsConfig, NoiseGen, SensorChannel};
-use super::od::{ObjectDictionary, OdDefaults, OdError, idx};
+use super::od::{ObjectDictionary, OdDefaults, OdError, abort_connection, consumer_entry, idx};
 use super::queue::Fifo;
 
 /// Frames the node can hold for the runner between two `pop` drains.
@@ -34,6 +46,18 @@ pub const DELAY_CAPACITY: usize = 64;
 /// EMCY codes (CiA 301): "PDO not processed due to length error" (too short) and "PDO length exceeded".
 const EMCY_PDO_LENGTH: u16 = 0x8210;
 const EMCY_PDO_LENGTH_EXCEEDED: u16 = 0x8220;
+/// EMCY codes (CiA 301): "life guard error or heartbeat error" (a consumer heartbeat timed out) and
+/// "recovered from bus off".
+pub const EMCY_HEARTBEAT: u16 = 0x8130;
+pub const EMCY_BUS_OFF_RECOVERED: u16 = 0x8140;
+/// Error register 0x1001 bits: generic error, communication error.
+const ERR_GENERIC: u8 = 0x01;
+const ERR_COMMUNICATION: u8 = 0x10;
+/// The sensor board's frame id unless told otherwise (`config/sensor_board.dbc`).
+pub const DEFAULT_SENSOR_FRAME_ID: u32 = 0x120;
+/// The longest the plant catches up on the node's clock in one go; a runner that stalled longer skips the
+/// rest.
+const MAX_CATCH_UP_NS: u64 = 1_000_000_000;
 /// Bytes RPDO1 maps: controlword + target torque.
 const RPDO1_LEN: usize = 4;
 /// The visible strings (0x1008 device name, 0x100A software version): longer than 4 bytes, so a master
@@ -90,6 +114,9 @@ pub struct SimParams {
     pub heartbeat_ms: u16,
     /// Motor rated torque 0x6076 (Nm); target and actual torque are per mille of it.
     pub rated_torque_nm: f64,
+    /// CAN id of the sensor board's frame (standard id; must not be one of the drive's COB-IDs, NMT or
+    /// SYNC). The daemon's `sensor.frame_id`.
+    pub sensor_frame_id: u32,
     pub faults: FaultsConfig,
 }
 
@@ -105,6 +132,7 @@ impl Default for SimParams {
             timing: Timing::Lockstep,
             heartbeat_ms: 100,
             rated_torque_nm: 0.05,
+            sensor_frame_id: DEFAULT_SENSOR_FRAME_ID,
             faults: FaultsConfig::default(),
         }
     }
@@ -127,6 +155,11 @@ pub enum SimError {
     RatedTorque(f64),
     #[error("delay_sensor.delay_s holds back more than {DELAY_CAPACITY} sensor frames")]
     DelayTooLong,
+    #[error(
+        "sensor_frame_id {0:#x} must be a standard id other than NMT (0x000), SYNC (0x080) and the \
+         drive's own COB-IDs"
+    )]
+    SensorFrameId(u32),
 }
 
 /// What the node puts on the bus.
@@ -152,6 +185,15 @@ pub struct SimStats {
     pub error_frames: u64,
     /// Outputs lost because the runner did not drain the outbox.
     pub outbox_overflow: u64,
+    /// Heartbeats received from the producer 0x1016:1 watches.
+    pub master_heartbeats: u64,
+    /// Consumer heartbeat timeouts (each one an EMCY 0x8130 and the 0x6007 reaction).
+    pub consumer_timeouts: u64,
+    /// Plant steps taken on the node's clock in lockstep because the master was lost.
+    pub unsynced_steps: u64,
+    /// Drive frames not sent because the drive was off the bus (bus-off, rebooting).
+    pub drive_frames_suppressed: u64,
+    pub tpdo_suppressed: u64,
 }
 
 /// The emulated drive + sensor board.
@@ -164,6 +206,8 @@ pub struct SimNode {
     period_s: f64,
     k_m: f64,
     rated_torque_nm: f64,
+    rated_current_a: f64,
+    sensor_frame_id: u32,
     od_defaults: OdDefaults,
     od: ObjectDictionary,
     drive: Drive402,
@@ -180,6 +224,32 @@ pub struct SimNode {
     drive_fault_raised: bool,
     error_burst_sent: bool,
     internal_limit: bool,
+    /// The 402 state `refresh_status` last saw: entering a state starts (or ends) its ramp.
+    last_state: PowerState,
+    /// Torque demand (per mille) while a quick stop or a fault reaction ramps it to zero at 0x6087.
+    ramp_pm: Option<f64>,
+    /// Torque the last plant step applied (per mille): where a ramp starts.
+    applied_pm: f64,
+    consumer: HeartbeatConsumer,
+    /// Node-clock time of the last SYNC.
+    last_sync_ns: Option<u64>,
+    /// Lockstep only: the master is lost and no SYNC has come since, so the plant runs on the node's clock.
+    unsynced: bool,
+    /// The 0x6007 "fault" reaction fired; the fault is present while the master stays lost.
+    master_fault: bool,
+    /// Injected faults in force.
+    bus_off: bool,
+    sto: bool,
+    quick_stop_input: bool,
+    drive_rebooted: bool,
+    drive_down: bool,
+    sensor_rebooted: bool,
+    sensor_down: bool,
+    /// The next sample sets the encoder's zero (the board's, after its reboot; the drive's, after its boot).
+    sensor_zero_pending: bool,
+    sensor_encoder_zero: i32,
+    drive_zero_pending: bool,
+    drive_encoder_zero: i32,
     last_sdo_addr: ObjAddr,
     upload: Option<UploadTransfer>,
     outbox: Fifo<SimOutput, OUTBOX_CAPACITY>,
@@ -205,6 +275,23 @@ impl SimNode {
         {
             return Err(SimError::DelayTooLong);
         }
+        let id = u32::from(p.node_id);
+        let drive_ids = [
+            cob::EMCY,
+            cob::TPDO1,
+            cob::RPDO1,
+            cob::SDO_TX,
+            cob::SDO_RX,
+            cob::HEARTBEAT,
+        ]
+        .map(|base| base + id);
+        if p.sensor_frame_id > crate::bus::frame::STD_ID_MAX
+            || p.sensor_frame_id == cob::NMT
+            || p.sensor_frame_id == cob::SYNC
+            || drive_ids.contains(&p.sensor_frame_id)
+        {
+            return Err(SimError::SensorFrameId(p.sensor_frame_id));
+        }
         let sea = Sea::try_new(p.sea, p.sensors, p.human, p.seed)?;
         let layout = SensorLayout::from_dbc(SHIPPED_DBC)?;
         let k_m = p.sea.torque_constant_nm_per_a;
@@ -218,6 +305,9 @@ impl SimNode {
             rated_current_ma: (rated_current_a * 1e3).round() as u32,
             max_torque_permille: torque_to_per_mille(max_torque_nm, p.rated_torque_nm).max(1)
                 as u16,
+            max_current_permille: (p.sea.drive.current_limit_a / rated_current_a * 1000.0)
+                .round()
+                .clamp(1.0, f64::from(u16::MAX)) as u16,
         };
         let mut n = Self {
             sea,
@@ -228,6 +318,8 @@ impl SimNode {
             period_s: period_ns as f64 * 1e-9,
             k_m,
             rated_torque_nm: f64::from(od_defaults.rated_torque_mnm) * 1e-3,
+            rated_current_a: f64::from(od_defaults.rated_current_ma) * 1e-3,
+            sensor_frame_id: p.sensor_frame_id,
             od: ObjectDictionary::new(&od_defaults),
             od_defaults,
             drive: Drive402::new(),
@@ -244,6 +336,24 @@ impl SimNode {
             drive_fault_raised: false,
             error_burst_sent: false,
             internal_limit: false,
+            last_state: PowerState::NotReadyToSwitchOn,
+            ramp_pm: None,
+            applied_pm: 0.0,
+            consumer: HeartbeatConsumer::off(),
+            last_sync_ns: None,
+            unsynced: false,
+            master_fault: false,
+            bus_off: false,
+            sto: false,
+            quick_stop_input: false,
+            drive_rebooted: false,
+            drive_down: false,
+            sensor_rebooted: false,
+            sensor_down: false,
+            sensor_zero_pending: false,
+            sensor_encoder_zero: 0,
+            drive_zero_pending: false,
+            drive_encoder_zero: 0,
             last_sdo_addr: ObjAddr::new(0, 0),
             upload: None,
             outbox: Fifo::new(),
@@ -274,17 +384,48 @@ impl SimNode {
         self.period_ns
     }
 
-    /// The motor current the drive commands now (A): target torque / k_m within the limits, only in
-    /// operation enabled in CST, else 0.
+    /// The motor current the drive commands now (A): in CST, the target torque in operation enabled, the
+    /// ramp while a quick stop or a fault reaction brings it to zero, else 0; always within the drive's own
+    /// limits 0x6072 (torque) and 0x6073 (current), whatever the master sent.
     pub fn current_command_a(&self) -> f64 {
+        self.drive_output().0
+    }
+
+    /// The torque demand a quick stop or fault reaction is ramping (per mille), if one is.
+    pub fn ramp_permille(&self) -> Option<f64> {
+        self.ramp_pm
+    }
+
+    /// The drive's consumer heartbeat has timed out and no heartbeat of the master came since.
+    pub fn master_lost(&self) -> bool {
+        self.consumer.timed_out()
+    }
+
+    /// The node's clock: the latest time passed to `handle` / `poll`.
+    pub fn now_ns(&self) -> u64 {
+        self.now_ns
+    }
+
+    /// (current A, whether a limit clamped it).
+    fn drive_output(&self) -> (f64, bool) {
         let mode = self.od.get(idx::MODE_DISPLAY, 0) as u8 as i8;
-        if !self.drive.torque_enabled() || mode != MODE_CST {
-            return 0.0;
-        }
-        let target = i32::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16);
-        let max = self.od.get(idx::MAX_TORQUE, 0) as i32;
-        let pm = target.clamp(-max, max);
-        f64::from(pm) * self.rated_torque_nm / 1000.0 / self.k_m
+        let demand_pm = match self.drive.state() {
+            _ if mode != MODE_CST || self.drive_down => 0.0,
+            PowerState::OperationEnabled => {
+                f64::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16)
+            }
+            PowerState::QuickStopActive | PowerState::FaultReactionActive => {
+                self.ramp_pm.unwrap_or(0.0)
+            }
+            _ => 0.0,
+        };
+        let max_t = f64::from(self.od.get(idx::MAX_TORQUE, 0) as u16);
+        let torque_pm = demand_pm.clamp(-max_t, max_t);
+        let current = torque_pm * self.rated_torque_nm / 1000.0 / self.k_m;
+        let max_i =
+            f64::from(self.od.get(idx::MAX_CURRENT, 0) as u16) * self.rated_current_a / 1000.0;
+        let i = current.clamp(-max_i, max_i);
+        (i, torque_pm != demand_pm || i != current)
     }
 
     /// Simulated time (ns) the fault schedule runs on: SYNC periods in lockstep, elapsed time in free-run.
@@ -300,16 +441,22 @@ impl SimNode {
         self.outbox.pop()
     }
 
-    /// A frame arrived at `now_ns`.
+    /// A frame arrived at `now_ns`. What came due before it (plant steps on the node's clock, a consumer
+    /// heartbeat timeout) is processed first.
     pub fn handle(&mut self, frame: &CanFrame, now_ns: u64) {
-        self.clock(now_ns);
+        self.advance_to(now_ns);
+        let online = self.drive_online();
+        if online && self.is_master_heartbeat(frame) {
+            self.on_master_heartbeat();
+        }
         match classify(frame, self.node) {
-            CobKind::Nmt => self.on_nmt(frame),
+            CobKind::Nmt if online => self.on_nmt(frame),
             // A SYNC carries no data or a 1-byte counter; anything longer on 0x080 is not one.
             CobKind::Sync if is_sync(frame) => self.on_sync(),
-            CobKind::Rpdo1 if self.nmt == NmtState::Operational => self.on_rpdo(frame),
+            CobKind::Rpdo1 if online && self.nmt == NmtState::Operational => self.on_rpdo(frame),
             CobKind::SdoRequest
-                if matches!(self.nmt, NmtState::PreOperational | NmtState::Operational) =>
+                if online
+                    && matches!(self.nmt, NmtState::PreOperational | NmtState::Operational) =>
             {
                 self.on_sdo(frame)
             }
@@ -318,26 +465,53 @@ impl SimNode {
         self.service();
     }
 
-    /// Time passes without a frame: free-running plant steps, heartbeats, delayed frames, scheduled faults.
+    /// Time passes without a frame: plant steps on the node's clock (free-run, or a lost master in
+    /// lockstep), the consumer heartbeat, heartbeats, delayed frames, scheduled faults. A runner calls it at
+    /// least once a period whether or not frames arrive.
     pub fn poll(&mut self, now_ns: u64) {
-        self.clock(now_ns);
-        if self.timing == Timing::FreeRun {
-            let t = self.sim_time_ns();
-            // Catch up at most one second; a runner that stalled longer skips the rest.
-            if t.saturating_sub(self.next_step_ns) > 1_000_000_000 {
-                self.next_step_ns = t;
-            }
-            while self.next_step_ns <= t {
-                self.step_plant();
-                self.next_step_ns += self.period_ns;
-            }
-        }
+        self.advance_to(now_ns);
         self.service();
     }
 
     fn clock(&mut self, now_ns: u64) {
-        self.start_ns.get_or_insert(now_ns);
+        if self.start_ns.is_none() {
+            self.start_ns = Some(now_ns);
+            self.next_step_ns = now_ns;
+        }
         self.now_ns = now_ns.max(self.now_ns);
+    }
+
+    fn plant_on_node_clock(&self) -> bool {
+        self.timing == Timing::FreeRun || self.unsynced
+    }
+
+    /// Runs the node's own clock up to `now_ns`: plant steps on its grid (when the plant is on it) and the
+    /// consumer heartbeat's deadline, in time order.
+    fn advance_to(&mut self, now_ns: u64) {
+        self.clock(now_ns);
+        let now = self.now_ns;
+        if self.plant_on_node_clock() && now.saturating_sub(self.next_step_ns) > MAX_CATCH_UP_NS {
+            self.next_step_ns = now;
+        }
+        loop {
+            let step = Some(self.next_step_ns).filter(|&t| self.plant_on_node_clock() && t <= now);
+            let deadline = self.consumer.deadline_ns().filter(|&t| t <= now);
+            match (step, deadline) {
+                (s, Some(d)) if s.is_none_or(|s| d <= s) => self.on_consumer_timeout(d),
+                (Some(s), _) => {
+                    if self.timing == Timing::Lockstep {
+                        self.stats.unsynced_steps += 1;
+                    }
+                    self.step_plant();
+                    self.next_step_ns = s + self.period_ns;
+                }
+                _ => break,
+            }
+        }
+    }
+
+    fn drive_online(&self) -> bool {
+        !self.drive_down && !self.bus_off
     }
 
     fn push(&mut self, out: SimOutput) {
@@ -346,16 +520,30 @@ impl SimNode {
         }
     }
 
+    /// A frame of the drive: not sent while the drive is off the bus.
     fn push_frame(&mut self, f: CanFrame) {
-        self.push(SimOutput::Frame(f));
+        if self.drive_online() {
+            self.push(SimOutput::Frame(f));
+        } else {
+            self.stats.drive_frames_suppressed += 1;
+        }
     }
 
-    /// Power-up or an NMT reset: boot-up message, then pre-operational.
+    /// Power-up or an NMT reset: boot-up message, then pre-operational. Both reset the communication
+    /// objects (0x1016 consumer heartbeat off, 0x1017, PDO parameters); reset node (and a power cycle) every
+    /// object, the 402 state machine and the encoder's zero.
     fn boot(&mut self, communication_only: bool) {
         self.od.reset(&self.od_defaults, communication_only);
+        self.consumer = HeartbeatConsumer::off();
+        self.upload = None;
         if !communication_only {
             self.drive = Drive402::new();
+            self.drive.set_sto(self.sto);
+            self.drive.set_inhibit(self.quick_stop_input);
             self.drive.initialised();
+            self.ramp_pm = None;
+            self.master_fault = false;
+            self.drive_zero_pending = true;
             if self.drive_fault_raised
                 && self
                     .faults
@@ -365,10 +553,85 @@ impl SimNode {
                 self.raise_drive_fault();
             }
         }
+        self.update_fault_present();
         self.push_frame(encode_heartbeat(self.node, NmtState::BootUp));
         self.nmt = NmtState::PreOperational;
         self.next_heartbeat_ns = None;
         self.refresh_status();
+    }
+
+    fn is_master_heartbeat(&self, frame: &CanFrame) -> bool {
+        self.consumer.producer().is_some_and(|p| {
+            !frame.is_extended()
+                && frame.id() == cob::HEARTBEAT + u32::from(p)
+                && frame.len() == 1
+                && NmtState::from_code(frame.data()[0]).is_some()
+        })
+    }
+
+    fn on_master_heartbeat(&mut self) {
+        self.stats.master_heartbeats += 1;
+        if self.consumer.on_heartbeat(self.now_ns) {
+            // The master is back: the communication error is gone (a latched fault still needs a reset).
+            let mut register = self.od.get(idx::ERROR_REGISTER, 0) as u8 & !ERR_COMMUNICATION;
+            if register == ERR_GENERIC && !self.drive.state().is_fault() {
+                register = 0;
+            }
+            self.od.set(idx::ERROR_REGISTER, 0, u32::from(register));
+            self.emcy(0, register);
+            self.update_fault_present();
+        }
+    }
+
+    /// The master's heartbeat did not come in time (`at_ns`, on the node's clock).
+    fn on_consumer_timeout(&mut self, at_ns: u64) {
+        self.consumer.expire(at_ns);
+        self.stats.consumer_timeouts += 1;
+        if self.timing == Timing::Lockstep && !self.unsynced {
+            // Nobody clocks the plant now: it goes on the node's clock from the last SYNC, the steps before
+            // the timeout with what the drive applied then.
+            self.unsynced = true;
+            self.next_step_ns = self.last_sync_ns.map_or(at_ns, |t| t + self.period_ns);
+            while self.next_step_ns < at_ns {
+                self.stats.unsynced_steps += 1;
+                self.step_plant();
+                self.next_step_ns += self.period_ns;
+            }
+        }
+        self.abort_connection(EMCY_HEARTBEAT);
+    }
+
+    /// The drive lost its master (consumer heartbeat timeout, bus-off): EMCY `code` and the reaction 0x6007
+    /// names.
+    fn abort_connection(&mut self, code: u16) {
+        let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | ERR_GENERIC | ERR_COMMUNICATION;
+        self.od.set(idx::ERROR_REGISTER, 0, u32::from(register));
+        self.emcy(code, register);
+        match self.od.get(idx::ABORT_CONNECTION_OPTION, 0) as u16 as i16 {
+            abort_connection::FAULT => {
+                self.master_fault = true;
+                self.od.set(idx::ERROR_CODE, 0, u32::from(code));
+                self.drive.raise_fault();
+            }
+            abort_connection::DISABLE_VOLTAGE => self.drive.command(Command::DisableVoltage),
+            abort_connection::QUICK_STOP => self.drive.command(Command::QuickStop),
+            _ => {}
+        }
+        self.update_fault_present();
+        self.refresh_status();
+    }
+
+    /// A fault reset can leave `Fault` only once every fault condition is gone: an injected drive fault with
+    /// a duration, a lost master after the 0x6007 "fault" reaction.
+    fn update_fault_present(&mut self) {
+        let t = self.sim_time_ns();
+        let injected = self.drive_fault_raised
+            && self
+                .faults
+                .drive_fault
+                .is_some_and(|f| f.clears_at_ns.is_some_and(|c| t < c));
+        let master = self.master_fault && (self.consumer.timed_out() || self.bus_off);
+        self.drive.set_fault_present(injected || master);
     }
 
     fn on_nmt(&mut self, frame: &CanFrame) {
@@ -391,14 +654,29 @@ impl SimNode {
 
     fn on_sync(&mut self) {
         self.stats.syncs += 1;
+        self.last_sync_ns = Some(self.now_ns);
         self.service_faults();
         if self.timing == Timing::Lockstep {
-            self.step_plant();
+            if self.unsynced {
+                // The master's clock is back; the plant has been stepped up to now already.
+                self.unsynced = false;
+            } else {
+                self.step_plant();
+            }
         }
         self.release_delayed();
         let sample = self.sea.sample();
         self.emit_sensor(sample);
-        self.refresh_actuals(sample.encoder_counts);
+        if self.drive_zero_pending {
+            self.drive_zero_pending = false;
+            self.drive_encoder_zero = sample.encoder_counts;
+        }
+        self.refresh_actuals(sample.encoder_counts.wrapping_sub(self.drive_encoder_zero));
+        let t = self.sim_time_ns();
+        if self.faults.tpdo_stop.is_some_and(|w| w.contains(t)) {
+            self.stats.tpdo_suppressed += 1;
+            return;
+        }
         if self.nmt == NmtState::Operational && self.tpdo_due() {
             let tpdo = Tpdo1 {
                 statusword: self.od.get(idx::STATUSWORD, 0) as u16,
@@ -421,20 +699,80 @@ impl SimNode {
     }
 
     fn step_plant(&mut self) {
-        let cmd = self.current_command_a();
-        self.internal_limit = self.drive.torque_enabled() && {
-            let target = i32::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16);
-            target.abs() > self.od.get(idx::MAX_TORQUE, 0) as i32
-        };
+        self.advance_ramp();
+        let (cmd, limited) = self.drive_output();
+        self.internal_limit = limited;
+        self.applied_pm = cmd * self.k_m / self.rated_torque_nm * 1000.0;
         self.sea.step(cmd, self.period_s);
-        self.drive.tick();
+        if self.drive.state() == PowerState::FaultReactionActive && self.ramp_pm.is_none() {
+            // "Disable drive function": torque is off after this period.
+            self.drive.fault_reaction_done();
+        }
         self.stats.plant_steps += 1;
         self.refresh_status();
     }
 
+    /// One period of a quick-stop or fault-reaction ramp at the torque slope 0x6087; at zero torque the
+    /// state machine moves on (quick stop options 1 and 2: switch on disabled; 5 and 6: stay; fault reaction:
+    /// fault).
+    fn advance_ramp(&mut self) {
+        let Some(r) = self.ramp_pm else {
+            return;
+        };
+        let d = f64::from(self.od.get(idx::TORQUE_SLOPE, 0)) * self.period_s;
+        let r = if r > 0.0 {
+            (r - d).max(0.0)
+        } else {
+            (r + d).min(0.0)
+        };
+        self.ramp_pm = Some(r);
+        if r == 0.0 {
+            match self.drive.state() {
+                PowerState::QuickStopActive
+                    if matches!(self.od.get(idx::QUICK_STOP_OPTION, 0) as u16 as i16, 1 | 2) =>
+                {
+                    self.drive.quick_stop_done()
+                }
+                PowerState::FaultReactionActive => self.drive.fault_reaction_done(),
+                _ => {}
+            }
+        }
+    }
+
     fn refresh_status(&mut self) {
+        while self.drive.state() != self.last_state {
+            let (from, to) = (self.last_state, self.drive.state());
+            self.last_state = to;
+            self.entered(from, to);
+        }
         let word = self.drive.statusword(self.internal_limit);
         self.od.set(idx::STATUSWORD, 0, u32::from(word));
+    }
+
+    /// The 402 state changed: a quick stop or a fault reaction takes over the torque applied so far as the
+    /// start of its ramp, or (option 0) switches torque off at once.
+    fn entered(&mut self, from: PowerState, to: PowerState) {
+        let carried = match from {
+            PowerState::OperationEnabled => self.applied_pm,
+            PowerState::QuickStopActive | PowerState::FaultReactionActive => {
+                self.ramp_pm.unwrap_or(0.0)
+            }
+            _ => 0.0,
+        };
+        self.ramp_pm = match to {
+            PowerState::QuickStopActive => {
+                if self.od.get(idx::QUICK_STOP_OPTION, 0) == 0 {
+                    self.drive.quick_stop_done();
+                    None
+                } else {
+                    Some(carried)
+                }
+            }
+            PowerState::FaultReactionActive => {
+                (self.od.get(idx::FAULT_REACTION_OPTION, 0) != 0).then_some(carried)
+            }
+            _ => None,
+        };
     }
 
     fn refresh_actuals(&mut self, encoder_counts: i32) {
@@ -453,6 +791,16 @@ impl SimNode {
     /// The sensor board's frame for this SYNC, shaped by the sensor faults.
     fn emit_sensor(&mut self, mut s: SensorSample) {
         let t = self.sim_time_ns();
+        if self.sensor_down {
+            self.stats.sensor_dropped += 1;
+            return;
+        }
+        if self.sensor_zero_pending {
+            // The board counts the encoder from where the motor stands at its power-up.
+            self.sensor_zero_pending = false;
+            self.sensor_encoder_zero = s.encoder_counts;
+        }
+        s.encoder_counts = s.encoder_counts.wrapping_sub(self.sensor_encoder_zero);
         if let Some(f) = self.faults.freeze_sensor {
             if f.window.contains(t) {
                 let held = *self.frozen.get_or_insert(s);
@@ -487,7 +835,7 @@ impl SimNode {
         let modulus = self.layout.counter_modulus();
         self.sensor_counter = ((u16::from(self.sensor_counter) + 1) % modulus) as u8;
         self.sensor_seq += 1;
-        let frame = self.layout.encode(self.layout.dbc_id, &raw);
+        let frame = self.layout.encode(self.sensor_frame_id, &raw);
         if let Some(d) = self.faults.drop_sensor
             && d.window.contains(t)
             && self.sensor_seq.is_multiple_of(u64::from(d.every))
@@ -505,7 +853,7 @@ impl SimNode {
             return;
         }
         self.stats.sensor_frames += 1;
-        self.push_frame(frame);
+        self.push(SimOutput::Frame(frame));
     }
 
     fn release_delayed(&mut self) {
@@ -516,7 +864,7 @@ impl SimNode {
             }
             self.delayed.pop();
             self.stats.sensor_frames += 1;
-            self.push_frame(frame);
+            self.push(SimOutput::Frame(frame));
         }
     }
 
@@ -544,7 +892,7 @@ impl SimNode {
             next + hb_ns
         });
         let t = self.sim_time_ns();
-        if self.faults.heartbeat_loss.is_some_and(|w| w.contains(t)) {
+        if self.faults.heartbeat_loss.is_some_and(|w| w.contains(t)) || !self.drive_online() {
             return;
         }
         self.stats.heartbeats += 1;
@@ -553,14 +901,72 @@ impl SimNode {
 
     fn service_faults(&mut self) {
         let t = self.sim_time_ns();
-        if let Some(f) = self.faults.drive_fault {
-            if !self.drive_fault_raised && t >= f.at_ns {
-                self.drive_fault_raised = true;
-                self.raise_drive_fault();
+        if let Some(f) = self.faults.drive_fault
+            && !self.drive_fault_raised
+            && t >= f.at_ns
+        {
+            self.drive_fault_raised = true;
+            self.raise_drive_fault();
+        }
+        // Without a duration the condition is gone at once and the fault stays latched until reset.
+        self.update_fault_present();
+        if let Some(r) = self.faults.drive_reboot {
+            if !self.drive_rebooted && t >= r.at_ns {
+                // Power lost: no torque, nothing on the bus until it boots.
+                self.drive_rebooted = true;
+                self.drive_down = true;
+                self.drive = Drive402::new();
+                self.upload = None;
+                self.refresh_status();
             }
-            // Without a duration the condition is gone at once and the fault stays latched until reset.
-            if self.drive_fault_raised && f.clears_at_ns.is_none_or(|c| t >= c) {
-                self.drive.clear_fault();
+            if self.drive_down && t >= r.up_ns {
+                self.drive_down = false;
+                self.boot(false);
+            }
+        }
+        if let Some(w) = self.faults.sto {
+            let active = w.contains(t);
+            if active != self.sto {
+                self.sto = active;
+                self.drive.set_sto(active);
+                self.refresh_status();
+            }
+        }
+        if let Some(w) = self.faults.quick_stop {
+            let active = w.contains(t);
+            if active != self.quick_stop_input {
+                self.quick_stop_input = active;
+                self.drive.set_inhibit(active);
+                if active {
+                    self.drive.command(Command::QuickStop);
+                }
+                self.refresh_status();
+            }
+        }
+        if let Some(r) = self.faults.sensor_reboot {
+            if !self.sensor_rebooted && t >= r.at_ns {
+                self.sensor_rebooted = true;
+                self.sensor_down = true;
+            }
+            if self.sensor_down && t >= r.up_ns {
+                self.sensor_down = false;
+                self.sensor_counter = 0;
+                self.sensor_zero_pending = true;
+                self.frozen = None;
+            }
+        }
+        if let Some(w) = self.faults.bus_off {
+            let active = w.contains(t);
+            if active && !self.bus_off {
+                // Off the bus: the EMCY of the reaction cannot go out; the reaction itself happens.
+                self.bus_off = true;
+                self.upload = None;
+                self.abort_connection(EMCY_BUS_OFF_RECOVERED);
+            } else if !active && self.bus_off {
+                self.bus_off = false;
+                let register = self.od.get(idx::ERROR_REGISTER, 0) as u8;
+                self.emcy(EMCY_BUS_OFF_RECOVERED, register);
+                self.update_fault_present();
             }
         }
         if let Some(b) = self.faults.error_frames
@@ -641,6 +1047,7 @@ impl SimNode {
                 let word = self.od.get(idx::CONTROLWORD, 0) as u16;
                 if self.drive.controlword(word) {
                     // Fault reset: the error is gone; say so with an EMCY "error reset".
+                    self.master_fault = false;
                     self.od.set(idx::ERROR_CODE, 0, 0);
                     self.od.set(idx::ERROR_REGISTER, 0, 0);
                     self.emcy(0, 0);
@@ -652,6 +1059,11 @@ impl SimNode {
                 self.od.set(idx::MODE_DISPLAY, 0, mode);
             }
             idx::HEARTBEAT_TIME => self.next_heartbeat_ns = None,
+            idx::CONSUMER_HEARTBEAT => {
+                let (producer, time_ms) = consumer_entry(self.od.get(idx::CONSUMER_HEARTBEAT, 1));
+                self.consumer.configure(producer, time_ms);
+                self.update_fault_present();
+            }
             _ => {}
         }
     }

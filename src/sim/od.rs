@@ -17,25 +17,30 @@ pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
 pub mod idx {
     pub const DEVICE_TYPE: u16 = 0x1000;
     pub const ERROR_REGISTER: u16 = 0x1001;
+    pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
     pub const HEARTBEAT_TIME: u16 = 0x1017;
     pub const IDENTITY: u16 = 0x1018;
     pub const RPDO1_COMM: u16 = 0x1400;
     pub const RPDO1_MAP: u16 = 0x1600;
     pub const TPDO1_COMM: u16 = 0x1800;
     pub const TPDO1_MAP: u16 = 0x1A00;
+    pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
     pub const ERROR_CODE: u16 = 0x603F;
     pub const CONTROLWORD: u16 = 0x6040;
     pub const STATUSWORD: u16 = 0x6041;
     pub const QUICK_STOP_OPTION: u16 = 0x605A;
+    pub const FAULT_REACTION_OPTION: u16 = 0x605E;
     pub const MODE: u16 = 0x6060;
     pub const MODE_DISPLAY: u16 = 0x6061;
     pub const POSITION_ACTUAL: u16 = 0x6064;
     pub const TARGET_TORQUE: u16 = 0x6071;
     pub const MAX_TORQUE: u16 = 0x6072;
+    pub const MAX_CURRENT: u16 = 0x6073;
     pub const RATED_CURRENT: u16 = 0x6075;
     pub const RATED_TORQUE: u16 = 0x6076;
     pub const TORQUE_ACTUAL: u16 = 0x6077;
     pub const CURRENT_ACTUAL: u16 = 0x6078;
+    pub const TORQUE_SLOPE: u16 = 0x6087;
     pub const SUPPORTED_MODES: u16 = 0x6502;
 }
 
@@ -109,7 +114,7 @@ const fn e(index: u16, sub: u8, access: Access, size: u8, value: u32) -> Entry {
 
 /// Number of mapping sub-indices each PDO mapping object offers.
 pub const MAP_SLOTS: u8 = 4;
-const N_ENTRIES: usize = 38;
+const N_ENTRIES: usize = 44;
 
 /// Drive-side values that size the dictionary's defaults.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -119,6 +124,37 @@ pub struct OdDefaults {
     pub rated_torque_mnm: u32,
     pub rated_current_ma: u32,
     pub max_torque_permille: u16,
+    pub max_current_permille: u16,
+}
+
+/// 0x6007 abort connection option code (CiA 402): what the drive does when it loses its master (consumer
+/// heartbeat timeout, bus-off).
+pub mod abort_connection {
+    pub const NO_ACTION: i16 = 0;
+    pub const FAULT: i16 = 1;
+    pub const DISABLE_VOLTAGE: i16 = 2;
+    pub const QUICK_STOP: i16 = 3;
+    /// CiA 402's default.
+    pub const DEFAULT: i16 = FAULT;
+}
+
+/// 0x605A quick stop option codes this drive has (CiA 402): 0 disable drive function (torque off at once);
+/// 1 / 2 slow down on the slow-down / quick-stop ramp, then switch on disabled; 5 / 6 the same ramps, then
+/// stay in quick stop active. In torque mode both ramps are the torque slope 0x6087. 3, 4, 7 and 8 (current
+/// and voltage limit) are not supported.
+pub const QUICK_STOP_OPTIONS: [i16; 5] = [0, 1, 2, 5, 6];
+pub const QUICK_STOP_OPTION_DEFAULT: i16 = 5;
+/// 0x605E fault reaction option codes this drive has: 0 disable drive function (torque off at once), 1 / 2
+/// slow down on the torque slope 0x6087, then fault. 3 and 4 are not supported.
+pub const FAULT_REACTION_OPTIONS: [i16; 3] = [0, 1, 2];
+pub const FAULT_REACTION_OPTION_DEFAULT: i16 = 0;
+/// 0x6087 torque slope at power-up (per mille of rated torque per second): the drive's own torque limit
+/// (2760 ‰ with the defaults) ramps to zero in 0.138 s.
+pub const TORQUE_SLOPE_DEFAULT: u32 = 20_000;
+
+/// Splits a 0x1016 consumer heartbeat entry into (producer node id, time ms); bits 24..31 are reserved.
+pub fn consumer_entry(value: u32) -> (u8, u16) {
+    ((value >> 16) as u8, value as u16)
 }
 
 /// The dictionary: a fixed table sorted by (index, sub).
@@ -136,6 +172,8 @@ impl ObjectDictionary {
         let entries = [
             e(DEVICE_TYPE, 0, Const, 4, DEVICE_TYPE_SERVO_402),
             e(ERROR_REGISTER, 0, Ro, 1, 0),
+            e(CONSUMER_HEARTBEAT, 0, Const, 1, 1),
+            e(CONSUMER_HEARTBEAT, 1, Rw, 4, 0), // off until the master configures it
             e(HEARTBEAT_TIME, 0, Rw, 2, u32::from(d.heartbeat_ms)),
             e(IDENTITY, 0, Const, 1, 4),
             e(IDENTITY, 1, Const, 4, 0), // vendor id: none registered
@@ -158,19 +196,41 @@ impl ObjectDictionary {
             e(TPDO1_MAP, 2, Rw, 4, TPDO1_MAPPING[1].raw()),
             e(TPDO1_MAP, 3, Rw, 4, TPDO1_MAPPING[2].raw()),
             e(TPDO1_MAP, 4, Rw, 4, 0),
+            e(
+                ABORT_CONNECTION_OPTION,
+                0,
+                Rw,
+                2,
+                abort_connection::DEFAULT as u16 as u32,
+            ),
             e(ERROR_CODE, 0, Ro, 2, 0),
             e(CONTROLWORD, 0, Rw, 2, 0),
             e(STATUSWORD, 0, Ro, 2, 0),
-            e(QUICK_STOP_OPTION, 0, Const, 2, 5), // slow down, stay in quick stop active
+            e(
+                QUICK_STOP_OPTION,
+                0,
+                Rw,
+                2,
+                QUICK_STOP_OPTION_DEFAULT as u16 as u32,
+            ),
+            e(
+                FAULT_REACTION_OPTION,
+                0,
+                Rw,
+                2,
+                FAULT_REACTION_OPTION_DEFAULT as u16 as u32,
+            ),
             e(MODE, 0, Rw, 1, 0),
             e(MODE_DISPLAY, 0, Ro, 1, 0),
             e(POSITION_ACTUAL, 0, Ro, 4, 0),
             e(TARGET_TORQUE, 0, Rw, 2, 0),
             e(MAX_TORQUE, 0, Rw, 2, u32::from(d.max_torque_permille)),
+            e(MAX_CURRENT, 0, Rw, 2, u32::from(d.max_current_permille)),
             e(RATED_CURRENT, 0, Const, 4, d.rated_current_ma),
             e(RATED_TORQUE, 0, Const, 4, d.rated_torque_mnm),
             e(TORQUE_ACTUAL, 0, Ro, 2, 0),
             e(CURRENT_ACTUAL, 0, Ro, 2, 0),
+            e(TORQUE_SLOPE, 0, Rw, 4, TORQUE_SLOPE_DEFAULT),
             e(SUPPORTED_MODES, 0, Const, 4, SUPPORTED_MODES_CST),
         ];
         Self {
@@ -256,7 +316,22 @@ impl ObjectDictionary {
                     return Err(OdError::InvalidValue);
                 }
             }
-            idx::MAX_TORQUE if value == 0 => return Err(OdError::ValueTooLow),
+            idx::MAX_TORQUE | idx::MAX_CURRENT | idx::TORQUE_SLOPE if value == 0 => {
+                return Err(OdError::ValueTooLow);
+            }
+            idx::CONSUMER_HEARTBEAT => {
+                // Bits 24..31 are reserved; a monitored producer needs a valid node id.
+                let (node, time_ms) = consumer_entry(value);
+                if value >> 24 != 0 || node > 127 || (time_ms != 0 && node == 0) {
+                    return Err(OdError::InvalidValue);
+                }
+            }
+            idx::ABORT_CONNECTION_OPTION => {
+                // Negative codes are manufacturer-specific: this drive has none.
+                option_in(value, &[0, 1, 2, 3], 3)?;
+            }
+            idx::QUICK_STOP_OPTION => option_in(value, &QUICK_STOP_OPTIONS, 8)?,
+            idx::FAULT_REACTION_OPTION => option_in(value, &FAULT_REACTION_OPTIONS, 4)?,
             idx::RPDO1_COMM | idx::TPDO1_COMM | idx::RPDO1_MAP | idx::TPDO1_MAP
                 if !pre_operational =>
             {
@@ -328,6 +403,21 @@ impl ObjectDictionary {
                 en.value = f.value;
             }
         }
+    }
+}
+
+/// An INTEGER16 option code: negative (manufacturer-specific) is too low, above the profile's last code too
+/// high, a profile code this drive lacks out of range.
+fn option_in(value: u32, supported: &[i16], last: i16) -> Result<(), OdError> {
+    let code = value as u16 as i16;
+    if code < 0 {
+        Err(OdError::ValueTooLow)
+    } else if code > last {
+        Err(OdError::ValueTooHigh)
+    } else if supported.contains(&code) {
+        Ok(())
+    } else {
+        Err(OdError::InvalidValue)
     }
 }
 
