@@ -36,3 +36,28 @@ fn bad_fault_flags_name_the_flag() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("--heartbeat-loss"), "{stderr}");
 }
+
+#[test]
+fn bad_lifecycle_fault_flags_are_clear_errors() {
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["--sto", "from_s = 2.0, to_s = 1.0"],
+            "sto: the window ends before it starts",
+        ),
+        (&["--drive-reboot", "at = 1.0"], "--drive-reboot"),
+        (
+            &["--sensor-reboot", "at_s = 1.0, down_s = 100.0"],
+            "sensor_reboot.down_s",
+        ),
+        (
+            &["--bus-off", "from_s = -1.0"],
+            "bus_off: times must be finite",
+        ),
+        (&["--tpdo-stop", "from_s = 1.0, every = 2"], "--tpdo-stop"),
+    ];
+    for (args, want) in cases {
+        let (code, stderr) = run(args);
+        assert_eq!(code, Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: want {want:?} in {stderr}");
+    }
+}

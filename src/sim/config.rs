@@ -63,6 +63,8 @@ pub struct SimConfig {
     pub timing: Option<TimingConfig>,
     pub heartbeat_ms: Option<u16>,
     pub rated_torque_nm: Option<f64>,
+    /// The sensor board's CAN id (the daemon's `sensor.frame_id`).
+    pub sensor_frame_id: Option<u32>,
     pub seed: Option<u64>,
     pub human: Option<HumanConfig>,
     #[serde(default)]
@@ -85,6 +87,7 @@ impl SimConfig {
             },
             heartbeat_ms: self.heartbeat_ms.unwrap_or(d.heartbeat_ms),
             rated_torque_nm: self.rated_torque_nm.unwrap_or(d.rated_torque_nm),
+            sensor_frame_id: self.sensor_frame_id.unwrap_or(d.sensor_frame_id),
             seed: self.seed.unwrap_or(d.seed),
             human: self.human.map_or(d.human, Into::into),
             faults: self.faults,
@@ -118,6 +121,24 @@ mod tests {
         assert!(SimNode::new(&p).is_err());
         let p = SimConfig::parse("period_s = 0.0").unwrap().params();
         assert!(SimNode::new(&p).is_err());
+        // The sensor frame may not sit on a drive COB-ID (TPDO1 of node 1) or beyond 11 bits.
+        for id in ["0x181", "0x800", "0x080"] {
+            let p = SimConfig::parse(&format!("sensor_frame_id = {id}"))
+                .unwrap()
+                .params();
+            assert!(
+                matches!(
+                    SimNode::new(&p),
+                    Err(crate::sim::SimError::SensorFrameId(_))
+                ),
+                "{id}"
+            );
+        }
+        let p = SimConfig::parse("sensor_frame_id = 0x130")
+            .unwrap()
+            .params();
+        assert_eq!(p.sensor_frame_id, 0x130);
+        assert!(SimNode::new(&p).is_ok());
         let p = SimConfig::parse("timing = \"free-run\"\nhuman = { kind = \"free\" }")
             .unwrap()
             .params();

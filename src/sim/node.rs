@@ -207,6 +207,8 @@ pub struct SimNode {
     k_m: f64,
     rated_torque_nm: f64,
     rated_current_a: f64,
+    /// The power stage's own current limit (A), below every OD limit.
+    current_limit_a: f64,
     sensor_frame_id: u32,
     od_defaults: OdDefaults,
     od: ObjectDictionary,
@@ -319,6 +321,7 @@ impl SimNode {
             k_m,
             rated_torque_nm: f64::from(od_defaults.rated_torque_mnm) * 1e-3,
             rated_current_a: f64::from(od_defaults.rated_current_ma) * 1e-3,
+            current_limit_a: p.sea.drive.current_limit_a,
             sensor_frame_id: p.sensor_frame_id,
             od: ObjectDictionary::new(&od_defaults),
             od_defaults,
@@ -422,8 +425,9 @@ impl SimNode {
         let max_t = f64::from(self.od.get(idx::MAX_TORQUE, 0) as u16);
         let torque_pm = demand_pm.clamp(-max_t, max_t);
         let current = torque_pm * self.rated_torque_nm / 1000.0 / self.k_m;
-        let max_i =
-            f64::from(self.od.get(idx::MAX_CURRENT, 0) as u16) * self.rated_current_a / 1000.0;
+        let max_i = (f64::from(self.od.get(idx::MAX_CURRENT, 0) as u16) * self.rated_current_a
+            / 1000.0)
+            .min(self.current_limit_a);
         let i = current.clamp(-max_i, max_i);
         (i, torque_pm != demand_pm || i != current)
     }
@@ -916,6 +920,7 @@ impl SimNode {
                 self.drive_rebooted = true;
                 self.drive_down = true;
                 self.drive = Drive402::new();
+                self.consumer = HeartbeatConsumer::off();
                 self.upload = None;
                 self.refresh_status();
             }

@@ -1,6 +1,8 @@
 //! `sea-sim run`: the simulated drive and sensor board (`sead::sim::SimNode`) on a SocketCAN interface.
 //! Thin: arguments and config in, then a loop that feeds received frames and the monotonic clock to the
-//! node and sends what it produces. Logs to stderr; SIGINT / SIGTERM end it.
+//! node and sends what it produces. The loop wakes at least once a period whether or not frames arrive, so
+//! the node's clock (heartbeat producer, consumer heartbeat of the master, its reaction) goes on when the
+//! master and its SYNCs are gone. Logs to stderr; SIGINT / SIGTERM end it.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -72,6 +74,24 @@ struct FaultFlags {
     /// Fault: error frames, e.g. 'at_s = 7.0, count = 5, kind = "error-passive"'.
     #[arg(long, value_name = "FIELDS")]
     error_frames: Option<String>,
+    /// Fault: the drive power-cycles (boot-up, defaults), e.g. 'at_s = 10.0, down_s = 0.05'.
+    #[arg(long, value_name = "FIELDS")]
+    drive_reboot: Option<String>,
+    /// Fault: the drive's quick-stop input, e.g. 'from_s = 11.0, to_s = 11.2'.
+    #[arg(long, value_name = "FIELDS")]
+    quick_stop: Option<String>,
+    /// Fault: safe torque off, e.g. 'from_s = 12.0, to_s = 12.5'.
+    #[arg(long, value_name = "FIELDS")]
+    sto: Option<String>,
+    /// Fault: the sensor board power-cycles (encoder and counter from 0), e.g. 'at_s = 13.0'.
+    #[arg(long, value_name = "FIELDS")]
+    sensor_reboot: Option<String>,
+    /// Fault: the drive stops sending TPDO1, e.g. 'from_s = 14.0, to_s = 14.1'.
+    #[arg(long, value_name = "FIELDS")]
+    tpdo_stop: Option<String>,
+    /// Fault: the drive goes bus-off (silent, 0x6007 reaction), e.g. 'from_s = 15.0, to_s = 15.2'.
+    #[arg(long, value_name = "FIELDS")]
+    bus_off: Option<String>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -115,6 +135,12 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
         ("drive_fault", &f.drive_fault),
         ("heartbeat_loss", &f.heartbeat_loss),
         ("error_frames", &f.error_frames),
+        ("drive_reboot", &f.drive_reboot),
+        ("quick_stop", &f.quick_stop),
+        ("sto", &f.sto),
+        ("sensor_reboot", &f.sensor_reboot),
+        ("tpdo_stop", &f.tpdo_stop),
+        ("bus_off", &f.bus_off),
     ] {
         if let Some(fields) = fields {
             cfg.faults = cfg
@@ -267,7 +293,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let tick = Duration::from_nanos(node.period_ns()).min(Duration::from_millis(1));
     node.poll(mono_ns());
     sink.drain(&mut node)?;
-    let mut shown = (node.nmt_state(), node.power_state());
+    let mut shown = (node.nmt_state(), node.power_state(), node.master_lost());
     while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| start.elapsed() < d) {
         sink.bus.wait(tick)?;
         while let Some(r) = sink.bus.try_recv()? {
@@ -281,9 +307,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         node.poll(mono_ns());
         sink.drain(&mut node)?;
-        let now_shown = (node.nmt_state(), node.power_state());
+        let now_shown = (node.nmt_state(), node.power_state(), node.master_lost());
         if now_shown != shown {
-            tracing::info!(nmt = ?now_shown.0, cia402 = ?now_shown.1, "drive state");
+            tracing::info!(
+                nmt = ?now_shown.0,
+                cia402 = ?now_shown.1,
+                master_lost = now_shown.2,
+                "drive state"
+            );
             shown = now_shown;
         }
     }
@@ -297,6 +328,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         sensor_frames = s.sensor_frames,
         sensor_dropped = s.sensor_dropped,
         heartbeats = s.heartbeats,
+        master_heartbeats = s.master_heartbeats,
+        consumer_timeouts = s.consumer_timeouts,
+        unsynced_steps = s.unsynced_steps,
+        drive_frames_suppressed = s.drive_frames_suppressed,
         sdo_requests = s.sdo_requests,
         emcys = s.emcys,
         error_frames = s.error_frames,
