@@ -143,6 +143,8 @@ fn master_heartbeat_loss_quick_stops_on_the_drives_clock_without_sync() {
         "switch on disabled {} ms after the deadline",
         (off - deadline) as f64 / 1e6
     );
+    // The drive's own record of when it got there: the grid time of the step that reached zero.
+    assert_eq!(bus.node().state_since_ns(), off);
     let ramp: Vec<f64> = trace
         .iter()
         .filter(|m| m.t_ns >= deadline)
@@ -172,6 +174,11 @@ fn master_heartbeat_loss_quick_stops_on_the_drives_clock_without_sync() {
     assert_eq!(
         Cia402State::from_statusword(word),
         Some(Cia402State::SwitchOnDisabled)
+    );
+    assert_eq!(
+        read(&mut bus, 0x6077, 0),
+        Ok(0),
+        "torque actual, measured without SYNC"
     );
     let ev = cycle(&mut bus, None);
     assert_eq!(state_of(&ev), Cia402State::SwitchOnDisabled);
@@ -852,4 +859,29 @@ fn lockstep_plant_waits_for_sync_while_the_master_is_alive() {
         Cia402State::OperationEnabled
     );
     assert_eq!(bus.node().stats().plant_steps, steps + 1);
+}
+
+#[test]
+fn a_runner_that_polls_late_gets_the_reaction_at_its_exact_times() {
+    use sead::sim::consumer::ConsumerState;
+    let mut bus = bus_with(FaultsConfig::default());
+    supervise(&mut bus, 50, 3, 2, 0, 20_000);
+    enable(&mut bus);
+    let last_hb = run_supervised(&mut bus, 100, 1000);
+    // One poll 300 ms later (a stalled runner): the deadline, the ramp and the plant are all caught up on
+    // the node's clock grid.
+    bus.advance(Duration::from_millis(300));
+    let deadline = last_hb + 50 * MS;
+    let node = bus.node();
+    assert_eq!(node.consumer(), ConsumerState::TimedOut { at_ns: deadline });
+    assert_eq!(node.power_state(), Cia402State::SwitchOnDisabled);
+    let since = node.state_since_ns();
+    assert!(
+        (deadline + 48 * MS..=deadline + 51 * MS).contains(&since),
+        "{} ms after the deadline",
+        (since - deadline) as f64 / 1e6
+    );
+    assert!(node.stats().unsynced_steps >= 299);
+    assert!(node.plant().state().current_a.abs() < 1e-3);
+    assert_eq!(emcys(&drain(&mut bus)).len(), 1);
 }

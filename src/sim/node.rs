@@ -33,7 +33,7 @@ use crate::bus::sensor_board::{LayoutError, RawSample, SHIPPED_DBC, SensorLayout
 use crate::bus::{CanErrorKind, CanFrame};
 use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParams, SensorSample};
 
-use super::consumer::HeartbeatConsumer;
+use super::consumer::{ConsumerState, HeartbeatConsumer};
 use super::drive402::{Drive402, PowerState};
 use super::faults::{FaultConfigError, Faults, FaultsConfig, NoiseGen, SensorChannel};
 use super::od::{ObjectDictionary, OdDefaults, OdError, abort_connection, consumer_entry, idx};
@@ -232,6 +232,11 @@ pub struct SimNode {
     ramp_pm: Option<f64>,
     /// Torque the last plant step applied (per mille): where a ramp starts.
     applied_pm: f64,
+    /// Node-clock time of what is being processed: `now_ns`, or the grid time of a plant step taken on the
+    /// node's clock, or the consumer heartbeat's deadline.
+    event_ns: u64,
+    /// When the present 402 state was entered (node clock).
+    state_since_ns: u64,
     consumer: HeartbeatConsumer,
     /// Node-clock time of the last SYNC.
     last_sync_ns: Option<u64>,
@@ -342,6 +347,8 @@ impl SimNode {
             last_state: PowerState::NotReadyToSwitchOn,
             ramp_pm: None,
             applied_pm: 0.0,
+            event_ns: 0,
+            state_since_ns: 0,
             consumer: HeartbeatConsumer::off(),
             last_sync_ns: None,
             unsynced: false,
@@ -402,6 +409,22 @@ impl SimNode {
     /// The drive's consumer heartbeat has timed out and no heartbeat of the master came since.
     pub fn master_lost(&self) -> bool {
         self.consumer.timed_out()
+    }
+
+    /// Where the consumer heartbeat (0x1016:1) stands, in node-clock ns.
+    pub fn consumer(&self) -> ConsumerState {
+        self.consumer.state()
+    }
+
+    /// When the drive entered its present 402 state, on the node's clock (ns): the exact time of the step or
+    /// deadline that caused it, even when the runner processed it late.
+    pub fn state_since_ns(&self) -> u64 {
+        self.state_since_ns
+    }
+
+    /// Torque actual 0x6077 (per mille of rated torque), as the drive reports it.
+    pub fn torque_actual_permille(&self) -> i16 {
+        self.od.get(idx::TORQUE_ACTUAL, 0) as u16 as i16
     }
 
     /// The node's clock: the latest time passed to `handle` / `poll`.
@@ -483,6 +506,7 @@ impl SimNode {
             self.next_step_ns = now_ns;
         }
         self.now_ns = now_ns.max(self.now_ns);
+        self.event_ns = self.now_ns;
     }
 
     fn plant_on_node_clock(&self) -> bool {
@@ -506,12 +530,14 @@ impl SimNode {
                     if self.timing == Timing::Lockstep {
                         self.stats.unsynced_steps += 1;
                     }
+                    self.event_ns = s;
                     self.step_plant();
                     self.next_step_ns = s + self.period_ns;
                 }
                 _ => break,
             }
         }
+        self.event_ns = now;
     }
 
     fn drive_online(&self) -> bool {
@@ -598,10 +624,12 @@ impl SimNode {
             self.next_step_ns = self.last_sync_ns.map_or(at_ns, |t| t + self.period_ns);
             while self.next_step_ns < at_ns {
                 self.stats.unsynced_steps += 1;
+                self.event_ns = self.next_step_ns;
                 self.step_plant();
                 self.next_step_ns += self.period_ns;
             }
         }
+        self.event_ns = at_ns;
         self.abort_connection(EMCY_HEARTBEAT);
     }
 
@@ -708,6 +736,9 @@ impl SimNode {
         self.internal_limit = limited;
         self.applied_pm = cmd * self.k_m / self.rated_torque_nm * 1000.0;
         self.sea.step(cmd, self.period_s);
+        // The drive measures its current continuously: torque and current actual follow every step, also
+        // the steps no SYNC clocked (read by SDO then).
+        self.refresh_current_actuals();
         if self.drive.state() == PowerState::FaultReactionActive && self.ramp_pm.is_none() {
             // "Disable drive function": torque is off after this period.
             self.drive.fault_reaction_done();
@@ -756,6 +787,7 @@ impl SimNode {
     /// The 402 state changed: a quick stop or a fault reaction takes over the torque applied so far as the
     /// start of its ramp, or (option 0) switches torque off at once.
     fn entered(&mut self, from: PowerState, to: PowerState) {
+        self.state_since_ns = self.event_ns;
         let carried = match from {
             PowerState::OperationEnabled => self.applied_pm,
             PowerState::QuickStopActive | PowerState::FaultReactionActive => {
@@ -780,6 +812,12 @@ impl SimNode {
     }
 
     fn refresh_actuals(&mut self, encoder_counts: i32) {
+        self.refresh_current_actuals();
+        self.od.set(idx::POSITION_ACTUAL, 0, encoder_counts as u32);
+        self.refresh_status();
+    }
+
+    fn refresh_current_actuals(&mut self) {
         let current_a = self.sea.state().current_a;
         let torque_pm = torque_to_per_mille(current_a * self.k_m, self.rated_torque_nm);
         let rated_current_a = self.rated_torque_nm / self.k_m;
@@ -788,8 +826,6 @@ impl SimNode {
             .set(idx::TORQUE_ACTUAL, 0, u32::from(torque_pm as u16));
         self.od
             .set(idx::CURRENT_ACTUAL, 0, u32::from(current_pm as u16));
-        self.od.set(idx::POSITION_ACTUAL, 0, encoder_counts as u32);
-        self.refresh_status();
     }
 
     /// The sensor board's frame for this SYNC, shaped by the sensor faults.

@@ -17,6 +17,7 @@ use sead::bus::error_frame;
 use sead::bus::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::bus::{Bus, BusError, BusEvent, CanErrorKind};
 use sead::sim::config::SimConfig;
+use sead::sim::consumer::ConsumerState;
 use sead::sim::{SimNode, SimOutput, SimParams, Timing};
 use socketcan::{CanErrorFrame, CanSocket, Socket};
 
@@ -309,10 +310,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         sink.drain(&mut node)?;
         let now_shown = (node.nmt_state(), node.power_state(), node.master_lost());
         if now_shown != shown {
+            // Times on the simulator's own clock (ms since it started), so a test can time the drive's
+            // reaction without trusting its own (possibly emulated, slow) clock.
+            let timed_out_ms = match node.consumer() {
+                ConsumerState::TimedOut { at_ns } => Some(at_ns as f64 * 1e-6),
+                _ => None,
+            };
             tracing::info!(
                 nmt = ?now_shown.0,
                 cia402 = ?now_shown.1,
                 master_lost = now_shown.2,
+                consumer_timed_out_ms = ?timed_out_ms,
+                state_since_ms = node.state_since_ns() as f64 * 1e-6,
+                sim_ms = node.now_ns() as f64 * 1e-6,
+                torque_actual_permille = node.torque_actual_permille(),
                 "drive state"
             );
             shown = now_shown;
