@@ -436,7 +436,7 @@ impl SimNode {
     fn drive_output(&self) -> (f64, bool) {
         let mode = self.od.get(idx::MODE_DISPLAY, 0) as u8 as i8;
         let demand_pm = match self.drive.state() {
-            _ if mode != MODE_CST || self.drive_down => 0.0,
+            _ if mode != MODE_CST || self.drive_down || self.sto => 0.0,
             PowerState::OperationEnabled => {
                 f64::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16)
             }

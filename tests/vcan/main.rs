@@ -5,4 +5,5 @@ mod binaries;
 mod can;
 mod daemon;
 mod sea_sim;
+mod sim_safety;
 mod smoke;
