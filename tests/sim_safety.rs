@@ -391,15 +391,7 @@ fn supervision_objects_check_access_and_range() {
         write(&mut bus, 0x6073, 0, &[0, 0]),
         Err(SdoAbort::ValueTooLow)
     );
-    // The drive's limits may be lowered, not raised above its hardware.
-    assert_eq!(
-        write(&mut bus, 0x6072, 0, &2761u16.to_le_bytes()),
-        Err(SdoAbort::ValueTooHigh)
-    );
-    assert_eq!(
-        write(&mut bus, 0x6073, 0, &2761u16.to_le_bytes()),
-        Err(SdoAbort::ValueTooHigh)
-    );
+
     assert_eq!(
         write(&mut bus, 0x6087, 0, &[0; 4]),
         Err(SdoAbort::ValueTooLow)
@@ -454,7 +446,7 @@ fn the_drives_own_limits_clamp_whatever_the_master_sends() {
     );
     // A quick stop ramps from what the drive applied (the clamped torque), not from the target.
     write(&mut bus, 0x6072, 0, &500u16.to_le_bytes()).unwrap();
-    write(&mut bus, 0x6073, 0, &2760u16.to_le_bytes()).unwrap();
+    write(&mut bus, 0x6073, 0, &3000u16.to_le_bytes()).unwrap();
     cycle(&mut bus, Some(run(2000)));
     let ev = cycle(
         &mut bus,
@@ -466,6 +458,12 @@ fn the_drives_own_limits_clamp_whatever_the_master_sends() {
     assert_eq!(state_of(&ev), Cia402State::QuickStopActive);
     let r = bus.node().ramp_permille().unwrap();
     assert!((479.0..500.0).contains(&r), "ramp at {r} ‰");
+    // Limits above the power stage's (2760 ‰ = 5 A here) are accepted, and the power stage still caps.
+    write(&mut bus, 0x6072, 0, &10_000u16.to_le_bytes()).unwrap();
+    write(&mut bus, 0x6073, 0, &10_000u16.to_le_bytes()).unwrap();
+    enable(&mut bus);
+    cycle(&mut bus, Some(run(i16::MAX)));
+    assert_eq!(bus.node().current_command_a(), p.sea.drive.current_limit_a);
 }
 
 fn assert_defaults(bus: &mut SimBus) {

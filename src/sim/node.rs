@@ -207,7 +207,7 @@ pub struct SimNode {
     k_m: f64,
     rated_torque_nm: f64,
     rated_current_a: f64,
-    /// The power stage's own current limit (A), below every OD limit.
+    /// The power stage's own current limit (A): it caps the current whatever 0x6072 / 0x6073 allow.
     current_limit_a: f64,
     sensor_frame_id: u32,
     od_defaults: OdDefaults,

@@ -161,10 +161,6 @@ pub fn consumer_entry(value: u32) -> (u8, u16) {
 #[derive(Clone, Debug)]
 pub struct ObjectDictionary {
     node_id: u8,
-    /// The hardware's limits (the power-up values of 0x6072 and 0x6073): a master may lower them, not raise
-    /// them.
-    max_torque_permille: u16,
-    max_current_permille: u16,
     entries: [Entry; N_ENTRIES],
 }
 
@@ -239,8 +235,6 @@ impl ObjectDictionary {
         ];
         Self {
             node_id: d.node_id,
-            max_torque_permille: d.max_torque_permille,
-            max_current_permille: d.max_current_permille,
             entries,
         }
     }
@@ -324,12 +318,6 @@ impl ObjectDictionary {
             }
             idx::MAX_TORQUE | idx::MAX_CURRENT | idx::TORQUE_SLOPE if value == 0 => {
                 return Err(OdError::ValueTooLow);
-            }
-            idx::MAX_TORQUE if value > u32::from(self.max_torque_permille) => {
-                return Err(OdError::ValueTooHigh);
-            }
-            idx::MAX_CURRENT if value > u32::from(self.max_current_permille) => {
-                return Err(OdError::ValueTooHigh);
             }
             idx::CONSUMER_HEARTBEAT => {
                 // Bits 24..31 are reserved; a monitored producer needs a valid node id.
