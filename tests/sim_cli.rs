@@ -39,7 +39,7 @@ fn bad_fault_flags_name_the_flag() {
 
 #[test]
 fn bad_lifecycle_fault_flags_are_clear_errors() {
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (
             &["--sto", "from_s = 2.0, to_s = 1.0"],
             "sto: the window ends before it starts",
@@ -54,6 +54,7 @@ fn bad_lifecycle_fault_flags_are_clear_errors() {
             "bus_off: times must be finite",
         ),
         (&["--tpdo-stop", "from_s = 1.0, every = 2"], "--tpdo-stop"),
+        (&["--sensor-frame-id", "0x181"], "sensor_frame_id 0x181"),
     ];
     for (args, want) in cases {
         let (code, stderr) = run(args);

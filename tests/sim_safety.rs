@@ -883,3 +883,78 @@ fn a_runner_that_polls_late_gets_the_reaction_at_its_exact_times() {
     assert!(node.plant().state().current_a.abs() < 1e-3);
     assert_eq!(emcys(&drain(&mut bus)).len(), 1);
 }
+
+#[test]
+fn free_running_drive_reacts_on_the_same_clock_as_its_plant() {
+    use sead::bus::CanFrame;
+    use sead::bus::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoRequest};
+    use sead::sim::{SimNode, Timing};
+    let mut n = SimNode::new(&SimParams {
+        timing: Timing::FreeRun,
+        ..SimParams::default()
+    })
+    .unwrap();
+    let mut t = 0u64;
+    let send = |n: &mut SimNode, f: CanFrame, t: u64| {
+        n.handle(&f, t);
+        while n.pop().is_some() {}
+    };
+    let download = |index: u16, sub: u8, data: &[u8]| {
+        SdoRequest::InitiateDownload {
+            addr: ObjAddr::new(index, sub),
+            init: Initiate::Expedited(Expedited::new(data).unwrap()),
+        }
+        .to_frame(node())
+    };
+    send(
+        &mut n,
+        download(0x1016, 1, &0x007F_0014u32.to_le_bytes()),
+        t,
+    );
+    send(&mut n, download(0x6007, 0, &3i16.to_le_bytes()), t);
+    send(&mut n, download(0x605A, 0, &1i16.to_le_bytes()), t);
+    send(&mut n, download(0x6060, 0, &[10]), t);
+    send(&mut n, CanFrame::new(0x000, &[1, 1]).unwrap(), t);
+    let hb = CanFrame::new(0x77F, &[5]).unwrap();
+    for (k, cw) in [0x06u16, 0x07, 0x0F].into_iter().enumerate() {
+        t = (k as u64 + 1) * MS;
+        let r = Rpdo1 {
+            controlword: cw,
+            target_torque: 600,
+        };
+        send(&mut n, r.encode(node()), t);
+    }
+    let mut last_hb = 0;
+    for k in 0..200u64 {
+        t = 4 * MS + k * MS;
+        if k % 10 == 0 {
+            send(&mut n, hb, t);
+            last_hb = t;
+        }
+        n.poll(t);
+        while n.pop().is_some() {}
+    }
+    assert_eq!(n.power_state(), Cia402State::OperationEnabled);
+    let steps = n.stats().plant_steps;
+    // Silence, polled every 0.5 ms: the deadline at its exact time, then 600 ‰ at 20 000 ‰/s = 30 ms.
+    let deadline = last_hb + 20 * MS;
+    let mut left_at = None;
+    while t < deadline + 60 * MS {
+        t += MS / 2;
+        n.poll(t);
+        while n.pop().is_some() {}
+        if left_at.is_none() && n.power_state() != Cia402State::OperationEnabled {
+            left_at = Some(t);
+        }
+    }
+    assert_eq!(left_at, Some(deadline));
+    assert_eq!(n.power_state(), Cia402State::SwitchOnDisabled);
+    let off = n.state_since_ns() - deadline;
+    assert!((29 * MS..=31 * MS).contains(&off), "{off} ns");
+    assert_eq!(
+        n.stats().unsynced_steps,
+        0,
+        "free-run: the plant was on this clock anyway"
+    );
+    assert!(n.stats().plant_steps - steps >= 70);
+}

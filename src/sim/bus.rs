@@ -2,7 +2,11 @@
 //! to the one `SimNode` at once; what the node sends comes back from `try_recv`. No socket, no thread.
 //!
 //! Clock: in lockstep the bus's time is simulated, one period per SYNC sent (plus `advance`), so a run is
-//! deterministic; in free-run it is the monotonic time since the bus was made.
+//! deterministic; in free-run it is the monotonic time since the bus was made. It is the node's clock too:
+//! the drive's consumer heartbeat of the master runs on it, so a test that stops sending SYNCs and calls
+//! `advance` sees the drive notice a silent master and react, as `sea-sim run` does on its monotonic clock.
+//! A master on this bus has to produce its heartbeat on the same clock (every N cycles of its loop, not on
+//! wall time), or a loop faster than real time looks silent to the drive.
 
 use core::time::Duration;
 use std::time::Instant;

@@ -41,6 +41,9 @@ pub struct Args {
     /// Seed of the sensor noise and the noise bursts.
     #[arg(long)]
     seed: Option<u64>,
+    /// CAN id of the sensor board's frame (default 0x120; sead's `sensor.frame_id`), decimal or 0x-hex.
+    #[arg(long, value_parser = parse_can_id)]
+    sensor_frame_id: Option<u32>,
     /// Write all traffic, both directions, as a candump log.
     #[arg(long)]
     candump: Option<PathBuf>,
@@ -159,7 +162,16 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
     }
     p.node_id = args.node_id.unwrap_or(p.node_id);
     p.seed = args.seed.unwrap_or(p.seed);
+    p.sensor_frame_id = args.sensor_frame_id.unwrap_or(p.sensor_frame_id);
     Ok(p)
+}
+
+fn parse_can_id(s: &str) -> Result<u32, String> {
+    let parsed = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u32::from_str_radix(hex, 16),
+        None => s.parse(),
+    };
+    parsed.map_err(|e| format!("not a CAN id: {e}"))
 }
 
 /// A candump log of everything sent and received.
