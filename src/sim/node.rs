@@ -811,8 +811,8 @@ impl SimNode {
         };
     }
 
+    /// After a SYNC's sample (torque and current actual are fresh from the last plant step).
     fn refresh_actuals(&mut self, encoder_counts: i32) {
-        self.refresh_current_actuals();
         self.od.set(idx::POSITION_ACTUAL, 0, encoder_counts as u32);
         self.refresh_status();
     }

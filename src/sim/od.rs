@@ -239,21 +239,23 @@ impl ObjectDictionary {
         }
     }
 
+    /// Binary search of the sorted table (the drive looks objects up several times a cycle).
     fn find(&self, index: u16, sub: u8) -> Result<usize, OdError> {
-        let mut object_seen = false;
-        for (i, en) in self.entries.iter().enumerate() {
-            if en.index == index {
-                object_seen = true;
-                if en.sub == sub {
-                    return Ok(i);
+        let key = (index, sub);
+        self.entries
+            .binary_search_by(|en| (en.index, en.sub).cmp(&key))
+            .map_err(|at| {
+                // Where the key would go: a neighbour with the same index means the object exists.
+                let object_seen = [at.checked_sub(1), Some(at)]
+                    .into_iter()
+                    .flatten()
+                    .any(|i| self.entries.get(i).is_some_and(|en| en.index == index));
+                if object_seen {
+                    OdError::NoSubIndex
+                } else {
+                    OdError::NoObject
                 }
-            }
-        }
-        Err(if object_seen {
-            OdError::NoSubIndex
-        } else {
-            OdError::NoObject
-        })
+            })
     }
 
     /// Raw value bits (little-endian in the low `size` bytes) for an SDO upload.
@@ -426,5 +428,42 @@ fn size_mask(size: u8) -> u32 {
         1 => 0xFF,
         2 => 0xFFFF,
         _ => 0xFFFF_FFFF,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn od() -> ObjectDictionary {
+        ObjectDictionary::new(&OdDefaults {
+            node_id: 1,
+            heartbeat_ms: 100,
+            rated_torque_mnm: 50,
+            rated_current_ma: 1812,
+            max_torque_permille: 2760,
+            max_current_permille: 2760,
+        })
+    }
+
+    #[test]
+    fn the_table_is_sorted_and_lookups_tell_missing_objects_from_missing_subs() {
+        let d = od();
+        assert!(
+            d.entries
+                .windows(2)
+                .all(|w| (w[0].index, w[0].sub) < (w[1].index, w[1].sub)),
+            "entries must be strictly sorted by (index, sub) for the binary search"
+        );
+        for (i, en) in d.entries.iter().enumerate() {
+            assert_eq!(d.find(en.index, en.sub), Ok(i));
+        }
+        assert_eq!(d.find(0x0FFF, 0), Err(OdError::NoObject));
+        assert_eq!(d.find(0x1017, 1), Err(OdError::NoSubIndex));
+        assert_eq!(d.find(0x1018, 5), Err(OdError::NoSubIndex));
+        assert_eq!(d.find(0x1016, 2), Err(OdError::NoSubIndex));
+        assert_eq!(d.find(0x2000, 0), Err(OdError::NoObject));
+        assert_eq!(d.find(0x6502, 1), Err(OdError::NoSubIndex));
+        assert_eq!(d.find(0xFFFF, 0xFF), Err(OdError::NoObject));
     }
 }
