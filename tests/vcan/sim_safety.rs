@@ -3,7 +3,8 @@
 //! enables it with torque, then falls silent as a killed sead would (no SYNC, no heartbeat). The simulator
 //! must leave operation enabled on its own clock and ramp the torque to zero. Timing in an emulated guest
 //! is no measurement: the test's own clock only gives lower bounds; the times it checks are the ones the
-//! simulator logs on its own clock (`state_since_ms`, `consumer_timed_out_ms`).
+//! simulator logs on its own clock (`state_since_ms`, `consumer_timed_out_ms`). Also: a clean stop trips
+//! nothing, and the `--sto` / `--drive-reboot` flags show on the bus as a CiA 402 drive shows them.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -44,8 +45,13 @@ struct Sim {
 
 impl Sim {
     fn start(bus: &mut SocketCanBus) -> Self {
+        Self::start_with(bus, &[])
+    }
+
+    fn start_with(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
             .args(["run", "--iface", IFACE])
+            .args(extra)
             .env("NO_COLOR", "1")
             .stderr(Stdio::piped())
             .spawn()
@@ -373,6 +379,82 @@ fn a_clean_stop_switches_the_consumer_off_and_trips_nothing() {
     );
     assert!(
         !log.iter().any(|l| l.contains("master_lost=true")),
+        "{log:#?}"
+    );
+}
+
+#[test]
+fn sea_sim_fault_flags_sto_then_a_drive_reboot_show_on_the_bus() {
+    let mut m = Master::open();
+    // Lockstep: simulated time is SYNCs × 1 ms, so the faults come at fixed SYNC counts.
+    let sim = Sim::start_with(
+        &mut m.bus,
+        &[
+            "--sto",
+            "from_s = 0.1, to_s = 0.2",
+            "--drive-reboot",
+            "at_s = 0.3, down_s = 0.01",
+        ],
+    );
+    m.supervise();
+    // 3 SYNCs of enabling, then SYNC 4 onwards at torque.
+    m.enable_and_run(0);
+    let mut syncs = 4u64;
+    let mut words = Vec::new();
+    while syncs < 299 {
+        let t = m.cycle(Cmd::EnableOperation.controlword(), TORQUE_PERMILLE);
+        syncs += 1;
+        words.push((syncs, t.statusword));
+    }
+    let state = |w: u16| Cia402State::from_statusword(w);
+    for &(s, w) in &words {
+        if (100..200).contains(&s) {
+            assert_ne!(
+                state(w),
+                Some(Cia402State::OperationEnabled),
+                "SYNC {s}: {w:#06x}"
+            );
+            assert_eq!(w & 0x10, 0, "SYNC {s}: voltage enabled under STO: {w:#06x}");
+        }
+        if s < 100 && s > 5 {
+            assert_eq!(state(w), Some(Cia402State::OperationEnabled), "SYNC {s}");
+        }
+    }
+    // The drive left operation enabled by itself at SYNC 100; the master's "enable operation" alone does
+    // not bring it back (it needs the whole sequence again).
+    assert_eq!(
+        state(words.last().unwrap().1),
+        Some(Cia402State::SwitchOnDisabled)
+    );
+    // SYNC 300: the drive loses power; it boots 10 ms later with its defaults, pre-operational.
+    m.send(&encode_sync());
+    let boot = (1..=20).find_map(|_| {
+        m.send(&encode_sync());
+        m.recv_until(Duration::from_millis(200), |f| {
+            f.id() == 0x701 && f.data() == [0]
+        })
+    });
+    assert!(boot.is_some(), "no boot-up message after the reboot");
+    assert_eq!(m.read(0x1016, 1), Ok(0), "consumer heartbeat back to off");
+    assert_eq!(m.read(0x6060, 0), Ok(0), "no mode");
+    assert_eq!(
+        m.read(0x6007, 0),
+        Ok(1),
+        "abort connection option at its default"
+    );
+    assert_eq!(m.state(), Some(Cia402State::SwitchOnDisabled));
+    // Pre-operational: a SYNC brings the sensor frame but no TPDO1.
+    m.last_tpdo = None;
+    m.send(&encode_sync());
+    assert!(
+        m.recv_until(Duration::from_millis(500), |f| f.id() == 0x120)
+            .is_some()
+    );
+    m.recv_until(Duration::from_millis(200), |_| false);
+    assert!(m.last_tpdo.is_none());
+    let log = sim.stop();
+    assert!(
+        log.iter().any(|l| l.contains("cia402=SwitchOnDisabled")),
         "{log:#?}"
     );
 }
