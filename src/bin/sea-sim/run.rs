@@ -1,6 +1,8 @@
 //! `sea-sim run`: the simulated drive and sensor board (`sead::sim::SimNode`) on a SocketCAN interface.
 //! Thin: arguments and config in, then a loop that feeds received frames and the monotonic clock to the
-//! node and sends what it produces. Logs to stderr; SIGINT / SIGTERM end it.
+//! node and sends what it produces. The loop wakes at least once a period whether or not frames arrive, so
+//! the node's clock (heartbeat producer, consumer heartbeat of the master, its reaction) goes on when the
+//! master and its SYNCs are gone. Logs to stderr; SIGINT / SIGTERM end it.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -15,6 +17,7 @@ use sead::io::can::error_frame;
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can::{Bus, BusError, BusEvent, CanErrorKind};
 use sead::sim::config::SimConfig;
+use sead::sim::consumer::ConsumerState;
 use sead::sim::{SimNode, SimOutput, SimParams, Timing};
 use socketcan::{CanErrorFrame, CanSocket, Socket};
 
@@ -38,6 +41,9 @@ pub struct Args {
     /// Seed of the sensor noise and the noise bursts.
     #[arg(long)]
     seed: Option<u64>,
+    /// CAN id of the sensor board's frame (default 0x120; sead's `sensor.frame_id`), decimal or 0x-hex.
+    #[arg(long, value_parser = parse_can_id)]
+    sensor_frame_id: Option<u32>,
     /// Write all traffic, both directions, as a candump log.
     #[arg(long)]
     candump: Option<PathBuf>,
@@ -72,6 +78,24 @@ struct FaultFlags {
     /// Fault: error frames, e.g. 'at_s = 7.0, count = 5, kind = "error-passive"'.
     #[arg(long, value_name = "FIELDS")]
     error_frames: Option<String>,
+    /// Fault: the drive power-cycles (boot-up, defaults), e.g. 'at_s = 10.0, down_s = 0.05'.
+    #[arg(long, value_name = "FIELDS")]
+    drive_reboot: Option<String>,
+    /// Fault: the drive's quick-stop input, e.g. 'from_s = 11.0, to_s = 11.2'.
+    #[arg(long, value_name = "FIELDS")]
+    quick_stop: Option<String>,
+    /// Fault: safe torque off, e.g. 'from_s = 12.0, to_s = 12.5'.
+    #[arg(long, value_name = "FIELDS")]
+    sto: Option<String>,
+    /// Fault: the sensor board power-cycles (encoder and counter from 0), e.g. 'at_s = 13.0'.
+    #[arg(long, value_name = "FIELDS")]
+    sensor_reboot: Option<String>,
+    /// Fault: the drive stops sending TPDO1, e.g. 'from_s = 14.0, to_s = 14.1'.
+    #[arg(long, value_name = "FIELDS")]
+    tpdo_stop: Option<String>,
+    /// Fault: the drive goes bus-off (silent, 0x6007 reaction), e.g. 'from_s = 15.0, to_s = 15.2'.
+    #[arg(long, value_name = "FIELDS")]
+    bus_off: Option<String>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -115,6 +139,12 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
         ("drive_fault", &f.drive_fault),
         ("heartbeat_loss", &f.heartbeat_loss),
         ("error_frames", &f.error_frames),
+        ("drive_reboot", &f.drive_reboot),
+        ("quick_stop", &f.quick_stop),
+        ("sto", &f.sto),
+        ("sensor_reboot", &f.sensor_reboot),
+        ("tpdo_stop", &f.tpdo_stop),
+        ("bus_off", &f.bus_off),
     ] {
         if let Some(fields) = fields {
             cfg.faults = cfg
@@ -132,7 +162,16 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
     }
     p.node_id = args.node_id.unwrap_or(p.node_id);
     p.seed = args.seed.unwrap_or(p.seed);
+    p.sensor_frame_id = args.sensor_frame_id.unwrap_or(p.sensor_frame_id);
     Ok(p)
+}
+
+fn parse_can_id(s: &str) -> Result<u32, String> {
+    let parsed = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u32::from_str_radix(hex, 16),
+        None => s.parse(),
+    };
+    parsed.map_err(|e| format!("not a CAN id: {e}"))
 }
 
 /// A candump log of everything sent and received.
@@ -267,7 +306,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let tick = Duration::from_nanos(node.period_ns()).min(Duration::from_millis(1));
     node.poll(mono_ns());
     sink.drain(&mut node)?;
-    let mut shown = (node.nmt_state(), node.power_state());
+    let mut shown = (node.nmt_state(), node.power_state(), node.master_lost());
     while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| start.elapsed() < d) {
         sink.bus.wait(tick)?;
         while let Some(r) = sink.bus.try_recv()? {
@@ -281,9 +320,24 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         node.poll(mono_ns());
         sink.drain(&mut node)?;
-        let now_shown = (node.nmt_state(), node.power_state());
+        let now_shown = (node.nmt_state(), node.power_state(), node.master_lost());
         if now_shown != shown {
-            tracing::info!(nmt = ?now_shown.0, cia402 = ?now_shown.1, "drive state");
+            // Times on the simulator's own clock (ms since it started), so a test can time the drive's
+            // reaction without trusting its own (possibly emulated, slow) clock.
+            let timed_out_ms = match node.consumer() {
+                ConsumerState::TimedOut { at_ns } => Some(at_ns as f64 * 1e-6),
+                _ => None,
+            };
+            tracing::info!(
+                nmt = ?now_shown.0,
+                cia402 = ?now_shown.1,
+                master_lost = now_shown.2,
+                consumer_timed_out_ms = ?timed_out_ms,
+                state_since_ms = node.state_since_ns() as f64 * 1e-6,
+                sim_ms = node.now_ns() as f64 * 1e-6,
+                torque_actual_permille = node.torque_actual_permille(),
+                "drive state"
+            );
             shown = now_shown;
         }
     }
@@ -297,6 +351,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         sensor_frames = s.sensor_frames,
         sensor_dropped = s.sensor_dropped,
         heartbeats = s.heartbeats,
+        master_heartbeats = s.master_heartbeats,
+        consumer_timeouts = s.consumer_timeouts,
+        unsynced_steps = s.unsynced_steps,
+        drive_frames_suppressed = s.drive_frames_suppressed,
         sdo_requests = s.sdo_requests,
         emcys = s.emcys,
         error_frames = s.error_frames,
