@@ -139,6 +139,10 @@ fn print_status(s: &Status) {
         "force      {:.3} N   reference {:.3} N   command {:.5} Nm",
         s.force_n, s.reference_n, s.command_nm
     );
+    println!(
+        "smoothness command TV {:.3} Nm/s   at the torque limit {:.2} % of enabled cycles",
+        s.cmd_tv_nm_per_s, s.at_limit_pct
+    );
     for (name, p) in [
         ("wake", &s.wake_latency_us),
         ("compute", &s.compute_us),

@@ -10,6 +10,7 @@ use crate::control::{ControlConfigError, ModeKind};
 use crate::io::actuator::{ActuatorFault, Axis};
 use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
+use crate::rt::smoothness::{Smoothness, SmoothnessSummary};
 use crate::rt::supervisor::{Fault, Refusal, State};
 
 /// Commands waiting for the next cycle boundary.
@@ -45,6 +46,8 @@ pub struct Sample {
     pub compute_ns: u64,
     /// A valid sensor frame arrived this cycle.
     pub sensor_fresh: bool,
+    /// The command sat at the torque limit.
+    pub at_limit: bool,
 }
 
 /// A command with the id its acknowledgement will carry.
@@ -92,6 +95,8 @@ pub struct LoopStatus {
     pub wake_latency: Histogram,
     pub compute: Histogram,
     pub frame_to_command: Histogram,
+    /// Command total variation and cycles at the torque limit since the latest enable.
+    pub smoothness: Smoothness,
     /// Set once the loop has run its first cycle.
     pub running: AtomicBool,
     /// Set when the loop thread got all of its real-time settings.
@@ -123,6 +128,7 @@ pub struct StatusSnapshot {
     pub command_nm: f64,
     /// Loop time of the latest cycle (s since the loop started, on its grid).
     pub time_s: f64,
+    pub smoothness: SmoothnessSummary,
 }
 
 impl LoopStatus {
@@ -141,6 +147,8 @@ impl LoopStatus {
         self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
         self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
         self.time_bits.store(s.t_s.to_bits(), Relaxed);
+        self.smoothness
+            .record(s.t_s, s.cmd_nm, s.state == State::Enabled, s.at_limit);
     }
 
     /// Add one to a counter the loop alone writes.
@@ -169,6 +177,7 @@ impl LoopStatus {
             reference_n: f64::from_bits(self.ref_bits.load(Relaxed)),
             command_nm: f64::from_bits(self.cmd_bits.load(Relaxed)),
             time_s: f64::from_bits(self.time_bits.load(Relaxed)),
+            smoothness: self.smoothness.summary(),
         }
     }
 }
@@ -220,6 +229,7 @@ mod tests {
                 wake_latency_ns: 0,
                 compute_ns: 0,
                 sensor_fresh: true,
+                at_limit: false,
                 axis: Axis::FIRST,
             };
             st.publish(&s);

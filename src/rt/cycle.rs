@@ -395,6 +395,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             wake_latency_ns: 0,
             compute_ns: 0,
             sensor_fresh: fb.sensor.is_some(),
+            at_limit: command.abs() >= self.torque_limit_nm,
             axis: AXIS,
         };
         self.cycle += 1;

@@ -10,4 +10,5 @@ pub mod limiter;
 pub mod os;
 pub mod probe;
 pub mod runner;
+pub mod smoothness;
 pub mod supervisor;

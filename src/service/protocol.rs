@@ -232,6 +232,10 @@ pub struct Status {
     pub wake_latency_us: Percentiles,
     pub compute_us: Percentiles,
     pub frame_to_command_us: Percentiles,
+    /// Total variation of the command per second of enabled time since the latest enable (Nm/s).
+    pub cmd_tv_nm_per_s: f64,
+    /// Share of enabled cycles since the latest enable whose command sat at the torque limit (%).
+    pub at_limit_pct: f64,
     pub recording: Option<String>,
     pub realtime: bool,
 }

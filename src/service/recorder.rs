@@ -89,6 +89,7 @@ mod tests {
             wake_latency_ns: 12_345,
             compute_ns: 2_500,
             sensor_fresh: true,
+            at_limit: false,
             axis: crate::io::actuator::Axis::FIRST,
         }
     }

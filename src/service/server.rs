@@ -89,6 +89,8 @@ impl Shared {
             wake_latency_us: st.wake_latency.percentiles(),
             compute_us: st.compute.percentiles(),
             frame_to_command_us: st.frame_to_command.percentiles(),
+            cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
+            at_limit_pct: snap.smoothness.at_limit_pct,
             recording: lock(&self.telemetry)
                 .recording()
                 .map(|p| p.display().to_string()),

@@ -116,6 +116,7 @@ mod tests {
             wake_latency_ns: 0,
             compute_ns: 0,
             sensor_fresh: true,
+            at_limit: false,
             axis: crate::io::actuator::Axis::FIRST,
         }
     }

@@ -22,6 +22,7 @@ fn sample(cycle: u64) -> Sample {
         wake_latency_ns: 0,
         compute_ns: 0,
         sensor_fresh: true,
+        at_limit: false,
         axis: crate::io::actuator::Axis::FIRST,
     }
 }
