@@ -238,11 +238,15 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
             .expect("spawn sea-sim run"),
     );
     dump.wait_for("sea-sim's boot-up", || {}, |f| f.id() == 0x701);
-    let mut sead = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&config)
-        .spawn()
-        .expect("spawn sead");
+    // In a Proc, so that a failing assertion below still stops it: a sead left running keeps sending SYNC
+    // and RPDO1 on vcan0 and breaks the tests after this one.
+    let mut sead = Proc(
+        Command::new(env!("CARGO_BIN_EXE_sead"))
+            .arg("--config")
+            .arg(&config)
+            .spawn()
+            .expect("spawn sead"),
+    );
 
     // Running: enabled, no fault, cycles advancing, torque actually commanded in operation enabled.
     let t = Instant::now();
@@ -259,7 +263,7 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
             break s;
         }
         assert!(
-            sead.try_wait().expect("poll sead").is_none(),
+            sead.0.try_wait().expect("poll sead").is_none(),
             "sead exited early"
         );
         std::thread::sleep(Duration::from_millis(200));
@@ -288,11 +292,11 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
     );
 
     // SIGTERM: exit 0, and the last command on the bus is zero torque with the drive no longer enabled.
-    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
+    let pid = nix::unistd::Pid::from_raw(sead.0.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM sead");
     let t = Instant::now();
     let code = loop {
-        if let Some(st) = sead.try_wait().expect("poll sead") {
+        if let Some(st) = sead.0.try_wait().expect("poll sead") {
             break st;
         }
         assert!(t.elapsed() < BOUND, "sead did not stop within {BOUND:?}");
