@@ -1,37 +1,14 @@
 //! The 1 kHz path allocates nothing: every controller's `step` (including the first, which designs the ZOH
-//! observer and the Tustin filters), `retune`, `switch` and the reference sources, under a counting allocator.
+//! observer and the Tustin filters), `retune`, `switch` and the reference sources, under a counting allocator
+//! (this thread only: the test harness allocates on its own threads whenever it likes).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+mod alloc_count;
 
 use sead::control::*;
 
-struct Counting;
-
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 #[test]
 fn control_path_does_not_allocate() {
-    // The counter sees allocations at all.
-    let probe = ALLOCS.load(Ordering::SeqCst);
-    let v: Vec<u64> = std::hint::black_box(Vec::with_capacity(4));
-    assert!(ALLOCS.load(Ordering::SeqCst) > probe && v.capacity() >= 4);
+    alloc_count::assert_counting();
 
     let eeso_with = |adaptation| {
         Controller::new(Gains::Eeso(EesoParams {
@@ -79,32 +56,33 @@ fn control_path_does_not_allocate() {
         wc: 15.0,
         ..EesoParams::default()
     });
-    let before = ALLOCS.load(Ordering::SeqCst);
-    let mut sum = 0.0;
-    for k in 0..2000 {
-        let t = k as f64 * 1e-3;
-        let joint = JointState {
-            q: 0.1 * t.sin(),
-            dq: 0.1 * t.cos(),
-            ddq: -0.1 * t.sin(),
-        };
-        let refs = [
-            traj.eval(t),
-            setpoint.reference(t, &joint, 1e-3),
-            imp.reference(t, &joint, 1e-3),
-        ];
-        for (i, c) in ctrls.iter_mut().enumerate() {
-            let r = &refs[(k + i) % refs.len()];
-            sum += c.step(0.9 * r.f, r, 1e-3).unwrap_or(0.0);
+    let (allocations, sum) = alloc_count::allocations_in(|| {
+        let mut sum = 0.0;
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            let joint = JointState {
+                q: 0.1 * t.sin(),
+                dq: 0.1 * t.cos(),
+                ddq: -0.1 * t.sin(),
+            };
+            let refs = [
+                traj.eval(t),
+                setpoint.reference(t, &joint, 1e-3),
+                imp.reference(t, &joint, 1e-3),
+            ];
+            for (i, c) in ctrls.iter_mut().enumerate() {
+                let r = &refs[(k + i) % refs.len()];
+                sum += c.step(0.9 * r.f, r, 1e-3).unwrap_or(0.0);
+            }
+            if k == 1000 {
+                ctrls[0].retune(retuned).unwrap();
+                ctrls[5]
+                    .switch(Gains::default_for(ControllerKind::Eeso), 1.0, 0.01)
+                    .unwrap();
+            }
         }
-        if k == 1000 {
-            ctrls[0].retune(retuned).unwrap();
-            ctrls[5]
-                .switch(Gains::default_for(ControllerKind::Eeso), 1.0, 0.01)
-                .unwrap();
-        }
-    }
-    let after = ALLOCS.load(Ordering::SeqCst);
+        sum
+    });
     assert!(sum.is_finite());
-    assert_eq!(after - before, 0, "allocations in the control path");
+    assert_eq!(allocations, 0, "allocations in the control path");
 }
