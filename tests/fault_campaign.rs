@@ -18,7 +18,9 @@ use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
 const PERIOD_NS: u64 = 1_000_000;
-const FAULT_AT_CYCLE: u64 = 3_000;
+/// The faults are scheduled at 3 s of simulated time. The simulator's lockstep clock is one period ahead of
+/// the loop's grid (the SYNC of cycle k takes the plant to (k+1)·T), so cycle 2999 is the first to see them.
+const FAULT_AT_CYCLE: u64 = 2_999;
 /// The latest a fault may be noticed after its injection (cycles), and zero torque after that.
 const DETECT_BOUND: u64 = 200;
 
