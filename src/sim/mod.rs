@@ -6,6 +6,7 @@
 pub mod bus;
 pub mod config;
 pub mod drive402;
+pub mod ethercat;
 pub mod faults;
 pub mod node;
 pub mod od;
