@@ -41,6 +41,7 @@ pub fn esc() -> Esc<DemoDrive> {
     Esc::new(&config(), DemoDrive::new(IDENTITY, NAME)).expect("valid ESC config")
 }
 
+#[allow(unused_imports)]
 pub use wire::*;
 
 mod wire {
@@ -129,4 +130,139 @@ mod wire {
         });
         block_on(or(fut, pump))
     }
+}
+
+/// A hand-built EtherCAT frame: Ethernet header from `src_mac`, then the datagrams, "more" bits set.
+pub fn frame(src_mac: [u8; 6], datagrams: &[(u8, u32, &[u8])]) -> Vec<u8> {
+    let mut f = vec![0xFF; 6];
+    f.extend_from_slice(&src_mac);
+    f.extend_from_slice(&0x88A4u16.to_be_bytes());
+    let body: usize = datagrams.iter().map(|(_, _, d)| 12 + d.len()).sum();
+    f.extend_from_slice(&((body as u16) | 0x1000).to_le_bytes());
+    for (i, (cmd, addr, data)) in datagrams.iter().enumerate() {
+        f.push(*cmd);
+        f.push(i as u8);
+        f.extend_from_slice(&addr.to_le_bytes());
+        let more = if i + 1 < datagrams.len() { 0x8000 } else { 0 };
+        f.extend_from_slice(&((data.len() as u16) | more).to_le_bytes());
+        f.extend_from_slice(&0u16.to_le_bytes());
+        f.extend_from_slice(data);
+        f.extend_from_slice(&0u16.to_le_bytes());
+    }
+    while f.len() < 60 {
+        f.push(0);
+    }
+    f
+}
+
+/// One returned datagram: address field (ADP|ADO or logical), data, working counter.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Returned {
+    pub addr: u32,
+    pub data: Vec<u8>,
+    pub wkc: u16,
+}
+
+impl Returned {
+    pub fn adp(&self) -> u16 {
+        self.addr as u16
+    }
+    pub fn u16(&self) -> u16 {
+        u16::from_le_bytes([self.data[0], self.data[1]])
+    }
+}
+
+/// The datagrams of a frame the ESC sent back.
+pub fn parse(f: &[u8]) -> Vec<Returned> {
+    let len = usize::from(u16::from_le_bytes([f[14], f[15]]) & 0x7FF);
+    let mut pos = 16;
+    let end = 16 + len;
+    let mut out = Vec::new();
+    while pos + 12 <= end {
+        let addr = u32::from_le_bytes(f[pos + 2..pos + 6].try_into().expect("4 bytes"));
+        let lw = u16::from_le_bytes([f[pos + 6], f[pos + 7]]);
+        let n = usize::from(lw & 0x7FF);
+        let data = f[pos + 10..pos + 10 + n].to_vec();
+        let wkc = u16::from_le_bytes([f[pos + 10 + n], f[pos + 11 + n]]);
+        out.push(Returned { addr, data, wkc });
+        pos += 12 + n;
+        if lw & 0x8000 == 0 {
+            break;
+        }
+    }
+    out
+}
+
+/// Physical address field of a configured-address or auto-increment datagram.
+pub fn phys(adp: u16, ado: u16) -> u32 {
+    u32::from(adp) | (u32::from(ado) << 16)
+}
+
+pub const ETHERCRAB_MAC: [u8; 6] = [0x10; 6];
+pub const SOEM_MAC: [u8; 6] = [0x01; 6];
+
+/// Send one frame through `esc` at `now`, return its datagrams.
+pub fn exchange<A: sead::sim::ethercat::EscApplication>(
+    esc: &mut Esc<A>,
+    now: u64,
+    datagrams: &[(u8, u32, &[u8])],
+) -> Vec<Returned> {
+    let mut f = frame(ETHERCRAB_MAC, datagrams);
+    let n = esc.process_frame(&mut f, now).expect("the ESC answers");
+    parse(&f[..n])
+}
+
+use sead::sim::ethercat::esc::cmd::{APWR, FPRD, FPWR};
+
+/// The station address the tests configure.
+pub const ST: u16 = 0x1000;
+
+pub fn sm(start: u16, len: u16, ctl: u8, enable: bool) -> [u8; 8] {
+    let [s0, s1] = start.to_le_bytes();
+    let [l0, l1] = len.to_le_bytes();
+    [s0, s1, l0, l1, ctl, 0, u8::from(enable), 0]
+}
+
+pub fn fmmu(logical: u32, len: u16, physical: u16, ty: u8) -> [u8; 16] {
+    let mut f = [0u8; 16];
+    f[0..4].copy_from_slice(&logical.to_le_bytes());
+    f[4..6].copy_from_slice(&len.to_le_bytes());
+    f[7] = 7;
+    f[8..10].copy_from_slice(&physical.to_le_bytes());
+    f[11] = ty;
+    f[12] = 1;
+    f
+}
+
+pub fn one<A: sead::sim::ethercat::EscApplication>(
+    esc: &mut Esc<A>,
+    c: u8,
+    addr: u32,
+    data: &[u8],
+) -> Returned {
+    exchange(esc, 0, &[(c, addr, data)]).remove(0)
+}
+
+pub fn al<A: sead::sim::ethercat::EscApplication>(esc: &mut Esc<A>, request: u16) -> (u16, u16) {
+    one(esc, FPWR, phys(ST, 0x0120), &request.to_le_bytes());
+    let s = one(esc, FPRD, phys(ST, 0x0130), &[0; 2]).u16();
+    let c = one(esc, FPRD, phys(ST, 0x0134), &[0; 2]).u16();
+    (s, c)
+}
+
+pub fn to_pre_op<A: sead::sim::ethercat::EscApplication>(esc: &mut Esc<A>) {
+    one(esc, APWR, phys(0, 0x0010), &ST.to_le_bytes());
+    one(esc, FPWR, phys(ST, 0x0800), &sm(0x1000, 128, 0x26, true));
+    one(esc, FPWR, phys(ST, 0x0808), &sm(0x1080, 128, 0x22, true));
+    assert_eq!(al(esc, 0x02), (0x02, 0));
+}
+
+pub fn to_op<A: sead::sim::ethercat::EscApplication>(esc: &mut Esc<A>) {
+    to_pre_op(esc);
+    one(esc, FPWR, phys(ST, 0x0810), &sm(0x1100, 4, 0x64, true));
+    one(esc, FPWR, phys(ST, 0x0818), &sm(0x1180, 17, 0x20, true));
+    one(esc, FPWR, phys(ST, 0x0600), &fmmu(0, 4, 0x1100, 0x02));
+    one(esc, FPWR, phys(ST, 0x0610), &fmmu(4, 17, 0x1180, 0x01));
+    assert_eq!(al(esc, 0x04), (0x04, 0));
+    assert_eq!(al(esc, 0x08), (0x08, 0));
 }
