@@ -6,35 +6,12 @@
 #![allow(dead_code)]
 
 use sead::sim::ethercat::demo::DemoDrive;
-use sead::sim::ethercat::{Esc, EscConfig, Identity, SiiConfig, SmLayout};
-
-pub const IDENTITY: Identity = Identity {
-    vendor_id: 0x0000_0A5E,
-    product_code: 0x5EA0_0001,
-    revision: 0x0001_0000,
-    serial: 0x0000_2A2A,
-};
-/// The General category's name string (SOEM's name, ethercrab's `description()`).
-pub const NAME: &str = "SEA drive (sim)";
-/// The order number string: what ethercrab reports as `name()` (as "EL2889" for a Beckhoff terminal).
-pub const ORDER: &str = "SEAD-ESC-1";
+#[allow(unused_imports)]
+pub use sead::sim::ethercat::demo::{IDENTITY, NAME, ORDER};
+use sead::sim::ethercat::{Esc, EscConfig};
 
 pub fn config() -> EscConfig {
-    EscConfig {
-        sii: SiiConfig {
-            identity: IDENTITY,
-            alias: 0x0000,
-            name: NAME.to_string(),
-            order: ORDER.to_string(),
-            sm: SmLayout::default(),
-            size_bytes: 2048,
-        },
-        ram_kib: 8,
-        sii_read_8: true,
-        sii_busy_ns: 0,
-        dc: true,
-        local_clock_offset_ns: 123_456_789,
-    }
+    sead::sim::ethercat::demo::esc_config()
 }
 
 pub fn esc() -> Esc<DemoDrive> {

@@ -1,6 +1,7 @@
 //! `sea-sim`: the simulated SEA. `experiment` runs the paper's experiments offline; `run` puts the emulated
 //! drive and sensor board on a CAN interface; `plot` turns a recording into a figure.
 
+mod ethercat;
 mod experiment;
 mod plot;
 mod run;
@@ -22,6 +23,8 @@ enum Cmd {
     Run(run::Args),
     /// Turn a telemetry recording (CSV) into a figure.
     Plot(plot::Args),
+    /// Emulate an EtherCAT SubDevice (register-level ESC) on a network interface.
+    Ethercat(ethercat::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -29,5 +32,6 @@ fn main() -> anyhow::Result<()> {
         Cmd::Experiment(a) => experiment::main(a),
         Cmd::Run(a) => run::main(a),
         Cmd::Plot(a) => plot::main(a),
+        Cmd::Ethercat(a) => ethercat::main(a),
     }
 }

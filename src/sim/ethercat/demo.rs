@@ -8,9 +8,41 @@
 //! TxPDO 0x1A01 = spring ADC 0x2100:1 (u16) + joint ADC 0x2100:2 (u16) + encoder 0x2100:3 (i32) +
 //! sample counter 0x2100:4 (u8), both assigned by 0x1C13. The assignment can be changed in PRE-OP.
 
-use super::{AlState, AlStatusCode, EscApplication, Identity};
+use super::{AlState, AlStatusCode, EscApplication, EscConfig, Identity, SiiConfig, SmLayout};
 use crate::io::canopen::sdo::SdoAbort;
 use crate::io::cia402::{Cia402State, Command, MODE_CST, cw, transition};
+
+/// The simulated SubDevice's identity (SII words 0x0008-0x000F and object 0x1018).
+pub const IDENTITY: Identity = Identity {
+    vendor_id: 0x0000_0A5E,
+    product_code: 0x5EA0_0001,
+    revision: 0x0001_0000,
+    serial: 0x0000_2A2A,
+};
+/// The General category's name string (SOEM's name, ethercrab's `description()`, object 0x1008).
+pub const NAME: &str = "SEA drive (sim)";
+/// The order number string: what ethercrab reports as `name()` (as "EL2889" for a Beckhoff terminal).
+pub const ORDER: &str = "SEAD-ESC-1";
+
+/// The ESC of the simulated SEA drive: 2 KiB SII with 8-byte reads, 8 KiB RAM, 128-byte mailboxes,
+/// DC offered.
+pub fn esc_config() -> EscConfig {
+    EscConfig {
+        sii: SiiConfig {
+            identity: IDENTITY,
+            alias: 0,
+            name: NAME.to_string(),
+            order: ORDER.to_string(),
+            sm: SmLayout::default(),
+            size_bytes: 2048,
+        },
+        ram_kib: 8,
+        sii_read_8: true,
+        sii_busy_ns: 0,
+        dc: true,
+        local_clock_offset_ns: 123_456_789,
+    }
+}
 
 pub const RXPDO: u16 = 0x1600;
 pub const TXPDO_DRIVE: u16 = 0x1A00;

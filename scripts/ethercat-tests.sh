@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# Builds and runs the EtherCAT tests that need a network interface (`--features ethercat-tests --test
+# esc_veth`): a network namespace with a veth pair ecA <-> ecB, `sea-sim ethercat` on ecB and ethercrab's
+# MainDevice (the test binary) on ecA, over AF_PACKET. Needs root (namespaces, CAP_NET_RAW). The
+# namespace and the simulator are removed on every exit path, failures and signals included.
+# Arguments go to the test binary (e.g. a test name filter).
+#
+# Environment: RUST_* and SEAD_* variables reach the tests.
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+log() { echo "ethercat-tests: $*" >&2; }
+
+[[ $(id -u) -eq 0 ]] || { log "needs root (network namespace, AF_PACKET)"; exit 1; }
+
+# cargo prints one JSON message per artifact; pick the executables of the named target.
+artifact() {
+    python3 -c '
+import json, sys
+want = sys.argv[1]
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == want and m.get("executable"):
+        print(m["executable"])
+' "$1"
+}
+
+log "building sea-sim and the esc_veth test binary"
+sim_bin=$(cargo build --bin sea-sim --message-format=json-render-diagnostics | artifact sea-sim)
+test_bin=$(cargo test --features ethercat-tests --test esc_veth --no-run --message-format=json-render-diagnostics |
+    artifact esc_veth)
+[[ -x $sim_bin && -x $test_bin ]] || { log "cargo built no sea-sim or esc_veth binary"; exit 1; }
+export CARGO_MANIFEST_DIR=$root CARGO_PKG_NAME=sead
+
+ns=sead-ecat-$$
+sim_pid=
+cleanup() {
+    local rc=$?
+    if [[ -n $sim_pid ]] && kill -0 "$sim_pid" 2>/dev/null; then
+        kill -TERM "$sim_pid" 2>/dev/null || true
+        wait "$sim_pid" 2>/dev/null || true
+    fi
+    # Anything else still inside the namespace was started here too.
+    local pids
+    pids=$(ip netns pids "$ns" 2>/dev/null || true)
+    [[ -z $pids ]] || kill -KILL $pids 2>/dev/null || true
+    ip netns del "$ns" 2>/dev/null || true
+    exit "$rc"
+}
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+
+log "namespace $ns: veth ecA <-> ecB"
+ip netns add "$ns"
+in_ns() { ip netns exec "$ns" "$@"; }
+in_ns ip link set lo up
+in_ns ip link add ecA type veth peer name ecB
+for dev in ecA ecB; do
+    # No IPv6 autoconfiguration chatter on the segment.
+    in_ns sysctl -qw "net.ipv6.conf.$dev.disable_ipv6=1" 2>/dev/null || true
+    in_ns ip link set "$dev" up
+done
+
+# `ip netns exec` execs the program, so $! is the simulator itself.
+ip netns exec "$ns" "$sim_bin" ethercat --iface ecB &
+sim_pid=$!
+sleep 0.3
+kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }
+
+test_args=(--test-threads=1)
+if [[ " $* " != *" --color"* ]]; then
+    if [[ -t 1 ]]; then test_args+=(--color=always); else test_args+=(--color=never); fi
+fi
+test_args+=("$@")
+
+log "running the tests on ecA"
+in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
