@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds and runs the EtherCAT tests that need a network interface (`--features ethercat-tests --test
 # esc_veth`): a network namespace with a veth pair ecA <-> ecB, `sea-sim ethercat` on ecB and ethercrab's
-# MainDevice (the test binary) on ecA, over AF_PACKET. Needs root (namespaces, CAP_NET_RAW). The
+# MainDevice (the test binary) on ecA, over AF_PACKET; then SOEM (tests/esc_soem.py) if pysoem is installed. Needs root (namespaces, CAP_NET_RAW). The
 # namespace and the simulator are removed on every exit path, failures and signals included.
 # Arguments go to the test binary (e.g. a test name filter).
 #
@@ -77,3 +77,11 @@ test_args+=("$@")
 
 log "running the tests on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
+
+# SOEM, the other common MainDevice, through pysoem when it is installed.
+if python3 -c 'import pysoem' 2>/dev/null; then
+    log "SOEM (pysoem) on ecA"
+    in_ns env SEAD_ETHERCAT_IFACE=ecA python3 "$root/tests/esc_soem.py"
+else
+    log "pysoem not installed: SOEM check skipped (pip install pysoem)"
+fi
