@@ -64,3 +64,35 @@ fn a_thousand_frames_allocate_nothing() {
     assert_eq!(e.stats().watchdog_expiries, 0);
     assert_eq!(e.app().s.outputs_seen, 1000);
 }
+
+#[test]
+fn the_simulated_drive_behind_the_esc_allocates_nothing_per_frame() {
+    alloc_count::assert_counting();
+    let mut e =
+        sead::sim::ethercat::sim_drive::sim_esc(&sead::sim::SimParams::default()).expect("sim ESC");
+    to_op(&mut e);
+    let mut outputs = [0u8; 21];
+    outputs[0..2].copy_from_slice(&0x000Fu16.to_le_bytes());
+    outputs[2..4].copy_from_slice(&200i16.to_le_bytes());
+    let cycle = frame(
+        ETHERCRAB_MAC,
+        &[(LRW, 0, &outputs), (FPRD, phys(ST, 0x0130), &[0; 2])],
+    );
+    let mut buf = [0u8; 256];
+    let (allocations, replies) = alloc_count::allocations_in(|| {
+        let mut replies = 0u32;
+        for k in 0..1000u64 {
+            let b = &mut buf[..cycle.len()];
+            b.copy_from_slice(&cycle);
+            if e.process_frame(b, k * 1_000_000).is_ok() {
+                replies += 1;
+            }
+        }
+        replies
+    });
+    assert_eq!((replies, allocations), (1000, 0));
+    assert!(
+        e.app().stats.syncs >= 1000,
+        "every outputs buffer is a SYNC for the node"
+    );
+}

@@ -10,7 +10,7 @@ import time
 
 import pysoem
 
-VENDOR, PRODUCT = 0x0000_0A5E, 0x5EA0_0001
+PRODUCT = 0x5EA0_0001
 
 
 def main() -> int:
@@ -20,7 +20,10 @@ def main() -> int:
         found = master.config_init()
         assert found == 1, f"found {found} SubDevices"
         sd = master.slaves[0]
-        assert (sd.man, sd.id) == (VENDOR, PRODUCT), (hex(sd.man), hex(sd.id))
+        assert sd.id == PRODUCT, hex(sd.id)
+        # The SII identity is the object dictionary's 0x1018.
+        assert struct.unpack("<I", sd.sdo_read(0x1018, 1))[0] == sd.man
+        assert struct.unpack("<I", sd.sdo_read(0x1018, 2))[0] == sd.id
         print(f"soem: found '{sd.name}' vendor {sd.man:#010x} product {sd.id:#010x}")
         assert struct.unpack("<I", sd.sdo_read(0x1000, 0))[0] == 0x0002_0192
         try:
@@ -28,6 +31,7 @@ def main() -> int:
             raise AssertionError("no abort for an unknown object")
         except pysoem.SdoError as e:
             assert e.abort_code == 0x0602_0000, hex(e.abort_code)
+        sd.sdo_write(0x6060, 0, bytes([10]))  # cyclic synchronous torque
         master.config_map()
         assert (len(sd.output), len(sd.input)) == (4, 17), (len(sd.output), len(sd.input))
         assert master.state_check(pysoem.SAFEOP_STATE, 50_000) == pysoem.SAFEOP_STATE, "SAFE-OP"
@@ -58,7 +62,7 @@ def main() -> int:
         print(f"soem: OP, expected working counter {expected}, {bad} mismatches and {lost} timeouts in 1000 cycles, "
               f"statusword {statusword:#06x}, torque actual {torque}")
         assert expected == 3 and bad == 0 and lost == 0
-        assert statusword & 0x6F == 0x27 and torque == 250
+        assert statusword & 0x6F == 0x27 and 150 <= torque <= 300
         master.state = pysoem.INIT_STATE
         master.write_state()
     finally:

@@ -1,12 +1,12 @@
 //! ethercrab's MainDevice over a real network interface (AF_PACKET, one end of a veth pair) against
-//! `sea-sim ethercat` on the other end. Needs root (CAP_NET_RAW); `scripts/ethercat-tests.sh` creates the
+//! `sea-sim ethercat` (the simulated drive + plant, or `--demo`) on the other end. Needs root (CAP_NET_RAW); `scripts/ethercat-tests.sh` creates the
 //! namespace and the veth pair, starts the simulator and runs this with `SEAD_ETHERCAT_IFACE` set.
 //! Tests run one at a time (`--test-threads=1`): each one initialises the segment from scratch.
 
 use ethercrab::error::{Error, MailboxError};
 use ethercrab::std::{ethercat_now, tx_rx_task};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
-use sead::io::cia402::{Cia402State, Command};
+use sead::io::cia402::{Cia402State, Command, MODE_CST};
 use sead::sim::ethercat::demo::{IDENTITY, NAME, ORDER};
 use std::time::{Duration, Instant};
 
@@ -58,20 +58,25 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
             Some(NAME)
         );
         let id = sd.identity();
+        assert_eq!(id.product_id, IDENTITY.product_code);
+        // The SII identity is the object dictionary's 0x1018.
+        let od = |sub: u8| block_on(sd.sdo_read::<u32>(0x1018, sub)).expect("0x1018");
         assert_eq!(
-            (id.vendor_id, id.product_id, id.serial),
-            (IDENTITY.vendor_id, IDENTITY.product_code, IDENTITY.serial)
+            (id.vendor_id, id.product_id, id.revision, id.serial),
+            (od(1), od(2), od(3), od(4))
         );
         let mut sii = [0u8; 16];
         block_on(sd.eeprom_read_raw(&md, 0x0008, &mut sii)).expect("SII read");
         assert_eq!(
-            u32::from_le_bytes(sii[0..4].try_into().unwrap()),
-            IDENTITY.vendor_id
+            u32::from_le_bytes(sii[4..8].try_into().unwrap()),
+            IDENTITY.product_code
         );
         // The mapping read back by SDO.
         assert_eq!(block_on(sd.sdo_read::<u16>(0x1C12, 1)), Ok(0x1600));
         assert_eq!(block_on(sd.sdo_read::<u32>(0x1600, 2)), Ok(0x6071_0010));
         assert_eq!(block_on(sd.sdo_read::<u8>(0x1C13, 0)), Ok(2));
+        block_on(sd.sdo_write(0x6060, 0, MODE_CST)).expect("CST");
+        assert_eq!(block_on(sd.sdo_read::<i8>(0x6061, 0)), Ok(MODE_CST));
         match block_on(sd.sdo_read::<u32>(0x2FFF, 0)) {
             Err(Error::Mailbox(MailboxError::Aborted { code, .. })) => {
                 assert_eq!(u32::from(code), 0x0602_0000)
@@ -126,7 +131,11 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
             Cia402State::from_statusword(u16::from_le_bytes([i[0], i[1]])),
             Some(Cia402State::OperationEnabled)
         );
-        assert_eq!(i16::from_le_bytes([i[2], i[3]]), 250);
+        let torque = i16::from_le_bytes([i[2], i[3]]);
+        assert!(
+            (150..=300).contains(&torque),
+            "torque actual {torque} ‰ follows the 250 ‰ target"
+        );
     }
 
     // The MainDevice stops sending process data: the SubDevice's SM watchdog (100 ms) takes it out of OP.
@@ -136,7 +145,12 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
         Err(Error::SubDevice(code)) => assert_eq!(u16::from(code), 0x001B),
         other => panic!("expected the SM watchdog code, got {other:?}"),
     }
-    let resp = block_on(group.tx_rx(&md)).expect("tx_rx");
+    // SAFE-OP inputs stay live: the drive is no longer enabled and its torque falls to zero.
+    let mut resp = block_on(group.tx_rx(&md)).expect("tx_rx");
+    for _ in 0..50 {
+        std::thread::sleep(Duration::from_millis(1));
+        resp = block_on(group.tx_rx(&md)).expect("tx_rx");
+    }
     assert_eq!(resp.subdevice_states[0], SubDeviceState::SafeOp);
     let io = sd.io_raw();
     let i = io.inputs();
@@ -145,8 +159,9 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
         0,
         "torque actual dropped to zero"
     );
-    assert_eq!(
-        Cia402State::from_statusword(u16::from_le_bytes([i[0], i[1]])),
-        Some(Cia402State::Fault)
+    let state = Cia402State::from_statusword(u16::from_le_bytes([i[0], i[1]]));
+    assert!(
+        state.is_some_and(|s| s != Cia402State::OperationEnabled),
+        "drive state {state:?}"
     );
 }

@@ -25,6 +25,7 @@ mod wire {
     use super::*;
     use ethercrab::{PduRx, PduTx};
     use futures_lite::future::{block_on, or};
+    use sead::sim::ethercat::EscApplication;
     use std::cell::{Cell, RefCell};
     use std::future::{Future, poll_fn};
     use std::task::Poll;
@@ -52,8 +53,8 @@ mod wire {
     }
 
     /// ethercrab's side of the PDU loop wired to the ESC.
-    pub struct Wire {
-        pub esc: Esc<DemoDrive>,
+    pub struct Wire<A = DemoDrive> {
+        pub esc: Esc<A>,
         tx: PduTx<'static>,
         rx: PduRx<'static>,
         buf: Vec<u8>,
@@ -61,8 +62,8 @@ mod wire {
         pub lost: u64,
     }
 
-    impl Wire {
-        pub fn new(esc: Esc<DemoDrive>, tx: PduTx<'static>, rx: PduRx<'static>) -> RefCell<Self> {
+    impl<A: EscApplication> Wire<A> {
+        pub fn new(esc: Esc<A>, tx: PduTx<'static>, rx: PduRx<'static>) -> RefCell<Self> {
             RefCell::new(Self {
                 esc,
                 tx,
@@ -98,7 +99,11 @@ mod wire {
     }
 
     /// Run one of ethercrab's futures to completion with the ESC answering its frames.
-    pub fn run<F: Future>(wire: &RefCell<Wire>, clock: &Clock, fut: F) -> F::Output {
+    pub fn run<A: EscApplication, F: Future>(
+        wire: &RefCell<Wire<A>>,
+        clock: &Clock,
+        fut: F,
+    ) -> F::Output {
         let pump = poll_fn(|cx| {
             let mut w = wire.borrow_mut();
             w.tx.replace_waker(cx.waker());

@@ -5,8 +5,9 @@
 //! out (its own replies) are skipped. Timers (SM watchdog, SYNC0) run from `poll` between frames.
 //! Needs CAP_NET_RAW. SIGINT / SIGTERM end it.
 //!
-//! The application behind the ESC is `DemoDrive` (CiA 402 torque mapping); the simulated drive, sensor
-//! board and plant of `sea-sim run` come next.
+//! Behind the ESC sits the simulated drive, sensor board and plant of `sea-sim run` (`SimDrive` over
+//! `SimNode`, default parameters, lockstep: one plant period per SYNC0 or per outputs buffer), or with
+//! `--demo` the small `DemoDrive`.
 
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,9 +15,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+use sead::sim::SimParams;
 use sead::sim::ethercat::demo::{self, DemoDrive};
 use sead::sim::ethercat::esc::ETHERTYPE_ECAT;
-use sead::sim::ethercat::{AlStatusCode, Esc, FrameError};
+use sead::sim::ethercat::sim_drive::sim_esc;
+use sead::sim::ethercat::{AlStatusCode, Esc, EscApplication, FrameError};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -26,6 +29,12 @@ pub struct Args {
     /// Station alias (SII word 4, register 0x0012).
     #[arg(long, default_value_t = 0)]
     alias: u16,
+    /// Put the small demo application behind the ESC instead of the simulated drive and plant.
+    #[arg(long)]
+    demo: bool,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -192,13 +201,34 @@ impl RawSocket {
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     install_signal_handlers()?;
-    let mut cfg = demo::esc_config();
-    cfg.sii.alias = args.alias;
-    let mut esc =
-        Esc::new(&cfg, DemoDrive::new(demo::IDENTITY, demo::NAME)).context("building the ESC")?;
     let socket = RawSocket::open(&args.iface)?;
+    if args.demo {
+        let mut cfg = demo::esc_config();
+        cfg.sii.alias = args.alias;
+        let app = DemoDrive::new(demo::IDENTITY, demo::NAME);
+        let esc = Esc::new(&cfg, app).context("building the ESC")?;
+        serve(esc, &socket, &args, "demo drive")
+    } else {
+        if args.alias != 0 {
+            bail!("--alias is only supported with --demo for now");
+        }
+        let params = SimParams {
+            seed: args.seed,
+            ..SimParams::default()
+        };
+        let esc = sim_esc(&params).context("building the simulated drive")?;
+        serve(esc, &socket, &args, "simulated drive + plant")
+    }
+}
+
+fn serve<A: EscApplication>(
+    mut esc: Esc<A>,
+    socket: &RawSocket,
+    args: &Args,
+    what: &str,
+) -> anyhow::Result<()> {
     eprintln!(
-        "sea-sim ethercat: SubDevice '{}' on {} (EtherType 0x88A4)",
+        "sea-sim ethercat: SubDevice '{}' ({what}) on {} (EtherType 0x88A4)",
         demo::ORDER,
         args.iface
     );

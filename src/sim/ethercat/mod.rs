@@ -7,10 +7,11 @@
 //! - [`Esc`] (`esc.rs`) is sans-IO: `process_frame(&mut frame, now_ns)` rewrites one Ethernet frame in
 //!   place and says whether to send it back; `poll(now_ns)` runs the timers (SM watchdog, SYNC0, SII
 //!   busy). No clock, no socket, no allocation after `new`. In-process tests feed it from ethercrab's
-//!   `PduTx`/`PduRx`; `sea-sim ethercat` (later) puts it on an AF_PACKET socket.
+//!   `PduTx`/`PduRx`; `sea-sim ethercat` puts it on an AF_PACKET socket.
 //! - Behind the ESC's PDI sits an [`EscApplication`]: the object dictionary (SDO), the process data
-//!   (outputs in, inputs out), AL state changes, watchdog expiry and SYNC0. [`demo::DemoDrive`] is a small
-//!   one with the CiA 402 torque mapping; the simulated drive + sensor board + plant is the next one.
+//!   (outputs in, inputs out), AL state changes, watchdog expiry and SYNC0. [`sim_drive::SimDrive`] puts
+//!   the CAN face's simulated drive + sensor board + plant there; [`demo::DemoDrive`] is a small stand-in
+//!   with the same CiA 402 torque mapping.
 //! - `sii.rs` builds the EEPROM image, `al.rs` holds the state-machine rules and AL status codes,
 //!   `mailbox.rs` the mailbox header and the CoE SDO server, `regs.rs` the register map.
 
@@ -20,6 +21,7 @@ pub mod esc;
 pub mod mailbox;
 pub mod regs;
 pub mod sii;
+pub mod sim_drive;
 
 pub use al::{AlState, AlStatusCode};
 pub use esc::{Esc, EscConfig, EscError, EscFaults, EscStats, FrameError};

@@ -1,0 +1,144 @@
+//! ethercrab in-process against the simulated drive + sensor board + plant (`SimDrive` over `SimNode`)
+//! behind the ESC: objects and aborts from the CAN face's dictionary, CST, the 402 enable sequence over
+//! process data, torque reaching the plant, sensor inputs, SM watchdog → zero torque and drive disabled.
+
+mod esc_support;
+
+use esc_support::{Clock, Wire, run};
+use ethercrab::error::{Error, MailboxError};
+use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use sead::io::cia402::{Cia402State, Command, MODE_CST};
+use sead::sim::SimParams;
+use sead::sim::ethercat::AlState;
+use sead::sim::ethercat::sim_drive::sim_esc;
+use std::time::Duration;
+
+const FRAME_DATA: usize = PduStorage::element_size(1100);
+
+#[test]
+fn simulated_drive_over_ethercat() {
+    static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
+    let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
+    let md = MainDevice::new(
+        pdu_loop,
+        Timeouts {
+            pdu: Duration::from_millis(20),
+            ..Timeouts::default()
+        },
+        MainDeviceConfig {
+            dc_static_sync_iterations: 20,
+            ..MainDeviceConfig::default()
+        },
+    );
+    let wire = Wire::new(
+        sim_esc(&SimParams::default()).expect("simulated ESC"),
+        tx,
+        rx,
+    );
+    let clock = Clock::new();
+    let now = || clock.now();
+    let group = run(&wire, &clock, md.init_single_group::<4, 64>(now)).expect("init");
+    let sd = group.subdevice(&md, 0).expect("subdevice 0");
+    assert_eq!(
+        sd.identity().product_id,
+        0x5EA0_0001,
+        "SII identity = the node's 0x1018"
+    );
+    // The CAN face's objects, through the mailbox.
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<u32>(0x1000, 0)),
+        Ok(0x0002_0192)
+    );
+    let name = run(&wire, &clock, sd.sdo_read::<[u8; 26]>(0x1008, 0))
+        .expect("device name (segmented on CAN)");
+    assert_eq!(&name, b"sead sea-sim CiA 402 drive");
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<u32>(0x1A00, 3)),
+        Ok(0x6064_0020)
+    );
+    run(&wire, &clock, sd.sdo_write(0x6060, 0, MODE_CST)).expect("CST");
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<i8>(0x6061, 0)),
+        Ok(MODE_CST)
+    );
+    let rated = run(&wire, &clock, sd.sdo_read::<u32>(0x6076, 0)).expect("rated torque");
+    assert!(rated > 0);
+    match run(&wire, &clock, sd.sdo_read::<u32>(0x2FFF, 0)) {
+        Err(Error::Mailbox(MailboxError::Aborted { code, .. })) => {
+            assert_eq!(u32::from(code), 0x0602_0000)
+        }
+        other => panic!("expected an abort, got {other:?}"),
+    }
+    match run(&wire, &clock, sd.sdo_write(0x1000, 0, 1u32)) {
+        Err(Error::Mailbox(MailboxError::Aborted { code, .. })) => {
+            assert_eq!(u32::from(code), 0x0601_0002)
+        }
+        other => panic!("expected a read-only abort, got {other:?}"),
+    }
+    let group = run(&wire, &clock, group.into_op(&md)).expect("OP");
+    let steps = [
+        Command::Shutdown,
+        Command::SwitchOn,
+        Command::EnableOperation,
+    ];
+    let mut counters = Vec::new();
+    for k in 0..300usize {
+        {
+            let sd = group.subdevice(&md, 0).expect("subdevice 0");
+            let mut io = sd.io_raw_mut();
+            let o = io.outputs();
+            o[0..2].copy_from_slice(&steps[(k / 5).min(2)].controlword().to_le_bytes());
+            o[2..4].copy_from_slice(&200i16.to_le_bytes());
+        }
+        let resp = run(&wire, &clock, group.tx_rx(&md)).expect("tx_rx");
+        assert_eq!(resp.working_counter, 3);
+        counters.push(group.subdevice(&md, 0).expect("sd").io_raw().inputs()[16]);
+    }
+    let sd = group.subdevice(&md, 0).expect("subdevice 0");
+    let i = sd.io_raw().inputs().to_vec();
+    let statusword = u16::from_le_bytes([i[0], i[1]]);
+    assert_eq!(
+        Cia402State::from_statusword(statusword),
+        Some(Cia402State::OperationEnabled),
+        "{statusword:#06x}"
+    );
+    let torque_actual = i16::from_le_bytes([i[2], i[3]]);
+    assert!(
+        torque_actual > 150,
+        "torque actual {torque_actual} ‰ follows the 200 ‰ target"
+    );
+    counters.dedup();
+    assert!(
+        counters.len() > 250,
+        "the sensor counter moves every cycle ({} distinct)",
+        counters.len()
+    );
+    {
+        let w = wire.borrow();
+        let app = w.esc.app();
+        assert!(app.stats.syncs >= 300 && app.stats.sensor_frames >= 300 && app.stats.tpdos >= 290);
+        assert!(
+            app.node().current_command_a().abs() > 0.0,
+            "the plant gets current"
+        );
+    }
+    // The MainDevice goes silent: the SM watchdog stops the torque and disables the drive.
+    clock.skip(150_000_000);
+    wire.borrow_mut().esc.poll(clock.now());
+    {
+        let w = wire.borrow();
+        assert_eq!(w.esc.al_state(), AlState::SafeOp);
+        assert_eq!(w.esc.app().node().current_command_a(), 0.0, "zero torque");
+        assert_eq!(w.esc.app().stats.safe_stops, 2, "watchdog, then leaving OP");
+    }
+    // SAFE-OP inputs stay live: the drive reports itself disabled and the torque decays to zero.
+    for _ in 0..50 {
+        run(&wire, &clock, group.tx_rx(&md)).expect("tx_rx");
+        std::thread::sleep(Duration::from_micros(1100));
+    }
+    let sd = group.subdevice(&md, 0).expect("subdevice 0");
+    let i = sd.io_raw().inputs().to_vec();
+    let state = Cia402State::from_statusword(u16::from_le_bytes([i[0], i[1]]));
+    assert_eq!(state, Some(Cia402State::SwitchOnDisabled));
+    assert_eq!(i16::from_le_bytes([i[2], i[3]]), 0, "torque actual");
+}
