@@ -505,3 +505,21 @@ fn dc_latch_and_system_time() {
         0x000C
     );
 }
+
+#[test]
+fn mailbox_moved_out_of_memory_mid_frame_does_not_break_the_esc() {
+    let mut e = esc();
+    to_pre_op(&mut e);
+    // One frame fills SM0, then moves SM0 beyond the memory while it stays enabled.
+    let request = [0u8; 128];
+    let r = exchange(
+        &mut e,
+        0,
+        &[
+            (FPWR, phys(ST, 0x1000), &request),
+            (FPWR, phys(ST, 0x0800), &sm(0xF000, 128, 0x26, true)),
+        ],
+    );
+    assert_eq!(r.iter().map(|d| d.wkc).collect::<Vec<_>>(), [1, 1]);
+    assert_eq!(one(&mut e, FPRD, phys(ST, 0x0130), &[0; 2]).u16(), 0x02);
+}

@@ -313,7 +313,8 @@ impl<A: EscApplication> Esc<A> {
     }
 
     /// Process one Ethernet frame in place. `Ok(n)`: send `frame[..n]` back (to the MainDevice, as the
-    /// last SubDevice of the segment does); `Err`: no reply.
+    /// last SubDevice of the segment does); `Err`: no reply. As on a real ESC, which works on the frame
+    /// while it passes, the datagrams before a malformed one have taken effect.
     pub fn process_frame(&mut self, frame: &mut [u8], now_ns: u64) -> Result<usize, FrameError> {
         if frame.len() < ETH_HEADER + 2 {
             return Err(FrameError::TooShort(frame.len()));
@@ -475,11 +476,9 @@ impl<A: EscApplication> Esc<A> {
         let len = usize::from(self.get16(base + 2));
         let ctl = self.get8(base + 4);
         let enabled = self.get8(base + 6) & SM_ACT_ENABLE != 0;
-        let len = if start >= self.mem.len() {
-            0
-        } else {
-            len.min(self.mem.len() - start)
-        };
+        // An area outside the memory is empty (and its start clamped, so slices of it stay valid).
+        let start = start.min(self.mem.len());
+        let len = len.min(self.mem.len() - start);
         Sm {
             start,
             len,
