@@ -199,7 +199,27 @@ impl RawSocket {
     }
 }
 
+/// Seconds → ns for a time flag: finite, not negative, at most a day (and > 0 for the duration).
+fn seconds(flag: &str, value: Option<f64>, positive: bool) -> anyhow::Result<Option<u64>> {
+    let Some(s) = value else { return Ok(None) };
+    if !s.is_finite() || !(0.0..=86_400.0).contains(&s) || (positive && s == 0.0) {
+        bail!(
+            "{flag} must be a finite number of seconds in {}..=86400, got {s}",
+            if positive { "(0" } else { "[0" }
+        );
+    }
+    Ok(Some((s * 1e9) as u64))
+}
+
 pub fn main(args: Args) -> anyhow::Result<()> {
+    // Argument errors before the socket, so they show without CAP_NET_RAW.
+    seconds("--duration-s", args.duration_s, true)?;
+    seconds("--drop-out-of-op-at-s", args.drop_out_of_op_at_s, false)?;
+    seconds("--lose-frames-at-s", args.lose_frames_at_s, false)?;
+    seconds("--freeze-inputs-at-s", args.freeze_inputs_at_s, false)?;
+    if args.alias != 0 && !args.demo {
+        bail!("--alias is only supported with --demo for now");
+    }
     install_signal_handlers()?;
     let socket = RawSocket::open(&args.iface)?;
     if args.demo {
@@ -209,9 +229,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         let esc = Esc::new(&cfg, app).context("building the ESC")?;
         serve(esc, &socket, &args, "demo drive")
     } else {
-        if args.alias != 0 {
-            bail!("--alias is only supported with --demo for now");
-        }
         let params = SimParams {
             seed: args.seed,
             ..SimParams::default()
@@ -233,13 +250,10 @@ fn serve<A: EscApplication>(
         args.iface
     );
     let start = Instant::now();
-    let at = |s: Option<f64>| s.map(|s| (s * 1e9) as u64);
-    let (mut drop_at, mut lose_at, mut freeze_at) = (
-        at(args.drop_out_of_op_at_s),
-        at(args.lose_frames_at_s),
-        at(args.freeze_inputs_at_s),
-    );
-    let end = at(args.duration_s);
+    let mut drop_at = seconds("--drop-out-of-op-at-s", args.drop_out_of_op_at_s, false)?;
+    let mut lose_at = seconds("--lose-frames-at-s", args.lose_frames_at_s, false)?;
+    let mut freeze_at = seconds("--freeze-inputs-at-s", args.freeze_inputs_at_s, false)?;
+    let end = seconds("--duration-s", args.duration_s, true)?;
     let mut buf = [0u8; 2048];
     let (mut replies, mut dropped) = (0u64, 0u64);
     while !STOP.load(Ordering::SeqCst) {
