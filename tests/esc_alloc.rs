@@ -7,9 +7,16 @@ mod esc_support;
 use esc_support::{ETHERCRAB_MAC, ST, esc, frame, phys, to_op};
 use sead::sim::ethercat::esc::cmd::{FPRD, FPWR, FRMW, LRW};
 
+/// One test: the counter is process-wide while a thread counts, so two counting tests in parallel would
+/// see each other's allocations.
 #[test]
-fn a_thousand_frames_allocate_nothing() {
+fn the_per_frame_path_allocates_nothing() {
     alloc_count::assert_counting();
+    demo_drive_cycles_and_sdo();
+    simulated_drive_cycles();
+}
+
+fn demo_drive_cycles_and_sdo() {
     let mut e = esc();
     to_op(&mut e);
     let mut outputs = [0u8; 21];
@@ -65,9 +72,7 @@ fn a_thousand_frames_allocate_nothing() {
     assert_eq!(e.app().s.outputs_seen, 1000);
 }
 
-#[test]
-fn the_simulated_drive_behind_the_esc_allocates_nothing_per_frame() {
-    alloc_count::assert_counting();
+fn simulated_drive_cycles() {
     let mut e =
         sead::sim::ethercat::sim_drive::sim_esc(&sead::sim::SimParams::default()).expect("sim ESC");
     to_op(&mut e);
