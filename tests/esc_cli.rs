@@ -45,3 +45,20 @@ fn a_missing_interface_is_an_error() {
     let (code, _) = run(&[]);
     assert_eq!(code, Some(2), "clap: --iface is required");
 }
+
+#[test]
+fn config_errors_name_the_file() {
+    let (code, stderr) = run(&[
+        "--iface",
+        "sead-none0",
+        "--config",
+        "/nonexistent/sea-sim.toml",
+    ]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("/nonexistent/sea-sim.toml"), "{stderr}");
+    // The shipped example parses; then the missing interface is the error.
+    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sea-sim.toml");
+    let (code, stderr) = run(&["--iface", "sead-none0", "--config", example]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("no interface 'sead-none0'"), "{stderr}");
+}

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
 use sead::sim::SimParams;
+use sead::sim::config::SimConfig;
 use sead::sim::ethercat::demo::{self, DemoDrive};
 use sead::sim::ethercat::esc::ETHERTYPE_ECAT;
 use sead::sim::ethercat::sim_drive::sim_esc;
@@ -32,9 +33,13 @@ pub struct Args {
     /// Put the small demo application behind the ESC instead of the simulated drive and plant.
     #[arg(long)]
     demo: bool,
-    /// Seed of the simulated sensor noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// The simulated drive and plant: the `sea-sim run` TOML (see tests/data/sea-sim.toml), its
+    /// `[faults]` schedule included (drive fault, sensor drop/freeze/noise act on the EtherCAT inputs).
+    #[arg(long, conflicts_with = "demo")]
+    config: Option<std::path::PathBuf>,
+    /// Seed of the simulated sensor noise (overrides the config's).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -212,7 +217,7 @@ fn seconds(flag: &str, value: Option<f64>, positive: bool) -> anyhow::Result<Opt
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    // Argument errors before the socket, so they show without CAP_NET_RAW.
+    // Argument and config errors before the socket, so they show without CAP_NET_RAW.
     seconds("--duration-s", args.duration_s, true)?;
     seconds("--drop-out-of-op-at-s", args.drop_out_of_op_at_s, false)?;
     seconds("--lose-frames-at-s", args.lose_frames_at_s, false)?;
@@ -220,30 +225,34 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.alias != 0 && !args.demo {
         bail!("--alias is only supported with --demo for now");
     }
-    install_signal_handlers()?;
-    let socket = RawSocket::open(&args.iface)?;
     if args.demo {
         let mut cfg = demo::esc_config();
         cfg.sii.alias = args.alias;
         let app = DemoDrive::new(demo::IDENTITY, demo::NAME);
         let esc = Esc::new(&cfg, app).context("building the ESC")?;
-        serve(esc, &socket, &args, "demo drive")
+        serve(esc, &args, "demo drive")
     } else {
-        let params = SimParams {
-            seed: args.seed,
-            ..SimParams::default()
+        let mut params = match &args.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                SimConfig::parse(&text)
+                    .with_context(|| format!("parsing {}", path.display()))?
+                    .params()
+            }
+            None => SimParams::default(),
         };
+        if let Some(seed) = args.seed {
+            params.seed = seed;
+        }
         let esc = sim_esc(&params).context("building the simulated drive")?;
-        serve(esc, &socket, &args, "simulated drive + plant")
+        serve(esc, &args, "simulated drive + plant")
     }
 }
 
-fn serve<A: EscApplication>(
-    mut esc: Esc<A>,
-    socket: &RawSocket,
-    args: &Args,
-    what: &str,
-) -> anyhow::Result<()> {
+fn serve<A: EscApplication>(mut esc: Esc<A>, args: &Args, what: &str) -> anyhow::Result<()> {
+    install_signal_handlers()?;
+    let socket = RawSocket::open(&args.iface)?;
     eprintln!(
         "sea-sim ethercat: SubDevice '{}' ({what}) on {} (EtherType 0x88A4)",
         demo::ORDER,
