@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints, every test, the systemd units, then the vcan
-# tests (on the host's vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing step.
+# The one test command, locally and in CI: formatting, lints, every test, the systemd units, the EtherCAT
+# tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU guest where
+# this kernel has no CAN). Stops at the first failing step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
 set -euo pipefail
 
@@ -38,8 +39,8 @@ cargo fmt --check
 section "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
 
-section "cargo clippy --all-targets --features vcan-tests -- -D warnings"
-cargo clippy --all-targets --features vcan-tests -- -D warnings
+section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
+cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
 
 # The test steps' output is kept too, to add up their "test result:" lines at the end.
 results=$(mktemp "${TMPDIR:-/tmp}/sead-test-results.XXXXXX")
@@ -50,6 +51,9 @@ cargo test 2>&1 | tee -a "$results"
 
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh
+
+section "EtherCAT tests over veth (scripts/ethercat-tests.sh)"
+scripts/ethercat-tests.sh 2>&1 | tee -a "$results"
 
 section "vcan tests (scripts/vcan-tests.sh)"
 scripts/vcan-tests.sh "$@" 2>&1 | tee -a "$results"
