@@ -22,7 +22,10 @@ fn simulated_drive_over_ethercat() {
     let md = MainDevice::new(
         pdu_loop,
         Timeouts {
-            pdu: Duration::from_millis(20),
+            // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
+            // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
+            pdu: Duration::from_millis(200),
+            eeprom: Duration::from_secs(1),
             ..Timeouts::default()
         },
         MainDeviceConfig {

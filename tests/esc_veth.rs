@@ -28,7 +28,10 @@ fn main_device(storage: &'static PduStorage<FRAMES, FRAME_DATA>) -> MainDevice<'
     MainDevice::new(
         pdu_loop,
         Timeouts {
-            pdu: Duration::from_millis(20),
+            // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
+            // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
+            pdu: Duration::from_millis(100),
+            eeprom: Duration::from_secs(1),
             ..Timeouts::default()
         },
         MainDeviceConfig {
