@@ -9,14 +9,14 @@ use std::time::Duration;
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::{Bus, BusError, CanFrame, Received};
 use sead::io::canopen::nmt::is_sync;
-use sead::rt::channels::Channels;
-use sead::rt::channels::Envelope;
+use sead::rt::channels::{Applied, Channels, Envelope};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
+use sead::rt::lease::LeaseState;
 use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
-use sead::service::config::Settings;
+use sead::service::config::{GainKeys, Settings};
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
@@ -154,14 +154,55 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
     ALLOCATIONS.store(0, Relaxed);
     COUNTING.store(true, Relaxed);
     for k in 1000..11_000 {
-        if k == 5000 {
-            // Commands cross the queue and are applied without allocating either.
+        let send = |id, client, command| {
             ch.commands
                 .push(Envelope {
-                    id: 1,
-                    command: Command::Track(Target::Setpoint(15.0)),
+                    id,
+                    client,
+                    pid: 0,
+                    disable_seq: ch.disable.requested.load(Relaxed),
+                    command,
                 })
                 .expect("queue");
+        };
+        if k == 5000 {
+            // Commands cross the queue and are applied without allocating either: a lease, a setpoint
+            // and a retune from its holder, a refused one from another client.
+            send(1, 7, Command::Lease { ms: Some(50) });
+            send(2, 7, Command::Track(Target::Setpoint(15.0)));
+            send(
+                3,
+                7,
+                Command::Retune(GainKeys {
+                    wc: Some(12.0),
+                    ..GainKeys::default()
+                }),
+            );
+            send(4, 8, Command::Track(Target::Setpoint(-15.0)));
+            send(
+                5,
+                7,
+                Command::Retune(GainKeys {
+                    wo: Some(1e6),
+                    ..GainKeys::default()
+                }),
+            );
+            ch.lease.renew.store(7, Relaxed);
+        }
+        if k == 5100 {
+            // The holder went silent: its lease expires into the fallback (no allocation).
+            assert!(matches!(
+                ch.lease.snapshot().state,
+                LeaseState::Expired { .. }
+            ));
+        }
+        if k == 9000 {
+            // The disable line and a lease holder's disconnect.
+            send(6, 9, Command::Lease { ms: Some(1000) });
+            ch.disable.request();
+        }
+        if k == 9001 {
+            ch.lease.gone.store(9, Relaxed);
         }
         let s = c.step(k * 1_000_000, false, &ch);
         assert!(s.cmd_nm.is_finite());
@@ -173,7 +214,25 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         0,
         "allocations in 10 000 cycles ({what})"
     );
-    assert!(ch.acks.pop().is_some_and(|a| a.result.is_ok()), "{what}");
+    let acks: Vec<_> = std::iter::from_fn(|| ch.acks.pop()).collect();
+    let ok: Vec<bool> = acks.iter().map(|a| a.result.is_ok()).collect();
+    assert_eq!(
+        ok,
+        [true, true, true, false, false, true],
+        "{what}: {acks:?}"
+    );
+    assert!(
+        matches!(acks[2].result, Ok(Applied::Gains(_))),
+        "{what}: the retune answers with the applied gains"
+    );
+    assert_eq!(ch.disable.applied.load(Relaxed), 1, "{what}");
+    assert!(
+        matches!(
+            ch.lease.snapshot().state,
+            LeaseState::Expired { holder: 9, .. }
+        ),
+        "{what}"
+    );
 }
 
 /// One test, so that no other test thread allocates while this one counts.

@@ -2,15 +2,20 @@
 //! acknowledgements and telemetry out) and a status block of atomics. All storage is sized before the loop
 //! starts; the loop never blocks on any of it.
 
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::{
+    AtomicBool, AtomicU8, AtomicU64,
+    Ordering::{AcqRel, Acquire, Relaxed, Release},
+};
 
 use crossbeam::queue::ArrayQueue;
 
-use crate::control::{ControlConfigError, ModeKind};
+use crate::control::{ControlConfigError, Gains, ModeKind};
 use crate::io::actuator::ActuatorFault;
 use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
+use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
 use crate::rt::supervisor::{Fault, Refusal, State};
+use crate::service::config::GainError;
 
 /// Commands waiting for the next cycle boundary.
 pub const COMMAND_QUEUE: usize = 64;
@@ -49,6 +54,13 @@ pub struct Sample {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Envelope {
     pub id: u64,
+    /// Who sent it (the lease decides whether it may); `lease::LOCAL` for the daemon itself.
+    pub client: ClientId,
+    /// The client's process (0 when unknown), for the lease's messages and status.
+    pub pid: u32,
+    /// `DisableLine::requested` when it was queued: an `Enable` queued before a disable that overtook it
+    /// on the disable line is refused, never applied after it.
+    pub disable_seq: u64,
     pub command: Command,
 }
 
@@ -63,12 +75,143 @@ pub enum CommandError {
     Drive(ActuatorFault),
     #[error("the drive is still starting up")]
     DriveStarting,
+    #[error(transparent)]
+    Lease(#[from] LeaseRefusal),
+    #[error("refused: {0}")]
+    Gain(#[from] GainError),
+    #[error("refused: a disable was requested after this enable was sent; send enable again")]
+    SupersededByDisable,
+}
+
+/// What the loop did with a command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Applied {
+    Done,
+    /// The gains the loop now runs.
+    Gains(Gains),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ack {
     pub id: u64,
-    pub result: Result<(), CommandError>,
+    pub result: Result<Applied, CommandError>,
+}
+
+/// The way in for `disable` that no other request can block: a sequence the service side bumps and the
+/// loop reads at every cycle boundary before anything else, acknowledged by storing what it applied.
+#[derive(Debug, Default)]
+pub struct DisableLine {
+    /// Disables asked for so far.
+    pub requested: AtomicU64,
+    /// The highest `requested` value the loop has applied.
+    pub applied: AtomicU64,
+}
+
+impl DisableLine {
+    /// Ask for a disable; returns the sequence number to wait for in `applied`.
+    pub fn request(&self) -> u64 {
+        self.requested.fetch_add(1, AcqRel) + 1
+    }
+
+    /// Loop side: `Some(seq)` when a disable was asked for since the last call's answer.
+    pub fn take(&self, seen: u64) -> Option<u64> {
+        let r = self.requested.load(Acquire);
+        (r != seen).then_some(r)
+    }
+
+    /// Loop side: every disable up to `seq` is in effect.
+    pub fn applied(&self, seq: u64) {
+        self.applied.store(seq, Release);
+    }
+}
+
+/// The command lease as the loop publishes it, and the two things the service side forwards to it
+/// (renewals and disconnects of the holder; a client id each, 0 = none).
+#[derive(Debug, Default)]
+pub struct LeaseBlock {
+    /// 0 none, 1 held, 2 expired.
+    state: AtomicU8,
+    holder: AtomicU64,
+    pid: AtomicU64,
+    deadline_ns: AtomicU64,
+    /// 0 timeout, 1 disconnected.
+    why: AtomicU8,
+    /// A request of this client arrived: renew its lease if it holds it.
+    pub renew: AtomicU64,
+    /// This client's connection closed: its lease (if any) expires now.
+    pub gone: AtomicU64,
+}
+
+/// The lease as `status` shows it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LeaseSnapshot {
+    pub state: LeaseState,
+    /// Loop time at which a held lease expires (ns).
+    pub deadline_ns: u64,
+}
+
+impl LeaseBlock {
+    pub fn publish(&self, s: LeaseState) {
+        match s {
+            LeaseState::Free => self.state.store(0, Release),
+            LeaseState::Held {
+                holder,
+                pid,
+                deadline_ns,
+                ..
+            } => {
+                self.holder.store(holder, Relaxed);
+                self.pid.store(u64::from(pid), Relaxed);
+                self.deadline_ns.store(deadline_ns, Relaxed);
+                self.state.store(1, Release);
+            }
+            LeaseState::Expired { holder, pid, why } => {
+                self.holder.store(holder, Relaxed);
+                self.pid.store(u64::from(pid), Relaxed);
+                self.why.store(
+                    match why {
+                        Expiry::Timeout => 0,
+                        Expiry::Disconnected => 1,
+                    },
+                    Relaxed,
+                );
+                self.state.store(2, Release);
+            }
+        }
+    }
+
+    /// The client holding the lease now, if any.
+    pub fn holder(&self) -> Option<ClientId> {
+        (self.state.load(Acquire) == 1).then(|| self.holder.load(Relaxed))
+    }
+
+    pub fn snapshot(&self) -> LeaseSnapshot {
+        let code = self.state.load(Acquire);
+        let holder = self.holder.load(Relaxed);
+        let pid = self.pid.load(Relaxed) as u32;
+        let state = match code {
+            1 => LeaseState::Held {
+                holder,
+                pid,
+                ms: 0,
+                deadline_ns: self.deadline_ns.load(Relaxed),
+            },
+            2 => LeaseState::Expired {
+                holder,
+                pid,
+                why: if self.why.load(Relaxed) == 1 {
+                    Expiry::Disconnected
+                } else {
+                    Expiry::Timeout
+                },
+            },
+            _ => LeaseState::Free,
+        };
+        LeaseSnapshot {
+            state,
+            deadline_ns: self.deadline_ns.load(Relaxed),
+        }
+    }
 }
 
 /// Counters and latest values the loop publishes; read by `status` at any time.
@@ -179,6 +322,8 @@ pub struct Channels {
     pub status: LoopStatus,
     /// Asks the loop to stop safely (zero torque, drive disabled) and return.
     pub stop: AtomicBool,
+    pub disable: DisableLine,
+    pub lease: LeaseBlock,
 }
 
 impl Channels {
@@ -189,6 +334,8 @@ impl Channels {
             telemetry: ArrayQueue::new(telemetry_len.max(1)),
             status: LoopStatus::default(),
             stop: AtomicBool::new(false),
+            disable: DisableLine::default(),
+            lease: LeaseBlock::default(),
         }
     }
 }

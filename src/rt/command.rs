@@ -3,6 +3,7 @@
 //! socket's wire format (`service::protocol`) converts into these; the loop never sees the wire.
 
 use crate::control::{Gains, ModeKind};
+use crate::service::config::GainKeys;
 
 /// The force reference the loop should follow.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -29,6 +30,22 @@ pub enum Command {
         stiffness_nm_per_rad: f64,
     },
     Track(Target),
-    /// A complete, validated parameter set (same law: retune; another law: bumpless switch).
+    /// A complete, validated parameter set (same law: retune; another law: bumpless switch); SIGHUP.
     Gains(Gains),
+    /// Gain keys applied by the loop over the gains it runs (the one writer); the ack carries the result.
+    Retune(GainKeys),
+    /// Take, extend or (`ms = Some(0)`) release the command lease (`None`: the configured default).
+    Lease {
+        ms: Option<u32>,
+    },
+}
+
+impl Command {
+    /// Commands the lease holder owns: setpoints, mode and gains.
+    pub fn is_owned(&self) -> bool {
+        matches!(
+            self,
+            Command::Mode { .. } | Command::Track(_) | Command::Gains(_) | Command::Retune(_)
+        )
+    }
 }

@@ -5,21 +5,24 @@
 //! Architecture invariant: names no transport (no CAN, no CANopen) and reads no clock: the actuators get
 //! the cycle's grid time as a number and report the input-to-command latency themselves.
 
+use std::sync::atomic::Ordering::AcqRel;
+
 use crate::control::filters::FilteredDerivative;
 use crate::control::{
-    Controller, ForceController, ImpedanceParams, JointState, Mode, ModeKind, PrefilterParams,
-    Reference, SetpointFilter, Trajectory,
+    Controller, ForceController, Gains, ImpedanceParams, JointState, Mode, ModeKind,
+    PrefilterParams, Reference, SetpointFilter, Trajectory,
 };
 use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
 use crate::io::cia402::Cia402State;
 use crate::io::sensor::SensorMeasurement;
-use crate::rt::channels::{Ack, Channels, CommandError, Envelope, Sample};
+use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
 use crate::rt::command::{Command, Target};
+use crate::rt::lease::{Fallback, Lease, LeaseParams};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
     Fault, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams, Verdict,
 };
-use crate::service::config::{ReferenceSettings, Settings};
+use crate::service::config::{GainRanges, ReferenceSettings, Settings, apply_gains};
 
 /// The one axis this cycle controls.
 const AXIS: Axis = Axis::FIRST;
@@ -113,6 +116,12 @@ pub struct ControlCycle<A: ActuatorIo> {
     power: Power,
     pending_reset: Option<PendingReset>,
     cycle: u64,
+    /// Who may command setpoints, mode and gains.
+    lease: Lease,
+    /// The last disable sequence applied from `Channels::disable`.
+    disable_seen: u64,
+    /// What live gains may be.
+    gain_ranges: GainRanges,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -179,6 +188,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
             power: Power::Off,
             pending_reset: None,
             cycle: 0,
+            lease: Lease::new(LeaseParams {
+                default_ms: s.socket.lease_ms,
+                fallback: s.socket.on_lease_expired,
+            }),
+            disable_seen: 0,
+            gain_ranges: s.limits.gains,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -242,17 +257,28 @@ impl<A: ActuatorIo> ControlCycle<A> {
     }
 
     /// Apply one command; `None` when its answer comes in a later cycle (a fault reset).
-    fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<(), CommandError>> {
+    fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<Applied, CommandError>> {
+        if env.command.is_owned()
+            && let Err(e) = self.lease.authorize(env.client, env.pid, t_ns)
+        {
+            return Some(Err(e.into()));
+        }
+        // Whatever else it is, a request of the holder renews its lease.
+        self.lease.renew(env.client, t_ns);
+        let done = |r: Result<(), CommandError>| r.map(|()| Applied::Done);
         Some(match env.command {
-            Command::Enable => match self.io.feedback(AXIS).drive {
+            Command::Enable if env.disable_seq < self.disable_seen => {
+                Err(CommandError::SupersededByDisable)
+            }
+            Command::Enable => done(match self.io.feedback(AXIS).drive {
                 d if d.phase == DrivePhase::Failed => Err(CommandError::Drive(
                     d.fault.unwrap_or(ActuatorFault::LinkLost),
                 )),
                 _ => self.supervisor.enable().map_err(CommandError::from),
-            },
+            }),
             Command::Disable => {
                 self.supervisor.disable();
-                Ok(())
+                Ok(Applied::Done)
             }
             Command::Reset => {
                 if self.supervisor.state().fault().is_none() {
@@ -274,28 +300,70 @@ impl<A: ActuatorIo> ControlCycle<A> {
             Command::Mode {
                 mode,
                 stiffness_nm_per_rad,
-            } => self.set_mode(mode, stiffness_nm_per_rad, t_ns),
+            } => done(self.set_mode(mode, stiffness_nm_per_rad, t_ns)),
             Command::Track(target) => {
                 if let (Target::Setpoint(f), Mode::Setpoint(sp)) = (target, &mut self.mode) {
                     // A new streamed setpoint: the prefilter carries on from where it is.
                     sp.set(f);
                     self.target = target;
-                    return Some(Ok(()));
+                    return Some(Ok(Applied::Done));
                 }
                 self.target = target;
-                self.set_mode(ModeKind::Tracking, 0.0, t_ns)
+                done(self.set_mode(ModeKind::Tracking, 0.0, t_ns))
             }
-            Command::Gains(g) => self.controller.retune(g).map_err(CommandError::from),
+            Command::Gains(g) => self.retune(g),
+            Command::Retune(keys) => {
+                match apply_gains(*self.controller.gains(), &keys, self.torque_limit_nm) {
+                    Ok(g) => self.retune(g),
+                    Err(e) => Err(e.into()),
+                }
+            }
+            Command::Lease { ms } => self
+                .lease
+                .request(env.client, env.pid, ms, t_ns)
+                .map(|()| Applied::Done)
+                .map_err(CommandError::from),
         })
     }
 
+    /// The one writer of the running gains: checked against the configured ranges, then applied; the
+    /// answer is what runs now.
+    fn retune(&mut self, g: Gains) -> Result<Applied, CommandError> {
+        self.gain_ranges.check(&g)?;
+        self.controller.retune(g)?;
+        Ok(Applied::Gains(*self.controller.gains()))
+    }
+
+    /// What an expired lease leaves: zero interaction force, and with `disable` the drive off too.
+    fn lease_fallback(&mut self, f: Fallback, t_ns: u64) {
+        if f == Fallback::Disable {
+            self.supervisor.disable();
+        }
+        self.target = Target::Setpoint(0.0);
+        self.mode = Mode::ZeroForce;
+        self.mode_start_ns = t_ns;
+    }
+
     fn apply_commands(&mut self, ch: &Channels, t_ns: u64) {
+        // First, before anything else: the disable line, which no queued request can hold up.
+        if let Some(seq) = ch.disable.take(self.disable_seen) {
+            self.supervisor.disable();
+            self.disable_seen = seq;
+            ch.disable.applied(seq);
+        }
+        // The lease: its holder's renewals and disconnect, then its deadline on the loop's clock.
+        self.lease.renew(ch.lease.renew.swap(0, AcqRel), t_ns);
+        let gone = ch.lease.gone.swap(0, AcqRel);
+        if let Some(f) = self.lease.gone(gone).or_else(|| self.lease.tick(t_ns)) {
+            self.lease_fallback(f, t_ns);
+        }
         while let Some(env) = ch.commands.pop() {
             if let Some(result) = self.apply(env, t_ns) {
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
                 let _ = ch.acks.push(Ack { id: env.id, result });
             }
         }
+        ch.lease.publish(self.lease.state());
     }
 
     fn settle_reset(&mut self, ch: &Channels) {
@@ -310,7 +378,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 return;
             }
             Err(e) => Err(e.into()),
-        };
+        }
+        .map(|()| Applied::Done);
         self.pending_reset = None;
         let _ = ch.acks.push(Ack { id: p.id, result });
     }

@@ -6,6 +6,7 @@ pub mod channels;
 pub mod command;
 pub mod cycle;
 pub mod histogram;
+pub mod lease;
 pub mod limiter;
 pub mod os;
 pub mod probe;

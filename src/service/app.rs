@@ -223,7 +223,7 @@ fn run_with<A: ActuatorIo + Send + 'static>(
     let shared = Arc::new(Shared::new(
         ch.clone(),
         settings.limits,
-        settings.controller,
+        settings.socket.clone(),
         refused.is_empty(),
     ));
     {

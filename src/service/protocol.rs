@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::ModeKind;
 use crate::rt::command::{Command, Target};
 use crate::rt::histogram::Percentiles;
+use crate::rt::lease::{MAX_LEASE_MS, MIN_LEASE_MS};
 use crate::service::config::{GainKeys, Limits};
 
 /// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
@@ -43,6 +44,14 @@ pub enum Request {
     Subscribe {
         decimation: u32,
     },
+    /// Take (or extend) the command lease for `ms` (the configured `[socket] lease_ms` when absent); `ms = 0`
+    /// releases it (and leaves an expired lease's fallback).
+    Lease {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ms: Option<u32>,
+    },
+    /// Renew the lease this connection holds (any request does; this one does nothing else).
+    Renew {},
 }
 
 /// A mode on the wire is its name (`ModeKind::name`): "tracking", "zero-force", "impedance".
@@ -75,6 +84,8 @@ pub enum Action {
     Subscribe {
         decimation: u32,
     },
+    /// Renew this connection's lease (answered by the service side; the loop sees the renewal).
+    Renew,
 }
 
 /// Largest telemetry decimation a subscriber may ask (one sample per 10 s at 1 kHz).
@@ -96,6 +107,8 @@ pub enum RequestError {
     },
     #[error("a gains request needs at least one of wc, wo, alpha0, kp, ki, kd")]
     NoGains,
+    #[error(transparent)]
+    Gain(crate::service::config::GainError),
     #[error("record path must be an absolute path to a .csv file, got {0:?}")]
     RecordPath(String),
 }
@@ -192,6 +205,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             if keys == GainKeys::default() {
                 return Err(RequestError::NoGains);
             }
+            limits.gains.check_keys(&keys).map_err(RequestError::Gain)?;
             Action::Gains(keys)
         }
         Request::Record { path } => {
@@ -201,6 +215,20 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             Action::Record(path)
         }
         Request::RecordStop {} => Action::RecordStop,
+        Request::Lease { ms } => {
+            if let Some(ms) = ms
+                && ms != 0
+                && !(MIN_LEASE_MS..=MAX_LEASE_MS).contains(&ms)
+            {
+                return Err(RequestError::Invalid {
+                    field: "ms",
+                    value: f64::from(ms),
+                    problem: "must be 0 (release) or 10 to 600000 ms",
+                });
+            }
+            Action::Loop(Command::Lease { ms })
+        }
+        Request::Renew {} => Action::Renew,
         Request::Subscribe { decimation } => {
             if !(1..=MAX_DECIMATION).contains(&decimation) {
                 return Err(RequestError::Invalid {
@@ -234,6 +262,32 @@ pub struct Status {
     pub frame_to_command_us: Percentiles,
     pub recording: Option<String>,
     pub realtime: bool,
+    /// The command lease.
+    #[serde(default)]
+    pub lease: LeaseView,
+    /// Clients served now, of `max_clients`.
+    #[serde(default)]
+    pub clients: usize,
+    #[serde(default)]
+    pub max_clients: usize,
+}
+
+/// The command lease in `status`.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct LeaseView {
+    /// "none" (anyone may command), "held", or "expired" (the axis is in its fallback until a client takes
+    /// a new lease or releases it).
+    pub state: String,
+    /// Client number and process of the holder (or of the holder whose lease expired).
+    pub holder: Option<u64>,
+    pub holder_pid: Option<u32>,
+    /// Held: loop time left before it expires unless renewed.
+    pub expires_in_ms: Option<f64>,
+    pub expired: bool,
+    /// Expired: "timeout" or "disconnected".
+    pub reason: Option<String>,
+    /// What an expiry does: "zero-force" or "disable" (`[socket] on_lease_expired`).
+    pub fallback: String,
 }
 
 /// One telemetry line sent to a subscriber.
@@ -260,6 +314,9 @@ pub struct Reply {
     pub error: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub status: Option<Status>,
+    /// `gains`: the gains the loop applied and now runs.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub gains: Option<GainKeys>,
 }
 
 impl Reply {
@@ -268,6 +325,7 @@ impl Reply {
             ok: true,
             error: None,
             status: None,
+            gains: None,
         }
     }
 
@@ -276,6 +334,7 @@ impl Reply {
             ok: false,
             error: Some(e.to_string()),
             status: None,
+            gains: None,
         }
     }
 
@@ -284,6 +343,14 @@ impl Reply {
             ok: true,
             error: None,
             status: Some(s),
+            gains: None,
+        }
+    }
+
+    pub fn gains(g: GainKeys) -> Self {
+        Self {
+            gains: Some(g),
+            ..Self::ok()
         }
     }
 }

@@ -1,28 +1,45 @@
-//! Service side. The non-real-time side of the daemon: the control socket (newline-delimited JSON), telemetry
-//! fan-out to the recorder and subscribers, and the command path into the loop (validated here, applied
-//! there).
+//! Service side. The control socket: a bounded number of client slots (each a thread with a small stack,
+//! read and write timeouts), one overflow thread that lets any further connection ask `status` or
+//! `disable` once, the disable line into the loop that no other request can hold up, command ids without a
+//! lock held across waits and acknowledgements routed to the client that asked, and telemetry fan-out to
+//! the recorder and subscribers. Requests are validated here and applied by the loop, which also owns the
+//! running gains and the command lease.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::os::fd::AsRawFd;
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::Path;
-use std::sync::atomic::Ordering::Relaxed;
+use std::sync::atomic::Ordering::{AcqRel, Acquire, Relaxed};
+use std::sync::atomic::{AtomicU64, AtomicUsize};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::Receiver;
+use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 
 use crate::control::Gains;
-use crate::rt::channels::{Channels, Envelope, Sample};
+use crate::rt::channels::{Ack, Applied, Channels, Envelope, Sample};
 use crate::rt::command::Command;
-use crate::service::config::{Limits, apply_gains};
-use crate::service::protocol::{self, Action, Reply, Status, TelemetryLine};
+use crate::rt::lease::{ClientId, LOCAL, LeaseState};
+use crate::service::config::{Limits, SocketSettings, keys_of};
+use crate::service::protocol::{self, Action, LeaseView, Reply, Status, TelemetryLine};
 use crate::service::telemetry::Fanout;
 
 /// Longest request line accepted (bytes).
 pub const MAX_LINE: u64 = 4096;
 /// How long a client waits for the loop to acknowledge a command.
 const ACK_TIMEOUT: Duration = Duration::from_secs(2);
+/// Stack of a client thread (locked in memory with the rest under mlockall).
+pub const CLIENT_STACK_BYTES: usize = 128 * 1024;
+/// A client slot is given up after this long without a request (a subscriber is not reading requests).
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(300);
+/// A reply or telemetry line that cannot be written within this long ends the connection.
+pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
+/// Connections beyond the slots waiting for their one request; the oldest is turned away for a newer one.
+pub const OVERFLOW_CONNECTIONS: usize = 32;
+/// How long such a connection has to send its one request.
+pub const OVERFLOW_DEADLINE: Duration = Duration::from_secs(1);
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
@@ -37,14 +54,44 @@ pub enum ServerError {
     Chown(nix::Error),
 }
 
+/// One connection as the loop knows it: a number (never 0, which is the daemon itself) and its process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Peer {
+    pub client: ClientId,
+    pub pid: u32,
+}
+
+impl Peer {
+    /// The daemon itself (SIGHUP): never refused by a lease.
+    pub const LOCAL: Peer = Peer {
+        client: LOCAL,
+        pid: 0,
+    };
+}
+
+/// One client connection's state on the service side.
+#[derive(Debug)]
+pub struct Session {
+    pub peer: Peer,
+    /// A lease request of this connection was acknowledged: on disconnect the loop is told.
+    leased: bool,
+}
+
 /// What the socket threads share.
 pub struct Shared {
     pub ch: Arc<Channels>,
     limits: Limits,
-    gains: Mutex<Gains>,
-    next_id: Mutex<u64>,
+    socket: SocketSettings,
+    next_id: AtomicU64,
+    next_client: AtomicU64,
+    /// Who waits for which acknowledgement (held only to insert, remove and route, never across a wait).
+    pending: Mutex<HashMap<u64, Sender<Ack>>>,
     /// The recorder and the subscribers.
     telemetry: Mutex<Fanout>,
+    /// The recording's path for `status`, kept apart so that status never waits for the recorder.
+    recording: Mutex<Option<String>>,
+    /// Client slots taken.
+    clients: AtomicUsize,
     realtime: bool,
 }
 
@@ -60,14 +107,69 @@ pub enum Outcome {
 }
 
 impl Shared {
-    pub fn new(ch: Arc<Channels>, limits: Limits, gains: Gains, realtime: bool) -> Self {
+    pub fn new(ch: Arc<Channels>, limits: Limits, socket: SocketSettings, realtime: bool) -> Self {
         Self {
             ch,
             limits,
-            gains: Mutex::new(gains),
-            next_id: Mutex::new(0),
+            socket,
+            next_id: AtomicU64::new(0),
+            next_client: AtomicU64::new(0),
+            pending: Mutex::new(HashMap::new()),
             telemetry: Mutex::new(Fanout::default()),
+            recording: Mutex::new(None),
+            clients: AtomicUsize::new(0),
             realtime,
+        }
+    }
+
+    /// A new connection's session: the next client number and the peer's process.
+    pub fn session(&self, pid: u32) -> Session {
+        Session {
+            peer: Peer {
+                client: self.next_client.fetch_add(1, Relaxed) + 1,
+                pid,
+            },
+            leased: false,
+        }
+    }
+
+    pub fn clients(&self) -> usize {
+        self.clients.load(Relaxed)
+    }
+
+    fn lease_view(&self, time_s: f64) -> LeaseView {
+        let snap = self.ch.lease.snapshot();
+        let now_ns = (time_s * 1e9) as u64;
+        let fallback = self.socket.on_lease_expired.name().to_string();
+        match snap.state {
+            LeaseState::Free => LeaseView {
+                state: "none".into(),
+                fallback,
+                ..LeaseView::default()
+            },
+            LeaseState::Held {
+                holder,
+                pid,
+                deadline_ns,
+                ..
+            } => LeaseView {
+                state: "held".into(),
+                holder: Some(holder),
+                holder_pid: Some(pid),
+                expires_in_ms: Some(deadline_ns.saturating_sub(now_ns) as f64 / 1e6),
+                expired: false,
+                reason: None,
+                fallback,
+            },
+            LeaseState::Expired { holder, pid, why } => LeaseView {
+                state: "expired".into(),
+                holder: Some(holder),
+                holder_pid: Some(pid),
+                expires_in_ms: None,
+                expired: true,
+                reason: Some(why.name().into()),
+                fallback,
+            },
         }
     }
 
@@ -89,60 +191,101 @@ impl Shared {
             wake_latency_us: st.wake_latency.percentiles(),
             compute_us: st.compute.percentiles(),
             frame_to_command_us: st.frame_to_command.percentiles(),
-            recording: lock(&self.telemetry)
-                .recording()
-                .map(|p| p.display().to_string()),
+            recording: lock(&self.recording).clone(),
             realtime: self.realtime,
+            lease: self.lease_view(snap.time_s),
+            clients: self.clients(),
+            max_clients: self.socket.max_clients,
         }
     }
 
-    /// Queue a command for the loop and wait for its acknowledgement.
-    pub fn submit(&self, command: Command) -> Result<(), String> {
-        let mut next = lock(&self.next_id);
-        *next += 1;
-        let id = *next;
+    /// Hand every acknowledgement the loop has given to the client waiting for it (late ones are dropped).
+    pub fn route_acks(&self) {
+        while let Some(a) = self.ch.acks.pop() {
+            if let Some(tx) = lock(&self.pending).remove(&a.id) {
+                let _ = tx.try_send(a);
+            }
+        }
+    }
+
+    /// Queue a command for the loop and wait for its acknowledgement; no lock is held while waiting.
+    pub fn submit(&self, peer: Peer, command: Command) -> Result<Applied, String> {
         if self.ch.status.finished.load(Relaxed) {
             return Err("the control loop has stopped".into());
         }
-        self.ch
-            .commands
-            .push(Envelope { id, command })
-            .map_err(|_| "the command queue is full; try again".to_string())?;
+        let id = self.next_id.fetch_add(1, Relaxed) + 1;
+        let (tx, rx) = bounded(1);
+        lock(&self.pending).insert(id, tx);
+        let env = Envelope {
+            id,
+            client: peer.client,
+            pid: peer.pid,
+            disable_seq: self.ch.disable.requested.load(Acquire),
+            command,
+        };
+        if self.ch.commands.push(env).is_err() {
+            lock(&self.pending).remove(&id);
+            return Err("the command queue is full; try again".into());
+        }
         let deadline = Instant::now() + ACK_TIMEOUT;
-        while Instant::now() < deadline {
-            match self.ch.acks.pop() {
-                Some(a) if a.id == id => return a.result.map_err(|e| e.to_string()),
-                Some(_) => {} // a late answer to a request that timed out
-                None => std::thread::sleep(Duration::from_millis(1)),
+        loop {
+            self.route_acks();
+            match rx.recv_timeout(Duration::from_millis(1)) {
+                Ok(a) => return a.result.map_err(|e| e.to_string()),
+                Err(_) if Instant::now() >= deadline => break,
+                Err(_) => {}
             }
         }
+        lock(&self.pending).remove(&id);
         Err("no answer from the control loop".into())
     }
 
-    /// Apply gain keys over the running gains (validated before the loop sees them).
-    pub fn set_gains(&self, keys: &crate::service::config::GainKeys) -> Result<(), String> {
-        let current = *lock(&self.gains);
-        let g = apply_gains(current, keys, self.limits.torque_nm).map_err(|e| e.to_string())?;
-        self.replace_gains(g)
-    }
-
-    /// Hand a complete, validated parameter set to the loop (SIGHUP reload).
-    pub fn replace_gains(&self, g: Gains) -> Result<(), String> {
-        self.submit(Command::Gains(g))?;
-        *lock(&self.gains) = g;
+    /// Disable through the disable line: no queue, no lock; in effect at the loop's next cycle boundary,
+    /// answered once the loop has applied it.
+    pub fn disable(&self) -> Result<(), String> {
+        if self.ch.status.finished.load(Relaxed) {
+            return Err(
+                "the control loop has stopped (the drive was disabled when it stopped)".into(),
+            );
+        }
+        let seq = self.ch.disable.request();
+        let deadline = Instant::now() + ACK_TIMEOUT;
+        while self.ch.disable.applied.load(Acquire) < seq {
+            if Instant::now() >= deadline {
+                return Err("no answer from the control loop".into());
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
         Ok(())
     }
 
+    /// Hand a complete, validated parameter set to the loop (SIGHUP reload); the loop checks it against
+    /// the gain ranges too.
+    pub fn replace_gains(&self, g: Gains) -> Result<(), String> {
+        self.submit(Peer::LOCAL, Command::Gains(g)).map(|_| ())
+    }
+
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
-        lock(&self.telemetry).start_recording(path)
+        lock(&self.telemetry).start_recording(path)?;
+        *lock(&self.recording) = Some(path.display().to_string());
+        Ok(())
     }
 
     /// Stop and flush the recording; the number of rows written.
     pub fn stop_recording(&self) -> Result<u64, String> {
-        lock(&self.telemetry).stop_recording()
+        let rows = lock(&self.telemetry).stop_recording();
+        *lock(&self.recording) = None;
+        rows
     }
 
-    pub fn handle_line(&self, line: &str) -> Outcome {
+    /// One request line of `session`.
+    pub fn handle_line(&self, session: &mut Session, line: &str) -> Outcome {
+        let peer = session.peer;
+        // Any request of the lease holder renews its lease (the loop applies it at its next boundary).
+        let holds = self.ch.lease.holder() == Some(peer.client);
+        if holds {
+            self.ch.lease.renew.store(peer.client, Relaxed);
+        }
         let action = match protocol::parse(line, &self.limits) {
             Ok(a) => a,
             Err(e) => return Outcome::Reply(Box::new(Reply::error(e))),
@@ -152,8 +295,24 @@ impl Shared {
         };
         match action {
             Action::Status => Outcome::Reply(Box::new(Reply::status(self.status()))),
-            Action::Loop(c) => done(self.submit(c)),
-            Action::Gains(keys) => done(self.set_gains(&keys)),
+            Action::Loop(Command::Disable) => done(self.disable()),
+            Action::Loop(c @ Command::Lease { ms }) => {
+                let r = self.submit(peer, c);
+                if r.is_ok() {
+                    session.leased = ms != Some(0);
+                }
+                done(r.map(|_| ()))
+            }
+            Action::Loop(c) => done(self.submit(peer, c).map(|_| ())),
+            Action::Gains(keys) => match self.submit(peer, Command::Retune(keys)) {
+                Ok(Applied::Gains(g)) => Outcome::Reply(Box::new(Reply::gains(keys_of(&g)))),
+                Ok(Applied::Done) => Outcome::Reply(Box::new(Reply::ok())),
+                Err(e) => Outcome::Reply(Box::new(Reply::error(e))),
+            },
+            Action::Renew if holds => done(Ok(())),
+            Action::Renew => done(Err(
+                "refused: this connection does not hold the command lease".into(),
+            )),
             Action::Record(path) => done(self.start_recording(Path::new(&path))),
             Action::RecordStop => done(self.stop_recording().map(|_| ())),
             Action::Subscribe { decimation } => {
@@ -162,9 +321,36 @@ impl Shared {
         }
     }
 
-    /// Move telemetry from the loop's queue to the recorder and every subscriber; returns samples moved.
+    /// The connection of `session` closed: a lease it holds expires now (the loop applies the fallback).
+    pub fn hang_up(&self, session: &Session) {
+        if session.leased || self.ch.lease.holder() == Some(session.peer.client) {
+            self.ch.lease.gone.store(session.peer.client, Relaxed);
+        }
+    }
+
+    /// Move telemetry from the loop's queue to the recorder and every subscriber, and route late
+    /// acknowledgements; returns samples moved.
     pub fn fan_out(&self) -> usize {
+        self.route_acks();
         lock(&self.telemetry).drain(&self.ch.telemetry)
+    }
+
+    /// Served on a connection beyond the slots: `status` and `disable`, anything else is "busy".
+    fn overflow_reply(&self, line: &str) -> Reply {
+        match protocol::parse(line, &self.limits) {
+            Ok(Action::Status) => Reply::status(self.status()),
+            Ok(Action::Loop(Command::Disable)) => {
+                self.disable().map_or_else(Reply::error, |()| Reply::ok())
+            }
+            Ok(_) | Err(_) => Reply::error(self.busy()),
+        }
+    }
+
+    fn busy(&self) -> String {
+        format!(
+            "busy: all {} client slots are taken; a further connection may send one status or disable",
+            self.socket.max_clients
+        )
     }
 }
 
@@ -208,32 +394,188 @@ pub fn bind(path: &Path, group: Option<&str>) -> Result<UnixListener, ServerErro
     Ok(listener)
 }
 
-/// Accept clients until the listener fails; one thread per client.
+/// The peer's process id (0 when the kernel does not say).
+fn peer_pid(s: &UnixStream) -> u32 {
+    nix::sys::socket::getsockopt(s, nix::sys::socket::sockopt::PeerCredentials)
+        .map_or(0, |c| c.pid() as u32)
+}
+
+/// Accept clients until the listener fails: a slot thread per client up to `max_clients`, every further
+/// connection to the overflow thread.
 pub fn serve(listener: UnixListener, shared: Arc<Shared>) {
+    let (tx, rx) = bounded::<UnixStream>(OVERFLOW_CONNECTIONS * 4);
+    {
+        let shared = shared.clone();
+        let spawned = std::thread::Builder::new()
+            .name("sead-overflow".into())
+            .stack_size(CLIENT_STACK_BYTES)
+            .spawn(move || overflow(&rx, &shared));
+        if let Err(e) = spawned {
+            tracing::warn!("cannot start the overflow thread: {e}");
+        }
+    }
     for stream in listener.incoming() {
-        match stream {
-            Ok(s) => {
-                let shared = shared.clone();
-                let spawned = std::thread::Builder::new()
-                    .name("sead-client".into())
-                    .spawn(move || client(s, &shared));
-                if let Err(e) = spawned {
-                    tracing::warn!("cannot serve a client: {e}");
+        let s = match stream {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("control socket accept failed: {e}");
+                std::thread::sleep(Duration::from_millis(10));
+                continue;
+            }
+        };
+        let s = if shared.clients.fetch_add(1, AcqRel) < shared.socket.max_clients {
+            match spawn_client(s, shared.clone()) {
+                Ok(()) => continue,
+                Err(s) => s,
+            }
+        } else {
+            shared.clients.fetch_sub(1, AcqRel);
+            s
+        };
+        match tx.try_send(s) {
+            Ok(()) => {}
+            Err(TrySendError::Full(mut s) | TrySendError::Disconnected(mut s)) => {
+                let _ = s.set_nonblocking(true);
+                let _ = write_json(&mut s, &Reply::error(shared.busy()));
+            }
+        }
+    }
+}
+
+/// A slot thread for `s` (the slot is taken already); gives the stream back if no thread can be started.
+fn spawn_client(s: UnixStream, shared: Arc<Shared>) -> Result<(), UnixStream> {
+    let back = s.try_clone().ok();
+    let sh = shared.clone();
+    let spawned = std::thread::Builder::new()
+        .name("sead-client".into())
+        .stack_size(CLIENT_STACK_BYTES)
+        .spawn(move || {
+            struct Slot<'a>(&'a Shared);
+            impl Drop for Slot<'_> {
+                fn drop(&mut self) {
+                    self.0.clients.fetch_sub(1, AcqRel);
                 }
             }
-            Err(e) => tracing::warn!("control socket accept failed: {e}"),
+            let _slot = Slot(&shared);
+            client(s, &shared);
+        });
+    match spawned {
+        Ok(_) => Ok(()),
+        Err(e) => {
+            tracing::warn!("cannot serve a client: {e}");
+            sh.clients.fetch_sub(1, AcqRel);
+            back.map_or(Ok(()), Err)
         }
     }
 }
 
 fn write_json(w: &mut impl Write, v: &impl serde::Serialize) -> std::io::Result<()> {
-    serde_json::to_writer(&mut *w, v)?;
-    w.write_all(b"\n")?;
+    let mut line = serde_json::to_vec(v)?;
+    line.push(b'\n');
+    w.write_all(&line)?;
     w.flush()
+}
+
+/// A connection beyond the slots, waiting for its one request.
+struct Waiting {
+    stream: UnixStream,
+    buf: Vec<u8>,
+    since: Instant,
+}
+
+/// The overflow thread: every connection beyond the slots gets one request, served when it is `status` or
+/// `disable`, "busy" otherwise, then the connection closes. Non-blocking sockets under one poll(2); at most
+/// `OVERFLOW_CONNECTIONS` wait at once (the oldest is turned away for a newer one), each for at most
+/// `OVERFLOW_DEADLINE`.
+fn overflow(rx: &Receiver<UnixStream>, shared: &Shared) {
+    let mut waiting: Vec<Waiting> = Vec::with_capacity(OVERFLOW_CONNECTIONS);
+    let mut fds: Vec<libc::pollfd> = Vec::with_capacity(OVERFLOW_CONNECTIONS);
+    loop {
+        let first = if waiting.is_empty() {
+            match rx.recv() {
+                Ok(s) => Some(s),
+                Err(_) => return,
+            }
+        } else {
+            None
+        };
+        for s in first.into_iter().chain(rx.try_iter()) {
+            if s.set_nonblocking(true).is_err() {
+                continue;
+            }
+            if waiting.len() == OVERFLOW_CONNECTIONS {
+                let mut old = waiting.remove(0);
+                let _ = write_json(&mut old.stream, &Reply::error(shared.busy()));
+            }
+            waiting.push(Waiting {
+                stream: s,
+                buf: Vec::new(),
+                since: Instant::now(),
+            });
+        }
+        fds.clear();
+        fds.extend(waiting.iter().map(|w| libc::pollfd {
+            fd: w.stream.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        }));
+        // SAFETY: `fds` holds `fds.len()` initialised pollfd entries for sockets `waiting` keeps open.
+        let n = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 5) };
+        let now = Instant::now();
+        let mut i = 0;
+        waiting.retain_mut(|w| {
+            let ready = n > 0 && fds[i].revents != 0;
+            i += 1;
+            if ready {
+                let mut chunk = [0u8; 512];
+                loop {
+                    match w.stream.read(&mut chunk) {
+                        Ok(0) => return false,
+                        Ok(k) => {
+                            w.buf.extend_from_slice(&chunk[..k]);
+                            if w.buf.len() as u64 > MAX_LINE {
+                                let _ = write_json(
+                                    &mut w.stream,
+                                    &Reply::error("request line too long"),
+                                );
+                                return false;
+                            }
+                        }
+                        Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                        Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                        Err(_) => return false,
+                    }
+                }
+                if let Some(end) = w.buf.iter().position(|&b| b == b'\n') {
+                    let reply = match std::str::from_utf8(&w.buf[..end]) {
+                        Ok(line) => shared.overflow_reply(line.trim_end()),
+                        Err(_) => Reply::error(shared.busy()),
+                    };
+                    let _ = w.stream.set_nonblocking(false);
+                    let _ = w.stream.set_write_timeout(Some(Duration::from_millis(100)));
+                    let _ = write_json(&mut w.stream, &reply);
+                    return false;
+                }
+            }
+            if now.duration_since(w.since) >= OVERFLOW_DEADLINE {
+                let _ = write_json(&mut w.stream, &Reply::error(shared.busy()));
+                return false;
+            }
+            true
+        });
+    }
 }
 
 /// One client: request lines in, reply lines out; after `subscribe`, telemetry lines until it goes away.
 pub fn client(stream: UnixStream, shared: &Shared) {
+    let mut session = shared.session(peer_pid(&stream));
+    serve_session(stream, shared, &mut session);
+    shared.hang_up(&session);
+}
+
+fn serve_session(stream: UnixStream, shared: &Shared, session: &mut Session) {
+    let _ = stream.set_read_timeout(Some(IDLE_TIMEOUT));
+    let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
     let Ok(mut out) = stream.try_clone() else {
         return;
     };
@@ -247,13 +589,17 @@ pub fn client(stream: UnixStream, shared: &Shared) {
                 return;
             }
             Ok(_) => {}
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                let _ = write_json(&mut out, &Reply::error("idle for too long; closing"));
+                return;
+            }
             Err(e) => {
                 // Not UTF-8 or a broken connection: say so if we can, then hang up.
                 let _ = write_json(&mut out, &Reply::error(format!("unreadable request: {e}")));
                 return;
             }
         }
-        match shared.handle_line(line.trim_end()) {
+        match shared.handle_line(session, line.trim_end()) {
             Outcome::Reply(r) => {
                 if write_json(&mut out, &*r).is_err() {
                     return;

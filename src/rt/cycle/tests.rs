@@ -7,6 +7,17 @@ use crate::sim::faults::{DropConfig, FaultsConfig};
 
 const MS: u64 = 1_000_000;
 
+/// A command from client 1, queued before any disable.
+fn envelope(id: u64, command: Command) -> Envelope {
+    Envelope {
+        id,
+        client: 1,
+        pid: 0,
+        disable_seq: 0,
+        command,
+    }
+}
+
 fn settings() -> Settings {
     Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml")
 }
@@ -125,14 +136,14 @@ fn frame_to_command_uses_the_receive_stamps_when_asked() {
 fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
     let (mut c, ch) = rig(FaultsConfig::default());
     run(&mut c, &ch, 0, 500);
-    let send = |id, command| ch.commands.push(Envelope { id, command }).expect("queue");
+    let send = |id, command| ch.commands.push(envelope(id, command)).expect("queue");
     send(1, Command::Track(Target::Setpoint(30.0)));
     let samples = run(&mut c, &ch, 500, 2500);
     assert_eq!(
         ch.acks.pop(),
         Some(Ack {
             id: 1,
-            result: Ok(())
+            result: Ok(Applied::Done)
         })
     );
     let last = samples.last().expect("samples");
@@ -163,7 +174,7 @@ fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
         ch.acks.pop(),
         Some(Ack {
             id: 3,
-            result: Ok(())
+            result: Ok(Applied::Done)
         })
     );
     assert!(
@@ -190,32 +201,26 @@ fn a_drive_fault_latches_and_resets_once_cleared() {
     assert_eq!(c.state().fault(), Some(Fault::DriveFault));
     assert!(samples[1010..].iter().all(|s| s.cmd_nm == 0.0));
     ch.commands
-        .push(Envelope {
-            id: 9,
-            command: Command::Reset,
-        })
+        .push(envelope(9, Command::Reset))
         .expect("queue");
     run(&mut c, &ch, 1500, 300);
     assert_eq!(
         ch.acks.pop(),
         Some(Ack {
             id: 9,
-            result: Ok(())
+            result: Ok(Applied::Done)
         })
     );
     assert_eq!(c.state(), State::Disabled);
     ch.commands
-        .push(Envelope {
-            id: 10,
-            command: Command::Enable,
-        })
+        .push(envelope(10, Command::Enable))
         .expect("queue");
     let samples = run(&mut c, &ch, 1800, 1000);
     assert_eq!(
         ch.acks.pop(),
         Some(Ack {
             id: 10,
-            result: Ok(())
+            result: Ok(Applied::Done)
         })
     );
     assert_eq!(samples.last().map(|s| s.state), Some(State::Enabled));

@@ -71,6 +71,13 @@ pub struct Limits {
     pub torque_nm: f64,
     pub setpoint_force_n: f64,
     pub setpoint_rate_n_per_s: f64,
+    pub wc_max: Option<f64>,
+    pub wo_max: Option<f64>,
+    pub alpha0_min: Option<f64>,
+    pub alpha0_max: Option<f64>,
+    pub kp_max: Option<f64>,
+    pub ki_max: Option<f64>,
+    pub kd_max: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -129,6 +136,9 @@ pub struct Loop {
 pub struct Socket {
     pub path: String,
     pub group: Option<String>,
+    pub max_clients: Option<i64>,
+    pub lease_ms: Option<i64>,
+    pub on_lease_expired: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{ControlConfigError, Controller, Gains};
+use crate::control::{ControlConfigError, Controller, Gains, NominalModel};
 
 /// The gain keys a person may set; which apply depends on the law. Also the body of a socket `gains` request.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -27,7 +27,7 @@ pub struct GainKeys {
     pub kd: Option<f64>,
 }
 
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum GainError {
     #[error("{key} does not apply to the {law} controller")]
     NotForLaw {
@@ -47,12 +47,22 @@ pub enum GainError {
     },
     #[error("controller: {0}")]
     Discretization(&'static str),
+    #[error("{key} = {value}: outside the allowed range {min} to {max} ([limits] {limit_key})")]
+    OutOfRange {
+        key: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+        limit_key: &'static str,
+    },
 }
 
 impl GainError {
     pub fn key(&self) -> &'static str {
         match self {
-            GainError::NotForLaw { key, .. } | GainError::Invalid { key, .. } => key,
+            GainError::NotForLaw { key, .. }
+            | GainError::Invalid { key, .. }
+            | GainError::OutOfRange { key, .. } => key,
             GainError::Law { .. } | GainError::Discretization(_) => "controller",
         }
     }
@@ -165,6 +175,12 @@ impl GainError {
             GainError::Invalid { problem, .. } => (*problem).to_string(),
             GainError::Law { field, reason } => format!("{field}: {reason}"),
             GainError::Discretization(why) => (*why).to_string(),
+            GainError::OutOfRange {
+                min,
+                max,
+                limit_key,
+                ..
+            } => format!("outside the allowed range {min} to {max} ([limits] {limit_key})"),
         }
     }
 }
@@ -181,5 +197,119 @@ impl GainKeys {
             "kd" => self.kd,
             _ => None,
         }
+    }
+}
+
+/// The ranges the live gains must stay in (`[limits]` `wc_max`, `wo_max`, `alpha0_min`, `alpha0_max`,
+/// `kp_max`, `ki_max`, `kd_max`), whoever sets them: the configuration, SIGHUP, the socket. Checked by the
+/// loop, the one writer of the running gains, before it applies them. Every lower bound of a bandwidth or
+/// PID gain is 0 (exclusive; the laws refuse 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GainRanges {
+    pub wc_max: f64,
+    pub wo_max: f64,
+    pub alpha0_min: f64,
+    pub alpha0_max: f64,
+    pub kp_max: f64,
+    pub ki_max: f64,
+    pub kd_max: f64,
+}
+
+/// Default highest observer / controller bandwidth as a fraction of the Nyquist rate π/T: a discrete
+/// observer at a quarter of Nyquist still has its poles well inside the unit circle (|z| = e^{-ωT} ≥ 0.46).
+pub const BANDWIDTH_NYQUIST_FRACTION: f64 = 0.25;
+/// Highest bandwidth a `[limits]` key may raise the range to, as a fraction of the Nyquist rate.
+pub const BANDWIDTH_NYQUIST_CAP: f64 = 1.0;
+
+impl GainRanges {
+    /// Defaults from the loop period: bandwidths up to a quarter of the Nyquist rate, PID gains up to the
+    /// pole-placement gains of the nominal model at that bandwidth, α0 over the EESO's default projection.
+    pub fn for_period(period_s: f64) -> Self {
+        let w = BANDWIDTH_NYQUIST_FRACTION * std::f64::consts::PI / period_s;
+        let m = NominalModel::default();
+        Self {
+            wc_max: w,
+            wo_max: w,
+            alpha0_min: 1e3,
+            alpha0_max: 1e10,
+            kp_max: 3.0 * w * w / m.b,
+            ki_max: w * w * w / m.b,
+            kd_max: 3.0 * w / m.b,
+        }
+    }
+
+    /// One key's value (`controller.wc` ...) inside its range; the law decides elsewhere which keys apply.
+    pub fn check_key(&self, key: &'static str, v: f64) -> Result<(), GainError> {
+        let (min, max, limit_key) = match key {
+            "controller.wc" => (0.0, self.wc_max, "wc_max"),
+            "controller.wo" => (0.0, self.wo_max, "wo_max"),
+            "controller.alpha0" => (self.alpha0_min, self.alpha0_max, "alpha0_min / alpha0_max"),
+            "controller.kp" => (0.0, self.kp_max, "kp_max"),
+            "controller.ki" => (0.0, self.ki_max, "ki_max"),
+            _ => (0.0, self.kd_max, "kd_max"),
+        };
+        if v.is_finite() && v > 0.0 && v >= min && v <= max {
+            Ok(())
+        } else {
+            Err(GainError::OutOfRange {
+                key,
+                value: v,
+                min,
+                max,
+                limit_key,
+            })
+        }
+    }
+
+    /// Every key `k` gives inside its range.
+    pub fn check_keys(&self, k: &GainKeys) -> Result<(), GainError> {
+        for (key, v) in [
+            ("controller.wc", k.wc),
+            ("controller.wo", k.wo),
+            ("controller.alpha0", k.alpha0),
+            ("controller.kp", k.kp),
+            ("controller.ki", k.ki),
+            ("controller.kd", k.kd),
+        ] {
+            if let Some(v) = v {
+                self.check_key(key, v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// `g` is inside every range that applies to its law.
+    pub fn check(&self, g: &Gains) -> Result<(), GainError> {
+        let k = keys_of(g);
+        self.check_keys(&k)
+    }
+}
+
+/// The keys that describe `g`'s tuning (what a `gains` reply shows the loop runs).
+pub fn keys_of(g: &Gains) -> GainKeys {
+    match g {
+        Gains::Eeso(p) => GainKeys {
+            wc: Some(p.wc),
+            wo: Some(p.wo),
+            alpha0: Some(p.alpha0),
+            ..GainKeys::default()
+        },
+        Gains::Leso(p) => GainKeys {
+            wc: Some(p.wc),
+            wo: Some(p.wo),
+            alpha0: Some(p.alpha),
+            ..GainKeys::default()
+        },
+        Gains::PidFc(p) => GainKeys {
+            kp: Some(p.kp),
+            ki: Some(p.ki),
+            kd: Some(p.kd),
+            ..GainKeys::default()
+        },
+        Gains::Dobc(p) => GainKeys {
+            kp: Some(p.kp),
+            kd: Some(p.kd),
+            ..GainKeys::default()
+        },
     }
 }

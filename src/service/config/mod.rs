@@ -6,7 +6,10 @@ mod file;
 mod gains;
 mod locate;
 
-pub use gains::{GainError, GainKeys, apply as apply_gains};
+pub use gains::{
+    BANDWIDTH_NYQUIST_CAP, BANDWIDTH_NYQUIST_FRACTION, GainError, GainKeys, GainRanges,
+    apply as apply_gains, keys_of,
+};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -14,6 +17,7 @@ use std::time::Duration;
 use crate::control::{ControllerKind, Gains};
 use crate::io::can::frame::STD_ID_MAX;
 use crate::io::sensor::{Linear, SHIPPED_DBC, SensorLayout, SensorScaling};
+use crate::rt::lease::{Fallback, MAX_LEASE_MS, MIN_LEASE_MS};
 
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -93,6 +97,8 @@ pub struct Limits {
     pub torque_nm: f64,
     pub setpoint_force_n: f64,
     pub setpoint_rate_n_per_s: f64,
+    /// What the live gains may be (configuration, SIGHUP and socket alike).
+    pub gains: GainRanges,
 }
 
 /// The built-in force reference the daemon tracks at start.
@@ -133,7 +139,15 @@ pub struct LoopSettings {
 pub struct SocketSettings {
     pub path: PathBuf,
     pub group: Option<String>,
+    /// Clients served at once; one more connection beyond them may still ask `status` or `disable`.
+    pub max_clients: usize,
+    /// Default command lease (ms); 0 = none unless a client asks for one.
+    pub lease_ms: u32,
+    pub on_lease_expired: Fallback,
 }
+
+/// Default `[socket] max_clients`.
+pub const DEFAULT_MAX_CLIENTS: usize = 16;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TelemetrySettings {
@@ -228,8 +242,8 @@ impl Checker<'_> {
     }
 
     fn settings(&self, f: file::File) -> Result<Settings, ConfigError> {
-        let limits = self.limits(&f.limits)?;
         let cycle = self.cycle(&f.cycle)?;
+        let limits = self.limits(&f.limits, cycle.period)?;
         let k_l = self.positive(
             "actuator.spring_stiffness_n_per_m",
             f.actuator.spring_stiffness_n_per_m,
@@ -256,7 +270,7 @@ impl Checker<'_> {
                     .positive("actuator.joint_radius_m", f.actuator.joint_radius_m)?,
             },
             limits,
-            controller: self.controller(&f.controller, limits.torque_nm)?,
+            controller: self.controller(&f.controller, &limits)?,
             reference: self.reference(&f.reference, &limits)?,
             cycle,
             socket: self.socket(&f.socket)?,
@@ -409,8 +423,45 @@ impl Checker<'_> {
         }
     }
 
-    fn limits(&self, l: &file::Limits) -> Result<Limits, ConfigError> {
+    fn limits(&self, l: &file::Limits, period: Duration) -> Result<Limits, ConfigError> {
+        let period_s = period.as_secs_f64();
+        let d = GainRanges::for_period(period_s);
+        let cap = BANDWIDTH_NYQUIST_CAP * std::f64::consts::PI / period_s;
+        let bandwidth = |key: &'static str, v: Option<f64>, default: f64| {
+            let v = self.positive(key, v.unwrap_or(default))?;
+            if v > cap {
+                return Err(self.invalid(
+                    key,
+                    v,
+                    format!(
+                        "must not exceed the Nyquist rate π/T = {cap:.1} rad/s of the loop period"
+                    ),
+                ));
+            }
+            Ok(v)
+        };
+        let alpha0_min =
+            self.positive("limits.alpha0_min", l.alpha0_min.unwrap_or(d.alpha0_min))?;
+        let alpha0_max =
+            self.positive("limits.alpha0_max", l.alpha0_max.unwrap_or(d.alpha0_max))?;
+        if alpha0_max < alpha0_min {
+            return Err(self.invalid(
+                "limits.alpha0_max",
+                alpha0_max,
+                "must not be below limits.alpha0_min",
+            ));
+        }
+        let gains = GainRanges {
+            wc_max: bandwidth("limits.wc_max", l.wc_max, d.wc_max)?,
+            wo_max: bandwidth("limits.wo_max", l.wo_max, d.wo_max)?,
+            alpha0_min,
+            alpha0_max,
+            kp_max: self.positive("limits.kp_max", l.kp_max.unwrap_or(d.kp_max))?,
+            ki_max: self.positive("limits.ki_max", l.ki_max.unwrap_or(d.ki_max))?,
+            kd_max: self.positive("limits.kd_max", l.kd_max.unwrap_or(d.kd_max))?,
+        };
         let limits = Limits {
+            gains,
             force_n: self.positive("limits.force_n", l.force_n)?,
             deflection_m: self.positive("limits.deflection_m", l.deflection_m)?,
             torque_nm: self.positive("limits.torque_nm", l.torque_nm)?,
@@ -428,7 +479,8 @@ impl Checker<'_> {
         Ok(limits)
     }
 
-    fn controller(&self, c: &file::Controller, torque_limit_nm: f64) -> Result<Gains, ConfigError> {
+    fn controller(&self, c: &file::Controller, limits: &Limits) -> Result<Gains, ConfigError> {
+        let torque_limit_nm = limits.torque_nm;
         let Some(kind) = ControllerKind::from_name(&c.kind) else {
             return Err(self.invalid(
                 "controller.kind",
@@ -437,17 +489,19 @@ impl Checker<'_> {
             ));
         };
         let keys = c.keys();
-        gains::apply(Gains::default_for(kind), &keys, torque_limit_nm).map_err(|e| {
-            let value = keys
-                .value_of(e.key())
-                .map_or_else(|| "(set)".to_string(), |v| v.to_string());
-            ConfigError::Invalid {
-                key: e.key(),
-                value,
-                problem: e.problem(),
-                line: locate::line_of_key(self.text, e.key()),
-            }
-        })
+        gains::apply(Gains::default_for(kind), &keys, torque_limit_nm)
+            .and_then(|g| limits.gains.check(&g).map(|()| g))
+            .map_err(|e| {
+                let value = keys
+                    .value_of(e.key())
+                    .map_or_else(|| "(set)".to_string(), |v| v.to_string());
+                ConfigError::Invalid {
+                    key: e.key(),
+                    value,
+                    problem: e.problem(),
+                    line: locate::line_of_key(self.text, e.key()),
+                }
+            })
     }
 
     fn reference(
@@ -563,9 +617,35 @@ impl Checker<'_> {
             Some(g) => return Err(self.invalid("socket.group", g, "must be a plain group name")),
             None => None,
         };
+        let max_clients = match s.max_clients {
+            None => DEFAULT_MAX_CLIENTS,
+            Some(n) => self.count("socket.max_clients", n, 1, 1024)? as usize,
+        };
+        let lease_ms = match s.lease_ms {
+            None | Some(0) => 0,
+            Some(ms) => self.count(
+                "socket.lease_ms",
+                ms,
+                i64::from(MIN_LEASE_MS),
+                i64::from(MAX_LEASE_MS),
+            )?,
+        };
+        let on_lease_expired = match s.on_lease_expired.as_deref() {
+            None => Fallback::ZeroForce,
+            Some(name) => Fallback::from_name(name).ok_or_else(|| {
+                self.invalid(
+                    "socket.on_lease_expired",
+                    name,
+                    "must be \"zero-force\" or \"disable\"",
+                )
+            })?,
+        };
         Ok(SocketSettings {
             path: PathBuf::from(&s.path),
             group,
+            max_clients,
+            lease_ms,
+            on_lease_expired,
         })
     }
 }

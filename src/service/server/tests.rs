@@ -5,7 +5,7 @@ use crate::service::config::Settings;
 
 fn shared() -> Shared {
     let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
-    Shared::new(Arc::new(Channels::new(64)), s.limits, s.controller, false)
+    Shared::new(Arc::new(Channels::new(64)), s.limits, s.socket, false)
 }
 
 fn sample(cycle: u64) -> Sample {
@@ -26,7 +26,7 @@ fn sample(cycle: u64) -> Sample {
 }
 
 fn reply(sh: &Shared, line: &str) -> Reply {
-    match sh.handle_line(line) {
+    match sh.handle_line(&mut sh.session(0), line) {
         Outcome::Reply(r) => *r,
         Outcome::Subscribed(_) => panic!("subscribed"),
     }
@@ -41,19 +41,14 @@ fn garbage_and_refused_requests_queue_nothing() {
         "\u{7f}garbage",
         r#"{"cmd":"setpoint","force_n":1e9}"#,
         r#"{"cmd":"gains","wc":-3}"#,
+        r#"{"cmd":"gains","wo":1e6}"#,
+        r#"{"cmd":"gains","kd":1e9}"#,
+        r#"{"cmd":"lease","ms":5}"#,
     ] {
         let r = reply(&sh, line);
         assert!(!r.ok && r.error.is_some(), "{line:?}");
     }
     assert!(sh.ch.commands.is_empty(), "nothing reached the loop");
-    let r = reply(&sh, r#"{"cmd":"gains","kp":1}"#);
-    assert!(
-        r.error
-            .as_deref()
-            .is_some_and(|e| e.contains("does not apply")),
-        "{r:?}"
-    );
-    assert!(sh.ch.commands.is_empty());
     let r = reply(&sh, r#"{"cmd":"status"}"#);
     assert!(r.ok && r.status.is_some());
 }
@@ -61,7 +56,9 @@ fn garbage_and_refused_requests_queue_nothing() {
 #[test]
 fn subscribers_get_every_nth_sample_and_leave_when_gone() {
     let sh = shared();
-    let Outcome::Subscribed(rx) = sh.handle_line(r#"{"cmd":"subscribe","decimation":10}"#) else {
+    let Outcome::Subscribed(rx) =
+        sh.handle_line(&mut sh.session(0), r#"{"cmd":"subscribe","decimation":10}"#)
+    else {
         panic!("not subscribed");
     };
     for k in 0..100 {
