@@ -61,7 +61,13 @@ enum Cmd {
         stiffness: Option<f64>,
     },
     /// Track a constant force (N) through the setpoint prefilter.
-    Force { newtons: f64 },
+    Force {
+        newtons: f64,
+        /// Hold the command lease (ms) and stay connected, renewing it, until interrupted; when seactl
+        /// stops or stalls, the axis goes to the daemon's `on_lease_expired`.
+        #[arg(long)]
+        lease_ms: Option<u32>,
+    },
     /// Track a sine.
     Sine {
         #[arg(long)]
@@ -70,7 +76,13 @@ enum Cmd {
         hz: f64,
         #[arg(long, default_value_t = 0.0)]
         offset: f64,
+        /// As for `force`.
+        #[arg(long)]
+        lease_ms: Option<u32>,
     },
+    /// Take (ms > 0) or release (0) the command lease on a connection of its own and keep it, renewing,
+    /// until interrupted.
+    Lease { ms: u32 },
     /// Retune the running controller (only the gains given change).
     Gains {
         #[arg(long)]
@@ -123,6 +135,51 @@ fn request(path: &Path, req: Request) -> anyhow::Result<Reply> {
     read_reply(&line)
 }
 
+/// One connection that sends several requests and reads each reply.
+struct Session {
+    out: UnixStream,
+    reader: BufReader<UnixStream>,
+}
+
+impl Session {
+    fn open(path: &Path) -> anyhow::Result<Self> {
+        let s = connect(path)?;
+        Ok(Self {
+            out: s.try_clone()?,
+            reader: BufReader::new(s),
+        })
+    }
+
+    fn request(&mut self, req: &Request) -> anyhow::Result<Reply> {
+        writeln!(self.out, "{}", serde_json::to_string(req)?)?;
+        let mut line = String::new();
+        if self.reader.read_line(&mut line)? == 0 {
+            bail!("sead closed the connection");
+        }
+        read_reply(&line)
+    }
+}
+
+/// Take the lease, send `then` on the same connection, and keep renewing at a third of the lease until
+/// interrupted (or the lease is lost).
+fn hold_lease(path: &Path, ms: u32, then: Option<Request>) -> anyhow::Result<()> {
+    let mut s = Session::open(path)?;
+    s.request(&Request::Lease { ms: Some(ms) })?;
+    if let Some(req) = then {
+        s.request(&req)?;
+    }
+    if ms == 0 {
+        return Ok(());
+    }
+    eprintln!("holding the command lease ({ms} ms, renewed); interrupt to let it expire");
+    let every = std::time::Duration::from_millis(u64::from(ms / 3).max(1));
+    loop {
+        std::thread::sleep(every);
+        s.request(&Request::Renew {})
+            .context("the lease was lost")?;
+    }
+}
+
 fn print_status(s: &Status) {
     let fault = s
         .fault
@@ -160,6 +217,25 @@ fn print_status(s: &Status) {
     if let Some(r) = &s.recording {
         println!("recording  {r}");
     }
+    let l = &s.lease;
+    let who = match (l.holder, l.holder_pid) {
+        (Some(h), Some(p)) => format!(" client {h} (pid {p})"),
+        _ => String::new(),
+    };
+    match l.state.as_str() {
+        "held" => println!(
+            "lease      held by{who}, expires in {:.0} ms unless renewed; on expiry {}",
+            l.expires_in_ms.unwrap_or(0.0),
+            l.fallback
+        ),
+        "expired" => println!(
+            "lease      EXPIRED ({}) from{who}: the axis went to {}; take a new lease or release it",
+            l.reason.as_deref().unwrap_or("?"),
+            l.fallback
+        ),
+        _ => println!("lease      none (on expiry: {})", l.fallback),
+    }
+    println!("clients    {} of {}", s.clients, s.max_clients);
 }
 
 fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
@@ -209,15 +285,30 @@ fn main() -> anyhow::Result<()> {
             };
             request(sock, req)?;
         }
-        Cmd::Force { newtons } => _ = request(sock, Request::Setpoint { force_n: newtons })?,
-        Cmd::Sine { amp, hz, offset } => {
+        Cmd::Force { newtons, lease_ms } => {
+            let req = Request::Setpoint { force_n: newtons };
+            match lease_ms {
+                Some(ms) => hold_lease(sock, ms, Some(req))?,
+                None => _ = request(sock, req)?,
+            }
+        }
+        Cmd::Sine {
+            amp,
+            hz,
+            offset,
+            lease_ms,
+        } => {
             let req = Request::Sine {
                 amplitude_n: amp,
                 frequency_hz: hz,
                 offset_n: offset,
             };
-            request(sock, req)?;
+            match lease_ms {
+                Some(ms) => hold_lease(sock, ms, Some(req))?,
+                None => _ = request(sock, req)?,
+            }
         }
+        Cmd::Lease { ms } => hold_lease(sock, ms, None)?,
         Cmd::Gains {
             wc,
             wo,
@@ -234,7 +325,10 @@ fn main() -> anyhow::Result<()> {
                 ki,
                 kd,
             });
-            request(sock, req)?;
+            let r = request(sock, req)?;
+            if let Some(g) = r.gains {
+                println!("applied: {}", serde_json::to_string(&g)?);
+            }
         }
         Cmd::Record { file } if file == "stop" => _ = request(sock, Request::RecordStop {})?,
         Cmd::Record { file } => {

@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
+use crossbeam::channel::{Receiver, Sender, bounded};
 
 use crate::control::Gains;
 use crate::rt::channels::{Ack, Applied, Channels, Envelope, Sample};
@@ -250,13 +250,21 @@ impl Shared {
         }
         let seq = self.ch.disable.request();
         let deadline = Instant::now() + ACK_TIMEOUT;
-        while self.ch.disable.applied.load(Acquire) < seq {
-            if Instant::now() >= deadline {
-                return Err("no answer from the control loop".into());
+        let wait = |done: &dyn Fn() -> bool| {
+            while !done() {
+                if Instant::now() >= deadline {
+                    return Err("no answer from the control loop".to_string());
+                }
+                std::thread::sleep(Duration::from_micros(100));
             }
-            std::thread::sleep(Duration::from_micros(100));
-        }
-        Ok(())
+            Ok(())
+        };
+        wait(&|| self.ch.disable.applied.load(Acquire) >= seq)?;
+        // Answer once the cycle that applied it has published its state (status then shows it).
+        let cycles = self.ch.status.cycles.load(Acquire);
+        wait(&|| {
+            self.ch.status.cycles.load(Acquire) > cycles || self.ch.status.finished.load(Relaxed)
+        })
     }
 
     /// Hand a complete, validated parameter set to the loop (SIGHUP reload); the loop checks it against
@@ -394,6 +402,18 @@ pub fn bind(path: &Path, group: Option<&str>) -> Result<UnixListener, ServerErro
     Ok(listener)
 }
 
+/// Threads started from now on share the malloc arenas that exist instead of each creating its own: under
+/// mlockall(MCL_FUTURE) every new glibc arena is a 64 MiB mapping counted as locked (VmLck), so 16 client
+/// threads would add up to 1 GiB of locked address space. Process-wide; the loop thread does not allocate
+/// after start-up, so it loses nothing.
+fn share_malloc_arenas() {
+    #[cfg(target_env = "gnu")]
+    // SAFETY: mallopt only sets an allocator parameter; M_ARENA_MAX takes any positive count.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
+    }
+}
+
 /// The peer's process id (0 when the kernel does not say).
 fn peer_pid(s: &UnixStream) -> u32 {
     nix::sys::socket::getsockopt(s, nix::sys::socket::sockopt::PeerCredentials)
@@ -403,7 +423,8 @@ fn peer_pid(s: &UnixStream) -> u32 {
 /// Accept clients until the listener fails: a slot thread per client up to `max_clients`, every further
 /// connection to the overflow thread.
 pub fn serve(listener: UnixListener, shared: Arc<Shared>) {
-    let (tx, rx) = bounded::<UnixStream>(OVERFLOW_CONNECTIONS * 4);
+    share_malloc_arenas();
+    let (tx, rx) = bounded::<UnixStream>(OVERFLOW_CONNECTIONS);
     {
         let shared = shared.clone();
         let spawned = std::thread::Builder::new()
@@ -432,12 +453,11 @@ pub fn serve(listener: UnixListener, shared: Arc<Shared>) {
             shared.clients.fetch_sub(1, AcqRel);
             s
         };
-        match tx.try_send(s) {
-            Ok(()) => {}
-            Err(TrySendError::Full(mut s) | TrySendError::Disconnected(mut s)) => {
-                let _ = s.set_nonblocking(true);
-                let _ = write_json(&mut s, &Reply::error(shared.busy()));
-            }
+        // Blocks only while the overflow thread is busy: the kernel's backlog holds the rest meanwhile.
+        if let Err(e) = tx.send(s) {
+            let mut s = e.into_inner();
+            let _ = s.set_nonblocking(true);
+            let _ = write_json(&mut s, &Reply::error(shared.busy()));
         }
     }
 }
@@ -485,8 +505,8 @@ struct Waiting {
 
 /// The overflow thread: every connection beyond the slots gets one request, served when it is `status` or
 /// `disable`, "busy" otherwise, then the connection closes. Non-blocking sockets under one poll(2); at most
-/// `OVERFLOW_CONNECTIONS` wait at once (the oldest is turned away for a newer one), each for at most
-/// `OVERFLOW_DEADLINE`.
+/// `OVERFLOW_CONNECTIONS` wait at once (when a newer one comes, those with a request in are served first,
+/// then the oldest is turned away), each for at most `OVERFLOW_DEADLINE`.
 fn overflow(rx: &Receiver<UnixStream>, shared: &Shared) {
     let mut waiting: Vec<Waiting> = Vec::with_capacity(OVERFLOW_CONNECTIONS);
     let mut fds: Vec<libc::pollfd> = Vec::with_capacity(OVERFLOW_CONNECTIONS);
@@ -504,6 +524,9 @@ fn overflow(rx: &Receiver<UnixStream>, shared: &Shared) {
                 continue;
             }
             if waiting.len() == OVERFLOW_CONNECTIONS {
+                serve_ready(&mut waiting, &mut fds, 0, shared);
+            }
+            if waiting.len() == OVERFLOW_CONNECTIONS {
                 let mut old = waiting.remove(0);
                 let _ = write_json(&mut old.stream, &Reply::error(shared.busy()));
             }
@@ -513,57 +536,66 @@ fn overflow(rx: &Receiver<UnixStream>, shared: &Shared) {
                 since: Instant::now(),
             });
         }
-        fds.clear();
-        fds.extend(waiting.iter().map(|w| libc::pollfd {
-            fd: w.stream.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        }));
-        // SAFETY: `fds` holds `fds.len()` initialised pollfd entries for sockets `waiting` keeps open.
-        let n = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 5) };
-        let now = Instant::now();
-        let mut i = 0;
-        waiting.retain_mut(|w| {
-            let ready = n > 0 && fds[i].revents != 0;
-            i += 1;
-            if ready {
-                let mut chunk = [0u8; 512];
-                loop {
-                    match w.stream.read(&mut chunk) {
-                        Ok(0) => return false,
-                        Ok(k) => {
-                            w.buf.extend_from_slice(&chunk[..k]);
-                            if w.buf.len() as u64 > MAX_LINE {
-                                let _ = write_json(
-                                    &mut w.stream,
-                                    &Reply::error("request line too long"),
-                                );
-                                return false;
-                            }
+        serve_ready(&mut waiting, &mut fds, 5, shared);
+    }
+}
+
+/// Poll the waiting connections for up to `timeout_ms`, serve those whose request line is complete, drop
+/// those that closed or waited too long.
+fn serve_ready(
+    waiting: &mut Vec<Waiting>,
+    fds: &mut Vec<libc::pollfd>,
+    timeout_ms: i32,
+    shared: &Shared,
+) {
+    fds.clear();
+    fds.extend(waiting.iter().map(|w| libc::pollfd {
+        fd: w.stream.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    }));
+    // SAFETY: `fds` holds `fds.len()` initialised pollfd entries for sockets `waiting` keeps open.
+    let n = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, timeout_ms) };
+    let now = Instant::now();
+    let mut i = 0;
+    waiting.retain_mut(|w| {
+        let ready = n > 0 && fds[i].revents != 0;
+        i += 1;
+        if ready {
+            let mut chunk = [0u8; 512];
+            loop {
+                match w.stream.read(&mut chunk) {
+                    Ok(0) => return false,
+                    Ok(k) => {
+                        w.buf.extend_from_slice(&chunk[..k]);
+                        if w.buf.len() as u64 > MAX_LINE {
+                            let _ =
+                                write_json(&mut w.stream, &Reply::error("request line too long"));
+                            return false;
                         }
-                        Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                        Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                        Err(_) => return false,
                     }
-                }
-                if let Some(end) = w.buf.iter().position(|&b| b == b'\n') {
-                    let reply = match std::str::from_utf8(&w.buf[..end]) {
-                        Ok(line) => shared.overflow_reply(line.trim_end()),
-                        Err(_) => Reply::error(shared.busy()),
-                    };
-                    let _ = w.stream.set_nonblocking(false);
-                    let _ = w.stream.set_write_timeout(Some(Duration::from_millis(100)));
-                    let _ = write_json(&mut w.stream, &reply);
-                    return false;
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                    Err(_) => return false,
                 }
             }
-            if now.duration_since(w.since) >= OVERFLOW_DEADLINE {
-                let _ = write_json(&mut w.stream, &Reply::error(shared.busy()));
+            if let Some(end) = w.buf.iter().position(|&b| b == b'\n') {
+                let reply = match std::str::from_utf8(&w.buf[..end]) {
+                    Ok(line) => shared.overflow_reply(line.trim_end()),
+                    Err(_) => Reply::error(shared.busy()),
+                };
+                let _ = w.stream.set_nonblocking(false);
+                let _ = w.stream.set_write_timeout(Some(Duration::from_millis(100)));
+                let _ = write_json(&mut w.stream, &reply);
                 return false;
             }
-            true
-        });
-    }
+        }
+        if now.duration_since(w.since) >= OVERFLOW_DEADLINE {
+            let _ = write_json(&mut w.stream, &Reply::error(shared.busy()));
+            return false;
+        }
+        true
+    });
 }
 
 /// One client: request lines in, reply lines out; after `subscribe`, telemetry lines until it goes away.
