@@ -17,7 +17,7 @@ use crate::io::cia402::Cia402State;
 use crate::io::sensor::SensorMeasurement;
 use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
 use crate::rt::command::{Command, Target};
-use crate::rt::lease::{Fallback, Lease, LeaseParams};
+use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
     Fault, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams, Verdict,
@@ -214,6 +214,16 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
     pub fn state(&self) -> State {
         self.supervisor.state()
+    }
+
+    /// The gains the controller runs (the loop is their one writer).
+    pub fn gains(&self) -> &Gains {
+        self.controller.gains()
+    }
+
+    /// The command lease as the loop holds it.
+    pub fn lease(&self) -> LeaseState {
+        self.lease.state()
     }
 
     fn mode_for(&self, kind: ModeKind, stiffness_nm_per_rad: f64) -> Result<Mode, CommandError> {
