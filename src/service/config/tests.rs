@@ -1,4 +1,5 @@
 use super::*;
+use crate::rt::lease::Fallback;
 
 const SIM: &str = include_str!("../../../config/sim.toml");
 
@@ -248,4 +249,81 @@ fn drive_timeouts_are_read_and_checked() {
     // Left out, they take the documented defaults.
     let s = Settings::parse(&with("drive", "sdo_timeout_ms", "")).unwrap();
     assert_eq!(s.drive.sdo_timeout, Duration::from_millis(100));
+}
+
+#[test]
+fn socket_slots_and_lease_keys_are_checked() {
+    let s = Settings::parse(SIM).expect("sim.toml");
+    assert_eq!(
+        (
+            s.socket.max_clients,
+            s.socket.lease_ms,
+            s.socket.on_lease_expired
+        ),
+        (16, 0, Fallback::ZeroForce)
+    );
+    let e = error(&with("socket", "max_clients", "max_clients = 0"));
+    assert!(
+        e.contains("socket.max_clients") && e.contains("1 to 1024"),
+        "{e}"
+    );
+    let e = error(&with("socket", "lease_ms", "lease_ms = 5"));
+    assert!(
+        e.contains("socket.lease_ms") && e.contains("10 to 600000"),
+        "{e}"
+    );
+    let coast = with("socket", "on_lease_expired", "on_lease_expired = \"coast\"");
+    let e = error(&coast);
+    let line = format!("line {}", line_of(&coast, "on_lease_expired"));
+    assert!(
+        e.contains("socket.on_lease_expired") && e.contains("coast") && e.contains(&line),
+        "{e}"
+    );
+    let s = Settings::parse(&with(
+        "socket",
+        "on_lease_expired",
+        "on_lease_expired = \"disable\"",
+    ))
+    .expect("disable");
+    assert_eq!(s.socket.on_lease_expired, Fallback::Disable);
+}
+
+#[test]
+fn gain_ranges_derive_from_the_period_and_hold_the_configured_gains() {
+    let s = Settings::parse(SIM).expect("sim.toml");
+    let w = 0.25 * std::f64::consts::PI / 1e-3;
+    assert!(
+        (s.limits.gains.wo_max - w).abs() < 1e-9,
+        "{:?}",
+        s.limits.gains
+    );
+    // A faster loop allows faster observers.
+    let fast = Settings::parse(&with("loop", "period_us", "period_us = 500")).expect("500 µs");
+    assert!((fast.limits.gains.wo_max - 2.0 * w).abs() < 1e-9);
+    // The configured gains are held to the ranges: wo = 1000 at 1 kHz is refused, naming key and range.
+    let e = error(&with("controller", "wo", "wo = 1000.0"));
+    assert!(
+        e.contains("controller.wo") && e.contains("1000") && e.contains("wo_max"),
+        "{e}"
+    );
+    // A narrower range refuses the shipped gains the same way; a range above Nyquist is refused.
+    let narrow = with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        "setpoint_rate_n_per_s = 2000.0\nwo_max = 100.0",
+    );
+    let e = error(&narrow);
+    assert!(e.contains("controller.wo") && e.contains("200"), "{e}");
+    let e = error(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        "setpoint_rate_n_per_s = 2000.0\nwo_max = 4000.0",
+    ));
+    assert!(e.contains("limits.wo_max") && e.contains("Nyquist"), "{e}");
+    let e = error(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        "setpoint_rate_n_per_s = 2000.0\nalpha0_min = 1e7",
+    ));
+    assert!(e.contains("controller.alpha0"), "{e}");
 }
