@@ -9,10 +9,10 @@ use sead::io::can_actuators::CanActuators;
 use sead::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
-use sead::rt::lease::{ClientId, Fallback, LeaseState};
+use sead::rt::lease::{ClientId, Fallback, LOCAL, LeaseState};
 use sead::rt::supervisor::State;
 use sead::service::app;
-use sead::service::config::{GainKeys, Settings, keys_of};
+use sead::service::config::{GainKeys, Settings, apply_gains, keys_of};
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
@@ -95,6 +95,8 @@ enum Op {
     Sine(ClientId, f64, f64),
     Retune(ClientId, Option<f64>, Option<f64>),
     Lease(ClientId, u32),
+    /// A complete parameter set from the daemon itself (SIGHUP), not range-checked on its way.
+    Replace(f64),
     Renew(ClientId),
     Gone(ClientId),
     /// Run this many cycles.
@@ -115,6 +117,7 @@ fn op() -> impl Strategy<Value = Op> {
         )
             .prop_map(|(c, wc, wo)| Op::Retune(c, wc, wo)),
         (client.clone(), prop_oneof![Just(0u32), 10u32..400]).prop_map(|(c, ms)| Op::Lease(c, ms)),
+        (1.0f64..1e5).prop_map(Op::Replace),
         client.clone().prop_map(Op::Renew),
         client.prop_map(Op::Gone),
         (1u8..40).prop_map(Op::Step),
@@ -168,6 +171,13 @@ proptest! {
                 }
                 Op::Lease(c, ms) => {
                     r.send(c, Command::Lease { ms: Some(ms) });
+                    0
+                }
+                Op::Replace(wo) => {
+                    let keys = GainKeys { wo: Some(wo), ..GainKeys::default() };
+                    if let Ok(g) = apply_gains(*r.c.gains(), &keys, r.s.limits.torque_nm) {
+                        r.send(LOCAL, Command::Gains(g));
+                    }
                     0
                 }
                 Op::Renew(c) => {

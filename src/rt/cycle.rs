@@ -20,9 +20,10 @@ use crate::rt::command::{Command, Target};
 use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
-    Fault, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams, Verdict,
+    Fault, JointReading, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams,
+    Verdict,
 };
-use crate::service::config::{GainRanges, ReferenceSettings, Settings, apply_gains};
+use crate::service::config::{GainRanges, JointRange, ReferenceSettings, Settings, apply_gains};
 
 /// The one axis this cycle controls.
 const AXIS: Axis = Axis::FIRST;
@@ -122,6 +123,7 @@ pub struct ControlCycle<A: ActuatorIo> {
     disable_seen: u64,
     /// What live gains may be.
     gain_ranges: GainRanges,
+    joint_range: Option<JointRange>,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -194,6 +196,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             }),
             disable_seen: 0,
             gain_ranges: s.limits.gains,
+            joint_range: s.limits.joint,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -344,6 +347,30 @@ impl<A: ActuatorIo> ControlCycle<A> {
         Ok(Applied::Gains(*self.controller.gains()))
     }
 
+    fn joint_reading(&self) -> JointReading {
+        let j = self.joint.state();
+        JointReading {
+            angle_rad: j.q,
+            speed_rad_s: j.dq,
+        }
+    }
+
+    /// Outside the joint's range of motion a virtual wall pushes back, whatever the mode: F = −K·(q − q_end)/r.
+    fn joint_wall_n(&self) -> f64 {
+        let Some(r) = self.joint_range else {
+            return 0.0;
+        };
+        let q = self.joint.q;
+        let beyond = if q > r.max_rad {
+            q - r.max_rad
+        } else if q < r.min_rad {
+            q - r.min_rad
+        } else {
+            return 0.0;
+        };
+        -r.wall_nm_per_rad * beyond / self.radius_m
+    }
+
     /// What an expired lease leaves: zero interaction force, and with `disable` the drive off too.
     fn lease_fallback(&mut self, f: Fallback, t_ns: u64) {
         if f == Fallback::Disable {
@@ -429,6 +456,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             link_lost: matches!(st.fault, Some(ActuatorFault::LinkLost)),
             link_error: link.error || matches!(st.fault, Some(ActuatorFault::LinkError)),
             overrun,
+            joint: fb.sensor.map(|_| self.joint_reading()),
         };
         let mut verdict = self.supervisor.observe(&obs);
         self.settle_reset(ch);
@@ -520,7 +548,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
             );
         }
         let t = t_ns.saturating_sub(self.mode_start_ns) as f64 * 1e-9;
-        let wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
+        let mut wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
+        wanted.f += self.joint_wall_n();
         let r = self.limiter.limit(&wanted, self.period_s);
         match self.controller.step(self.force_n, &r, self.period_s) {
             Ok(u) => (r, u.clamp(-self.torque_limit_nm, self.torque_limit_nm)),

@@ -19,11 +19,15 @@ pub enum Fault {
     Overrun,
     /// The transport failed; named `bus-error` in status and docs.
     LinkError,
+    /// The joint beyond its range of motion by more than the margin.
+    JointOutOfRange,
+    /// |joint speed| above `limits.joint_speed_rad_s`.
+    JointOverspeed,
 }
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 10] = [
+    pub const ALL: [Fault; 12] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -34,6 +38,8 @@ impl Fault {
         Fault::Controller,
         Fault::Overrun,
         Fault::LinkError,
+        Fault::JointOutOfRange,
+        Fault::JointOverspeed,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -49,6 +55,8 @@ impl Fault {
             Fault::Controller => "controller",
             Fault::Overrun => "overrun",
             Fault::LinkError => "bus-error",
+            Fault::JointOutOfRange => "joint-out-of-range",
+            Fault::JointOverspeed => "joint-overspeed",
         }
     }
 }
@@ -90,6 +98,13 @@ pub struct SensorReading {
     pub deflection_m: f64,
 }
 
+/// The joint as the loop estimates it from the sensor frame (angle, filtered speed).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct JointReading {
+    pub angle_rad: f64,
+    pub speed_rad_s: f64,
+}
+
 /// What the loop saw this cycle.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Observation {
@@ -105,6 +120,8 @@ pub struct Observation {
     pub link_error: bool,
     /// This cycle started late (one or more periods missed).
     pub overrun: bool,
+    /// The joint, when this cycle's sensor frame gave it.
+    pub joint: Option<JointReading>,
 }
 
 /// What the supervisor allows this cycle.
@@ -274,6 +291,29 @@ impl Supervisor {
         }
     }
 
+    fn joint_fault(&self, j: Option<JointReading>) -> Option<Fault> {
+        let j = j?;
+        let l = &self.params.limits;
+        if let Some(r) = l.joint {
+            // Trips beyond the margin; once tripped, the cause stays until the joint is back inside the
+            // range itself (hysteresis: a noisy reading at the edge cannot reset and re-trip).
+            let margin = if self.state.fault() == Some(Fault::JointOutOfRange) {
+                0.0
+            } else {
+                r.margin_rad
+            };
+            if !(r.min_rad - margin..=r.max_rad + margin).contains(&j.angle_rad) {
+                return Some(Fault::JointOutOfRange);
+            }
+        }
+        match l.joint_speed_rad_s {
+            Some(max) if j.speed_rad_s.is_nan() || j.speed_rad_s.abs() > max => {
+                Some(Fault::JointOverspeed)
+            }
+            _ => None,
+        }
+    }
+
     fn detect(&mut self, o: &Observation) -> Option<Fault> {
         let p = &self.params;
         self.overruns_in_a_row = if o.overrun {
@@ -328,7 +368,7 @@ impl Supervisor {
         } else if self.overruns_in_a_row >= p.overrun_cycles {
             Some(Fault::Overrun)
         } else {
-            None
+            self.joint_fault(o.joint)
         }
     }
 }

@@ -251,3 +251,50 @@ fn fault_names_are_distinct() {
         }
     }
 }
+
+#[test]
+fn joint_beyond_its_range_or_too_fast_trips_and_resets_only_back_inside() {
+    let mut p = params();
+    p.limits.joint = Some(crate::service::config::JointRange {
+        min_rad: -1.0,
+        max_rad: 1.0,
+        margin_rad: 0.1,
+        wall_nm_per_rad: 2.0,
+    });
+    p.limits.joint_speed_rad_s = Some(3.0);
+    let at = |n: u32, q: f64, dq: f64| Observation {
+        joint: Some(JointReading {
+            angle_rad: q,
+            speed_rad_s: dq,
+        }),
+        ..ok(n)
+    };
+    let mut s = Supervisor::new(p);
+    s.observe(&ok(0));
+    s.enable().expect("enable");
+    assert!(
+        s.observe(&at(1, 1.05, 0.0)).torque,
+        "inside the margin: the wall, no fault"
+    );
+    let v = s.observe(&at(2, 1.11, 0.0));
+    assert!(!v.torque);
+    assert_eq!(s.state().fault(), Some(Fault::JointOutOfRange));
+    s.observe(&at(3, 1.05, 0.0));
+    assert_eq!(
+        s.reset(),
+        Err(Refusal::CauseActive(Fault::JointOutOfRange)),
+        "within the margin is not back inside"
+    );
+    s.observe(&at(4, 0.9, 0.0));
+    s.reset().expect("back inside");
+    s.enable().expect("enable");
+    s.observe(&at(5, 0.0, -3.5));
+    assert_eq!(s.state().fault(), Some(Fault::JointOverspeed));
+    s.observe(&at(6, 0.0, f64::NAN));
+    assert!(
+        s.reset().is_err(),
+        "a NaN speed is no speed below the limit"
+    );
+    s.observe(&at(7, 0.0, 1.0));
+    s.reset().expect("slow again");
+}

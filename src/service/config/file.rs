@@ -78,6 +78,11 @@ pub struct Limits {
     pub kp_max: Option<f64>,
     pub ki_max: Option<f64>,
     pub kd_max: Option<f64>,
+    pub joint_min_rad: Option<f64>,
+    pub joint_max_rad: Option<f64>,
+    pub joint_margin_rad: Option<f64>,
+    pub joint_wall_nm_per_rad: Option<f64>,
+    pub joint_speed_rad_s: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

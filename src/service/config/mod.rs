@@ -99,7 +99,26 @@ pub struct Limits {
     pub setpoint_rate_n_per_s: f64,
     /// What the live gains may be (configuration, SIGHUP and socket alike).
     pub gains: GainRanges,
+    /// Joint range of motion, when configured.
+    pub joint: Option<JointRange>,
+    /// |joint speed| above this (rad/s) is a fault, when configured.
+    pub joint_speed_rad_s: Option<f64>,
 }
+
+/// The joint's range of motion: outside `[min_rad, max_rad]` a virtual wall pushes back (stiffness
+/// `wall_nm_per_rad`, added to every reference); beyond it by more than `margin_rad` is a fault.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointRange {
+    pub min_rad: f64,
+    pub max_rad: f64,
+    pub margin_rad: f64,
+    pub wall_nm_per_rad: f64,
+}
+
+/// Default `[limits] joint_margin_rad` (about 3°).
+pub const DEFAULT_JOINT_MARGIN_RAD: f64 = 0.05;
+/// Default `[limits] joint_wall_nm_per_rad`: the paper's impedance stiffness, 0.035 Nm/deg.
+pub const DEFAULT_JOINT_WALL_NM_PER_RAD: f64 = 0.035 * 180.0 / std::f64::consts::PI;
 
 /// The built-in force reference the daemon tracks at start.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -460,8 +479,61 @@ impl Checker<'_> {
             ki_max: self.positive("limits.ki_max", l.ki_max.unwrap_or(d.ki_max))?,
             kd_max: self.positive("limits.kd_max", l.kd_max.unwrap_or(d.kd_max))?,
         };
+        let joint = match (l.joint_min_rad, l.joint_max_rad) {
+            (None, None) => {
+                if let Some(v) = l.joint_margin_rad.or(l.joint_wall_nm_per_rad) {
+                    return Err(self.invalid(
+                        "limits.joint_margin_rad",
+                        v,
+                        "applies only with limits.joint_min_rad and limits.joint_max_rad",
+                    ));
+                }
+                None
+            }
+            (Some(min), Some(max)) => {
+                let min_rad = self.finite("limits.joint_min_rad", min)?;
+                let max_rad = self.finite("limits.joint_max_rad", max)?;
+                if max_rad <= min_rad {
+                    return Err(self.invalid(
+                        "limits.joint_max_rad",
+                        max_rad,
+                        "must be above limits.joint_min_rad",
+                    ));
+                }
+                Some(JointRange {
+                    min_rad,
+                    max_rad,
+                    margin_rad: self.positive(
+                        "limits.joint_margin_rad",
+                        l.joint_margin_rad.unwrap_or(DEFAULT_JOINT_MARGIN_RAD),
+                    )?,
+                    wall_nm_per_rad: self.positive(
+                        "limits.joint_wall_nm_per_rad",
+                        l.joint_wall_nm_per_rad
+                            .unwrap_or(DEFAULT_JOINT_WALL_NM_PER_RAD),
+                    )?,
+                })
+            }
+            (Some(v), None) | (None, Some(v)) => {
+                return Err(self.invalid(
+                    if l.joint_min_rad.is_some() {
+                        "limits.joint_max_rad"
+                    } else {
+                        "limits.joint_min_rad"
+                    },
+                    v,
+                    "limits.joint_min_rad and limits.joint_max_rad go together",
+                ));
+            }
+        };
+        let joint_speed_rad_s = match l.joint_speed_rad_s {
+            None => None,
+            Some(v) => Some(self.positive("limits.joint_speed_rad_s", v)?),
+        };
         let limits = Limits {
             gains,
+            joint,
+            joint_speed_rad_s,
             force_n: self.positive("limits.force_n", l.force_n)?,
             deflection_m: self.positive("limits.deflection_m", l.deflection_m)?,
             torque_nm: self.positive("limits.torque_nm", l.torque_nm)?,

@@ -327,3 +327,49 @@ fn gain_ranges_derive_from_the_period_and_hold_the_configured_gains() {
     ));
     assert!(e.contains("controller.alpha0"), "{e}");
 }
+
+#[test]
+fn joint_keys_go_together_and_are_checked() {
+    let base = "setpoint_rate_n_per_s = 2000.0";
+    let s = Settings::parse(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        &format!("{base}\njoint_min_rad = -1.0\njoint_max_rad = 1.0\njoint_speed_rad_s = 5.0"),
+    ))
+    .expect("joint range");
+    assert_eq!(
+        s.limits.joint,
+        Some(JointRange {
+            min_rad: -1.0,
+            max_rad: 1.0,
+            margin_rad: DEFAULT_JOINT_MARGIN_RAD,
+            wall_nm_per_rad: DEFAULT_JOINT_WALL_NM_PER_RAD,
+        })
+    );
+    assert_eq!(s.limits.joint_speed_rad_s, Some(5.0));
+    assert_eq!(Settings::parse(SIM).expect("sim").limits.joint, None);
+    let e = error(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        &format!("{base}\njoint_min_rad = -1.0"),
+    ));
+    assert!(
+        e.contains("limits.joint_max_rad") && e.contains("go together"),
+        "{e}"
+    );
+    let e = error(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        &format!("{base}\njoint_min_rad = 1.0\njoint_max_rad = -1.0"),
+    ));
+    assert!(
+        e.contains("limits.joint_max_rad") && e.contains("above"),
+        "{e}"
+    );
+    let e = error(&with(
+        "limits",
+        "setpoint_rate_n_per_s",
+        &format!("{base}\njoint_speed_rad_s = -2"),
+    ));
+    assert!(e.contains("limits.joint_speed_rad_s"), "{e}");
+}
