@@ -204,6 +204,19 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         if k == 9001 {
             ch.lease.gone.store(9, Relaxed);
         }
+        if k == 9100 {
+            // The holder's disconnect expired its lease.
+            assert!(matches!(
+                ch.lease.snapshot().state,
+                LeaseState::Expired { holder: 9, .. }
+            ));
+        }
+        if k == 9500 {
+            // The expired lease released, then a force tare runs over the next 200 cycles (answered
+            // either way: the spring may still be settling).
+            send(7, 1, Command::Lease { ms: Some(0) });
+            send(8, 1, Command::Tare);
+        }
         let s = c.step(k * 1_000_000, false, &ch);
         assert!(s.cmd_nm.is_finite());
         // The telemetry queue fills and drops here: dropping must not allocate either.
@@ -215,11 +228,16 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         "allocations in 10 000 cycles ({what})"
     );
     let acks: Vec<_> = std::iter::from_fn(|| ch.acks.pop()).collect();
-    let ok: Vec<bool> = acks.iter().map(|a| a.result.is_ok()).collect();
+    let ok: Vec<bool> = acks.iter().take(7).map(|a| a.result.is_ok()).collect();
     assert_eq!(
         ok,
-        [true, true, true, false, false, true],
+        [true, true, true, false, false, true, true],
         "{what}: {acks:?}"
+    );
+    assert_eq!(
+        acks.get(7).map(|a| a.id),
+        Some(8),
+        "{what}: the tare answered"
     );
     assert!(
         matches!(acks[2].result, Ok(Applied::Gains(_))),
@@ -227,11 +245,8 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
     );
     assert_eq!(ch.disable.applied.load(Relaxed), 1, "{what}");
     assert!(
-        matches!(
-            ch.lease.snapshot().state,
-            LeaseState::Expired { holder: 9, .. }
-        ),
-        "{what}"
+        matches!(ch.lease.snapshot().state, LeaseState::Free),
+        "{what}: released"
     );
 }
 

@@ -80,6 +80,8 @@ enum Cmd {
         #[arg(long)]
         lease_ms: Option<u32>,
     },
+    /// Take the spring force zero from a 0.2 s average (drive disabled, joint still).
+    Tare,
     /// Take (ms > 0) or release (0) the command lease on a connection of its own and keep it, renewing,
     /// until interrupted.
     Lease { ms: u32 },
@@ -236,6 +238,10 @@ fn print_status(s: &Status) {
         _ => println!("lease      none (on expiry: {})", l.fallback),
     }
     println!("clients    {} of {}", s.clients, s.max_clients);
+    println!(
+        "force zero {:.1} LSB ({:+.3} N from the configured zero; seactl tare re-takes it)",
+        s.spring_zero_lsb, s.force_zero_n
+    );
 }
 
 fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
@@ -309,6 +315,16 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Cmd::Lease { ms } => hold_lease(sock, ms, None)?,
+        Cmd::Tare => {
+            request(sock, Request::Tare {})?;
+            let s = request(sock, Request::Status {})?
+                .status
+                .context("status reply without a status")?;
+            println!(
+                "force zero: {:.1} LSB ({:+.3} N from the configured zero)",
+                s.spring_zero_lsb, s.force_zero_n
+            );
+        }
         Cmd::Gains {
             wc,
             wo,

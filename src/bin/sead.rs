@@ -140,8 +140,13 @@ fn main() -> anyhow::Result<()> {
     init_logging();
     match cli.cmd {
         None if cli.check => {
-            Settings::load(&cli.config).with_context(|| format!("{}", cli.config.display()))?;
+            let s =
+                Settings::load(&cli.config).with_context(|| format!("{}", cli.config.display()))?;
             println!("{}: ok", cli.config.display());
+            println!(
+                "force zero: spring pot {:.1} LSB = 0 N (sensor.spring_zero_lsb; seactl tare re-takes it while running)",
+                s.sensor.params.spring.invert(0.0)
+            );
         }
         None => app::run(&Options {
             config: cli.config.clone(),

@@ -81,6 +81,53 @@ pub enum CommandError {
     Gain(#[from] GainError),
     #[error("refused: a disable was requested after this enable was sent; send enable again")]
     SupersededByDisable,
+    #[error("tare refused: {0}")]
+    Tare(#[from] TareRefusal),
+}
+
+/// Why a force tare was refused.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum TareRefusal {
+    #[error("the drive must be disabled (and the joint still)")]
+    DriveEnabled,
+    #[error("a tare is already running")]
+    Busy,
+    #[error("the drive was enabled during the tare")]
+    EnabledDuring,
+    #[error("too few sensor frames ({got} of {wanted} within {cycles} cycles)")]
+    NoSensor { got: u32, wanted: u32, cycles: u32 },
+    #[error("the force reading is moving (standard deviation {std_n:.3} N > {max_n} N)")]
+    ForceMoving { std_n: f64, max_n: f64 },
+    #[error("the joint is moving ({moved_rad:.4} rad during the tare > {max_rad} rad)")]
+    JointMoving { moved_rad: f64, max_rad: f64 },
+    #[error(
+        "implausible zero: the spring reads {offset_n:.2} N at rest, more than {max_n:.1} N (10 % of limits.force_n) off the configured zero"
+    )]
+    Implausible { offset_n: f64, max_n: f64 },
+}
+
+/// The spring force zero the loop uses (published by the loop, read by `status`).
+#[derive(Debug, Default)]
+pub struct ForceZero {
+    /// Offset taken by the latest tare (N), subtracted from every spring force reading.
+    offset_bits: AtomicU64,
+    /// The spring potentiometer reading that means 0 N now (LSB).
+    zero_lsb_bits: AtomicU64,
+}
+
+impl ForceZero {
+    pub fn publish(&self, offset_n: f64, zero_lsb: f64) {
+        self.offset_bits.store(offset_n.to_bits(), Relaxed);
+        self.zero_lsb_bits.store(zero_lsb.to_bits(), Relaxed);
+    }
+
+    /// (tare offset N, zero in LSB)
+    pub fn get(&self) -> (f64, f64) {
+        (
+            f64::from_bits(self.offset_bits.load(Relaxed)),
+            f64::from_bits(self.zero_lsb_bits.load(Relaxed)),
+        )
+    }
 }
 
 /// What the loop did with a command.
@@ -324,6 +371,7 @@ pub struct Channels {
     pub stop: AtomicBool,
     pub disable: DisableLine,
     pub lease: LeaseBlock,
+    pub force_zero: ForceZero,
 }
 
 impl Channels {
@@ -336,6 +384,7 @@ impl Channels {
             stop: AtomicBool::new(false),
             disable: DisableLine::default(),
             lease: LeaseBlock::default(),
+            force_zero: ForceZero::default(),
         }
     }
 }

@@ -38,14 +38,20 @@ pub enum Command {
     Lease {
         ms: Option<u32>,
     },
+    /// Take the spring force zero from a short average (drive disabled, joint still).
+    Tare,
 }
 
 impl Command {
-    /// Commands the lease holder owns: setpoints, mode and gains.
+    /// Commands the lease holder owns: setpoints, mode, gains and the force zero.
     pub fn is_owned(&self) -> bool {
         matches!(
             self,
-            Command::Mode { .. } | Command::Track(_) | Command::Gains(_) | Command::Retune(_)
+            Command::Mode { .. }
+                | Command::Track(_)
+                | Command::Gains(_)
+                | Command::Retune(_)
+                | Command::Tare
         )
     }
 }

@@ -12,10 +12,12 @@ use crate::control::{
     Controller, ForceController, Gains, ImpedanceParams, JointState, Mode, ModeKind,
     PrefilterParams, Reference, SetpointFilter, Trajectory,
 };
-use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
+use crate::io::actuator::{
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Feedback, Power,
+};
 use crate::io::cia402::Cia402State;
-use crate::io::sensor::SensorMeasurement;
-use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
+use crate::io::sensor::{Linear, SensorMeasurement};
+use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample, TareRefusal};
 use crate::rt::command::{Command, Target};
 use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::limiter::SetpointLimiter;
@@ -29,6 +31,16 @@ use crate::service::config::{GainRanges, JointRange, ReferenceSettings, Settings
 const AXIS: Axis = Axis::FIRST;
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
+/// Sensor samples a force tare averages (0.2 s at 1 kHz) ...
+const TARE_SAMPLES: u32 = 200;
+/// ... within at most this many cycles, or it is refused.
+const TARE_MAX_CYCLES: u32 = 400;
+/// A tare is refused when the force reading's standard deviation over it is above this (N) ...
+const TARE_MAX_STD_N: f64 = 0.5;
+/// ... or the joint moved more than this (rad) ...
+const TARE_MAX_JOINT_RAD: f64 = 0.005;
+/// ... or the zero it finds is further than this fraction of `limits.force_n` from the configured zero.
+const TARE_MAX_OFFSET_FRACTION: f64 = 0.1;
 /// Bandwidth of the joint velocity / acceleration estimate used by the impedance mode (rad/s).
 const JOINT_DIFF_BW: f64 = 60.0;
 
@@ -89,6 +101,18 @@ fn fingerprint(s: &SensorMeasurement) -> u64 {
         | u64::from(s.raw.joint_adc) << 48
 }
 
+/// A force tare collecting its samples.
+#[derive(Clone, Copy, Debug)]
+struct TareRun {
+    id: u64,
+    cycles: u32,
+    n: u32,
+    sum: f64,
+    sum_sq: f64,
+    q_min: f64,
+    q_max: f64,
+}
+
 /// A reset waiting for the drive (and every other cause) to clear.
 #[derive(Clone, Copy, Debug)]
 struct PendingReset {
@@ -124,6 +148,12 @@ pub struct ControlCycle<A: ActuatorIo> {
     /// What live gains may be.
     gain_ranges: GainRanges,
     joint_range: Option<JointRange>,
+    /// Spring force offset (N) taken by the latest tare, subtracted from every reading.
+    tare_n: f64,
+    tare: Option<TareRun>,
+    /// The configured spring pot scaling (for the zero in LSB that status shows).
+    spring: Linear,
+    force_limit_n: f64,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -197,6 +227,10 @@ impl<A: ActuatorIo> ControlCycle<A> {
             disable_seen: 0,
             gain_ranges: s.limits.gains,
             joint_range: s.limits.joint,
+            tare_n: 0.0,
+            tare: None,
+            spring: s.sensor.params.spring,
+            force_limit_n: s.limits.force_n,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -331,6 +365,24 @@ impl<A: ActuatorIo> ControlCycle<A> {
                     Err(e) => Err(e.into()),
                 }
             }
+            Command::Tare => {
+                if self.supervisor.state() == State::Enabled || !self.drive_idle() {
+                    return Some(Err(TareRefusal::DriveEnabled.into()));
+                }
+                if self.tare.is_some() {
+                    return Some(Err(TareRefusal::Busy.into()));
+                }
+                self.tare = Some(TareRun {
+                    id: env.id,
+                    cycles: 0,
+                    n: 0,
+                    sum: 0.0,
+                    sum_sq: 0.0,
+                    q_min: f64::INFINITY,
+                    q_max: f64::NEG_INFINITY,
+                });
+                return None;
+            }
             Command::Lease { ms } => self
                 .lease
                 .request(env.client, env.pid, ms, t_ns)
@@ -401,6 +453,78 @@ impl<A: ActuatorIo> ControlCycle<A> {
             }
         }
         ch.lease.publish(self.lease.state());
+        ch.force_zero
+            .publish(self.tare_n, self.spring.invert(self.tare_n));
+    }
+
+    /// The actuators' feedback with the tare applied to the spring force.
+    fn tared(&self, mut fb: Feedback) -> Feedback {
+        if let Some(s) = fb.sensor.as_mut() {
+            s.spring_force_n -= self.tare_n;
+        }
+        fb
+    }
+
+    /// One cycle of a running tare: collect, and once enough samples (or cycles) are in, answer.
+    fn settle_tare(&mut self, ch: &Channels, sensor: Option<&SensorMeasurement>) {
+        let Some(mut t) = self.tare else { return };
+        t.cycles += 1;
+        if let Some(s) = sensor {
+            t.n += 1;
+            t.sum += s.spring_force_n;
+            t.sum_sq += s.spring_force_n * s.spring_force_n;
+            t.q_min = t.q_min.min(s.joint_angle_rad);
+            t.q_max = t.q_max.max(s.joint_angle_rad);
+        }
+        let result = if self.supervisor.state() == State::Enabled {
+            Err(TareRefusal::EnabledDuring)
+        } else if t.n < TARE_SAMPLES && t.cycles < TARE_MAX_CYCLES {
+            self.tare = Some(t);
+            return;
+        } else if t.n < TARE_SAMPLES {
+            Err(TareRefusal::NoSensor {
+                got: t.n,
+                wanted: TARE_SAMPLES,
+                cycles: t.cycles,
+            })
+        } else {
+            let n = f64::from(t.n);
+            let mean = t.sum / n;
+            let std_n = (t.sum_sq / n - mean * mean).max(0.0).sqrt();
+            let offset_n = self.tare_n + mean;
+            let max_offset = TARE_MAX_OFFSET_FRACTION * self.force_limit_n;
+            if std_n.is_nan() || std_n > TARE_MAX_STD_N {
+                Err(TareRefusal::ForceMoving {
+                    std_n,
+                    max_n: TARE_MAX_STD_N,
+                })
+            } else if t.q_max - t.q_min > TARE_MAX_JOINT_RAD {
+                Err(TareRefusal::JointMoving {
+                    moved_rad: t.q_max - t.q_min,
+                    max_rad: TARE_MAX_JOINT_RAD,
+                })
+            } else if !offset_n.is_finite() || offset_n.abs() > max_offset {
+                Err(TareRefusal::Implausible {
+                    offset_n,
+                    max_n: max_offset,
+                })
+            } else {
+                self.tare_n = offset_n;
+                // The encoder deflection estimate is zeroed against the spring pot: again, on the new zero.
+                self.deflection.offset = None;
+                Ok(())
+            }
+        };
+        self.tare = None;
+        let _ = ch.acks.push(Ack {
+            id: t.id,
+            result: result.map(|()| Applied::Done).map_err(CommandError::from),
+        });
+    }
+
+    /// The spring force offset the latest tare took (N).
+    pub fn force_zero_n(&self) -> f64 {
+        self.tare_n
     }
 
     fn settle_reset(&mut self, ch: &Channels) {
@@ -438,7 +562,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
         // The drive and the sensors sample now; their inputs come in until the transport's deadline.
         let link = self.io.begin_cycle(t_ns);
-        let fb = *self.io.feedback(AXIS);
+        let fb = self.tared(*self.io.feedback(AXIS));
         if let Some(s) = &fb.sensor {
             self.force_n = s.spring_force_n;
             self.joint.update(s.joint_angle_rad, self.period_s);
@@ -460,6 +584,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
         };
         let mut verdict = self.supervisor.observe(&obs);
         self.settle_reset(ch);
+        self.settle_tare(ch, fb.sensor.as_ref());
         self.sync_drive(verdict);
 
         let (reference, mut u) = self.control(verdict, st.torque_enabled, t_ns);

@@ -52,6 +52,8 @@ pub enum Request {
     },
     /// Renew the lease this connection holds (any request does; this one does nothing else).
     Renew {},
+    /// Take the spring force zero from a short average (drive disabled, joint still).
+    Tare {},
 }
 
 /// A mode on the wire is its name (`ModeKind::name`): "tracking", "zero-force", "impedance".
@@ -229,6 +231,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             Action::Loop(Command::Lease { ms })
         }
         Request::Renew {} => Action::Renew,
+        Request::Tare {} => Action::Loop(Command::Tare),
         Request::Subscribe { decimation } => {
             if !(1..=MAX_DECIMATION).contains(&decimation) {
                 return Err(RequestError::Invalid {
@@ -270,6 +273,12 @@ pub struct Status {
     pub clients: usize,
     #[serde(default)]
     pub max_clients: usize,
+    /// The spring force zero in use: the tare's offset from the configured zero (N) ...
+    #[serde(default)]
+    pub force_zero_n: f64,
+    /// ... and the spring potentiometer reading that means 0 N (LSB).
+    #[serde(default)]
+    pub spring_zero_lsb: f64,
 }
 
 /// The command lease in `status`.

@@ -176,7 +176,10 @@ impl Shared {
     pub fn status(&self) -> Status {
         let st = &self.ch.status;
         let snap = st.snapshot();
+        let (force_zero_n, spring_zero_lsb) = self.ch.force_zero.get();
         Status {
+            force_zero_n,
+            spring_zero_lsb,
             state: snap.state.to_string(),
             fault: snap.fault.map(|f| f.name().to_string()),
             mode: snap.mode.name().to_string(),
