@@ -157,9 +157,90 @@ fn socket_requests_against_the_running_loop() {
         b.t_s
     );
 
+    // Gains: the loop applies them and the reply says what it runs now.
+    let r = c.send(r#"{"cmd":"gains","wc":14}"#);
+    assert_eq!(r.gains.and_then(|g| g.wc), Some(14.0), "{r:?}");
+    assert_eq!(r.gains.and_then(|g| g.wo), Some(200.0), "{r:?}");
+    let r = c.send(r#"{"cmd":"gains","wo":100000}"#);
+    assert!(
+        r.error.as_deref().is_some_and(|e| e.contains("wo_max")),
+        "{r:?}"
+    );
+
+    // The lease: one holder owns setpoints, the others are refused, status and renew say so.
+    let connect = || {
+        let s = UnixStream::connect(&path).expect("connect");
+        Client {
+            out: s.try_clone().expect("clone"),
+            lines: BufReader::new(s).lines(),
+        }
+    };
+    let mut other = connect();
+    assert!(c.send(r#"{"cmd":"lease","ms":5000}"#).ok);
+    let r = other.send(r#"{"cmd":"setpoint","force_n":5}"#);
+    assert!(
+        r.error
+            .as_deref()
+            .is_some_and(|e| e.contains("held by client") && e.contains("pid")),
+        "{r:?}"
+    );
+    assert!(!other.send(r#"{"cmd":"renew"}"#).ok);
+    assert!(c.send(r#"{"cmd":"renew"}"#).ok);
+    let st = other.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(st.lease.state, "held");
+    assert_eq!(st.lease.holder_pid, Some(std::process::id()));
+    assert!(
+        st.lease.expires_in_ms.is_some_and(|ms| ms > 4000.0),
+        "{st:?}"
+    );
+    let r = c.send(r#"{"cmd":"tare"}"#);
+    assert!(
+        r.error.as_deref().is_some_and(|e| e.contains("disabled")),
+        "tare needs the drive disabled: {r:?}"
+    );
+    assert!(c.send(r#"{"cmd":"lease","ms":0}"#).ok, "released");
+    assert!(other.send(r#"{"cmd":"setpoint","force_n":5}"#).ok);
+    // A holder that hangs up: its lease expires into zero force at once, and stays until released.
+    let mut gone = connect();
+    assert!(gone.send(r#"{"cmd":"lease","ms":5000}"#).ok);
+    drop(gone);
+    let mut st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    for _ in 0..200 {
+        if st.lease.expired {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+        st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    }
+    assert_eq!(
+        (st.lease.reason.as_deref(), st.mode.as_str()),
+        (Some("disconnected"), "zero-force"),
+        "{st:?}"
+    );
+    let r = other.send(r#"{"cmd":"setpoint","force_n":5}"#);
+    assert!(
+        r.error.as_deref().is_some_and(|e| e.contains("expired")),
+        "{r:?}"
+    );
+    assert!(other.send(r#"{"cmd":"lease","ms":0}"#).ok);
+    assert_eq!(st.clients, 3, "c, the subscriber and other hold slots");
+
     assert!(c.send(r#"{"cmd":"disable"}"#).ok);
     let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
     assert_eq!(st.state, "disabled");
+    // With the drive disabled and the actuator at rest, tare takes the zero; status shows it.
+    std::thread::sleep(Duration::from_millis(1500));
+    let r = c.send(r#"{"cmd":"tare"}"#);
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    println!(
+        "tare over the socket: {r:?}; zero {} LSB ({:+.3} N)",
+        st.spring_zero_lsb, st.force_zero_n
+    );
+    assert!(r.ok, "{r:?}");
+    assert!(
+        st.force_zero_n != 0.0 && st.spring_zero_lsb != 2048.0,
+        "{st:?}"
+    );
     ch.stop.store(true, Relaxed);
     let report = rt_thread.join().expect("loop thread");
     assert!(report.stopped_safely);

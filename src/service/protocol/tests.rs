@@ -182,3 +182,28 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn lease_renew_and_tare_parse_and_bad_durations_are_refused() {
+    let l = limits();
+    let ok = |line: &str| parse(line, &l).expect(line);
+    assert_eq!(
+        ok(r#"{"cmd":"lease","ms":200}"#),
+        Action::Loop(Command::Lease { ms: Some(200) })
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"lease"}"#),
+        Action::Loop(Command::Lease { ms: None })
+    );
+    assert_eq!(
+        ok(r#"{"cmd":"lease","ms":0}"#),
+        Action::Loop(Command::Lease { ms: Some(0) })
+    );
+    assert_eq!(ok(r#"{"cmd":"renew"}"#), Action::Renew);
+    assert_eq!(ok(r#"{"cmd":"tare"}"#), Action::Loop(Command::Tare));
+    assert!(err(r#"{"cmd":"lease","ms":5}"#).contains("ms = 5"));
+    assert!(err(r#"{"cmd":"lease","ms":600001}"#).contains("600000"));
+    assert!(err(r#"{"cmd":"renew","ms":5}"#).contains("unknown field"));
+    let e = err(r#"{"cmd":"gains","wo":1e6}"#);
+    assert!(e.contains("controller.wo") && e.contains("wo_max"), "{e}");
+}

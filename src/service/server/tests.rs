@@ -101,3 +101,86 @@ fn recording_start_stop() {
     );
     std::fs::remove_file(&path).expect("cleanup");
 }
+
+#[test]
+fn beyond_the_slots_only_status_and_disable_are_served() {
+    let sh = shared();
+    let r = sh.overflow_reply(r#"{"cmd":"status"}"#);
+    assert!(r.ok && r.status.is_some());
+    for line in [
+        r#"{"cmd":"setpoint","force_n":5}"#,
+        r#"{"cmd":"enable"}"#,
+        r#"{"cmd":"lease","ms":100}"#,
+        "garbage",
+    ] {
+        let r = sh.overflow_reply(line);
+        assert!(
+            r.error
+                .as_deref()
+                .is_some_and(|e| e.starts_with("busy: all 16")),
+            "{line}: {r:?}"
+        );
+    }
+    assert!(sh.ch.commands.is_empty(), "nothing reached the loop");
+    // No loop runs here: the disable line is asked, and the answer says nobody applied it.
+    sh.ch
+        .status
+        .finished
+        .store(true, std::sync::atomic::Ordering::Relaxed);
+    let r = sh.overflow_reply(r#"{"cmd":"disable"}"#);
+    assert!(
+        r.error.as_deref().is_some_and(|e| e.contains("stopped")),
+        "{r:?}"
+    );
+}
+
+#[test]
+fn acks_reach_the_client_that_asked() {
+    use crate::control::EesoParams;
+    use crate::rt::command::Target;
+    let sh = Arc::new(shared());
+    // A fake loop: answers every command in reverse order of arrival, echoing its setpoint in the gains.
+    let fake = sh.clone();
+    let lp = std::thread::spawn(move || {
+        let mut got = Vec::new();
+        while got.len() < 8 {
+            if let Some(e) = fake.ch.commands.pop() {
+                got.push(e);
+            }
+        }
+        for e in got.iter().rev() {
+            let Command::Track(Target::Setpoint(f)) = e.command else {
+                panic!("{e:?}");
+            };
+            let g = EesoParams {
+                wc: f,
+                ..EesoParams::default()
+            };
+            fake.ch
+                .acks
+                .push(crate::rt::channels::Ack {
+                    id: e.id,
+                    result: Ok(Applied::Gains(Gains::Eeso(g))),
+                })
+                .expect("ack");
+        }
+    });
+    let clients: Vec<_> = (1..=8)
+        .map(|k| {
+            let sh = sh.clone();
+            std::thread::spawn(move || {
+                let peer = sh.session(0).peer;
+                let r = sh.submit(peer, Command::Track(Target::Setpoint(f64::from(k))));
+                (k, r)
+            })
+        })
+        .collect();
+    for c in clients {
+        let (k, r) = c.join().expect("client");
+        let Ok(Applied::Gains(Gains::Eeso(g))) = r else {
+            panic!("{r:?}");
+        };
+        assert_eq!(g.wc, f64::from(k), "client {k} got its own answer");
+    }
+    lp.join().expect("loop");
+}
