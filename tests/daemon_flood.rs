@@ -20,7 +20,7 @@ use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
-use sead::service::config::Settings;
+use sead::service::config::{OverrunPolicy, Settings};
 use sead::service::protocol::{Reply, Status};
 use sead::service::server::{self, Shared};
 use sead::service::simulated::sim_params;
@@ -71,6 +71,12 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     let path = dir.join("sead.sock");
     s.socket.path = path.clone();
     assert_eq!(s.socket.max_clients, 16, "the default");
+    // This test judges the socket, not the schedule: on a loaded machine the (non-real-time) loop thread
+    // may miss periods, which must not fault it here.
+    s.cycle.overrun = OverrunPolicy::Skip {
+        fault_after: 1_000_000,
+    };
+    s.sensor.stale_cycles = 1000;
 
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));

@@ -215,14 +215,15 @@ pub struct GainRanges {
     pub kd_max: f64,
 }
 
-/// Default highest observer / controller bandwidth as a fraction of the Nyquist rate π/T: a discrete
-/// observer at a quarter of Nyquist still has its poles well inside the unit circle (|z| = e^{-ωT} ≥ 0.46).
-pub const BANDWIDTH_NYQUIST_FRACTION: f64 = 0.25;
+/// Default highest observer / controller bandwidth as a fraction of the Nyquist rate π/T (2356 rad/s at
+/// 1 kHz, 236 rad/s at 100 Hz): the discrete poles stay on the positive real axis (e^{-ωT} ≥ 0.095) and the
+/// bandwidth below the rate the loop can represent; `gains wo=1e6` is refused at any period up to 1 ms.
+pub const BANDWIDTH_NYQUIST_FRACTION: f64 = 0.75;
 /// Highest bandwidth a `[limits]` key may raise the range to, as a fraction of the Nyquist rate.
 pub const BANDWIDTH_NYQUIST_CAP: f64 = 1.0;
 
 impl GainRanges {
-    /// Defaults from the loop period: bandwidths up to a quarter of the Nyquist rate, PID gains up to the
+    /// Defaults from the loop period: bandwidths up to three quarters of the Nyquist rate, PID gains up to the
     /// pole-placement gains of the nominal model at that bandwidth, α0 over the EESO's default projection.
     pub fn for_period(period_s: f64) -> Self {
         let w = BANDWIDTH_NYQUIST_FRACTION * std::f64::consts::PI / period_s;

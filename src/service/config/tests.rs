@@ -291,7 +291,7 @@ fn socket_slots_and_lease_keys_are_checked() {
 #[test]
 fn gain_ranges_derive_from_the_period_and_hold_the_configured_gains() {
     let s = Settings::parse(SIM).expect("sim.toml");
-    let w = 0.25 * std::f64::consts::PI / 1e-3;
+    let w = 0.75 * std::f64::consts::PI / 1e-3;
     assert!(
         (s.limits.gains.wo_max - w).abs() < 1e-9,
         "{:?}",
@@ -300,10 +300,10 @@ fn gain_ranges_derive_from_the_period_and_hold_the_configured_gains() {
     // A faster loop allows faster observers.
     let fast = Settings::parse(&with("loop", "period_us", "period_us = 500")).expect("500 µs");
     assert!((fast.limits.gains.wo_max - 2.0 * w).abs() < 1e-9);
-    // The configured gains are held to the ranges: wo = 1000 at 1 kHz is refused, naming key and range.
-    let e = error(&with("controller", "wo", "wo = 1000.0"));
+    // The configured gains are held to the ranges: wo = 3000 at 1 kHz is refused, naming key and range.
+    let e = error(&with("controller", "wo", "wo = 3000.0"));
     assert!(
-        e.contains("controller.wo") && e.contains("1000") && e.contains("wo_max"),
+        e.contains("controller.wo") && e.contains("3000") && e.contains("wo_max"),
         "{e}"
     );
     // A narrower range refuses the shipped gains the same way; a range above Nyquist is refused.
