@@ -448,6 +448,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
         }
         while let Some(env) = ch.commands.pop() {
             if let Some(result) = self.apply(env, t_ns) {
+                // The lease as it is now, before the answer (a status after a lease reply shows it).
+                ch.lease.publish(self.lease.state());
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
                 let _ = ch.acks.push(Ack { id: env.id, result });
             }
@@ -512,6 +514,9 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 self.tare_n = offset_n;
                 // The encoder deflection estimate is zeroed against the spring pot: again, on the new zero.
                 self.deflection.offset = None;
+                // Published before the answer, so that a status after it shows the new zero.
+                ch.force_zero
+                    .publish(self.tare_n, self.spring.invert(self.tare_n));
                 Ok(())
             }
         };
