@@ -75,13 +75,23 @@ impl Run {
         let id = self.next_id;
         self.ch
             .commands
-            .push(Envelope { id, command })
+            .push(Envelope {
+                id,
+                client: sead::rt::lease::LOCAL,
+                pid: 0,
+                disable_seq: self
+                    .ch
+                    .disable
+                    .requested
+                    .load(std::sync::atomic::Ordering::Acquire),
+                command,
+            })
             .map_err(|_| "queue full".to_string())?;
         for _ in 0..cycles {
             self.step();
             while let Some(a) = self.ch.acks.pop() {
                 if a.id == id {
-                    return a.result.map_err(|e| e.to_string());
+                    return a.result.map(|_| ()).map_err(|e| e.to_string());
                 }
             }
         }

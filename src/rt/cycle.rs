@@ -5,26 +5,42 @@
 //! Architecture invariant: names no transport (no CAN, no CANopen) and reads no clock: the actuators get
 //! the cycle's grid time as a number and report the input-to-command latency themselves.
 
+use std::sync::atomic::Ordering::AcqRel;
+
 use crate::control::filters::FilteredDerivative;
 use crate::control::{
-    Controller, ForceController, ImpedanceParams, JointState, Mode, ModeKind, PrefilterParams,
-    Reference, SetpointFilter, Trajectory,
+    Controller, ForceController, Gains, ImpedanceParams, JointState, Mode, ModeKind,
+    PrefilterParams, Reference, SetpointFilter, Trajectory,
 };
-use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
+use crate::io::actuator::{
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Feedback, Power,
+};
 use crate::io::cia402::Cia402State;
-use crate::io::sensor::SensorMeasurement;
-use crate::rt::channels::{Ack, Channels, CommandError, Envelope, Sample};
+use crate::io::sensor::{Linear, SensorMeasurement};
+use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample, TareRefusal};
 use crate::rt::command::{Command, Target};
+use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
-    Fault, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams, Verdict,
+    Fault, JointReading, Observation, Refusal, SensorReading, State, Supervisor, SupervisorParams,
+    Verdict,
 };
-use crate::service::config::{ReferenceSettings, Settings};
+use crate::service::config::{GainRanges, JointRange, ReferenceSettings, Settings, apply_gains};
 
 /// The one axis this cycle controls.
 const AXIS: Axis = Axis::FIRST;
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
+/// Sensor samples a force tare averages (0.2 s at 1 kHz) ...
+const TARE_SAMPLES: u32 = 200;
+/// ... within at most this many cycles, or it is refused.
+const TARE_MAX_CYCLES: u32 = 400;
+/// A tare is refused when the force reading's standard deviation over it is above this (N) ...
+const TARE_MAX_STD_N: f64 = 0.5;
+/// ... or the joint moved more than this (rad) ...
+const TARE_MAX_JOINT_RAD: f64 = 0.005;
+/// ... or the zero it finds is further than this fraction of `limits.force_n` from the configured zero.
+const TARE_MAX_OFFSET_FRACTION: f64 = 0.1;
 /// Bandwidth of the joint velocity / acceleration estimate used by the impedance mode (rad/s).
 const JOINT_DIFF_BW: f64 = 60.0;
 
@@ -85,6 +101,18 @@ fn fingerprint(s: &SensorMeasurement) -> u64 {
         | u64::from(s.raw.joint_adc) << 48
 }
 
+/// A force tare collecting its samples.
+#[derive(Clone, Copy, Debug)]
+struct TareRun {
+    id: u64,
+    cycles: u32,
+    n: u32,
+    sum: f64,
+    sum_sq: f64,
+    q_min: f64,
+    q_max: f64,
+}
+
 /// A reset waiting for the drive (and every other cause) to clear.
 #[derive(Clone, Copy, Debug)]
 struct PendingReset {
@@ -113,6 +141,19 @@ pub struct ControlCycle<A: ActuatorIo> {
     power: Power,
     pending_reset: Option<PendingReset>,
     cycle: u64,
+    /// Who may command setpoints, mode and gains.
+    lease: Lease,
+    /// The last disable sequence applied from `Channels::disable`.
+    disable_seen: u64,
+    /// What live gains may be.
+    gain_ranges: GainRanges,
+    joint_range: Option<JointRange>,
+    /// Spring force offset (N) taken by the latest tare, subtracted from every reading.
+    tare_n: f64,
+    tare: Option<TareRun>,
+    /// The configured spring pot scaling (for the zero in LSB that status shows).
+    spring: Linear,
+    force_limit_n: f64,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -179,6 +220,17 @@ impl<A: ActuatorIo> ControlCycle<A> {
             power: Power::Off,
             pending_reset: None,
             cycle: 0,
+            lease: Lease::new(LeaseParams {
+                default_ms: s.socket.lease_ms,
+                fallback: s.socket.on_lease_expired,
+            }),
+            disable_seen: 0,
+            gain_ranges: s.limits.gains,
+            joint_range: s.limits.joint,
+            tare_n: 0.0,
+            tare: None,
+            spring: s.sensor.params.spring,
+            force_limit_n: s.limits.force_n,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -199,6 +251,16 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
     pub fn state(&self) -> State {
         self.supervisor.state()
+    }
+
+    /// The gains the controller runs (the loop is their one writer).
+    pub fn gains(&self) -> &Gains {
+        self.controller.gains()
+    }
+
+    /// The command lease as the loop holds it.
+    pub fn lease(&self) -> LeaseState {
+        self.lease.state()
     }
 
     fn mode_for(&self, kind: ModeKind, stiffness_nm_per_rad: f64) -> Result<Mode, CommandError> {
@@ -242,17 +304,28 @@ impl<A: ActuatorIo> ControlCycle<A> {
     }
 
     /// Apply one command; `None` when its answer comes in a later cycle (a fault reset).
-    fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<(), CommandError>> {
+    fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<Applied, CommandError>> {
+        if env.command.is_owned()
+            && let Err(e) = self.lease.authorize(env.client, env.pid, t_ns)
+        {
+            return Some(Err(e.into()));
+        }
+        // Whatever else it is, a request of the holder renews its lease.
+        self.lease.renew(env.client, t_ns);
+        let done = |r: Result<(), CommandError>| r.map(|()| Applied::Done);
         Some(match env.command {
-            Command::Enable => match self.io.feedback(AXIS).drive {
+            Command::Enable if env.disable_seq < self.disable_seen => {
+                Err(CommandError::SupersededByDisable)
+            }
+            Command::Enable => done(match self.io.feedback(AXIS).drive {
                 d if d.phase == DrivePhase::Failed => Err(CommandError::Drive(
                     d.fault.unwrap_or(ActuatorFault::LinkLost),
                 )),
                 _ => self.supervisor.enable().map_err(CommandError::from),
-            },
+            }),
             Command::Disable => {
                 self.supervisor.disable();
-                Ok(())
+                Ok(Applied::Done)
             }
             Command::Reset => {
                 if self.supervisor.state().fault().is_none() {
@@ -274,28 +347,189 @@ impl<A: ActuatorIo> ControlCycle<A> {
             Command::Mode {
                 mode,
                 stiffness_nm_per_rad,
-            } => self.set_mode(mode, stiffness_nm_per_rad, t_ns),
+            } => done(self.set_mode(mode, stiffness_nm_per_rad, t_ns)),
             Command::Track(target) => {
                 if let (Target::Setpoint(f), Mode::Setpoint(sp)) = (target, &mut self.mode) {
                     // A new streamed setpoint: the prefilter carries on from where it is.
                     sp.set(f);
                     self.target = target;
-                    return Some(Ok(()));
+                    return Some(Ok(Applied::Done));
                 }
                 self.target = target;
-                self.set_mode(ModeKind::Tracking, 0.0, t_ns)
+                done(self.set_mode(ModeKind::Tracking, 0.0, t_ns))
             }
-            Command::Gains(g) => self.controller.retune(g).map_err(CommandError::from),
+            Command::Gains(g) => self.retune(g),
+            Command::Retune(keys) => {
+                match apply_gains(*self.controller.gains(), &keys, self.torque_limit_nm) {
+                    Ok(g) => self.retune(g),
+                    Err(e) => Err(e.into()),
+                }
+            }
+            Command::Tare => {
+                if self.supervisor.state() == State::Enabled || !self.drive_idle() {
+                    return Some(Err(TareRefusal::DriveEnabled.into()));
+                }
+                if self.tare.is_some() {
+                    return Some(Err(TareRefusal::Busy.into()));
+                }
+                self.tare = Some(TareRun {
+                    id: env.id,
+                    cycles: 0,
+                    n: 0,
+                    sum: 0.0,
+                    sum_sq: 0.0,
+                    q_min: f64::INFINITY,
+                    q_max: f64::NEG_INFINITY,
+                });
+                return None;
+            }
+            Command::Lease { ms } => self
+                .lease
+                .request(env.client, env.pid, ms, t_ns)
+                .map(|()| Applied::Done)
+                .map_err(CommandError::from),
         })
     }
 
+    /// The one writer of the running gains: checked against the configured ranges, then applied; the
+    /// answer is what runs now.
+    fn retune(&mut self, g: Gains) -> Result<Applied, CommandError> {
+        self.gain_ranges.check(&g)?;
+        self.controller.retune(g)?;
+        Ok(Applied::Gains(*self.controller.gains()))
+    }
+
+    fn joint_reading(&self) -> JointReading {
+        let j = self.joint.state();
+        JointReading {
+            angle_rad: j.q,
+            speed_rad_s: j.dq,
+        }
+    }
+
+    /// Outside the joint's range of motion a virtual wall pushes back, whatever the mode: F = −K·(q − q_end)/r.
+    fn joint_wall_n(&self) -> f64 {
+        let Some(r) = self.joint_range else {
+            return 0.0;
+        };
+        let q = self.joint.q;
+        let beyond = if q > r.max_rad {
+            q - r.max_rad
+        } else if q < r.min_rad {
+            q - r.min_rad
+        } else {
+            return 0.0;
+        };
+        -r.wall_nm_per_rad * beyond / self.radius_m
+    }
+
+    /// What an expired lease leaves: zero interaction force, and with `disable` the drive off too.
+    fn lease_fallback(&mut self, f: Fallback, t_ns: u64) {
+        if f == Fallback::Disable {
+            self.supervisor.disable();
+        }
+        self.target = Target::Setpoint(0.0);
+        self.mode = Mode::ZeroForce;
+        self.mode_start_ns = t_ns;
+    }
+
     fn apply_commands(&mut self, ch: &Channels, t_ns: u64) {
+        // First, before anything else: the disable line, which no queued request can hold up.
+        if let Some(seq) = ch.disable.take(self.disable_seen) {
+            self.supervisor.disable();
+            self.disable_seen = seq;
+            ch.disable.applied(seq);
+        }
+        // The lease: its holder's renewals and disconnect, then its deadline on the loop's clock.
+        self.lease.renew(ch.lease.renew.swap(0, AcqRel), t_ns);
+        let gone = ch.lease.gone.swap(0, AcqRel);
+        if let Some(f) = self.lease.gone(gone).or_else(|| self.lease.tick(t_ns)) {
+            self.lease_fallback(f, t_ns);
+        }
         while let Some(env) = ch.commands.pop() {
             if let Some(result) = self.apply(env, t_ns) {
+                // The lease as it is now, before the answer (a status after a lease reply shows it).
+                ch.lease.publish(self.lease.state());
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
                 let _ = ch.acks.push(Ack { id: env.id, result });
             }
         }
+        ch.lease.publish(self.lease.state());
+        ch.force_zero
+            .publish(self.tare_n, self.spring.invert(self.tare_n));
+    }
+
+    /// The actuators' feedback with the tare applied to the spring force.
+    fn tared(&self, mut fb: Feedback) -> Feedback {
+        if let Some(s) = fb.sensor.as_mut() {
+            s.spring_force_n -= self.tare_n;
+        }
+        fb
+    }
+
+    /// One cycle of a running tare: collect, and once enough samples (or cycles) are in, answer.
+    fn settle_tare(&mut self, ch: &Channels, sensor: Option<&SensorMeasurement>) {
+        let Some(mut t) = self.tare else { return };
+        t.cycles += 1;
+        if let Some(s) = sensor {
+            t.n += 1;
+            t.sum += s.spring_force_n;
+            t.sum_sq += s.spring_force_n * s.spring_force_n;
+            t.q_min = t.q_min.min(s.joint_angle_rad);
+            t.q_max = t.q_max.max(s.joint_angle_rad);
+        }
+        let result = if self.supervisor.state() == State::Enabled {
+            Err(TareRefusal::EnabledDuring)
+        } else if t.n < TARE_SAMPLES && t.cycles < TARE_MAX_CYCLES {
+            self.tare = Some(t);
+            return;
+        } else if t.n < TARE_SAMPLES {
+            Err(TareRefusal::NoSensor {
+                got: t.n,
+                wanted: TARE_SAMPLES,
+                cycles: t.cycles,
+            })
+        } else {
+            let n = f64::from(t.n);
+            let mean = t.sum / n;
+            let std_n = (t.sum_sq / n - mean * mean).max(0.0).sqrt();
+            let offset_n = self.tare_n + mean;
+            let max_offset = TARE_MAX_OFFSET_FRACTION * self.force_limit_n;
+            if std_n.is_nan() || std_n > TARE_MAX_STD_N {
+                Err(TareRefusal::ForceMoving {
+                    std_n,
+                    max_n: TARE_MAX_STD_N,
+                })
+            } else if t.q_max - t.q_min > TARE_MAX_JOINT_RAD {
+                Err(TareRefusal::JointMoving {
+                    moved_rad: t.q_max - t.q_min,
+                    max_rad: TARE_MAX_JOINT_RAD,
+                })
+            } else if !offset_n.is_finite() || offset_n.abs() > max_offset {
+                Err(TareRefusal::Implausible {
+                    offset_n,
+                    max_n: max_offset,
+                })
+            } else {
+                self.tare_n = offset_n;
+                // The encoder deflection estimate is zeroed against the spring pot: again, on the new zero.
+                self.deflection.offset = None;
+                // Published before the answer, so that a status after it shows the new zero.
+                ch.force_zero
+                    .publish(self.tare_n, self.spring.invert(self.tare_n));
+                Ok(())
+            }
+        };
+        self.tare = None;
+        let _ = ch.acks.push(Ack {
+            id: t.id,
+            result: result.map(|()| Applied::Done).map_err(CommandError::from),
+        });
+    }
+
+    /// The spring force offset the latest tare took (N).
+    pub fn force_zero_n(&self) -> f64 {
+        self.tare_n
     }
 
     fn settle_reset(&mut self, ch: &Channels) {
@@ -310,7 +544,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 return;
             }
             Err(e) => Err(e.into()),
-        };
+        }
+        .map(|()| Applied::Done);
         self.pending_reset = None;
         let _ = ch.acks.push(Ack { id: p.id, result });
     }
@@ -332,7 +567,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
         // The drive and the sensors sample now; their inputs come in until the transport's deadline.
         let link = self.io.begin_cycle(t_ns);
-        let fb = *self.io.feedback(AXIS);
+        let fb = self.tared(*self.io.feedback(AXIS));
         if let Some(s) = &fb.sensor {
             self.force_n = s.spring_force_n;
             self.joint.update(s.joint_angle_rad, self.period_s);
@@ -350,9 +585,11 @@ impl<A: ActuatorIo> ControlCycle<A> {
             link_lost: matches!(st.fault, Some(ActuatorFault::LinkLost)),
             link_error: link.error || matches!(st.fault, Some(ActuatorFault::LinkError)),
             overrun,
+            joint: fb.sensor.map(|_| self.joint_reading()),
         };
         let mut verdict = self.supervisor.observe(&obs);
         self.settle_reset(ch);
+        self.settle_tare(ch, fb.sensor.as_ref());
         self.sync_drive(verdict);
 
         let (reference, mut u) = self.control(verdict, st.torque_enabled, t_ns);
@@ -443,7 +680,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
             );
         }
         let t = t_ns.saturating_sub(self.mode_start_ns) as f64 * 1e-9;
-        let wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
+        let mut wanted = self.mode.reference(t, &self.joint.state(), self.period_s);
+        wanted.f += self.joint_wall_n();
         let r = self.limiter.limit(&wanted, self.period_s);
         match self.controller.step(self.force_n, &r, self.period_s) {
             Ok(u) => (r, u.clamp(-self.torque_limit_nm, self.torque_limit_nm)),

@@ -5,7 +5,7 @@ use crate::service::config::Settings;
 
 fn shared() -> Shared {
     let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
-    Shared::new(Arc::new(Channels::new(64)), s.limits, s.controller, false)
+    Shared::new(Arc::new(Channels::new(64)), s.limits, s.socket, false)
 }
 
 fn sample(cycle: u64) -> Sample {
@@ -28,7 +28,7 @@ fn sample(cycle: u64) -> Sample {
 }
 
 fn reply(sh: &Shared, line: &str) -> Reply {
-    match sh.handle_line(line) {
+    match sh.handle_line(&mut sh.session(0), line) {
         Outcome::Reply(r) => *r,
         Outcome::Subscribed(_) => panic!("subscribed"),
     }
@@ -43,19 +43,14 @@ fn garbage_and_refused_requests_queue_nothing() {
         "\u{7f}garbage",
         r#"{"cmd":"setpoint","force_n":1e9}"#,
         r#"{"cmd":"gains","wc":-3}"#,
+        r#"{"cmd":"gains","wo":1e6}"#,
+        r#"{"cmd":"gains","kd":1e9}"#,
+        r#"{"cmd":"lease","ms":5}"#,
     ] {
         let r = reply(&sh, line);
         assert!(!r.ok && r.error.is_some(), "{line:?}");
     }
     assert!(sh.ch.commands.is_empty(), "nothing reached the loop");
-    let r = reply(&sh, r#"{"cmd":"gains","kp":1}"#);
-    assert!(
-        r.error
-            .as_deref()
-            .is_some_and(|e| e.contains("does not apply")),
-        "{r:?}"
-    );
-    assert!(sh.ch.commands.is_empty());
     let r = reply(&sh, r#"{"cmd":"status"}"#);
     assert!(r.ok && r.status.is_some());
 }
@@ -63,7 +58,9 @@ fn garbage_and_refused_requests_queue_nothing() {
 #[test]
 fn subscribers_get_every_nth_sample_and_leave_when_gone() {
     let sh = shared();
-    let Outcome::Subscribed(rx) = sh.handle_line(r#"{"cmd":"subscribe","decimation":10}"#) else {
+    let Outcome::Subscribed(rx) =
+        sh.handle_line(&mut sh.session(0), r#"{"cmd":"subscribe","decimation":10}"#)
+    else {
         panic!("not subscribed");
     };
     for k in 0..100 {
@@ -105,4 +102,87 @@ fn recording_start_stop() {
         6
     );
     std::fs::remove_file(&path).expect("cleanup");
+}
+
+#[test]
+fn beyond_the_slots_only_status_and_disable_are_served() {
+    let sh = shared();
+    let r = sh.overflow_reply(r#"{"cmd":"status"}"#);
+    assert!(r.ok && r.status.is_some());
+    for line in [
+        r#"{"cmd":"setpoint","force_n":5}"#,
+        r#"{"cmd":"enable"}"#,
+        r#"{"cmd":"lease","ms":100}"#,
+        "garbage",
+    ] {
+        let r = sh.overflow_reply(line);
+        assert!(
+            r.error
+                .as_deref()
+                .is_some_and(|e| e.starts_with("busy: all 16")),
+            "{line}: {r:?}"
+        );
+    }
+    assert!(sh.ch.commands.is_empty(), "nothing reached the loop");
+    // No loop runs here: the disable line is asked, and the answer says nobody applied it.
+    sh.ch
+        .status
+        .finished
+        .store(true, std::sync::atomic::Ordering::Relaxed);
+    let r = sh.overflow_reply(r#"{"cmd":"disable"}"#);
+    assert!(
+        r.error.as_deref().is_some_and(|e| e.contains("stopped")),
+        "{r:?}"
+    );
+}
+
+#[test]
+fn acks_reach_the_client_that_asked() {
+    use crate::control::EesoParams;
+    use crate::rt::command::Target;
+    let sh = Arc::new(shared());
+    // A fake loop: answers every command in reverse order of arrival, echoing its setpoint in the gains.
+    let fake = sh.clone();
+    let lp = std::thread::spawn(move || {
+        let mut got = Vec::new();
+        while got.len() < 8 {
+            if let Some(e) = fake.ch.commands.pop() {
+                got.push(e);
+            }
+        }
+        for e in got.iter().rev() {
+            let Command::Track(Target::Setpoint(f)) = e.command else {
+                panic!("{e:?}");
+            };
+            let g = EesoParams {
+                wc: f,
+                ..EesoParams::default()
+            };
+            fake.ch
+                .acks
+                .push(crate::rt::channels::Ack {
+                    id: e.id,
+                    result: Ok(Applied::Gains(Gains::Eeso(g))),
+                })
+                .expect("ack");
+        }
+    });
+    let clients: Vec<_> = (1..=8)
+        .map(|k| {
+            let sh = sh.clone();
+            std::thread::spawn(move || {
+                let peer = sh.session(0).peer;
+                let r = sh.submit(peer, Command::Track(Target::Setpoint(f64::from(k))));
+                (k, r)
+            })
+        })
+        .collect();
+    for c in clients {
+        let (k, r) = c.join().expect("client");
+        let Ok(Applied::Gains(Gains::Eeso(g))) = r else {
+            panic!("{r:?}");
+        };
+        assert_eq!(g.wc, f64::from(k), "client {k} got its own answer");
+    }
+    lp.join().expect("loop");
 }
