@@ -1,8 +1,10 @@
 //! Service side. Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what
-//! the plot code (`experiments::plot`) reads.
+//! the plot code (`experiments::plot`) reads. A `Recorder` blocks on its storage; it runs on its own
+//! thread behind a bounded queue (`service::telemetry`), so a stalled disk loses rows, never telemetry.
 
-use std::fs::{File, OpenOptions};
+use std::fs::OpenOptions;
 use std::io::{self, BufWriter, Write};
+use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 
 use crate::rt::channels::Sample;
@@ -32,15 +34,37 @@ pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
 /// An open recording.
 pub struct Recorder {
     path: PathBuf,
-    out: BufWriter<File>,
+    out: BufWriter<Box<dyn Write + Send>>,
     rows: u64,
 }
 
 impl Recorder {
-    /// Create a new file (never overwrites one) and write the header.
+    /// Create a new file (never overwrites one) and write the header. An existing FIFO is written into (a
+    /// live reader), opened without blocking: no reader yet is an error, not a wait.
     pub fn create(path: &Path) -> io::Result<Self> {
-        let file = OpenOptions::new().write(true).create_new(true).open(path)?;
-        let mut out = BufWriter::new(file);
+        let fifo = std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo());
+        let file = if fifo {
+            use std::os::unix::fs::OpenOptionsExt;
+            let f = OpenOptions::new()
+                .write(true)
+                .custom_flags(libc::O_NONBLOCK)
+                .open(path)?;
+            // Writes block again (on the recorder's own thread) once the reader is there.
+            let flags =
+                nix::fcntl::fcntl(&f, nix::fcntl::FcntlArg::F_GETFL).map_err(io::Error::from)?;
+            let flags =
+                nix::fcntl::OFlag::from_bits_truncate(flags) - nix::fcntl::OFlag::O_NONBLOCK;
+            nix::fcntl::fcntl(&f, nix::fcntl::FcntlArg::F_SETFL(flags)).map_err(io::Error::from)?;
+            f
+        } else {
+            OpenOptions::new().write(true).create_new(true).open(path)?
+        };
+        Self::to_writer(path, Box::new(file))
+    }
+
+    /// A recording into any writer (`path` names it in messages).
+    pub fn to_writer(path: &Path, out: Box<dyn Write + Send>) -> io::Result<Self> {
+        let mut out = BufWriter::new(out);
         writeln!(out, "{HEADER}")?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -133,6 +157,39 @@ mod tests {
         let text = std::fs::read_to_string(&path).expect("read");
         assert_eq!(text.lines().count(), 4);
         assert!(text.starts_with(HEADER));
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn a_fifo_is_recorded_into_once_it_has_a_reader_and_never_waited_on() {
+        use std::io::Read;
+        use std::os::unix::fs::OpenOptionsExt;
+        let dir = std::env::temp_dir().join(format!("sead-rec-fifo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("live.csv");
+        let _ = std::fs::remove_file(&path);
+        nix::unistd::mkfifo(&path, nix::sys::stat::Mode::from_bits_truncate(0o600))
+            .expect("mkfifo");
+        let t = std::time::Instant::now();
+        assert!(
+            Recorder::create(&path).is_err(),
+            "no reader: refused, not waited for"
+        );
+        assert!(t.elapsed() < std::time::Duration::from_secs(1));
+        let mut reader = OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NONBLOCK)
+            .open(&path)
+            .expect("reader");
+        let mut r = Recorder::create(&path).expect("a FIFO with a reader");
+        r.write(&sample(State::Enabled)).expect("row");
+        assert_eq!(r.finish().expect("finish"), 1);
+        let mut text = String::new();
+        reader.read_to_string(&mut text).expect("read");
+        assert!(
+            text.starts_with(HEADER) && text.lines().count() == 2,
+            "{text}"
+        );
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 }

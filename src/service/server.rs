@@ -139,7 +139,9 @@ impl Shared {
 
     /// Stop and flush the recording; the number of rows written.
     pub fn stop_recording(&self) -> Result<u64, String> {
-        lock(&self.telemetry).stop_recording()
+        // Waiting for the recorder's thread happens outside the lock: the fan-out goes on meanwhile.
+        let r = lock(&self.telemetry).take_recording();
+        crate::service::telemetry::finish_recording(r)
     }
 
     pub fn handle_line(&self, line: &str) -> Outcome {
