@@ -19,11 +19,13 @@ pub enum Fault {
     Overrun,
     /// The transport failed; named `bus-error` in status and docs.
     LinkError,
+    /// A cycle panicked; the runner stopped the actuators without the cycle (`rt::runner`).
+    LoopPanic,
 }
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 10] = [
+    pub const ALL: [Fault; 11] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -34,6 +36,7 @@ impl Fault {
         Fault::Controller,
         Fault::Overrun,
         Fault::LinkError,
+        Fault::LoopPanic,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -49,6 +52,7 @@ impl Fault {
             Fault::Controller => "controller",
             Fault::Overrun => "overrun",
             Fault::LinkError => "bus-error",
+            Fault::LoopPanic => "loop-panic",
         }
     }
 }

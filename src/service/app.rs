@@ -1,11 +1,19 @@
 //! Service side. The daemon as a process: load the configuration, open the bus, build the actuators, start
 //! the real-time thread, serve the control socket, handle signals (SIGTERM/SIGINT: safe stop; SIGHUP:
 //! reload gains), tell systemd, draw the status line.
+//!
+//! Failing safe: one instance per socket (`service::instance`, taken before the socket or the bus); a panic
+//! in a cycle is caught by the runner, which stops the drive on the same actuators, and ends the process
+//! with an error; a panic on any other thread (the panic hook installed here) asks the loop for its safe
+//! stop and waits for it before the thread unwinds, and the process then ends with an error too. systemd's
+//! watchdog is fed by its own thread (`sead-watchdog`), which does nothing but read the loop's cycle
+//! counter and notify: no disk IO, no lock shared with the socket or the recorder.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
@@ -25,14 +33,21 @@ use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
 use crate::service::config::{BusSettings, ConfigError, Settings};
+use crate::service::instance::{self, InstanceError, InstanceLock};
 use crate::service::notify::{self, Notifier};
 use crate::service::server::{self, ServerError, Shared};
 use crate::service::simulated::sim_params;
 use crate::sim::SimBus;
 use crate::sim::faults::FaultsConfig;
 
-/// How often the main thread looks at signals, telemetry, the watchdog and the status line.
+/// How often the main thread looks at signals, telemetry and the status line.
 const TICK: Duration = Duration::from_millis(5);
+/// How often the watchdog thread looks at the loop's cycle counter (well under any WatchdogSec/2).
+const WATCHDOG_TICK: Duration = Duration::from_millis(20);
+/// How long a panicking non-loop thread waits for the loop's safe stop before it unwinds.
+const PANIC_STOP_WAIT: Duration = Duration::from_secs(2);
+/// The loop thread's name (the panic hook tells it from the others by it).
+pub const RT_THREAD: &str = "sead-rt";
 const STATUS_LINE_EVERY: Duration = Duration::from_millis(200);
 
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +70,17 @@ pub enum AppError {
     Thread(std::io::Error),
     #[error("the loop thread panicked")]
     LoopPanicked,
+    #[error("the control loop panicked at cycle {at_cycle}{location}: {message}; {stop}")]
+    CyclePanicked {
+        message: String,
+        location: String,
+        at_cycle: u64,
+        stop: String,
+    },
+    #[error("a thread of sead panicked ({0}); the loop was stopped safely first")]
+    ThreadPanicked(String),
+    #[error(transparent)]
+    Instance(#[from] InstanceError),
     #[error("signal handling: {0}")]
     Signal(nix::Error),
 }
@@ -68,19 +94,21 @@ pub struct Options {
 /// Run the daemon until SIGTERM/SIGINT; returns after the safe stop.
 pub fn run(opts: &Options) -> Result<(), AppError> {
     let settings = Settings::load(&opts.config)?;
+    // Before the bus or the socket: a second sead on this configuration stops here.
+    let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
         BusSettings::Sim { seed } => {
             let bus = SimBus::new(&sim_params(&settings, *seed, FaultsConfig::default()))?;
             tracing::info!("bus: embedded simulated SEA (seed {seed})");
             let io = can_actuators(bus, &settings, os::now_ns)?;
-            run_with(io, settings, opts)
+            run_with(io, settings, opts, lock)
         }
         BusSettings::SocketCan { iface } => {
             let bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
             tracing::info!("bus: SocketCAN {iface}");
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
-            run_with(io, settings, opts)
+            run_with(io, settings, opts, lock)
         }
     }
 }
@@ -135,7 +163,7 @@ pub(crate) fn spawn_loop<A: ActuatorIo + Send + 'static>(
     let period = settings.cycle.period;
     let cpu = settings.cycle.cpu;
     let handle = thread::Builder::new()
-        .name("sead-rt".into())
+        .name(RT_THREAD.into())
         .stack_size(os::LOOP_STACK_BYTES)
         .spawn(move || {
             let outcome = os::make_realtime(priority, cpu);
@@ -186,11 +214,16 @@ pub(crate) fn check_rt(refused: &[String], require_rt: bool) -> Result<(), AppEr
     Ok(())
 }
 
-fn run_with<A: ActuatorIo + Send + 'static>(
+/// Run the daemon on `io` (built from `settings`) until SIGTERM/SIGINT or a failure; `lock` is this
+/// configuration's instance lock, held until the return. Returns after the safe stop; an error when a
+/// thread panicked (the loop stopped the drive first) or the start failed.
+pub fn run_with<A: ActuatorIo + Send + 'static>(
     io: A,
     settings: Settings,
     opts: &Options,
+    lock: InstanceLock,
 ) -> Result<(), AppError> {
+    let _lock = lock;
     // Signals go to a signalfd read by this thread; every thread started from here inherits the mask.
     let mut mask = SigSet::empty();
     for s in [Signal::SIGINT, Signal::SIGTERM, Signal::SIGHUP] {
@@ -203,6 +236,7 @@ fn run_with<A: ActuatorIo + Send + 'static>(
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));
     let cycle = ControlCycle::new(io, &settings)?;
     let listener = server::bind(&settings.socket.path, settings.socket.group.as_deref())?;
+    let elsewhere = install_panic_hook(ch.clone());
     let (handle, refused) = spawn_loop(
         cycle,
         ch.clone(),
@@ -240,8 +274,8 @@ fn run_with<A: ActuatorIo + Send + 'static>(
         settings.cycle.priority
     );
 
+    let watchdog = spawn_watchdog(ch.clone())?;
     let line = settings.telemetry.status_line && std::io::stderr().is_terminal();
-    let mut notifier = Notifier::default();
     let mut last_line = Instant::now();
     loop {
         shared.fan_out();
@@ -256,11 +290,10 @@ fn run_with<A: ActuatorIo + Send + 'static>(
                 Err(_) => {}
             }
         }
-        if stop || ch.status.finished.load(Relaxed) {
+        if stop || ch.status.finished.load(Relaxed) || elsewhere.panicked.load(Relaxed) {
             break;
         }
         let st = &ch.status;
-        notify::send(notifier.check(st.running.load(Relaxed), st.cycles.load(Relaxed)));
         if line && last_line.elapsed() >= STATUS_LINE_EVERY {
             last_line = Instant::now();
             eprint!(
@@ -270,17 +303,54 @@ fn run_with<A: ActuatorIo + Send + 'static>(
         }
         thread::sleep(TICK);
     }
-    notify::stopping();
+    // The safe stop first: telling systemd can block (a notify socket nobody reads).
     ch.stop.store(true, Relaxed);
+    notify::stopping();
     let report = handle.join().map_err(|_| AppError::LoopPanicked)?;
+    let _ = watchdog.join();
     shared.fan_out();
-    if let Ok(rows) = shared.stop_recording() {
-        tracing::info!("recording flushed ({rows} rows)");
+    match shared.stop_recording() {
+        Ok(rows) => tracing::info!("recording flushed ({rows} rows)"),
+        Err(e) if e == "not recording" => {}
+        Err(e) => tracing::error!("{e}"),
     }
     let _ = std::fs::remove_file(&settings.socket.path);
     if line {
         eprintln!();
     }
+    if let Some(p) = report.as_ref().and_then(|r| r.panic.clone()) {
+        let stop = match (p.drive_off_after, p.io_panicked) {
+            (Some(n), _) => format!(
+                "zero torque and power off sent in the same period, the drive reported it takes no torque {n} periods later"
+            ),
+            (None, true) => "the actuators panicked too during the stop: the drive's own supervision has to stop it".into(),
+            (None, false) => format!(
+                "zero torque and power off sent, but the drive did not confirm within {} periods",
+                runner::STOP_CYCLES
+            ),
+        };
+        let location = lock_ignoring_poison(&RT_PANIC_LOCATION)
+            .take()
+            .map(|l| format!(" ({l})"))
+            .unwrap_or_default();
+        let e = AppError::CyclePanicked {
+            message: p.message,
+            location,
+            at_cycle: p.at_cycle,
+            stop,
+        };
+        tracing::error!("{e}");
+        return Err(e);
+    }
+    if let Some(what) = lock_ignoring_poison(&elsewhere.what).take() {
+        log_stop(report.as_ref());
+        return Err(AppError::ThreadPanicked(what));
+    }
+    log_stop(report.as_ref());
+    Ok(())
+}
+
+fn log_stop(report: Option<&RunReport>) {
     match report {
         Some(r) if r.stopped_safely => {
             tracing::info!(
@@ -295,7 +365,68 @@ fn run_with<A: ActuatorIo + Send + 'static>(
         ),
         None => {}
     }
-    Ok(())
+}
+
+fn lock_ignoring_poison<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Where the loop thread's last panic happened (its hook records it; the report comes after the stop).
+static RT_PANIC_LOCATION: Mutex<Option<String>> = Mutex::new(None);
+
+/// What the panic hook saw on threads other than the loop's.
+#[derive(Default)]
+struct PanicElsewhere {
+    panicked: AtomicBool,
+    what: Mutex<Option<String>>,
+}
+
+/// A panic on the loop thread is caught by the runner (which stops the drive itself): here it is only
+/// located, and printed after the stop, so that nothing (stderr, the journal) delays the zero torque. A panic
+/// on any other thread asks the loop for its safe stop and waits for it before the thread unwinds (when
+/// the main thread unwinds the process ends, and the loop with it).
+fn install_panic_hook(ch: Arc<Channels>) -> Arc<PanicElsewhere> {
+    let seen = Arc::new(PanicElsewhere::default());
+    let mine = seen.clone();
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let current = thread::current();
+        if current.name() == Some(RT_THREAD) {
+            *lock_ignoring_poison(&RT_PANIC_LOCATION) = info.location().map(ToString::to_string);
+            return;
+        }
+        // Stop first: printing the panic (a backtrace, the journal) can take long.
+        ch.stop.store(true, Relaxed);
+        mine.panicked.store(true, Relaxed);
+        let name = current.name().unwrap_or("unnamed").to_string();
+        let at = info
+            .location()
+            .map(|l| format!(" at {l}"))
+            .unwrap_or_default();
+        lock_ignoring_poison(&mine.what).get_or_insert(format!("thread {name}{at}"));
+        previous(info);
+        let t = Instant::now();
+        while !ch.status.finished.load(Relaxed) && t.elapsed() < PANIC_STOP_WAIT {
+            thread::sleep(Duration::from_millis(1));
+        }
+    }));
+    seen
+}
+
+/// systemd's watchdog, fed from a thread that does nothing else: READY=1 once the loop runs, WATCHDOG=1
+/// only while its cycle counter advances. Ends with the loop.
+fn spawn_watchdog(ch: Arc<Channels>) -> Result<thread::JoinHandle<()>, AppError> {
+    thread::Builder::new()
+        .name("sead-watchdog".into())
+        .spawn(move || {
+            let mut notifier = Notifier::default();
+            while !ch.status.finished.load(Relaxed) && !ch.stop.load(Relaxed) {
+                let st = &ch.status;
+                notify::send(notifier.check(st.running.load(Relaxed), st.cycles.load(Relaxed)));
+                thread::sleep(WATCHDOG_TICK);
+            }
+        })
+        .map_err(AppError::Thread)
 }
 
 fn reload_gains(path: &Path, shared: &Shared) {
