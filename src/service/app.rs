@@ -33,6 +33,7 @@ use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
 use crate::service::config::{BusSettings, ConfigError, Settings};
+use crate::service::identity::{self, EnableOnStartRefused};
 use crate::service::instance::{self, InstanceError, InstanceLock};
 use crate::service::notify::{self, Notifier};
 use crate::service::server::{self, ServerError, Shared};
@@ -81,6 +82,8 @@ pub enum AppError {
     ThreadPanicked(String),
     #[error(transparent)]
     Instance(#[from] InstanceError),
+    #[error(transparent)]
+    EnableOnStart(#[from] EnableOnStartRefused),
     #[error("signal handling: {0}")]
     Signal(nix::Error),
 }
@@ -104,13 +107,31 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             run_with(io, settings, opts, lock)
         }
         BusSettings::SocketCan { iface } => {
-            let bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
+            let mut bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
             tracing::info!("bus: SocketCAN {iface}");
+            if settings.cycle.enable_on_start {
+                check_drive_may_enable_on_start(&mut bus, &settings)?;
+            }
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
             run_with(io, settings, opts, lock)
         }
     }
+}
+
+/// `enable_on_start` on a bus: only for the project's simulated drive (identity 0x1018), refused otherwise.
+pub fn check_drive_may_enable_on_start<B: Bus>(
+    bus: &mut B,
+    settings: &Settings,
+) -> Result<(), AppError> {
+    let node = NodeId::new(settings.drive.node_id).map_err(CanSetupError::from)?;
+    let read = identity::read_identity(bus, node, settings.drive.sdo_timeout, os::now_ns);
+    if let Ok(id) = &read {
+        tracing::info!("drive identity 0x1018: {id}");
+    }
+    identity::check_enable_on_start(node, read)?;
+    tracing::info!("enable_on_start: the drive is the project's simulator");
+    Ok(())
 }
 
 /// What the CANopen-over-CAN actuators need from the settings (drive node, timeouts, the rated torque to

@@ -5,6 +5,7 @@
 pub mod app;
 pub mod bench;
 pub mod config;
+pub mod identity;
 pub mod instance;
 pub mod notify;
 pub mod protocol;
