@@ -134,7 +134,10 @@ impl Shared {
     }
 
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
-        lock(&self.telemetry).start_recording(path)
+        // The file is opened outside the lock: storage that stalls holds up this client only.
+        lock(&self.telemetry).not_recording()?;
+        let r = crate::service::telemetry::open_recorder(path)?;
+        lock(&self.telemetry).start_recorder(r)
     }
 
     /// Stop and flush the recording; the number of rows written.

@@ -171,18 +171,21 @@ impl Fanout {
     }
 
     pub fn start_recording(&mut self, path: &Path) -> Result<(), String> {
-        if let Some(old) = self.recording.as_ref() {
-            return Err(format!("already recording to {}", old.path().display()));
+        self.not_recording()?;
+        self.start_recorder(open_recorder(path)?)
+    }
+
+    /// `Err` naming the recording in progress, if there is one.
+    pub fn not_recording(&self) -> Result<(), String> {
+        match self.recording.as_ref() {
+            Some(old) => Err(format!("already recording to {}", old.path().display())),
+            None => Ok(()),
         }
-        let r = Recorder::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        self.start_recorder(r)
     }
 
     /// Record into an already open recorder (any writer).
     pub fn start_recorder(&mut self, r: Recorder) -> Result<(), String> {
-        if let Some(old) = self.recording.as_ref() {
-            return Err(format!("already recording to {}", old.path().display()));
-        }
+        self.not_recording()?;
         self.recording = Some(Recording::start(r)?);
         Ok(())
     }
@@ -234,6 +237,11 @@ impl Fanout {
         }
         n
     }
+}
+
+/// Open a recording file (storage IO: call it outside the lock that guards the `Fanout`).
+pub fn open_recorder(path: &Path) -> Result<Recorder, String> {
+    Recorder::create(path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Finish a recording taken out of a `Fanout` (bounded by `RECORDER_FINISH_TIMEOUT`); rows written.
