@@ -310,3 +310,135 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
     let _ = std::fs::remove_file(&config);
     let _ = std::fs::remove_file(&sim_config);
 }
+
+/// Waits (bounded) for `child` to exit; its status and stderr.
+fn exit_of(child: Child) -> (std::process::ExitStatus, String) {
+    let mut child = Proc(child);
+    let t = Instant::now();
+    loop {
+        if let Some(st) = child.0.try_wait().expect("poll") {
+            let mut err = String::new();
+            if let Some(mut e) = child.0.stderr.take() {
+                use std::io::Read;
+                let _ = e.read_to_string(&mut err);
+            }
+            return (st, err);
+        }
+        assert!(
+            t.elapsed() < BOUND * 2,
+            "did not exit within {:?}",
+            BOUND * 2
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_second_sead_on_the_same_config_sends_nothing_to_the_live_drive() {
+    let dir = std::env::temp_dir();
+    let sock = dir.join(format!("sead-second-{}.sock", std::process::id()));
+    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
+    let config = dir.join(format!("sead-second-{}.toml", std::process::id()));
+    std::fs::write(&config, guest_config(&sock)).expect("write config");
+    let sim_config = dir.join(format!("sea-sim-second-{}.toml", std::process::id()));
+    std::fs::write(
+        &sim_config,
+        format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3),
+    )
+    .expect("write sea-sim config");
+
+    let dump = Candump::start();
+    let _sim = Proc(
+        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args(["run", "--iface", IFACE, "--config"])
+            .arg(&sim_config)
+            .spawn()
+            .expect("spawn sea-sim run"),
+    );
+    dump.wait_for("sea-sim's boot-up", || {}, |f| f.id() == 0x701);
+    let first = Proc(
+        Command::new(env!("CARGO_BIN_EXE_sead"))
+            .arg("--config")
+            .arg(&config)
+            .spawn()
+            .expect("spawn sead"),
+    );
+    // Running (its state is the guest's business: a stalled guest may fault it; the second must change
+    // none of it).
+    let t = Instant::now();
+    let before = loop {
+        assert!(
+            t.elapsed() < BOUND * 2,
+            "the first sead never ran: {:?}",
+            status(&sock)
+        );
+        if let Some(s) = status(&sock)
+            && s["cycles"].as_u64().is_some_and(|c| c > 200)
+        {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+
+    // The second one: refused, naming the first's PID; nothing of it on the bus (no NMT 0x000, no SDO
+    // request 0x601: the first one's start-up is long over, so any such frame would be the second's).
+    let seen_before = dump.frames.lock().unwrap().len();
+    let second = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&config)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn the second sead");
+    let (code, err) = exit_of(second);
+    assert!(!code.success(), "the second sead ran: {err}");
+    assert!(
+        err.contains(&format!("another sead (PID {})", first.0.id())),
+        "{err}"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let frames = dump.frames.lock().unwrap()[seen_before..].to_vec();
+    assert!(
+        !frames.iter().any(|f| f.id() == 0x000 || f.id() == 0x601),
+        "the second sead spoke to the drive: {:?}",
+        frames
+            .iter()
+            .filter(|f| f.id() == 0x000 || f.id() == 0x601)
+            .collect::<Vec<_>>()
+    );
+    let after = status(&sock).expect("the first still answers");
+    println!("first sead before the second: {before}\nafter: {after}");
+    assert_eq!(
+        (&after["state"], &after["fault"]),
+        (&before["state"], &before["fault"]),
+        "the first's state changed: {before} -> {after}"
+    );
+    assert!(after["cycles"].as_u64() > before["cycles"].as_u64());
+    drop(first);
+    let _ = std::fs::remove_file(&config);
+    let _ = std::fs::remove_file(&sim_config);
+}
+
+#[test]
+fn enable_on_start_is_refused_when_no_drive_says_it_is_the_simulator() {
+    // vcan.toml enables on start; with no sea-sim on the bus the identity 0x1018 cannot be read.
+    let dir = std::env::temp_dir();
+    let sock = dir.join(format!("sead-noid-{}.sock", std::process::id()));
+    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
+    let config = dir.join(format!("sead-noid-{}.toml", std::process::id()));
+    let text = guest_config(&sock).replace("sdo_timeout_ms = 5000", "sdo_timeout_ms = 500");
+    std::fs::write(&config, text).expect("write config");
+    let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&config)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sead");
+    let (code, err) = exit_of(sead);
+    assert!(!code.success(), "{err}");
+    assert!(
+        err.contains("enable_on_start = true is refused") && err.contains("could not be read"),
+        "{err}"
+    );
+    assert!(!std::path::Path::new(&sock).exists(), "no socket was made");
+    let _ = std::fs::remove_file(&config);
+}
