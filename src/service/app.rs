@@ -327,7 +327,15 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
     // The safe stop first: telling systemd can block (a notify socket nobody reads).
     ch.stop.store(true, Relaxed);
     notify::stopping();
-    let report = handle.join().map_err(|_| AppError::LoopPanicked)?;
+    let report = handle.join().map_err(|_| {
+        // Outside a cycle (the runner's own code): nothing stopped the drive but its own supervision.
+        let at = lock_ignoring_poison(&RT_PANIC_LOCATION).take();
+        tracing::error!(
+            "the loop thread died of a panic outside a cycle (at {}): sead could not stop the drive",
+            at.as_deref().unwrap_or("an unknown place")
+        );
+        AppError::LoopPanicked
+    })?;
     let _ = watchdog.join();
     shared.fan_out();
     match shared.stop_recording() {
