@@ -23,11 +23,13 @@ pub enum Fault {
     JointOutOfRange,
     /// |joint speed| above `limits.joint_speed_rad_s`.
     JointOverspeed,
+    /// A cycle panicked; the runner stopped the actuators without the cycle (`rt::runner`).
+    LoopPanic,
 }
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 12] = [
+    pub const ALL: [Fault; 13] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -40,6 +42,7 @@ impl Fault {
         Fault::LinkError,
         Fault::JointOutOfRange,
         Fault::JointOverspeed,
+        Fault::LoopPanic,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -57,6 +60,7 @@ impl Fault {
             Fault::LinkError => "bus-error",
             Fault::JointOutOfRange => "joint-out-of-range",
             Fault::JointOverspeed => "joint-overspeed",
+            Fault::LoopPanic => "loop-panic",
         }
     }
 }

@@ -279,16 +279,20 @@ impl Shared {
     }
 
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
-        lock(&self.telemetry).start_recording(path)?;
+        // The file is opened outside the lock: storage that stalls holds up this client only.
+        lock(&self.telemetry).not_recording()?;
+        let r = crate::service::telemetry::open_recorder(path)?;
+        lock(&self.telemetry).start_recorder(r)?;
         *lock(&self.recording) = Some(path.display().to_string());
         Ok(())
     }
 
     /// Stop and flush the recording; the number of rows written.
     pub fn stop_recording(&self) -> Result<u64, String> {
-        let rows = lock(&self.telemetry).stop_recording();
+        // Waiting for the recorder's thread happens outside the lock: the fan-out goes on meanwhile.
+        let r = lock(&self.telemetry).take_recording();
         *lock(&self.recording) = None;
-        rows
+        crate::service::telemetry::finish_recording(r)
     }
 
     /// One request line of `session`.
