@@ -248,10 +248,7 @@ fn drive_leaving_operational_is_a_fault() {
         NodeId::default(),
         NmtState::BootUp,
     )]);
-    assert_eq!(
-        r.m.status().fault,
-        Some(DriveFault::NmtChanged(NmtState::BootUp))
-    );
+    assert_eq!(r.m.status().fault, Some(DriveFault::Rebooted));
 }
 
 #[test]

@@ -67,6 +67,29 @@ pub enum ActuatorFault {
     /// Start-up (configuration, identity or parameter check) failed.
     #[error("drive start-up failed")]
     StartUp,
+    /// The drive rebooted (power, reset) and lost its configuration (CANopen: a boot-up message).
+    #[error("drive rebooted")]
+    Rebooted,
+    /// The drive left operation enabled on its own while asked to be there: its quick-stop input, STO
+    /// (`voltage_enabled` false), a panel. `quick_stop`: it is in quick stop active.
+    #[error("drive left operation enabled by itself")]
+    LeftEnabled {
+        voltage_enabled: bool,
+        quick_stop: bool,
+    },
+    /// A status word that is no defined CiA 402 state.
+    #[error("undefined drive status {0:#06x}")]
+    UndefinedStatus(u16),
+    /// The drive's cyclic feedback stopped coming (CANopen: TPDO1) while its link stayed up.
+    #[error("drive feedback missing")]
+    FeedbackMissing,
+}
+
+/// The drive's identity as it reports it (CiA 301 0x1018 on CANopen; the same object on EtherCAT CoE).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DriveIdentity {
+    pub vendor_id: u32,
+    pub product_code: u32,
 }
 
 /// The drive as the loop sees it.
@@ -80,6 +103,10 @@ pub struct DriveStatus {
     pub torque_actual_nm: f64,
     /// Motor position (encoder counts).
     pub position_counts: i32,
+    /// The drive reports its power stage supplied (CiA 402 statusword bit 4); false under STO.
+    pub voltage_enabled: bool,
+    /// Read at start-up; `None` before.
+    pub identity: Option<DriveIdentity>,
 }
 
 /// What one axis delivered this cycle.
@@ -89,6 +116,12 @@ pub struct Feedback {
     pub sensor: Option<SensorMeasurement>,
     /// A sensor sample came but its readings were outside the plausible range.
     pub sensor_implausible: bool,
+    /// Samples lost (by the board's counter) between the previous accepted one and this cycle's.
+    pub sensor_lost: u16,
+    /// The sensor board restarted (its counter began again at zero): its encoder zero is gone.
+    pub sensor_restarted: bool,
+    /// Sensor frames that came this cycle but belonged to an earlier trigger (dropped).
+    pub sensor_late: u16,
     pub drive: DriveStatus,
 }
 
@@ -97,6 +130,9 @@ impl Feedback {
     pub const DISCONNECTED: Feedback = Feedback {
         sensor: None,
         sensor_implausible: false,
+        sensor_lost: 0,
+        sensor_restarted: false,
+        sensor_late: 0,
         drive: DriveStatus {
             phase: DrivePhase::Failed,
             state: None,
@@ -104,6 +140,8 @@ impl Feedback {
             fault: Some(ActuatorFault::LinkLost),
             torque_actual_nm: 0.0,
             position_counts: 0,
+            voltage_enabled: false,
+            identity: None,
         },
     };
 }
@@ -152,4 +190,12 @@ pub trait ActuatorIo {
     /// Ignored for an axis this implementation does not have.
     fn set_command(&mut self, axis: Axis, command: DriveCommand);
     fn end_cycle(&mut self, now_ns: u64) -> LinkReport;
+    /// Clean stop, once the drive is off: tell it to stop supervising the master, then stop whatever
+    /// keeps that supervision fed (CANopen: 0x1016:1 = 0, then no more heartbeat). Called every cycle of
+    /// a stop; the default has nothing to release.
+    fn request_release(&mut self) {}
+    /// The release is done (or there was none).
+    fn released(&self) -> bool {
+        true
+    }
 }

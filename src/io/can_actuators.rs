@@ -10,13 +10,14 @@ use core::time::Duration;
 
 use crate::fixed::FixedVec;
 use crate::io::actuator::{
-    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, DriveStatus, Feedback, LinkReport,
-    MAX_AXES, Power,
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DriveIdentity, DrivePhase, DriveStatus,
+    Feedback, LinkReport, MAX_AXES, Power,
 };
 use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
 use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
 use crate::io::canopen::nmt::encode_sync;
 use crate::io::canopen::{CobKind, classify};
+use crate::io::cia402::{self, Cia402State};
 use crate::io::sensor::{
     SensorDecoder, SensorError, SensorLayout, SensorMeasurement, SensorParamError, SensorScaling,
 };
@@ -57,6 +58,13 @@ pub fn neutral_fault(f: master::DriveFault) -> ActuatorFault {
         F::Emcy(e) => ActuatorFault::Drive { code: e.code },
         F::EnableTimeout(s) => ActuatorFault::EnableTimeout(s),
         F::Bus(_) => ActuatorFault::LinkError,
+        F::Rebooted => ActuatorFault::Rebooted,
+        F::LeftOperationEnabled(sw) => ActuatorFault::LeftEnabled {
+            voltage_enabled: sw & cia402::sw::VOLTAGE_ENABLED != 0,
+            quick_stop: Cia402State::from_statusword(sw) == Some(Cia402State::QuickStopActive),
+        },
+        F::UndefinedStatusword(sw) => ActuatorFault::UndefinedStatus(sw),
+        F::TpdoMissing(_) => ActuatorFault::FeedbackMissing,
     }
 }
 
@@ -72,6 +80,11 @@ fn drive_status(s: &master::DriveStatus) -> DriveStatus {
         fault: s.fault.map(neutral_fault),
         torque_actual_nm: s.torque_actual_nm,
         position_counts: s.position_actual_counts,
+        voltage_enabled: s.statusword & cia402::sw::VOLTAGE_ENABLED != 0,
+        identity: s.identity.map(|i| DriveIdentity {
+            vendor_id: i.vendor_id,
+            product_code: i.product_code,
+        }),
     }
 }
 
@@ -83,6 +96,18 @@ struct Collected {
     sensor_stamp_ns: Option<u64>,
     implausible: bool,
     bus_error: bool,
+    /// Samples lost before this cycle's (by the counter).
+    lost: u16,
+    restarted: bool,
+    /// Frames of an earlier SYNC that came this cycle (dropped).
+    late: u16,
+}
+
+/// Where the sensor board's counter should be: counter `counter` belonged to SYNC number `sync`.
+#[derive(Clone, Copy, Debug)]
+struct CounterAnchor {
+    counter: u8,
+    sync: u64,
 }
 
 /// One drive (CANopen, CiA 402 in cyclic synchronous torque) and one sensor board on a CAN bus: one axis.
@@ -102,6 +127,12 @@ pub struct CanActuators<B: Bus> {
     collected: Collected,
     /// The master was running when this cycle's inputs were gathered.
     running_at_begin: bool,
+    /// SYNCs sent; the board samples (and counts) once per SYNC.
+    syncs: u64,
+    anchor: Option<CounterAnchor>,
+    /// Sensor frames dropped because they belonged to an earlier SYNC.
+    late_frames: u64,
+    release_asked: bool,
 }
 
 impl<B: Bus> CanActuators<B> {
@@ -113,6 +144,9 @@ impl<B: Bus> CanActuators<B> {
         axes.push(Feedback {
             sensor: None,
             sensor_implausible: false,
+            sensor_lost: 0,
+            sensor_restarted: false,
+            sensor_late: 0,
             drive: drive_status(&master.status()),
         });
         Ok(Self {
@@ -132,7 +166,53 @@ impl<B: Bus> CanActuators<B> {
             torque_nm: 0.0,
             collected: Collected::default(),
             running_at_begin: false,
+            syncs: 0,
+            anchor: None,
+            late_frames: 0,
+            release_asked: false,
         })
+    }
+
+    /// Sensor frames dropped so far because they came after their own SYNC's cycle.
+    pub fn late_sensor_frames(&self) -> u64 {
+        self.late_frames
+    }
+
+    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart.
+    fn sensor_frame_is_current(&mut self, counter: u8, c: &mut Collected) -> bool {
+        let modulus = self.sensors.counter_modulus();
+        let Some(a) = self.anchor else {
+            self.anchor = Some(CounterAnchor {
+                counter,
+                sync: self.syncs,
+            });
+            return true;
+        };
+        let expected = ((u64::from(a.counter) + self.syncs.saturating_sub(a.sync))
+            % u64::from(modulus)) as u16;
+        let counter16 = u16::from(counter);
+        if counter16 == expected {
+            return true;
+        }
+        if counter == 0 {
+            // A board that starts over: its counter (and its encoder) begin again.
+            c.restarted = true;
+            self.sensors.restart();
+        } else {
+            let behind = (expected + modulus - counter16) % modulus;
+            if behind < modulus / 2 {
+                // An earlier SYNC's sample, late: not this cycle's.
+                c.late = c.late.saturating_add(1);
+                self.late_frames += 1;
+                return false;
+            }
+        }
+        // Ahead (samples lost) or restarted: follow the board from here.
+        self.anchor = Some(CounterAnchor {
+            counter,
+            sync: self.syncs,
+        });
+        true
     }
 
     /// Measure input-to-command latency from the kernel's receive timestamps, which are on `clock` (for
@@ -143,6 +223,16 @@ impl<B: Bus> CanActuators<B> {
 
     pub fn bus(&self) -> &B {
         &self.bus
+    }
+
+    /// The bus itself (tests inject frames and move a simulated clock).
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
+    /// The CANopen master, for diagnostics (an SDO of the caller's own once it runs).
+    pub fn master_mut(&mut self) -> &mut DriveMaster {
+        &mut self.master
     }
 
     /// Give the bus back (benchmarks replay what it recorded).
@@ -189,11 +279,18 @@ impl<B: Bus> CanActuators<B> {
                     }
                 };
                 match rx.event {
+                    BusEvent::Frame(f)
+                        if self.sensors.is_sensor_frame(&f)
+                            && self
+                                .sensors
+                                .counter_of(&f)
+                                .is_some_and(|n| !self.sensor_frame_is_current(n, &mut c)) => {}
                     BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) => match self
                         .sensors
                         .decode(&f)
                     {
                         Ok(s) => {
+                            c.lost = c.lost.saturating_add(s.lost_before);
                             c.sensor = Some(s);
                             c.sensor_rx_ns = Some((self.now)());
                             c.sensor_stamp_ns = rx.timestamp_ns;
@@ -240,6 +337,9 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
         self.out.clear();
         self.out.push(encode_sync());
         let mut error = self.out.flush_to(&mut self.bus).is_err();
+        if !error {
+            self.syncs += 1;
+        }
         self.collected = self.collect(now_ns);
         error |= self.collected.bus_error;
         let status = self.master.status();
@@ -248,6 +348,9 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
             *f = Feedback {
                 sensor: self.collected.sensor,
                 sensor_implausible: self.collected.implausible,
+                sensor_lost: self.collected.lost,
+                sensor_restarted: self.collected.restarted,
+                sensor_late: self.collected.late,
                 drive: drive_status(&status),
             };
         }
@@ -297,5 +400,17 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
             error,
             input_to_command_ns,
         }
+    }
+
+    fn request_release(&mut self) {
+        if !self.release_asked {
+            self.release_asked = true;
+            self.master.request_release();
+        }
+    }
+
+    fn released(&self) -> bool {
+        matches!(self.master.status().release, master::Release::Done { .. })
+            || self.master.status().phase != MasterPhase::Running
     }
 }

@@ -79,6 +79,24 @@ impl Deflection {
     }
 }
 
+/// The supervisor's name for a drive fault that has one beyond `drive-fault`.
+fn named_drive_fault(f: ActuatorFault) -> Option<Fault> {
+    Some(match f {
+        ActuatorFault::Rebooted | ActuatorFault::LeftOperation => Fault::DriveReboot,
+        ActuatorFault::LeftEnabled {
+            quick_stop: true, ..
+        } => Fault::DriveQuickStop,
+        ActuatorFault::LeftEnabled {
+            voltage_enabled: false,
+            ..
+        } => Fault::DriveSto,
+        ActuatorFault::LeftEnabled { .. } => Fault::DriveLeftOperation,
+        ActuatorFault::UndefinedStatus(_) => Fault::DriveStatusUndefined,
+        ActuatorFault::FeedbackMissing => Fault::DriveFeedbackMissing,
+        _ => return None,
+    })
+}
+
 fn fingerprint(s: &SensorMeasurement) -> u64 {
     u64::from(s.raw.encoder_counts as u32)
         | u64::from(s.raw.spring_adc) << 32
@@ -113,6 +131,10 @@ pub struct ControlCycle<A: ActuatorIo> {
     power: Power,
     pending_reset: Option<PendingReset>,
     cycle: u64,
+    /// The sensor board restarted since the deflection was zeroed: the next reset zeroes it again.
+    sensor_restarted: bool,
+    /// A safe stop was asked: once the drive is off, the actuators release its supervision.
+    stopping: bool,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -179,6 +201,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
             power: Power::Off,
             pending_reset: None,
             cycle: 0,
+            sensor_restarted: false,
+            stopping: false,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -258,6 +282,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 if self.supervisor.state().fault().is_none() {
                     return Some(Err(Refusal::NotFaulted.into()));
                 }
+                if self.sensor_restarted {
+                    // The board's encoder starts from a new zero: take the deflection's zero again
+                    // against the spring pot at the next sample.
+                    self.sensor_restarted = false;
+                    self.deflection.offset = None;
+                }
                 self.io.set_command(
                     AXIS,
                     DriveCommand {
@@ -318,12 +348,16 @@ impl<A: ActuatorIo> ControlCycle<A> {
     /// Ask for a safe stop: the supervisor disables, the next cycles send zero torque and disable the drive.
     pub fn request_stop(&mut self) {
         self.supervisor.disable();
+        self.stopping = true;
     }
 
-    /// The drive no longer takes torque (after `request_stop`, once the disable went through).
+    /// The drive no longer takes torque (after `request_stop`, once the disable went through) and the
+    /// actuators have released the drive's supervision of this process (a clean stop trips nothing).
     pub fn drive_idle(&self) -> bool {
         let d = self.io.feedback(AXIS).drive;
-        !d.torque_enabled && d.state != Some(Cia402State::OperationEnabled)
+        !d.torque_enabled
+            && d.state != Some(Cia402State::OperationEnabled)
+            && (!self.stopping || self.io.released())
     }
 
     /// Run one cycle at grid time `t_ns` (since the loop started). `overrun`: this cycle started late.
@@ -350,7 +384,13 @@ impl<A: ActuatorIo> ControlCycle<A> {
             link_lost: matches!(st.fault, Some(ActuatorFault::LinkLost)),
             link_error: link.error || matches!(st.fault, Some(ActuatorFault::LinkError)),
             overrun,
+            drive_cause: st.fault.and_then(named_drive_fault),
+            sensor_lost: fb.sensor_lost,
+            sensor_restarted: fb.sensor_restarted,
         };
+        if fb.sensor_restarted {
+            self.sensor_restarted = true;
+        }
         let mut verdict = self.supervisor.observe(&obs);
         self.settle_reset(ch);
         self.sync_drive(verdict);
@@ -373,6 +413,9 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 torque_nm: command,
             },
         );
+        if self.stopping {
+            self.io.request_release();
+        }
         let sent = self.io.end_cycle(t_ns);
         if sent.error {
             self.supervisor.report(Fault::LinkError);

@@ -19,11 +19,27 @@ pub enum Fault {
     Overrun,
     /// The transport failed; named `bus-error` in status and docs.
     LinkError,
+    /// The drive rebooted (power, NMT reset) and lost its configuration; `reset` configures it again.
+    DriveReboot,
+    /// The drive left operation enabled by itself into quick stop (its quick-stop input).
+    DriveQuickStop,
+    /// The drive left operation enabled by itself with its power stage off: STO ("voltage enabled" clear).
+    DriveSto,
+    /// The drive left operation enabled by itself otherwise (a panel, a local command).
+    DriveLeftOperation,
+    /// The drive sent a status word that is no CiA 402 state.
+    DriveStatusUndefined,
+    /// The drive's cyclic feedback (TPDO1) stopped for the configured number of cycles.
+    DriveFeedbackMissing,
+    /// The sensor board restarted (its counter began again); its encoder zero is gone until `reset`.
+    SensorReboot,
+    /// More sensor samples lost (by the board's counter) within the window than allowed.
+    SensorFramesLost,
 }
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 10] = [
+    pub const ALL: [Fault; 18] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -34,6 +50,14 @@ impl Fault {
         Fault::Controller,
         Fault::Overrun,
         Fault::LinkError,
+        Fault::DriveReboot,
+        Fault::DriveQuickStop,
+        Fault::DriveSto,
+        Fault::DriveLeftOperation,
+        Fault::DriveStatusUndefined,
+        Fault::DriveFeedbackMissing,
+        Fault::SensorReboot,
+        Fault::SensorFramesLost,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -49,6 +73,14 @@ impl Fault {
             Fault::Controller => "controller",
             Fault::Overrun => "overrun",
             Fault::LinkError => "bus-error",
+            Fault::DriveReboot => "drive-reboot",
+            Fault::DriveQuickStop => "drive-quick-stop",
+            Fault::DriveSto => "drive-sto",
+            Fault::DriveLeftOperation => "drive-left-operation",
+            Fault::DriveStatusUndefined => "drive-status-undefined",
+            Fault::DriveFeedbackMissing => "drive-feedback-missing",
+            Fault::SensorReboot => "sensor-reboot",
+            Fault::SensorFramesLost => "sensor-frames-lost",
         }
     }
 }
@@ -105,6 +137,12 @@ pub struct Observation {
     pub link_error: bool,
     /// This cycle started late (one or more periods missed).
     pub overrun: bool,
+    /// With `drive_fault`: the named drive fault, when it is more than a generic `drive-fault`.
+    pub drive_cause: Option<Fault>,
+    /// Sensor samples lost before this cycle's (by the board's counter).
+    pub sensor_lost: u16,
+    /// The sensor board restarted this cycle.
+    pub sensor_restarted: bool,
 }
 
 /// What the supervisor allows this cycle.
@@ -136,6 +174,9 @@ pub struct SupervisorParams {
     /// 0 turns the stuck check off.
     pub stuck_cycles: u32,
     pub overrun_cycles: u32,
+    /// More than `lost_max` samples lost within `lost_window_cycles` cycles is a fault (window 0 = off).
+    pub lost_max: u32,
+    pub lost_window_cycles: u32,
 }
 
 impl SupervisorParams {
@@ -149,6 +190,8 @@ impl SupervisorParams {
                 OverrunPolicy::Skip { fault_after } => fault_after,
                 OverrunPolicy::Fault => 1,
             },
+            lost_max: s.sensor.lost_max,
+            lost_window_cycles: s.sensor.lost_window_cycles,
         }
     }
 }
@@ -163,6 +206,9 @@ pub struct Supervisor {
     overruns_in_a_row: u32,
     /// The cause seen in the latest `observe` (or reported since), used to refuse a reset.
     active: Option<Fault>,
+    /// Samples lost in the current window and the window's age in cycles.
+    lost_in_window: u32,
+    window_cycles: u32,
 }
 
 impl Supervisor {
@@ -175,6 +221,8 @@ impl Supervisor {
             last_raw: None,
             overruns_in_a_row: 0,
             active: None,
+            lost_in_window: 0,
+            window_cycles: 0,
         }
     }
 
@@ -232,6 +280,8 @@ impl Supervisor {
             (State::Fault { .. }, None) => {
                 self.state = State::Disabled;
                 self.overruns_in_a_row = 0;
+                self.lost_in_window = 0;
+                self.window_cycles = 0;
                 Ok(())
             }
             _ => Err(Refusal::NotFaulted),
@@ -297,6 +347,17 @@ impl Supervisor {
             // A rejected frame is still a frame: the stream is alive, the reading is not.
             self.missed_sensor = 0;
         }
+        let frames_lost = if p.lost_window_cycles > 0 {
+            if self.window_cycles >= p.lost_window_cycles {
+                self.window_cycles = 0;
+                self.lost_in_window = 0;
+            }
+            self.window_cycles += 1;
+            self.lost_in_window = self.lost_in_window.saturating_add(u32::from(o.sensor_lost));
+            self.lost_in_window > p.lost_max
+        } else {
+            false
+        };
         let sensor_fault = o.sensor.and_then(|s| {
             if !s.force_n.is_finite()
                 || s.force_n.abs() > p.force_range_n
@@ -316,11 +377,15 @@ impl Supervisor {
         if o.link_error {
             Some(Fault::LinkError)
         } else if o.drive_fault {
-            Some(Fault::DriveFault)
+            Some(o.drive_cause.unwrap_or(Fault::DriveFault))
         } else if o.link_lost {
             Some(Fault::LinkLost)
+        } else if o.sensor_restarted {
+            Some(Fault::SensorReboot)
         } else if self.missed_sensor >= p.stale_cycles {
             Some(Fault::SensorStale)
+        } else if frames_lost {
+            Some(Fault::SensorFramesLost)
         } else if o.sensor_implausible {
             Some(Fault::SensorOutOfRange)
         } else if sensor_fault.is_some() {

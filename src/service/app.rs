@@ -16,7 +16,7 @@ use crate::io::actuator::ActuatorIo;
 use crate::io::can::Bus;
 use crate::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use crate::io::can_actuators::{CanActuators, CanSetup, CanSetupError};
-use crate::io::canopen::master::{DriveConfig, PdoSetup};
+use crate::io::canopen::master::{DriveConfig, OnMasterLoss, PdoSetup, Supervision};
 use crate::io::canopen::{BadNodeId, NodeId};
 use crate::rt::channels::{Channels, StatusSnapshot};
 use crate::rt::cycle::{ControlCycle, CycleError};
@@ -24,7 +24,7 @@ use crate::rt::histogram::Percentiles;
 use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
-use crate::service::config::{BusSettings, ConfigError, Settings};
+use crate::service::config::{BusSettings, ConfigError, MasterLoss, Settings};
 use crate::service::notify::{self, Notifier};
 use crate::service::server::{self, ServerError, Shared};
 use crate::service::simulated::sim_params;
@@ -98,6 +98,19 @@ pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
             expected_rated_torque_nm: Some(s.drive.rated_torque_nm),
+            supervision: Some(Supervision {
+                master_node: NodeId::new(s.drive.master_node_id)?,
+                heartbeat_period_ns: s.drive.master_heartbeat.as_nanos() as u64,
+                consumer_timeout_ms: s.drive.master_timeout_ms,
+                on_loss: match s.drive.on_master_loss {
+                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
+                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
+                },
+                torque_slope_permille_per_s: s.drive.torque_slope_permille_per_s(),
+                max_torque_permille: s.drive.limit_permille,
+                max_current_permille: s.drive.limit_permille,
+            }),
+            tpdo_missing_cycles: s.drive.tpdo_missing_cycles,
         },
         sensor_layout: s.sensor.layout,
         sensor_scaling: s.sensor.params,

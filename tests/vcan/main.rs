@@ -4,6 +4,7 @@
 mod binaries;
 mod can;
 mod daemon;
+mod master;
 mod sea_sim;
 mod sim_safety;
 mod smoke;

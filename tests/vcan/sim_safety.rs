@@ -38,7 +38,7 @@ fn node() -> NodeId {
 }
 
 /// `sea-sim run` with its log captured (lines kept for the test, and echoed to stderr).
-struct Sim {
+pub(crate) struct Sim {
     child: Child,
     log: Arc<Mutex<Vec<String>>>,
 }
@@ -48,7 +48,7 @@ impl Sim {
         Self::start_with(bus, &[])
     }
 
-    fn start_with(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
+    pub(crate) fn start_with(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
             .args(["run", "--iface", IFACE])
             .args(extra)
@@ -80,7 +80,7 @@ impl Sim {
     }
 
     /// SIGTERM, wait, and the whole log.
-    fn stop(mut self) -> Vec<String> {
+    pub(crate) fn stop(mut self) -> Vec<String> {
         let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
         let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
         let t = Instant::now();
@@ -123,12 +123,12 @@ fn strip_ansi(s: &str) -> String {
 }
 
 /// `key=value` of a tracing line (value up to the next space).
-fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
+pub(crate) fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
     let at = line.find(&format!(" {key}="))? + key.len() + 2;
     line[at..].split(' ').next()
 }
 
-fn field_ms(line: &str, key: &str) -> f64 {
+pub(crate) fn field_ms(line: &str, key: &str) -> f64 {
     let v = field(line, key).unwrap_or_else(|| panic!("no {key} in {line}"));
     let v = v.trim_start_matches("Some(").trim_end_matches(')');
     v.parse().unwrap_or_else(|_| panic!("{key}={v} in {line}"))

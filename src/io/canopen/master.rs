@@ -9,7 +9,7 @@
 
 use super::emcy::Emcy;
 use super::heartbeat::HeartbeatConsumer;
-use super::nmt::{NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt};
+use super::nmt::{NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_heartbeat, encode_nmt};
 use super::pdo::{RPDO1_MAPPING, Rpdo1, TPDO1_MAPPING, TRANSMISSION_SYNC_EVERY, Tpdo1};
 use super::sdo::ObjAddr;
 use super::sdo_client::{SdoClient, SdoDone, SdoError};
@@ -42,6 +42,69 @@ pub struct DriveConfig {
     /// The motor rated torque (Nm) the configuration assumes; start-up fails when the drive's 0x6076
     /// (whole mNm) is not this rounded to whole mNm. `None`: take whatever the drive says.
     pub expected_rated_torque_nm: Option<f64>,
+    /// The drive supervises the master (its heartbeat, 0x1016) and clamps on its own; `None`: neither
+    /// (scripted test drives that have no such objects).
+    pub supervision: Option<Supervision>,
+    /// Polls in a row without a TPDO1 while running that latch `TpdoMissing` (0 = check off).
+    pub tpdo_missing_cycles: u32,
+}
+
+/// What the drive does when it loses its master (0x6007), both ending at zero torque.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnMasterLoss {
+    /// Quick stop: torque ramps to zero on 0x6087, then switch on disabled (0x6007 = 3, 0x605A = 2).
+    QuickStop,
+    /// Disable voltage: torque off at once (0x6007 = 2).
+    DisableVoltage,
+}
+
+impl OnMasterLoss {
+    /// The 0x6007 abort connection option code.
+    pub fn abort_connection_code(self) -> i16 {
+        match self {
+            Self::QuickStop => 3,
+            Self::DisableVoltage => 2,
+        }
+    }
+}
+
+/// 0x605A quick stop option: slow down on the quick-stop ramp (0x6087 in torque mode), then switch on
+/// disabled: zero torque and the drive off.
+pub const QUICK_STOP_OPTION: i16 = 2;
+/// 0x605E fault reaction option: disable drive function, torque off at once.
+pub const FAULT_REACTION_OPTION: i16 = 0;
+
+/// The master's own heartbeat and what start-up writes (and reads back) so that the drive stops itself
+/// when the master goes silent, and clamps torque and current whatever the master sends.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Supervision {
+    /// The master's node id: its heartbeat is 0x700 + this, one byte (its NMT state, operational).
+    pub master_node: NodeId,
+    /// The master's heartbeat period, on the time passed to `poll` (the loop's grid: a stalled loop
+    /// starves it).
+    pub heartbeat_period_ns: u64,
+    /// 0x1016:1 consumer time (ms): the drive reacts after this long without the master's heartbeat.
+    pub consumer_timeout_ms: u16,
+    pub on_loss: OnMasterLoss,
+    /// 0x6087 torque slope (per mille of rated torque per second) of the quick-stop ramp.
+    pub torque_slope_permille_per_s: u32,
+    /// 0x6072 max torque and 0x6073 max current (per mille of rated torque / rated current).
+    pub max_torque_permille: u16,
+    pub max_current_permille: u16,
+}
+
+impl Supervision {
+    /// The 0x1016:1 entry: master node id in bits 16..23, consumer time in ms below.
+    pub fn consumer_entry(&self) -> u32 {
+        u32::from(self.master_node.get()) << 16 | u32::from(self.consumer_timeout_ms)
+    }
+}
+
+/// The drive's identity 0x1018 as read at start-up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Identity {
+    pub vendor_id: u32,
+    pub product_code: u32,
 }
 
 /// A [`DriveConfig`] that cannot work.
@@ -53,6 +116,12 @@ pub enum DriveConfigError {
     HeartbeatTimeoutTooShort { timeout_ns: u64, producer_ms: u16 },
     #[error("{0} timeout must be non-zero")]
     ZeroTimeout(&'static str),
+    #[error("master node id {0} is the drive's node id")]
+    MasterIsDrive(u8),
+    #[error(
+        "master heartbeat period must be non-zero and at most half the drive's consumer time ({timeout_ms} ms)"
+    )]
+    MasterHeartbeat { timeout_ms: u16 },
 }
 
 impl DriveConfig {
@@ -72,6 +141,18 @@ impl DriveConfig {
         if self.transition_timeout_ns == 0 {
             return Err(DriveConfigError::ZeroTimeout("transition"));
         }
+        if let Some(s) = self.supervision {
+            if s.master_node == self.node {
+                return Err(DriveConfigError::MasterIsDrive(s.master_node.get()));
+            }
+            if s.heartbeat_period_ns == 0
+                || s.heartbeat_period_ns * 2 > u64::from(s.consumer_timeout_ms) * 1_000_000
+            {
+                return Err(DriveConfigError::MasterHeartbeat {
+                    timeout_ms: s.consumer_timeout_ms,
+                });
+            }
+        }
         Ok(())
     }
 }
@@ -87,6 +168,8 @@ impl Default for DriveConfig {
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
             expected_rated_torque_nm: None,
+            supervision: None,
+            tpdo_missing_cycles: 0,
         }
     }
 }
@@ -122,6 +205,18 @@ pub enum DriveFault {
     EnableTimeout(Cia402State),
     #[error("CAN bus error: {0:?}")]
     Bus(CanErrorKind),
+    /// A boot-up message: the drive rebooted (power, NMT reset) and lost its configuration.
+    #[error("drive rebooted (boot-up message)")]
+    Rebooted,
+    /// The drive left operation enabled on its own (its quick-stop input, STO, a panel) while asked to be
+    /// there.
+    #[error("drive left operation enabled by itself (statusword {0:#06x})")]
+    LeftOperationEnabled(u16),
+    #[error("undefined statusword {0:#06x}")]
+    UndefinedStatusword(u16),
+    /// No TPDO1 for the configured number of cycles while the drive runs.
+    #[error("no TPDO1 for {0} cycles")]
+    TpdoMissing(u32),
 }
 
 /// Where the master is.
@@ -152,6 +247,24 @@ pub struct DriveStatus {
     pub torque_enabled: bool,
     /// Error-passive / warning / other non-fatal bus error events seen.
     pub bus_warnings: u64,
+    /// 0x1018 vendor id and product code, once start-up has read them.
+    pub identity: Option<Identity>,
+    /// The master's own heartbeat is being produced.
+    pub master_heartbeat: bool,
+    /// Where a clean stop's release of the drive's supervision (0x1016:1 = 0) is.
+    pub release: Release,
+}
+
+/// A clean stop's release of the drive's supervision of the master: once the drive is off, 0x1016:1 = 0,
+/// then the master's heartbeat stops, so a clean stop trips nothing on the drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Release {
+    /// Not asked.
+    No,
+    /// Waiting for the drive to be off, then for the SDO.
+    Pending,
+    /// Done: `written` when the drive confirmed 0x1016:1 = 0 (else its reaction will run, at zero torque).
+    Done { written: bool },
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -175,10 +288,14 @@ enum Step {
         mask: u32,
     },
     DeviceType,
+    /// 0x1018 sub 1 (vendor id) or 2 (product code).
+    Identity(u8),
     RatedTorque,
+    /// Nothing to do here for this configuration.
+    Skip,
 }
 
-const STEPS: usize = 22;
+const STEPS: usize = 40;
 const COB_ID_DISABLED: u32 = 0x8000_0000;
 /// Bit 30 of a PDO COB-ID (RTR allowed) is the drive's business.
 const COB_ID_MASK: u32 = 0xBFFF_FFFF;
@@ -188,7 +305,52 @@ fn addr(index: u16, sub: u8) -> ObjAddr {
     ObjAddr::new(index, sub)
 }
 
+/// Writes and read-backs of one supervision object, or nothing without supervision.
+fn checked(
+    sup: Option<&Supervision>,
+    index: u16,
+    sub: u8,
+    len: u8,
+    value: impl Fn(&Supervision) -> u32,
+) -> [Step; 2] {
+    match sup {
+        Some(s) => {
+            let v = value(s);
+            let mask = if len == 4 {
+                u32::MAX
+            } else {
+                (1u32 << (8 * u32::from(len))) - 1
+            };
+            [
+                Step::Write {
+                    addr: addr(index, sub),
+                    value: v & mask,
+                    len,
+                },
+                Step::Expect {
+                    addr: addr(index, sub),
+                    value: v & mask,
+                    mask,
+                },
+            ]
+        }
+        None => [Step::Skip, Step::Skip],
+    }
+}
+
+/// Object 0x1016 (consumer heartbeat time), sub 1.
+pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
+/// 0x6007 abort connection option code.
+pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
+pub const QUICK_STOP_OPTION_CODE: u16 = 0x605A;
+pub const FAULT_REACTION_OPTION_CODE: u16 = 0x605E;
+pub const MAX_TORQUE: u16 = 0x6072;
+pub const MAX_CURRENT: u16 = 0x6073;
+pub const TORQUE_SLOPE: u16 = 0x6087;
+pub const IDENTITY: u16 = 0x1018;
+
 fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
+    let sup = cfg.supervision.as_ref();
     let rpdo = cfg.node.cob_id(cob::RPDO1);
     let tpdo = cfg.node.cob_id(cob::TPDO1);
     let pw = |index, sub, value, len, intermediate| Step::PdoWrite {
@@ -198,9 +360,39 @@ fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
         intermediate,
     };
     let t = u32::from(TRANSMISSION_SYNC_EVERY);
+    // Before anything else, by SDO (PDOs do not reach a pre-operational drive): zero torque and disable
+    // voltage, for a drive still enabled after a communication reset.
+    let safe_off = checked(sup, obj::TARGET_TORQUE, 0, 2, |_| 0);
+    let disable = checked(sup, obj::CONTROLWORD, 0, 2, |_| 0);
+    let abort = checked(sup, ABORT_CONNECTION_OPTION, 0, 2, |s| {
+        s.on_loss.abort_connection_code() as u16 as u32
+    });
+    let qs = checked(sup, QUICK_STOP_OPTION_CODE, 0, 2, |_| {
+        QUICK_STOP_OPTION as u16 as u32
+    });
+    let fr = checked(sup, FAULT_REACTION_OPTION_CODE, 0, 2, |_| {
+        FAULT_REACTION_OPTION as u16 as u32
+    });
+    let slope = checked(sup, TORQUE_SLOPE, 0, 4, |s| s.torque_slope_permille_per_s);
+    let max_t = checked(sup, MAX_TORQUE, 0, 2, |s| u32::from(s.max_torque_permille));
+    let max_i = checked(sup, MAX_CURRENT, 0, 2, |s| {
+        u32::from(s.max_current_permille)
+    });
+    let consumer = checked(sup, CONSUMER_HEARTBEAT, 1, 4, Supervision::consumer_entry);
+    let identity = |sub| {
+        if sup.is_some() {
+            Step::Identity(sub)
+        } else {
+            Step::Skip
+        }
+    };
     [
         Step::Nmt(NmtCommand::EnterPreOperational),
+        safe_off[0],
+        disable[0],
         Step::DeviceType,
+        identity(1),
+        identity(2),
         Step::Write {
             addr: addr(0x1017, 0),
             value: u32::from(cfg.heartbeat_producer_ms),
@@ -232,6 +424,21 @@ fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
             mask: 0xFF,
         },
         Step::RatedTorque,
+        abort[0],
+        abort[1],
+        qs[0],
+        qs[1],
+        fr[0],
+        fr[1],
+        slope[0],
+        slope[1],
+        max_t[0],
+        max_t[1],
+        max_i[0],
+        max_i[1],
+        // Last: the drive watches the master's heartbeat (already produced) from its next one on.
+        consumer[0],
+        consumer[1],
         Step::Nmt(NmtCommand::Start),
     ]
 }
@@ -263,7 +470,21 @@ pub struct DriveMaster {
     fault: Option<DriveFault>,
     bus_warnings: u64,
     target_torque_nm: f64,
+    identity: Identity,
+    identity_read: bool,
+    /// When the master's next heartbeat is due (grid time); `None` before the first poll.
+    next_master_hb_ns: Option<u64>,
+    release: Release,
+    /// TPDO1 count at the previous poll, and polls in a row without a new one (while running).
+    tpdo_count_at_poll: u64,
+    polls_without_tpdo: u32,
+    /// After a reboot or an NMT change mid-run: SDO writes still to do that take the torque off a drive
+    /// that no longer listens to PDOs (target torque 0, then controlword 0 = disable voltage).
+    safe_off_left: u8,
 }
+
+/// Drive-off writes by SDO after a reboot or an NMT change is seen mid-run.
+const SAFE_OFF_WRITES: [(u16, u32); 2] = [(obj::TARGET_TORQUE, 0), (obj::CONTROLWORD, 0)];
 
 impl DriveMaster {
     pub fn new(cfg: DriveConfig) -> Self {
@@ -285,8 +506,41 @@ impl DriveMaster {
             fault: None,
             bus_warnings: 0,
             target_torque_nm: 0.0,
+            identity: Identity::default(),
+            identity_read: false,
+            next_master_hb_ns: None,
+            release: Release::No,
+            tpdo_count_at_poll: 0,
+            polls_without_tpdo: 0,
+            safe_off_left: 0,
             cfg,
         }
+    }
+
+    /// Clean stop: once the drive is off, write 0x1016:1 = 0 (the drive stops watching the master), then
+    /// stop the master's heartbeat. Without supervision there is nothing to release.
+    pub fn request_release(&mut self) {
+        self.seq.request_disable();
+        if self.release == Release::No {
+            self.release = if self.cfg.supervision.is_some() {
+                Release::Pending
+            } else {
+                Release::Done { written: true }
+            };
+        }
+    }
+
+    /// Restart the start-up from its first step (a lifecycle fault, or a failed start-up, is reset).
+    fn restart_startup(&mut self) {
+        self.seq.force_off();
+        self.phase = MasterPhase::Starting;
+        self.step = 0;
+        self.fault = None;
+        self.safe_off_left = 0;
+        self.identity_read = false;
+        self.polls_without_tpdo = 0;
+        // Silence is not a fault again until the restarted sequence sets the producer time.
+        self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
     }
 
     pub fn config(&self) -> &DriveConfig {
@@ -322,19 +576,30 @@ impl DriveMaster {
     /// Clears the latched fault (it re-latches if its cause persists) and resets a faulted drive with a
     /// rising edge of controlword bit 7. After a failed start-up, starts over. Does not re-enable.
     pub fn request_fault_reset(&mut self) {
-        if self.phase == MasterPhase::Failed {
-            self.seq.force_off();
-            self.phase = MasterPhase::Starting;
-            self.step = 0;
-            self.fault = None;
-            // Silence is not a fault again until the restarted sequence sets the producer time.
-            self.hb = HeartbeatConsumer::new(self.cfg.heartbeat_timeout_ns);
+        if self.phase == MasterPhase::Failed || self.needs_restart() {
+            self.restart_startup();
             return;
         }
         // Drive-side faults stay latched until the drive has left the fault state.
         if !self.seq.request_fault_reset() || !self.is_drive_side_fault() {
             self.fault = None;
         }
+    }
+
+    /// A latched fault after which the drive's configuration cannot be trusted (it may have rebooted or
+    /// lost its communication state): a reset re-runs the whole start-up.
+    fn needs_restart(&self) -> bool {
+        self.cfg.supervision.is_some()
+            && matches!(
+                self.fault,
+                Some(
+                    DriveFault::HeartbeatLost
+                        | DriveFault::NmtChanged(_)
+                        | DriveFault::Rebooted
+                        | DriveFault::Bus(_)
+                        | DriveFault::TpdoMissing(_)
+                )
+            )
     }
 
     fn is_drive_side_fault(&self) -> bool {
@@ -366,6 +631,10 @@ impl DriveMaster {
             fault: self.fault,
             torque_enabled: self.torque_enabled(),
             bus_warnings: self.bus_warnings,
+            identity: self.identity_read.then_some(self.identity),
+            master_heartbeat: self.cfg.supervision.is_some()
+                && !matches!(self.release, Release::Done { .. }),
+            release: self.release,
         }
     }
 
@@ -425,10 +694,23 @@ impl DriveMaster {
         self.tpdo = t;
         self.last_tpdo_ns = Some(now_ns);
         self.tpdo_count += 1;
+        let was_enabled = self.seq.operation_enabled();
         match self.seq.on_statusword(t.statusword) {
             Some(StatusEvent::Faulted { statusword }) => self.latch(DriveFault::Drive(statusword)),
             Some(StatusEvent::ResetDone) => self.finish_reset(),
             None => {}
+        }
+        if self.phase != MasterPhase::Running || self.cfg.supervision.is_none() {
+            return;
+        }
+        match Cia402State::from_statusword(t.statusword) {
+            None => self.latch(DriveFault::UndefinedStatusword(t.statusword)),
+            // Asked to be enabled and there, now elsewhere but not faulted: the drive did it (quick-stop
+            // input, STO, panel). The master does not walk it back up; an explicit enable does.
+            Some(s) if was_enabled && s != Cia402State::OperationEnabled && !s.is_fault() => {
+                self.latch(DriveFault::LeftOperationEnabled(t.statusword))
+            }
+            _ => {}
         }
     }
 
@@ -444,13 +726,29 @@ impl DriveMaster {
         if s == NmtState::Operational {
             self.seen_operational = true;
         } else if self.seen_operational || grace_over || s == NmtState::BootUp {
-            self.latch(DriveFault::NmtChanged(s));
+            if s == NmtState::BootUp {
+                // Whatever was latched before (its feedback or heartbeat stopped while it was down), the
+                // boot-up says more: its configuration is gone.
+                self.fault = Some(DriveFault::Rebooted);
+                self.seq.force_off();
+            } else {
+                self.latch(DriveFault::NmtChanged(s));
+            }
+            if self.cfg.supervision.is_some() {
+                // The drive no longer takes PDOs: take its torque off by SDO, and configure it again on reset.
+                self.phase = MasterPhase::Failed;
+                self.safe_off_left = SAFE_OFF_WRITES.len() as u8;
+            }
         }
     }
 
     /// Produces the frames to send now: start-up traffic, then one RPDO1 per call.
     pub fn poll<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        self.master_heartbeat(now_ns, out);
         self.sdo.poll(now_ns, out);
+        if self.phase == MasterPhase::Failed {
+            self.safe_off(now_ns, out);
+        }
         if self.phase == MasterPhase::Starting {
             if let Some(r) = self.sdo.take_result() {
                 self.on_step_result(r, now_ns);
@@ -465,7 +763,90 @@ impl DriveMaster {
             self.latch(DriveFault::HeartbeatLost);
         }
         if self.phase == MasterPhase::Running {
+            self.check_tpdo();
             self.cyclic(now_ns, out);
+            self.step_release(now_ns, out);
+        }
+    }
+
+    /// The master's heartbeat, on the time passed to `poll`: due every period from the first poll on, one
+    /// frame at most per poll (a late poll does not send a burst), none after a release.
+    fn master_heartbeat<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        let Some(sup) = self.cfg.supervision else {
+            return;
+        };
+        if matches!(self.release, Release::Done { .. }) {
+            return;
+        }
+        let due = self.next_master_hb_ns.unwrap_or(now_ns);
+        if now_ns >= due {
+            out.push(encode_heartbeat(sup.master_node, NmtState::Operational));
+            let period = sup.heartbeat_period_ns;
+            // Stay on the period's grid; skip what a stall missed.
+            let mut next = due + period;
+            if next <= now_ns {
+                next = now_ns + period;
+            }
+            self.next_master_hb_ns = Some(next);
+        }
+    }
+
+    fn safe_off<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        // Best effort: a drive that does not answer is not reached any other way either.
+        let _ = self.sdo.take_result();
+        if self.safe_off_left == 0 || self.sdo.is_busy() {
+            return;
+        }
+        let (index, value) =
+            SAFE_OFF_WRITES[SAFE_OFF_WRITES.len() - usize::from(self.safe_off_left)];
+        self.safe_off_left -= 1;
+        let _ = self.download(addr(index, 0), value, 2, now_ns);
+        self.sdo.poll(now_ns, out);
+    }
+
+    fn check_tpdo(&mut self) {
+        if self.tpdo_count != self.tpdo_count_at_poll {
+            self.tpdo_count_at_poll = self.tpdo_count;
+            self.polls_without_tpdo = 0;
+            return;
+        }
+        self.polls_without_tpdo = self.polls_without_tpdo.saturating_add(1);
+        let limit = self.cfg.tpdo_missing_cycles;
+        if limit > 0 && self.polls_without_tpdo >= limit {
+            self.latch(DriveFault::TpdoMissing(limit));
+        }
+    }
+
+    fn step_release<const N: usize>(&mut self, now_ns: u64, out: &mut Outbox<N>) {
+        if self.release != Release::Pending {
+            return;
+        }
+        if self.sdo.is_busy() {
+            if let Some(r) = self.sdo.take_result() {
+                self.release = Release::Done {
+                    written: matches!(r, Ok(SdoDone::Downloaded { .. })),
+                };
+            }
+            return;
+        }
+        if let Some(r) = self.sdo.take_result() {
+            self.release = Release::Done {
+                written: matches!(r, Ok(SdoDone::Downloaded { .. })),
+            };
+            return;
+        }
+        let off = !matches!(
+            self.seq.state(),
+            Some(Cia402State::OperationEnabled | Cia402State::QuickStopActive)
+        );
+        if off {
+            if self
+                .download(addr(CONSUMER_HEARTBEAT, 1), 0, 4, now_ns)
+                .is_err()
+            {
+                self.release = Release::Done { written: false };
+            }
+            self.sdo.poll(now_ns, out);
         }
     }
 
@@ -477,6 +858,8 @@ impl DriveMaster {
                     out.push(encode_nmt(cmd, NmtTarget::Node(self.cfg.node)));
                     if cmd == NmtCommand::Start {
                         self.phase = MasterPhase::Running;
+                        self.tpdo_count_at_poll = self.tpdo_count;
+                        self.polls_without_tpdo = 0;
                         self.running_since_ns = now_ns;
                         self.seen_operational = false;
                         self.seq.restart_timing();
@@ -498,6 +881,11 @@ impl DriveMaster {
                 } => self.download(addr, value, len, now_ns),
                 Step::Expect { addr, .. } => self.sdo.start_upload(addr, now_ns),
                 Step::DeviceType => self.sdo.start_upload(addr(0x1000, 0), now_ns),
+                Step::Identity(sub) => self.sdo.start_upload(addr(IDENTITY, sub), now_ns),
+                Step::Skip => {
+                    self.step += 1;
+                    continue;
+                }
                 Step::RatedTorque => self.sdo.start_upload(addr(obj::RATED_TORQUE, 0), now_ns),
             };
             if let Err(e) = started {
@@ -556,6 +944,15 @@ impl DriveMaster {
                 } else {
                     Err(DriveFault::NotCia402(got))
                 }
+            }
+            (Step::Identity(sub), SdoDone::Uploaded { .. }) => {
+                if sub == 1 {
+                    self.identity.vendor_id = got;
+                } else {
+                    self.identity.product_code = got;
+                    self.identity_read = true;
+                }
+                Ok(())
             }
             (Step::RatedTorque, SdoDone::Uploaded { .. }) => {
                 // 0x6076 is in mNm.

@@ -346,6 +346,21 @@ impl SensorDecoder {
         !frame.is_extended() && frame.id() == self.params.can_id
     }
 
+    /// The sample counter of a sensor frame, without decoding or accepting it.
+    pub fn counter_of(&self, frame: &CanFrame) -> Option<u8> {
+        self.layout.decode_raw(frame.data()).map(|r| r.counter)
+    }
+
+    /// The counter's modulus (256 for 8 bits).
+    pub fn counter_modulus(&self) -> u16 {
+        self.layout.counter_modulus()
+    }
+
+    /// The board restarted: the next sample's counter starts a new stream (no gap counted).
+    pub fn restart(&mut self) {
+        self.last_counter = None;
+    }
+
     pub fn decode(&mut self, frame: &CanFrame) -> Result<SensorMeasurement, SensorError> {
         if !self.is_sensor_frame(frame) {
             return Err(SensorError::WrongId(frame.id()));

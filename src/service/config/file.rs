@@ -37,6 +37,12 @@ pub struct Drive {
     pub heartbeat_timeout_ms: f64,
     pub sdo_timeout_ms: Option<f64>,
     pub state_timeout_ms: Option<f64>,
+    pub master_node_id: Option<i64>,
+    pub master_heartbeat_ms: Option<i64>,
+    pub master_timeout_ms: Option<i64>,
+    pub on_master_loss: Option<String>,
+    pub quick_stop_ramp_ms: Option<i64>,
+    pub tpdo_missing_cycles: Option<i64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -53,6 +59,8 @@ pub struct Sensor {
     pub adc_max: i64,
     pub stale_cycles: i64,
     pub stuck_cycles: i64,
+    pub lost_max: Option<i64>,
+    pub lost_window_cycles: Option<i64>,
 }
 
 #[derive(Debug, Deserialize)]

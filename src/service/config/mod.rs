@@ -62,6 +62,40 @@ pub struct DriveSettings {
     pub sdo_timeout: Duration,
     /// The drive not reaching the next CiA 402 state within this is a fault.
     pub state_timeout: Duration,
+    /// sead's own node id on the bus: its heartbeat 0x700 + this, which the drive supervises.
+    pub master_node_id: u8,
+    /// Period of sead's heartbeat, produced by the loop's cycle (a stalled loop starves it).
+    pub master_heartbeat: Duration,
+    /// The drive's consumer time for sead's heartbeat (0x1016:1, ms): silence this long and it stops.
+    pub master_timeout_ms: u16,
+    pub on_master_loss: MasterLoss,
+    /// The drive's quick-stop ramp (0x6087) takes the torque limit to zero in this long.
+    pub quick_stop_ramp: Duration,
+    /// The torque limit in per mille of the rated torque: written to the drive's 0x6072 and 0x6073.
+    pub limit_permille: u16,
+    /// Cycles in a row without the drive's cyclic feedback (TPDO1) while it runs that are a fault
+    /// (0 = check off).
+    pub tpdo_missing_cycles: u32,
+}
+
+/// What the drive does when sead's heartbeat stops (0x6007); both end at zero torque.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MasterLoss {
+    /// Ramp the torque to zero (0x6087), then switch on disabled.
+    QuickStop,
+    /// Torque off at once.
+    DisableVoltage,
+}
+
+impl DriveSettings {
+    /// The quick-stop ramp's slope (per mille of rated torque per second): the torque limit to zero in
+    /// `quick_stop_ramp`.
+    pub fn torque_slope_permille_per_s(&self) -> u32 {
+        let ramp_s = self.quick_stop_ramp.as_secs_f64();
+        (f64::from(self.limit_permille) / ramp_s)
+            .ceil()
+            .clamp(1.0, f64::from(u32::MAX)) as u32
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -76,6 +110,10 @@ pub struct SensorSettings {
     pub stuck_cycles: u32,
     /// Force the spring potentiometer can report at its ends (N); a reading beyond it means a broken sensor.
     pub force_range_n: f64,
+    /// More samples than this lost (by the board's counter) within `lost_window_cycles` is a fault
+    /// (0 with a window of 0 = check off).
+    pub lost_max: u32,
+    pub lost_window_cycles: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -245,9 +283,20 @@ impl Checker<'_> {
                 ),
             ));
         }
+        let drive = self.drive(&f.drive, cycle.period, &limits)?;
+        if sensor.params.can_id == 0x700 + u32::from(drive.master_node_id) {
+            return Err(self.invalid(
+                "drive.master_node_id",
+                drive.master_node_id,
+                format!(
+                    "its heartbeat 0x{:03X} is the sensor frame's id (sensor.frame_id)",
+                    0x700 + u32::from(drive.master_node_id)
+                ),
+            ));
+        }
         Ok(Settings {
             bus: self.bus(&f.bus)?,
-            drive: self.drive(&f.drive, cycle.period)?,
+            drive,
             sensor,
             actuator: ActuatorSettings {
                 spring_stiffness_n_per_m: k_l,
@@ -294,7 +343,12 @@ impl Checker<'_> {
         }
     }
 
-    fn drive(&self, d: &file::Drive, period: Duration) -> Result<DriveSettings, ConfigError> {
+    fn drive(
+        &self,
+        d: &file::Drive,
+        period: Duration,
+        limits: &Limits,
+    ) -> Result<DriveSettings, ConfigError> {
         let hb = self.positive("drive.heartbeat_timeout_ms", d.heartbeat_timeout_ms)?;
         let heartbeat_timeout = Duration::from_secs_f64(hb / 1e3);
         if heartbeat_timeout < period {
@@ -322,13 +376,94 @@ impl Checker<'_> {
                 self.positive(key, v.unwrap_or(default))? / 1e3,
             ))
         };
+        let node_id = self.count("drive.node_id", d.node_id, 1, 127)? as u8;
+        let rated_torque_nm = self.positive("drive.rated_torque_nm", d.rated_torque_nm)?;
+        let master_node_id = self.count(
+            "drive.master_node_id",
+            d.master_node_id.unwrap_or(0x7F),
+            1,
+            127,
+        )? as u8;
+        if master_node_id == node_id {
+            return Err(self.invalid(
+                "drive.master_node_id",
+                master_node_id,
+                "must differ from drive.node_id (the drive's heartbeat is 0x700 + its node id)",
+            ));
+        }
+        let period_ms = period.as_secs_f64() * 1e3;
+        let hb_ms = self.count(
+            "drive.master_heartbeat_ms",
+            d.master_heartbeat_ms.unwrap_or(10),
+            1,
+            10_000,
+        )?;
+        if f64::from(hb_ms) < period_ms {
+            return Err(self.invalid(
+                "drive.master_heartbeat_ms",
+                hb_ms,
+                "must be at least one loop period (the loop's cycle produces it)",
+            ));
+        }
+        let timeout_ms = self.count(
+            "drive.master_timeout_ms",
+            d.master_timeout_ms.unwrap_or(50),
+            1,
+            60_000,
+        )?;
+        if timeout_ms < 2 * hb_ms || f64::from(timeout_ms) < f64::from(hb_ms) + 2.0 * period_ms {
+            return Err(self.invalid(
+                "drive.master_timeout_ms",
+                timeout_ms,
+                "must be at least twice drive.master_heartbeat_ms and exceed it by two loop periods (one late heartbeat must not stop the drive)",
+            ));
+        }
+        let on_master_loss = match d.on_master_loss.as_deref().unwrap_or("quick-stop") {
+            "quick-stop" => MasterLoss::QuickStop,
+            "disable-voltage" => MasterLoss::DisableVoltage,
+            other => {
+                return Err(self.invalid(
+                    "drive.on_master_loss",
+                    other,
+                    "must be \"quick-stop\" or \"disable-voltage\"",
+                ));
+            }
+        };
+        let ramp_ms = self.count(
+            "drive.quick_stop_ramp_ms",
+            d.quick_stop_ramp_ms.unwrap_or(100),
+            1,
+            10_000,
+        )?;
+        let permille = (limits.torque_nm / rated_torque_nm * 1000.0).round();
+        if !(1.0..=f64::from(u16::MAX)).contains(&permille) {
+            return Err(self.invalid(
+                "limits.torque_nm",
+                limits.torque_nm,
+                format!(
+                    "is {permille} per mille of drive.rated_torque_nm: the drive's own limit 0x6072 takes 1 to 65535"
+                ),
+            ));
+        }
         Ok(DriveSettings {
             sdo_timeout: ms("drive.sdo_timeout_ms", d.sdo_timeout_ms, 100.0)?,
             state_timeout: ms("drive.state_timeout_ms", d.state_timeout_ms, 200.0)?,
             heartbeat_producer_ms: producer as u16,
-            node_id: self.count("drive.node_id", d.node_id, 1, 127)? as u8,
-            rated_torque_nm: self.positive("drive.rated_torque_nm", d.rated_torque_nm)?,
+            node_id,
+            rated_torque_nm,
             heartbeat_timeout,
+            master_node_id,
+            master_heartbeat: Duration::from_millis(u64::from(hb_ms)),
+            master_timeout_ms: timeout_ms as u16,
+            on_master_loss,
+            quick_stop_ramp: Duration::from_millis(u64::from(ramp_ms)),
+            limit_permille: permille as u16,
+            tpdo_missing_cycles: self.count(
+                "drive.tpdo_missing_cycles",
+                d.tpdo_missing_cycles.unwrap_or(3),
+                0,
+                1_000_000,
+            )?,
         })
     }
 
@@ -382,6 +517,13 @@ impl Checker<'_> {
             stale_cycles: self.count("sensor.stale_cycles", s.stale_cycles, 1, 1000)?,
             stuck_cycles: self.count("sensor.stuck_cycles", s.stuck_cycles, 0, 1_000_000)?,
             force_range_n,
+            lost_max: self.count("sensor.lost_max", s.lost_max.unwrap_or(20), 0, 1_000_000)?,
+            lost_window_cycles: self.count(
+                "sensor.lost_window_cycles",
+                s.lost_window_cycles.unwrap_or(1000),
+                0,
+                10_000_000,
+            )?,
         })
     }
 

@@ -249,3 +249,69 @@ fn drive_timeouts_are_read_and_checked() {
     let s = Settings::parse(&with("drive", "sdo_timeout_ms", "")).unwrap();
     assert_eq!(s.drive.sdo_timeout, Duration::from_millis(100));
 }
+
+#[test]
+fn master_supervision_keys_are_validated() {
+    let s = Settings::parse(SIM).expect("sim.toml");
+    assert_eq!(s.drive.master_node_id, 0x7F);
+    assert_eq!(s.drive.master_heartbeat, Duration::from_millis(10));
+    assert_eq!(s.drive.master_timeout_ms, 50);
+    assert_eq!(s.drive.on_master_loss, MasterLoss::QuickStop);
+    // 0.15 Nm of 0.1 Nm rated; ramped to zero in 100 ms.
+    assert_eq!(s.drive.limit_permille, 1500);
+    assert_eq!(s.drive.torque_slope_permille_per_s(), 15_000);
+    let e = error(&with("drive", "master_node_id", "master_node_id = 1"));
+    assert!(
+        e.contains("drive.master_node_id = 1") && e.contains("drive.node_id"),
+        "{e}"
+    );
+    let e = error(&with(
+        "drive",
+        "master_timeout_ms",
+        "master_timeout_ms = 15",
+    ));
+    assert!(
+        e.contains("drive.master_timeout_ms = 15") && e.contains("twice"),
+        "{e}"
+    );
+    let e = error(&with(
+        "drive",
+        "on_master_loss",
+        "on_master_loss = \"coast\"",
+    ));
+    assert!(
+        e.contains("drive.on_master_loss = coast") && e.contains("quick-stop"),
+        "{e}"
+    );
+    let e = error(&with("sensor", "frame_id", "frame_id = 0x77F"));
+    assert!(
+        e.contains("drive.master_node_id = 127") && e.contains("0x77F"),
+        "{e}"
+    );
+    let slow = with("loop", "period_us", "period_us = 20000")
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 5000");
+    let e = error(&slow);
+    assert!(
+        e.contains("drive.master_heartbeat_ms = 10") && e.contains("loop period"),
+        "{e}"
+    );
+    let e = error(&with("sensor", "lost_max", "lost_max = -1"));
+    assert!(e.contains("sensor.lost_max = -1"), "{e}");
+    // Optional: a file without the keys gets the defaults.
+    let bare: String = SIM
+        .lines()
+        .filter(|l| {
+            ![
+                "master_",
+                "on_master_loss",
+                "quick_stop_ramp_ms",
+                "tpdo_missing",
+                "lost_",
+            ]
+            .iter()
+            .any(|k| l.starts_with(k))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(Settings::parse(&bare).expect("defaults").drive, s.drive);
+}

@@ -1,0 +1,385 @@
+//! The `sead` binary supervised by `sea-sim run` over vcan0: SIGKILL while enabled leaves the simulated
+//! drive at zero torque on its own (consumer heartbeat 0x1016 → quick stop on 0x6087), the supervision
+//! objects read back by SDO, a clean SIGTERM trips no EMCY 0x8130; an NMT reset node mid-run is a fault,
+//! and `seactl reset` + `seactl enable` bring the same process back to operation enabled in CST.
+//! Times are the simulator's (its log), never the guest's wall clock; bounds are guest-sized.
+
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use crate::sea_sim::IFACE;
+use crate::sim_safety::{Sim, field_ms};
+use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
+use sead::io::can::{Bus, BusEvent, CanFrame};
+use sead::io::canopen::NodeId;
+use sead::io::canopen::sdo::{Initiate, ObjAddr, SdoRequest, SdoResponse};
+
+/// Generous for an emulated guest: it only stops a hung test.
+const BOUND: Duration = Duration::from_secs(60);
+/// The loop period in the guest (`sea-sim run` steps its plant by the same per SYNC).
+const GUEST_PERIOD_MS: u64 = 10;
+/// Guest-sized consumer time: the guest can stall a process for 100 ms and more.
+const MASTER_TIMEOUT_MS: u64 = 1000;
+const RAMP_MS: u64 = 100;
+
+/// SIGKILL on drop: a failing test leaves no sead on the bus.
+struct Sead(Child);
+
+impl Drop for Sead {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+struct Files {
+    sock: String,
+    config: std::path::PathBuf,
+    sim_config: std::path::PathBuf,
+}
+
+impl Drop for Files {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.config);
+        let _ = std::fs::remove_file(&self.sim_config);
+        let _ = std::fs::remove_file(&self.sock);
+    }
+}
+
+fn files(tag: &str) -> Files {
+    let dir = std::env::temp_dir();
+    let pid = std::process::id();
+    let sock = dir.join(format!("sead-master-{tag}-{pid}.sock"));
+    let sock = sock.to_str().expect("utf-8").to_owned();
+    let shipped = include_str!("../../config/vcan.toml");
+    let text = shipped
+        .replace(
+            "path = \"/tmp/sead-vcan.sock\"",
+            &format!("path = \"{sock}\""),
+        )
+        .replace("stale_cycles = 2", "stale_cycles = 1000")
+        .replace("overrun_fault_after = 50", "overrun_fault_after = 100000")
+        .replace("heartbeat_timeout_ms = 100", "heartbeat_timeout_ms = 5000")
+        .replace("sdo_timeout_ms = 100", "sdo_timeout_ms = 5000")
+        .replace("state_timeout_ms = 200", "state_timeout_ms = 5000")
+        .replace("status_line = true", "status_line = false")
+        .replace(
+            "master_timeout_ms = 50",
+            &format!("master_timeout_ms = {MASTER_TIMEOUT_MS}"),
+        )
+        .replace("tpdo_missing_cycles = 3", "tpdo_missing_cycles = 1000")
+        .replace("lost_max = 20", "lost_max = 100000")
+        .replace(
+            "quick_stop_ramp_ms = 100",
+            &format!("quick_stop_ramp_ms = {RAMP_MS}"),
+        )
+        .replace(
+            "period_us = 1000",
+            &format!("period_us = {}", GUEST_PERIOD_MS * 1000),
+        )
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 9000");
+    for key in [
+        "master_timeout_ms = 1000",
+        "tpdo_missing_cycles = 1000",
+        "period_us = 10000",
+    ] {
+        assert!(text.contains(key), "config/vcan.toml changed: {key}");
+    }
+    let config = dir.join(format!("sead-master-{tag}-{pid}.toml"));
+    std::fs::write(&config, text).expect("write config");
+    let sim_config = dir.join(format!("sea-sim-master-{tag}-{pid}.toml"));
+    std::fs::write(
+        &sim_config,
+        format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3),
+    )
+    .expect("write sea-sim config");
+    Files {
+        sock,
+        config,
+        sim_config,
+    }
+}
+
+fn seactl(sock: &str, args: &[&str]) -> Option<serde_json::Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_seactl"))
+        .args(["--socket", sock])
+        .args(args)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        eprintln!(
+            "seactl {args:?}: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        return None;
+    }
+    serde_json::from_slice(&out.stdout)
+        .ok()
+        .or(Some(serde_json::Value::Null))
+}
+
+fn status(sock: &str) -> Option<serde_json::Value> {
+    seactl(sock, &["status", "--json"])
+}
+
+fn wait_status(
+    sead: &mut Sead,
+    sock: &str,
+    what: &str,
+    ok: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let t = Instant::now();
+    loop {
+        assert!(
+            t.elapsed() < BOUND,
+            "{what}: never; last {:?}",
+            status(sock)
+        );
+        assert!(
+            sead.0.try_wait().expect("poll sead").is_none(),
+            "sead exited ({what})"
+        );
+        if let Some(s) = status(sock)
+            && ok(&s)
+        {
+            return s;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+fn start(f: &Files, bus: &mut SocketCanBus) -> (Sim, Sead) {
+    let sim_config = f.sim_config.to_str().expect("utf-8");
+    let sim = Sim::start_with(bus, &["--config", sim_config]);
+    let sead = Sead(
+        Command::new(env!("CARGO_BIN_EXE_sead"))
+            .arg("--config")
+            .arg(&f.config)
+            .spawn()
+            .expect("spawn sead"),
+    );
+    (sim, sead)
+}
+
+fn enabled(s: &serde_json::Value) -> bool {
+    s["state"] == "enabled" && s["cycles"].as_u64().is_some_and(|c| c > 100)
+}
+
+/// A raw SDO upload of the drive's object (sead's master ignores answers it did not ask for).
+fn sdo_read(bus: &mut SocketCanBus, index: u16, sub: u8) -> u32 {
+    let node = NodeId::new(1).unwrap();
+    let addr = ObjAddr::new(index, sub);
+    let t = Instant::now();
+    'retry: while t.elapsed() < BOUND {
+        bus.send(&SdoRequest::InitiateUpload { addr }.to_frame(node))
+            .unwrap();
+        let asked = Instant::now();
+        while asked.elapsed() < Duration::from_secs(2) {
+            if !bus.wait(Duration::from_millis(50)).unwrap() {
+                continue;
+            }
+            while let Some(r) = bus.try_recv().unwrap() {
+                let BusEvent::Frame(f) = r.event else {
+                    continue;
+                };
+                if f.id() != 0x581 {
+                    continue;
+                }
+                match SdoResponse::from_bytes(f.data()) {
+                    Ok(SdoResponse::InitiateUpload {
+                        addr: a,
+                        init: Initiate::Expedited(e),
+                    }) if a == addr => return e.as_u32(),
+                    _ => continue 'retry,
+                }
+            }
+        }
+    }
+    panic!("no SDO answer for {index:#06x}:{sub}");
+}
+
+fn open_bus() -> SocketCanBus {
+    SocketCanBus::open(
+        IFACE,
+        &SocketCanOptions {
+            rx_buffer_bytes: Some(4 << 20),
+            ..SocketCanOptions::default()
+        },
+    )
+    .expect("open vcan0")
+}
+
+fn drive_state_lines(log: &[String]) -> Vec<&String> {
+    log.iter().filter(|l| l.contains("drive state")).collect()
+}
+
+#[test]
+fn sigkill_of_sead_leaves_the_drive_at_zero_torque_on_its_own() {
+    let f = files("kill");
+    let mut bus = open_bus();
+    let (sim, mut sead) = start(&f, &mut bus);
+    wait_status(&mut sead, &f.sock, "enabled", enabled);
+    // Read back what sead's start-up wrote.
+    assert_eq!(
+        sdo_read(&mut bus, 0x1016, 1),
+        0x7F << 16 | MASTER_TIMEOUT_MS as u32,
+        "0x1016:1"
+    );
+    assert_eq!(sdo_read(&mut bus, 0x6007, 0) as u16 as i16, 3, "0x6007");
+    // 0.15 Nm of 0.05 Nm rated; the simulated power stage caps below at 2760 ‰.
+    assert_eq!(sdo_read(&mut bus, 0x6072, 0), 3000, "0x6072");
+    assert_eq!(sdo_read(&mut bus, 0x6073, 0), 3000, "0x6073");
+    let s = status(&f.sock).expect("status");
+    assert_eq!(s["state"], "enabled", "{s}");
+    let _ = sead.0.kill();
+    let _ = sead.0.wait();
+    // The simulator goes on alone; give it the consumer time, the ramp and a guest's stall.
+    let t = Instant::now();
+    while sdo_read(&mut bus, 0x6077, 0) != 0 || sdo_read(&mut bus, 0x6041, 0) & 0x6F == 0x27 {
+        assert!(t.elapsed() < BOUND, "the drive still holds torque");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let log = sim.stop();
+    let states = drive_state_lines(&log);
+    let off = states
+        .iter()
+        .rev()
+        .find(|l| l.contains("cia402=SwitchOnDisabled") && l.contains("master_lost=true"))
+        .unwrap_or_else(|| panic!("no switch on disabled after the master was lost: {log:#?}"));
+    let deadline = field_ms(off, "consumer_timed_out_ms");
+    let ramp = field_ms(off, "state_since_ms") - deadline;
+    println!(
+        "SIGKILL: consumer deadline (last heartbeat + {MASTER_TIMEOUT_MS} ms) at {deadline} ms, switch on \
+         disabled {ramp:.1} ms later (ramp {RAMP_MS} ms), on the simulator's clock: {off}"
+    );
+    assert!(
+        ramp <= RAMP_MS as f64 + 2.0,
+        "zero torque {ramp} ms after the deadline"
+    );
+    if let Some(qs) = states
+        .iter()
+        .find(|l| l.contains("cia402=QuickStopActive") && l.contains("master_lost=true"))
+    {
+        assert!(
+            (field_ms(qs, "state_since_ms") - deadline).abs() < 1e-6,
+            "{qs}"
+        );
+    }
+    assert!(
+        log.iter().any(|l| l.contains("consumer_timeouts=1")),
+        "{log:#?}"
+    );
+}
+
+#[test]
+fn sigterm_of_sead_trips_no_consumer_heartbeat_emcy() {
+    let f = files("term");
+    let mut bus = open_bus();
+    let (sim, mut sead) = start(&f, &mut bus);
+    wait_status(&mut sead, &f.sock, "enabled", enabled);
+    let pid = nix::unistd::Pid::from_raw(sead.0.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+    let t = Instant::now();
+    let code = loop {
+        if let Some(c) = sead.0.try_wait().expect("poll") {
+            break c;
+        }
+        assert!(t.elapsed() < BOUND, "sead did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(code.success(), "{code:?}");
+    assert_eq!(
+        sdo_read(&mut bus, 0x1016, 1),
+        0,
+        "0x1016:1 after a clean stop"
+    );
+    // Three consumer times of silence: no EMCY 0x8130.
+    let quiet = Instant::now();
+    let mut emcys: Vec<CanFrame> = Vec::new();
+    while quiet.elapsed() < Duration::from_millis(3 * MASTER_TIMEOUT_MS) {
+        if bus.wait(Duration::from_millis(50)).unwrap() {
+            while let Some(r) = bus.try_recv().unwrap() {
+                if let BusEvent::Frame(f) = r.event
+                    && f.id() == 0x081
+                {
+                    emcys.push(f);
+                }
+            }
+        }
+    }
+    assert!(
+        !emcys.iter().any(|f| f.data()[..2] == [0x30, 0x81]),
+        "{emcys:?}"
+    );
+    let log = sim.stop();
+    assert!(
+        log.iter().any(|l| l.contains("consumer_timeouts=0")),
+        "{log:#?}"
+    );
+    assert!(
+        !log.iter().any(|l| l.contains("master_lost=true")),
+        "{log:#?}"
+    );
+}
+
+#[test]
+fn nmt_reset_node_mid_run_then_reset_and_enable_in_the_same_process() {
+    let f = files("nmt");
+    let mut bus = open_bus();
+    let (sim, mut sead) = start(&f, &mut bus);
+    wait_status(&mut sead, &f.sock, "enabled", enabled);
+    let pid_before = sead.0.id();
+    // NMT reset node 1 (as `cansend vcan0 000#8101`).
+    bus.send(&CanFrame::new(0x000, &[0x81, 0x01]).unwrap())
+        .unwrap();
+    let s = wait_status(&mut sead, &f.sock, "a fault", |s| s["state"] == "fault");
+    println!("after NMT reset node: {s}");
+    assert_eq!(s["fault"], "drive-reboot", "{s}");
+    assert_eq!(
+        sdo_read(&mut bus, 0x6077, 0),
+        0,
+        "torque actual after the reset"
+    );
+    assert_ne!(
+        sdo_read(&mut bus, 0x6041, 0) & 0x6F,
+        0x27,
+        "not operation enabled"
+    );
+    // Enable is refused until reset; reset re-runs the start-up, enable then works.
+    assert!(
+        seactl(&f.sock, &["enable"]).is_none(),
+        "enable before reset"
+    );
+    let t = Instant::now();
+    while seactl(&f.sock, &["reset"]).is_none() {
+        assert!(t.elapsed() < BOUND, "reset refused");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    wait_status(&mut sead, &f.sock, "disabled after reset", |s| {
+        s["state"] == "disabled"
+    });
+    assert!(seactl(&f.sock, &["enable"]).is_some(), "enable after reset");
+    wait_status(&mut sead, &f.sock, "enabled again", |s| {
+        s["state"] == "enabled"
+    });
+    // The drive: configured again (CST, supervision) and in operation enabled.
+    let t = Instant::now();
+    while sdo_read(&mut bus, 0x6041, 0) & 0x6F != 0x27 {
+        assert!(t.elapsed() < BOUND, "drive not in operation enabled");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(sdo_read(&mut bus, 0x6061, 0) as u8, 10, "CST");
+    assert_eq!(
+        sdo_read(&mut bus, 0x1016, 1),
+        0x7F << 16 | MASTER_TIMEOUT_MS as u32
+    );
+    assert_eq!(sead.0.id(), pid_before);
+    assert!(sead.0.try_wait().unwrap().is_none(), "same process");
+    drop(sead);
+    let log = sim.stop();
+    let boots = log
+        .iter()
+        .filter(|l| l.contains("nmt=PreOperational"))
+        .count();
+    assert!(boots >= 1, "{log:#?}");
+}
