@@ -176,6 +176,65 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
     assert!(ch.acks.pop().is_some_and(|a| a.result.is_ok()), "{what}");
 }
 
+/// A drive reset mid-run (NMT reset node), the fault, the SDO safe-off, `reset` re-running the whole
+/// start-up (configuration, supervision, heartbeats) and `enable`: all on the 1 kHz path, none allocating.
+fn lifecycle_allocates_nothing(s: &Settings) {
+    use sead::io::canopen::NodeId;
+    use sead::io::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt};
+    use sead::rt::supervisor::State;
+    let (mut c, ch) = cycle(app::can_actuators(sim_bus(s), s, os::now_ns).expect("actuators"));
+    for k in 0..3000 {
+        c.step(k * 1_000_000, false, &ch);
+        while ch.telemetry.pop().is_some() {}
+    }
+    assert_eq!(c.state(), State::Enabled);
+    let reset_node = encode_nmt(
+        NmtCommand::ResetNode,
+        NmtTarget::Node(NodeId::new(1).unwrap()),
+    );
+    ALLOCATIONS.store(0, Relaxed);
+    COUNTING.store(true, Relaxed);
+    c.io_mut().bus_mut().send(&reset_node).expect("send");
+    let mut k = 3000;
+    let mut run = |c: &mut ControlCycle<_>, n: u64| {
+        for _ in 0..n {
+            c.step(k * 1_000_000, false, &ch);
+            k += 1;
+            while ch.telemetry.pop().is_some() {}
+        }
+    };
+    run(&mut c, 100);
+    let faulted = c.state();
+    ch.commands
+        .push(Envelope {
+            id: 1,
+            command: Command::Reset,
+        })
+        .expect("queue");
+    run(&mut c, 300);
+    ch.commands
+        .push(Envelope {
+            id: 2,
+            command: Command::Enable,
+        })
+        .expect("queue");
+    run(&mut c, 500);
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations through a drive reset, reset and enable"
+    );
+    assert!(faulted.fault().is_some(), "{faulted:?}");
+    assert_eq!(c.state(), State::Enabled);
+    assert!(
+        c.io()
+            .feedback(sead::io::actuator::Axis::FIRST)
+            .drive
+            .torque_enabled
+    );
+}
+
 /// One test, so that no other test thread allocates while this one counts.
 #[test]
 fn the_loop_allocates_nothing_after_start_up() {
@@ -188,6 +247,7 @@ fn the_loop_allocates_nothing_after_start_up() {
         app::can_actuators(recorded(11_000), &s, os::now_ns).expect("actuators"),
         "CANopen over a replayed recording",
     );
+    lifecycle_allocates_nothing(&s);
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
     let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));

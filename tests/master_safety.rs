@@ -524,3 +524,23 @@ fn an_undefined_statusword_is_a_fault() {
         Cia402State::OperationEnabled
     );
 }
+
+#[test]
+fn the_runners_safe_stop_releases_the_drive_before_it_returns() {
+    let mut r = Rig::new(FaultsConfig::default());
+    r.enabled_with_torque();
+    // The real loop body (sleeps on the monotonic grid; SimBus stays in lockstep), then its safe stop.
+    let report = sead::rt::runner::run(
+        &mut r.c,
+        &r.ch,
+        Duration::from_millis(1),
+        sead::rt::runner::RunFor::Cycles(10),
+        &mut || {},
+    );
+    assert!(report.stopped_safely, "{report:?}");
+    assert_eq!(
+        r.c.io().master().status().release,
+        Release::Done { written: true }
+    );
+    assert_eq!(r.bus().node().consumer(), ConsumerState::Off);
+}

@@ -23,7 +23,11 @@ const MS: u64 = 1_000_000;
 
 fn settings() -> Settings {
     let text = include_str!("../../config/vcan.toml")
-        .replace("collect_deadline_us = 500", "collect_deadline_us = 900");
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 900")
+        // The cycle is stepped on its own grid, slower than real time in the guest, and the drive
+        // watches sead's heartbeat on the simulator's clock: one heartbeat per cycle, a guest-sized timeout.
+        .replace("master_heartbeat_ms = 10", "master_heartbeat_ms = 1")
+        .replace("master_timeout_ms = 50", "master_timeout_ms = 5000");
     Settings::parse(&text).expect("vcan.toml")
 }
 

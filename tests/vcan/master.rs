@@ -169,6 +169,8 @@ fn enabled(s: &serde_json::Value) -> bool {
 fn sdo_read(bus: &mut SocketCanBus, index: u16, sub: u8) -> u32 {
     let node = NodeId::new(1).unwrap();
     let addr = ObjAddr::new(index, sub);
+    // Whatever is queued (sead's own start-up read-backs among it) is older than this request.
+    while bus.try_recv().unwrap().is_some() {}
     let t = Instant::now();
     'retry: while t.elapsed() < BOUND {
         bus.send(&SdoRequest::InitiateUpload { addr }.to_frame(node))
@@ -288,6 +290,23 @@ fn sigterm_of_sead_trips_no_consumer_heartbeat_emcy() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert!(code.success(), "{code:?}");
+    // What crossed the bus around the stop: the last SDO traffic and heartbeats of sead.
+    let mut seen = Vec::new();
+    while let Some(r) = bus.try_recv().unwrap() {
+        if let BusEvent::Frame(f) = r.event
+            && matches!(f.id(), 0x601 | 0x581 | 0x77F | 0x201 | 0x181)
+        {
+            seen.push(f);
+        }
+    }
+    let tail: Vec<String> = seen
+        .iter()
+        .rev()
+        .take(30)
+        .rev()
+        .map(|f| f.to_string())
+        .collect();
+    println!("last frames before the stop: {tail:?}");
     assert_eq!(
         sdo_read(&mut bus, 0x1016, 1),
         0,
