@@ -544,3 +544,107 @@ fn the_runners_safe_stop_releases_the_drive_before_it_returns() {
     );
     assert_eq!(r.bus().node().consumer(), ConsumerState::Off);
 }
+
+/// A bus that hands back its own SYNC (as SocketCAN does with `receive_own`) and, ahead of it, a frame the
+/// kernel received before the SYNC: a copy of this cycle's sensor frame (same counter) with a rail ADC
+/// reading, as a board's late or stray frame would look to the counter alone.
+struct EchoWithStale {
+    inner: SimBus,
+    queue: std::collections::VecDeque<sead::io::can::Received>,
+    from_sync: u64,
+    syncs: u64,
+    /// This SYNC (counted from 1) never reaches the simulated node (its board and drive miss it).
+    lost_sync: Option<u64>,
+}
+
+impl Bus for EchoWithStale {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), sead::io::can::BusError> {
+        use sead::io::can::{BusEvent, Received};
+        if !(frame.id() == 0x080 && self.lost_sync == Some(self.syncs + 1)) {
+            self.inner.send(frame)?;
+        }
+        let mut answers = Vec::new();
+        while let Some(r) = self.inner.try_recv()? {
+            answers.push(r);
+        }
+        if frame.id() == 0x080 {
+            self.syncs += 1;
+            if self.syncs >= self.from_sync
+                && let Some(BusEvent::Frame(s)) = answers
+                    .iter()
+                    .map(|r| r.event)
+                    .find(|e| matches!(e, BusEvent::Frame(f) if f.id() == 0x120))
+            {
+                let mut d = [0u8; 8];
+                d.copy_from_slice(s.data());
+                // Spring ADC (bits 32..43 in the shipped layout) at the rail: implausible if used.
+                d[4] = 0;
+                d[5] &= 0xF0;
+                self.queue.push_back(Received {
+                    event: BusEvent::Frame(CanFrame::new(0x120, &d).unwrap()),
+                    timestamp_ns: None,
+                });
+            }
+            self.queue.push_back(Received {
+                event: BusEvent::Frame(*frame),
+                timestamp_ns: None,
+            });
+        }
+        self.queue.extend(answers);
+        Ok(())
+    }
+
+    fn try_recv(&mut self) -> Result<Option<sead::io::can::Received>, sead::io::can::BusError> {
+        Ok(self.queue.pop_front())
+    }
+
+    fn wait(&mut self, _: Duration) -> Result<bool, sead::io::can::BusError> {
+        Ok(!self.queue.is_empty())
+    }
+}
+
+fn run_with_stale_before_sync(echo: bool) -> (Option<Fault>, u64) {
+    run_echo_bus(echo, 2500, None)
+}
+
+fn run_echo_bus(echo: bool, from_sync: u64, lost_sync: Option<u64>) -> (Option<Fault>, u64) {
+    let s = settings();
+    let bus = EchoWithStale {
+        inner: SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).unwrap(),
+        queue: Default::default(),
+        from_sync,
+        syncs: 0,
+        lost_sync,
+    };
+    let mut io = can_actuators(bus, &s, ticking).unwrap();
+    if echo {
+        io.expect_sync_echo();
+    }
+    let mut c = ControlCycle::new(io, &s).unwrap();
+    let ch = Channels::new(64);
+    let mut fault = None;
+    for k in 0..3000u64 {
+        let smp = c.step(k * MS, false, &ch);
+        fault = fault.or(smp.state.fault());
+    }
+    (fault, c.io().late_sensor_frames())
+}
+
+#[test]
+fn with_the_syncs_echo_a_frame_received_before_the_sync_is_not_this_cycles() {
+    let (fault, late) = run_with_stale_before_sync(true);
+    println!("with the SYNC echo: {late} frames dropped as late, fault {fault:?}");
+    assert_eq!(fault, None);
+    assert_eq!(late, 501);
+    // The control: by the counter alone the stray frame passes for this cycle's and trips the sensor.
+    let (fault, _) = run_with_stale_before_sync(false);
+    assert_eq!(fault, Some(Fault::SensorOutOfRange));
+}
+
+#[test]
+fn a_board_that_missed_a_sync_is_followed_and_its_counter_wrap_is_no_restart() {
+    // From SYNC 2000 on the board counts one behind the SYNCs sent; its counter wraps at 255 several
+    // times after that.
+    let (fault, late) = run_echo_bus(true, u64::MAX, Some(2000));
+    assert_eq!(fault, None, "{late} late");
+}

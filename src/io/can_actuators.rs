@@ -15,7 +15,7 @@ use crate::io::actuator::{
 };
 use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
 use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
-use crate::io::canopen::nmt::encode_sync;
+use crate::io::canopen::nmt::{encode_sync, is_sync};
 use crate::io::canopen::{CobKind, classify};
 use crate::io::cia402::{self, Cia402State};
 use crate::io::sensor::{
@@ -133,6 +133,14 @@ pub struct CanActuators<B: Bus> {
     /// Sensor frames dropped because they belonged to an earlier SYNC.
     late_frames: u64,
     release_asked: bool,
+    /// Set where the bus hands back the frames this endpoint sends (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
+    /// SYNC echoes read so far.
+    sync_echo: Option<SyncEcho>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct SyncEcho {
+    seen: u64,
 }
 
 impl<B: Bus> CanActuators<B> {
@@ -170,7 +178,15 @@ impl<B: Bus> CanActuators<B> {
             anchor: None,
             late_frames: 0,
             release_asked: false,
+            sync_echo: None,
         })
+    }
+
+    /// The bus returns this endpoint's own frames in the order the kernel received them (SocketCAN with
+    /// `receive_own`): a sensor frame or TPDO1 received before this cycle's SYNC echo belongs to an earlier
+    /// SYNC and is not this cycle's (sensor frames are dropped and counted as late).
+    pub fn expect_sync_echo(&mut self) {
+        self.sync_echo = Some(SyncEcho { seen: self.syncs });
     }
 
     /// Sensor frames dropped so far because they came after their own SYNC's cycle.
@@ -178,27 +194,31 @@ impl<B: Bus> CanActuators<B> {
         self.late_frames
     }
 
-    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart.
+    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart (a counter
+    /// back at 0 further on than the SYNCs sent since the last accepted sample allow). Without the SYNC's echo, lateness is
+    /// judged by the counter against the SYNCs sent (the board counts once per SYNC); with the echo, the
+    /// echo has judged it already and a board that missed a SYNC is simply followed.
     fn sensor_frame_is_current(&mut self, counter: u8, c: &mut Collected) -> bool {
         let modulus = self.sensors.counter_modulus();
+        let here = CounterAnchor {
+            counter,
+            sync: self.syncs,
+        };
         let Some(a) = self.anchor else {
-            self.anchor = Some(CounterAnchor {
-                counter,
-                sync: self.syncs,
-            });
+            self.anchor = Some(here);
             return true;
         };
-        let expected = ((u64::from(a.counter) + self.syncs.saturating_sub(a.sync))
-            % u64::from(modulus)) as u16;
+        let elapsed = self.syncs.saturating_sub(a.sync);
+        let expected = ((u64::from(a.counter) + elapsed) % u64::from(modulus)) as u16;
         let counter16 = u16::from(counter);
-        if counter16 == expected {
-            return true;
-        }
-        if counter == 0 {
+        // The board counts once per SYNC: a continuous stream cannot have advanced more than the SYNCs
+        // sent since the last accepted sample. A counter back at 0 that did is a board that started over.
+        let advance = (counter16 + modulus - u16::from(a.counter)) % modulus;
+        if counter == 0 && u64::from(advance) > elapsed {
             // A board that starts over: its counter (and its encoder) begin again.
             c.restarted = true;
             self.sensors.restart();
-        } else {
+        } else if self.sync_echo.is_none() && counter16 != expected {
             let behind = (expected + modulus - counter16) % modulus;
             if behind < modulus / 2 {
                 // An earlier SYNC's sample, late: not this cycle's.
@@ -207,11 +227,7 @@ impl<B: Bus> CanActuators<B> {
                 return false;
             }
         }
-        // Ahead (samples lost) or restarted: follow the board from here.
-        self.anchor = Some(CounterAnchor {
-            counter,
-            sync: self.syncs,
-        });
+        self.anchor = Some(here);
         true
     }
 
@@ -278,7 +294,18 @@ impl<B: Bus> CanActuators<B> {
                         break;
                     }
                 };
+                // With the SYNC's own echo: what the kernel received before it belongs to an earlier SYNC.
+                let after_sync = self.sync_echo.is_none_or(|e| e.seen == self.syncs);
                 match rx.event {
+                    BusEvent::Frame(f) if self.sync_echo.is_some() && is_sync(&f) => {
+                        if let Some(e) = &mut self.sync_echo {
+                            e.seen += 1;
+                        }
+                    }
+                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) && !after_sync => {
+                        c.late = c.late.saturating_add(1);
+                        self.late_frames += 1;
+                    }
                     BusEvent::Frame(f)
                         if self.sensors.is_sensor_frame(&f)
                             && self
@@ -302,7 +329,9 @@ impl<B: Bus> CanActuators<B> {
                     },
                     ev => {
                         if let BusEvent::Frame(f) = ev {
-                            got_tpdo |= classify(&f, node) == CobKind::Tpdo1;
+                            // An earlier SYNC's TPDO1 still updates the drive's state, but does not end
+                            // this cycle's wait for its own.
+                            got_tpdo |= after_sync && classify(&f, node) == CobKind::Tpdo1;
                         }
                         if ev == BusEvent::Error(CanErrorKind::BusOff) {
                             c.bus_error = true;

@@ -76,10 +76,16 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             run_with(io, settings, opts)
         }
         BusSettings::SocketCan { iface } => {
-            let bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
+            // Its own SYNC comes back (CAN_RAW_RECV_OWN_MSGS): frames received before it are not this cycle's.
+            let options = SocketCanOptions {
+                receive_own: true,
+                ..SocketCanOptions::default()
+            };
+            let bus = SocketCanBus::open(iface, &options)?;
             tracing::info!("bus: SocketCAN {iface}");
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
+            io.expect_sync_echo();
             run_with(io, settings, opts)
         }
     }

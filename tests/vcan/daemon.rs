@@ -31,6 +31,13 @@ fn settings() -> Settings {
     Settings::parse(&text).expect("vcan.toml")
 }
 
+/// The cycle on CANopen over vcan0 as the daemon builds it (the SYNC's echo marks this cycle's frames).
+fn vcan_cycle(bus: SocketCanBus, s: &Settings) -> ControlCycle<CanActuators<SocketCanBus>> {
+    let mut io = app::can_actuators(bus, s, slow_now).expect("actuators");
+    io.expect_sync_echo();
+    ControlCycle::new(io, s).expect("cycle")
+}
+
 /// The cycle on CANopen over `bus`, as the settings say.
 fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
     let io = app::can_actuators(bus, s, slow_now).expect("actuators");
@@ -43,7 +50,12 @@ fn slow_now() -> u64 {
 
 /// `sea-sim run` on vcan0, lockstep with the seed of the in-process run.
 fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
-    let mut bus = SocketCanBus::open(IFACE, &SocketCanOptions::default()).expect("open vcan0");
+    // As the daemon opens it: its own SYNC comes back, to tell this cycle's frames from earlier ones.
+    let options = SocketCanOptions {
+        receive_own: true,
+        ..SocketCanOptions::default()
+    };
+    let mut bus = SocketCanBus::open(IFACE, &options).expect("open vcan0");
     let args: Vec<&str> = ["--lockstep", "--seed", "1"]
         .iter()
         .chain(extra)
@@ -81,7 +93,7 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
     let local = rmse(&run(&mut inproc, &ch, 0, 6000)[2000..]);
 
     let (_sim, bus) = start(&[]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     c.io_mut()
         .measure_from_kernel_timestamps(os::realtime_now_ns);
     let ch = Channels::new(64);
@@ -128,7 +140,7 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (_sim, bus) = start(&["--drop-sensor", "from_s = 3.0"]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     let samples = run(&mut c, &ch, 0, 3100);
     // The simulator drops from its t = 3 s on: cycle 3000 in lockstep, give or take the start-up SYNCs.
     let (lost, stop) = loss_and_stop(&samples, 2900);
@@ -150,7 +162,7 @@ fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (mut sim, bus) = start(&[]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();
     samples.extend(run(&mut c, &ch, 2000, 20));
