@@ -508,16 +508,25 @@ fn an_undefined_statusword_is_a_fault() {
     let mut c = ControlCycle::new(io, &s).unwrap();
     let ch = Channels::new(64);
     let mut start = None;
+    let mut off = None;
     for k in 0..3000u64 {
         let smp = c.step(k * MS, false, &ch);
         if start.is_none() && smp.state.fault() == Some(Fault::DriveStatusUndefined) {
             start = Some(k);
             assert_eq!(smp.cmd_nm, 0.0);
         }
+        if let Some(t0) = start
+            && off.is_none()
+            && c.io().bus().inner.node().power_state() != Cia402State::OperationEnabled
+        {
+            off = Some(k - t0);
+        }
     }
     let t0 = start.expect("drive-status-undefined");
     println!(
-        "undefined statusword from SYNC 2500: fault at cycle {t0}, zero command in that cycle"
+        "undefined statusword from SYNC 2500: fault at cycle {t0}, zero command in that cycle, drive out of \
+         operation enabled {} cycles later",
+        off.expect("drive off")
     );
     assert_ne!(
         c.io().bus().inner.node().power_state(),

@@ -1,7 +1,9 @@
 //! The daemon's control cycle — the very code the 1 kHz loop runs — against `sea-sim run` over vcan0, only the
 //! bus differs from the embedded simulator. The simulator runs lockstep (its plant advances one period per
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
-//! clock slowed 100x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for tens of ms.
+//! clock slowed 1000x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for a
+//! hundred ms and more; a frame that misses its cycle's deadline is late and not used by the next cycle, so the
+//! deadline has to cover a stall.
 
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::Bus;
@@ -45,7 +47,7 @@ fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
 }
 
 fn slow_now() -> u64 {
-    os::now_ns() / 100
+    os::now_ns() / 1000
 }
 
 /// `sea-sim run` on vcan0, lockstep with the seed of the in-process run.
