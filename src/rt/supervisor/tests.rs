@@ -251,3 +251,64 @@ fn fault_names_are_distinct() {
         }
     }
 }
+
+#[test]
+fn named_drive_faults_and_a_sensor_restart_trip_under_their_own_names() {
+    for cause in [
+        Fault::DriveReboot,
+        Fault::DriveQuickStop,
+        Fault::DriveSto,
+        Fault::DriveLeftOperation,
+        Fault::DriveStatusUndefined,
+        Fault::DriveFeedbackMissing,
+    ] {
+        trips(
+            Observation {
+                drive_fault: true,
+                drive_cause: Some(cause),
+                ..ok(3)
+            },
+            cause,
+        );
+    }
+    // A drive fault without a more precise name stays `drive-fault`.
+    trips(
+        Observation {
+            drive_fault: true,
+            ..ok(3)
+        },
+        Fault::DriveFault,
+    );
+    trips(
+        Observation {
+            sensor_restarted: true,
+            ..ok(3)
+        },
+        Fault::SensorReboot,
+    );
+}
+
+#[test]
+fn lost_samples_are_a_fault_only_beyond_the_windows_allowance() {
+    let p = params();
+    assert!(p.lost_window_cycles > 10 && p.lost_max > 0);
+    let lossy = |n: u32, lost: u16| Observation {
+        sensor_lost: lost,
+        ..ok(n)
+    };
+    // Exactly the allowance, spread over the window: no fault.
+    let mut s = enabled();
+    for n in 0..p.lost_max {
+        assert!(s.observe(&lossy(n, 1)).torque, "cycle {n}");
+    }
+    // The window ends: its count starts over.
+    for n in p.lost_max..p.lost_window_cycles + 1 {
+        assert!(s.observe(&ok(n)).torque);
+    }
+    for n in 0..p.lost_max {
+        assert!(s.observe(&lossy(n, 1)).torque, "second window, cycle {n}");
+    }
+    // One more within the same window: the fault.
+    assert_eq!(s.observe(&lossy(0, 1)), ZERO_THEN_ON);
+    assert_eq!(s.state().fault(), Some(Fault::SensorFramesLost));
+}
