@@ -452,6 +452,38 @@ fn config_validation() {
         ..DriveConfig::default()
     };
     assert_eq!(c.validate(), Err(DriveConfigError::ZeroTimeout("SDO")));
+    use sead::io::canopen::master::{OnMasterLoss, Supervision};
+    let sup = Supervision {
+        master_node: NodeId::new(0x7F).unwrap(),
+        heartbeat_period_ns: 10 * MS,
+        consumer_timeout_ms: 50,
+        on_loss: OnMasterLoss::QuickStop,
+        torque_slope_permille_per_s: 15_000,
+        max_torque_permille: 1500,
+        max_current_permille: 1500,
+    };
+    assert_eq!(sup.consumer_entry(), 0x007F_0032);
+    let with = |s: Supervision| DriveConfig {
+        supervision: Some(s),
+        ..DriveConfig::default()
+    };
+    assert_eq!(with(sup).validate(), Ok(()));
+    assert_eq!(
+        with(Supervision {
+            master_node: NodeId::default(),
+            ..sup
+        })
+        .validate(),
+        Err(DriveConfigError::MasterIsDrive(1))
+    );
+    assert_eq!(
+        with(Supervision {
+            heartbeat_period_ns: 30 * MS,
+            ..sup
+        })
+        .validate(),
+        Err(DriveConfigError::MasterHeartbeat { timeout_ms: 50 })
+    );
 }
 
 #[test]
