@@ -10,13 +10,14 @@ use core::time::Duration;
 
 use crate::fixed::FixedVec;
 use crate::io::actuator::{
-    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, DriveStatus, Feedback, LinkReport,
-    MAX_AXES, Power,
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DriveIdentity, DrivePhase, DriveStatus,
+    Feedback, LinkReport, MAX_AXES, Power,
 };
 use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
 use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
-use crate::io::canopen::nmt::encode_sync;
+use crate::io::canopen::nmt::{encode_sync, is_sync};
 use crate::io::canopen::{CobKind, classify};
+use crate::io::cia402::{self, Cia402State};
 use crate::io::sensor::{
     SensorDecoder, SensorError, SensorLayout, SensorMeasurement, SensorParamError, SensorScaling,
 };
@@ -57,6 +58,13 @@ pub fn neutral_fault(f: master::DriveFault) -> ActuatorFault {
         F::Emcy(e) => ActuatorFault::Drive { code: e.code },
         F::EnableTimeout(s) => ActuatorFault::EnableTimeout(s),
         F::Bus(_) => ActuatorFault::LinkError,
+        F::Rebooted => ActuatorFault::Rebooted,
+        F::LeftOperationEnabled(sw) => ActuatorFault::LeftEnabled {
+            voltage_enabled: sw & cia402::sw::VOLTAGE_ENABLED != 0,
+            quick_stop: Cia402State::from_statusword(sw) == Some(Cia402State::QuickStopActive),
+        },
+        F::UndefinedStatusword(sw) => ActuatorFault::UndefinedStatus(sw),
+        F::TpdoMissing(_) => ActuatorFault::FeedbackMissing,
     }
 }
 
@@ -72,6 +80,11 @@ fn drive_status(s: &master::DriveStatus) -> DriveStatus {
         fault: s.fault.map(neutral_fault),
         torque_actual_nm: s.torque_actual_nm,
         position_counts: s.position_actual_counts,
+        voltage_enabled: s.statusword & cia402::sw::VOLTAGE_ENABLED != 0,
+        identity: s.identity.map(|i| DriveIdentity {
+            vendor_id: i.vendor_id,
+            product_code: i.product_code,
+        }),
     }
 }
 
@@ -83,6 +96,18 @@ struct Collected {
     sensor_stamp_ns: Option<u64>,
     implausible: bool,
     bus_error: bool,
+    /// Samples lost before this cycle's (by the counter).
+    lost: u16,
+    restarted: bool,
+    /// Frames of an earlier SYNC that came this cycle (dropped).
+    late: u16,
+}
+
+/// Where the sensor board's counter should be: counter `counter` belonged to SYNC number `sync`.
+#[derive(Clone, Copy, Debug)]
+struct CounterAnchor {
+    counter: u8,
+    sync: u64,
 }
 
 /// One drive (CANopen, CiA 402 in cyclic synchronous torque) and one sensor board on a CAN bus: one axis.
@@ -102,6 +127,20 @@ pub struct CanActuators<B: Bus> {
     collected: Collected,
     /// The master was running when this cycle's inputs were gathered.
     running_at_begin: bool,
+    /// SYNCs sent; the board samples (and counts) once per SYNC.
+    syncs: u64,
+    anchor: Option<CounterAnchor>,
+    /// Sensor frames dropped because they belonged to an earlier SYNC.
+    late_frames: u64,
+    release_asked: bool,
+    /// Set where the bus hands back the frames this endpoint sends (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
+    /// SYNC echoes read so far.
+    sync_echo: Option<SyncEcho>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct SyncEcho {
+    seen: u64,
 }
 
 impl<B: Bus> CanActuators<B> {
@@ -113,6 +152,9 @@ impl<B: Bus> CanActuators<B> {
         axes.push(Feedback {
             sensor: None,
             sensor_implausible: false,
+            sensor_lost: 0,
+            sensor_restarted: false,
+            sensor_late: 0,
             drive: drive_status(&master.status()),
         });
         Ok(Self {
@@ -132,7 +174,61 @@ impl<B: Bus> CanActuators<B> {
             torque_nm: 0.0,
             collected: Collected::default(),
             running_at_begin: false,
+            syncs: 0,
+            anchor: None,
+            late_frames: 0,
+            release_asked: false,
+            sync_echo: None,
         })
+    }
+
+    /// The bus returns this endpoint's own frames in the order the kernel received them (SocketCAN with
+    /// `receive_own`): a sensor frame or TPDO1 received before this cycle's SYNC echo belongs to an earlier
+    /// SYNC and is not this cycle's (sensor frames are dropped and counted as late).
+    pub fn expect_sync_echo(&mut self) {
+        self.sync_echo = Some(SyncEcho { seen: self.syncs });
+    }
+
+    /// Sensor frames dropped so far because they came after their own SYNC's cycle.
+    pub fn late_sensor_frames(&self) -> u64 {
+        self.late_frames
+    }
+
+    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart (a counter
+    /// back at 0 further on than the SYNCs sent since the last accepted sample allow). Without the SYNC's echo, lateness is
+    /// judged by the counter against the SYNCs sent (the board counts once per SYNC); with the echo, the
+    /// echo has judged it already and a board that missed a SYNC is simply followed.
+    fn sensor_frame_is_current(&mut self, counter: u8, c: &mut Collected) -> bool {
+        let modulus = self.sensors.counter_modulus();
+        let here = CounterAnchor {
+            counter,
+            sync: self.syncs,
+        };
+        let Some(a) = self.anchor else {
+            self.anchor = Some(here);
+            return true;
+        };
+        let elapsed = self.syncs.saturating_sub(a.sync);
+        let expected = ((u64::from(a.counter) + elapsed) % u64::from(modulus)) as u16;
+        let counter16 = u16::from(counter);
+        // The board counts once per SYNC: a continuous stream cannot have advanced more than the SYNCs
+        // sent since the last accepted sample. A counter back at 0 that did is a board that started over.
+        let advance = (counter16 + modulus - u16::from(a.counter)) % modulus;
+        if counter == 0 && u64::from(advance) > elapsed {
+            // A board that starts over: its counter (and its encoder) begin again.
+            c.restarted = true;
+            self.sensors.restart();
+        } else if self.sync_echo.is_none() && counter16 != expected {
+            let behind = (expected + modulus - counter16) % modulus;
+            if behind < modulus / 2 {
+                // An earlier SYNC's sample, late: not this cycle's.
+                c.late = c.late.saturating_add(1);
+                self.late_frames += 1;
+                return false;
+            }
+        }
+        self.anchor = Some(here);
+        true
     }
 
     /// Measure input-to-command latency from the kernel's receive timestamps, which are on `clock` (for
@@ -143,6 +239,16 @@ impl<B: Bus> CanActuators<B> {
 
     pub fn bus(&self) -> &B {
         &self.bus
+    }
+
+    /// The bus itself (tests inject frames and move a simulated clock).
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
+    /// The CANopen master, for diagnostics (an SDO of the caller's own once it runs).
+    pub fn master_mut(&mut self) -> &mut DriveMaster {
+        &mut self.master
     }
 
     /// Give the bus back (benchmarks replay what it recorded).
@@ -188,12 +294,30 @@ impl<B: Bus> CanActuators<B> {
                         break;
                     }
                 };
+                // With the SYNC's own echo: what the kernel received before it belongs to an earlier SYNC.
+                let after_sync = self.sync_echo.is_none_or(|e| e.seen == self.syncs);
                 match rx.event {
+                    BusEvent::Frame(f) if self.sync_echo.is_some() && is_sync(&f) => {
+                        if let Some(e) = &mut self.sync_echo {
+                            e.seen += 1;
+                        }
+                    }
+                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) && !after_sync => {
+                        c.late = c.late.saturating_add(1);
+                        self.late_frames += 1;
+                    }
+                    BusEvent::Frame(f)
+                        if self.sensors.is_sensor_frame(&f)
+                            && self
+                                .sensors
+                                .counter_of(&f)
+                                .is_some_and(|n| !self.sensor_frame_is_current(n, &mut c)) => {}
                     BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) => match self
                         .sensors
                         .decode(&f)
                     {
                         Ok(s) => {
+                            c.lost = c.lost.saturating_add(s.lost_before);
                             c.sensor = Some(s);
                             c.sensor_rx_ns = Some((self.now)());
                             c.sensor_stamp_ns = rx.timestamp_ns;
@@ -205,7 +329,9 @@ impl<B: Bus> CanActuators<B> {
                     },
                     ev => {
                         if let BusEvent::Frame(f) = ev {
-                            got_tpdo |= classify(&f, node) == CobKind::Tpdo1;
+                            // An earlier SYNC's TPDO1 still updates the drive's state, but does not end
+                            // this cycle's wait for its own.
+                            got_tpdo |= after_sync && classify(&f, node) == CobKind::Tpdo1;
                         }
                         if ev == BusEvent::Error(CanErrorKind::BusOff) {
                             c.bus_error = true;
@@ -240,6 +366,9 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
         self.out.clear();
         self.out.push(encode_sync());
         let mut error = self.out.flush_to(&mut self.bus).is_err();
+        if !error {
+            self.syncs += 1;
+        }
         self.collected = self.collect(now_ns);
         error |= self.collected.bus_error;
         let status = self.master.status();
@@ -248,6 +377,9 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
             *f = Feedback {
                 sensor: self.collected.sensor,
                 sensor_implausible: self.collected.implausible,
+                sensor_lost: self.collected.lost,
+                sensor_restarted: self.collected.restarted,
+                sensor_late: self.collected.late,
                 drive: drive_status(&status),
             };
         }
@@ -297,5 +429,17 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
             error,
             input_to_command_ns,
         }
+    }
+
+    fn request_release(&mut self) {
+        if !self.release_asked {
+            self.release_asked = true;
+            self.master.request_release();
+        }
+    }
+
+    fn released(&self) -> bool {
+        matches!(self.master.status().release, master::Release::Done { .. })
+            || self.master.status().phase != MasterPhase::Running
     }
 }

@@ -95,6 +95,24 @@ impl Deflection {
     }
 }
 
+/// The supervisor's name for a drive fault that has one beyond `drive-fault`.
+fn named_drive_fault(f: ActuatorFault) -> Option<Fault> {
+    Some(match f {
+        ActuatorFault::Rebooted | ActuatorFault::LeftOperation => Fault::DriveReboot,
+        ActuatorFault::LeftEnabled {
+            quick_stop: true, ..
+        } => Fault::DriveQuickStop,
+        ActuatorFault::LeftEnabled {
+            voltage_enabled: false,
+            ..
+        } => Fault::DriveSto,
+        ActuatorFault::LeftEnabled { .. } => Fault::DriveLeftOperation,
+        ActuatorFault::UndefinedStatus(_) => Fault::DriveStatusUndefined,
+        ActuatorFault::FeedbackMissing => Fault::DriveFeedbackMissing,
+        _ => return None,
+    })
+}
+
 fn fingerprint(s: &SensorMeasurement) -> u64 {
     u64::from(s.raw.encoder_counts as u32)
         | u64::from(s.raw.spring_adc) << 32
@@ -154,6 +172,10 @@ pub struct ControlCycle<A: ActuatorIo> {
     /// The configured spring pot scaling (for the zero in LSB that status shows).
     spring: Linear,
     force_limit_n: f64,
+    /// The sensor board restarted since the deflection was zeroed: the next reset zeroes it again.
+    sensor_restarted: bool,
+    /// A safe stop was asked: once the drive is off, the actuators release its supervision.
+    stopping: bool,
 }
 
 fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
@@ -231,6 +253,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
             tare: None,
             spring: s.sensor.params.spring,
             force_limit_n: s.limits.force_n,
+            sensor_restarted: false,
+            stopping: false,
         };
         c.mode = c.mode_for(mode_kind, 0.0)?;
         Ok(c)
@@ -330,6 +354,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
             Command::Reset => {
                 if self.supervisor.state().fault().is_none() {
                     return Some(Err(Refusal::NotFaulted.into()));
+                }
+                if self.sensor_restarted {
+                    // The board's encoder starts from a new zero: take the deflection's zero again
+                    // against the spring pot at the next sample.
+                    self.sensor_restarted = false;
+                    self.deflection.offset = None;
                 }
                 self.io.set_command(
                     AXIS,
@@ -553,12 +583,16 @@ impl<A: ActuatorIo> ControlCycle<A> {
     /// Ask for a safe stop: the supervisor disables, the next cycles send zero torque and disable the drive.
     pub fn request_stop(&mut self) {
         self.supervisor.disable();
+        self.stopping = true;
     }
 
-    /// The drive no longer takes torque (after `request_stop`, once the disable went through).
+    /// The drive no longer takes torque (after `request_stop`, once the disable went through) and the
+    /// actuators have released the drive's supervision of this process (a clean stop trips nothing).
     pub fn drive_idle(&self) -> bool {
         let d = self.io.feedback(AXIS).drive;
-        !d.torque_enabled && d.state != Some(Cia402State::OperationEnabled)
+        !d.torque_enabled
+            && d.state != Some(Cia402State::OperationEnabled)
+            && (!self.stopping || self.io.released())
     }
 
     /// Run one cycle at grid time `t_ns` (since the loop started). `overrun`: this cycle started late.
@@ -586,7 +620,13 @@ impl<A: ActuatorIo> ControlCycle<A> {
             link_error: link.error || matches!(st.fault, Some(ActuatorFault::LinkError)),
             overrun,
             joint: fb.sensor.map(|_| self.joint_reading()),
+            drive_cause: st.fault.and_then(named_drive_fault),
+            sensor_lost: fb.sensor_lost,
+            sensor_restarted: fb.sensor_restarted,
         };
+        if fb.sensor_restarted {
+            self.sensor_restarted = true;
+        }
         let mut verdict = self.supervisor.observe(&obs);
         self.settle_reset(ch);
         self.settle_tare(ch, fb.sensor.as_ref());
@@ -610,6 +650,9 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 torque_nm: command,
             },
         );
+        if self.stopping {
+            self.io.request_release();
+        }
         let sent = self.io.end_cycle(t_ns);
         if sent.error {
             self.supervisor.report(Fault::LinkError);

@@ -24,7 +24,7 @@ use crate::io::actuator::ActuatorIo;
 use crate::io::can::Bus;
 use crate::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use crate::io::can_actuators::{CanActuators, CanSetup, CanSetupError};
-use crate::io::canopen::master::{DriveConfig, PdoSetup};
+use crate::io::canopen::master::{DriveConfig, OnMasterLoss, PdoSetup, Supervision};
 use crate::io::canopen::{BadNodeId, NodeId};
 use crate::rt::channels::{Channels, StatusSnapshot};
 use crate::rt::cycle::{ControlCycle, CycleError};
@@ -32,7 +32,7 @@ use crate::rt::histogram::Percentiles;
 use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
-use crate::service::config::{BusSettings, ConfigError, Settings};
+use crate::service::config::{BusSettings, ConfigError, MasterLoss, Settings};
 use crate::service::identity::{self, EnableOnStartRefused};
 use crate::service::instance::{self, InstanceError, InstanceLock};
 use crate::service::notify::{self, Notifier};
@@ -107,13 +107,19 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             run_with(io, settings, opts, lock)
         }
         BusSettings::SocketCan { iface } => {
-            let mut bus = SocketCanBus::open(iface, &SocketCanOptions::default())?;
+            // Its own SYNC comes back (CAN_RAW_RECV_OWN_MSGS): frames received before it are not this cycle's.
+            let options = SocketCanOptions {
+                receive_own: true,
+                ..SocketCanOptions::default()
+            };
+            let mut bus = SocketCanBus::open(iface, &options)?;
             tracing::info!("bus: SocketCAN {iface}");
             if settings.cycle.enable_on_start {
                 check_drive_may_enable_on_start(&mut bus, &settings)?;
             }
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
+            io.expect_sync_echo();
             run_with(io, settings, opts, lock)
         }
     }
@@ -147,6 +153,19 @@ pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
             expected_rated_torque_nm: Some(s.drive.rated_torque_nm),
+            supervision: Some(Supervision {
+                master_node: NodeId::new(s.drive.master_node_id)?,
+                heartbeat_period_ns: s.drive.master_heartbeat.as_nanos() as u64,
+                consumer_timeout_ms: s.drive.master_timeout_ms,
+                on_loss: match s.drive.on_master_loss {
+                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
+                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
+                },
+                torque_slope_permille_per_s: s.drive.torque_slope_permille_per_s(),
+                max_torque_permille: s.drive.limit_permille,
+                max_current_permille: s.drive.limit_permille,
+            }),
+            tpdo_missing_cycles: s.drive.tpdo_missing_cycles,
         },
         sensor_layout: s.sensor.layout,
         sensor_scaling: s.sensor.params,

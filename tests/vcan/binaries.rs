@@ -192,6 +192,11 @@ fn guest_config(sock: &str) -> String {
         .replace("sdo_timeout_ms = 100", "sdo_timeout_ms = 5000")
         .replace("state_timeout_ms = 200", "state_timeout_ms = 5000")
         .replace("status_line = true", "status_line = false")
+        // The drive's supervision of sead and the feedback checks at guest scale: the guest stalls for
+        // tens of ms, which the shipped 50 ms master timeout would (rightly) treat as a dead sead.
+        .replace("master_timeout_ms = 50", "master_timeout_ms = 1000")
+        .replace("tpdo_missing_cycles = 3", "tpdo_missing_cycles = 1000")
+        .replace("lost_max = 20", "lost_max = 100000")
         .replace(
             "period_us = 1000",
             &format!("period_us = {}", GUEST_PERIOD_MS * 1000),

@@ -1,7 +1,9 @@
 //! The daemon's control cycle — the very code the 1 kHz loop runs — against `sea-sim run` over vcan0, only the
 //! bus differs from the embedded simulator. The simulator runs lockstep (its plant advances one period per
 //! SYNC), so the cycle is stepped on its grid as fast as the machine allows; its collect deadline is read on a
-//! clock slowed 100x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for tens of ms.
+//! clock slowed 1000x: the emulated guest is 15-20x slower than the host and, on a loaded host, stalls for a
+//! hundred ms and more; a frame that misses its cycle's deadline is late and not used by the next cycle, so the
+//! deadline has to cover a stall.
 
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::Bus;
@@ -23,8 +25,19 @@ const MS: u64 = 1_000_000;
 
 fn settings() -> Settings {
     let text = include_str!("../../config/vcan.toml")
-        .replace("collect_deadline_us = 500", "collect_deadline_us = 900");
+        .replace("collect_deadline_us = 500", "collect_deadline_us = 900")
+        // The cycle is stepped on its own grid, slower than real time in the guest, and the drive
+        // watches sead's heartbeat on the simulator's clock: one heartbeat per cycle, a guest-sized timeout.
+        .replace("master_heartbeat_ms = 10", "master_heartbeat_ms = 1")
+        .replace("master_timeout_ms = 50", "master_timeout_ms = 5000");
     Settings::parse(&text).expect("vcan.toml")
+}
+
+/// The cycle on CANopen over vcan0 as the daemon builds it (the SYNC's echo marks this cycle's frames).
+fn vcan_cycle(bus: SocketCanBus, s: &Settings) -> ControlCycle<CanActuators<SocketCanBus>> {
+    let mut io = app::can_actuators(bus, s, slow_now).expect("actuators");
+    io.expect_sync_echo();
+    ControlCycle::new(io, s).expect("cycle")
 }
 
 /// The cycle on CANopen over `bus`, as the settings say.
@@ -34,12 +47,17 @@ fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
 }
 
 fn slow_now() -> u64 {
-    os::now_ns() / 100
+    os::now_ns() / 1000
 }
 
 /// `sea-sim run` on vcan0, lockstep with the seed of the in-process run.
 fn start(extra: &[&str]) -> (SeaSim, SocketCanBus) {
-    let mut bus = SocketCanBus::open(IFACE, &SocketCanOptions::default()).expect("open vcan0");
+    // As the daemon opens it: its own SYNC comes back, to tell this cycle's frames from earlier ones.
+    let options = SocketCanOptions {
+        receive_own: true,
+        ..SocketCanOptions::default()
+    };
+    let mut bus = SocketCanBus::open(IFACE, &options).expect("open vcan0");
     let args: Vec<&str> = ["--lockstep", "--seed", "1"]
         .iter()
         .chain(extra)
@@ -77,7 +95,7 @@ fn daemon_tracks_a_sine_over_vcan_like_in_process() {
     let local = rmse(&run(&mut inproc, &ch, 0, 6000)[2000..]);
 
     let (_sim, bus) = start(&[]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     c.io_mut()
         .measure_from_kernel_timestamps(os::realtime_now_ns);
     let ch = Channels::new(64);
@@ -124,7 +142,7 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (_sim, bus) = start(&["--drop-sensor", "from_s = 3.0"]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     let samples = run(&mut c, &ch, 0, 3100);
     // The simulator drops from its t = 3 s on: cycle 3000 in lockstep, give or take the start-up SYNCs.
     let (lost, stop) = loss_and_stop(&samples, 2900);
@@ -146,7 +164,7 @@ fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let s = settings();
     let ch = Channels::new(64);
     let (mut sim, bus) = start(&[]);
-    let mut c = cycle(bus, &s);
+    let mut c = vcan_cycle(bus, &s);
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();
     samples.extend(run(&mut c, &ch, 2000, 20));
