@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Builds and runs the EtherCAT tests that need a network interface (`--features ethercat-tests --test
-# esc_veth`): a network namespace with a veth pair ecA <-> ecB, `sea-sim ethercat` on ecB and ethercrab's
-# MainDevice (the test binary) on ecA, over AF_PACKET; then SOEM (tests/esc_soem.py, pysoem installed when
-# missing). Needs root (namespaces, CAP_NET_RAW). The namespace and the simulator are removed on every exit
-# path, failures and signals included.
-# Arguments go to the test binary (e.g. a test name filter).
+# Builds and runs the EtherCAT tests that need a network interface: a network namespace with a veth pair
+# ecA <-> ecB, `sea-sim ethercat` on ecB, and on ecA ethercrab's MainDevice (`--features ethercat-tests
+# --test esc_veth`), then the sead binary with config/ethercat.toml (`--test ecat_daemon`), over AF_PACKET;
+# then SOEM (tests/esc_soem.py, pysoem installed when missing). Needs root (namespaces, CAP_NET_RAW). The
+# namespace and the simulator are removed on every exit path, failures and signals included.
+# Arguments go to both test binaries (e.g. a test name filter).
 #
 # Environment: RUST_* and SEAD_* variables reach the tests.
 set -euo pipefail
@@ -27,11 +27,14 @@ for line in sys.stdin:
 ' "$1"
 }
 
-log "building sea-sim and the esc_veth test binary"
+log "building sea-sim, sead, seactl and the esc_veth / ecat_daemon test binaries"
 sim_bin=$(cargo build --bin sea-sim --message-format=json-render-diagnostics | artifact sea-sim)
 test_bin=$(cargo test --features ethercat-tests --test esc_veth --no-run --message-format=json-render-diagnostics |
     artifact esc_veth)
-[[ -x $sim_bin && -x $test_bin ]] || { log "cargo built no sea-sim or esc_veth binary"; exit 1; }
+daemon_bin=$(cargo test --features ethercat-tests --test ecat_daemon --no-run --message-format=json-render-diagnostics |
+    artifact ecat_daemon)
+[[ -x $sim_bin && -x $test_bin && -x $daemon_bin ]] ||
+    { log "cargo built no sea-sim, esc_veth or ecat_daemon binary"; exit 1; }
 export CARGO_MANIFEST_DIR=$root CARGO_PKG_NAME=sead
 
 ns=sead-ecat-$$
@@ -64,8 +67,11 @@ for dev in ecA ecB; do
     in_ns ip link set "$dev" up
 done
 
-# `ip netns exec` execs the program, so $! is the simulator itself.
-ip netns exec "$ns" "$sim_bin" ethercat --iface ecB &
+# `ip netns exec` (and chrt) exec the program, so $! is the simulator itself. It runs SCHED_FIFO where
+# the host allows it: on a shared non-real-time VM a normal-priority simulator answers late now and then.
+rt=()
+if chrt -f 1 true 2>/dev/null; then rt=(chrt -f 70); fi
+ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB &
 sim_pid=$!
 sleep 0.3
 kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }
@@ -78,6 +84,8 @@ test_args+=("$@")
 
 log "running the tests on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
+log "the sead binary over EtherCAT on ecA"
+in_ns env SEAD_ETHERCAT_IFACE=ecA "$daemon_bin" "${test_args[@]}"
 
 # SOEM, the other common MainDevice, through pysoem (a wheel from PyPI; installed here when missing).
 if ! python3 -c 'import pysoem' 2>/dev/null; then

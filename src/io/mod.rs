@@ -6,4 +6,5 @@ pub mod can;
 pub mod can_actuators;
 pub mod canopen;
 pub mod cia402;
+pub mod ethercat;
 pub mod sensor;

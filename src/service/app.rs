@@ -49,6 +49,8 @@ pub enum AppError {
     Actuators(#[from] CanSetupError),
     #[error(transparent)]
     Server(#[from] ServerError),
+    #[error(transparent)]
+    Ethercat(#[from] crate::service::ethercat::EthercatError),
     #[error("--require-rt: {0}")]
     NotRealtime(String),
     #[error("cannot start the loop thread: {0}")]
@@ -80,6 +82,10 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             tracing::info!("bus: SocketCAN {iface}");
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
+            run_with(io, settings, opts)
+        }
+        BusSettings::Ethercat(e) => {
+            let io = crate::service::ethercat::ethercat_actuators(e, &settings, os::now_ns)?;
             run_with(io, settings, opts)
         }
     }

@@ -88,7 +88,7 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
     let settings = Settings::load(&opts.config)?;
     let seed = match settings.bus {
         BusSettings::Sim { seed } => seed,
-        BusSettings::SocketCan { .. } => 1,
+        BusSettings::SocketCan { .. } | BusSettings::Ethercat(_) => 1,
     };
     let probe = Arc::new(Probe {
         grid_phase_ns: opts.phase_us.map(|us| us * 1000),

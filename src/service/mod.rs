@@ -5,6 +5,7 @@
 pub mod app;
 pub mod bench;
 pub mod config;
+pub mod ethercat;
 pub mod notify;
 pub mod protocol;
 pub mod recorder;

@@ -357,6 +357,12 @@ impl SensorDecoder {
                 expected: usize::from(self.layout.dlc),
             });
         };
+        self.decode_sample(raw)
+    }
+
+    /// A raw sample that came by another transport than the board's own frame (EtherCAT: the drive maps
+    /// the board's values into its inputs): the same counter, range and scaling rules as [`Self::decode`].
+    pub fn decode_sample(&mut self, raw: RawSample) -> Result<SensorMeasurement, SensorError> {
         let modulus = self.layout.counter_modulus();
         let lost_before = match self.last_counter {
             None => 0,

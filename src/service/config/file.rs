@@ -18,6 +18,7 @@ pub struct File {
     pub socket: Socket,
     #[serde(default)]
     pub telemetry: Telemetry,
+    pub ethercat: Option<super::ethercat::File>,
 }
 
 #[derive(Debug, Deserialize)]

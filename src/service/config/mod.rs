@@ -2,10 +2,12 @@
 //! starts. A bad file yields one `ConfigError` naming the key, the value, what is wrong and, where known, the
 //! line.
 
+mod ethercat;
 mod file;
 mod gains;
 mod locate;
 
+pub use ethercat::{EthercatSettings, SubDeviceAddress};
 pub use gains::{GainError, GainKeys, apply as apply_gains};
 
 use std::path::{Path, PathBuf};
@@ -48,6 +50,8 @@ pub enum BusSettings {
     Sim { seed: u64 },
     /// A SocketCAN interface (real bus, or vcan with `sea-sim run`).
     SocketCan { iface: String },
+    /// An EtherCAT segment on a network interface (the `[ethercat]` table).
+    Ethercat(EthercatSettings),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -246,7 +250,10 @@ impl Checker<'_> {
             ));
         }
         Ok(Settings {
-            bus: self.bus(&f.bus)?,
+            bus: match self.ethercat(&f.bus, f.ethercat.as_ref())? {
+                Some(e) => BusSettings::Ethercat(e),
+                None => self.bus(&f.bus)?,
+            },
             drive: self.drive(&f.drive, cycle.period)?,
             sensor,
             actuator: ActuatorSettings {
@@ -290,7 +297,11 @@ impl Checker<'_> {
                     "is required when bus.kind = \"socketcan\"",
                 )),
             },
-            other => Err(self.invalid("bus.kind", other, "must be \"sim\" or \"socketcan\"")),
+            other => Err(self.invalid(
+                "bus.kind",
+                other,
+                "must be \"sim\", \"socketcan\" or \"ethercat\"",
+            )),
         }
     }
 

@@ -137,8 +137,10 @@ fn unknown_choice_lists_the_choices() {
         e.contains("loop.overrun = ignore: must be \"skip\" or \"fault\""),
         "{e}"
     );
+    let e = error(&with("bus", "kind", "kind = \"profinet\""));
+    assert!(e.contains("bus.kind = profinet"), "{e}");
     let e = error(&with("bus", "kind", "kind = \"ethercat\""));
-    assert!(e.contains("bus.kind = ethercat"), "{e}");
+    assert!(e.contains("the [ethercat] table is required"), "{e}");
 }
 
 #[test]

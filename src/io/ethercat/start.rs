@@ -1,0 +1,176 @@
+//! Start-up, on the service side before the loop (never on the loop thread): scan the segment, find the
+//! drive (position or station alias), configure it over CoE in PRE-OP (0x6060 = 10 CST checked through
+//! 0x6061, 0x6076 read and checked against the configuration as the CAN path does, the torque limit
+//! 0x6072, 0x6007 / 0x605A / 0x605E), set its SyncManager watchdog (0x0400 / 0x0420), check the process
+//! data against sead's mapping, then SAFE-OP → OP.
+
+use core::time::Duration;
+
+use ethercrab::MainDevice;
+use ethercrab::error::Error;
+
+use super::link::{DriveLink, LinkConfig};
+use super::pdo::{INPUT_BYTES, OUTPUT_BYTES};
+use super::{MAX_PDI, MAX_SUBDEVICES, OpGroup};
+use crate::io::cia402::{MODE_CST, obj};
+use crate::io::sensor::{SensorDecoder, SensorLayout, SensorParamError, SensorScaling};
+
+/// Which SubDevice is the drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SubDeviceSelect {
+    Position(u16),
+    Alias(u16),
+}
+
+/// Everything the EtherCAT start-up needs, validated by the configuration layer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EthercatSetup {
+    pub subdevice: SubDeviceSelect,
+    /// The rated torque 0x6076 must be this (in whole mNm).
+    pub expected_rated_torque_nm: f64,
+    /// Written to 0x6072 in per mille of 0x6076 (rounded up): the drive's own clamp.
+    pub torque_limit_nm: f64,
+    pub sm_watchdog: Duration,
+    pub abort_connection_option: i16,
+    pub quick_stop_option: i16,
+    pub fault_reaction_option: i16,
+    pub lost_cycles: u32,
+    pub transition_timeout_ns: u64,
+    pub sensor_layout: SensorLayout,
+    pub sensor_scaling: SensorScaling,
+}
+
+/// Why the drive could not be brought to OP.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("scanning the segment: {0}")]
+    Scan(Error),
+    #[error("no SubDevice at position {position} (the segment has {found})")]
+    NoSuchPosition { position: u16, found: usize },
+    #[error("no SubDevice with station alias {alias:#06x} on the segment")]
+    NoSuchAlias { alias: u16 },
+    #[error("SDO {index:#06x}:{sub}: {error}")]
+    Sdo { index: u16, sub: u8, error: Error },
+    #[error("mode of operation display 0x6061 is {0}, expected 10 (cyclic synchronous torque)")]
+    Mode(i8),
+    #[error(
+        "motor rated torque 0x6076 is {got_mnm} mNm, the configuration says {expected_mnm} mNm"
+    )]
+    RatedTorque { got_mnm: u32, expected_mnm: u32 },
+    #[error("SyncManager watchdog register {register:#06x}: {error}")]
+    Watchdog { register: u16, error: Error },
+    #[error(
+        "process data: the drive maps {inputs} input and {outputs} output bytes, sead's mapping needs {INPUT_BYTES} and {OUTPUT_BYTES}"
+    )]
+    Mapping { inputs: usize, outputs: usize },
+    #[error("PRE-OP → SAFE-OP → OP: {0}")]
+    Op(Error),
+    #[error("sensor board: {0}")]
+    Sensor(#[from] SensorParamError),
+    #[error("start-up did not finish")]
+    Timeout,
+}
+
+fn sdo(index: u16, sub: u8) -> impl FnOnce(Error) -> StartError {
+    move |error| StartError::Sdo { index, sub, error }
+}
+
+/// The ESC's watchdog divider for 100 µs ticks ((2498 + 2) · 40 ns).
+const WD_DIVIDER_100US: u16 = 2498;
+
+/// Scan, configure and take the drive to OP. Returns the group in OP, the drive's index in it and its
+/// cyclic link (the rated torque as read).
+pub async fn bring_up(
+    md: &MainDevice<'_>,
+    setup: &EthercatSetup,
+    now: impl Fn() -> u64 + Copy,
+) -> Result<(OpGroup, usize, DriveLink), StartError> {
+    let sensors = SensorDecoder::new(setup.sensor_layout, setup.sensor_scaling)?;
+    let group = md
+        .init_single_group::<MAX_SUBDEVICES, MAX_PDI>(now)
+        .await
+        .map_err(StartError::Scan)?;
+    let index = match setup.subdevice {
+        SubDeviceSelect::Position(p) if usize::from(p) < group.len() => usize::from(p),
+        SubDeviceSelect::Position(position) => {
+            return Err(StartError::NoSuchPosition {
+                position,
+                found: group.len(),
+            });
+        }
+        SubDeviceSelect::Alias(alias) => group
+            .iter(md)
+            .position(|sd| sd.alias_address() == alias)
+            .ok_or(StartError::NoSuchAlias { alias })?,
+    };
+    let rated_nm;
+    {
+        let sd = group.subdevice(md, index).map_err(StartError::Scan)?;
+        sd.sdo_write(obj::MODES_OF_OPERATION, 0, MODE_CST)
+            .await
+            .map_err(sdo(obj::MODES_OF_OPERATION, 0))?;
+        let mode: i8 = sd
+            .sdo_read(obj::MODES_OF_OPERATION_DISPLAY, 0)
+            .await
+            .map_err(sdo(obj::MODES_OF_OPERATION_DISPLAY, 0))?;
+        if mode != MODE_CST {
+            return Err(StartError::Mode(mode));
+        }
+        let got_mnm: u32 = sd
+            .sdo_read(obj::RATED_TORQUE, 0)
+            .await
+            .map_err(sdo(obj::RATED_TORQUE, 0))?;
+        let expected_mnm = (setup.expected_rated_torque_nm * 1000.0).round() as u32;
+        if got_mnm == 0 || got_mnm != expected_mnm {
+            return Err(StartError::RatedTorque {
+                got_mnm,
+                expected_mnm,
+            });
+        }
+        rated_nm = f64::from(got_mnm) / 1000.0;
+        let max_torque = (setup.torque_limit_nm / rated_nm * 1000.0)
+            .ceil()
+            .clamp(1.0, f64::from(u16::MAX)) as u16;
+        sd.sdo_write(0x6072, 0, max_torque)
+            .await
+            .map_err(sdo(0x6072, 0))?;
+        for (index, value) in [
+            (0x6007, setup.abort_connection_option),
+            (0x605A, setup.quick_stop_option),
+            (0x605E, setup.fault_reaction_option),
+        ] {
+            sd.sdo_write(index, 0, value).await.map_err(sdo(index, 0))?;
+        }
+        let ticks = (setup.sm_watchdog.as_micros() / 100).clamp(1, u128::from(u16::MAX)) as u16;
+        for (register, value) in [(0x0400u16, WD_DIVIDER_100US), (0x0420, ticks)] {
+            sd.register_write(register, value)
+                .await
+                .map_err(|error| StartError::Watchdog { register, error })?;
+        }
+    }
+    let group = group.into_op(md).await.map_err(StartError::Op)?;
+    let mut expected_wkc = 0u16;
+    for sd in group.iter(md) {
+        let io = sd.io_raw();
+        expected_wkc += if io.outputs().is_empty() { 0 } else { 2 };
+        expected_wkc += if io.inputs().is_empty() { 0 } else { 1 };
+    }
+    {
+        let sd = group.subdevice(md, index).map_err(StartError::Op)?;
+        let io = sd.io_raw();
+        let (inputs, outputs) = (io.inputs().len(), io.outputs().len());
+        if inputs < INPUT_BYTES || outputs < OUTPUT_BYTES {
+            return Err(StartError::Mapping { inputs, outputs });
+        }
+    }
+    let link = DriveLink::new(
+        LinkConfig {
+            rated_torque_nm: rated_nm,
+            expected_wkc,
+            lost_cycles: setup.lost_cycles,
+            transition_timeout_ns: setup.transition_timeout_ns,
+        },
+        sensors,
+    );
+    Ok((group, index, link))
+}

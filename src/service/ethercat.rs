@@ -1,0 +1,129 @@
+//! Service side. `bus.kind = "ethercat"`: the settings → [`EthercatSetup`], the MainDevice on the
+//! interface (sead's TX/RX thread `sead-ecat-io`, `io::ethercat::raw`, not real-time), and the
+//! start-up to OP before the loop starts; the one place `EthercatActuators` is built from the settings.
+
+use std::time::Duration;
+
+use ethercrab::std::ethercat_now;
+use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use nix::sys::signal::{SigSet, Signal};
+
+use crate::io::ethercat::raw::{PduLink, RawSocket};
+use crate::io::ethercat::start::bring_up;
+use crate::io::ethercat::{EthercatActuators, EthercatSetup, Segment, StartError, SubDeviceSelect};
+use crate::service::config::{EthercatSettings, Settings, SubDeviceAddress};
+
+/// Frames in flight at once (start-up has a few; the cycle one).
+const FRAMES: usize = 16;
+const FRAME_DATA: usize = PduStorage::element_size(1100);
+/// ethercrab's own PDU timeout: start-up and shut-down (mailbox, state changes). The loop's exchange is
+/// bounded by `ethercat.pdu_timeout_us` on the loop thread instead.
+const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// Why sead could not reach the drive over EtherCAT.
+#[derive(Debug, thiserror::Error)]
+pub enum EthercatError {
+    #[error("EtherCAT interface {iface}: {error} (needs CAP_NET_RAW)")]
+    Open {
+        iface: String,
+        error: std::io::Error,
+    },
+    #[error("EtherCAT PDU storage: {0}")]
+    Thread(std::io::Error),
+    #[error("blocking signals before the EtherCAT start-up: {0}")]
+    Signals(nix::Error),
+    #[error("EtherCAT start-up on {iface}: {error}")]
+    Start { iface: String, error: StartError },
+}
+
+/// What the EtherCAT start-up needs from the settings.
+pub fn ethercat_setup(e: &EthercatSettings, s: &Settings) -> EthercatSetup {
+    EthercatSetup {
+        subdevice: match e.subdevice {
+            SubDeviceAddress::Position(p) => SubDeviceSelect::Position(p),
+            SubDeviceAddress::Alias(a) => SubDeviceSelect::Alias(a),
+        },
+        expected_rated_torque_nm: s.drive.rated_torque_nm,
+        torque_limit_nm: s.limits.torque_nm,
+        sm_watchdog: e.sm_watchdog,
+        abort_connection_option: e.abort_connection_option,
+        quick_stop_option: e.quick_stop_option,
+        fault_reaction_option: e.fault_reaction_option,
+        lost_cycles: e.lost_cycles,
+        transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
+        sensor_layout: s.sensor.layout,
+        sensor_scaling: s.sensor.params,
+    }
+}
+
+/// A MainDevice on `iface` whose frames a `sead-ecat-io` thread sends and receives (`io::ethercat::raw`). The PDU storage and the MainDevice live as long as the process.
+pub fn main_device(
+    iface: &str,
+    state_timeout: Duration,
+) -> Result<(&'static MainDevice<'static>, PduLink), EthercatError> {
+    let storage: &'static PduStorage<FRAMES, FRAME_DATA> = Box::leak(Box::new(PduStorage::new()));
+    let (tx, rx, pdu_loop) = storage
+        .try_split()
+        .map_err(|()| EthercatError::Thread(std::io::Error::other("PDU storage already split")))?;
+    let socket = RawSocket::open(iface).map_err(|error| EthercatError::Open {
+        iface: iface.to_string(),
+        error,
+    })?;
+    let md = Box::leak(Box::new(MainDevice::new(
+        pdu_loop,
+        Timeouts {
+            pdu: STARTUP_PDU_TIMEOUT,
+            state_transition: state_timeout,
+            ..Timeouts::default()
+        },
+        MainDeviceConfig {
+            dc_static_sync_iterations: 1000,
+            ..MainDeviceConfig::default()
+        },
+    )));
+    Ok((md, PduLink::new(socket, tx, rx)))
+}
+
+/// The drive over EtherCAT, in OP and configured, ready for the loop; `now` (ns, monotonic) times the
+/// round trip.
+pub fn ethercat_actuators(
+    e: &EthercatSettings,
+    settings: &Settings,
+    now: fn() -> u64,
+) -> Result<EthercatActuators, EthercatError> {
+    // ethercrab's timers start async-io's reactor thread on first use: it must inherit the signal mask
+    // `app::run_with` gives every thread, or SIGTERM lands there and kills the process before the safe
+    // stop. Block the same signals now (run_with reads them from its signalfd).
+    let mut mask = SigSet::empty();
+    for s in [Signal::SIGINT, Signal::SIGTERM, Signal::SIGHUP] {
+        mask.add(s);
+    }
+    mask.thread_block().map_err(EthercatError::Signals)?;
+    let (md, mut pdu) = main_device(&e.iface, e.state_timeout)?;
+    let setup = ethercat_setup(e, settings);
+    let start_error = |error| EthercatError::Start {
+        iface: e.iface.clone(),
+        error,
+    };
+    let (group, index, link) = pdu
+        .run(bring_up(md, &setup, ethercat_now), None, now)
+        .ok_or(StartError::Timeout)
+        .and_then(|r| r)
+        .map_err(start_error)?;
+    tracing::info!(
+        "bus: EtherCAT on {} — SubDevice {index} in OP, cyclic synchronous torque",
+        e.iface
+    );
+    Ok(EthercatActuators::new(
+        Segment {
+            md,
+            pdu,
+            group,
+            index,
+        },
+        link,
+        now,
+        e.pdu_timeout,
+        e.state_timeout,
+    ))
+}
