@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use ethercrab::std::ethercat_now;
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, RetryBehaviour, Timeouts};
 use nix::sys::signal::{SigSet, Signal};
 
 use crate::io::ethercat::raw::{PduLink, RawSocket};
@@ -16,9 +16,11 @@ use crate::service::config::{EthercatSettings, Settings, SubDeviceAddress};
 /// Frames in flight at once (start-up has a few; the cycle one).
 const FRAMES: usize = 16;
 const FRAME_DATA: usize = PduStorage::element_size(1100);
-/// ethercrab's own PDU timeout: start-up and shut-down (mailbox, state changes). The loop's exchange is
-/// bounded by `ethercat.pdu_timeout_us` on the loop thread instead.
-const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(20);
+/// ethercrab's own PDU timeout and resends: start-up and shut-down (mailbox, state changes), generous
+/// because the service thread is not real-time. The loop's exchange is bounded by
+/// `ethercat.pdu_timeout_us` on the loop thread instead (the frame is dropped then, never resent).
+const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(50);
+const STARTUP_PDU_RETRIES: usize = 3;
 
 /// Why sead could not reach the drive over EtherCAT.
 #[derive(Debug, thiserror::Error)]
@@ -78,7 +80,7 @@ pub fn main_device(
         },
         MainDeviceConfig {
             dc_static_sync_iterations: 1000,
-            ..MainDeviceConfig::default()
+            retry_behaviour: RetryBehaviour::Count(STARTUP_PDU_RETRIES),
         },
     )));
     Ok((md, PduLink::new(socket, tx, rx)))
