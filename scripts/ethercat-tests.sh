@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Builds and runs the EtherCAT tests that need a network interface: a network namespace with a veth pair
-# ecA <-> ecB, `sea-sim ethercat` on ecB, and on ecA ethercrab's MainDevice (`--features ethercat-tests
-# --test esc_veth`), then the sead binary with config/ethercat.toml (`--test ecat_daemon`), over AF_PACKET;
-# then SOEM (tests/esc_soem.py, pysoem installed when missing). Needs root (namespaces, CAP_NET_RAW). The
-# namespace and the simulator are removed on every exit path, failures and signals included.
-# Arguments go to both test binaries (e.g. a test name filter).
+# ecA <-> ecB, `sea-sim ethercat` on ecB, and on ecA, over AF_PACKET: ethercrab's MainDevice (`--features
+# ethercat-tests --test esc_veth`), sead's `EthercatActuators` under a process-wide counting allocator
+# (`--test ecat_alloc`), the sead binary with config/ethercat.toml (`--test ecat_daemon`); then SOEM
+# (tests/esc_soem.py, pysoem installed when missing). Needs root (namespaces, CAP_NET_RAW). The namespace
+# and the simulator are removed on every exit path, failures and signals included.
+# Arguments go to every test binary (e.g. a test name filter).
 #
 # Environment: RUST_* and SEAD_* variables reach the tests.
 set -euo pipefail
@@ -33,8 +34,10 @@ test_bin=$(cargo test --features ethercat-tests --test esc_veth --no-run --messa
     artifact esc_veth)
 daemon_bin=$(cargo test --features ethercat-tests --test ecat_daemon --no-run --message-format=json-render-diagnostics |
     artifact ecat_daemon)
-[[ -x $sim_bin && -x $test_bin && -x $daemon_bin ]] ||
-    { log "cargo built no sea-sim, esc_veth or ecat_daemon binary"; exit 1; }
+alloc_bin=$(cargo test --features ethercat-tests --test ecat_alloc --no-run --message-format=json-render-diagnostics |
+    artifact ecat_alloc)
+[[ -x $sim_bin && -x $test_bin && -x $daemon_bin && -x $alloc_bin ]] ||
+    { log "cargo built no sea-sim, esc_veth, ecat_daemon or ecat_alloc binary"; exit 1; }
 export CARGO_MANIFEST_DIR=$root CARGO_PKG_NAME=sead
 
 ns=sead-ecat-$$
@@ -84,6 +87,8 @@ test_args+=("$@")
 
 log "running the tests on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
+log "EthercatActuators on ecA: allocations in the cyclic phase, round trip"
+in_ns env SEAD_ETHERCAT_IFACE=ecA "$alloc_bin" "${test_args[@]}"
 log "the sead binary over EtherCAT on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$daemon_bin" "${test_args[@]}"
 
