@@ -472,3 +472,33 @@ fn invalid_state_request_sets_code_0x0011() {
     }
     assert_eq!(wire.borrow().esc.al_state(), AlState::PreOp);
 }
+
+#[test]
+fn enable_on_start_refuses_a_drive_that_is_not_the_simulator() {
+    // The demo SubDevice reports vendor 0x0A5E: with `enable_on_start` sead's bring-up reads 0x1018 over
+    // CoE and refuses it before configuring anything, naming both identities and the fix.
+    use sead::io::ethercat::start::{StartError, bring_up};
+    use sead::service::config::{BusSettings, Settings};
+    setup!(md, wire, clock);
+    let s = Settings::parse(include_str!("../config/ethercat.toml")).expect("ethercat.toml");
+    assert!(
+        s.cycle.enable_on_start,
+        "the shipped EtherCAT config enables on start"
+    );
+    let BusSettings::Ethercat(e) = &s.bus else {
+        panic!("config/ethercat.toml is an EtherCAT config")
+    };
+    let setup = sead::service::ethercat::ethercat_setup(e, &s);
+    let now = || clock.now();
+    match run(&wire, &clock, bring_up(&md, &setup, now)) {
+        Err(err @ StartError::NotSimulator { vendor, .. }) => {
+            assert_eq!(vendor, 0x0A5E);
+            let text = err.to_string();
+            assert!(
+                text.contains("enable_on_start = false") && text.contains("0x00000a5e"),
+                "{text}"
+            );
+        }
+        other => panic!("expected the identity refusal, got {:?}", other.map(|_| ())),
+    }
+}

@@ -65,6 +65,8 @@ pub enum AppError {
     Actuators(#[from] CanSetupError),
     #[error(transparent)]
     Server(#[from] ServerError),
+    #[error(transparent)]
+    Ethercat(#[from] crate::service::ethercat::EthercatError),
     #[error("--require-rt: {0}")]
     NotRealtime(String),
     #[error("cannot start the loop thread: {0}")]
@@ -120,6 +122,10 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             let mut io = can_actuators(bus, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
             io.expect_sync_echo();
+            run_with(io, settings, opts, lock)
+        }
+        BusSettings::Ethercat(e) => {
+            let io = crate::service::ethercat::ethercat_actuators(e, &settings, os::now_ns)?;
             run_with(io, settings, opts, lock)
         }
     }
