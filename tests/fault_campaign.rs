@@ -306,3 +306,40 @@ fn overrun_burst() {
         "overrun",
     );
 }
+
+#[test]
+fn deflection_beyond_the_spring_stop() {
+    // A slipping or noisy motor encoder: the deflection estimate G·θm − r·q jumps past `limits.deflection_m`.
+    expect_caught_and_recovered(
+        "motor encoder noise burst",
+        "[noise_burst]\nfrom_s = 3.0\nto_s = 3.2\nchannel = \"encoder\"\namplitude = 200000\n",
+        3.3,
+        "deflection-over-limit",
+    );
+}
+
+#[test]
+fn sto_is_a_named_fault_and_status_shows_the_voltage_gone() {
+    let o =
+        expect_caught_and_recovered("STO", "[sto]\nfrom_s = 3.0\nto_s = 3.3\n", 3.4, "drive-sto");
+    assert!(o.recovered);
+    // The status block carries the drive's "voltage enabled": there while tracking, gone during STO (after
+    // it the drive stays disabled until reset and enable, which the run above showed).
+    let (c, ch) = build("[sto]\nfrom_s = 3.0\nto_s = 3.3\n");
+    let mut r = Run {
+        c,
+        ch,
+        k: 0,
+        next_id: 0,
+        late: 0..0,
+    };
+    let mut seen = Vec::new();
+    while r.k < 3_200 {
+        let s = r.step();
+        r.ch.status.publish(&s);
+        if matches!(r.k, 2_900 | 3_100) {
+            seen.push(r.ch.status.snapshot().voltage_enabled);
+        }
+    }
+    assert_eq!(seen, [true, false], "voltage enabled before and during STO");
+}

@@ -53,6 +53,8 @@ pub struct Sample {
     pub sensor_fresh: bool,
     /// The command sat at the torque limit.
     pub at_limit: bool,
+    /// The drive reports its power stage supplied (CiA 402 statusword bit 4); false under STO.
+    pub voltage_enabled: bool,
 }
 
 /// A command with the id its acknowledgement will carry.
@@ -287,6 +289,8 @@ pub struct LoopStatus {
     pub frame_to_command: Histogram,
     /// Command total variation and cycles at the torque limit since the latest enable.
     pub smoothness: Smoothness,
+    /// The drive's "voltage enabled" (statusword bit 4) in the latest cycle: false under STO.
+    voltage_enabled: AtomicBool,
     /// Set once the loop has run its first cycle.
     pub running: AtomicBool,
     /// Set when the loop thread got all of its real-time settings.
@@ -319,6 +323,7 @@ pub struct StatusSnapshot {
     /// Loop time of the latest cycle (s since the loop started, on its grid).
     pub time_s: f64,
     pub smoothness: SmoothnessSummary,
+    pub voltage_enabled: bool,
 }
 
 impl LoopStatus {
@@ -337,6 +342,7 @@ impl LoopStatus {
         self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
         self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
         self.time_bits.store(s.t_s.to_bits(), Relaxed);
+        self.voltage_enabled.store(s.voltage_enabled, Relaxed);
         self.smoothness
             .record(s.t_s, s.cmd_nm, s.state == State::Enabled, s.at_limit);
     }
@@ -368,6 +374,7 @@ impl LoopStatus {
             command_nm: f64::from_bits(self.cmd_bits.load(Relaxed)),
             time_s: f64::from_bits(self.time_bits.load(Relaxed)),
             smoothness: self.smoothness.summary(),
+            voltage_enabled: self.voltage_enabled.load(Relaxed),
         }
     }
 }
@@ -426,6 +433,7 @@ mod tests {
                 compute_ns: 0,
                 sensor_fresh: true,
                 at_limit: false,
+                voltage_enabled: true,
                 axis: Axis::FIRST,
             };
             st.publish(&s);

@@ -676,6 +676,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             compute_ns: 0,
             sensor_fresh: fb.sensor.is_some(),
             at_limit: command.abs() >= self.torque_limit_nm,
+            voltage_enabled: fb.drive.voltage_enabled,
             axis: AXIS,
         };
         self.cycle += 1;

@@ -267,6 +267,8 @@ pub struct Status {
     pub cmd_tv_nm_per_s: f64,
     /// Share of enabled cycles since the latest enable whose command sat at the torque limit (%).
     pub at_limit_pct: f64,
+    /// The drive's power stage is supplied (CiA 402 "voltage enabled"); false under STO.
+    pub drive_voltage_enabled: bool,
     pub recording: Option<String>,
     pub realtime: bool,
     /// The command lease.

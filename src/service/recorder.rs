@@ -114,6 +114,7 @@ mod tests {
             compute_ns: 2_500,
             sensor_fresh: true,
             at_limit: false,
+            voltage_enabled: true,
             axis: crate::io::actuator::Axis::FIRST,
         }
     }

@@ -196,6 +196,7 @@ impl Shared {
             frame_to_command_us: st.frame_to_command.percentiles(),
             cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
             at_limit_pct: snap.smoothness.at_limit_pct,
+            drive_voltage_enabled: snap.voltage_enabled,
             recording: lock(&self.recording).clone(),
             realtime: self.realtime,
             lease: self.lease_view(snap.time_s),

@@ -273,6 +273,7 @@ mod tests {
             compute_ns: 0,
             sensor_fresh: true,
             at_limit: false,
+            voltage_enabled: true,
             axis: crate::io::actuator::Axis::FIRST,
         }
     }

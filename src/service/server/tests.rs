@@ -23,6 +23,7 @@ fn sample(cycle: u64) -> Sample {
         compute_ns: 0,
         sensor_fresh: true,
         at_limit: false,
+        voltage_enabled: true,
         axis: crate::io::actuator::Axis::FIRST,
     }
 }
