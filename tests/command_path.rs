@@ -6,7 +6,7 @@
 
 use proptest::prelude::*;
 use sead::io::can_actuators::CanActuators;
-use sead::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
+use sead::rt::channels::{Ack, Applied, Channels, CommandError, Sample};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::lease::{ClientId, Fallback, LOCAL, LeaseState};
@@ -65,18 +65,7 @@ impl Rig {
     fn send(&mut self, client: ClientId, command: Command) -> u64 {
         self.next_id += 1;
         self.ch
-            .commands
-            .push(Envelope {
-                id: self.next_id,
-                client,
-                pid: 1000 + client as u32,
-                disable_seq: self
-                    .ch
-                    .disable
-                    .requested
-                    .load(std::sync::atomic::Ordering::Acquire),
-                command,
-            })
+            .queue(self.next_id, client, 1000 + client as u32, command)
             .expect("queue");
         self.next_id
     }

@@ -9,7 +9,7 @@ use std::time::Duration;
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::{Bus, BusError, CanFrame, Received};
 use sead::io::canopen::nmt::is_sync;
-use sead::rt::channels::{Applied, Channels, Envelope};
+use sead::rt::channels::{Applied, Channels};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::lease::LeaseState;
@@ -155,15 +155,7 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
     COUNTING.store(true, Relaxed);
     for k in 1000..11_000 {
         let send = |id, client, command| {
-            ch.commands
-                .push(Envelope {
-                    id,
-                    client,
-                    pid: 0,
-                    disable_seq: ch.disable.requested.load(Relaxed),
-                    command,
-                })
-                .expect("queue");
+            ch.queue(id, client, 0, command).expect("queue");
         };
         if k == 5000 {
             // Commands cross the queue and are applied without allocating either: a lease, a setpoint
@@ -279,24 +271,10 @@ fn lifecycle_allocates_nothing(s: &Settings) {
     };
     run(&mut c, 100);
     let faulted = c.state();
-    ch.commands
-        .push(Envelope {
-            id: 1,
-            client: sead::rt::lease::LOCAL,
-            pid: 0,
-            disable_seq: ch.disable.requested.load(Relaxed),
-            command: Command::Reset,
-        })
+    ch.queue(1, sead::rt::lease::LOCAL, 0, Command::Reset)
         .expect("queue");
     run(&mut c, 300);
-    ch.commands
-        .push(Envelope {
-            id: 2,
-            client: sead::rt::lease::LOCAL,
-            pid: 0,
-            disable_seq: ch.disable.requested.load(Relaxed),
-            command: Command::Enable,
-        })
+    ch.queue(2, sead::rt::lease::LOCAL, 0, Command::Enable)
         .expect("queue");
     run(&mut c, 500);
     COUNTING.store(false, Relaxed);

@@ -7,7 +7,7 @@
 //! in-process column of docs/safety.md.
 
 use sead::io::can_actuators::CanActuators;
-use sead::rt::channels::{Channels, Envelope, Sample};
+use sead::rt::channels::{Channels, Sample};
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
@@ -74,18 +74,7 @@ impl Run {
         self.next_id += 1;
         let id = self.next_id;
         self.ch
-            .commands
-            .push(Envelope {
-                id,
-                client: sead::rt::lease::LOCAL,
-                pid: 0,
-                disable_seq: self
-                    .ch
-                    .disable
-                    .requested
-                    .load(std::sync::atomic::Ordering::Acquire),
-                command,
-            })
+            .queue(id, sead::rt::lease::LOCAL, 0, command)
             .map_err(|_| "queue full".to_string())?;
         for _ in 0..cycles {
             self.step();

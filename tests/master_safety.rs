@@ -15,7 +15,7 @@ use sead::io::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt};
 use sead::io::canopen::sdo::ObjAddr;
 use sead::io::canopen::sdo_client::SdoDone;
 use sead::io::cia402::Cia402State;
-use sead::rt::channels::{Channels, Envelope, Sample};
+use sead::rt::channels::{Channels, Sample};
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::supervisor::{Fault, State};
@@ -92,18 +92,7 @@ impl Rig {
         let id = self.next_id;
         self.next_id += 1;
         self.ch
-            .commands
-            .push(Envelope {
-                id,
-                client: sead::rt::lease::LOCAL,
-                pid: 0,
-                disable_seq: self
-                    .ch
-                    .disable
-                    .requested
-                    .load(std::sync::atomic::Ordering::Acquire),
-                command,
-            })
+            .queue(id, sead::rt::lease::LOCAL, 0, command)
             .expect("command queue");
         for _ in 0..max {
             self.step();

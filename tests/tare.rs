@@ -4,7 +4,7 @@
 
 use sead::io::can_actuators::CanActuators;
 use sead::plant::HumanMotion;
-use sead::rt::channels::{Ack, Channels, CommandError, Envelope, Sample, TareRefusal};
+use sead::rt::channels::{Ack, Channels, CommandError, Sample, TareRefusal};
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::supervisor::State;
@@ -60,20 +60,7 @@ impl Rig {
     /// Send `command`, step until its ack; the ack and the cycles it took.
     fn ask(&mut self, command: Command) -> (Ack, u64) {
         self.id += 1;
-        self.ch
-            .commands
-            .push(Envelope {
-                id: self.id,
-                client: 1,
-                pid: 0,
-                disable_seq: self
-                    .ch
-                    .disable
-                    .requested
-                    .load(std::sync::atomic::Ordering::Acquire),
-                command,
-            })
-            .expect("queue");
+        self.ch.queue(self.id, 1, 0, command).expect("queue");
         for n in 1..=1000 {
             self.step();
             if let Some(a) = self.ch.acks.pop() {

@@ -379,6 +379,11 @@ impl LoopStatus {
     }
 }
 
+/// The command queue was full (nobody drains it, or a flood): nothing was queued.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the command queue is full")]
+pub struct QueueFull;
+
 /// The queues between the loop and the rest, allocated once.
 pub struct Channels {
     pub commands: ArrayQueue<Envelope>,
@@ -404,6 +409,26 @@ impl Channels {
             lease: LeaseBlock::default(),
             force_zero: ForceZero::default(),
         }
+    }
+
+    /// Queue `command` for the next cycle boundary, from `client` (its process `pid`, 0 when unknown),
+    /// stamped with the disable line's sequence now.
+    pub fn queue(
+        &self,
+        id: u64,
+        client: ClientId,
+        pid: u32,
+        command: Command,
+    ) -> Result<(), QueueFull> {
+        self.commands
+            .push(Envelope {
+                id,
+                client,
+                pid,
+                disable_seq: self.disable.requested.load(Acquire),
+                command,
+            })
+            .map_err(|_| QueueFull)
     }
 }
 

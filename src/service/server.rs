@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{Receiver, Sender, bounded};
 
 use crate::control::Gains;
-use crate::rt::channels::{Ack, Applied, Channels, Envelope, Sample};
+use crate::rt::channels::{Ack, Applied, Channels, Sample};
 use crate::rt::command::Command;
 use crate::rt::lease::{ClientId, LOCAL, LeaseState};
 use crate::service::config::{Limits, SocketSettings, keys_of};
@@ -222,14 +222,7 @@ impl Shared {
         let id = self.next_id.fetch_add(1, Relaxed) + 1;
         let (tx, rx) = bounded(1);
         lock(&self.pending).insert(id, tx);
-        let env = Envelope {
-            id,
-            client: peer.client,
-            pid: peer.pid,
-            disable_seq: self.ch.disable.requested.load(Acquire),
-            command,
-        };
-        if self.ch.commands.push(env).is_err() {
+        if self.ch.queue(id, peer.client, peer.pid, command).is_err() {
             lock(&self.pending).remove(&id);
             return Err("the command queue is full; try again".into());
         }
