@@ -110,6 +110,10 @@ struct CounterAnchor {
     sync: u64,
 }
 
+/// How far (SYNCs) the board's counter may run ahead of the SYNCs sent before a counter back at 0 counts as
+/// a board restart rather than its wrap.
+const RESTART_SLACK_SYNCS: u64 = 2;
+
 /// One drive (CANopen, CiA 402 in cyclic synchronous torque) and one sensor board on a CAN bus: one axis.
 pub struct CanActuators<B: Bus> {
     bus: B,
@@ -214,7 +218,10 @@ impl<B: Bus> CanActuators<B> {
         // The board counts once per SYNC: a continuous stream cannot have advanced more than the SYNCs
         // sent since the last accepted sample. A counter back at 0 that did is a board that started over.
         let advance = (counter16 + modulus - u16::from(a.counter)) % modulus;
-        if counter == 0 && u64::from(advance) > elapsed {
+        // The slack: an anchor taken a SYNC or two off (a late frame accepted in a stalled cycle) must not
+        // turn the counter's ordinary wrap to 0 into a "restart" (seen in the emulated guest at the first
+        // wrap). A real restart that lands within the slack is still caught by the deflection check.
+        if counter == 0 && u64::from(advance) > elapsed + RESTART_SLACK_SYNCS {
             // A board that starts over: its counter (and its encoder) begin again.
             c.restarted = true;
             self.sensors.restart();
