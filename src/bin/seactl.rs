@@ -100,7 +100,8 @@ enum Cmd {
         #[arg(long)]
         kd: Option<f64>,
     },
-    /// Record telemetry to a CSV file (absolute path, written by the daemon), or `record stop`.
+    /// Record telemetry to a .csv or .mcap file (the format follows the extension; written by the daemon),
+    /// or `record stop`.
     Record { file: String },
     /// A live line: force, reference, error, latency.
     Watch {

@@ -78,7 +78,7 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// Turn a telemetry recording (CSV) into an SVG figure.
+    /// Turn a telemetry recording (CSV, or MCAP by its .mcap extension) into an SVG figure.
     Plot {
         file: PathBuf,
         /// Output file (default: the input with .svg).
@@ -176,7 +176,7 @@ fn main() -> anyhow::Result<()> {
         }
         Some(Cmd::Plot { file, out }) => {
             let out = out.unwrap_or_else(|| file.with_extension("svg"));
-            sead::experiments::plot::plot_telemetry_csv(&file, &out)
+            sead::experiments::plot::plot_telemetry(&file, &out)
                 .with_context(|| format!("plotting {}", file.display()))?;
             println!("{}", out.display());
         }

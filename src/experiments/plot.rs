@@ -335,7 +335,7 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
                 reason: "missing column (need t_s, ref_n, force_n, cmd_nm, alpha_hat)",
             })?;
     }
-    let mut cols: [Vec<(f64, f64)>; 4] = Default::default();
+    let mut rows = Vec::new();
     for (no, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let mut v = [0.0f64; 5];
@@ -349,6 +349,15 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
                         reason: "missing or non-numeric field",
                     })?;
         }
+        rows.push(v);
+    }
+    Ok(rows_figure(&rows, title))
+}
+
+/// The telemetry figure of rows in `TELEMETRY_COLUMNS` order: reference vs force, command, α̂.
+fn rows_figure(rows: &[[f64; 5]], title: &str) -> Figure {
+    let mut cols: [Vec<(f64, f64)>; 4] = Default::default();
+    for v in rows {
         for (c, val) in cols.iter_mut().zip(&v[1..]) {
             c.push((v[0], *val));
         }
@@ -358,7 +367,7 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
         series,
         ..Panel::empty(y_label)
     };
-    Ok(Figure {
+    Figure {
         name: "telemetry".into(),
         title: title.to_string(),
         x_label: "t (s)".into(),
@@ -378,13 +387,32 @@ pub fn telemetry_figure(csv: &str, title: &str) -> Result<Figure, ExperimentErro
             ),
             panel("α̂ (N/(Nm s²))", vec![Series::line("α̂", Hue::Plain(2), a)]),
         ],
-    })
+    }
 }
 
-/// Read a telemetry CSV and write its figure as SVG.
-pub fn plot_telemetry_csv(input: &Path, output: &Path) -> Result<(), ExperimentError> {
-    let text = std::fs::read_to_string(input)?;
-    let fig = telemetry_figure(&text, &input.display().to_string())?;
+/// The telemetry figure of an MCAP recording's first axis (a cut recording: up to its last chunk).
+pub fn telemetry_figure_mcap(mcap: &[u8], title: &str) -> Result<Figure, ExperimentError> {
+    let read = crate::service::mcap_read::read_telemetry(mcap, crate::io::actuator::Axis::FIRST)
+        .map_err(|e| ExperimentError::Plot(format!("{title}: {e}")))?;
+    if let Some(why) = &read.cut {
+        tracing::warn!("{title}: not finished, read up to its last complete chunk ({why})");
+    }
+    let rows: Vec<[f64; 5]> = read
+        .points
+        .iter()
+        .map(|p| [p.t_s, p.ref_n, p.force_n, p.cmd_nm, p.alpha_hat])
+        .collect();
+    Ok(rows_figure(&rows, title))
+}
+
+/// Read a telemetry recording (`.mcap`, anything else as CSV) and write its figure as SVG.
+pub fn plot_telemetry(input: &Path, output: &Path) -> Result<(), ExperimentError> {
+    let title = input.display().to_string();
+    let fig = if input.extension().is_some_and(|e| e == "mcap") {
+        telemetry_figure_mcap(&std::fs::read(input)?, &title)?
+    } else {
+        telemetry_figure(&std::fs::read_to_string(input)?, &title)?
+    };
     write_svg(&fig, output)
 }
 

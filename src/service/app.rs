@@ -306,6 +306,14 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
         settings.socket.clone(),
         refused.is_empty(),
     ));
+    // MCAP recordings carry the configuration text and its hash.
+    match crate::service::mcap_recorder::ConfigSource::read(&opts.config) {
+        Ok(c) => shared.set_config(c),
+        Err(e) => tracing::warn!(
+            "{}: {e}; recordings will not carry it",
+            opts.config.display()
+        ),
+    }
     {
         let shared = shared.clone();
         thread::Builder::new()

@@ -111,7 +111,7 @@ pub enum RequestError {
     NoGains,
     #[error(transparent)]
     Gain(crate::service::config::GainError),
-    #[error("record path must be an absolute path to a .csv file, got {0:?}")]
+    #[error("record path must be an absolute path to a .csv or .mcap file, got {0:?}")]
     RecordPath(String),
 }
 
@@ -211,7 +211,10 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             Action::Gains(keys)
         }
         Request::Record { path } => {
-            if !path.starts_with('/') || !path.ends_with(".csv") || path.contains('\0') {
+            if !path.starts_with('/')
+                || crate::service::record_sink::Format::of(&path).is_none()
+                || path.contains('\0')
+            {
                 return Err(RequestError::RecordPath(path));
             }
             Action::Record(path)

@@ -269,16 +269,29 @@ impl Shared {
     /// Hand a complete, validated parameter set to the loop (SIGHUP reload); the loop checks it against
     /// the gain ranges too.
     pub fn replace_gains(&self, g: Gains) -> Result<(), String> {
-        self.submit(Peer::LOCAL, Command::Gains(g)).map(|_| ())
+        let queued_cycle = self.ch.status.cycles.load(Acquire);
+        let r = self.submit(Peer::LOCAL, Command::Gains(g)).map(|_| ());
+        let line = r#"{"cmd":"sighup-reload"}"#;
+        self.note_command(Peer::LOCAL, line, queued_cycle, r.clone().err());
+        r
     }
 
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
         // The file is opened outside the lock: storage that stalls holds up this client only.
-        lock(&self.telemetry).not_recording()?;
-        let r = crate::service::telemetry::open_recorder(path)?;
+        let config = {
+            let t = lock(&self.telemetry);
+            t.not_recording()?;
+            t.config()
+        };
+        let r = crate::service::telemetry::open_recorder(path, config.as_deref())?;
         lock(&self.telemetry).start_recorder(r)?;
         *lock(&self.recording) = Some(path.display().to_string());
         Ok(())
+    }
+
+    /// The configuration text MCAP recordings carry (read once at start-up).
+    pub fn set_config(&self, c: crate::service::mcap_recorder::ConfigSource) {
+        lock(&self.telemetry).set_config(c);
     }
 
     /// Stop and flush the recording; the number of rows written.
@@ -304,7 +317,9 @@ impl Shared {
         let done = |r: Result<(), String>| {
             Outcome::Reply(Box::new(r.map_or_else(Reply::error, |()| Reply::ok())))
         };
-        match action {
+        let noted = matches!(action, Action::Loop(_) | Action::Gains(_));
+        let queued_cycle = self.ch.status.cycles.load(Acquire);
+        let outcome = match action {
             Action::Status => Outcome::Reply(Box::new(Reply::status(self.status()))),
             Action::Loop(Command::Disable) => done(self.disable()),
             Action::Loop(c @ Command::Lease { ms }) => {
@@ -329,7 +344,27 @@ impl Shared {
             Action::Subscribe { decimation } => {
                 Outcome::Subscribed(lock(&self.telemetry).subscribe(decimation))
             }
+        };
+        if noted && let Outcome::Reply(r) = &outcome {
+            self.note_command(peer, line, queued_cycle, r.error.clone());
         }
+        outcome
+    }
+
+    /// Give a recording that keeps commands this one (with the cycles it was queued and answered in).
+    fn note_command(&self, peer: Peer, line: &str, queued_cycle: u64, error: Option<String>) {
+        let st = &self.ch.status;
+        let note = crate::service::mcap_recorder::CommandNote {
+            client: peer.client,
+            pid: peer.pid,
+            request: serde_json::from_str(line).unwrap_or(serde_json::Value::Null),
+            ok: error.is_none(),
+            error,
+            queued_cycle,
+            reply_cycle: st.cycles.load(Acquire),
+            reply_t_s: st.snapshot().time_s,
+        };
+        lock(&self.telemetry).note_command(note);
     }
 
     /// The connection of `session` closed: a lease it holds expires now (the loop applies the fallback).
@@ -343,6 +378,10 @@ impl Shared {
     /// acknowledgements; returns samples moved.
     pub fn fan_out(&self) -> usize {
         self.route_acks();
+        if lock(&self.telemetry).status_due() {
+            let s = self.status();
+            lock(&self.telemetry).note_status(s);
+        }
         lock(&self.telemetry).drain(&self.ch.telemetry)
     }
 

@@ -6,16 +6,23 @@
 //! The recorder writes on its own thread (`sead-recorder`) behind a bounded queue of `RECORDER_QUEUE`
 //! samples: the fan-out only ever `try_send`s to it, so a stalled disk drops recording rows (counted,
 //! logged, reported when the recording stops) and never blocks the fan-out, the socket or the loop.
+//! The file's extension picks the format (`service::record_sink`); an MCAP recording also gets the
+//! daemon's status every `STATUS_PERIOD_S` and the socket's commands (notes, dropped and counted the same
+//! way), and the configuration text given by `set_config`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
 use crossbeam::queue::ArrayQueue;
 
 use crate::rt::channels::Sample;
-use crate::service::recorder::Recorder;
+use crate::service::mcap_recorder::{CommandNote, ConfigSource, Note, STATUS_PERIOD_S};
+use crate::service::protocol::Status;
+use crate::service::record_sink::{Entry, Sink};
 
 /// Samples buffered per subscriber before its samples are dropped.
 pub const SUBSCRIBER_QUEUE: usize = 1024;
@@ -23,6 +30,8 @@ pub const SUBSCRIBER_QUEUE: usize = 1024;
 pub const RECORDER_QUEUE: usize = 4096;
 /// How long stopping a recording waits for its thread to write what is queued and flush.
 pub const RECORDER_FINISH_TIMEOUT: Duration = Duration::from_secs(2);
+/// After this long without anything to write the recorder puts what it has on storage (an MCAP chunk).
+pub const RECORDER_IDLE_FLUSH: Duration = Duration::from_millis(500);
 
 struct Subscriber {
     tx: Sender<Sample>,
@@ -33,11 +42,13 @@ struct Subscriber {
 /// A recording in progress: its thread, the queue into it, the rows it could not take.
 pub struct Recording {
     path: PathBuf,
-    tx: Option<Sender<Sample>>,
+    tx: Option<Sender<Entry>>,
     /// The thread's outcome: rows written, or why it stopped.
     done: Receiver<Result<u64, String>>,
     thread: Option<JoinHandle<()>>,
-    dropped: u64,
+    /// Samples and notes dropped (shared with the thread, which writes them into an MCAP's counts).
+    dropped: Arc<[AtomicU64; 2]>,
+    takes_notes: bool,
 }
 
 /// How a recording ended.
@@ -51,24 +62,35 @@ pub struct RecordingSummary {
 }
 
 impl Recording {
-    /// Start `recorder`'s thread.
-    pub fn start(recorder: Recorder) -> Result<Self, String> {
-        let path = recorder.path().to_path_buf();
-        let (tx, rx) = bounded::<Sample>(RECORDER_QUEUE);
+    /// Start `sink`'s thread.
+    pub fn start(sink: impl Into<Sink>) -> Result<Self, String> {
+        let sink = sink.into();
+        let path = sink.path().to_path_buf();
+        let takes_notes = sink.takes_notes();
+        let (tx, rx) = bounded::<Entry>(RECORDER_QUEUE);
         let (done_tx, done) = bounded(1);
+        let dropped = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let counts = dropped.clone();
         let thread = std::thread::Builder::new()
             .name("sead-recorder".into())
             .spawn(move || {
-                let mut r = recorder;
+                let mut r = sink;
                 let mut outcome = Ok(());
-                for s in rx {
-                    if let Err(e) = r.write(&s) {
-                        outcome = Err(e.to_string());
+                loop {
+                    let step = match rx.recv_timeout(RECORDER_IDLE_FLUSH) {
+                        Ok(e) => r.write(&e),
+                        Err(RecvTimeoutError::Timeout) => r.idle(),
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    };
+                    if let Err(e) = step {
+                        outcome = Err(e);
                         break;
                     }
                 }
                 let rows = r.rows();
-                let result = outcome.and_then(|()| r.finish().map_err(|e| e.to_string()));
+                let [samples, notes] = &*counts;
+                let result =
+                    outcome.and_then(|()| r.finish(samples.load(Relaxed), notes.load(Relaxed)));
                 let _ = done_tx.send(result.map(|_| rows));
             })
             .map_err(|e| format!("cannot start the recorder thread: {e}"))?;
@@ -77,7 +99,8 @@ impl Recording {
             tx: Some(tx),
             done,
             thread: Some(thread),
-            dropped: 0,
+            dropped,
+            takes_notes,
         })
     }
 
@@ -87,21 +110,35 @@ impl Recording {
 
     /// Rows dropped so far because the recorder's queue was full.
     pub fn dropped(&self) -> u64 {
-        self.dropped
+        self.dropped[0].load(Relaxed)
     }
 
     /// Queue one sample; `false` once the recorder's thread has stopped (a write failed).
     fn offer(&mut self, s: &Sample) -> bool {
+        self.queue(Entry::Sample(*s))
+    }
+
+    /// Queue a note if the format keeps notes (dropped and counted like rows when the queue is full).
+    fn note(&mut self, n: Note) {
+        if self.takes_notes {
+            self.queue(Entry::Note(n));
+        }
+    }
+
+    fn queue(&mut self, e: Entry) -> bool {
         let Some(tx) = &self.tx else { return false };
-        match tx.try_send(*s) {
+        let (counter, what) = match e {
+            Entry::Sample(_) => (&self.dropped[0], "rows"),
+            Entry::Note(_) => (&self.dropped[1], "notes (status, commands)"),
+        };
+        match tx.try_send(e) {
             Ok(()) => true,
             Err(TrySendError::Full(_)) => {
-                self.dropped += 1;
-                if self.dropped == 1 || self.dropped.is_power_of_two() {
+                let n = counter.fetch_add(1, Relaxed) + 1;
+                if n == 1 || n.is_power_of_two() {
                     tracing::warn!(
-                        "recording to {}: storage is not keeping up, {} rows dropped so far",
+                        "recording to {}: storage is not keeping up, {n} {what} dropped so far",
                         self.path.display(),
-                        self.dropped
                     );
                 }
                 true
@@ -114,7 +151,7 @@ impl Recording {
     pub fn finish(mut self, timeout: Duration) -> Result<RecordingSummary, String> {
         self.tx = None;
         let path = self.path.clone();
-        let dropped = self.dropped;
+        let dropped = self.dropped();
         match self.done.recv_timeout(timeout) {
             Ok(Ok(rows)) => {
                 if let Some(t) = self.thread.take() {
@@ -152,6 +189,10 @@ impl Recording {
 pub struct Fanout {
     recording: Option<Recording>,
     subscribers: Vec<Subscriber>,
+    /// The configuration MCAP recordings carry.
+    config: Option<Arc<ConfigSource>>,
+    /// When the recording was last given a status.
+    last_status: Option<Instant>,
 }
 
 impl Fanout {
@@ -172,7 +213,38 @@ impl Fanout {
 
     pub fn start_recording(&mut self, path: &Path) -> Result<(), String> {
         self.not_recording()?;
-        self.start_recorder(open_recorder(path)?)
+        self.start_recorder(open_recorder(path, self.config().as_deref())?)
+    }
+
+    /// The configuration the daemon runs, for MCAP recordings started from now on.
+    pub fn set_config(&mut self, c: ConfigSource) {
+        self.config = Some(Arc::new(c));
+    }
+
+    pub fn config(&self) -> Option<Arc<ConfigSource>> {
+        self.config.clone()
+    }
+
+    /// A socket command and its outcome, for a recording that keeps them.
+    pub fn note_command(&mut self, c: CommandNote) {
+        if let Some(r) = self.recording.as_mut() {
+            r.note(Note::Command(Box::new(c)));
+        }
+    }
+
+    /// Whether the recording wants a status now (an MCAP one, every `STATUS_PERIOD_S`).
+    pub fn status_due(&self) -> bool {
+        self.recording.as_ref().is_some_and(|r| r.takes_notes)
+            && self
+                .last_status
+                .is_none_or(|t| t.elapsed().as_secs_f64() >= STATUS_PERIOD_S)
+    }
+
+    pub fn note_status(&mut self, s: Status) {
+        self.last_status = Some(Instant::now());
+        if let Some(r) = self.recording.as_mut() {
+            r.note(Note::Status(Box::new(s)));
+        }
     }
 
     /// `Err` naming the recording in progress, if there is one.
@@ -183,10 +255,11 @@ impl Fanout {
         }
     }
 
-    /// Record into an already open recorder (any writer).
-    pub fn start_recorder(&mut self, r: Recorder) -> Result<(), String> {
+    /// Record into an already open recorder (any writer, either format).
+    pub fn start_recorder(&mut self, r: impl Into<Sink>) -> Result<(), String> {
         self.not_recording()?;
         self.recording = Some(Recording::start(r)?);
+        self.last_status = None;
         Ok(())
     }
 
@@ -239,9 +312,10 @@ impl Fanout {
     }
 }
 
-/// Open a recording file (storage IO: call it outside the lock that guards the `Fanout`).
-pub fn open_recorder(path: &Path) -> Result<Recorder, String> {
-    Recorder::create(path).map_err(|e| format!("{}: {e}", path.display()))
+/// Open a recording file in the format its extension names (storage IO: call it outside the lock that
+/// guards the `Fanout`).
+pub fn open_recorder(path: &Path, config: Option<&ConfigSource>) -> Result<Sink, String> {
+    Sink::open(path, config)
 }
 
 /// Finish a recording taken out of a `Fanout` (bounded by `RECORDER_FINISH_TIMEOUT`); rows written.
@@ -257,6 +331,7 @@ mod tests {
     use super::*;
     use crate::control::ModeKind;
     use crate::rt::supervisor::State;
+    use crate::service::recorder::Recorder;
 
     fn sample(cycle: u64) -> Sample {
         Sample {
@@ -305,6 +380,77 @@ mod tests {
         drop(all);
         f.deliver(&sample(30));
         assert_eq!(f.subscribers(), 2);
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn an_mcap_recording_gets_samples_status_commands_and_the_config() {
+        use crate::service::mcap_recorder::{COMMAND_TOPIC, CONFIG_METADATA, STATUS_TOPIC};
+        let dir = std::env::temp_dir().join(format!("sead-fanout-mcap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("all.mcap");
+        let _ = std::fs::remove_file(&path);
+        let mut f = Fanout::default();
+        f.set_config(ConfigSource::new(
+            Path::new("/x/sim.toml"),
+            "a = 1\n".into(),
+        ));
+        f.note_command(CommandNote {
+            client: 1,
+            pid: 1,
+            request: serde_json::json!({"cmd": "enable"}),
+            ok: true,
+            error: None,
+            queued_cycle: 0,
+            reply_cycle: 1,
+            reply_t_s: 0.001,
+        });
+        assert!(!f.status_due(), "nothing to give a status to");
+        f.start_recording(&path).expect("record");
+        assert!(f.status_due());
+        f.note_status(Status::default());
+        assert!(!f.status_due(), "not again within STATUS_PERIOD_S");
+        for k in 0..30 {
+            f.deliver(&sample(k));
+        }
+        f.note_command(CommandNote {
+            client: 2,
+            pid: 7,
+            request: serde_json::json!({"cmd": "disable"}),
+            ok: true,
+            error: None,
+            queued_cycle: 30,
+            reply_cycle: 31,
+            reply_t_s: 0.031,
+        });
+        assert_eq!(f.stop_recording(), Ok(30));
+        let bytes = std::fs::read(&path).expect("read");
+        let summary = mcap::Summary::read(&bytes)
+            .expect("summary")
+            .expect("finished");
+        let stats = summary.stats.expect("stats");
+        let count = |topic: &str| {
+            summary
+                .channels
+                .values()
+                .find(|c| c.topic == topic)
+                .map_or(0, |c| {
+                    stats
+                        .channel_message_counts
+                        .get(&c.id)
+                        .copied()
+                        .unwrap_or(0)
+                })
+        };
+        assert_eq!(count("/sead/axis0/telemetry"), 30);
+        assert_eq!(count(STATUS_TOPIC), 1);
+        assert_eq!(count(COMMAND_TOPIC), 1, "the one given while recording");
+        assert!(
+            summary
+                .metadata_indexes
+                .iter()
+                .any(|m| m.name == CONFIG_METADATA)
+        );
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 

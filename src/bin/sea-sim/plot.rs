@@ -1,4 +1,5 @@
-//! `sea-sim plot FILE [-o OUT.svg]`: draw a daemon telemetry recording (reference vs force, command, α̂).
+//! `sea-sim plot FILE [-o OUT.svg]`: draw a daemon telemetry recording, CSV or MCAP (reference vs force,
+//! command, α̂).
 
 use std::path::PathBuf;
 
@@ -6,7 +7,8 @@ use anyhow::Context;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Telemetry CSV with at least the columns t_s, ref_n, force_n, cmd_nm, alpha_hat.
+    /// Telemetry recording: a .mcap file, or a CSV with at least the columns t_s, ref_n, force_n, cmd_nm,
+    /// alpha_hat.
     file: PathBuf,
     /// Output SVG (default: FILE with the extension .svg).
     #[arg(short, long)]
@@ -15,7 +17,7 @@ pub struct Args {
 
 pub fn main(args: Args) -> anyhow::Result<()> {
     let out = args.out.unwrap_or_else(|| args.file.with_extension("svg"));
-    sead::experiments::plot::plot_telemetry_csv(&args.file, &out)
+    sead::experiments::plot::plot_telemetry(&args.file, &out)
         .with_context(|| format!("plotting {}", args.file.display()))?;
     eprintln!("wrote {}", out.display());
     Ok(())

@@ -68,6 +68,10 @@ fn every_request_kind_parses() {
         ok(r#"{"cmd":"record","path":"/tmp/r.csv"}"#),
         Action::Record("/tmp/r.csv".into())
     );
+    assert_eq!(
+        ok(r#"{"cmd":"record","path":"/tmp/r.mcap"}"#),
+        Action::Record("/tmp/r.mcap".into())
+    );
     assert_eq!(ok(r#"{"cmd":"record-stop"}"#), Action::RecordStop);
     assert_eq!(
         ok(r#"{"cmd":"subscribe","decimation":10}"#),
@@ -147,7 +151,8 @@ fn out_of_limit_requests_are_refused() {
             .contains("only applies")
     );
     assert!(err(r#"{"cmd":"record","path":"relative.csv"}"#).contains("absolute"));
-    assert!(err(r#"{"cmd":"record","path":"/etc/passwd"}"#).contains(".csv"));
+    assert!(err(r#"{"cmd":"record","path":"/etc/passwd"}"#).contains(".csv or .mcap"));
+    assert!(err(r#"{"cmd":"record","path":"/tmp/r.mcap.txt"}"#).contains(".csv or .mcap"));
     assert!(err(r#"{"cmd":"subscribe","decimation":0}"#).contains("decimation = 0"));
 }
 
