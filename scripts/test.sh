@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints, every test, the systemd units, the EtherCAT
-# tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU guest where
-# this kernel has no CAN). Stops at the first failing step.
+# The one test command, locally and in CI: formatting, lints, every test, MCAP recordings read back by an
+# independent reader, the systemd units, the EtherCAT tests over veth in a network namespace, then the vcan
+# tests (on the host's vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing
+# step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
 set -euo pipefail
 
@@ -48,6 +49,9 @@ trap 'rm -f "$results"' EXIT
 
 section "cargo test"
 cargo test 2>&1 | tee -a "$results"
+
+section "MCAP recordings read back by the mcap Python package (scripts/mcap-tests.sh)"
+scripts/mcap-tests.sh 2>&1 | tee -a "$results"
 
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh

@@ -484,4 +484,58 @@ mod tests {
         assert_eq!(svg.matches("legend-a").count(), 1);
         assert_eq!(svg.matches("reference F_d").count(), 1);
     }
+
+    #[test]
+    fn an_mcap_recording_plots_like_its_csv() {
+        use crate::rt::channels::Sample;
+        use crate::service::mcap_recorder::McapRecorder;
+        let samples: Vec<Sample> = (0..50u32)
+            .map(|k| Sample {
+                axis: crate::io::actuator::Axis::FIRST,
+                cycle: u64::from(k),
+                t_s: f64::from(k) * 1e-3,
+                ref_n: f64::from(k),
+                force_n: f64::from(k) * 0.5,
+                cmd_nm: -f64::from(k) * 1e-3,
+                d_hat: 0.0,
+                alpha_hat: 1e6 + f64::from(k),
+                state: crate::rt::supervisor::State::Enabled,
+                mode: crate::control::ModeKind::Tracking,
+                wake_latency_ns: 0,
+                compute_ns: 1,
+                sensor_fresh: true,
+                at_limit: false,
+                voltage_enabled: true,
+            })
+            .collect();
+        let mut r =
+            McapRecorder::to_writer(Path::new("p.mcap"), std::io::Cursor::new(Vec::new()), None)
+                .unwrap();
+        let mut csv = Vec::new();
+        csv.extend_from_slice(crate::service::recorder::HEADER.as_bytes());
+        csv.push(b'\n');
+        for s in &samples {
+            r.write_sample(s).unwrap();
+            crate::service::recorder::write_row(&mut csv, s).unwrap();
+        }
+        let (_, out) = r.finish(0, 0).unwrap();
+        let from_mcap = telemetry_figure_mcap(out.get_ref(), "t").unwrap();
+        let from_csv = telemetry_figure(std::str::from_utf8(&csv).unwrap(), "t").unwrap();
+        let points = |f: &Figure| {
+            f.panels
+                .iter()
+                .flat_map(|p| p.series.iter().map(|s| s.points.clone()))
+                .collect::<Vec<_>>()
+        };
+        // The CSV rounds t_s to the µs; the MCAP keeps it exactly.
+        let (m, c) = (points(&from_mcap), points(&from_csv));
+        assert_eq!(m.len(), 4);
+        for (ms, cs) in m.iter().zip(&c) {
+            assert_eq!(ms.len(), 50);
+            for ((mx, my), (cx, cy)) in ms.iter().zip(cs) {
+                assert!((mx - cx).abs() < 1e-6 && my == cy, "{mx},{my} vs {cx},{cy}");
+            }
+        }
+        assert!(telemetry_figure_mcap(b"not an mcap file", "t").is_err());
+    }
 }

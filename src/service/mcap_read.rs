@@ -72,6 +72,9 @@ pub fn read_telemetry(mcap: &[u8], axis: Axis) -> Result<TelemetryRead, McapRead
             alpha_hat: t.alpha_hat,
         });
     }
+    if cut.is_none() && !mcap.ends_with(mcap::MAGIC) {
+        cut = Some("no summary or end magic: the recording was not finished".into());
+    }
     if points.is_empty() {
         return Err(McapReadError::NoTelemetry(topic));
     }

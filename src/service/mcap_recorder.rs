@@ -391,6 +391,9 @@ impl<W: Write + Seek> McapRecorder<W> {
     ) -> Result<Self, McapRecordError> {
         let mut out = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Lz4))
+            // Each chunk is built in memory and written whole when it closes: a file cut short ends at
+            // a complete chunk, not inside one whose length was still to be patched in.
+            .disable_seeking(true)
             .profile("")
             .library(format!("sead {}", env!("CARGO_PKG_VERSION")))
             .create(w)?;

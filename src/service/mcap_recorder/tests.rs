@@ -46,8 +46,8 @@ fn sample(cycle: u64, state: State) -> Sample {
         mode: ModeKind::Tracking,
         wake_latency_ns: 1_000 + cycle,
         compute_ns: 2_000 + cycle,
-        sensor_fresh: cycle % 7 != 0,
-        at_limit: cycle % 11 == 0,
+        sensor_fresh: !cycle.is_multiple_of(7),
+        at_limit: cycle.is_multiple_of(11),
         voltage_enabled: true,
     }
 }
@@ -119,6 +119,8 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
     assert_eq!((sum.first_cycle, sum.last_cycle), (Some(0), Some(N - 1)));
 
     let bytes = storage.bytes();
+    let read = read_telemetry(&bytes, Axis::FIRST).expect("read");
+    assert_eq!((read.points.len() as u64, read.cut), (N, None));
     let summary = mcap::Summary::read(&bytes)
         .expect("summary")
         .expect("a finished file has one");

@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# MCAP recordings of the `sead` binary read back by an independent reader (the `mcap` Python package,
+# installed when missing): sead on a temporary copy of config/sim.toml (embedded simulator, own socket),
+#  1. `seactl record X.mcap` for 10 s with a gain change, two mode changes, a disable and an enable, then
+#     `record stop`: channels and schemas listed, telemetry count = the cycles recorded (the recording's own
+#     count, the status cycles around it), fields sane, commands and configuration present;
+#  2. a second recording cut by SIGKILL of sead after 3.5 s: no summary, readable front to back up to its
+#     last chunk (at least 2 s of telemetry).
+# Uses the debug binaries (built here). Called by scripts/test.sh.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+export CARGO_INCREMENTAL=0
+cargo build --quiet --bin sead --bin seactl
+if ! python3 -c 'import mcap, lz4' 2>/dev/null; then
+    echo "installing the mcap Python package"
+    python3 -m pip install --quiet mcap 2>/dev/null ||
+        python3 -m pip install --quiet --break-system-packages mcap
+fi
+tmp=$(mktemp -d "${TMPDIR:-/tmp}/sead-mcap.XXXXXX")
+pid=""
+cleanup() {
+    if [[ -n $pid ]]; then kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; fi
+    if [[ -n ${SEAD_MCAP_KEEP:-} ]]; then echo "kept $tmp"; else rm -rf "$tmp"; fi
+}
+trap cleanup EXIT
+sock="$tmp/sead.sock"
+sed -e "s|^path = .*|path = \"$sock\"|" -e "s|^status_line = .*|status_line = false|" \
+    config/sim.toml >"$tmp/sim.toml"
+cp config/sensor_board.dbc "$tmp/"
+ctl() { target/debug/seactl --socket "$sock" "$@"; }
+
+start_sead() {
+    target/debug/sead --config "$tmp/sim.toml" >>"$tmp/sead.log" 2>&1 &
+    pid=$!
+    for _ in $(seq 100); do
+        ctl status >/dev/null 2>&1 && return 0
+        sleep 0.1
+    done
+    echo "sead did not start:" >&2
+    cat "$tmp/sead.log" >&2
+    exit 1
+}
+
+passed=0
+failed=0
+run_check() {
+    if python3 tests/mcap_check.py "$@"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
+}
+
+echo "== a 10 s recording, stopped"
+start_sead
+sleep 1
+ctl status --json >"$tmp/before.json"
+ctl record "$tmp/run.mcap" >/dev/null
+sleep 2
+ctl gains --wc 12 >/dev/null
+sleep 1.5
+ctl mode zero-force >/dev/null
+sleep 1
+ctl mode tracking >/dev/null
+sleep 1.5
+ctl disable >/dev/null
+sleep 0.5
+ctl enable >/dev/null
+sleep 3.5
+ctl record stop >/dev/null
+ctl status --json >"$tmp/after.json"
+run_check finished "$tmp/run.mcap" "$tmp/sim.toml" "$tmp/before.json" "$tmp/after.json"
+target/debug/sead plot "$tmp/run.mcap" --out "$tmp/run.svg" >/dev/null
+if grep -q "<svg" "$tmp/run.svg"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
+
+echo "== a recording cut by SIGKILL"
+ctl record "$tmp/killed.mcap" >/dev/null
+sleep 3.5
+kill -KILL "$pid"
+wait "$pid" 2>/dev/null || true
+pid=""
+run_check killed "$tmp/killed.mcap" "$tmp/sim.toml" 2000
+
+result=ok
+[[ $failed -eq 0 ]] || result=FAILED
+# The form of cargo's closing line, so that scripts/test.sh adds these to its count.
+echo "test result: $result. $passed passed; $failed failed; (scripts/mcap-tests.sh)"
+[[ $failed -eq 0 ]]
