@@ -42,6 +42,18 @@ start_sead() {
     exit 1
 }
 
+# CPU time (clock ticks) of sead's recorder thread so far.
+recorder_ticks() {
+    local t
+    for t in /proc/"$pid"/task/*; do
+        if [[ $(cat "$t/comm" 2>/dev/null) == sead-recorder ]]; then
+            awk '{ print $14 + $15 }' "$t/stat"
+            return
+        fi
+    done
+    echo 0
+}
+
 passed=0
 failed=0
 run_check() {
@@ -53,6 +65,8 @@ start_sead
 sleep 1
 ctl status --json >"$tmp/before.json"
 ctl record "$tmp/run.mcap" >/dev/null
+ticks0=$(recorder_ticks)
+t0=$(date +%s.%N)
 sleep 2
 ctl gains --wc 12 >/dev/null
 sleep 1.5
@@ -64,9 +78,13 @@ ctl disable >/dev/null
 sleep 0.5
 ctl enable >/dev/null
 sleep 3.5
+ticks1=$(recorder_ticks)
+t1=$(date +%s.%N)
 ctl record stop >/dev/null
 ctl status --json >"$tmp/after.json"
 run_check finished "$tmp/run.mcap" "$tmp/sim.toml" "$tmp/before.json" "$tmp/after.json"
+awk -v a="$ticks0" -v b="$ticks1" -v t0="$t0" -v t1="$t1" -v hz="$(getconf CLK_TCK)" 'BEGIN {
+    printf "recorder thread CPU: %.1f %% of one core over %.1f s (debug build)\n", 100 * (b - a) / hz / (t1 - t0), t1 - t0 }'
 target/debug/sead plot "$tmp/run.mcap" --out "$tmp/run.svg" >/dev/null
 if grep -q "<svg" "$tmp/run.svg"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
 
