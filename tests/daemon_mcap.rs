@@ -1,0 +1,218 @@
+//! An MCAP recording of the real loop on the in-process simulated SEA, started and stopped through the
+//! socket's request handling: the commands sent meanwhile are in it with cycles that bracket where the
+//! telemetry shows them taking effect, the status comes at its low rate, the telemetry count is the cycles
+//! recorded, and the configuration rides along with its hash.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+
+use sead::rt::channels::Channels;
+use sead::rt::cycle::ControlCycle;
+use sead::rt::os;
+use sead::rt::runner::{self, RunFor};
+use sead::service::app;
+use sead::service::config::Settings;
+use sead::service::mcap_recorder::{
+    COMMAND_TOPIC, CONFIG_METADATA, CommandNote, ConfigSource, RECORDING_METADATA, STATUS_TOPIC,
+};
+use sead::service::protocol::Status;
+use sead::service::server::{Outcome, Shared};
+use sead::service::simulated::sim_params;
+use sead::sim::SimBus;
+use sead::sim::faults::FaultsConfig;
+
+fn reply(
+    shared: &Shared,
+    session: &mut sead::service::server::Session,
+    line: &str,
+) -> (bool, Option<String>) {
+    match shared.handle_line(session, line) {
+        Outcome::Reply(r) => (r.ok, r.error.clone()),
+        Outcome::Subscribed(_) => panic!("no subscription here"),
+    }
+}
+
+#[test]
+fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() {
+    let text = include_str!("../config/sim.toml");
+    let s = Settings::parse(text).expect("sim.toml");
+    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
+    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
+    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
+    let loop_ch = ch.clone();
+    let period = s.cycle.period;
+    let rt_thread = std::thread::spawn(move || {
+        runner::run(
+            &mut cycle,
+            &loop_ch,
+            period,
+            RunFor::UntilStopped,
+            &mut || {},
+        )
+    });
+    let shared = Arc::new(Shared::new(ch.clone(), s.limits, s.socket.clone(), false));
+    let config = ConfigSource::new(Path::new("config/sim.toml"), text.to_string());
+    shared.set_config(config.clone());
+    let fan = shared.clone();
+    let fan_ch = ch.clone();
+    let fan_thread = std::thread::spawn(move || {
+        while !fan_ch.status.finished.load(Relaxed) {
+            fan.fan_out();
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+    let mut session = shared.session(std::process::id());
+    for _ in 0..300 {
+        if shared.status().state == "enabled" && shared.status().cycles > 500 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(
+        shared.status().state,
+        "enabled",
+        "config/sim.toml enables on start"
+    );
+
+    let dir = std::env::temp_dir().join(format!("sead-daemon-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("run.mcap");
+    let _ = std::fs::remove_file(&path);
+    let record = format!(r#"{{"cmd":"record","path":"{}"}}"#, path.display());
+    assert_eq!(reply(&shared, &mut session, &record), (true, None));
+    assert_eq!(
+        shared.status().recording.as_deref(),
+        Some(&*path.display().to_string())
+    );
+    std::thread::sleep(Duration::from_millis(400));
+    assert_eq!(
+        reply(&shared, &mut session, r#"{"cmd":"gains","wc":12}"#).0,
+        true
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        reply(
+            &shared,
+            &mut session,
+            r#"{"cmd":"mode","mode":"zero-force"}"#
+        ),
+        (true, None)
+    );
+    let refused = reply(&shared, &mut session, r#"{"cmd":"reset"}"#);
+    assert_eq!(refused, (false, Some("not in fault".into())));
+    assert!(
+        !reply(
+            &shared,
+            &mut session,
+            r#"{"cmd":"setpoint","force_n":9999}"#
+        )
+        .0
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    assert_eq!(
+        reply(&shared, &mut session, r#"{"cmd":"record-stop"}"#),
+        (true, None)
+    );
+    let after = shared.status();
+    ch.stop.store(true, Relaxed);
+    assert!(rt_thread.join().expect("loop thread").stopped_safely);
+    fan_thread.join().expect("fan-out thread");
+
+    let bytes = std::fs::read(&path).expect("recording");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("finished");
+    let topic = |id: u16| summary.channels[&id].topic.clone();
+    let mut telemetry: Vec<serde_json::Value> = Vec::new();
+    let mut commands: Vec<CommandNote> = Vec::new();
+    let mut status: Vec<Status> = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("message");
+        match topic(m.channel.id).as_str() {
+            "/sead/axis0/telemetry" => {
+                telemetry.push(serde_json::from_slice(&m.data).expect("json"))
+            }
+            COMMAND_TOPIC => commands.push(serde_json::from_slice(&m.data).expect("command")),
+            STATUS_TOPIC => status.push(serde_json::from_slice(&m.data).expect("status")),
+            _ => {}
+        }
+    }
+    let meta: HashMap<String, _> = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| {
+            (
+                i.name.clone(),
+                mcap::read::metadata(&bytes, i).expect("metadata").metadata,
+            )
+        })
+        .collect();
+
+    // The telemetry count is the cycles recorded, as the recording reports it.
+    let cycle = |v: &serde_json::Value| v["cycle"].as_u64().expect("cycle");
+    let (first, last) = (cycle(&telemetry[0]), cycle(&telemetry[telemetry.len() - 1]));
+    let n = telemetry.len() as u64;
+    assert!(
+        telemetry
+            .windows(2)
+            .all(|w| cycle(&w[1]) == cycle(&w[0]) + 1),
+        "contiguous"
+    );
+    assert_eq!(last - first + 1, n);
+    assert_eq!(
+        meta[RECORDING_METADATA]["telemetry_messages"],
+        n.to_string()
+    );
+    assert_eq!(meta[RECORDING_METADATA]["dropped_samples"], "0");
+    assert!(
+        last < after.cycles && n > 1200,
+        "{n} cycles recorded, {} run",
+        after.cycles
+    );
+
+    // Commands: the three the loop answered (the malformed setpoint never reached it), in order.
+    let sent: Vec<(&str, bool)> = commands
+        .iter()
+        .map(|c| (c.request["cmd"].as_str().expect("cmd"), c.ok))
+        .collect();
+    assert_eq!(
+        sent,
+        vec![("gains", true), ("mode", true), ("reset", false)]
+    );
+    assert_eq!(commands[2].error.as_deref(), Some("not in fault"));
+    assert_eq!(commands[0].request["wc"], 12.0);
+    for c in &commands {
+        assert!(
+            first <= c.queued_cycle && c.queued_cycle <= c.reply_cycle && c.reply_cycle <= last
+        );
+    }
+    // The mode change takes effect inside the cycles its note brackets.
+    let zero_force = telemetry
+        .iter()
+        .find(|t| t["mode"] == "zero-force")
+        .map(cycle)
+        .expect("zero-force in the telemetry");
+    let mode = &commands[1];
+    assert!(
+        (mode.queued_cycle..=mode.reply_cycle).contains(&zero_force),
+        "applied at cycle {zero_force}, noted {}..={}",
+        mode.queued_cycle,
+        mode.reply_cycle
+    );
+
+    // Status at its low rate, the configuration with its hash.
+    assert!(
+        (10..=20).contains(&status.len()),
+        "{} status messages in ~1.5 s",
+        status.len()
+    );
+    assert!(status.windows(2).all(|w| w[0].cycles < w[1].cycles));
+    assert_eq!(meta[CONFIG_METADATA]["sha256"], config.sha256);
+    let a = mcap::read::attachment(&bytes, &summary.attachment_indexes[0]).expect("attachment");
+    assert_eq!(&*a.data, text.as_bytes());
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
