@@ -15,7 +15,7 @@ use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::mcap_recorder::{
+use sead::service::mcap_messages::{
     COMMAND_TOPIC, CONFIG_METADATA, CommandNote, ConfigSource, RECORDING_METADATA, STATUS_TOPIC,
 };
 use sead::service::protocol::Status;
@@ -89,10 +89,7 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
         Some(&*path.display().to_string())
     );
     std::thread::sleep(Duration::from_millis(400));
-    assert_eq!(
-        reply(&shared, &mut session, r#"{"cmd":"gains","wc":12}"#).0,
-        true
-    );
+    assert!(reply(&shared, &mut session, r#"{"cmd":"gains","wc":12}"#).0);
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(
         reply(

@@ -307,7 +307,7 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
         refused.is_empty(),
     ));
     // MCAP recordings carry the configuration text and its hash.
-    match crate::service::mcap_recorder::ConfigSource::read(&opts.config) {
+    match crate::service::mcap_messages::ConfigSource::read(&opts.config) {
         Ok(c) => shared.set_config(c),
         Err(e) => tracing::warn!(
             "{}: {e}; recordings will not carry it",

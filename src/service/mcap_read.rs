@@ -3,7 +3,7 @@
 //! SIGKILL is read up to its last complete chunk and says where it stopped.
 
 use crate::io::actuator::Axis;
-use crate::service::mcap_recorder::{TelemetryMessage, telemetry_topic};
+use crate::service::mcap_messages::{TelemetryMessage, telemetry_topic};
 
 /// The numbers a telemetry plot needs from one message.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use crate::rt::channels::Sample;
-use crate::service::mcap_recorder::{ConfigSource, McapRecorder, Note};
+use crate::service::mcap_messages::{ConfigSource, Note};
+use crate::service::mcap_recorder::McapRecorder;
 use crate::service::recorder::Recorder;
 
 /// A recording's file format, named by its extension.

@@ -290,7 +290,7 @@ impl Shared {
     }
 
     /// The configuration text MCAP recordings carry (read once at start-up).
-    pub fn set_config(&self, c: crate::service::mcap_recorder::ConfigSource) {
+    pub fn set_config(&self, c: crate::service::mcap_messages::ConfigSource) {
         lock(&self.telemetry).set_config(c);
     }
 
@@ -354,7 +354,7 @@ impl Shared {
     /// Give a recording that keeps commands this one (with the cycles it was queued and answered in).
     fn note_command(&self, peer: Peer, line: &str, queued_cycle: u64, error: Option<String>) {
         let st = &self.ch.status;
-        let note = crate::service::mcap_recorder::CommandNote {
+        let note = crate::service::mcap_messages::CommandNote {
             client: peer.client,
             pid: peer.pid,
             request: serde_json::from_str(line).unwrap_or(serde_json::Value::Null),

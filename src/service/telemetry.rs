@@ -20,7 +20,8 @@ use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bound
 use crossbeam::queue::ArrayQueue;
 
 use crate::rt::channels::Sample;
-use crate::service::mcap_recorder::{CommandNote, ConfigSource, Note, STATUS_PERIOD_S};
+use crate::service::mcap_messages::{CommandNote, ConfigSource, Note};
+use crate::service::mcap_recorder::STATUS_PERIOD_S;
 use crate::service::protocol::Status;
 use crate::service::record_sink::{Entry, Sink};
 
@@ -385,7 +386,7 @@ mod tests {
 
     #[test]
     fn an_mcap_recording_gets_samples_status_commands_and_the_config() {
-        use crate::service::mcap_recorder::{COMMAND_TOPIC, CONFIG_METADATA, STATUS_TOPIC};
+        use crate::service::mcap_messages::{COMMAND_TOPIC, CONFIG_METADATA, STATUS_TOPIC};
         let dir = std::env::temp_dir().join(format!("sead-fanout-mcap-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         let path = dir.join("all.mcap");

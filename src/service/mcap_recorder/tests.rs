@@ -3,8 +3,11 @@ use std::sync::{Arc, Mutex};
 
 use super::*;
 use crate::control::ModeKind;
+use crate::io::actuator::Axis;
 use crate::rt::supervisor::Fault;
+use crate::service::mcap_messages::CommandNote;
 use crate::service::mcap_read::read_telemetry;
+use crate::service::protocol::Status;
 
 /// A writer whose bytes the test can look at while the recording is still open (what a SIGKILL leaves).
 #[derive(Clone, Default)]
