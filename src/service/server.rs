@@ -353,6 +353,9 @@ impl Shared {
 
     /// Give a recording that keeps commands this one (with the cycles it was queued and answered in).
     fn note_command(&self, peer: Peer, line: &str, queued_cycle: u64, error: Option<String>) {
+        if !lock(&self.telemetry).wants_notes() {
+            return;
+        }
         let st = &self.ch.status;
         let note = crate::service::mcap_messages::CommandNote {
             client: peer.client,

@@ -233,9 +233,14 @@ impl Fanout {
         }
     }
 
+    /// Whether a recording that keeps notes (status, commands) is running.
+    pub fn wants_notes(&self) -> bool {
+        self.recording.as_ref().is_some_and(|r| r.takes_notes)
+    }
+
     /// Whether the recording wants a status now (an MCAP one, every `STATUS_PERIOD_S`).
     pub fn status_due(&self) -> bool {
-        self.recording.as_ref().is_some_and(|r| r.takes_notes)
+        self.wants_notes()
             && self
                 .last_status
                 .is_none_or(|t| t.elapsed().as_secs_f64() >= STATUS_PERIOD_S)
