@@ -1,0 +1,319 @@
+//! Not real-time. The Foxglove face: the `foxglove` crate's WebSocket server (protocol
+//! `foxglove.websocket.v1`) with one JSON telemetry channel per axis (`/sead/axis<N>/telemetry`, made
+//! when the axis first appears), `/sead/status` and `/sead/bridge` at the status interval, and
+//! `/sead/events` as `foxglove.Log`. Parameters `mode` and `gains.*` are shown; set only with
+//! `allow_set`, through the [`Relay`] (sead validates; its refusal is shown to the client as an error).
+
+use std::collections::HashMap;
+use std::sync::mpsc::{Sender, channel};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::thread;
+
+use foxglove::messages::{Log, Timestamp, log};
+use foxglove::websocket::{
+    AnyClient, Capability, Parameter, ParameterHandler, SetParametersResponder,
+};
+use foxglove::{Channel, ChannelBuilder, Context, RawChannel, Schema, WebSocketServerHandle};
+use sead::service::protocol::Status;
+
+use crate::config::FoxgloveSettings;
+use crate::events::{Event, Level};
+use crate::face::{BridgeStatus, Face};
+use crate::params::{self, Known, ParamRequest};
+use crate::relay::Relay;
+use crate::sead_client::AxisSample;
+
+/// JSON schema of a telemetry message: sead's telemetry line (`TelemetryLine`), forwarded as sead wrote it.
+pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object","properties":{
+"axis":{"type":"integer","description":"axis index (absent: 0)"},
+"t_s":{"type":"number","description":"loop time, s"},
+"ref_n":{"type":"number","description":"force reference F_d, N"},
+"force_n":{"type":"number","description":"measured spring force, N"},
+"cmd_nm":{"type":"number","description":"motor torque command, Nm"},
+"d_hat":{"type":"number","description":"observer's disturbance estimate"},
+"alpha_hat":{"type":"number","description":"input gain estimate, N/s^2 per Nm"},
+"state":{"type":"string","enum":["disabled","enabled","fault"]},
+"fault":{"type":["string","null"]},
+"mode":{"type":"string","enum":["tracking","zero-force","impedance"]},
+"wake_latency_us":{"type":"number","description":"loop wake-up latency, us"},
+"compute_us":{"type":"number","description":"cycle compute time, us"}}}"#;
+
+/// JSON schema of `/sead/status`: sead's `status` reply object (docs/control-socket.md).
+pub const STATUS_SCHEMA: &str = r#"{"title":"sead.Status","type":"object","properties":{
+"state":{"type":"string"},"fault":{"type":["string","null"]},"mode":{"type":"string"},
+"time_s":{"type":"number"},"cycles":{"type":"integer"},"overruns":{"type":"integer"},
+"missed_periods":{"type":"integer"},"telemetry_dropped":{"type":"integer"},
+"force_n":{"type":"number"},"reference_n":{"type":"number"},"command_nm":{"type":"number"},
+"wake_latency_us":{"type":"object"},"compute_us":{"type":"object"},"frame_to_command_us":{"type":"object"},
+"cmd_tv_nm_per_s":{"type":"number"},"at_limit_pct":{"type":"number"},
+"drive_voltage_enabled":{"type":"boolean"},"recording":{"type":["string","null"]},
+"realtime":{"type":"boolean"},"lease":{"type":"object"},"clients":{"type":"integer"},
+"max_clients":{"type":"integer"},"force_zero_n":{"type":"number"},"spring_zero_lsb":{"type":"number"}}}"#;
+
+/// JSON schema of `/sead/bridge`: the bridge's own counters ([`BridgeStatus`]).
+pub const BRIDGE_SCHEMA: &str = r#"{"title":"sead.BridgeStatus","type":"object","properties":{
+"connected":{"type":"boolean"},"subscribed_decimation":{"type":"integer"},
+"telemetry_received":{"type":"integer"},"telemetry_lost":{"type":"integer"},
+"reconnects":{"type":"integer"}}}"#;
+
+pub fn telemetry_topic(axis: usize) -> String {
+    format!("/sead/axis{axis}/telemetry")
+}
+
+fn json_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    title: &str,
+    schema: &'static str,
+) -> anyhow::Result<Arc<RawChannel>> {
+    Ok(ChannelBuilder::new(topic)
+        .context(ctx)
+        .message_encoding("json")
+        .schema(Schema::new(title, "jsonschema", schema.as_bytes()))
+        .build_raw()?)
+}
+
+/// The parameters' state shared by the server's handler and the face.
+struct Parameters {
+    known: Mutex<Known>,
+    server: OnceLock<WebSocketServerHandle>,
+    /// `allow_set`: sets go to the worker thread (it blocks on the socket; the server's tasks must not).
+    jobs: Option<Mutex<Sender<SetJob>>>,
+}
+
+struct SetJob {
+    client: AnyClient,
+    request: ParamRequest,
+    responder: SetParametersResponder,
+}
+
+impl Parameters {
+    fn known(&self) -> std::sync::MutexGuard<'_, Known> {
+        self.known.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn publish(&self, names: &[String]) {
+        if let Some(server) = self.server.get() {
+            let values = self.known().parameters(names);
+            if !values.is_empty() {
+                server.publish_parameter_values(values);
+            }
+        }
+    }
+}
+
+impl ParameterHandler for Parameters {
+    fn get(
+        &self,
+        _client: AnyClient,
+        names: Vec<String>,
+        _request_id: Option<String>,
+        responder: foxglove::websocket::GetParametersResponder,
+    ) {
+        responder.respond(self.known().parameters(&names));
+    }
+
+    fn set(
+        &self,
+        client: AnyClient,
+        parameters: Vec<Parameter>,
+        _request_id: Option<String>,
+        responder: SetParametersResponder,
+    ) {
+        let names: Vec<String> = parameters.iter().map(|p| p.name.clone()).collect();
+        let Some(jobs) = &self.jobs else {
+            client.send_error(params::READ_ONLY);
+            responder.respond(self.known().parameters(&names));
+            return;
+        };
+        let request = match params::parse_set(&parameters) {
+            Ok(r) => r,
+            Err(e) => {
+                client.send_error(e);
+                responder.respond(self.known().parameters(&names));
+                return;
+            }
+        };
+        let job = SetJob {
+            client,
+            request,
+            responder,
+        };
+        if let Err(e) = jobs.lock().unwrap_or_else(|p| p.into_inner()).send(job) {
+            let job = e.0;
+            job.client
+                .send_error("sead-bridge: the command relay has stopped");
+            job.responder.respond(self.known().parameters(&names));
+        }
+    }
+}
+
+pub struct FoxgloveFace {
+    decimation: u32,
+    ctx: Arc<Context>,
+    axes: Mutex<Vec<Arc<RawChannel>>>,
+    status: Arc<RawChannel>,
+    bridge: Arc<RawChannel>,
+    events: Channel<Log>,
+    params: Arc<Parameters>,
+}
+
+impl FoxgloveFace {
+    /// Start the server on `settings.listen`; with `allow_set`, `relay` carries the sets to sead.
+    pub fn start(settings: &FoxgloveSettings, relay: Option<Arc<Relay>>) -> anyhow::Result<Self> {
+        let ctx = Context::new();
+        let jobs = match (settings.allow_set, relay) {
+            (true, Some(relay)) => {
+                let (tx, rx) = channel::<SetJob>();
+                let params_slot: Arc<OnceLock<Arc<Parameters>>> = Arc::new(OnceLock::new());
+                let slot = params_slot.clone();
+                thread::Builder::new()
+                    .name("bridge-relay".into())
+                    .spawn(move || {
+                        for job in rx {
+                            if let Some(p) = slot.get() {
+                                apply(p, &relay, job);
+                            }
+                        }
+                    })?;
+                Some((Mutex::new(tx), params_slot))
+            }
+            _ => None,
+        };
+        let (jobs, slot) = match jobs {
+            Some((tx, slot)) => (Some(tx), Some(slot)),
+            None => (None, None),
+        };
+        let params = Arc::new(Parameters {
+            known: Mutex::new(Known::default()),
+            server: OnceLock::new(),
+            jobs,
+        });
+        if let Some(slot) = slot {
+            let _ = slot.set(params.clone());
+        }
+        let status = json_channel(&ctx, "/sead/status", "sead.Status", STATUS_SCHEMA)?;
+        let bridge = json_channel(&ctx, "/sead/bridge", "sead.BridgeStatus", BRIDGE_SCHEMA)?;
+        let events = ChannelBuilder::new("/sead/events")
+            .context(&ctx)
+            .build::<Log>();
+        let axis0 = json_channel(
+            &ctx,
+            &telemetry_topic(0),
+            "sead.Telemetry",
+            TELEMETRY_SCHEMA,
+        )?;
+        let server = ctx
+            .websocket_server()
+            .name("sead-bridge")
+            .bind(settings.listen.ip().to_string(), settings.listen.port())
+            .capabilities([Capability::Parameters])
+            .parameter_handler(params.clone())
+            .server_info(HashMap::from([(
+                "allow_set".to_string(),
+                settings.allow_set.to_string(),
+            )]))
+            .start_blocking()
+            .map_err(|e| anyhow::anyhow!("foxglove.listen = {}: {e}", settings.listen))?;
+        // The handler publishes what it learns through the server, which lives as long as the process.
+        let _ = params.server.set(server);
+        Ok(Self {
+            decimation: settings.decimation,
+            ctx,
+            axes: Mutex::new(vec![axis0]),
+            status,
+            bridge,
+            events,
+            params,
+        })
+    }
+
+    fn axis_channel(&self, axis: usize) -> Option<Arc<RawChannel>> {
+        let mut axes = self.axes.lock().unwrap_or_else(|p| p.into_inner());
+        while axes.len() <= axis {
+            let topic = telemetry_topic(axes.len());
+            match json_channel(&self.ctx, &topic, "sead.Telemetry", TELEMETRY_SCHEMA) {
+                Ok(c) => axes.push(c),
+                Err(e) => {
+                    tracing::error!("cannot make {topic}: {e}");
+                    return None;
+                }
+            }
+        }
+        Some(axes[axis].clone())
+    }
+}
+
+/// Relay one set to sead and answer the client with what now runs.
+fn apply(params: &Parameters, relay: &Relay, job: SetJob) {
+    let SetJob {
+        client,
+        request,
+        responder,
+    } = job;
+    let mut names = Vec::new();
+    for (req, touched) in request.requests() {
+        match relay.request(&req) {
+            Ok(reply) if reply.ok => {
+                params.known().learn(&req, &reply);
+                names.extend(touched);
+            }
+            Ok(reply) => client.send_error(format!(
+                "sead refused {}: {}",
+                touched.join(", "),
+                reply.error.unwrap_or_default()
+            )),
+            Err(e) => client.send_error(format!("sead-bridge: {}: {e}", touched.join(", "))),
+        }
+    }
+    let asked = request.names();
+    responder.respond(params.known().parameters(&asked));
+    params.publish(&names);
+}
+
+impl Face for FoxgloveFace {
+    fn name(&self) -> &'static str {
+        "foxglove"
+    }
+
+    fn decimation(&self) -> u32 {
+        self.decimation
+    }
+
+    fn telemetry(&self, sample: &AxisSample, json: &str) {
+        if let Some(c) = self.axis_channel(sample.axis) {
+            c.log(json.as_bytes());
+        }
+    }
+
+    fn status(&self, status: &Status, bridge: &BridgeStatus) {
+        if let Ok(s) = serde_json::to_vec(status) {
+            self.status.log(&s);
+        }
+        if let Ok(b) = serde_json::to_vec(bridge) {
+            self.bridge.log(&b);
+        }
+        if self.params.known().learn_status(status) {
+            self.params.publish(&[params::MODE.to_string()]);
+        }
+    }
+
+    fn event(&self, event: &Event) {
+        let level = match event.level {
+            Level::Info => log::Level::Info,
+            Level::Warning => log::Level::Warning,
+            Level::Error => log::Level::Error,
+        };
+        self.events.log(&Log {
+            timestamp: Some(Timestamp::now()),
+            level: level as i32,
+            message: event.message.clone(),
+            name: match event.axis {
+                Some(a) => format!("sead/axis{a}"),
+                None => "sead-bridge".into(),
+            },
+            file: String::new(),
+            line: 0,
+        });
+    }
+}

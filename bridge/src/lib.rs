@@ -1,0 +1,20 @@
+//! sead-bridge: sead's live view, in a process of its own. A client of sead's control socket (no real-time
+//! duty, none of sead's locked memory; every command goes through the socket's permissions, validation
+//! and lease) that serves the Foxglove WebSocket protocol. The faces (`face::Face`) are the outside views:
+//! Foxglove now; another (zenoh) sits beside it on the same telemetry, status and events.
+//!
+//! - `config` — `--config FILE` → validated `Settings`
+//! - `sead_client` — the control socket's client; `relay` — the faces' one way to command sead
+//! - `bridge` — subscription + status poll, reconnect with `backoff`; `gaps`, `events` — pure counters
+//! - `face`, `foxglove_face`, `params` — the faces and the parameters they show
+
+pub mod backoff;
+pub mod bridge;
+pub mod config;
+pub mod events;
+pub mod face;
+pub mod foxglove_face;
+pub mod gaps;
+pub mod params;
+pub mod relay;
+pub mod sead_client;

@@ -1,0 +1,226 @@
+//! Not real-time. The parameters a face shows and may set: `mode` (a mode's name) and `gains.<key>` (sead's
+//! gain keys). Pure: Foxglove parameters ↔ sead's `mode` / `gains` requests; ranges are sead's to check.
+
+use foxglove::websocket::{Parameter, ParameterValue};
+use sead::control::ModeKind;
+use sead::service::config::GainKeys;
+use sead::service::protocol::{Reply, Request, Status};
+
+pub const MODE: &str = "mode";
+/// The gain parameters, in sead's key order.
+pub const GAINS: [&str; 6] = [
+    "gains.wc",
+    "gains.wo",
+    "gains.alpha0",
+    "gains.kp",
+    "gains.ki",
+    "gains.kd",
+];
+pub const READ_ONLY: &str =
+    "sead-bridge: parameters are read-only here ([foxglove] allow_set = false)";
+
+fn gain_slot<'a>(g: &'a mut GainKeys, name: &str) -> Option<&'a mut Option<f64>> {
+    Some(match name {
+        "gains.wc" => &mut g.wc,
+        "gains.wo" => &mut g.wo,
+        "gains.alpha0" => &mut g.alpha0,
+        "gains.kp" => &mut g.kp,
+        "gains.ki" => &mut g.ki,
+        "gains.kd" => &mut g.kd,
+        _ => return None,
+    })
+}
+
+/// What the bridge knows sead runs: the mode from `status`, the gains from sead's replies to `gains`
+/// (sead's status does not carry gains; until a set, none are known).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Known {
+    pub mode: Option<String>,
+    pub gains: GainKeys,
+}
+
+impl Known {
+    /// The known values of `names` (all when empty); unknown ones are left out.
+    pub fn parameters(&self, names: &[String]) -> Vec<Parameter> {
+        let all: Vec<String>;
+        let names = if names.is_empty() {
+            all = std::iter::once(MODE)
+                .chain(GAINS)
+                .map(String::from)
+                .collect();
+            &all
+        } else {
+            names
+        };
+        let mut gains = self.gains;
+        names
+            .iter()
+            .filter_map(|n| {
+                if n == MODE {
+                    return self
+                        .mode
+                        .as_ref()
+                        .map(|m| Parameter::string(MODE, m.clone()));
+                }
+                let v = (*gain_slot(&mut gains, n)?)?;
+                Some(Parameter::float64(n.clone(), v))
+            })
+            .collect()
+    }
+
+    /// Take in what an accepted request now runs.
+    pub fn learn(&mut self, req: &Request, reply: &Reply) {
+        match req {
+            Request::Gains(_) => {
+                if let Some(g) = reply.gains {
+                    self.gains = g;
+                }
+            }
+            Request::Mode { mode, .. } => self.mode = Some(mode.name().to_string()),
+            _ => {}
+        }
+    }
+
+    /// Take in the mode `status` shows; `true` when it changed.
+    pub fn learn_status(&mut self, status: &Status) -> bool {
+        let changed = self.mode.as_deref() != Some(status.mode.as_str());
+        self.mode = Some(status.mode.clone());
+        changed
+    }
+}
+
+/// A client's set, as sead requests.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ParamRequest {
+    pub mode: Option<ModeKind>,
+    pub gains: GainKeys,
+    names: Vec<String>,
+}
+
+impl ParamRequest {
+    /// The requests to send, each with the parameter names it sets.
+    pub fn requests(&self) -> Vec<(Request, Vec<String>)> {
+        let mut out = Vec::new();
+        if self.gains != GainKeys::default() {
+            let names = self.names.iter().filter(|n| *n != MODE).cloned().collect();
+            out.push((Request::Gains(self.gains), names));
+        }
+        if let Some(mode) = self.mode {
+            out.push((
+                Request::Mode {
+                    mode,
+                    stiffness_nm_per_deg: None,
+                },
+                vec![MODE.to_string()],
+            ));
+        }
+        out
+    }
+
+    pub fn names(&self) -> Vec<String> {
+        self.names.clone()
+    }
+}
+
+/// Read a client's `setParameters` (names and types only; sead checks values against its limits).
+pub fn parse_set(parameters: &[Parameter]) -> Result<ParamRequest, String> {
+    let mut req = ParamRequest::default();
+    for p in parameters {
+        let name = p.name.as_str();
+        let value = p.value.as_ref();
+        if name == MODE {
+            let Some(ParameterValue::String(m)) = value else {
+                return Err(format!(
+                    "sead-bridge: {MODE} must be a string, got {value:?}"
+                ));
+            };
+            req.mode = Some(ModeKind::from_name(m).ok_or_else(|| {
+                format!("sead-bridge: mode {m:?} is not one of tracking, zero-force, impedance")
+            })?);
+        } else if let Some(slot) = gain_slot(&mut req.gains, name) {
+            *slot = Some(match value {
+                Some(ParameterValue::Float64(v)) => *v,
+                Some(ParameterValue::Integer(v)) => *v as f64,
+                other => {
+                    return Err(format!(
+                        "sead-bridge: {name} must be a number, got {other:?}"
+                    ));
+                }
+            });
+        } else {
+            return Err(format!(
+                "sead-bridge: unknown parameter {name:?} (known: {MODE}, {})",
+                GAINS.join(", ")
+            ));
+        }
+        req.names.push(name.to_string());
+    }
+    Ok(req)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_set_becomes_one_gains_and_one_mode_request() {
+        let req = parse_set(&[
+            Parameter::float64("gains.wc", 15.0),
+            Parameter::integer("gains.wo", 300),
+            Parameter::string("mode", "zero-force"),
+        ])
+        .unwrap();
+        let r = req.requests();
+        assert_eq!(r.len(), 2);
+        assert_eq!(
+            serde_json::to_string(&r[0].0).unwrap(),
+            r#"{"cmd":"gains","wc":15.0,"wo":300.0}"#
+        );
+        assert_eq!(r[0].1, ["gains.wc", "gains.wo"]);
+        assert_eq!(
+            serde_json::to_string(&r[1].0).unwrap(),
+            r#"{"cmd":"mode","mode":"zero-force"}"#
+        );
+    }
+
+    #[test]
+    fn names_and_types_the_bridge_cannot_map_are_refused_naming_them() {
+        for (p, needle) in [
+            (Parameter::float64("gains.zz", 1.0), "gains.zz"),
+            (
+                Parameter::string("gains.wc", "fast"),
+                "gains.wc must be a number",
+            ),
+            (Parameter::float64("mode", 1.0), "mode must be a string"),
+            (Parameter::string("mode", "sprint"), "\"sprint\""),
+        ] {
+            let err = parse_set(&[p]).unwrap_err();
+            assert!(err.contains(needle), "{err}");
+        }
+    }
+
+    #[test]
+    fn known_values_come_from_replies_and_status() {
+        let mut k = Known::default();
+        assert!(k.parameters(&[]).is_empty(), "nothing known yet");
+        let mut status = Status {
+            mode: "tracking".into(),
+            ..Status::default()
+        };
+        assert!(k.learn_status(&status));
+        assert!(!k.learn_status(&status));
+        status.mode = "impedance".into();
+        assert!(k.learn_status(&status));
+        let ran = GainKeys {
+            wc: Some(15.0),
+            wo: Some(240.0),
+            alpha0: Some(1e6),
+            ..GainKeys::default()
+        };
+        k.learn(&Request::Gains(GainKeys::default()), &Reply::gains(ran));
+        let names: Vec<String> = k.parameters(&[]).iter().map(|p| p.name.clone()).collect();
+        assert_eq!(names, ["mode", "gains.wc", "gains.wo", "gains.alpha0"]);
+        let wc = k.parameters(&["gains.wc".into()]);
+        assert_eq!(wc, [Parameter::float64("gains.wc", 15.0)]);
+    }
+}

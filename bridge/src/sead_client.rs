@@ -1,0 +1,159 @@
+//! Not real-time: a blocking client of sead's control socket (newline-delimited JSON, docs/control-socket.md)
+//! on sead's own wire types, so every request the bridge makes is one sead validates like any other.
+
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::Path;
+use std::time::Duration;
+
+use sead::service::protocol::{Reply, Request, TelemetryLine};
+use serde::Deserialize;
+
+/// A reply not back within this is a broken connection (sead answers a loop command within cycles).
+pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
+/// Telemetry silent this long means sead has stopped publishing (it publishes every cycle).
+pub const TELEMETRY_TIMEOUT: Duration = Duration::from_secs(2);
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("cannot connect to sead's socket {path}: {source}")]
+    Connect {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("sead's socket: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("sead closed the connection")]
+    Closed,
+    #[error("sead sent a line the bridge cannot read ({error}): {line}")]
+    Unreadable { error: String, line: String },
+    #[error("sead refused: {0}")]
+    Refused(String),
+}
+
+/// One connection to sead.
+pub struct SeadClient {
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
+    line: String,
+}
+
+impl SeadClient {
+    pub fn connect(path: &Path) -> Result<Self, ClientError> {
+        let stream = UnixStream::connect(path).map_err(|source| ClientError::Connect {
+            path: path.display().to_string(),
+            source,
+        })?;
+        stream.set_read_timeout(Some(REPLY_TIMEOUT))?;
+        stream.set_write_timeout(Some(REPLY_TIMEOUT))?;
+        let writer = stream.try_clone()?;
+        Ok(Self {
+            reader: BufReader::new(stream),
+            writer,
+            line: String::new(),
+        })
+    }
+
+    /// Send one request and read its reply (an error reply is `Ok` with `ok: false`).
+    pub fn request(&mut self, req: &Request) -> Result<Reply, ClientError> {
+        let mut text = serde_json::to_string(req).map_err(|e| ClientError::Unreadable {
+            error: e.to_string(),
+            line: format!("{req:?}"),
+        })?;
+        text.push('\n');
+        self.writer.write_all(text.as_bytes())?;
+        let line = self.read_line()?;
+        serde_json::from_str(line).map_err(|e| ClientError::Unreadable {
+            error: e.to_string(),
+            line: line.to_string(),
+        })
+    }
+
+    /// Turn this connection into a telemetry stream: one sample per `decimation` cycles of each axis.
+    pub fn subscribe(mut self, decimation: u32) -> Result<TelemetryStream, ClientError> {
+        let reply = self.request(&Request::Subscribe { decimation })?;
+        if !reply.ok {
+            return Err(ClientError::Refused(reply.error.unwrap_or_default()));
+        }
+        self.reader
+            .get_ref()
+            .set_read_timeout(Some(TELEMETRY_TIMEOUT))?;
+        Ok(TelemetryStream { client: self })
+    }
+
+    /// Nothing unasked is waiting: sead has not hung up (EOF) or said goodbye (its idle message). A
+    /// connection that fails this is dropped, so reading a byte of it to see costs nothing.
+    pub fn is_open(&self) -> bool {
+        if !self.reader.buffer().is_empty() || self.writer.set_nonblocking(true).is_err() {
+            return false;
+        }
+        let mut byte = [0u8; 1];
+        let quiet =
+            matches!((&self.writer).read(&mut byte), Err(e) if e.kind() == ErrorKind::WouldBlock);
+        self.writer.set_nonblocking(false).is_ok() && quiet
+    }
+
+    fn read_line(&mut self) -> Result<&str, ClientError> {
+        self.line.clear();
+        if self.reader.read_line(&mut self.line)? == 0 {
+            return Err(ClientError::Closed);
+        }
+        Ok(self.line.trim_end())
+    }
+}
+
+/// One telemetry sample as the socket sends it, with the axis it belongs to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisSample {
+    pub axis: usize,
+    pub line: TelemetryLine,
+}
+
+/// Lines before the several-axes protocol carry no `axis`: they are axis 0's.
+#[derive(Deserialize)]
+struct AxisOf {
+    #[serde(default)]
+    axis: usize,
+}
+
+/// Decode one telemetry line.
+pub fn decode_sample(text: &str) -> Result<AxisSample, serde_json::Error> {
+    let line: TelemetryLine = serde_json::from_str(text)?;
+    let AxisOf { axis } = serde_json::from_str(text)?;
+    Ok(AxisSample { axis, line })
+}
+
+/// The telemetry lines of a subscribed connection.
+pub struct TelemetryStream {
+    client: SeadClient,
+}
+
+impl TelemetryStream {
+    /// The next sample and its line as sead wrote it (faces may forward the JSON unchanged).
+    pub fn next_sample(&mut self) -> Result<(AxisSample, &str), ClientError> {
+        let text = self.client.read_line()?;
+        match decode_sample(text) {
+            Ok(s) => Ok((s, text)),
+            Err(e) => Err(ClientError::Unreadable {
+                error: e.to_string(),
+                line: text.to_string(),
+            }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_line_without_axis_is_axis_0_and_one_with_it_keeps_it() {
+        let base = r#""t_s":1.5,"ref_n":2.0,"force_n":1.9,"cmd_nm":0.01,"d_hat":0.1,"alpha_hat":1e6,"state":"enabled","fault":null,"mode":"tracking","wake_latency_us":40.0,"compute_us":9.0"#;
+        let s = decode_sample(&format!("{{{base}}}")).unwrap();
+        assert_eq!(s.axis, 0);
+        assert_eq!(s.line.force_n, 1.9);
+        let s = decode_sample(&format!("{{\"axis\":3,{base}}}")).unwrap();
+        assert_eq!(s.axis, 3);
+        assert!(decode_sample("{\"t_s\":1}").is_err());
+    }
+}
