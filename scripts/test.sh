@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints, every test, the systemd units, the EtherCAT
-# tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU guest where
-# this kernel has no CAN). Stops at the first failing step.
+# The one test command, locally and in CI: formatting, lints (the whole workspace: sead and sead-bridge),
+# every test, the systemd units, the live view end to end (sead + sead-bridge + a WebSocket client), the
+# EtherCAT tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU
+# guest where this kernel has no CAN). Stops at the first failing step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
 set -euo pipefail
 
@@ -33,11 +34,11 @@ done
 cargo --version
 rustc --version
 
-section "cargo fmt --check"
-cargo fmt --check
+section "cargo fmt --all --check"
+cargo fmt --all --check
 
-section "cargo clippy --all-targets -- -D warnings"
-cargo clippy --all-targets -- -D warnings
+section "cargo clippy --workspace --all-targets -- -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
 
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
@@ -51,6 +52,9 @@ cargo test 2>&1 | tee -a "$results"
 
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh
+
+section "live view: sead + sead-bridge + a WebSocket client (scripts/bridge-tests.sh)"
+scripts/bridge-tests.sh 2>&1 | tee -a "$results"
 
 section "EtherCAT tests over veth (scripts/ethercat-tests.sh)"
 scripts/ethercat-tests.sh 2>&1 | tee -a "$results"

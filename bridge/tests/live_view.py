@@ -148,7 +148,7 @@ def telemetry_rate(c, decimation, seconds=5.0):
                "wake_latency_us", "compute_us"} <= fields, f"fields {sorted(fields)}")
     check(f"telemetry at decimation {decimation}: every second ≥ 90 % of {expected:.0f}",
           min(buckets) >= 0.9 * expected,
-          f"per second {buckets}, {len(got)} in {seconds:.0f} s, {lost} lost by t_s")
+          f"per second {buckets}, {len(got)} in {seconds:.0f} s, {lost} missing by t_s (the loop's missed periods included)")
     return len(got), lost
 
 

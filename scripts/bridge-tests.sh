@@ -1,0 +1,126 @@
+#!/usr/bin/env bash
+# The live view end to end: `sead` on the embedded simulator (a temp copy of config/sim.toml with its own
+# socket), two `sead-bridge`s on it — one with allow_set at full rate (decimation 1), one read-only at
+# decimation 10 — and a Foxglove WebSocket client that is not the foxglove crate (bridge/tests/live_view.py,
+# Python `websockets`, installed here when missing): telemetry ≥ 90 % of 1000/decimation messages in every
+# second for 5 s, parameters set through the socket (mode in sead's status, gains in sead's reply), an
+# out-of-range gain refused with sead's error, nothing settable without allow_set; then sead restarts and
+# the read-only bridge, reconnecting by itself, streams again. Called by scripts/test.sh.
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
+
+log() { printf '[bridge-tests] %s\n' "$*"; }
+
+log "unit tests of sead-bridge"
+cargo test -p sead-bridge
+
+if ! python3 -c 'import websockets.sync.client' 2>/dev/null; then
+    log "installing websockets (Python) for the WebSocket client"
+    python3 -m pip install --quiet 'websockets>=13' 2>/dev/null ||
+        python3 -m pip install --quiet --break-system-packages 'websockets>=13' ||
+        { log "cannot install websockets: the live-view test cannot run"; exit 1; }
+fi
+
+cargo build --bin sead -p sead
+cargo build --bin sead-bridge -p sead-bridge
+target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+sead_bin=$target/debug/sead
+bridge_bin=$target/debug/sead-bridge
+
+dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-bridge-tests.XXXXXX")
+pids=()
+cleanup() {
+    local status=$?
+    for pid in "${pids[@]}"; do
+        kill "$pid" 2>/dev/null || true
+    done
+    for pid in "${pids[@]}"; do
+        wait "$pid" 2>/dev/null || true
+    done
+    if [[ $status -ne 0 ]]; then
+        for f in "$dir"/*.log; do
+            [[ -f $f ]] && { echo "--- $f"; tail -n 30 "$f"; }
+        done
+    fi
+    rm -rf "$dir"
+}
+trap cleanup EXIT
+
+sock=$dir/sead.sock
+sed "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" config/sim.toml >"$dir/sim.toml"
+grep -q "^path = \"$sock\"" "$dir/sim.toml" || { log "config/sim.toml has no [socket] path line to replace"; exit 1; }
+
+wait_for() { # what, seconds, command...
+    local what=$1 seconds=$2
+    shift 2
+    for _ in $(seq $((seconds * 10))); do
+        if "$@" 2>/dev/null; then return 0; fi
+        sleep 0.1
+    done
+    log "$what did not come up within $seconds s"
+    return 1
+}
+sead_answers() {
+    python3 - "$sock" <<'EOF'
+import socket, sys
+s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
+s.sendall(b'{"cmd":"status"}\n'); assert b'"ok":true' in s.recv(65536)
+EOF
+}
+port_open() { python3 -c "import socket,sys; socket.create_connection(('127.0.0.1', int(sys.argv[1])), 1)" "$1"; }
+free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
+
+sead_pid=""
+start_sead() {
+    "$sead_bin" --config "$dir/sim.toml" >>"$dir/sead.log" 2>&1 &
+    sead_pid=$!
+    pids+=("$sead_pid")
+    wait_for "sead" 20 sead_answers
+}
+
+start_sead
+port_set=$(free_port)
+port_ro=$(free_port)
+while [[ $port_ro == "$port_set" ]]; do port_ro=$(free_port); done
+cat >"$dir/bridge-set.toml" <<EOF
+[socket]
+path = "$sock"
+[foxglove]
+listen = "127.0.0.1:$port_set"
+decimation = 1
+allow_set = true
+EOF
+cat >"$dir/bridge-ro.toml" <<EOF
+[socket]
+path = "$sock"
+[foxglove]
+listen = "127.0.0.1:$port_ro"
+decimation = 10
+EOF
+"$bridge_bin" --config "$dir/bridge-set.toml" >"$dir/bridge-set.log" 2>&1 &
+pids+=($!)
+"$bridge_bin" --config "$dir/bridge-ro.toml" >"$dir/bridge-ro.log" 2>&1 &
+pids+=($!)
+wait_for "sead-bridge (allow_set) on $port_set" 20 port_open "$port_set"
+wait_for "sead-bridge (read-only) on $port_ro" 20 port_open "$port_ro"
+
+log "allow_set, decimation 1 (full rate)"
+python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_set" --socket "$sock" --decimation 1 --allow-set
+log "read-only, decimation 10"
+python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_ro" --socket "$sock" --decimation 10 --read-only
+
+log "sead restarts: the bridge reconnects by itself"
+kill -TERM "$sead_pid"
+wait "$sead_pid" || { log "sead did not stop cleanly"; exit 1; }
+start_sead
+python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_ro" --socket "$sock" --decimation 10 --read-only
+subscribed=$(grep -c "subscribed to" "$dir/bridge-ro.log" || true)
+if [[ $subscribed -lt 2 ]]; then
+    log "the read-only bridge subscribed $subscribed time(s); expected a second subscription after the restart"
+    exit 1
+fi
+log "the read-only bridge subscribed $subscribed times (reconnected after the restart)"
+echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: reconnect after a sead restart)"
