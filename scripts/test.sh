@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The one test command, locally and in CI: formatting, lints (the whole workspace: sead and sead-bridge),
-# every test, the systemd units, the live view end to end (sead + sead-bridge + a WebSocket client), the
+# every test, the live view end to end (sead + sead-bridge + a WebSocket client), the systemd units, the
 # EtherCAT tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU
 # guest where this kernel has no CAN). Stops at the first failing step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
@@ -50,11 +50,12 @@ trap 'rm -f "$results"' EXIT
 section "cargo test"
 cargo test 2>&1 | tee -a "$results"
 
-section "systemd units (scripts/check-units.sh)"
-scripts/check-units.sh
-
+# Before the units: it builds target/debug/sead-bridge, which check-units.sh verifies with its unit.
 section "live view: sead + sead-bridge + a WebSocket client (scripts/bridge-tests.sh)"
 scripts/bridge-tests.sh 2>&1 | tee -a "$results"
+
+section "systemd units (scripts/check-units.sh)"
+scripts/check-units.sh
 
 section "EtherCAT tests over veth (scripts/ethercat-tests.sh)"
 scripts/ethercat-tests.sh 2>&1 | tee -a "$results"
