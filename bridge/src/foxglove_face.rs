@@ -317,3 +317,97 @@ impl Face for FoxgloveFace {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use sead::service::protocol::TelemetryLine;
+
+    use super::*;
+
+    fn properties(schema: &str) -> BTreeSet<String> {
+        let v: serde_json::Value = serde_json::from_str(schema).unwrap();
+        v["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect()
+    }
+
+    fn keys<T: serde::Serialize>(value: &T) -> BTreeSet<String> {
+        let v = serde_json::to_value(value).unwrap();
+        v.as_object().unwrap().keys().cloned().collect()
+    }
+
+    fn line() -> TelemetryLine {
+        TelemetryLine {
+            t_s: 0.0,
+            ref_n: 0.0,
+            force_n: 0.0,
+            cmd_nm: 0.0,
+            d_hat: 0.0,
+            alpha_hat: 0.0,
+            state: "disabled".into(),
+            fault: None,
+            mode: "tracking".into(),
+            wake_latency_us: 0.0,
+            compute_us: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_schemas_name_exactly_the_fields_sead_sends() {
+        let mut telemetry = keys(&line());
+        telemetry.insert("axis".into());
+        assert_eq!(properties(TELEMETRY_SCHEMA), telemetry);
+        // Status grows (per-axis blocks); the schema must not name what it lacks.
+        let status = keys(&Status::default());
+        assert!(properties(STATUS_SCHEMA).is_subset(&status), "{status:?}");
+        assert_eq!(properties(BRIDGE_SCHEMA), keys(&BridgeStatus::default()));
+    }
+
+    /// Every message path of the saved layout is a topic the bridge advertises and a field it carries.
+    #[test]
+    fn the_saved_layout_plots_only_what_the_bridge_serves() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/foxglove-layout.json"
+        );
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let fields = properties(TELEMETRY_SCHEMA);
+        let topics = [
+            telemetry_topic(0),
+            "/sead/status".into(),
+            "/sead/events".into(),
+            "/sead/bridge".into(),
+        ];
+        let mut plotted = BTreeSet::new();
+        for (id, panel) in layout["configById"].as_object().unwrap() {
+            for p in panel["paths"].as_array().into_iter().flatten() {
+                let value = p["value"].as_str().unwrap();
+                let (topic, field) = value.split_once('.').unwrap();
+                assert!(topics.iter().any(|t| t == topic), "{id}: {value}");
+                assert!(fields.contains(field), "{id}: {value}");
+                plotted.insert(field.to_string());
+            }
+            for key in ["topicToRender", "topicPath"] {
+                if let Some(t) = panel[key].as_str() {
+                    assert!(topics.iter().any(|x| x == t), "{id}: {t}");
+                }
+            }
+        }
+        for must in [
+            "force_n",
+            "ref_n",
+            "cmd_nm",
+            "alpha_hat",
+            "wake_latency_us",
+            "compute_us",
+        ] {
+            assert!(plotted.contains(must), "the layout does not plot {must}");
+        }
+    }
+}
