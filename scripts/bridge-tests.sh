@@ -4,8 +4,9 @@
 # decimation 10 — and a Foxglove WebSocket client that is not the foxglove crate (bridge/tests/live_view.py,
 # Python `websockets`, installed here when missing): telemetry ≥ 90 % of 1000/decimation messages in every
 # second for 5 s, parameters set through the socket (mode in sead's status, gains in sead's reply), an
-# out-of-range gain refused with sead's error, nothing settable without allow_set; then sead restarts and
-# the read-only bridge, reconnecting by itself, streams again. Called by scripts/test.sh.
+# out-of-range gain refused with sead's error, nothing settable without allow_set (checked while the other
+# bridge is stopped by SIGSTOP: the loop's telemetry queue drops nothing); then sead restarts and the
+# read-only bridge, reconnecting by itself, streams again. Called by scripts/test.sh.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -35,6 +36,7 @@ pids=()
 cleanup() {
     local status=$?
     for pid in "${pids[@]}"; do
+        kill -CONT "$pid" 2>/dev/null || true
         kill "$pid" 2>/dev/null || true
     done
     for pid in "${pids[@]}"; do
@@ -70,6 +72,13 @@ s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
 s.sendall(b'{"cmd":"status"}\n'); assert b'"ok":true' in s.recv(65536)
 EOF
 }
+sead_field() { # the value of one status field
+    python3 - "$sock" "$1" <<'EOF'
+import json, socket, sys
+s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
+s.sendall(b'{"cmd":"status"}\n'); print(json.loads(s.makefile("rb").readline())["status"][sys.argv[2]])
+EOF
+}
 port_open() { python3 -c "import socket,sys; socket.create_connection(('127.0.0.1', int(sys.argv[1])), 1)" "$1"; }
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
@@ -101,7 +110,8 @@ listen = "127.0.0.1:$port_ro"
 decimation = 10
 EOF
 "$bridge_bin" --config "$dir/bridge-set.toml" >"$dir/bridge-set.log" 2>&1 &
-pids+=($!)
+bridge_set_pid=$!
+pids+=("$bridge_set_pid")
 "$bridge_bin" --config "$dir/bridge-ro.toml" >"$dir/bridge-ro.log" 2>&1 &
 pids+=($!)
 wait_for "sead-bridge (allow_set) on $port_set" 20 port_open "$port_set"
@@ -109,8 +119,21 @@ wait_for "sead-bridge (read-only) on $port_ro" 20 port_open "$port_ro"
 
 log "allow_set, decimation 1 (full rate)"
 python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_set" --socket "$sock" --decimation 1 --allow-set
-log "read-only, decimation 10"
+log "read-only, decimation 10, while the full-rate bridge is stopped (SIGSTOP): sead drops that one's samples only"
+dropped_before=$(sead_field telemetry_dropped)
+kill -STOP "$bridge_set_pid"
 python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_ro" --socket "$sock" --decimation 10 --read-only
+dropped_after=$(sead_field telemetry_dropped)
+kill -CONT "$bridge_set_pid"
+if [[ $dropped_after != "$dropped_before" ]]; then
+    log "the loop's telemetry queue dropped $((dropped_after - dropped_before)) samples while a bridge was stopped"
+    exit 1
+fi
+echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: a stopped bridge costs the loop no telemetry: dropped $dropped_before → $dropped_after)"
+# sead gave up on the stopped bridge's subscription (1 s without a line taken); running again, it resubscribes.
+subscribed_again() { [[ $(grep -c "subscribed to" "$dir/bridge-set.log") -ge 2 ]]; }
+wait_for "the resumed bridge's new subscription" 15 subscribed_again
+echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: the stopped bridge resubscribed once resumed)"
 
 log "sead restarts: the bridge reconnects by itself"
 kill -TERM "$sead_pid"
