@@ -7,14 +7,13 @@ use std::sync::Arc;
 use std::sync::Mutex;
 use std::thread;
 
-use sead::service::protocol::Request;
-
 use crate::backoff::Backoff;
 use crate::config::Settings;
 use crate::events::{Event, Level, StateTracker};
 use crate::face::{BridgeStatus, Face};
 use crate::gaps::GapCounter;
 use crate::sead_client::{ClientError, SeadClient};
+use crate::wire::Request;
 
 /// The faces' common decimation: every face's samples are a subset of the subscription.
 pub fn common_decimation(faces: &[Arc<dyn Face>]) -> u32 {
@@ -119,8 +118,8 @@ fn stream_telemetry(
                 trackers.resize_with(axis + 1, StateTracker::default);
                 counts.resize_with(axis + 1, || vec![0; faces.len()]);
             }
-            gaps[axis].observe(sample.line.t_s);
-            for event in trackers[axis].observe(axis, &sample.line) {
+            gaps[axis].observe(sample.t_s);
+            for event in trackers[axis].observe(&sample) {
                 emit(faces, &event);
             }
             for (face, count) in faces.iter().zip(counts[axis].iter_mut()) {

@@ -132,7 +132,7 @@ pub fn parse(text: &str, origin: &Path) -> Result<Settings, ConfigError> {
         })?,
     };
     let decimation = file.foxglove.decimation.unwrap_or(DEFAULT_DECIMATION);
-    if !(1..=sead::service::protocol::MAX_DECIMATION).contains(&decimation) {
+    if !(1..=crate::wire::MAX_DECIMATION).contains(&decimation) {
         return Err(invalid(
             "foxglove.decimation",
             decimation.to_string(),

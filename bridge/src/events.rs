@@ -1,7 +1,7 @@
 //! Not real-time. What the bridge reports as events (faults, state and mode changes, its link to sead),
 //! derived from the samples it sees: [`StateTracker`] is pure, one per axis.
 
-use sead::service::protocol::TelemetryLine;
+use crate::wire::Telemetry;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
@@ -44,7 +44,8 @@ pub struct StateTracker {
 
 impl StateTracker {
     /// The events this sample makes (none while nothing changes; the first sample reports where it is).
-    pub fn observe(&mut self, axis: usize, line: &TelemetryLine) -> Vec<Event> {
+    pub fn observe(&mut self, line: &Telemetry) -> Vec<Event> {
+        let axis = line.axis;
         let now = Seen {
             state: line.state.clone(),
             fault: line.fault.clone(),
@@ -107,44 +108,38 @@ impl StateTracker {
 mod tests {
     use super::*;
 
-    fn line(t_s: f64, state: &str, fault: Option<&str>, mode: &str) -> TelemetryLine {
-        TelemetryLine {
+    fn line(t_s: f64, state: &str, fault: Option<&str>, mode: &str) -> Telemetry {
+        Telemetry {
+            axis: 0,
             t_s,
-            ref_n: 0.0,
-            force_n: 0.0,
-            cmd_nm: 0.0,
-            d_hat: 0.0,
-            alpha_hat: 0.0,
             state: state.into(),
             fault: fault.map(Into::into),
             mode: mode.into(),
-            wake_latency_us: 0.0,
-            compute_us: 0.0,
         }
     }
 
     #[test]
     fn reports_the_start_then_only_changes() {
         let mut t = StateTracker::default();
-        let first = t.observe(0, &line(0.0, "disabled", None, "tracking"));
+        let first = t.observe(&line(0.0, "disabled", None, "tracking"));
         assert_eq!(first.len(), 1);
         assert!(first[0].message.contains("disabled"), "{first:?}");
         assert!(
-            t.observe(0, &line(0.001, "disabled", None, "tracking"))
+            t.observe(&line(0.001, "disabled", None, "tracking"))
                 .is_empty()
         );
 
-        let e = t.observe(0, &line(1.0, "enabled", None, "tracking"));
+        let e = t.observe(&line(1.0, "enabled", None, "tracking"));
         assert_eq!(e.len(), 1);
         assert_eq!(e[0].level, Level::Info);
         assert!(e[0].message.contains("disabled → enabled"), "{e:?}");
 
-        let e = t.observe(0, &line(2.0, "fault", Some("sensor-stale"), "tracking"));
+        let e = t.observe(&line(2.0, "fault", Some("sensor-stale"), "tracking"));
         assert_eq!(e.len(), 1, "{e:?}");
         assert_eq!(e[0].level, Level::Error);
         assert!(e[0].message.contains("fault sensor-stale"), "{e:?}");
 
-        let e = t.observe(0, &line(3.0, "disabled", None, "zero-force"));
+        let e = t.observe(&line(3.0, "disabled", None, "zero-force"));
         let text: Vec<&str> = e.iter().map(|e| e.message.as_str()).collect();
         assert_eq!(e.len(), 2, "{text:?}");
         assert!(text[0].contains("fault → disabled"), "{text:?}");

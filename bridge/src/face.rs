@@ -2,11 +2,13 @@
 //! is to sit beside it): it gets every sample at its decimation, the status and the events, and relays
 //! commands only through [`crate::relay::Relay`], i.e. through the control socket.
 
-use sead::service::protocol::Status;
 use serde::Serialize;
 
 use crate::events::Event;
-use crate::sead_client::AxisSample;
+use crate::wire::Telemetry;
+
+/// sead's `status` object as it sent it.
+pub type Status = serde_json::Map<String, serde_json::Value>;
 
 /// What the bridge itself reports beside sead's status.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -28,7 +30,7 @@ pub trait Face: Send + Sync {
     /// It wants one sample per `decimation` cycles of each axis.
     fn decimation(&self) -> u32;
     /// One sample, and its JSON line as sead wrote it.
-    fn telemetry(&self, sample: &AxisSample, json: &str);
+    fn telemetry(&self, sample: &Telemetry, json: &str);
     /// sead's status (at the bridge's status interval) and the bridge's own.
     fn status(&self, status: &Status, bridge: &BridgeStatus);
     fn event(&self, event: &Event);

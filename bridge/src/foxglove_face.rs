@@ -14,16 +14,16 @@ use foxglove::websocket::{
     AnyClient, Capability, Parameter, ParameterHandler, SetParametersResponder,
 };
 use foxglove::{Channel, ChannelBuilder, Context, RawChannel, Schema, WebSocketServerHandle};
-use sead::service::protocol::Status;
 
 use crate::config::FoxgloveSettings;
 use crate::events::{Event, Level};
-use crate::face::{BridgeStatus, Face};
+use crate::face::{BridgeStatus, Face, Status};
 use crate::params::{self, Known, ParamRequest};
 use crate::relay::Relay;
-use crate::sead_client::AxisSample;
+use crate::wire::Telemetry;
 
-/// JSON schema of a telemetry message: sead's telemetry line (`TelemetryLine`), forwarded as sead wrote it.
+/// JSON schema of a telemetry message: sead's telemetry line, forwarded as sead wrote it (scripts/bridge-tests.sh
+/// checks these properties against the lines of a running sead).
 pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object","properties":{
 "axis":{"type":"integer","description":"axis index (absent: 0)"},
 "t_s":{"type":"number","description":"loop time, s"},
@@ -38,7 +38,7 @@ pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object",
 "wake_latency_us":{"type":"number","description":"loop wake-up latency, us"},
 "compute_us":{"type":"number","description":"cycle compute time, us"}}}"#;
 
-/// JSON schema of `/sead/status`: sead's `status` reply object (docs/control-socket.md).
+/// JSON schema of `/sead/status`: sead's `status` reply object (docs/control-socket.md; checked likewise).
 pub const STATUS_SCHEMA: &str = r#"{"title":"sead.Status","type":"object","properties":{
 "state":{"type":"string"},"fault":{"type":["string","null"]},"mode":{"type":"string"},
 "time_s":{"type":"number"},"cycles":{"type":"integer"},"overruns":{"type":"integer"},
@@ -280,7 +280,7 @@ impl Face for FoxgloveFace {
         self.decimation
     }
 
-    fn telemetry(&self, sample: &AxisSample, json: &str) {
+    fn telemetry(&self, sample: &Telemetry, json: &str) {
         if let Some(c) = self.axis_channel(sample.axis) {
             c.log(json.as_bytes());
         }
@@ -322,8 +322,6 @@ impl Face for FoxgloveFace {
 mod tests {
     use std::collections::BTreeSet;
 
-    use sead::service::protocol::TelemetryLine;
-
     use super::*;
 
     fn properties(schema: &str) -> BTreeSet<String> {
@@ -341,31 +339,10 @@ mod tests {
         v.as_object().unwrap().keys().cloned().collect()
     }
 
-    fn line() -> TelemetryLine {
-        TelemetryLine {
-            t_s: 0.0,
-            ref_n: 0.0,
-            force_n: 0.0,
-            cmd_nm: 0.0,
-            d_hat: 0.0,
-            alpha_hat: 0.0,
-            state: "disabled".into(),
-            fault: None,
-            mode: "tracking".into(),
-            wake_latency_us: 0.0,
-            compute_us: 0.0,
-        }
-    }
-
     #[test]
-    fn the_schemas_name_exactly_the_fields_sead_sends() {
-        let mut telemetry = keys(&line());
-        telemetry.insert("axis".into());
-        assert_eq!(properties(TELEMETRY_SCHEMA), telemetry);
-        // Status grows (per-axis blocks); the schema must not name what it lacks.
-        let status = keys(&Status::default());
-        assert!(properties(STATUS_SCHEMA).is_subset(&status), "{status:?}");
+    fn the_bridge_schema_names_exactly_its_fields() {
         assert_eq!(properties(BRIDGE_SCHEMA), keys(&BridgeStatus::default()));
+        assert!(properties(TELEMETRY_SCHEMA).contains("axis"));
     }
 
     /// Every message path of the saved layout is a topic the bridge advertises and a field it carries.

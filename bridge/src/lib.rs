@@ -4,7 +4,8 @@
 //! Foxglove now; another (zenoh) sits beside it on the same telemetry, status and events.
 //!
 //! - `config` — `--config FILE` → validated `Settings`
-//! - `sead_client` — the control socket's client; `relay` — the faces' one way to command sead
+//! - `wire` — sead's socket format, as far as the bridge speaks it; `sead_client` — the socket's client;
+//!   `relay` — the faces' one way to command sead
 //! - `bridge` — subscription + status poll, reconnect with `backoff`; `gaps`, `events` — pure counters
 //! - `face`, `foxglove_face`, `params` — the faces and the parameters they show
 
@@ -18,3 +19,4 @@ pub mod gaps;
 pub mod params;
 pub mod relay;
 pub mod sead_client;
+pub mod wire;

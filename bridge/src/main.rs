@@ -26,10 +26,7 @@ struct Cli {
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,foxglove=warn".into()),
-        )
+        .with_max_level(tracing::Level::INFO)
         .init();
     let cli = Cli::parse();
     let settings = config::load(&cli.config)?;

@@ -1,10 +1,9 @@
 //! Not real-time. The parameters a face shows and may set: `mode` (a mode's name) and `gains.<key>` (sead's
 //! gain keys). Pure: Foxglove parameters ↔ sead's `mode` / `gains` requests; ranges are sead's to check.
 
+use crate::face::Status;
+use crate::wire::{GainKeys, MODES, Reply, Request, status_mode};
 use foxglove::websocket::{Parameter, ParameterValue};
-use sead::control::ModeKind;
-use sead::service::config::GainKeys;
-use sead::service::protocol::{Reply, Request, Status};
 
 pub const MODE: &str = "mode";
 /// The gain parameters, in sead's key order.
@@ -76,15 +75,18 @@ impl Known {
                     self.gains = g;
                 }
             }
-            Request::Mode { mode, .. } => self.mode = Some(mode.name().to_string()),
+            Request::Mode { mode } => self.mode = Some(mode.clone()),
             _ => {}
         }
     }
 
     /// Take in the mode `status` shows; `true` when it changed.
     pub fn learn_status(&mut self, status: &Status) -> bool {
-        let changed = self.mode.as_deref() != Some(status.mode.as_str());
-        self.mode = Some(status.mode.clone());
+        let Some(mode) = status_mode(status) else {
+            return false;
+        };
+        let changed = self.mode.as_deref() != Some(mode);
+        self.mode = Some(mode.to_string());
         changed
     }
 }
@@ -92,7 +94,7 @@ impl Known {
 /// A client's set, as sead requests.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ParamRequest {
-    pub mode: Option<ModeKind>,
+    pub mode: Option<String>,
     pub gains: GainKeys,
     names: Vec<String>,
 }
@@ -105,14 +107,8 @@ impl ParamRequest {
             let names = self.names.iter().filter(|n| *n != MODE).cloned().collect();
             out.push((Request::Gains(self.gains), names));
         }
-        if let Some(mode) = self.mode {
-            out.push((
-                Request::Mode {
-                    mode,
-                    stiffness_nm_per_deg: None,
-                },
-                vec![MODE.to_string()],
-            ));
+        if let Some(mode) = &self.mode {
+            out.push((Request::Mode { mode: mode.clone() }, vec![MODE.to_string()]));
         }
         out
     }
@@ -134,9 +130,13 @@ pub fn parse_set(parameters: &[Parameter]) -> Result<ParamRequest, String> {
                     "sead-bridge: {MODE} must be a string, got {value:?}"
                 ));
             };
-            req.mode = Some(ModeKind::from_name(m).ok_or_else(|| {
-                format!("sead-bridge: mode {m:?} is not one of tracking, zero-force, impedance")
-            })?);
+            if !MODES.contains(&m.as_str()) {
+                return Err(format!(
+                    "sead-bridge: mode {m:?} is not one of {}",
+                    MODES.join(", ")
+                ));
+            }
+            req.mode = Some(m.clone());
         } else if let Some(slot) = gain_slot(&mut req.gains, name) {
             *slot = Some(match value {
                 Some(ParameterValue::Float64(v)) => *v,
@@ -203,13 +203,15 @@ mod tests {
     fn known_values_come_from_replies_and_status() {
         let mut k = Known::default();
         assert!(k.parameters(&[]).is_empty(), "nothing known yet");
-        let mut status = Status {
-            mode: "tracking".into(),
-            ..Status::default()
-        };
+        let mut status = Status::new();
+        assert!(
+            !k.learn_status(&status),
+            "a status without a mode changes nothing"
+        );
+        status.insert("mode".into(), "tracking".into());
         assert!(k.learn_status(&status));
         assert!(!k.learn_status(&status));
-        status.mode = "impedance".into();
+        status.insert("mode".into(), "impedance".into());
         assert!(k.learn_status(&status));
         let ran = GainKeys {
             wc: Some(15.0),
@@ -217,7 +219,14 @@ mod tests {
             alpha0: Some(1e6),
             ..GainKeys::default()
         };
-        k.learn(&Request::Gains(GainKeys::default()), &Reply::gains(ran));
+        k.learn(
+            &Request::Gains(GainKeys::default()),
+            &Reply {
+                ok: true,
+                gains: Some(ran),
+                ..Reply::default()
+            },
+        );
         let names: Vec<String> = k.parameters(&[]).iter().map(|p| p.name.clone()).collect();
         assert_eq!(names, ["mode", "gains.wc", "gains.wo", "gains.alpha0"]);
         let wc = k.parameters(&["gains.wc".into()]);

@@ -5,9 +5,8 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use sead::service::protocol::{Reply, Request};
-
 use crate::sead_client::{ClientError, SeadClient};
+use crate::wire::{Reply, Request};
 
 pub struct Relay {
     socket: PathBuf,

@@ -1,13 +1,12 @@
-//! Not real-time: a blocking client of sead's control socket (newline-delimited JSON, docs/control-socket.md)
-//! on sead's own wire types, so every request the bridge makes is one sead validates like any other.
+//! Not real-time: a blocking client of sead's control socket (newline-delimited JSON, docs/control-socket.md):
+//! every request the bridge makes is one sead validates like any other client's.
 
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::os::unix::net::UnixStream;
 use std::path::Path;
 use std::time::Duration;
 
-use sead::service::protocol::{Reply, Request, TelemetryLine};
-use serde::Deserialize;
+use crate::wire::{Reply, Request, Telemetry};
 
 /// A reply not back within this is a broken connection (sead answers a loop command within cycles).
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
@@ -102,58 +101,21 @@ impl SeadClient {
     }
 }
 
-/// One telemetry sample as the socket sends it, with the axis it belongs to.
-#[derive(Clone, Debug, PartialEq)]
-pub struct AxisSample {
-    pub axis: usize,
-    pub line: TelemetryLine,
-}
-
-/// Lines before the several-axes protocol carry no `axis`: they are axis 0's.
-#[derive(Deserialize)]
-struct AxisOf {
-    #[serde(default)]
-    axis: usize,
-}
-
-/// Decode one telemetry line.
-pub fn decode_sample(text: &str) -> Result<AxisSample, serde_json::Error> {
-    let line: TelemetryLine = serde_json::from_str(text)?;
-    let AxisOf { axis } = serde_json::from_str(text)?;
-    Ok(AxisSample { axis, line })
-}
-
 /// The telemetry lines of a subscribed connection.
 pub struct TelemetryStream {
     client: SeadClient,
 }
 
 impl TelemetryStream {
-    /// The next sample and its line as sead wrote it (faces may forward the JSON unchanged).
-    pub fn next_sample(&mut self) -> Result<(AxisSample, &str), ClientError> {
+    /// The next sample and its line as sead wrote it (faces forward the JSON unchanged).
+    pub fn next_sample(&mut self) -> Result<(Telemetry, &str), ClientError> {
         let text = self.client.read_line()?;
-        match decode_sample(text) {
+        match serde_json::from_str(text) {
             Ok(s) => Ok((s, text)),
             Err(e) => Err(ClientError::Unreadable {
                 error: e.to_string(),
                 line: text.to_string(),
             }),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_line_without_axis_is_axis_0_and_one_with_it_keeps_it() {
-        let base = r#""t_s":1.5,"ref_n":2.0,"force_n":1.9,"cmd_nm":0.01,"d_hat":0.1,"alpha_hat":1e6,"state":"enabled","fault":null,"mode":"tracking","wake_latency_us":40.0,"compute_us":9.0"#;
-        let s = decode_sample(&format!("{{{base}}}")).unwrap();
-        assert_eq!(s.axis, 0);
-        assert_eq!(s.line.force_n, 1.9);
-        let s = decode_sample(&format!("{{\"axis\":3,{base}}}")).unwrap();
-        assert_eq!(s.axis, 3);
-        assert!(decode_sample("{\"t_s\":1}").is_err());
     }
 }

@@ -142,10 +142,13 @@ def telemetry_rate(c, decimation, seconds=5.0):
     nominal = PERIOD_S * decimation
     lost = sum(max(0, round(s / nominal) - 1) for s in steps)
     fields = set(samples[0]) if samples else set()
-    check("telemetry channel is JSON with the sead.Telemetry schema",
+    schema = set(json.loads(c.channels[topic]["schema"])["properties"])
+    check("telemetry channel is JSON, its schema names exactly the fields sead sends (axis optional)",
           c.channels[topic]["encoding"] == "json" and c.channels[topic]["schemaName"] == "sead.Telemetry"
+          and schema - {"axis"} == fields - {"axis"}
           and {"t_s", "ref_n", "force_n", "cmd_nm", "d_hat", "alpha_hat", "state", "mode",
-               "wake_latency_us", "compute_us"} <= fields, f"fields {sorted(fields)}")
+               "wake_latency_us", "compute_us"} <= fields,
+          f"fields {sorted(fields)}, schema {sorted(schema)}")
     check(f"telemetry at decimation {decimation}: every second ≥ 90 % of {expected:.0f}",
           min(buckets) >= 0.9 * expected,
           f"per second {buckets}, {len(got)} in {seconds:.0f} s, {lost} missing by t_s (the loop's missed periods included)")
@@ -179,9 +182,12 @@ def run(c, args):
     events_sub = c.subscribe("/sead/events")
 
     telemetry_rate(c, args.decimation)
-    check("status channel carries sead's status",
-          any("cycles" in json.loads(p) for _, p in c.messages.get(status_sub, [])),
-          f"{len(c.messages.get(status_sub, []))} status messages")
+    statuses = [json.loads(p) for _, p in c.messages.get(status_sub, [])]
+    status_schema = set(json.loads(c.channels["/sead/status"]["schema"])["properties"])
+    direct = set(sead_status(args.socket))
+    check("status channel carries sead's status; its schema names only fields sead's status has",
+          statuses and set(statuses[-1]) == direct and status_schema <= direct,
+          f"{len(statuses)} status messages, schema beyond sead's: {sorted(status_schema - direct)}")
 
     before = sead_status(args.socket)["mode"]
     params = c.get_parameters("get-1")

@@ -1,0 +1,125 @@
+//! Not real-time. sead's control-socket wire format (docs/control-socket.md), only as much as the bridge
+//! speaks. Written here instead of taken from sead's `service::protocol`: depending on the sead crate
+//! compiled sead's whole tree a second time under the bridge's features (nalgebra, ethercrab, sead itself:
+//! +7 min of release build here), for five small types. What the bridge does not read it forwards as sead
+//! wrote it (telemetry lines, the status object), so it cannot drift from sead there; the rest is checked
+//! against a running sead by scripts/bridge-tests.sh.
+
+use serde::{Deserialize, Serialize};
+
+/// Largest decimation sead accepts on `subscribe`.
+pub const MAX_DECIMATION: u32 = 10_000;
+/// The modes sead knows (`ModeKind::name`); sead validates what is sent.
+pub const MODES: [&str; 3] = ["tracking", "zero-force", "impedance"];
+
+/// The requests the bridge makes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "cmd", rename_all = "kebab-case")]
+pub enum Request {
+    Status {},
+    Subscribe { decimation: u32 },
+    Mode { mode: String },
+    Gains(GainKeys),
+}
+
+/// sead's gain keys (the body of `gains`, and what its reply says the law runs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GainKeys {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wc: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wo: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha0: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kp: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ki: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kd: Option<f64>,
+}
+
+/// One reply line.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+pub struct Reply {
+    pub ok: bool,
+    #[serde(default)]
+    pub error: Option<String>,
+    /// `status`: the object as sead sent it (forwarded whole; the bridge reads `mode`).
+    #[serde(default)]
+    pub status: Option<serde_json::Map<String, serde_json::Value>>,
+    #[serde(default)]
+    pub gains: Option<GainKeys>,
+}
+
+/// The mode a status object shows.
+pub fn status_mode(status: &serde_json::Map<String, serde_json::Value>) -> Option<&str> {
+    status.get("mode").and_then(|m| m.as_str())
+}
+
+/// What the bridge reads of a telemetry line (the line itself is forwarded unchanged).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct Telemetry {
+    /// Lines before the several-axes protocol carry no `axis`: they are axis 0's.
+    #[serde(default)]
+    pub axis: usize,
+    pub t_s: f64,
+    pub state: String,
+    #[serde(default)]
+    pub fault: Option<String>,
+    pub mode: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_are_written_as_sead_reads_them() {
+        let cases = [
+            (Request::Status {}, r#"{"cmd":"status"}"#),
+            (
+                Request::Subscribe { decimation: 10 },
+                r#"{"cmd":"subscribe","decimation":10}"#,
+            ),
+            (
+                Request::Mode {
+                    mode: "zero-force".into(),
+                },
+                r#"{"cmd":"mode","mode":"zero-force"}"#,
+            ),
+            (
+                Request::Gains(GainKeys {
+                    wc: Some(12.0),
+                    ..GainKeys::default()
+                }),
+                r#"{"cmd":"gains","wc":12.0}"#,
+            ),
+        ];
+        for (req, line) in cases {
+            assert_eq!(serde_json::to_string(&req).unwrap(), line);
+        }
+    }
+
+    #[test]
+    fn replies_and_lines_as_sead_writes_them() {
+        let r: Reply = serde_json::from_str(
+            r#"{"ok":true,"gains":{"wc":12.0,"wo":240.0,"alpha0":1000000.0}}"#,
+        )
+        .unwrap();
+        assert_eq!(r.gains.unwrap().wo, Some(240.0));
+        let r: Reply = serde_json::from_str(r#"{"ok":false,"error":"busy"}"#).unwrap();
+        assert_eq!((r.ok, r.error.as_deref()), (false, Some("busy")));
+        let r: Reply =
+            serde_json::from_str(r#"{"ok":true,"status":{"state":"enabled","mode":"impedance"}}"#)
+                .unwrap();
+        assert_eq!(status_mode(r.status.as_ref().unwrap()), Some("impedance"));
+
+        let base = r#""t_s":1.5,"ref_n":2.0,"force_n":1.9,"cmd_nm":0.01,"d_hat":0.1,"alpha_hat":1e6,"state":"enabled","fault":null,"mode":"tracking","wake_latency_us":40.0,"compute_us":9.0"#;
+        let t: Telemetry = serde_json::from_str(&format!("{{{base}}}")).unwrap();
+        assert_eq!((t.axis, t.t_s, t.state.as_str()), (0, 1.5, "enabled"));
+        let t: Telemetry = serde_json::from_str(&format!("{{\"axis\":3,{base}}}")).unwrap();
+        assert_eq!(t.axis, 3);
+        assert!(serde_json::from_str::<Telemetry>(r#"{"t_s":1}"#).is_err());
+    }
+}
