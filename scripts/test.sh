@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints (the whole workspace: sead and sead-bridge),
+# The one test command, locally and in CI: formatting and lints (sead, and sead-bridge, the workspace member),
 # every test, the live view end to end (sead + sead-bridge + a WebSocket client), the systemd units, the
 # EtherCAT tests over veth in a network namespace, then the vcan tests (on the host's vcan0, or in a QEMU
 # guest where this kernel has no CAN). Stops at the first failing step.
@@ -37,8 +37,13 @@ rustc --version
 section "cargo fmt --all --check"
 cargo fmt --all --check
 
-section "cargo clippy --workspace --all-targets -- -D warnings"
-cargo clippy --workspace --all-targets -- -D warnings
+section "cargo clippy --all-targets -- -D warnings"
+cargo clippy --all-targets -- -D warnings
+
+# The workspace's other member on its own: `--workspace` would unify its features with sead's and check
+# sead's whole tree a second time (docs/observability.md, "What the bridge costs CI").
+section "cargo clippy -p sead-bridge --all-targets -- -D warnings"
+cargo clippy -p sead-bridge --all-targets -- -D warnings
 
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
