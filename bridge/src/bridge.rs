@@ -3,6 +3,7 @@
 //! faces' common decimation, handed to each face at its own, with state changes as events; and a status
 //! poll (its own thread) at `status_interval`. Both reconnect with backoff when sead goes away.
 
+use std::convert::Infallible;
 use std::sync::Arc;
 use std::sync::Mutex;
 use std::thread;
@@ -23,8 +24,8 @@ pub fn common_decimation(faces: &[Arc<dyn Face>]) -> u32 {
     faces.iter().map(|f| f.decimation()).fold(0, gcd).max(1)
 }
 
-/// Run the bridge until the process ends.
-pub fn run(settings: &Settings, faces: Vec<Arc<dyn Face>>) -> ! {
+/// Run the bridge until the process ends; `Err` only when its status thread cannot start.
+pub fn run(settings: &Settings, faces: Vec<Arc<dyn Face>>) -> std::io::Result<Infallible> {
     let faces: Arc<[Arc<dyn Face>]> = faces.into();
     let bridge = Arc::new(Mutex::new(BridgeStatus {
         subscribed_decimation: common_decimation(&faces),
@@ -34,8 +35,7 @@ pub fn run(settings: &Settings, faces: Vec<Arc<dyn Face>>) -> ! {
         let (faces, bridge, settings) = (faces.clone(), bridge.clone(), settings.clone());
         thread::Builder::new()
             .name("bridge-status".into())
-            .spawn(move || poll_status(&settings, &faces, &bridge))
-            .expect("cannot start the status thread");
+            .spawn(move || poll_status(&settings, &faces, &bridge))?;
     }
     stream_telemetry(settings, &faces, &bridge)
 }

@@ -56,6 +56,23 @@ pub const BRIDGE_SCHEMA: &str = r#"{"title":"sead.BridgeStatus","type":"object",
 "telemetry_received":{"type":"integer"},"telemetry_lost":{"type":"integer"},
 "reconnects":{"type":"integer"}}}"#;
 
+/// Why the Foxglove face could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum FaceError {
+    #[error("foxglove.listen = {addr}: {source}")]
+    Listen {
+        addr: std::net::SocketAddr,
+        source: foxglove::FoxgloveError,
+    },
+    #[error("channel {topic}: {source}")]
+    Channel {
+        topic: String,
+        source: foxglove::FoxgloveError,
+    },
+    #[error("cannot start the relay thread: {0}")]
+    Thread(std::io::Error),
+}
+
 pub fn telemetry_topic(axis: usize) -> String {
     format!("/sead/axis{axis}/telemetry")
 }
@@ -65,12 +82,16 @@ fn json_channel(
     topic: &str,
     title: &str,
     schema: &'static str,
-) -> anyhow::Result<Arc<RawChannel>> {
-    Ok(ChannelBuilder::new(topic)
+) -> Result<Arc<RawChannel>, FaceError> {
+    ChannelBuilder::new(topic)
         .context(ctx)
         .message_encoding("json")
         .schema(Schema::new(title, "jsonschema", schema.as_bytes()))
-        .build_raw()?)
+        .build_raw()
+        .map_err(|source| FaceError::Channel {
+            topic: topic.to_string(),
+            source,
+        })
 }
 
 /// The parameters' state shared by the server's handler and the face.
@@ -160,7 +181,10 @@ pub struct FoxgloveFace {
 
 impl FoxgloveFace {
     /// Start the server on `settings.listen`; with `allow_set`, `relay` carries the sets to sead.
-    pub fn start(settings: &FoxgloveSettings, relay: Option<Arc<Relay>>) -> anyhow::Result<Self> {
+    pub fn start(
+        settings: &FoxgloveSettings,
+        relay: Option<Arc<Relay>>,
+    ) -> Result<Self, FaceError> {
         let ctx = Context::new();
         let jobs = match (settings.allow_set, relay) {
             (true, Some(relay)) => {
@@ -175,7 +199,8 @@ impl FoxgloveFace {
                                 apply(p, &relay, job);
                             }
                         }
-                    })?;
+                    })
+                    .map_err(FaceError::Thread)?;
                 Some((Mutex::new(tx), params_slot))
             }
             _ => None,
@@ -214,7 +239,10 @@ impl FoxgloveFace {
                 settings.allow_set.to_string(),
             )]))
             .start_blocking()
-            .map_err(|e| anyhow::anyhow!("foxglove.listen = {}: {e}", settings.listen))?;
+            .map_err(|source| FaceError::Listen {
+                addr: settings.listen,
+                source,
+            })?;
         // The handler publishes what it learns through the server, which lives as long as the process.
         let _ = params.server.set(server);
         Ok(Self {

@@ -58,5 +58,5 @@ fn main() -> anyhow::Result<()> {
         settings.socket.display()
     );
     let faces: Vec<Arc<dyn Face>> = vec![Arc::new(face)];
-    bridge::run(&settings, faces)
+    match bridge::run(&settings, faces).context("starting the bridge's status thread")? {}
 }
