@@ -1,5 +1,5 @@
-//! Not real-time. The Foxglove face: the `foxglove` crate's WebSocket server (protocol
-//! `foxglove.websocket.v1`) with one JSON telemetry channel per axis (`/sead/axis<N>/telemetry`, made
+//! Not real-time. The Foxglove face: the `foxglove` crate's WebSocket server (the v1 protocol, which the
+//! crate negotiates as `foxglove.sdk.v1`) with one JSON telemetry channel per axis (`/sead/axis<N>/telemetry`, made
 //! when the axis first appears), `/sead/status` and `/sead/bridge` at the status interval, and
 //! `/sead/events` as `foxglove.Log`. Parameters `mode` and `gains.*` are shown; set only with
 //! `allow_set`, through the [`Relay`] (sead validates; its refusal is shown to the client as an error).
