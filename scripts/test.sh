@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting, lints, every test, MCAP recordings read back by an
-# independent reader, the systemd units, the EtherCAT tests over veth in a network namespace, then the vcan
+# The one test command, locally and in CI: formatting and lints (sead, and sead-bridge, the workspace member),
+# every test, MCAP recordings read back by an independent reader, the live view end to end (sead + sead-bridge
+# + a WebSocket client), the systemd units, the EtherCAT tests over veth in a network namespace, then the vcan
 # tests (on the host's vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing
 # step.
 # Arguments go to the vcan test binary (see scripts/vcan-tests.sh).
@@ -34,11 +35,16 @@ done
 cargo --version
 rustc --version
 
-section "cargo fmt --check"
-cargo fmt --check
+section "cargo fmt --all --check"
+cargo fmt --all --check
 
 section "cargo clippy --all-targets -- -D warnings"
 cargo clippy --all-targets -- -D warnings
+
+# The workspace's other member on its own: `--workspace` would unify its features with sead's and check
+# sead's whole tree a second time (docs/observability.md, "What the bridge costs CI").
+section "cargo clippy -p sead-bridge --all-targets -- -D warnings"
+cargo clippy -p sead-bridge --all-targets -- -D warnings
 
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
@@ -52,6 +58,10 @@ cargo test 2>&1 | tee -a "$results"
 
 section "MCAP recordings read back by the mcap Python package (scripts/mcap-tests.sh)"
 scripts/mcap-tests.sh 2>&1 | tee -a "$results"
+
+# Before the units: it builds target/debug/sead-bridge, which check-units.sh verifies with its unit.
+section "live view: sead + sead-bridge + a WebSocket client (scripts/bridge-tests.sh)"
+scripts/bridge-tests.sh 2>&1 | tee -a "$results"
 
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh
