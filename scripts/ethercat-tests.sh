@@ -53,6 +53,7 @@ cleanup() {
     pids=$(ip netns pids "$ns" 2>/dev/null || true)
     [[ -z $pids ]] || kill -KILL $pids 2>/dev/null || true
     ip netns del "$ns" 2>/dev/null || true
+    [[ -z ${sim_log:-} ]] || rm -f "$sim_log"
     exit "$rc"
 }
 trap cleanup EXIT
@@ -74,7 +75,10 @@ done
 # the host allows it: on a shared non-real-time VM a normal-priority simulator answers late now and then.
 rt=()
 if chrt -f 1 true 2>/dev/null; then rt=(chrt -f 70); fi
-ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB &
+# Its log (watchdog expiries with their time) is read by ecat_daemon (SEAD_ESC_LOG) and shown here too;
+# ecat_daemon makes it drop out of OP with SIGUSR1 (SEAD_ESC_PID).
+sim_log=$(mktemp /tmp/sea-sim-ethercat.XXXXXX.log)
+ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB 2> >(tee "$sim_log" >&2) &
 sim_pid=$!
 sleep 0.3
 kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }
@@ -90,7 +94,7 @@ in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
 log "EthercatActuators on ecA: allocations in the cyclic phase, round trip"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$alloc_bin" "${test_args[@]}"
 log "the sead binary over EtherCAT on ecA"
-in_ns env SEAD_ETHERCAT_IFACE=ecA "$daemon_bin" "${test_args[@]}"
+in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" SEAD_ESC_LOG="$sim_log" "$daemon_bin" "${test_args[@]}"
 
 # SOEM, the other common MainDevice, through pysoem (a wheel from PyPI; installed here when missing).
 if ! python3 -c 'import pysoem' 2>/dev/null; then

@@ -190,3 +190,220 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     );
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
+
+/// The simulator the script started (`SEAD_ESC_PID`) and its log (`SEAD_ESC_LOG`).
+fn simulator() -> (nix::unistd::Pid, PathBuf) {
+    let pid: i32 = std::env::var("SEAD_ESC_PID")
+        .expect("SEAD_ESC_PID: the simulator's PID (scripts/ethercat-tests.sh)")
+        .parse()
+        .expect("a PID");
+    let log = std::env::var("SEAD_ESC_LOG").expect("SEAD_ESC_LOG: the simulator's log");
+    (nix::unistd::Pid::from_raw(pid), PathBuf::from(log))
+}
+
+fn ecat_config(dir: &Path, name: &str) -> (Run, serde_json::Value) {
+    let iface = iface();
+    start(dir, name, include_str!("../config/ethercat.toml"), |t| {
+        t.replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
+            .replace("lost_cycles = 2", "lost_cycles = 10")
+            .replace("stale_cycles = 2", "stale_cycles = 10")
+    })
+}
+
+/// Wait up to `secs` for `pred` on the status.
+fn wait_status(sock: &Path, secs: u64, pred: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
+    let t = Instant::now();
+    let mut last = serde_json::Value::Null;
+    while t.elapsed() < Duration::from_secs(secs) {
+        if let Some(j) = status(sock) {
+            if pred(&j) {
+                return j;
+            }
+            last = j;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    last
+}
+
+/// CSV rows as (t_s, cmd_nm, state, fault).
+fn rows(csv: &Path) -> Vec<(f64, f64, String, String)> {
+    let text = std::fs::read_to_string(csv).expect("recording");
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (t, c, s, f) = (col("t_s"), col("cmd_nm"), col("state"), col("fault"));
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (
+                v[t].parse().unwrap_or(f64::NAN),
+                v[c].parse().unwrap_or(f64::NAN),
+                v[s].to_string(),
+                v[f].to_string(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_process() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (sim, _) = simulator();
+    let (run, json) = ecat_config(&dir, "rec");
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    let pid = run.sead.id();
+    let csv = dir.join("rec.csv");
+    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
+    assert!(out.status.success(), "record: {out:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    // The SubDevice drops out of OP (SAFE-OP + AL status code 0x001A).
+    nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1).expect("SIGUSR1 to the simulator");
+    let faulted = wait_status(&run.sock, 5, |j| j["state"] == "fault");
+    assert_eq!(faulted["state"], "fault", "{faulted}");
+    assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
+    std::thread::sleep(Duration::from_millis(300));
+    let out = seactl(&run.sock, &["record", "stop"]);
+    assert!(out.status.success(), "record stop: {out:?}");
+    let r = rows(&csv);
+    let first = r
+        .iter()
+        .position(|row| row.2 == "fault")
+        .expect("a faulted row in the recording");
+    assert!(first > 100, "enabled before the drop ({first} rows)");
+    assert_eq!(r[first - 1].2, "enabled", "the row before the fault");
+    // Zero torque from the cycle that saw the SubDevice out of OP on, for as long as the fault holds.
+    let nonzero = r[first..]
+        .iter()
+        .filter(|row| row.1 != 0.0)
+        .count();
+    eprintln!(
+        "left OP: fault '{}' at t = {:.3} s, command {} Nm in that cycle, {} later rows all zero: {}",
+        r[first].3,
+        r[first].0,
+        r[first].1,
+        r.len() - first,
+        nonzero == 0
+    );
+    assert_eq!(nonzero, 0, "torque after the fault");
+
+    // The recovery thread brings the segment back; a reset is refused (the fault kept) until then.
+    let t = Instant::now();
+    let mut back = serde_json::Value::Null;
+    while t.elapsed() < Duration::from_secs(10) {
+        let _ = seactl(&run.sock, &["reset"]);
+        back = status(&run.sock).unwrap_or_default();
+        if back["state"] == "disabled" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(back["state"], "disabled", "reset after recovery: {back}");
+    let out = seactl(&run.sock, &["enable"]);
+    assert!(out.status.success(), "enable: {out:?}");
+    let enabled = wait_status(&run.sock, 5, |j| j["state"] == "enabled");
+    assert_eq!(enabled["state"], "enabled", "enabled again: {enabled}");
+    eprintln!(
+        "recovered, reset and enabled {:.2} s after the drop",
+        t.elapsed().as_secs_f64() + 0.3
+    );
+    let csv2 = dir.join("rec2.csv");
+    run.record(&csv2, 3);
+    let (rmse_after, n) = rmse(&csv2, 0.5);
+    assert_eq!(run.sead.id(), pid, "the same sead process");
+    let (st, log) = run.stop();
+    eprintln!("20 N sine after the recovery: RMSE {rmse_after:.3} N over {n} samples");
+    assert!(st.success(), "exit {st:?}: {log}");
+    assert!(log.contains("segment back in OP"), "{log}");
+    assert!(log.contains("1 recoveries"), "{log}");
+    assert!(n > 2000, "{n} samples");
+    assert!(rmse_after < 3.0, "tracking after recovery: RMSE {rmse_after:.3} N");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (_, sim_log) = simulator();
+    let (mut run, json) = ecat_config(&dir, "kill");
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    // Torque flowing: the sine's command is not zero most of the time.
+    let j = wait_status(&run.sock, 5, |j| {
+        j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3)
+    });
+    assert!(j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3), "{j}");
+    let before = std::fs::read_to_string(&sim_log).expect("simulator log");
+    let expiries_before = before.matches("SM watchdog expired").count();
+    let killed_at = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("clock");
+    let killed_ns = killed_at.tv_sec() as u64 * 1_000_000_000 + killed_at.tv_nsec() as u64;
+    run.sead.kill().expect("SIGKILL");
+    let _ = run.sead.wait();
+    // The configured SM watchdog is 100 ms; the simulator logs its expiry.
+    let t = Instant::now();
+    let mut line = None;
+    while t.elapsed() < Duration::from_secs(3) && line.is_none() {
+        std::thread::sleep(Duration::from_millis(50));
+        let text = std::fs::read_to_string(&sim_log).expect("simulator log");
+        line = text
+            .lines()
+            .filter(|l| l.contains("SM watchdog expired"))
+            .nth(expiries_before)
+            .map(str::to_string);
+    }
+    let line = line.expect("the simulator's SM watchdog expired after SIGKILL");
+    let at: u64 = line
+        .split("monotonic ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .expect("time stamp");
+    let after_kill_ms = (at as f64 - killed_ns as f64) / 1e6;
+    eprintln!("SIGKILL → {line} ({after_kill_ms:.1} ms after the kill)");
+    assert!(line.contains("torque actual 0 per mille"), "{line}");
+    assert!(
+        (0.0..=150.0).contains(&after_kill_ms),
+        "watchdog {after_kill_ms:.1} ms after the kill (configured 100 ms)"
+    );
+    let _ = std::fs::remove_file(&run.sock);
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-10s-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (run, json) = ecat_config(&dir, "wkc");
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    let c0 = json["cycles"].as_u64().expect("cycles");
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(10));
+    let j = status(&run.sock).expect("status");
+    let dt = t0.elapsed().as_secs_f64();
+    let cycles = j["cycles"].as_u64().expect("cycles") - c0;
+    let rate = cycles as f64 / dt;
+    let (st, log) = run.stop();
+    let stats = log
+        .lines()
+        .find(|l| l.contains("working-counter errors"))
+        .unwrap_or_else(|| panic!("link counts in the log: {log}"))
+        .to_string();
+    eprintln!("{cycles} cycles in {dt:.2} s ({rate:.1}/s); {stats}");
+    assert!(st.success(), "exit {st:?}: {log}");
+    assert_eq!(j["state"], "enabled", "{j}");
+    assert!(cycles >= 10_000, "{cycles} cycles");
+    assert!((990.0..=1010.0).contains(&rate), "{rate:.1} cycles/s");
+    assert!(stats.contains(" 0 working-counter errors"), "{stats}");
+    assert!(stats.contains(" 0 not in OP"), "{stats}");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}

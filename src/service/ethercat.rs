@@ -1,6 +1,7 @@
 //! Service side. `bus.kind = "ethercat"`: the settings → [`EthercatSetup`], the MainDevice on the
-//! interface (sead's TX/RX thread `sead-ecat-io`, `io::ethercat::raw`, not real-time), and the
-//! start-up to OP before the loop starts; the one place `EthercatActuators` is built from the settings.
+//! interface (`io::ethercat::raw`, driven by the thread that waits: this one at start-up, the loop's
+//! after), the start-up to OP before the loop starts, and the `sead-ecat-recovery` thread
+//! (`io::ethercat::recovery`); the one place `EthercatActuators` is built from the settings.
 
 use std::time::Duration;
 
@@ -9,6 +10,7 @@ use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, RetryBehaviour, Timeou
 use nix::sys::signal::{SigSet, Signal};
 
 use crate::io::ethercat::raw::{PduLink, RawSocket};
+use crate::io::ethercat::recovery::Recovery;
 use crate::io::ethercat::start::bring_up;
 use crate::io::ethercat::{EthercatActuators, EthercatSetup, Segment, StartError, SubDeviceSelect};
 use crate::service::config::{EthercatSettings, Settings, SubDeviceAddress};
@@ -32,6 +34,8 @@ pub enum EthercatError {
     },
     #[error("EtherCAT PDU storage: {0}")]
     Thread(std::io::Error),
+    #[error("starting the EtherCAT recovery thread: {0}")]
+    Recovery(std::io::Error),
     #[error("blocking signals before the EtherCAT start-up: {0}")]
     Signals(nix::Error),
     #[error("EtherCAT start-up on {iface}: {error}")]
@@ -120,6 +124,7 @@ pub fn ethercat_actuators(
         "bus: EtherCAT on {} — SubDevice {index} in OP, cyclic synchronous torque",
         e.iface
     );
+    let recovery = Recovery::spawn(md, e.state_timeout, now).map_err(EthercatError::Recovery)?;
     Ok(EthercatActuators::new(
         Segment {
             md,
@@ -127,6 +132,7 @@ pub fn ethercat_actuators(
             group,
             index,
         },
+        recovery,
         link,
         now,
         e.pdu_timeout,

@@ -3,22 +3,22 @@
 //! that hands each received frame and the monotonic clock to the ESC and sends its reply back out of the
 //! same interface, as the last SubDevice of a segment returns the frame. Frames the socket sees going
 //! out (its own replies) are skipped. Timers (SM watchdog, SYNC0) run from `poll` between frames.
-//! Needs CAP_NET_RAW. SIGINT / SIGTERM end it.
+//! Needs CAP_NET_RAW. SIGINT / SIGTERM end it; SIGUSR1 makes the SubDevice drop out of OP (AL status
+//! code 0x001A) at once. Each SM watchdog expiry is logged with its CLOCK_MONOTONIC time, the time since
+//! the last frame and the drive's torque actual.
 //!
 //! Behind the ESC sits the simulated drive, sensor board and plant of `sea-sim run` (`SimDrive` over
 //! `SimNode`, default parameters, lockstep: one plant period per SYNC0 or per outputs buffer), or with
 //! `--demo` the small `DemoDrive`.
 
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
 use sead::sim::SimParams;
 use sead::sim::config::SimConfig;
 use sead::sim::ethercat::demo::{self, DemoDrive};
-use sead::sim::ethercat::esc::ETHERTYPE_ECAT;
+use sead::io::ethercat::raw::RawSocket;
 use sead::sim::ethercat::sim_drive::sim_esc;
 use sead::sim::ethercat::{AlStatusCode, Esc, EscApplication, FrameError};
 
@@ -57,9 +57,26 @@ pub struct Args {
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
+/// SIGUSR1: the SubDevice drops out of OP now (a test's fault injection on a running simulator).
+static DROP_OUT: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
+}
+
+extern "C" fn on_usr1(_: libc::c_int) {
+    DROP_OUT.store(true, Ordering::SeqCst);
+}
+
+/// CLOCK_MONOTONIC (ns): the log's time stamps, comparable with another process's on this machine.
+fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 fn install_signal_handlers() -> anyhow::Result<()> {
@@ -72,136 +89,14 @@ fn install_signal_handlers() -> anyhow::Result<()> {
         // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
         unsafe { sigaction(sig, &action) }.with_context(|| format!("installing {sig} handler"))?;
     }
+    let usr1 = SigAction::new(
+        SigHandler::Handler(on_usr1),
+        SaFlags::empty(),
+        SigSet::empty(),
+    );
+    // SAFETY: as above.
+    unsafe { sigaction(Signal::SIGUSR1, &usr1) }.context("installing the SIGUSR1 handler")?;
     Ok(())
-}
-
-/// A raw AF_PACKET socket bound to one interface and EtherType 0x88A4.
-struct RawSocket {
-    fd: OwnedFd,
-    ifindex: libc::c_int,
-}
-
-impl RawSocket {
-    fn open(iface: &str) -> anyhow::Result<Self> {
-        let name = std::ffi::CString::new(iface).context("interface name")?;
-        // SAFETY: `name` is a valid NUL-terminated string.
-        let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
-        if ifindex == 0 {
-            bail!(
-                "no interface '{iface}': {}",
-                std::io::Error::last_os_error()
-            );
-        }
-        let proto = ETHERTYPE_ECAT.to_be();
-        // SAFETY: plain socket(2) call; the result is checked.
-        let fd = unsafe {
-            libc::socket(
-                libc::AF_PACKET,
-                libc::SOCK_RAW | libc::SOCK_CLOEXEC,
-                libc::c_int::from(proto),
-            )
-        };
-        if fd < 0 {
-            bail!(
-                "AF_PACKET socket (needs CAP_NET_RAW): {}",
-                std::io::Error::last_os_error()
-            );
-        }
-        // SAFETY: `fd` is a fresh descriptor we own.
-        let fd = unsafe { OwnedFd::from_raw_fd(fd) };
-        let ifindex = ifindex as libc::c_int;
-        let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-        sll.sll_family = libc::AF_PACKET as u16;
-        sll.sll_protocol = proto;
-        sll.sll_ifindex = ifindex;
-        // SAFETY: `sll` is a valid sockaddr_ll of the size passed.
-        let r = unsafe {
-            libc::bind(
-                fd.as_raw_fd(),
-                (&sll as *const libc::sockaddr_ll).cast(),
-                std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t,
-            )
-        };
-        if r < 0 {
-            bail!("binding to '{iface}': {}", std::io::Error::last_os_error());
-        }
-        Ok(Self { fd, ifindex })
-    }
-
-    /// Wait up to `timeout` for a frame that arrived on the interface (not one we sent).
-    fn recv(&self, buf: &mut [u8], timeout: Duration) -> anyhow::Result<Option<usize>> {
-        let mut pfd = libc::pollfd {
-            fd: self.fd.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos().into(),
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-        let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-        if n < 0 {
-            let e = std::io::Error::last_os_error();
-            return if e.kind() == std::io::ErrorKind::Interrupted {
-                Ok(None)
-            } else {
-                Err(e.into())
-            };
-        }
-        if n == 0 {
-            return Ok(None);
-        }
-        let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-        let mut len = std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t;
-        // SAFETY: `buf` and `from` are valid for the sizes passed.
-        let got = unsafe {
-            libc::recvfrom(
-                self.fd.as_raw_fd(),
-                buf.as_mut_ptr().cast(),
-                buf.len(),
-                libc::MSG_DONTWAIT,
-                (&mut from as *mut libc::sockaddr_ll).cast(),
-                &mut len,
-            )
-        };
-        if got < 0 {
-            let e = std::io::Error::last_os_error();
-            return if e.kind() == std::io::ErrorKind::WouldBlock {
-                Ok(None)
-            } else {
-                Err(e.into())
-            };
-        }
-        if from.sll_pkttype == libc::PACKET_OUTGOING {
-            return Ok(None);
-        }
-        Ok(Some(got as usize))
-    }
-
-    fn send(&self, frame: &[u8]) -> anyhow::Result<()> {
-        let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
-        sll.sll_family = libc::AF_PACKET as u16;
-        sll.sll_protocol = ETHERTYPE_ECAT.to_be();
-        sll.sll_ifindex = self.ifindex;
-        sll.sll_halen = 6;
-        sll.sll_addr[..6].copy_from_slice(&frame[..6]);
-        // SAFETY: `frame` and `sll` are valid for the sizes passed.
-        let n = unsafe {
-            libc::sendto(
-                self.fd.as_raw_fd(),
-                frame.as_ptr().cast(),
-                frame.len(),
-                0,
-                (&sll as *const libc::sockaddr_ll).cast(),
-                std::mem::size_of::<libc::sockaddr_ll>() as libc::socklen_t,
-            )
-        };
-        if n < 0 {
-            bail!("sending a reply: {}", std::io::Error::last_os_error());
-        }
-        Ok(())
-    }
 }
 
 /// Seconds → ns for a time flag: finite, not negative, at most a day (and > 0 for the duration).
@@ -252,25 +147,28 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 
 fn serve<A: EscApplication>(mut esc: Esc<A>, args: &Args, what: &str) -> anyhow::Result<()> {
     install_signal_handlers()?;
-    let socket = RawSocket::open(&args.iface)?;
+    let socket = RawSocket::open(&args.iface)
+        .with_context(|| format!("AF_PACKET socket on '{}' (needs CAP_NET_RAW)", args.iface))?;
     eprintln!(
         "sea-sim ethercat: SubDevice '{}' ({what}) on {} (EtherType 0x88A4)",
         demo::ORDER,
         args.iface
     );
-    let start = Instant::now();
+    let t0 = monotonic_ns();
+    let elapsed = || monotonic_ns() - t0;
     let mut drop_at = seconds("--drop-out-of-op-at-s", args.drop_out_of_op_at_s, false)?;
     let mut lose_at = seconds("--lose-frames-at-s", args.lose_frames_at_s, false)?;
     let mut freeze_at = seconds("--freeze-inputs-at-s", args.freeze_inputs_at_s, false)?;
     let end = seconds("--duration-s", args.duration_s, true)?;
     let mut buf = [0u8; 2048];
     let (mut replies, mut dropped) = (0u64, 0u64);
+    let (mut last_frame_ns, mut expiries) = (None::<u64>, 0u64);
     while !STOP.load(Ordering::SeqCst) {
-        let now = start.elapsed().as_nanos() as u64;
+        let now = elapsed();
         if end.is_some_and(|e| now >= e) {
             break;
         }
-        if drop_at.is_some_and(|t| now >= t) {
+        if drop_at.is_some_and(|t| now >= t) || DROP_OUT.swap(false, Ordering::SeqCst) {
             drop_at = None;
             esc.drop_out_of_op(AlStatusCode::SYNC_ERROR);
             eprintln!("sea-sim ethercat: fault: left OP (0x001A)");
@@ -287,18 +185,35 @@ fn serve<A: EscApplication>(mut esc: Esc<A>, args: &Args, what: &str) -> anyhow:
         let wait = esc
             .next_sync0_ns()
             .map_or(1_000_000, |t| t.saturating_sub(now).min(1_000_000));
-        if let Some(n) = socket.recv(&mut buf, Duration::from_nanos(wait))? {
-            let now = start.elapsed().as_nanos() as u64;
+        socket.wait(wait);
+        while let Some(n) = socket.recv(&mut buf).context("receiving")? {
+            let now = elapsed();
+            last_frame_ns = Some(t0 + now);
             match esc.process_frame(&mut buf[..n], now) {
                 Ok(len) => {
-                    socket.send(&buf[..len])?;
+                    socket.send(&buf[..len]).context("sending a reply")?;
                     replies += 1;
                 }
                 Err(FrameError::Lost) => dropped += 1,
                 Err(_) => dropped += 1,
             }
         }
-        esc.poll(start.elapsed().as_nanos() as u64);
+        esc.poll(elapsed());
+        let s = esc.stats();
+        if s.watchdog_expiries > expiries {
+            expiries = s.watchdog_expiries;
+            let at = monotonic_ns();
+            let since = last_frame_ns.map_or(0, |t| at - t);
+            let torque = esc
+                .app()
+                .torque_actual()
+                .map_or("n/a".to_string(), |t| t.to_string());
+            eprintln!(
+                "sea-sim ethercat: SM watchdog expired at monotonic {at} ns, {:.1} ms after the last frame: outputs safe, torque actual {torque} per mille, AL {}",
+                since as f64 / 1e6,
+                esc.al_state()
+            );
+        }
     }
     let s = esc.stats();
     eprintln!(

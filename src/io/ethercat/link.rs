@@ -17,6 +17,8 @@ use crate::io::sensor::{SensorDecoder, SensorError};
 pub enum Exchange<'a> {
     /// No reply within the PDU timeout (or the frame could not be sent).
     Lost,
+    /// No exchange: the segment is with the recovery thread (`recovery`), the fault stays latched.
+    Away,
     Reply {
         working_counter: u16,
         /// The drive's AL state, read in the same frame, is OP.
@@ -62,6 +64,8 @@ pub struct LinkStats {
     pub lost: u64,
     pub wrong_wkc: u64,
     pub not_op: u64,
+    /// Cycles the segment spent with the recovery thread.
+    pub away: u64,
 }
 
 /// What the link needs, fixed at start-up.
@@ -159,6 +163,12 @@ impl DriveLink {
         let mut implausible = false;
         let (mut torque, mut position) = (0, self.feedback.drive.position_counts);
         match ex {
+            Exchange::Away => {
+                self.stats.away += 1;
+                if self.fault.is_none() {
+                    self.latch(EcatFault::LeftOp);
+                }
+            }
             Exchange::Lost => {
                 self.stats.lost += 1;
                 self.lost_in_row = self.lost_in_row.saturating_add(1);

@@ -4,17 +4,22 @@
 //! the same frame: the outputs written by the previous `end_cycle` go out, the inputs come back) and gives
 //! them to the sans-IO [`link::DriveLink`]; `end_cycle` writes the next outputs into the image.
 //!
-//! Who owns what: [`start::bring_up`] (service side, before the loop) owns the group through INIT →
-//! PRE-OP (CoE configuration) → SAFE-OP → OP and hands the OP group to [`EthercatActuators`], which the
-//! loop thread owns from then on. Dropping it (after the loop's safe stop) sends zero torque with the
-//! drive disabled and takes the segment back to INIT.
+//! Who owns the group (ethercrab's typestate, consumed by state changes): [`start::bring_up`] (service
+//! side, before the loop) owns it through INIT → PRE-OP (CoE configuration) → SAFE-OP → OP and hands the
+//! OP group with its PDU link ([`SegmentIo`]) to [`EthercatActuators`], which the loop thread owns from
+//! then on. When the drive's AL state, read in every exchange, is not OP, the loop latches the fault
+//! (zero torque) and hands the `SegmentIo` to the `sead-ecat-recovery` thread ([`recovery`]), which
+//! brings the segment back to OP and hands it back; the loop takes it at a cycle boundary. Dropping
+//! `EthercatActuators` (after the loop's safe stop) takes the segment back from wherever it is, sends
+//! zero torque with the drive disabled and takes the segment back to INIT.
 //!
 //! Architecture invariant: no SDO and no state change on the loop thread while the loop runs; the cycle
-//! allocates nothing of its own (what ethercrab's std PDU path costs per cycle is in docs/performance.md).
+//! allocates nothing of its own and takes no lock (the handover is an atomic pointer swap).
 
 pub mod link;
 pub mod pdo;
 pub mod raw;
+pub mod recovery;
 pub mod start;
 
 use core::time::Duration;
@@ -25,6 +30,8 @@ use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport};
 use link::{DriveLink, Exchange};
 use raw::{PduLink, TxRxStats};
+use recovery::Recovery;
+pub use recovery::SegmentIo;
 
 pub use link::{EcatFault, LinkConfig, LinkStats};
 pub use start::{EthercatSetup, StartError, SubDeviceSelect};
@@ -40,7 +47,11 @@ pub type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op>;
 /// One drive on an EtherCAT segment: one axis.
 pub struct EthercatActuators {
     md: &'static MainDevice<'static>,
-    group: Option<OpGroup>,
+    /// `None` while the recovery thread has it (or after shut-down).
+    io: Option<Box<SegmentIo>>,
+    recovery: Recovery,
+    /// The link's counts when it was last here.
+    frame_stats: TxRxStats,
     /// The drive's index in the group.
     index: usize,
     link: DriveLink,
@@ -52,7 +63,6 @@ pub struct EthercatActuators {
     /// The loop thread waits this long at most for the exchange (ethercrab's own PDU timeout is the
     /// start-up's, longer).
     cycle_timeout_ns: u64,
-    pdu: PduLink,
 }
 
 /// The segment in OP as start-up hands it over: the MainDevice, its PDU link, the group and the drive's
@@ -65,9 +75,11 @@ pub struct Segment {
 }
 
 impl EthercatActuators {
-    /// `now`: the monotonic clock (ns), to bound the exchange (`cycle_timeout`) and to time it.
+    /// `now`: the monotonic clock (ns), to bound the exchange (`cycle_timeout`) and to time it. The one
+    /// allocation: the box the segment's IO travels in between the loop and `recovery`.
     pub fn new(
         segment: Segment,
+        recovery: Recovery,
         link: DriveLink,
         now: fn() -> u64,
         cycle_timeout: Duration,
@@ -81,7 +93,9 @@ impl EthercatActuators {
         } = segment;
         Self {
             md,
-            group: Some(group),
+            io: Some(Box::new(SegmentIo { group, pdu })),
+            recovery,
+            frame_stats: TxRxStats::default(),
             index,
             link,
             now,
@@ -89,7 +103,6 @@ impl EthercatActuators {
             last_round_trip_ns: 0,
             state_timeout,
             cycle_timeout_ns: cycle_timeout.as_nanos() as u64,
-            pdu,
         }
     }
 
@@ -102,9 +115,19 @@ impl EthercatActuators {
         self.link.stats()
     }
 
-    /// Frames sent, received, and late replies dropped.
+    /// Frames sent, received, and late replies dropped (as of the latest cycle the segment was here).
     pub fn frame_stats(&self) -> TxRxStats {
-        self.pdu.stats()
+        self.io.as_ref().map_or(self.frame_stats, |io| io.pdu.stats())
+    }
+
+    /// Segments brought back to OP by the recovery thread, and its attempts that failed.
+    pub fn recoveries(&self) -> (u64, u64) {
+        self.recovery.counts()
+    }
+
+    /// Whether the segment is with the recovery thread now.
+    pub fn recovering(&self) -> bool {
+        self.io.is_none()
     }
 
     /// Send-to-reply time of the latest exchange (ns).
@@ -112,13 +135,15 @@ impl EthercatActuators {
         self.last_round_trip_ns
     }
 
-    fn exchange(&mut self) {
-        let Some(group) = &self.group else {
-            self.link.on_exchange(Exchange::Lost);
-            return;
+    /// One exchange; `Some(in_op)` from a reply.
+    fn exchange(&mut self) -> Option<bool> {
+        let Some(io) = self.io.as_deref_mut() else {
+            self.link.on_exchange(Exchange::Away);
+            return None;
         };
+        let SegmentIo { group, pdu } = io;
         let t0 = (self.now)();
-        let r = self.pdu.run(
+        let r = pdu.run(
             group.tx_rx(self.md),
             Some(t0 + self.cycle_timeout_ns),
             self.now,
@@ -128,7 +153,7 @@ impl EthercatActuators {
         let Some(Ok(resp)) = r else {
             self.inputs_at_ns = None;
             self.link.on_exchange(Exchange::Lost);
-            return;
+            return None;
         };
         self.inputs_at_ns = Some(t1);
         let in_op = resp.subdevice_states.get(self.index) == Some(&SubDeviceState::Op);
@@ -143,13 +168,32 @@ impl EthercatActuators {
             }
             Err(_) => self.link.on_exchange(Exchange::Lost),
         }
+        Some(in_op)
+    }
+
+    /// At the cycle boundary: the segment back from the recovery thread if it is done.
+    fn take_back(&mut self) {
+        if self.io.is_none()
+            && let Some(io) = self.recovery.take_back()
+        {
+            self.io = Some(io);
+        }
+    }
+
+    /// The drive is not in OP: the segment goes to the recovery thread (the fault is latched already).
+    fn hand_over(&mut self) {
+        if let Some(io) = self.io.take() {
+            self.frame_stats = io.pdu.stats();
+            self.inputs_at_ns = None;
+            self.recovery.hand_over(io);
+        }
     }
 
     fn write_outputs(&mut self, now_ns: u64) {
         match self
-            .group
+            .io
             .as_ref()
-            .map(|g| g.subdevice(self.md, self.index))
+            .map(|io| io.group.subdevice(self.md, self.index))
         {
             Some(Ok(sd)) => {
                 let mut io = sd.io_raw_mut();
@@ -163,9 +207,20 @@ impl EthercatActuators {
 
     /// Zero torque, drive disabled, segment to INIT (after the loop stopped; blocking).
     pub fn shut_down(&mut self) {
-        let Some(group) = self.group.take() else {
+        let Some(io) = self.io.take().or_else(|| self.recovery.stop()) else {
             return;
         };
+        let s = self.link.stats();
+        let (recoveries, failed) = self.recovery.counts();
+        tracing::info!(
+            "EtherCAT: {} exchanges, {} working-counter errors, {} lost, {} not in OP, {} cycles away, {recoveries} recoveries ({failed} failed attempts)",
+            s.exchanges,
+            s.wrong_wkc,
+            s.lost,
+            s.not_op,
+            s.away
+        );
+        let SegmentIo { group, mut pdu } = *io;
         let md = self.md;
         if let Ok(sd) = group.subdevice(md, self.index) {
             let mut io = sd.io_raw_mut();
@@ -177,11 +232,11 @@ impl EthercatActuators {
         }
         let now = self.now;
         for _ in 0..3 {
-            let _ = self.pdu.run(group.tx_rx(md), None, now);
+            let _ = pdu.run(group.tx_rx(md), None, now);
             std::thread::sleep(Duration::from_millis(1));
         }
         let timeout = self.state_timeout;
-        let r = self.pdu.run(
+        let r = pdu.run(
             async {
                 let g = group.into_safe_op(md).await?;
                 let g = g.into_pre_op(md).await?;
@@ -213,8 +268,12 @@ impl ActuatorIo for EthercatActuators {
 
     fn begin_cycle(&mut self, _now_ns: u64) -> LinkReport {
         // A lost frame is not a link error by itself: `DriveLink` latches one after
-        // `ethercat.lost_cycles` in a row.
-        self.exchange();
+        // `ethercat.lost_cycles` in a row. A drive out of OP is latched by `DriveLink` and recovered
+        // off this thread.
+        self.take_back();
+        if self.exchange() == Some(false) {
+            self.hand_over();
+        }
         LinkReport {
             error: false,
             input_to_command_ns: None,

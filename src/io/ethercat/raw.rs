@@ -24,7 +24,8 @@ fn last() -> io::Error {
     io::Error::last_os_error()
 }
 
-/// A raw AF_PACKET socket bound to one interface and EtherType 0x88A4.
+/// A raw AF_PACKET socket bound to one interface and EtherType 0x88A4 (sead's MainDevice and `sea-sim
+/// ethercat`'s simulated SubDevice both use it).
 pub struct RawSocket {
     fd: OwnedFd,
     ifindex: libc::c_int,
@@ -74,7 +75,8 @@ impl RawSocket {
         Ok(Self { fd, ifindex })
     }
 
-    fn send(&self, frame: &[u8]) -> io::Result<()> {
+    /// Send one Ethernet frame to the destination MAC in its header.
+    pub fn send(&self, frame: &[u8]) -> io::Result<()> {
         let Some(dst) = frame.get(..6) else {
             return Err(io::Error::new(io::ErrorKind::InvalidInput, "short frame"));
         };
@@ -104,7 +106,7 @@ impl RawSocket {
     }
 
     /// One frame that arrived (not our own outgoing copy); `Ok(None)` when nothing is waiting.
-    fn recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+    pub fn recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
         loop {
             // SAFETY: all-zero is a valid sockaddr_ll.
             let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
@@ -132,6 +134,21 @@ impl RawSocket {
                 return Ok(Some(got as usize));
             }
         }
+    }
+
+    /// Wait until a frame can be read, at most `timeout_ns` (a signal ends the wait early).
+    pub fn wait(&self, timeout_ns: u64) {
+        let mut pfd = libc::pollfd {
+            fd: self.fd.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let _ = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     }
 }
 
@@ -205,21 +222,6 @@ impl PduLink {
         }
     }
 
-    /// Wait until a frame can be read, at most `timeout_ns`.
-    fn wait(&self, timeout_ns: u64) {
-        let mut pfd = libc::pollfd {
-            fd: self.socket.fd.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let _ = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    }
-
     /// Run one of ethercrab's futures to completion on this thread, sending and receiving its frames;
     /// `None` once `deadline_ns` (on `now`'s clock) has passed (the future is dropped, which hands its
     /// frame back; a reply that comes later is counted in `unmatched`). Without a deadline it runs until
@@ -249,7 +251,7 @@ impl PduLink {
                 }
                 wait = wait.min(d - t);
             }
-            self.wait(wait);
+            self.socket.wait(wait);
             self.pump();
         }
     }

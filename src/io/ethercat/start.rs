@@ -1,7 +1,7 @@
 //! Start-up, on the service side before the loop (never on the loop thread): scan the segment, find the
 //! drive (position or station alias), configure it over CoE in PRE-OP (0x6060 = 10 CST checked through
-//! 0x6061, 0x6076 read and checked against the configuration as the CAN path does, the torque limit
-//! 0x6072, 0x6007 / 0x605A / 0x605E), set its SyncManager watchdog (0x0400 / 0x0420), check the process
+//! 0x6061, 0x6076 read and checked against the configuration as the CAN path does, the torque and current
+//! limits 0x6072 / 0x6073 written and read back, 0x6007 / 0x605A / 0x605E), set its SyncManager watchdog (0x0400 / 0x0420), check the process
 //! data against sead's mapping, then SAFE-OP → OP.
 
 use core::time::Duration;
@@ -54,6 +54,8 @@ pub enum StartError {
     NoSuchAlias { alias: u16 },
     #[error("SDO {index:#06x}:{sub}: {error}")]
     Sdo { index: u16, sub: u8, error: Error },
+    #[error("{index:#06x} read back {got} after writing {wrote}")]
+    ReadBack { index: u16, wrote: u16, got: u16 },
     #[error("mode of operation display 0x6061 is {0}, expected 10 (cyclic synchronous torque)")]
     Mode(i8),
     #[error(
@@ -155,9 +157,21 @@ pub async fn bring_up(
         let max_torque = (setup.torque_limit_nm / rated_nm * 1000.0)
             .ceil()
             .clamp(1.0, f64::from(u16::MAX)) as u16;
-        sd.sdo_write(0x6072, 0, max_torque)
-            .await
-            .map_err(sdo(0x6072, 0))?;
+        // The drive's own clamps, as the CAN path sets them: max torque 0x6072 and max current 0x6073,
+        // both the torque limit in per mille (of rated torque / rated current), each read back.
+        for index in [0x6072u16, 0x6073] {
+            sd.sdo_write(index, 0, max_torque)
+                .await
+                .map_err(sdo(index, 0))?;
+            let got: u16 = sd.sdo_read(index, 0).await.map_err(sdo(index, 0))?;
+            if got != max_torque {
+                return Err(StartError::ReadBack {
+                    index,
+                    wrote: max_torque,
+                    got,
+                });
+            }
+        }
         for (index, value) in [
             (0x6007, setup.abort_connection_option),
             (0x605A, setup.quick_stop_option),

@@ -55,4 +55,9 @@ pub trait EscApplication {
     fn sync0(&mut self, now_ns: u64) {
         let _ = now_ns;
     }
+    /// The drive's torque actual (per mille of the rated torque), for the runner's log; `None` without a
+    /// drive.
+    fn torque_actual(&self) -> Option<i16> {
+        None
+    }
 }

@@ -399,6 +399,10 @@ impl EscApplication for SimDrive {
         self.dc_sync = true;
         self.sync();
     }
+
+    fn torque_actual(&self) -> Option<i16> {
+        Some(self.tpdo.torque_actual)
+    }
 }
 
 /// Why the simulated EtherCAT drive could not be built.
