@@ -120,12 +120,15 @@ fn cyclic_exchange_allocates_nothing_process_wide() {
         frames.unmatched,
         last.drive,
     );
-    // The loop thread's own code allocates nothing. ethercrab 0.7.1's std timer (one `async_io::Timer` per
-    // PDU, kept in async-io's reactor on its own thread) still allocates there: counted and reported, not
-    // yet removed (docs/performance.md).
+    // Nothing allocates in the cyclic phase, on any thread: ethercrab is built without its `std` timer
+    // (async-io's reactor thread), its timeouts run on sead's `io::ethercat::clock`.
     assert_eq!(
         on_loop, 0,
         "allocations on the loop thread in the cyclic phase"
+    );
+    assert_eq!(
+        allocations, 0,
+        "allocations process-wide in the cyclic phase"
     );
     assert!(enabled_cycles > counted * 9 / 10, "{enabled_cycles}");
 }

@@ -311,16 +311,17 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
         "recovered, reset and enabled {:.2} s after the drop",
         t.elapsed().as_secs_f64() + 0.3
     );
+    // The first second after the enable is the controller taking up the sine from where the joint was.
     let csv2 = dir.join("rec2.csv");
-    run.record(&csv2, 3);
-    let (rmse_after, n) = rmse(&csv2, 0.5);
+    run.record(&csv2, 4);
+    let (rmse_after, n) = rmse(&csv2, 1.0);
     assert_eq!(run.sead.id(), pid, "the same sead process");
     let (st, log) = run.stop();
     eprintln!("20 N sine after the recovery: RMSE {rmse_after:.3} N over {n} samples");
     assert!(st.success(), "exit {st:?}: {log}");
     assert!(log.contains("segment back in OP"), "{log}");
     assert!(log.contains("1 recoveries"), "{log}");
-    assert!(n > 2000, "{n} samples");
+    assert!(n > 2500, "{n} samples");
     assert!(rmse_after < 3.0, "tracking after recovery: RMSE {rmse_after:.3} N");
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

@@ -145,3 +145,56 @@ fn simulated_drive_over_ethercat() {
     assert_eq!(state, Some(Cia402State::SwitchOnDisabled));
     assert_eq!(i16::from_le_bytes([i[2], i[3]]), 0, "torque actual");
 }
+
+/// sead's own start-up (`bring_up`, as `config/ethercat.toml` sets it) against the simulated drive:
+/// CST, 0x6076 checked, the drive's clamps 0x6072 / 0x6073 written and read back, the supervision objects,
+/// the SM watchdog, OP.
+#[test]
+fn sead_bring_up_sets_the_drive_limits_and_supervision() {
+    use sead::service::config::{BusSettings, Settings};
+    static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
+    let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
+    let md = MainDevice::new(
+        pdu_loop,
+        Timeouts {
+            pdu: Duration::from_millis(200),
+            eeprom: Duration::from_secs(1),
+            ..Timeouts::default()
+        },
+        MainDeviceConfig {
+            dc_static_sync_iterations: 20,
+            ..MainDeviceConfig::default()
+        },
+    );
+    let wire = Wire::new(
+        sim_esc(&SimParams::default()).expect("simulated ESC"),
+        tx,
+        rx,
+    );
+    let clock = Clock::new();
+    let settings = Settings::parse(include_str!("../config/ethercat.toml")).expect("config");
+    let BusSettings::Ethercat(e) = &settings.bus else {
+        panic!("not an EtherCAT config")
+    };
+    let setup = sead::service::ethercat::ethercat_setup(e, &settings);
+    let (group, index, _link) = run(
+        &wire,
+        &clock,
+        sead::io::ethercat::start::bring_up(&md, &setup, || clock.now()),
+    )
+    .expect("bring_up to OP");
+    assert_eq!(wire.borrow().esc.al_state(), AlState::Op);
+    let sd = group.subdevice(&md, index).expect("the drive");
+    // 0.15 Nm of 0.05 Nm rated: 3000 per mille, in both clamps (as the CAN path writes them).
+    let permille = (settings.limits.torque_nm / settings.drive.rated_torque_nm * 1000.0).ceil() as u16;
+    assert_eq!(permille, 3000);
+    assert_eq!(run(&wire, &clock, sd.sdo_read::<u16>(0x6072, 0)), Ok(permille));
+    assert_eq!(run(&wire, &clock, sd.sdo_read::<u16>(0x6073, 0)), Ok(permille));
+    assert_eq!(run(&wire, &clock, sd.sdo_read::<i8>(0x6061, 0)), Ok(MODE_CST));
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<i16>(0x6007, 0)),
+        Ok(e.abort_connection_option)
+    );
+    let ticks: u16 = run(&wire, &clock, sd.register_read(0x0420u16)).expect("SM watchdog");
+    assert_eq!(u128::from(ticks), e.sm_watchdog.as_micros() / 100);
+}

@@ -4,7 +4,8 @@
 //! Tests run one at a time (`--test-threads=1`): each one initialises the segment from scratch.
 
 use ethercrab::error::{Error, MailboxError};
-use ethercrab::std::{ethercat_now, tx_rx_task};
+use sead::io::ethercat::clock::{ethercat_now, monotonic_ns};
+use sead::io::ethercat::raw::{PduLink, RawSocket};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
 use sead::io::cia402::{Cia402State, Command, MODE_CST};
 use sead::sim::ethercat::demo::{IDENTITY, NAME, ORDER};
@@ -20,12 +21,21 @@ fn iface() -> String {
         .expect("SEAD_ETHERCAT_IFACE names the MainDevice's interface")
 }
 
-/// A MainDevice whose TX/RX task runs on its own thread over the interface.
-fn main_device(storage: &'static PduStorage<FRAMES, FRAME_DATA>) -> MainDevice<'static> {
+/// Run one of ethercrab's futures on this thread, its frames over the interface (no deadline: ethercrab's
+/// own timeouts end it).
+macro_rules! run {
+    ($link:expr, $fut:expr) => {
+        $link
+            .run($fut, None, monotonic_ns)
+            .expect("without a deadline it runs to the end")
+    };
+}
+
+/// A MainDevice and the PDU link (sead's `PduLink` on an AF_PACKET socket) that carries its frames.
+fn main_device(storage: &'static PduStorage<FRAMES, FRAME_DATA>) -> (MainDevice<'static>, PduLink) {
     let (tx, rx, pdu_loop) = storage.try_split().expect("split once");
-    let task = tx_rx_task(&iface(), tx, rx).expect("open the interface (root?)");
-    std::thread::spawn(move || futures_lite::future::block_on(task));
-    MainDevice::new(
+    let socket = RawSocket::open(&iface()).expect("open the interface (root?)");
+    let md = MainDevice::new(
         pdu_loop,
         Timeouts {
             // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
@@ -38,7 +48,8 @@ fn main_device(storage: &'static PduStorage<FRAMES, FRAME_DATA>) -> MainDevice<'
             dc_static_sync_iterations: 100,
             ..MainDeviceConfig::default()
         },
-    )
+    );
+    (md, PduLink::new(socket, tx, rx))
 }
 
 fn percentile(sorted: &[u64], p: f64) -> u64 {
@@ -47,47 +58,46 @@ fn percentile(sorted: &[u64], p: f64) -> u64 {
 
 #[test]
 fn scan_sdo_op_process_data_and_watchdog_over_veth() {
-    use futures_lite::future::block_on;
     static STORAGE: PduStorage<FRAMES, FRAME_DATA> = PduStorage::new();
-    let md = main_device(&STORAGE);
+    let (md, mut link) = main_device(&STORAGE);
     let group =
-        block_on(md.init_single_group::<MAX_SUBDEVICES, PDI_LEN>(ethercat_now)).expect("init");
+        run!(link, md.init_single_group::<MAX_SUBDEVICES, PDI_LEN>(ethercat_now)).expect("init");
     assert_eq!(group.len(), 1);
     {
         let sd = group.subdevice(&md, 0).expect("subdevice 0");
         assert_eq!(sd.name(), ORDER);
         assert_eq!(
-            block_on(sd.description()).expect("description").as_deref(),
+            run!(link, sd.description()).expect("description").as_deref(),
             Some(NAME)
         );
         let id = sd.identity();
         assert_eq!(id.product_id, IDENTITY.product_code);
         // The SII identity is the object dictionary's 0x1018.
-        let od = |sub: u8| block_on(sd.sdo_read::<u32>(0x1018, sub)).expect("0x1018");
+        let mut od = |sub: u8| run!(link, sd.sdo_read::<u32>(0x1018, sub)).expect("0x1018");
         assert_eq!(
             (id.vendor_id, id.product_id, id.revision, id.serial),
             (od(1), od(2), od(3), od(4))
         );
         let mut sii = [0u8; 16];
-        block_on(sd.eeprom_read_raw(&md, 0x0008, &mut sii)).expect("SII read");
+        run!(link, sd.eeprom_read_raw(&md, 0x0008, &mut sii)).expect("SII read");
         assert_eq!(
             u32::from_le_bytes(sii[4..8].try_into().unwrap()),
             IDENTITY.product_code
         );
         // The mapping read back by SDO.
-        assert_eq!(block_on(sd.sdo_read::<u16>(0x1C12, 1)), Ok(0x1600));
-        assert_eq!(block_on(sd.sdo_read::<u32>(0x1600, 2)), Ok(0x6071_0010));
-        assert_eq!(block_on(sd.sdo_read::<u8>(0x1C13, 0)), Ok(2));
-        block_on(sd.sdo_write(0x6060, 0, MODE_CST)).expect("CST");
-        assert_eq!(block_on(sd.sdo_read::<i8>(0x6061, 0)), Ok(MODE_CST));
-        match block_on(sd.sdo_read::<u32>(0x2FFF, 0)) {
+        assert_eq!(run!(link, sd.sdo_read::<u16>(0x1C12, 1)), Ok(0x1600));
+        assert_eq!(run!(link, sd.sdo_read::<u32>(0x1600, 2)), Ok(0x6071_0010));
+        assert_eq!(run!(link, sd.sdo_read::<u8>(0x1C13, 0)), Ok(2));
+        run!(link, sd.sdo_write(0x6060, 0, MODE_CST)).expect("CST");
+        assert_eq!(run!(link, sd.sdo_read::<i8>(0x6061, 0)), Ok(MODE_CST));
+        match run!(link, sd.sdo_read::<u32>(0x2FFF, 0)) {
             Err(Error::Mailbox(MailboxError::Aborted { code, .. })) => {
                 assert_eq!(u32::from(code), 0x0602_0000)
             }
             other => panic!("expected an abort, got {other:?}"),
         }
     }
-    let group = block_on(group.into_op(&md)).expect("OP");
+    let group = run!(link, group.into_op(&md)).expect("OP");
 
     // Process data at 1 kHz for 2 s: every cycle answered with working counter 3.
     let cycles = 2000usize;
@@ -108,7 +118,7 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
             o[2..4].copy_from_slice(&250i16.to_le_bytes());
         }
         let t0 = Instant::now();
-        match block_on(group.tx_rx(&md)) {
+        match run!(link, group.tx_rx(&md)) {
             Ok(r) if r.working_counter == 3 => {}
             _ => wkc_errors += 1,
         }
@@ -144,15 +154,15 @@ fn scan_sdo_op_process_data_and_watchdog_over_veth() {
     // The MainDevice stops sending process data: the SubDevice's SM watchdog (100 ms) takes it out of OP.
     std::thread::sleep(Duration::from_millis(250));
     let sd = group.subdevice(&md, 0).expect("subdevice 0");
-    match block_on(sd.status()) {
+    match run!(link, sd.status()) {
         Err(Error::SubDevice(code)) => assert_eq!(u16::from(code), 0x001B),
         other => panic!("expected the SM watchdog code, got {other:?}"),
     }
     // SAFE-OP inputs stay live: the drive is no longer enabled and its torque falls to zero.
-    let mut resp = block_on(group.tx_rx(&md)).expect("tx_rx");
+    let mut resp = run!(link, group.tx_rx(&md)).expect("tx_rx");
     for _ in 0..50 {
         std::thread::sleep(Duration::from_millis(1));
-        resp = block_on(group.tx_rx(&md)).expect("tx_rx");
+        resp = run!(link, group.tx_rx(&md)).expect("tx_rx");
     }
     assert_eq!(resp.subdevice_states[0], SubDeviceState::SafeOp);
     let io = sd.io_raw();

@@ -5,10 +5,10 @@
 
 use std::time::Duration;
 
-use ethercrab::std::ethercat_now;
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, RetryBehaviour, Timeouts};
 use nix::sys::signal::{SigSet, Signal};
 
+use crate::io::ethercat::clock::ethercat_now;
 use crate::io::ethercat::raw::{PduLink, RawSocket};
 use crate::io::ethercat::recovery::Recovery;
 use crate::io::ethercat::start::bring_up;
@@ -101,9 +101,9 @@ pub fn ethercat_actuators(
     settings: &Settings,
     now: fn() -> u64,
 ) -> Result<EthercatActuators, EthercatError> {
-    // ethercrab's timers start async-io's reactor thread on first use: it must inherit the signal mask
-    // `app::run_with` gives every thread, or SIGTERM lands there and kills the process before the safe
-    // stop. Block the same signals now (run_with reads them from its signalfd).
+    // The recovery thread started here must inherit the signal mask `app::run_with` gives every thread,
+    // or SIGTERM lands there and kills the process before the safe stop. Block the same signals now
+    // (run_with reads them from its signalfd).
     let mut mask = SigSet::empty();
     for s in [Signal::SIGINT, Signal::SIGTERM, Signal::SIGHUP] {
         mask.add(s);

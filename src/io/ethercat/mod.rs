@@ -16,6 +16,7 @@
 //! Architecture invariant: no SDO and no state change on the loop thread while the loop runs; the cycle
 //! allocates nothing of its own and takes no lock (the handover is an atomic pointer swap).
 
+pub mod clock;
 pub mod link;
 pub mod pdo;
 pub mod raw;

@@ -10,7 +10,7 @@
 
 use core::future::Future;
 use core::pin::pin;
-use core::task::{Context, Poll, Waker};
+use core::task::{Context, Poll};
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
@@ -226,7 +226,7 @@ impl PduLink {
     /// `None` once `deadline_ns` (on `now`'s clock) has passed (the future is dropped, which hands its
     /// frame back; a reply that comes later is counted in `unmatched`). Without a deadline it runs until
     /// ethercrab's own timeouts end it. ethercrab's timers are only looked at between waits of at most
-    /// 1 ms.
+    /// 1 ms: the future is polled with `clock::POLL_WAKER`, for which a timer registers nothing.
     pub fn run<F: Future>(
         &mut self,
         fut: F,
@@ -234,7 +234,7 @@ impl PduLink {
         now: fn() -> u64,
     ) -> Option<F::Output> {
         let mut fut = pin!(fut);
-        let mut cx = Context::from_waker(Waker::noop());
+        let mut cx = Context::from_waker(&super::clock::POLL_WAKER);
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Some(v);
