@@ -76,9 +76,11 @@ done
 rt=()
 if chrt -f 1 true 2>/dev/null; then rt=(chrt -f 70); fi
 # Its log (watchdog expiries with their time) is read by ecat_daemon (SEAD_ESC_LOG) and shown here too;
-# ecat_daemon makes it drop out of OP with SIGUSR1 (SEAD_ESC_PID).
+# ecat_daemon makes it drop out of OP with SIGUSR1 (SEAD_ESC_PID). --inputs-after-outputs: the embedded
+# simulator's timing model (a sample shows the period its SYNC starts), so that ecat_daemon's RMSE
+# compares the transports, not the models (a real drive's timing costs one period: docs/performance.md).
 sim_log=$(mktemp /tmp/sea-sim-ethercat.XXXXXX.log)
-ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB 2> >(tee "$sim_log" >&2) &
+ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB --inputs-after-outputs 2> >(tee "$sim_log" >&2) &
 sim_pid=$!
 sleep 0.3
 kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }

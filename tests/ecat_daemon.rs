@@ -1,8 +1,12 @@
 //! (feature `ethercat-tests`, root) The `sead` binary with `config/ethercat.toml` against `sea-sim
 //! ethercat` over the veth pair of `scripts/ethercat-tests.sh` (`SEAD_ETHERCAT_IFACE`): the drive in OP
 //! and operation enabled in CST, `seactl status` enabled at ~1 kHz, the 20 N sine tracked (force RMSE
-//! against the same run on the embedded simulator), SIGTERM → zero torque, drive disabled, segment to
-//! INIT, exit 0. The simulator is the one the script started (it answers every MainDevice in turn).
+//! within 10 % of the same run on the embedded simulator, the simulator in the same timing model), SIGTERM
+//! → zero torque, drive disabled, segment to INIT, exit 0; the SubDevice dropping out of OP (SIGUSR1 to
+//! the simulator) → fault and zero torque, recovery to OP, reset + enable in the same process; SIGKILL
+//! from enabled → the simulator's SM watchdog takes the torque to zero (time from its log); 10 s at
+//! 1 kHz with no working-counter error (sead's link counts in its log). The simulator is the one the
+//! script started (`SEAD_ESC_PID`, `SEAD_ESC_LOG`; it answers every MainDevice in turn).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -184,8 +188,10 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     assert!(log.contains("stopped after"), "{log}");
     assert!(n > 3000, "{n} samples");
     assert!((900..=1100).contains(&rate), "{rate} cycles/s");
+    // The script's simulator runs the embedded simulator's timing model (`--inputs-after-outputs`): the
+    // same RMSE within 10 %.
     assert!(
-        rmse_ecat <= rmse_sim * 1.5 + 0.2,
+        rmse_ecat <= rmse_sim * 1.10,
         "RMSE {rmse_ecat:.3} N over EtherCAT vs {rmse_sim:.3} N embedded"
     );
     std::fs::remove_dir_all(&dir).expect("cleanup");
@@ -388,7 +394,8 @@ fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
     }
     let c0 = json["cycles"].as_u64().expect("cycles");
     let t0 = Instant::now();
-    std::thread::sleep(Duration::from_secs(10));
+    // A little over 10 s: ≥ 10 000 cycles at 1000 - 1 % per second.
+    std::thread::sleep(Duration::from_millis(10_200));
     let j = status(&run.sock).expect("status");
     let dt = t0.elapsed().as_secs_f64();
     let cycles = j["cycles"].as_u64().expect("cycles") - c0;

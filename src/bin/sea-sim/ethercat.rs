@@ -54,6 +54,10 @@ pub struct Args {
     /// Fault: freeze the inputs from this time (s) on.
     #[arg(long, value_name = "S")]
     freeze_inputs_at_s: Option<f64>,
+    /// Timing model: sample a frame's inputs after applying its outputs (the CAN simulator's lockstep, one
+    /// period more optimistic than a real drive; for comparing the transports like for like).
+    #[arg(long)]
+    inputs_after_outputs: bool,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -147,6 +151,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 
 fn serve<A: EscApplication>(mut esc: Esc<A>, args: &Args, what: &str) -> anyhow::Result<()> {
     install_signal_handlers()?;
+    esc.set_inputs_after_outputs(args.inputs_after_outputs);
     let socket = RawSocket::open(&args.iface)
         .with_context(|| format!("AF_PACKET socket on '{}' (needs CAP_NET_RAW)", args.iface))?;
     eprintln!(

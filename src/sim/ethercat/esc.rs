@@ -104,6 +104,7 @@ pub struct EscFaults {
     pub freeze_inputs: bool,
 }
 
+
 /// Counters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EscStats {
@@ -173,6 +174,7 @@ pub struct Esc<A> {
     wd_expired: bool,
     sync0_next: Option<u64>,
     faults: EscFaults,
+    inputs_after_outputs: bool,
     stats: EscStats,
     now: u64,
 }
@@ -218,6 +220,7 @@ impl<A: EscApplication> Esc<A> {
             wd_expired: false,
             sync0_next: None,
             faults: EscFaults::default(),
+            inputs_after_outputs: false,
             stats: EscStats::default(),
             now: 0,
         };
@@ -277,6 +280,15 @@ impl<A: EscApplication> Esc<A> {
     pub fn mailbox_stats(&self) -> super::mailbox::MailboxStats {
         self.mbx.stats
     }
+    /// Timing model of the process data. `false` (the default, as a real ESC): the inputs a frame reads
+    /// were sampled before it came, so they show the outputs of the frame before. `true`: a frame's
+    /// outputs are applied first (in lockstep: one plant period) and its inputs sampled after, in the same
+    /// frame: the lockstep of the CAN simulator, whose sample at SYNC already shows the period that SYNC
+    /// starts (one period earlier than a real drive can show it).
+    pub fn set_inputs_after_outputs(&mut self, on: bool) {
+        self.inputs_after_outputs = on;
+    }
+
     pub fn faults_mut(&mut self) -> &mut EscFaults {
         &mut self.faults
     }
@@ -427,6 +439,26 @@ impl<A: EscApplication> Esc<A> {
         }
     }
 
+    /// FMMU `f`'s overlap with the logical range `la..la + n`: offset in the datagram, length, physical
+    /// address, FMMU type.
+    fn fmmu_span(&self, f: usize, la: u64, n: usize) -> Option<(usize, usize, u16, u8)> {
+        let base = FMMU_BASE + FMMU_LEN * f as u16;
+        let ls = u64::from(self.get32(base));
+        let flen = u64::from(self.get16(base + 4));
+        let ps = u64::from(self.get16(base + 8));
+        let ty = self.get8(base + 11);
+        if self.get8(base + 12) & 0x01 == 0 || flen == 0 {
+            return None;
+        }
+        let a0 = la.max(ls);
+        let a1 = (la + n as u64).min(ls + flen);
+        if a0 >= a1 {
+            return None;
+        }
+        let p = u16::try_from(ps + (a0 - ls)).ok()?;
+        Some(((a0 - la) as usize, (a1 - a0) as usize, p, ty))
+    }
+
     fn logical(&mut self, c: u8, la: u32, data: &mut [u8]) -> u16 {
         let want_read = c != cmd::LWR;
         let want_write = c != cmd::LRD;
@@ -435,33 +467,34 @@ impl<A: EscApplication> Esc<A> {
         incoming[..n].copy_from_slice(data);
         let (mut did_read, mut did_write) = (false, false);
         let la = u64::from(la);
-        for f in 0..FMMUS {
-            let base = FMMU_BASE + FMMU_LEN * f as u16;
-            let ls = u64::from(self.get32(base));
-            let flen = u64::from(self.get16(base + 4));
-            let ps = u64::from(self.get16(base + 8));
-            let ty = self.get8(base + 11);
-            if self.get8(base + 12) & 0x01 == 0 || flen == 0 {
-                continue;
+        // As a real ESC: each FMMU in turn reads (the inputs sampled before the frame) and writes. With
+        // `inputs_after_outputs` every write goes first, then the inputs are sampled, then read.
+        let split = self.inputs_after_outputs;
+        for pass in [0u8, 1] {
+            if pass == 1 {
+                if !split {
+                    break;
+                }
+                if did_write {
+                    self.refresh_inputs();
+                }
             }
-            let a0 = la.max(ls);
-            let a1 = (la + n as u64).min(ls + flen);
-            if a0 >= a1 {
-                continue;
-            }
-            let d = (a0 - la) as usize;
-            let k = (a1 - a0) as usize;
-            let Ok(p) = u16::try_from(ps + (a0 - ls)) else {
-                continue;
+            let (reads, writes) = match (split, pass) {
+                (false, _) => (want_read, want_write),
+                (true, 0) => (false, want_write),
+                (true, _) => (want_read, false),
             };
-            if want_read
-                && ty & FMMU_TYPE_READ != 0
-                && self.phys_read(p, &mut data[d..d + k], false)
-            {
-                did_read = true;
-            }
-            if want_write && ty & FMMU_TYPE_WRITE != 0 && self.phys_write(p, &incoming[d..d + k]) {
-                did_write = true;
+            for f in 0..FMMUS {
+                let Some((d, k, p, ty)) = self.fmmu_span(f, la, n) else {
+                    continue;
+                };
+                if reads && ty & FMMU_TYPE_READ != 0 && self.phys_read(p, &mut data[d..d + k], false)
+                {
+                    did_read = true;
+                }
+                if writes && ty & FMMU_TYPE_WRITE != 0 && self.phys_write(p, &incoming[d..d + k]) {
+                    did_write = true;
+                }
             }
         }
         match c {
