@@ -502,3 +502,56 @@ fn enable_on_start_refuses_a_drive_that_is_not_the_simulator() {
         other => panic!("expected the identity refusal, got {:?}", other.map(|_| ())),
     }
 }
+
+/// The ESC's timing model: by default (a real ESC) a frame's inputs were sampled before it came and show
+/// the previous frame's outputs; with `inputs_after_outputs` (the embedded simulator's lockstep) the
+/// same frame's. Working counter 3 either way.
+#[test]
+fn inputs_show_the_previous_frames_outputs_unless_sampled_after_them() {
+    for after in [false, true] {
+        static STORAGE_A: PduStorage<FRAMES, FRAME_DATA> = PduStorage::new();
+        static STORAGE_B: PduStorage<FRAMES, FRAME_DATA> = PduStorage::new();
+        let storage = if after { &STORAGE_B } else { &STORAGE_A };
+        let (tx, rx, pdu_loop) = storage.try_split().expect("split once");
+        let md = MainDevice::new(pdu_loop, timeouts(), config());
+        let mut e = esc();
+        e.set_inputs_after_outputs(after);
+        let wire = Wire::new(e, tx, rx);
+        let clock = Clock::new();
+        let now = || clock.now();
+        let group = run(
+            &wire,
+            &clock,
+            md.init_single_group::<MAX_SUBDEVICES, PDI_LEN>(now),
+        )
+        .expect("init");
+        let group = run(&wire, &clock, group.into_op(&md)).expect("OP");
+        let steps = [
+            Command::Shutdown,
+            Command::SwitchOn,
+            Command::EnableOperation,
+        ];
+        let mut torque_in = |cmd: Command, torque: i16| {
+            {
+                let sd = group.subdevice(&md, 0).expect("subdevice 0");
+                enable_outputs(sd.io_raw_mut().outputs(), cmd.controlword(), torque);
+            }
+            let resp = run(&wire, &clock, group.tx_rx(&md)).expect("tx_rx");
+            assert_eq!(resp.working_counter, 3);
+            let sd = group.subdevice(&md, 0).expect("subdevice 0");
+            let i = sd.io_raw();
+            i16::from_le_bytes([i.inputs()[2], i.inputs()[3]])
+        };
+        for cycle in 0..20usize {
+            torque_in(steps[(cycle / 5).min(2)], 100);
+        }
+        assert_eq!(torque_in(Command::EnableOperation, 100), 100, "enabled");
+        let got = torque_in(Command::EnableOperation, 400);
+        assert_eq!(
+            got,
+            if after { 400 } else { 100 },
+            "inputs_after_outputs = {after}"
+        );
+        assert_eq!(torque_in(Command::EnableOperation, 400), 400);
+    }
+}
