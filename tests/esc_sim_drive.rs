@@ -197,4 +197,29 @@ fn sead_bring_up_sets_the_drive_limits_and_supervision() {
     );
     let ticks: u16 = run(&wire, &clock, sd.register_read(0x0420u16)).expect("SM watchdog");
     assert_eq!(u128::from(ticks), e.sm_watchdog.as_micros() / 100);
+    // Distributed clocks as configured (ethercat.dc_sync0 = true): SYNC0 at loop.period_us, active, its
+    // start a whole number of periods, and pulses once the start time has passed.
+    assert!(e.dc_sync0);
+    let w = wire.borrow();
+    let mut act = [0u8; 1];
+    w.esc.peek(0x0981, &mut act);
+    assert_eq!(act[0] & 0x03, 0x03, "cyclic operation + SYNC0 active");
+    let mut cycle = [0u8; 4];
+    w.esc.peek(0x09A0, &mut cycle);
+    assert_eq!(
+        u128::from(u32::from_le_bytes(cycle)),
+        settings.cycle.period.as_nanos()
+    );
+    let mut start = [0u8; 8];
+    w.esc.peek(0x0990, &mut start);
+    let start = u64::from_le_bytes(start);
+    assert!(start > 0);
+    assert_eq!(u128::from(start) % settings.cycle.period.as_nanos(), 0);
+    drop(w);
+    std::thread::sleep(Duration::from_millis(150));
+    let resp = run(&wire, &clock, group.tx_rx_dc(&md)).expect("tx_rx_dc");
+    assert_eq!(resp.working_counter, 3);
+    let w = wire.borrow();
+    assert!(w.esc.app().dc_synchronous(), "SYNC0 drives the node's SYNC");
+    assert!(w.esc.stats().sync0_pulses > 0 && w.esc.app().stats().syncs > 0);
 }

@@ -59,6 +59,7 @@ pub fn ethercat_setup(e: &EthercatSettings, s: &Settings) -> EthercatSetup {
         transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
         sensor_layout: s.sensor.layout,
         sensor_scaling: s.sensor.params,
+        dc_sync0: e.dc_sync0.then_some(s.cycle.period),
         required_identity: s.cycle.enable_on_start.then(|| {
             let sim = crate::service::identity::simulator_identity();
             (sim.vendor_id, sim.product_code)

@@ -25,7 +25,7 @@ pub mod start;
 
 use core::time::Duration;
 
-use ethercrab::subdevice_group::Op;
+use ethercrab::subdevice_group::{HasDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
 use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport};
@@ -42,8 +42,8 @@ pub const MAX_SUBDEVICES: usize = 8;
 /// Bytes of the segment's process-data image.
 pub const MAX_PDI: usize = 128;
 
-/// The group in OP, as the loop drives it.
-pub type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op>;
+/// The group in OP, as the loop drives it (with a DC reference clock; SYNC0 if `dc_sync0`).
+pub type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
 
 /// One drive on an EtherCAT segment: one axis.
 pub struct EthercatActuators {
@@ -145,7 +145,7 @@ impl EthercatActuators {
         let SegmentIo { group, pdu } = io;
         let t0 = (self.now)();
         let r = pdu.run(
-            group.tx_rx(self.md),
+            group.tx_rx_dc(self.md),
             Some(t0 + self.cycle_timeout_ns),
             self.now,
         );
@@ -233,7 +233,7 @@ impl EthercatActuators {
         }
         let now = self.now;
         for _ in 0..3 {
-            let _ = pdu.run(group.tx_rx(md), None, now);
+            let _ = pdu.run(group.tx_rx_dc(md), None, now);
             std::thread::sleep(Duration::from_millis(1));
         }
         let timeout = self.state_timeout;

@@ -220,7 +220,7 @@ fn exchange(
 ) -> Result<(bool, [bool; MAX_SUBDEVICES]), RecoveryError> {
     zero_outputs(io, md);
     let SegmentIo { group, pdu } = io;
-    match pdu.run(group.tx_rx(md), Some(deadline), now) {
+    match pdu.run(group.tx_rx_dc(md), Some(deadline), now) {
         Some(Ok(r)) => {
             let mut not_op = [false; MAX_SUBDEVICES];
             for (flag, s) in not_op.iter_mut().zip(r.subdevice_states.iter()) {

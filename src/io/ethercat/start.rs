@@ -2,12 +2,14 @@
 //! drive (position or station alias), configure it over CoE in PRE-OP (0x6060 = 10 CST checked through
 //! 0x6061, 0x6076 read and checked against the configuration as the CAN path does, the torque and current
 //! limits 0x6072 / 0x6073 written and read back, 0x6007 / 0x605A / 0x605E), set its SyncManager watchdog (0x0400 / 0x0420), check the process
-//! data against sead's mapping, then SAFE-OP → OP.
+//! data against sead's mapping, then distributed clocks (SYNC0 at sead's period, `dc_sync0`) and SAFE-OP →
+//! OP.
 
 use core::time::Duration;
 
-use ethercrab::MainDevice;
 use ethercrab::error::Error;
+use ethercrab::subdevice_group::DcConfiguration;
+use ethercrab::{DcSync, MainDevice};
 
 use super::link::{DriveLink, LinkConfig};
 use super::pdo::{INPUT_BYTES, OUTPUT_BYTES};
@@ -41,6 +43,9 @@ pub struct EthercatSetup {
     /// `enable_on_start`: the drive's identity 0x1018:1/2 (vendor, product) must be this one, the
     /// project's simulator's; `None`: not checked.
     pub required_identity: Option<(u32, u32)>,
+    /// Distributed clocks: SYNC0 at this period (sead's) on every DC-capable SubDevice; `None`:
+    /// SM-synchronous. Either way the segment needs a DC reference clock (the group's typestate has one).
+    pub dc_sync0: Option<Duration>,
 }
 
 /// Why the drive could not be brought to OP.
@@ -70,6 +75,10 @@ pub enum StartError {
     Mapping { inputs: usize, outputs: usize },
     #[error("PRE-OP → SAFE-OP → OP: {0}")]
     Op(Error),
+    #[error("distributed clocks (SYNC0 every {period:?}): {error}")]
+    Dc { period: Duration, error: Error },
+    #[error("SYNC0 is configured but the drive offers no distributed clocks: set ethercat.dc_sync0 = false")]
+    NoDcSupport,
     #[error("sensor board: {0}")]
     Sensor(#[from] SensorParamError),
     #[error("start-up did not finish")]
@@ -91,6 +100,10 @@ fn sdo(index: u16, sub: u8) -> impl FnOnce(Error) -> StartError {
 
 /// The ESC's watchdog divider for 100 µs ticks ((2498 + 2) · 40 ns).
 const WD_DIVIDER_100US: u16 = 2498;
+/// System-time frames (FRMW) between PRE-OP with the PDI and SYNC0's configuration.
+const DC_SETTLE_FRAMES: usize = 100;
+/// SYNC0's first pulse, after its configuration (rounded to a whole period by ethercrab).
+const SYNC0_START_DELAY: Duration = Duration::from_millis(100);
 
 /// Scan, configure and take the drive to OP. Returns the group in OP, the drive's index in it and its
 /// cyclic link (the rated torque as read).
@@ -100,7 +113,7 @@ pub async fn bring_up(
     now: impl Fn() -> u64 + Copy,
 ) -> Result<(OpGroup, usize, DriveLink), StartError> {
     let sensors = SensorDecoder::new(setup.sensor_layout, setup.sensor_scaling)?;
-    let group = md
+    let mut group = md
         .init_single_group::<MAX_SUBDEVICES, MAX_PDI>(now)
         .await
         .map_err(StartError::Scan)?;
@@ -186,6 +199,37 @@ pub async fn bring_up(
                 .map_err(|error| StartError::Watchdog { register, error })?;
         }
     }
+    if setup.dc_sync0.is_some() {
+        let drive = group.subdevice(md, index).map_err(StartError::Scan)?;
+        if !drive.dc_support().any() {
+            return Err(StartError::NoDcSupport);
+        }
+        for mut sd in group.iter_mut(md) {
+            if sd.dc_support().any() {
+                sd.set_dc_sync(DcSync::Sync0);
+            }
+        }
+    }
+    let period = setup.dc_sync0.unwrap_or(Duration::from_millis(1));
+    let dc = |error| StartError::Dc { period, error };
+    let group = group.into_pre_op_pdi(md).await.map_err(StartError::Op)?;
+    // Let the clocks settle before SYNC0 starts (ethercrab's static sync ran at init).
+    for _ in 0..DC_SETTLE_FRAMES {
+        group.tx_rx_sync_system_time(md).await.map_err(dc)?;
+    }
+    // Without SYNC0 (no SubDevice asked for it) this writes nothing: only the typestate.
+    let group = group
+        .configure_dc_sync(
+            md,
+            DcConfiguration {
+                start_delay: SYNC0_START_DELAY,
+                sync0_period: period,
+                sync0_shift: Duration::ZERO,
+            },
+        )
+        .await
+        .map_err(dc)?;
+    let group = group.into_safe_op(md).await.map_err(StartError::Op)?;
     let group = group.into_op(md).await.map_err(StartError::Op)?;
     let mut expected_wkc = 0u16;
     for sd in group.iter(md) {

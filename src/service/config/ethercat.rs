@@ -22,6 +22,7 @@ pub struct File {
     pub quick_stop_option: Option<i64>,
     pub fault_reaction_option: Option<i64>,
     pub state_timeout_ms: Option<f64>,
+    pub dc_sync0: Option<bool>,
 }
 
 /// Which SubDevice on the segment is the drive.
@@ -53,6 +54,9 @@ pub struct EthercatSettings {
     pub fault_reaction_option: i16,
     /// Longest one EtherCAT state change (INIT → PRE-OP → SAFE-OP → OP) may take at start-up.
     pub state_timeout: Duration,
+    /// Distributed clocks: the drive's SYNC0 at `loop.period_us` (its outputs applied and inputs sampled
+    /// on it); `false`: SM-synchronous (on each frame's outputs).
+    pub dc_sync0: bool,
 }
 
 impl Checker<'_> {
@@ -177,6 +181,7 @@ impl Checker<'_> {
                 &[0, 1, 2],
             )?,
             state_timeout: Duration::from_secs_f64(state_ms / 1e3),
+            dc_sync0: t.dc_sync0.unwrap_or(true),
         }))
     }
 }

@@ -105,6 +105,15 @@ impl SimDrive {
     }
 
     /// The node behind the adapter (plant truth, power state, counters).
+    pub fn stats(&self) -> SimDriveStats {
+        self.stats
+    }
+
+    /// SYNC0 (not each frame's outputs) drives the node's SYNC.
+    pub fn dc_synchronous(&self) -> bool {
+        self.dc_sync
+    }
+
     pub fn node(&self) -> &SimNode {
         &self.node
     }
