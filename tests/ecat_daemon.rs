@@ -242,7 +242,11 @@ fn ecat_config(dir: &Path, name: &str) -> (Run, serde_json::Value) {
 }
 
 /// Wait up to `secs` for `pred` on the status.
-fn wait_status(sock: &Path, secs: u64, pred: impl Fn(&serde_json::Value) -> bool) -> serde_json::Value {
+fn wait_status(
+    sock: &Path,
+    secs: u64,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
     let t = Instant::now();
     let mut last = serde_json::Value::Null;
     while t.elapsed() < Duration::from_secs(secs) {
@@ -293,7 +297,8 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     assert!(out.status.success(), "record: {out:?}");
     std::thread::sleep(Duration::from_millis(500));
     // The SubDevice drops out of OP (SAFE-OP + AL status code 0x001A).
-    nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1).expect("SIGUSR1 to the simulator");
+    nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1)
+        .expect("SIGUSR1 to the simulator");
     let faulted = wait_status(&run.sock, 5, |j| j["state"] == "fault");
     assert_eq!(faulted["state"], "fault", "{faulted}");
     assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
@@ -308,10 +313,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     assert!(first > 100, "enabled before the drop ({first} rows)");
     assert_eq!(r[first - 1].2, "enabled", "the row before the fault");
     // Zero torque from the cycle that saw the SubDevice out of OP on, for as long as the fault holds.
-    let nonzero = r[first..]
-        .iter()
-        .filter(|row| row.1 != 0.0)
-        .count();
+    let nonzero = r[first..].iter().filter(|row| row.1 != 0.0).count();
     eprintln!(
         "left OP: fault '{}' at t = {:.3} s, command {} Nm in that cycle, {} later rows all zero: {}",
         r[first].3,
@@ -353,7 +355,10 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     assert!(log.contains("segment back in OP"), "{log}");
     assert!(log.contains("1 recoveries"), "{log}");
     assert!(n > 2500, "{n} samples");
-    assert!(rmse_after < 3.0, "tracking after recovery: RMSE {rmse_after:.3} N");
+    assert!(
+        rmse_after < 3.0,
+        "tracking after recovery: RMSE {rmse_after:.3} N"
+    );
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
@@ -371,7 +376,10 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
     let j = wait_status(&run.sock, 5, |j| {
         j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3)
     });
-    assert!(j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3), "{j}");
+    assert!(
+        j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3),
+        "{j}"
+    );
     let before = std::fs::read_to_string(&sim_log).expect("simulator log");
     let expiries_before = before.matches("SM watchdog expired").count();
     let killed_at = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("clock");

@@ -186,11 +186,21 @@ fn sead_bring_up_sets_the_drive_limits_and_supervision() {
     assert_eq!(wire.borrow().esc.al_state(), AlState::Op);
     let sd = group.subdevice(&md, index).expect("the drive");
     // 0.15 Nm of 0.05 Nm rated: 3000 per mille, in both clamps (as the CAN path writes them).
-    let permille = (settings.limits.torque_nm / settings.drive.rated_torque_nm * 1000.0).ceil() as u16;
+    let permille =
+        (settings.limits.torque_nm / settings.drive.rated_torque_nm * 1000.0).ceil() as u16;
     assert_eq!(permille, 3000);
-    assert_eq!(run(&wire, &clock, sd.sdo_read::<u16>(0x6072, 0)), Ok(permille));
-    assert_eq!(run(&wire, &clock, sd.sdo_read::<u16>(0x6073, 0)), Ok(permille));
-    assert_eq!(run(&wire, &clock, sd.sdo_read::<i8>(0x6061, 0)), Ok(MODE_CST));
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<u16>(0x6072, 0)),
+        Ok(permille)
+    );
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<u16>(0x6073, 0)),
+        Ok(permille)
+    );
+    assert_eq!(
+        run(&wire, &clock, sd.sdo_read::<i8>(0x6061, 0)),
+        Ok(MODE_CST)
+    );
     assert_eq!(
         run(&wire, &clock, sd.sdo_read::<i16>(0x6007, 0)),
         Ok(e.abort_connection_option)

@@ -4,10 +4,10 @@
 //! Tests run one at a time (`--test-threads=1`): each one initialises the segment from scratch.
 
 use ethercrab::error::{Error, MailboxError};
-use sead::io::ethercat::clock::{ethercat_now, monotonic_ns};
-use sead::io::ethercat::raw::{PduLink, RawSocket};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
 use sead::io::cia402::{Cia402State, Command, MODE_CST};
+use sead::io::ethercat::clock::{ethercat_now, monotonic_ns};
+use sead::io::ethercat::raw::{PduLink, RawSocket};
 use sead::sim::ethercat::demo::{IDENTITY, NAME, ORDER};
 use std::time::{Duration, Instant};
 
@@ -60,14 +60,19 @@ fn percentile(sorted: &[u64], p: f64) -> u64 {
 fn scan_sdo_op_process_data_and_watchdog_over_veth() {
     static STORAGE: PduStorage<FRAMES, FRAME_DATA> = PduStorage::new();
     let (md, mut link) = main_device(&STORAGE);
-    let group =
-        run!(link, md.init_single_group::<MAX_SUBDEVICES, PDI_LEN>(ethercat_now)).expect("init");
+    let group = run!(
+        link,
+        md.init_single_group::<MAX_SUBDEVICES, PDI_LEN>(ethercat_now)
+    )
+    .expect("init");
     assert_eq!(group.len(), 1);
     {
         let sd = group.subdevice(&md, 0).expect("subdevice 0");
         assert_eq!(sd.name(), ORDER);
         assert_eq!(
-            run!(link, sd.description()).expect("description").as_deref(),
+            run!(link, sd.description())
+                .expect("description")
+                .as_deref(),
             Some(NAME)
         );
         let id = sd.identity();

@@ -15,10 +15,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, bail};
 use nix::sys::signal::{SaFlags, SigAction, SigHandler, SigSet, Signal, sigaction};
+use sead::io::ethercat::raw::RawSocket;
 use sead::sim::SimParams;
 use sead::sim::config::SimConfig;
 use sead::sim::ethercat::demo::{self, DemoDrive};
-use sead::io::ethercat::raw::RawSocket;
 use sead::sim::ethercat::sim_drive::sim_esc;
 use sead::sim::ethercat::{AlStatusCode, Esc, EscApplication, FrameError};
 

@@ -27,8 +27,7 @@ static POLL_VTABLE: RawWakerVTable =
 /// The waker of an executor that polls on its own (`PduLink::run`): waking it does nothing, and no
 /// timer registers it.
 // SAFETY: the vtable's functions ignore the (null) data pointer and do nothing; clone returns the same.
-pub static POLL_WAKER: Waker =
-    unsafe { Waker::from_raw(RawWaker::new(ptr::null(), &POLL_VTABLE)) };
+pub static POLL_WAKER: Waker = unsafe { Waker::from_raw(RawWaker::new(ptr::null(), &POLL_VTABLE)) };
 
 /// CLOCK_MONOTONIC (ns).
 pub fn monotonic_ns() -> u64 {

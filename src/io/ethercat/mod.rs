@@ -118,7 +118,9 @@ impl EthercatActuators {
 
     /// Frames sent, received, and late replies dropped (as of the latest cycle the segment was here).
     pub fn frame_stats(&self) -> TxRxStats {
-        self.io.as_ref().map_or(self.frame_stats, |io| io.pdu.stats())
+        self.io
+            .as_ref()
+            .map_or(self.frame_stats, |io| io.pdu.stats())
     }
 
     /// Segments brought back to OP by the recovery thread, and its attempts that failed.

@@ -18,9 +18,9 @@ use std::time::Duration;
 use ethercrab::error::Error;
 use ethercrab::{MainDevice, SubDeviceState};
 
-use super::{MAX_SUBDEVICES, OpGroup};
 use super::pdo::Outputs;
 use super::raw::PduLink;
+use super::{MAX_SUBDEVICES, OpGroup};
 use crate::io::cia402::Command;
 
 /// What travels between the loop and the recovery thread: whoever holds it owns the group and its frames.

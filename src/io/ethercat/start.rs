@@ -77,7 +77,9 @@ pub enum StartError {
     Op(Error),
     #[error("distributed clocks (SYNC0 every {period:?}): {error}")]
     Dc { period: Duration, error: Error },
-    #[error("SYNC0 is configured but the drive offers no distributed clocks: set ethercat.dc_sync0 = false")]
+    #[error(
+        "SYNC0 is configured but the drive offers no distributed clocks: set ethercat.dc_sync0 = false"
+    )]
     NoDcSupport,
     #[error("sensor board: {0}")]
     Sensor(#[from] SensorParamError),

@@ -104,7 +104,6 @@ pub struct EscFaults {
     pub freeze_inputs: bool,
 }
 
-
 /// Counters.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EscStats {
@@ -488,7 +487,9 @@ impl<A: EscApplication> Esc<A> {
                 let Some((d, k, p, ty)) = self.fmmu_span(f, la, n) else {
                     continue;
                 };
-                if reads && ty & FMMU_TYPE_READ != 0 && self.phys_read(p, &mut data[d..d + k], false)
+                if reads
+                    && ty & FMMU_TYPE_READ != 0
+                    && self.phys_read(p, &mut data[d..d + k], false)
                 {
                     did_read = true;
                 }
