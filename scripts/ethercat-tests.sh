@@ -94,7 +94,7 @@ test_args+=("$@")
 log "running the tests on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
 log "EthercatActuators on ecA: allocations in the cyclic phase, round trip"
-in_ns env SEAD_ETHERCAT_IFACE=ecA "$alloc_bin" "${test_args[@]}"
+in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" "$alloc_bin" "${test_args[@]}"
 log "the sead binary over EtherCAT on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" SEAD_ESC_LOG="$sim_log" "$daemon_bin" "${test_args[@]}"
 

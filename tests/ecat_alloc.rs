@@ -1,7 +1,9 @@
 //! (feature `ethercat-tests`, root) `EthercatActuators` over the veth pair of `scripts/ethercat-tests.sh`
 //! against `sea-sim ethercat`: built by `service::ethercat` from `config/ethercat.toml`, enabled, then
 //! 3000 cycles at 1 kHz counted by a process-wide allocator (every thread, not only the loop's) — zero
-//! allocations in the cyclic phase — with the exchange's round trip p50/p99 and the late replies.
+//! allocations in the cyclic phase — with the exchange's round trip p50/p99 and the late replies; and
+//! the handover to the recovery thread and back (SIGUSR1 to the simulator, `SEAD_ESC_PID`) with no
+//! allocation on the loop thread.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
@@ -131,4 +133,93 @@ fn cyclic_exchange_allocates_nothing_process_wide() {
         "allocations process-wide in the cyclic phase"
     );
     assert!(enabled_cycles > counted * 9 / 10, "{enabled_cycles}");
+}
+
+/// The SubDevice drops out of OP (SIGUSR1 to the script's simulator, `SEAD_ESC_PID`): the loop thread
+/// latches the fault, hands the segment to the recovery thread and takes it back at a cycle boundary
+/// without allocating (the recovery thread may); then a reset and an enable drive the torque again.
+#[test]
+fn recovery_handover_allocates_nothing_on_the_loop_thread() {
+    let iface = std::env::var("SEAD_ETHERCAT_IFACE").expect("SEAD_ETHERCAT_IFACE");
+    let sim: i32 = std::env::var("SEAD_ESC_PID")
+        .expect("SEAD_ESC_PID")
+        .parse()
+        .expect("a PID");
+    let text = include_str!("../config/ethercat.toml")
+        .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
+        .replace("lost_cycles = 2", "lost_cycles = 10");
+    let settings = Settings::parse(&text).expect("config/ethercat.toml");
+    let BusSettings::Ethercat(e) = &settings.bus else {
+        panic!("not an EtherCAT config")
+    };
+    let mut io =
+        sead::service::ethercat::ethercat_actuators(e, &settings, now_ns).expect("drive in OP");
+    let start = Instant::now();
+    let mut power = Power::On;
+    let (mut on_loop, mut faulted_at, mut away_cycles, mut back_at, mut enabled_after) =
+        (0u64, None, 0u64, None, 0u64);
+    for k in 0..4000u64 {
+        if k == 500 {
+            nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(sim),
+                nix::sys::signal::Signal::SIGUSR1,
+            )
+            .expect("SIGUSR1 to the simulator");
+        }
+        let before = ON_LOOP_THREAD.load(Relaxed);
+        LOOP_THREAD.with(|c| c.set(true));
+        let t = now_ns();
+        io.begin_cycle(t);
+        let f = *io.feedback(Axis::FIRST);
+        if k > 500 && faulted_at.is_none() && f.drive.fault.is_some() {
+            faulted_at = Some(k);
+        }
+        away_cycles += u64::from(io.recovering());
+        if faulted_at.is_some() && back_at.is_none() && !io.recovering() && io.recoveries().0 == 1 {
+            back_at = Some(k);
+        }
+        // Once back: reset (repeated until the fault clears), then enable again.
+        if back_at.is_some() {
+            power = match (f.drive.fault, power) {
+                (Some(_), _) => Power::FaultReset,
+                (None, Power::FaultReset) => Power::Off,
+                (None, _) => Power::On,
+            };
+        }
+        io.set_command(
+            Axis::FIRST,
+            DriveCommand {
+                power,
+                torque_nm: if f.drive.torque_enabled { 0.01 } else { 0.0 },
+            },
+        );
+        io.end_cycle(t);
+        LOOP_THREAD.with(|c| c.set(false));
+        on_loop += ON_LOOP_THREAD.load(Relaxed) - before;
+        if back_at.is_some() && f.drive.torque_enabled {
+            enabled_after += 1;
+        }
+        let next = start + Duration::from_millis(k + 1);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let (recoveries, failed) = io.recoveries();
+    let fault = io.fault();
+    drop(io);
+    eprintln!(
+        "drop out of OP at cycle 500: fault seen at {faulted_at:?}, {away_cycles} cycles with the recovery thread, back at {back_at:?}, {recoveries} recoveries ({failed} failed), {enabled_after} cycles torque-enabled after; {on_loop} allocations on the loop thread; last fault {fault:?}"
+    );
+    // The signal, the simulator's next wake (≤ 1 ms) and the next frame: a few cycles at most.
+    assert!(faulted_at.is_some_and(|k| k <= 510), "{faulted_at:?}");
+    assert!(back_at.is_some(), "segment back from recovery");
+    assert_eq!(recoveries, 1);
+    assert!(
+        enabled_after > 1000,
+        "{enabled_after} enabled cycles after the recovery"
+    );
+    assert_eq!(
+        on_loop, 0,
+        "allocations on the loop thread through the handover"
+    );
 }

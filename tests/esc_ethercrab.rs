@@ -531,7 +531,7 @@ fn inputs_show_the_previous_frames_outputs_unless_sampled_after_them() {
             Command::SwitchOn,
             Command::EnableOperation,
         ];
-        let mut torque_in = |cmd: Command, torque: i16| {
+        let torque_in = |cmd: Command, torque: i16| {
             {
                 let sd = group.subdevice(&md, 0).expect("subdevice 0");
                 enable_outputs(sd.io_raw_mut().outputs(), cmd.controlword(), torque);

@@ -36,14 +36,14 @@ const _: fn() = || {
 };
 
 /// One owner's box, passed by pointer: at most one of the two slots holds it.
-struct Slot(AtomicPtr<SegmentIo>);
+struct Slot<T = SegmentIo>(AtomicPtr<T>);
 
-impl Slot {
+impl<T> Slot<T> {
     const fn empty() -> Self {
         Self(AtomicPtr::new(ptr::null_mut()))
     }
 
-    fn put(&self, io: Box<SegmentIo>) {
+    fn put(&self, io: Box<T>) {
         let old = self.0.swap(Box::into_raw(io), Ordering::AcqRel);
         if !old.is_null() {
             // Cannot happen (there is one box); never leak or alias it if it did.
@@ -52,14 +52,14 @@ impl Slot {
         }
     }
 
-    fn take(&self) -> Option<Box<SegmentIo>> {
+    fn take(&self) -> Option<Box<T>> {
         let p = self.0.swap(ptr::null_mut(), Ordering::AcqRel);
         // SAFETY: as in `put`; the swap made this the only owner.
         (!p.is_null()).then(|| unsafe { Box::from_raw(p) })
     }
 }
 
-impl Drop for Slot {
+impl<T> Drop for Slot<T> {
     fn drop(&mut self) {
         drop(self.take());
     }
@@ -291,4 +291,27 @@ fn back_to_op(
         tick();
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_slot_hands_one_box_over_once() {
+        let slot = Slot::<u32>::empty();
+        assert!(slot.take().is_none());
+        slot.put(Box::new(7));
+        assert_eq!(slot.take().as_deref(), Some(&7));
+        assert!(slot.take().is_none(), "taken once");
+        // Across threads: the box arrives whole.
+        let slot = Arc::new(Slot::<[u64; 64]>::empty());
+        let s = slot.clone();
+        std::thread::spawn(move || s.put(Box::new([3; 64])))
+            .join()
+            .expect("thread");
+        assert_eq!(slot.take().map(|b| b.iter().sum::<u64>()), Some(192));
+        // One still in a slot when it goes is dropped, not leaked (Miri would see a leak).
+        slot.put(Box::new([1; 64]));
+    }
 }
