@@ -18,7 +18,6 @@ use std::time::Duration;
 use ethercrab::error::Error;
 use ethercrab::{MainDevice, SubDeviceState};
 
-use super::pdo::Outputs;
 use super::raw::PduLink;
 use super::{MAX_SUBDEVICES, OpGroup};
 use crate::io::cia402::Command;
@@ -196,18 +195,12 @@ fn serve(shared: &Shared, md: &'static MainDevice<'static>, timeout: Duration, n
     }
 }
 
-/// The drive's outputs safe: disable voltage, zero torque (every SubDevice's image; sead's mapping is the
-/// drive's, others get zeros).
+/// Every SubDevice's outputs zero: for the drive that is controlword 0 = disable voltage and target
+/// torque 0 (`Outputs` of sead's mapping), for any other SubDevice its outputs off.
 fn zero_outputs(io: &SegmentIo, md: &MainDevice<'_>) {
+    debug_assert_eq!(Command::DisableVoltage.controlword(), 0);
     for sd in io.group.iter(md) {
-        let mut pdi = sd.io_raw_mut();
-        let out = pdi.outputs();
-        out.fill(0);
-        let _ = Outputs {
-            controlword: Command::DisableVoltage.controlword(),
-            target_torque: 0,
-        }
-        .encode(out);
+        sd.io_raw_mut().outputs().fill(0);
     }
 }
 
