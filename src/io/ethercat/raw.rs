@@ -39,7 +39,8 @@ impl RawSocket {
         // SAFETY: `name` is a valid NUL-terminated string.
         let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
         if ifindex == 0 {
-            return Err(last());
+            let e = last();
+            return Err(io::Error::new(e.kind(), format!("no interface '{iface}': {e}")));
         }
         let proto = ETHERTYPE_ECAT.to_be();
         // SAFETY: plain socket(2) call; the result is checked.
