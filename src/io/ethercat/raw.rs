@@ -40,7 +40,10 @@ impl RawSocket {
         let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
         if ifindex == 0 {
             let e = last();
-            return Err(io::Error::new(e.kind(), format!("no interface '{iface}': {e}")));
+            return Err(io::Error::new(
+                e.kind(),
+                format!("no interface '{iface}': {e}"),
+            ));
         }
         let proto = ETHERTYPE_ECAT.to_be();
         // SAFETY: plain socket(2) call; the result is checked.
