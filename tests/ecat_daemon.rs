@@ -160,6 +160,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
             .replace("lost_cycles = 2", "lost_cycles = 10")
             .replace("stale_cycles = 2", "stale_cycles = 10")
             .replace("dc_sync0 = true", "dc_sync0 = false")
+            .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
     });
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
@@ -200,7 +201,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
 
     // The shipped configuration, SYNC0 at the loop's period: the simulated drive applies its outputs
     // and samples on its own SYNC0, a real drive's timing, one period later than the embedded model.
-    let (run, json) = ecat_config(&dir, "dc");
+    let (run, json) = ecat_config(&dir, "dc", false);
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
         panic!("not enabled over EtherCAT with DC: {json}\n{log}");
@@ -232,12 +233,21 @@ fn simulator() -> (nix::unistd::Pid, PathBuf) {
     (nix::unistd::Pid::from_raw(pid), PathBuf::from(log))
 }
 
-fn ecat_config(dir: &Path, name: &str) -> (Run, serde_json::Value) {
+/// `config/ethercat.toml` on the script's interface. This VM stalls everything for ~100 ms now and
+/// then: unless `shipped_watchdog`, the drive's SM watchdog is 1 s so that a stall does not look like a
+/// dead sead (the SIGKILL test keeps the shipped 100 ms).
+fn ecat_config(dir: &Path, name: &str, shipped_watchdog: bool) -> (Run, serde_json::Value) {
     let iface = iface();
     start(dir, name, include_str!("../config/ethercat.toml"), |t| {
-        t.replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
+        let t = t
+            .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
             .replace("lost_cycles = 2", "lost_cycles = 10")
-            .replace("stale_cycles = 2", "stale_cycles = 10")
+            .replace("stale_cycles = 2", "stale_cycles = 10");
+        if shipped_watchdog {
+            t
+        } else {
+            t.replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
+        }
     })
 }
 
@@ -286,7 +296,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     let dir = std::env::temp_dir().join(format!("sead-ecat-rec-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let (sim, _) = simulator();
-    let (run, json) = ecat_config(&dir, "rec");
+    let (run, json) = ecat_config(&dir, "rec", false);
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
         panic!("not enabled over EtherCAT: {json}\n{log}");
@@ -367,7 +377,7 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
     let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let (_, sim_log) = simulator();
-    let (mut run, json) = ecat_config(&dir, "kill");
+    let (mut run, json) = ecat_config(&dir, "kill", true);
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
         panic!("not enabled over EtherCAT: {json}\n{log}");
@@ -420,7 +430,7 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
 fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
     let dir = std::env::temp_dir().join(format!("sead-ecat-10s-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let (run, json) = ecat_config(&dir, "wkc");
+    let (run, json) = ecat_config(&dir, "wkc", false);
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
         panic!("not enabled over EtherCAT: {json}\n{log}");
