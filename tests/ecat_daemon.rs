@@ -144,8 +144,9 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     // The embedded simulator: the reference figure.
     let (run, json) = start(&dir, "sim", include_str!("../config/sim.toml"), |t| t);
     assert_eq!(json["state"], "enabled", "embedded: {json}");
+    // 8 s each: the figure's spread between runs is a few per cent on this shared VM.
     let csv_sim = dir.join("sim.csv");
-    run.record(&csv_sim, 4);
+    run.record(&csv_sim, 8);
     let (st, log) = run.stop();
     assert!(st.success(), "embedded run: {st:?} {log}");
     let (rmse_sim, n_sim) = rmse(&csv_sim, 0.5);
@@ -168,7 +169,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     }
     assert_eq!(json["mode"], "tracking");
     let csv = dir.join("ecat.csv");
-    let rate = run.record(&csv, 4);
+    let rate = run.record(&csv, 8);
     let after = status(&run.sock).expect("status");
     let (st, log) = run.stop();
     let (rmse_ecat, n) = rmse(&csv, 0.5);
@@ -190,7 +191,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
         "{log}"
     );
     assert!(log.contains("stopped after"), "{log}");
-    assert!(n > 3000, "{n} samples");
+    assert!(n > 7000, "{n} samples");
     assert!((900..=1100).contains(&rate), "{rate} cycles/s");
     // The script's simulator runs the embedded simulator's timing model (`--inputs-after-outputs`): the
     // same RMSE within 10 %.

@@ -23,6 +23,7 @@ const FRAME_DATA: usize = PduStorage::element_size(1100);
 /// `ethercat.pdu_timeout_us` on the loop thread instead (the frame is dropped then, never resent).
 const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(50);
 const STARTUP_PDU_RETRIES: usize = 3;
+const STARTUP_EEPROM_TIMEOUT: Duration = Duration::from_millis(200);
 
 /// Why sead could not reach the drive over EtherCAT.
 #[derive(Debug, thiserror::Error)]
@@ -85,6 +86,8 @@ pub fn main_device(
         Timeouts {
             pdu: STARTUP_PDU_TIMEOUT,
             state_transition: state_timeout,
+            // ethercrab's 10 ms default timed out a scan on this shared VM (the SII busy wait).
+            eeprom: STARTUP_EEPROM_TIMEOUT,
             ..Timeouts::default()
         },
         MainDeviceConfig {
