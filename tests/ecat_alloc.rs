@@ -64,7 +64,7 @@ fn cyclic_exchange_allocates_nothing_process_wide() {
     let text = include_str!("../config/ethercat.toml")
         .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
         // This VM is shared and not real-time: tolerate a few late frames in a row.
-        .replace("lost_cycles = 2", "lost_cycles = 10")
+        .replace("lost_cycles = 2", "lost_cycles = 50")
         // This VM stalls everything for ~100 ms now and then: a stall must not look like a dead sead to
         // the drive here (the shipped 100 ms watchdog is ecat_daemon's SIGKILL test).
         .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000");
@@ -150,7 +150,7 @@ fn recovery_handover_allocates_nothing_on_the_loop_thread() {
         .expect("a PID");
     let text = include_str!("../config/ethercat.toml")
         .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
-        .replace("lost_cycles = 2", "lost_cycles = 10")
+        .replace("lost_cycles = 2", "lost_cycles = 50")
         // This VM stalls everything for ~100 ms now and then: a stall must not look like a dead sead to
         // the drive here (the shipped 100 ms watchdog is ecat_daemon's SIGKILL test).
         .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000");

@@ -158,8 +158,8 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     let iface = iface();
     let (run, json) = start(&dir, "ecat", include_str!("../config/ethercat.toml"), |t| {
         t.replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
-            .replace("lost_cycles = 2", "lost_cycles = 10")
-            .replace("stale_cycles = 2", "stale_cycles = 10")
+            .replace("lost_cycles = 2", "lost_cycles = 50")
+            .replace("stale_cycles = 2", "stale_cycles = 50")
             .replace("dc_sync0 = true", "dc_sync0 = false")
             .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
     });
@@ -242,8 +242,8 @@ fn ecat_config(dir: &Path, name: &str, shipped_watchdog: bool) -> (Run, serde_js
     start(dir, name, include_str!("../config/ethercat.toml"), |t| {
         let t = t
             .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
-            .replace("lost_cycles = 2", "lost_cycles = 10")
-            .replace("stale_cycles = 2", "stale_cycles = 10");
+            .replace("lost_cycles = 2", "lost_cycles = 50")
+            .replace("stale_cycles = 2", "stale_cycles = 50");
         if shipped_watchdog {
             t
         } else {

@@ -24,6 +24,8 @@ const FRAME_DATA: usize = PduStorage::element_size(1100);
 const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(50);
 const STARTUP_PDU_RETRIES: usize = 3;
 const STARTUP_EEPROM_TIMEOUT: Duration = Duration::from_millis(200);
+/// The mailbox's (CoE SDO) waits; ethercrab's 100 ms echo default timed out a start-up on this VM.
+const STARTUP_MAILBOX_TIMEOUT: Duration = Duration::from_millis(1000);
 
 /// Why sead could not reach the drive over EtherCAT.
 #[derive(Debug, thiserror::Error)]
@@ -88,6 +90,8 @@ pub fn main_device(
             state_transition: state_timeout,
             // ethercrab's 10 ms default timed out a scan on this shared VM (the SII busy wait).
             eeprom: STARTUP_EEPROM_TIMEOUT,
+            mailbox_echo: STARTUP_MAILBOX_TIMEOUT,
+            mailbox_response: STARTUP_MAILBOX_TIMEOUT,
             ..Timeouts::default()
         },
         MainDeviceConfig {
