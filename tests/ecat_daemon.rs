@@ -1,8 +1,12 @@
 //! (feature `ethercat-tests`, root) The `sead` binary with `config/ethercat.toml` against `sea-sim
 //! ethercat` over the veth pair of `scripts/ethercat-tests.sh` (`SEAD_ETHERCAT_IFACE`): the drive in OP
 //! and operation enabled in CST, `seactl status` enabled at ~1 kHz, the 20 N sine tracked (force RMSE
-//! against the same run on the embedded simulator), SIGTERM → zero torque, drive disabled, segment to
-//! INIT, exit 0. The simulator is the one the script started (it answers every MainDevice in turn).
+//! within 10 % of the same run on the embedded simulator, the simulator in the same timing model), SIGTERM
+//! → zero torque, drive disabled, segment to INIT, exit 0; the SubDevice dropping out of OP (SIGUSR1 to
+//! the simulator) → fault and zero torque, recovery to OP, reset + enable in the same process; SIGKILL
+//! from enabled → the simulator's SM watchdog takes the torque to zero (time from its log); 10 s at
+//! 1 kHz with no working-counter error (sead's link counts in its log). The simulator is the one the
+//! script started (`SEAD_ESC_PID`, `SEAD_ESC_LOG`; it answers every MainDevice in turn).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -140,19 +144,24 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     // The embedded simulator: the reference figure.
     let (run, json) = start(&dir, "sim", include_str!("../config/sim.toml"), |t| t);
     assert_eq!(json["state"], "enabled", "embedded: {json}");
+    // 8 s each: the figure's spread between runs is a few per cent on this shared VM.
     let csv_sim = dir.join("sim.csv");
-    run.record(&csv_sim, 4);
+    run.record(&csv_sim, 8);
     let (st, log) = run.stop();
     assert!(st.success(), "embedded run: {st:?} {log}");
     let (rmse_sim, n_sim) = rmse(&csv_sim, 0.5);
 
     // Over EtherCAT. This VM is not real-time and is shared: tolerate a few late frames in a row (a
     // robot PC keeps the shipped 2).
+    // SM-synchronous (no SYNC0): with the script's simulator in the embedded simulator's timing model,
+    // the transports compare like for like.
     let iface = iface();
     let (run, json) = start(&dir, "ecat", include_str!("../config/ethercat.toml"), |t| {
         t.replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
-            .replace("lost_cycles = 2", "lost_cycles = 10")
-            .replace("stale_cycles = 2", "stale_cycles = 10")
+            .replace("lost_cycles = 2", "lost_cycles = 50")
+            .replace("stale_cycles = 2", "stale_cycles = 50")
+            .replace("dc_sync0 = true", "dc_sync0 = false")
+            .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
     });
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
@@ -160,7 +169,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     }
     assert_eq!(json["mode"], "tracking");
     let csv = dir.join("ecat.csv");
-    let rate = run.record(&csv, 4);
+    let rate = run.record(&csv, 8);
     let after = status(&run.sock).expect("status");
     let (st, log) = run.stop();
     let (rmse_ecat, n) = rmse(&csv, 0.5);
@@ -182,11 +191,276 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
         "{log}"
     );
     assert!(log.contains("stopped after"), "{log}");
-    assert!(n > 3000, "{n} samples");
+    assert!(n > 7000, "{n} samples");
     assert!((900..=1100).contains(&rate), "{rate} cycles/s");
+    // The script's simulator runs the embedded simulator's timing model (`--inputs-after-outputs`): the
+    // same RMSE within 10 %.
     assert!(
-        rmse_ecat <= rmse_sim * 1.5 + 0.2,
+        rmse_ecat <= rmse_sim * 1.10,
         "RMSE {rmse_ecat:.3} N over EtherCAT vs {rmse_sim:.3} N embedded"
     );
+
+    // The shipped configuration, SYNC0 at the loop's period: the simulated drive applies its outputs
+    // and samples on its own SYNC0, a real drive's timing, one period later than the embedded model.
+    let (run, json) = ecat_config(&dir, "dc", false);
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT with DC: {json}\n{log}");
+    }
+    let csv = dir.join("dc.csv");
+    let rate = run.record(&csv, 4);
+    let (st, log) = run.stop();
+    let (rmse_dc, n) = rmse(&csv, 0.5);
+    eprintln!(
+        "20 N sine with SYNC0: force RMSE {rmse_dc:.3} N ({n} samples, {rate} cycles/s; {:.0} % above embedded)",
+        (rmse_dc / rmse_sim - 1.0) * 100.0
+    );
+    assert!(st.success(), "exit {st:?}: {log}");
+    assert!(n > 3000, "{n} samples");
+    assert!(
+        rmse_dc <= rmse_sim * 1.5 + 0.2,
+        "RMSE {rmse_dc:.3} N with SYNC0 vs {rmse_sim:.3} N embedded"
+    );
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// The simulator the script started (`SEAD_ESC_PID`) and its log (`SEAD_ESC_LOG`).
+fn simulator() -> (nix::unistd::Pid, PathBuf) {
+    let pid: i32 = std::env::var("SEAD_ESC_PID")
+        .expect("SEAD_ESC_PID: the simulator's PID (scripts/ethercat-tests.sh)")
+        .parse()
+        .expect("a PID");
+    let log = std::env::var("SEAD_ESC_LOG").expect("SEAD_ESC_LOG: the simulator's log");
+    (nix::unistd::Pid::from_raw(pid), PathBuf::from(log))
+}
+
+/// `config/ethercat.toml` on the script's interface. This VM stalls everything for ~100 ms now and
+/// then: unless `shipped_watchdog`, the drive's SM watchdog is 1 s so that a stall does not look like a
+/// dead sead (the SIGKILL test keeps the shipped 100 ms).
+fn ecat_config(dir: &Path, name: &str, shipped_watchdog: bool) -> (Run, serde_json::Value) {
+    let iface = iface();
+    start(dir, name, include_str!("../config/ethercat.toml"), |t| {
+        let t = t
+            .replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
+            .replace("lost_cycles = 2", "lost_cycles = 50")
+            .replace("stale_cycles = 2", "stale_cycles = 50");
+        if shipped_watchdog {
+            t
+        } else {
+            t.replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
+        }
+    })
+}
+
+/// Wait up to `secs` for `pred` on the status.
+fn wait_status(
+    sock: &Path,
+    secs: u64,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let t = Instant::now();
+    let mut last = serde_json::Value::Null;
+    while t.elapsed() < Duration::from_secs(secs) {
+        if let Some(j) = status(sock) {
+            if pred(&j) {
+                return j;
+            }
+            last = j;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    last
+}
+
+/// CSV rows as (t_s, cmd_nm, state, fault).
+fn rows(csv: &Path) -> Vec<(f64, f64, String, String)> {
+    let text = std::fs::read_to_string(csv).expect("recording");
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (t, c, s, f) = (col("t_s"), col("cmd_nm"), col("state"), col("fault"));
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (
+                v[t].parse().unwrap_or(f64::NAN),
+                v[c].parse().unwrap_or(f64::NAN),
+                v[s].to_string(),
+                v[f].to_string(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_process() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (sim, _) = simulator();
+    let (run, json) = ecat_config(&dir, "rec", false);
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    let pid = run.sead.id();
+    let csv = dir.join("rec.csv");
+    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
+    assert!(out.status.success(), "record: {out:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    // The SubDevice drops out of OP (SAFE-OP + AL status code 0x001A).
+    nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1)
+        .expect("SIGUSR1 to the simulator");
+    let faulted = wait_status(&run.sock, 5, |j| j["state"] == "fault");
+    assert_eq!(faulted["state"], "fault", "{faulted}");
+    assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
+    std::thread::sleep(Duration::from_millis(300));
+    let out = seactl(&run.sock, &["record", "stop"]);
+    assert!(out.status.success(), "record stop: {out:?}");
+    let r = rows(&csv);
+    let first = r
+        .iter()
+        .position(|row| row.2 == "fault")
+        .expect("a faulted row in the recording");
+    assert!(first > 100, "enabled before the drop ({first} rows)");
+    assert_eq!(r[first - 1].2, "enabled", "the row before the fault");
+    // Zero torque from the cycle that saw the SubDevice out of OP on, for as long as the fault holds.
+    let nonzero = r[first..].iter().filter(|row| row.1 != 0.0).count();
+    eprintln!(
+        "left OP: fault '{}' at t = {:.3} s, command {} Nm in that cycle, {} later rows all zero: {}",
+        r[first].3,
+        r[first].0,
+        r[first].1,
+        r.len() - first,
+        nonzero == 0
+    );
+    assert_eq!(nonzero, 0, "torque after the fault");
+
+    // The recovery thread brings the segment back; a reset is refused (the fault kept) until then.
+    let t = Instant::now();
+    let mut back = serde_json::Value::Null;
+    while t.elapsed() < Duration::from_secs(10) {
+        let _ = seactl(&run.sock, &["reset"]);
+        back = status(&run.sock).unwrap_or_default();
+        if back["state"] == "disabled" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(back["state"], "disabled", "reset after recovery: {back}");
+    let out = seactl(&run.sock, &["enable"]);
+    assert!(out.status.success(), "enable: {out:?}");
+    let enabled = wait_status(&run.sock, 5, |j| j["state"] == "enabled");
+    assert_eq!(enabled["state"], "enabled", "enabled again: {enabled}");
+    eprintln!(
+        "recovered, reset and enabled {:.2} s after the drop",
+        t.elapsed().as_secs_f64() + 0.3
+    );
+    // The first second after the enable is the controller taking up the sine from where the joint was.
+    let csv2 = dir.join("rec2.csv");
+    run.record(&csv2, 4);
+    let (rmse_after, n) = rmse(&csv2, 1.0);
+    assert_eq!(run.sead.id(), pid, "the same sead process");
+    let (st, log) = run.stop();
+    eprintln!("20 N sine after the recovery: RMSE {rmse_after:.3} N over {n} samples");
+    assert!(st.success(), "exit {st:?}: {log}");
+    assert!(log.contains("segment back in OP"), "{log}");
+    assert!(log.contains("1 recoveries"), "{log}");
+    assert!(n > 2500, "{n} samples");
+    assert!(
+        rmse_after < 3.0,
+        "tracking after recovery: RMSE {rmse_after:.3} N"
+    );
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (_, sim_log) = simulator();
+    let (mut run, json) = ecat_config(&dir, "kill", true);
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    // Torque flowing: the sine's command is not zero most of the time.
+    let j = wait_status(&run.sock, 5, |j| {
+        j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3)
+    });
+    assert!(
+        j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3),
+        "{j}"
+    );
+    let before = std::fs::read_to_string(&sim_log).expect("simulator log");
+    let expiries_before = before.matches("SM watchdog expired").count();
+    let killed_at = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("clock");
+    let killed_ns = killed_at.tv_sec() as u64 * 1_000_000_000 + killed_at.tv_nsec() as u64;
+    run.sead.kill().expect("SIGKILL");
+    let _ = run.sead.wait();
+    // The configured SM watchdog is 100 ms; the simulator logs its expiry.
+    let t = Instant::now();
+    let mut line = None;
+    while t.elapsed() < Duration::from_secs(3) && line.is_none() {
+        std::thread::sleep(Duration::from_millis(50));
+        let text = std::fs::read_to_string(&sim_log).expect("simulator log");
+        line = text
+            .lines()
+            .filter(|l| l.contains("SM watchdog expired"))
+            .nth(expiries_before)
+            .map(str::to_string);
+    }
+    let line = line.expect("the simulator's SM watchdog expired after SIGKILL");
+    let at: u64 = line
+        .split("monotonic ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .expect("time stamp");
+    let after_kill_ms = (at as f64 - killed_ns as f64) / 1e6;
+    eprintln!("SIGKILL → {line} ({after_kill_ms:.1} ms after the kill)");
+    assert!(line.contains("torque actual 0 per mille"), "{line}");
+    assert!(
+        (0.0..=150.0).contains(&after_kill_ms),
+        "watchdog {after_kill_ms:.1} ms after the kill (configured 100 ms)"
+    );
+    let _ = std::fs::remove_file(&run.sock);
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-10s-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let (run, json) = ecat_config(&dir, "wkc", false);
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT: {json}\n{log}");
+    }
+    let c0 = json["cycles"].as_u64().expect("cycles");
+    let t0 = Instant::now();
+    // A little over 10 s: ≥ 10 000 cycles at 1000 - 1 % per second.
+    std::thread::sleep(Duration::from_millis(10_200));
+    let j = status(&run.sock).expect("status");
+    let dt = t0.elapsed().as_secs_f64();
+    let cycles = j["cycles"].as_u64().expect("cycles") - c0;
+    let rate = cycles as f64 / dt;
+    let (st, log) = run.stop();
+    let stats = log
+        .lines()
+        .find(|l| l.contains("working-counter errors"))
+        .unwrap_or_else(|| panic!("link counts in the log: {log}"))
+        .to_string();
+    // Frames later than pdu_timeout_us are counted as lost (this shared VM delays veth's softirq now and
+    // then); a burst of them is a link fault the loop latches, but the exchange and its working counter
+    // go on every cycle: what this test is about.
+    eprintln!(
+        "{cycles} cycles in {dt:.2} s ({rate:.1}/s), state {} ({}); {stats}",
+        j["state"], j["fault"]
+    );
+    assert!(st.success(), "exit {st:?}: {log}");
+    assert!(cycles >= 10_000, "{cycles} cycles");
+    assert!((990.0..=1010.0).contains(&rate), "{rate:.1} cycles/s");
+    assert!(stats.contains(" 0 working-counter errors"), "{stats}");
+    assert!(stats.contains(" 0 not in OP"), "{stats}");
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

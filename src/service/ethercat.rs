@@ -1,14 +1,16 @@
 //! Service side. `bus.kind = "ethercat"`: the settings → [`EthercatSetup`], the MainDevice on the
-//! interface (sead's TX/RX thread `sead-ecat-io`, `io::ethercat::raw`, not real-time), and the
-//! start-up to OP before the loop starts; the one place `EthercatActuators` is built from the settings.
+//! interface (`io::ethercat::raw`, driven by the thread that waits: this one at start-up, the loop's
+//! after), the start-up to OP before the loop starts, and the `sead-ecat-recovery` thread
+//! (`io::ethercat::recovery`); the one place `EthercatActuators` is built from the settings.
 
 use std::time::Duration;
 
-use ethercrab::std::ethercat_now;
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, RetryBehaviour, Timeouts};
 use nix::sys::signal::{SigSet, Signal};
 
+use crate::io::ethercat::clock::ethercat_now;
 use crate::io::ethercat::raw::{PduLink, RawSocket};
+use crate::io::ethercat::recovery::Recovery;
 use crate::io::ethercat::start::bring_up;
 use crate::io::ethercat::{EthercatActuators, EthercatSetup, Segment, StartError, SubDeviceSelect};
 use crate::service::config::{EthercatSettings, Settings, SubDeviceAddress};
@@ -21,6 +23,9 @@ const FRAME_DATA: usize = PduStorage::element_size(1100);
 /// `ethercat.pdu_timeout_us` on the loop thread instead (the frame is dropped then, never resent).
 const STARTUP_PDU_TIMEOUT: Duration = Duration::from_millis(50);
 const STARTUP_PDU_RETRIES: usize = 3;
+const STARTUP_EEPROM_TIMEOUT: Duration = Duration::from_millis(200);
+/// The mailbox's (CoE SDO) waits; ethercrab's 100 ms echo default timed out a start-up on this VM.
+const STARTUP_MAILBOX_TIMEOUT: Duration = Duration::from_millis(1000);
 
 /// Why sead could not reach the drive over EtherCAT.
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +37,8 @@ pub enum EthercatError {
     },
     #[error("EtherCAT PDU storage: {0}")]
     Thread(std::io::Error),
+    #[error("starting the EtherCAT recovery thread: {0}")]
+    Recovery(std::io::Error),
     #[error("blocking signals before the EtherCAT start-up: {0}")]
     Signals(nix::Error),
     #[error("EtherCAT start-up on {iface}: {error}")]
@@ -55,6 +62,7 @@ pub fn ethercat_setup(e: &EthercatSettings, s: &Settings) -> EthercatSetup {
         transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
         sensor_layout: s.sensor.layout,
         sensor_scaling: s.sensor.params,
+        dc_sync0: e.dc_sync0.then_some(s.cycle.period),
         required_identity: s.cycle.enable_on_start.then(|| {
             let sim = crate::service::identity::simulator_identity();
             (sim.vendor_id, sim.product_code)
@@ -80,6 +88,10 @@ pub fn main_device(
         Timeouts {
             pdu: STARTUP_PDU_TIMEOUT,
             state_transition: state_timeout,
+            // ethercrab's 10 ms default timed out a scan on this shared VM (the SII busy wait).
+            eeprom: STARTUP_EEPROM_TIMEOUT,
+            mailbox_echo: STARTUP_MAILBOX_TIMEOUT,
+            mailbox_response: STARTUP_MAILBOX_TIMEOUT,
             ..Timeouts::default()
         },
         MainDeviceConfig {
@@ -97,9 +109,9 @@ pub fn ethercat_actuators(
     settings: &Settings,
     now: fn() -> u64,
 ) -> Result<EthercatActuators, EthercatError> {
-    // ethercrab's timers start async-io's reactor thread on first use: it must inherit the signal mask
-    // `app::run_with` gives every thread, or SIGTERM lands there and kills the process before the safe
-    // stop. Block the same signals now (run_with reads them from its signalfd).
+    // The recovery thread started here must inherit the signal mask `app::run_with` gives every thread,
+    // or SIGTERM lands there and kills the process before the safe stop. Block the same signals now
+    // (run_with reads them from its signalfd).
     let mut mask = SigSet::empty();
     for s in [Signal::SIGINT, Signal::SIGTERM, Signal::SIGHUP] {
         mask.add(s);
@@ -120,6 +132,7 @@ pub fn ethercat_actuators(
         "bus: EtherCAT on {} — SubDevice {index} in OP, cyclic synchronous torque",
         e.iface
     );
+    let recovery = Recovery::spawn(md, e.state_timeout, now).map_err(EthercatError::Recovery)?;
     Ok(EthercatActuators::new(
         Segment {
             md,
@@ -127,6 +140,7 @@ pub fn ethercat_actuators(
             group,
             index,
         },
+        recovery,
         link,
         now,
         e.pdu_timeout,

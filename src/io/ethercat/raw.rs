@@ -10,7 +10,7 @@
 
 use core::future::Future;
 use core::pin::pin;
-use core::task::{Context, Poll, Waker};
+use core::task::{Context, Poll};
 use std::io;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 
@@ -24,7 +24,8 @@ fn last() -> io::Error {
     io::Error::last_os_error()
 }
 
-/// A raw AF_PACKET socket bound to one interface and EtherType 0x88A4.
+/// A raw AF_PACKET socket bound to one interface and EtherType 0x88A4 (sead's MainDevice and `sea-sim
+/// ethercat`'s simulated SubDevice both use it).
 pub struct RawSocket {
     fd: OwnedFd,
     ifindex: libc::c_int,
@@ -38,7 +39,11 @@ impl RawSocket {
         // SAFETY: `name` is a valid NUL-terminated string.
         let ifindex = unsafe { libc::if_nametoindex(name.as_ptr()) };
         if ifindex == 0 {
-            return Err(last());
+            let e = last();
+            return Err(io::Error::new(
+                e.kind(),
+                format!("no interface '{iface}': {e}"),
+            ));
         }
         let proto = ETHERTYPE_ECAT.to_be();
         // SAFETY: plain socket(2) call; the result is checked.
@@ -74,7 +79,8 @@ impl RawSocket {
         Ok(Self { fd, ifindex })
     }
 
-    fn send(&self, frame: &[u8]) -> io::Result<()> {
+    /// Send one Ethernet frame to the destination MAC in its header.
+    pub fn send(&self, frame: &[u8]) -> io::Result<()> {
         let Some(dst) = frame.get(..6) else {
             return Err(io::Error::new(io::ErrorKind::InvalidInput, "short frame"));
         };
@@ -104,7 +110,7 @@ impl RawSocket {
     }
 
     /// One frame that arrived (not our own outgoing copy); `Ok(None)` when nothing is waiting.
-    fn recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
+    pub fn recv(&self, buf: &mut [u8]) -> io::Result<Option<usize>> {
         loop {
             // SAFETY: all-zero is a valid sockaddr_ll.
             let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
@@ -132,6 +138,21 @@ impl RawSocket {
                 return Ok(Some(got as usize));
             }
         }
+    }
+
+    /// Wait until a frame can be read, at most `timeout_ns` (a signal ends the wait early).
+    pub fn wait(&self, timeout_ns: u64) {
+        let mut pfd = libc::pollfd {
+            fd: self.fd.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        let _ = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     }
 }
 
@@ -205,26 +226,11 @@ impl PduLink {
         }
     }
 
-    /// Wait until a frame can be read, at most `timeout_ns`.
-    fn wait(&self, timeout_ns: u64) {
-        let mut pfd = libc::pollfd {
-            fd: self.socket.fd.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-            tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let _ = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    }
-
     /// Run one of ethercrab's futures to completion on this thread, sending and receiving its frames;
     /// `None` once `deadline_ns` (on `now`'s clock) has passed (the future is dropped, which hands its
     /// frame back; a reply that comes later is counted in `unmatched`). Without a deadline it runs until
     /// ethercrab's own timeouts end it. ethercrab's timers are only looked at between waits of at most
-    /// 1 ms.
+    /// 1 ms: the future is polled with `clock::POLL_WAKER`, for which a timer registers nothing.
     pub fn run<F: Future>(
         &mut self,
         fut: F,
@@ -232,7 +238,7 @@ impl PduLink {
         now: fn() -> u64,
     ) -> Option<F::Output> {
         let mut fut = pin!(fut);
-        let mut cx = Context::from_waker(Waker::noop());
+        let mut cx = Context::from_waker(&super::clock::POLL_WAKER);
         loop {
             if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
                 return Some(v);
@@ -249,7 +255,7 @@ impl PduLink {
                 }
                 wait = wait.min(d - t);
             }
-            self.wait(wait);
+            self.socket.wait(wait);
             self.pump();
         }
     }

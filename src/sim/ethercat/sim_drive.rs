@@ -105,6 +105,15 @@ impl SimDrive {
     }
 
     /// The node behind the adapter (plant truth, power state, counters).
+    pub fn stats(&self) -> SimDriveStats {
+        self.stats
+    }
+
+    /// SYNC0 (not each frame's outputs) drives the node's SYNC.
+    pub fn dc_synchronous(&self) -> bool {
+        self.dc_sync
+    }
+
     pub fn node(&self) -> &SimNode {
         &self.node
     }
@@ -398,6 +407,10 @@ impl EscApplication for SimDrive {
         self.now = now_ns;
         self.dc_sync = true;
         self.sync();
+    }
+
+    fn torque_actual(&self) -> Option<i16> {
+        Some(self.tpdo.torque_actual)
     }
 }
 
