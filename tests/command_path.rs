@@ -121,8 +121,8 @@ proptest! {
         ops in proptest::collection::vec(op(), 1..60)
     ) {
         let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-        let ranges = s.limits.gains;
-        let max_f = s.limits.setpoint_force_n;
+        let ranges = s.first().limits.gains;
+        let max_f = s.first().limits.setpoint_force_n;
         let mut r = Rig::new(s);
         // Within one cycle: the latest disable asked for, and the enables queued after it.
         let mut disable_asked: Option<u64> = None;
@@ -164,7 +164,7 @@ proptest! {
                 }
                 Op::Replace(wo) => {
                     let keys = GainKeys { wo: Some(wo), ..GainKeys::default() };
-                    if let Ok(g) = apply_gains(*r.c.gains(), &keys, r.s.limits.torque_nm) {
+                    if let Ok(g) = apply_gains(*r.c.gains(), &keys, r.s.first().limits.torque_nm) {
                         r.send(LOCAL, Command::Gains(g));
                     }
                     0
@@ -207,7 +207,7 @@ proptest! {
                 }
                 prop_assert!(ranges.check(r.c.gains()).is_ok(), "running out of range: {:?}", keys_of(r.c.gains()));
                 prop_assert!(sample.ref_n.abs() <= max_f + 1e-9, "reference {} beyond ±{max_f}", sample.ref_n);
-                prop_assert!(sample.cmd_nm.abs() <= r.s.limits.torque_nm);
+                prop_assert!(sample.cmd_nm.abs() <= r.s.first().limits.torque_nm);
             }
         }
     }

@@ -110,7 +110,7 @@ fn rt_thread_panic_stops_the_drive_and_status_says_so() {
     assert_eq!(snap.state, "fault");
     assert_eq!(snap.fault, Some(Fault::LoopPanic));
     assert_eq!(snap.command_nm, 0.0);
-    let shared = Shared::new(ch.clone(), s.limits, s.socket.clone(), false);
+    let shared = Shared::new(ch.clone(), s.first().limits, s.socket.clone(), false);
     let st = shared.status();
     assert_eq!(
         (st.state.as_str(), st.fault.as_deref()),

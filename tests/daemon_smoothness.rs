@@ -18,7 +18,7 @@ fn status_smoothness_matches_the_telemetry_it_summarizes() {
     let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
     let mut c = ControlCycle::new(io, &s).expect("cycle");
     let ch = Channels::new(16);
-    let limit = s.limits.torque_nm;
+    let limit = s.first().limits.torque_nm;
 
     let (mut variation, mut enabled_s, mut enabled, mut at_limit) = (0.0_f64, 0.0, 0u64, 0u64);
     let mut last: Option<(f64, f64)> = None;

@@ -62,7 +62,12 @@ fn socket_requests_against_the_running_loop() {
         .mode()
         & 0o777;
     assert_eq!(mode, 0o660);
-    let shared = Arc::new(Shared::new(ch.clone(), s.limits, s.socket.clone(), false));
+    let shared = Arc::new(Shared::new(
+        ch.clone(),
+        s.first().limits,
+        s.socket.clone(),
+        false,
+    ));
     let srv = shared.clone();
     std::thread::spawn(move || server::serve(listener, srv));
     let fan = shared.clone();

@@ -97,7 +97,7 @@ fn until_fault(r: &mut Rig, f: Fault, max: u64) -> (u64, Option<u64>, bool) {
 #[test]
 fn beyond_the_range_is_a_fault_that_resets_once_the_joint_is_back() {
     let mut s = settings();
-    s.limits.joint = Some(JointRange {
+    s.first_mut().limits.joint = Some(JointRange {
         min_rad: -0.1,
         max_rad: 0.15,
         margin_rad: 0.05,
@@ -152,7 +152,7 @@ fn beyond_the_range_is_a_fault_that_resets_once_the_joint_is_back() {
 #[test]
 fn outside_the_range_the_wall_pushes_back() {
     let mut s = settings();
-    s.limits.joint = Some(JointRange {
+    s.first_mut().limits.joint = Some(JointRange {
         min_rad: -0.1,
         max_rad: 0.1,
         margin_rad: 1.0,
@@ -191,7 +191,7 @@ fn outside_the_range_the_wall_pushes_back() {
 #[test]
 fn too_fast_is_a_fault() {
     let mut s = settings();
-    s.limits.joint_speed_rad_s = Some(0.5);
+    s.first_mut().limits.joint_speed_rad_s = Some(0.5);
     let mut r = Rig::new(&s);
     let (at, off, zero) = until_fault(&mut r, Fault::JointOverspeed, 3000);
     println!(

@@ -215,12 +215,16 @@ fn start_up_configures_the_drive_to_supervise_sead_and_clamp_torque() {
     r.enabled_with_torque();
     let s = settings();
     let consumer = r.upload(0x1016, 1);
-    assert_eq!(consumer, 0x7F << 16 | u32::from(s.drive.master_timeout_ms));
+    assert_eq!(
+        consumer,
+        0x7F << 16 | u32::from(s.first().drive.master_timeout_ms)
+    );
     assert_eq!(r.upload(0x6007, 0) as u16 as i16, 3, "0x6007 quick stop");
     assert_eq!(r.upload(0x605A, 0) as u16 as i16, 2);
     assert_eq!(r.upload(0x605E, 0) as u16 as i16, 0);
-    let permille = (s.limits.torque_nm / s.drive.rated_torque_nm * 1000.0).round() as u32;
-    assert_eq!(u32::from(s.drive.limit_permille), permille);
+    let permille =
+        (s.first().limits.torque_nm / s.first().drive.rated_torque_nm * 1000.0).round() as u32;
+    assert_eq!(u32::from(s.first().drive.limit_permille), permille);
     assert_eq!(
         r.upload(0x6072, 0),
         permille,
@@ -229,7 +233,7 @@ fn start_up_configures_the_drive_to_supervise_sead_and_clamp_torque() {
     assert_eq!(r.upload(0x6073, 0), permille);
     assert_eq!(
         r.upload(0x6087, 0),
-        s.drive.torque_slope_permille_per_s(),
+        s.first().drive.torque_slope_permille_per_s(),
         "quick-stop slope"
     );
     assert!(matches!(
@@ -261,8 +265,8 @@ fn a_silent_sead_leaves_the_drive_at_zero_torque_within_its_timeout_and_ramp() {
         }
     }
     let (left, zero) = (left.expect("left operation"), zero.expect("zero torque"));
-    let timeout = u64::from(s.drive.master_timeout_ms);
-    let ramp = s.drive.quick_stop_ramp.as_millis() as u64;
+    let timeout = u64::from(s.first().drive.master_timeout_ms);
+    let ramp = s.first().drive.quick_stop_ramp.as_millis() as u64;
     println!(
         "sead silent from {} ms: drive left operation enabled after {left} ms, torque zero after {zero} ms \
          (master_timeout_ms {timeout}, ramp {ramp} ms), drive now {:?}",
@@ -413,7 +417,7 @@ fn tpdo1_missing_is_a_fault_and_recovers_after_reset() {
     let t = measure(&mut r, Fault::DriveFeedbackMissing, 1000);
     println!(
         "TPDO1 missing ({} cycles): {t:?}",
-        settings().drive.tpdo_missing_cycles
+        settings().first().drive.tpdo_missing_cycles
     );
     r.run(300);
     reset_and_enable(&mut r);

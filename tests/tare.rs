@@ -34,7 +34,7 @@ impl Rig {
     fn new(error_n: f64, human: HumanMotion) -> Self {
         let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
         let mut p = sim_params(&s, 1, FaultsConfig::default());
-        p.sensors.spring_pot_offset_lsb += error_n / s.sensor.params.spring.scale;
+        p.sensors.spring_pot_offset_lsb += error_n / s.first().sensor.params.spring.scale;
         p.human = human;
         let io = app::can_actuators(SimBus::new(&p).expect("sim"), &s, ticking).expect("io");
         let mut r = Self {

@@ -145,7 +145,7 @@ fn main() -> anyhow::Result<()> {
             println!("{}: ok", cli.config.display());
             println!(
                 "force zero: spring pot {:.1} LSB = 0 N (sensor.spring_zero_lsb; seactl tare re-takes it while running)",
-                s.sensor.params.spring.invert(0.0)
+                s.first().sensor.params.spring.invert(0.0)
             );
         }
         None => app::run(&Options {

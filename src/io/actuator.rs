@@ -9,8 +9,8 @@
 use crate::io::cia402::Cia402State;
 use crate::io::sensor::SensorMeasurement;
 
-/// Most axes one `ActuatorIo` serves (one actuator for now; the several-actuator issue raises it).
-pub const MAX_AXES: usize = 1;
+/// Most axes one `ActuatorIo` serves (and one loop controls): an exoskeleton has 2 to 6.
+pub const MAX_AXES: usize = 8;
 
 /// An axis index below [`MAX_AXES`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

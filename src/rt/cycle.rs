@@ -201,13 +201,13 @@ impl<A: ActuatorIo> ControlCycle<A> {
     /// Everything sized and validated here.
     pub fn new(io: A, s: &Settings) -> Result<Self, CycleError> {
         let period_ns = s.cycle.period.as_nanos() as u64;
-        let controller = Controller::new(s.controller)?;
+        let controller = Controller::new(s.first().controller)?;
         let prefilter = PrefilterParams {
-            rate_limit: s.limits.setpoint_rate_n_per_s,
+            rate_limit: s.first().limits.setpoint_rate_n_per_s,
             ..PrefilterParams::default()
         }
         .validate()?;
-        let (target, mode_kind) = initial_target(&s.reference);
+        let (target, mode_kind) = initial_target(&s.first().reference);
         let mut supervisor = Supervisor::new(SupervisorParams::from_settings(s));
         if s.cycle.enable_on_start {
             supervisor.enable().ok();
@@ -217,8 +217,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
             supervisor,
             controller,
             limiter: SetpointLimiter::new(
-                s.limits.setpoint_force_n,
-                s.limits.setpoint_rate_n_per_s,
+                s.first().limits.setpoint_force_n,
+                s.first().limits.setpoint_rate_n_per_s,
             ),
             mode: Mode::ZeroForce,
             target,
@@ -230,14 +230,14 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 ddq: FilteredDerivative::new(JOINT_DIFF_BW),
             },
             deflection: Deflection {
-                lead_per_rad: s.actuator.screw_lead_m / (2.0 * std::f64::consts::PI),
-                radius_m: s.actuator.joint_radius_m,
-                k_l: s.actuator.spring_stiffness_n_per_m,
+                lead_per_rad: s.first().actuator.screw_lead_m / (2.0 * std::f64::consts::PI),
+                radius_m: s.first().actuator.joint_radius_m,
+                k_l: s.first().actuator.spring_stiffness_n_per_m,
                 offset: None,
             },
-            radius_m: s.actuator.joint_radius_m,
+            radius_m: s.first().actuator.joint_radius_m,
             period_s: period_ns as f64 * 1e-9,
-            torque_limit_nm: s.limits.torque_nm,
+            torque_limit_nm: s.first().limits.torque_nm,
             force_n: 0.0,
             power: Power::Off,
             pending_reset: None,
@@ -247,12 +247,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 fallback: s.socket.on_lease_expired,
             }),
             disable_seen: 0,
-            gain_ranges: s.limits.gains,
-            joint_range: s.limits.joint,
+            gain_ranges: s.first().limits.gains,
+            joint_range: s.first().limits.joint,
             tare_n: 0.0,
             tare: None,
-            spring: s.sensor.params.spring,
-            force_limit_n: s.limits.force_n,
+            spring: s.first().sensor.params.spring,
+            force_limit_n: s.first().limits.force_n,
             sensor_restarted: false,
             stopping: false,
         };

@@ -203,16 +203,16 @@ pub struct SupervisorParams {
 impl SupervisorParams {
     pub fn from_settings(s: &Settings) -> Self {
         Self {
-            limits: s.limits,
-            force_range_n: s.sensor.force_range_n,
-            stale_cycles: s.sensor.stale_cycles,
-            stuck_cycles: s.sensor.stuck_cycles,
+            limits: s.first().limits,
+            force_range_n: s.first().sensor.force_range_n,
+            stale_cycles: s.first().sensor.stale_cycles,
+            stuck_cycles: s.first().sensor.stuck_cycles,
             overrun_cycles: match s.cycle.overrun {
                 OverrunPolicy::Skip { fault_after } => fault_after,
                 OverrunPolicy::Fault => 1,
             },
-            lost_max: s.sensor.lost_max,
-            lost_window_cycles: s.sensor.lost_window_cycles,
+            lost_max: s.first().sensor.lost_max,
+            lost_window_cycles: s.first().sensor.lost_window_cycles,
         }
     }
 }

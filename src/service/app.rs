@@ -136,8 +136,8 @@ pub fn check_drive_may_enable_on_start<B: Bus>(
     bus: &mut B,
     settings: &Settings,
 ) -> Result<(), AppError> {
-    let node = NodeId::new(settings.drive.node_id).map_err(CanSetupError::from)?;
-    let read = identity::read_identity(bus, node, settings.drive.sdo_timeout, os::now_ns);
+    let node = NodeId::new(settings.first().drive.node_id).map_err(CanSetupError::from)?;
+    let read = identity::read_identity(bus, node, settings.first().drive.sdo_timeout, os::now_ns);
     if let Ok(id) = &read {
         tracing::info!("drive identity 0x1018: {id}");
     }
@@ -151,30 +151,30 @@ pub fn check_drive_may_enable_on_start<B: Bus>(
 pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
     Ok(CanSetup {
         drive: DriveConfig {
-            node: NodeId::new(s.drive.node_id)?,
-            heartbeat_producer_ms: s.drive.heartbeat_producer_ms,
-            heartbeat_timeout_ns: s.drive.heartbeat_timeout.as_nanos() as u64,
-            sdo_timeout_ns: s.drive.sdo_timeout.as_nanos() as u64,
-            transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
+            node: NodeId::new(s.first().drive.node_id)?,
+            heartbeat_producer_ms: s.first().drive.heartbeat_producer_ms,
+            heartbeat_timeout_ns: s.first().drive.heartbeat_timeout.as_nanos() as u64,
+            sdo_timeout_ns: s.first().drive.sdo_timeout.as_nanos() as u64,
+            transition_timeout_ns: s.first().drive.state_timeout.as_nanos() as u64,
             pdo_setup: PdoSetup::Configure,
             enable_on_start: false,
-            expected_rated_torque_nm: Some(s.drive.rated_torque_nm),
+            expected_rated_torque_nm: Some(s.first().drive.rated_torque_nm),
             supervision: Some(Supervision {
-                master_node: NodeId::new(s.drive.master_node_id)?,
-                heartbeat_period_ns: s.drive.master_heartbeat.as_nanos() as u64,
-                consumer_timeout_ms: s.drive.master_timeout_ms,
-                on_loss: match s.drive.on_master_loss {
+                master_node: NodeId::new(s.first().drive.master_node_id)?,
+                heartbeat_period_ns: s.first().drive.master_heartbeat.as_nanos() as u64,
+                consumer_timeout_ms: s.first().drive.master_timeout_ms,
+                on_loss: match s.first().drive.on_master_loss {
                     MasterLoss::QuickStop => OnMasterLoss::QuickStop,
                     MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
                 },
-                torque_slope_permille_per_s: s.drive.torque_slope_permille_per_s(),
-                max_torque_permille: s.drive.limit_permille,
-                max_current_permille: s.drive.limit_permille,
+                torque_slope_permille_per_s: s.first().drive.torque_slope_permille_per_s(),
+                max_torque_permille: s.first().drive.limit_permille,
+                max_current_permille: s.first().drive.limit_permille,
             }),
-            tpdo_missing_cycles: s.drive.tpdo_missing_cycles,
+            tpdo_missing_cycles: s.first().drive.tpdo_missing_cycles,
         },
-        sensor_layout: s.sensor.layout,
-        sensor_scaling: s.sensor.params,
+        sensor_layout: s.first().sensor.layout,
+        sensor_scaling: s.first().sensor.params,
         collect_deadline: s.cycle.collect_deadline,
     })
 }
@@ -302,7 +302,7 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
     }
     let shared = Arc::new(Shared::new(
         ch.clone(),
-        settings.limits,
+        settings.first().limits,
         settings.socket.clone(),
         refused.is_empty(),
     ));
@@ -485,7 +485,7 @@ fn spawn_watchdog(ch: Arc<Channels>) -> Result<thread::JoinHandle<()>, AppError>
 
 fn reload_gains(path: &Path, shared: &Shared) {
     match Settings::load(path) {
-        Ok(s) => match shared.replace_gains(s.controller) {
+        Ok(s) => match shared.replace_gains(s.first().controller) {
             Ok(()) => tracing::info!("SIGHUP: gains reloaded from {}", path.display()),
             Err(e) => {
                 tracing::warn!("SIGHUP: the loop refused the new gains ({e}); keeping the old ones")

@@ -45,16 +45,16 @@ pub fn ethercat_setup(e: &EthercatSettings, s: &Settings) -> EthercatSetup {
             SubDeviceAddress::Position(p) => SubDeviceSelect::Position(p),
             SubDeviceAddress::Alias(a) => SubDeviceSelect::Alias(a),
         },
-        expected_rated_torque_nm: s.drive.rated_torque_nm,
-        torque_limit_nm: s.limits.torque_nm,
+        expected_rated_torque_nm: s.first().drive.rated_torque_nm,
+        torque_limit_nm: s.first().limits.torque_nm,
         sm_watchdog: e.sm_watchdog,
         abort_connection_option: e.abort_connection_option,
         quick_stop_option: e.quick_stop_option,
         fault_reaction_option: e.fault_reaction_option,
         lost_cycles: e.lost_cycles,
-        transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
-        sensor_layout: s.sensor.layout,
-        sensor_scaling: s.sensor.params,
+        transition_timeout_ns: s.first().drive.state_timeout.as_nanos() as u64,
+        sensor_layout: s.first().sensor.layout,
+        sensor_scaling: s.first().sensor.params,
         required_identity: s.cycle.enable_on_start.then(|| {
             let sim = crate::service::identity::simulator_identity();
             (sim.vendor_id, sim.product_code)

@@ -10,8 +10,8 @@ use crate::sim::{SimParams, Timing};
 /// Lockstep simulation: the plant advances one period per SYNC the loop sends.
 pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
     let base = SimParams::default();
-    let k_l = s.actuator.spring_stiffness_n_per_m;
-    let p = &s.sensor.params;
+    let k_l = s.first().actuator.spring_stiffness_n_per_m;
+    let p = &s.first().sensor.params;
     let sensors = SensorParams {
         spring_pot_m_per_lsb: p.spring.scale / k_l,
         spring_pot_offset_lsb: -p.spring.offset / p.spring.scale,
@@ -22,18 +22,18 @@ pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
     };
     let mut sea = base.sea;
     sea.spring_stiffness_n_per_m = k_l;
-    sea.screw_pitch_m = s.actuator.screw_lead_m;
-    sea.joint_radius_m = s.actuator.joint_radius_m;
+    sea.screw_pitch_m = s.first().actuator.screw_lead_m;
+    sea.joint_radius_m = s.first().actuator.joint_radius_m;
     SimParams {
         sea,
         sensors,
         human: HumanMotion::Fixed,
         seed,
-        node_id: s.drive.node_id,
+        node_id: s.first().drive.node_id,
         period_s: s.cycle.period.as_secs_f64(),
         timing: Timing::Lockstep,
-        heartbeat_ms: s.drive.heartbeat_producer_ms,
-        rated_torque_nm: s.drive.rated_torque_nm,
+        heartbeat_ms: s.first().drive.heartbeat_producer_ms,
+        rated_torque_nm: s.first().drive.rated_torque_nm,
         sensor_frame_id: p.can_id,
         faults,
     }

@@ -19,6 +19,18 @@ pub struct File {
     #[serde(default)]
     pub telemetry: Telemetry,
     pub ethercat: Option<super::ethercat::File>,
+    pub group: Option<Group>,
+    /// `[[axis]]` tables, each merged over the top-level tables before it is read as a whole `File`.
+    #[serde(default)]
+    pub axis: Vec<toml::Table>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Group {
+    pub fault_policy: Option<String>,
+    pub on_peer_fault: Option<String>,
+    pub hold_stiffness_nm_per_rad: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -27,6 +39,7 @@ pub struct Bus {
     pub kind: String,
     pub iface: Option<String>,
     pub seed: Option<u64>,
+    pub bitrate: Option<i64>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -28,6 +28,45 @@ pub fn line_of_key(text: &str, dotted: &str) -> Option<usize> {
     None
 }
 
+/// 1-based line where the `axis`-th `[[axis]]` (0-based) sets `table.key`: in an `[axis.table]` section
+/// after it, or as its shorthand (`node_id`, `sensor_frame_id`, `name`) directly under it.
+pub fn line_of_axis_key(text: &str, axis: usize, dotted: &str) -> Option<usize> {
+    let (table, key) = dotted.rsplit_once('.').unwrap_or(("", dotted));
+    let shorthand = match dotted {
+        "drive.node_id" => Some("node_id"),
+        "sensor.frame_id" => Some("sensor_frame_id"),
+        "axis.name" => Some("name"),
+        _ => None,
+    };
+    let mut seen: Option<usize> = None;
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line == "[[axis]]" {
+            seen = Some(seen.map_or(0, |n| n + 1));
+            current.clear();
+            continue;
+        }
+        if let Some(header) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            current = header.trim().to_string();
+            continue;
+        }
+        if seen != Some(axis) {
+            continue;
+        }
+        let Some((k, _)) = line.split_once('=') else {
+            continue;
+        };
+        let k = k.trim();
+        let in_table = current.strip_prefix("axis.") == Some(table) && k == key;
+        let direct = current.is_empty() && shorthand == Some(k);
+        if in_table || direct {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -41,6 +80,15 @@ mod tests {
         assert_eq!(line_of_key(SRC, "b.y"), Some(6));
         assert_eq!(line_of_key(SRC, "a.y"), None);
         assert_eq!(line_of_key(SRC, "nodot"), None);
+    }
+
+    #[test]
+    fn finds_keys_of_the_right_axis() {
+        let src = "[drive]\nnode_id = 1\n[[axis]]\nname = \"a\"\n[[axis]]\nname = \"b\"\nnode_id = 3\n[axis.limits]\ntorque_nm = 1\n";
+        assert_eq!(line_of_axis_key(src, 1, "drive.node_id"), Some(7));
+        assert_eq!(line_of_axis_key(src, 0, "drive.node_id"), None);
+        assert_eq!(line_of_axis_key(src, 1, "limits.torque_nm"), Some(9));
+        assert_eq!(line_of_axis_key(src, 0, "axis.name"), Some(4));
     }
 
     #[test]

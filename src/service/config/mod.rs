@@ -2,6 +2,7 @@
 //! starts. A bad file yields one `ConfigError` naming the key, the value, what is wrong and, where known, the
 //! line.
 
+mod axes;
 mod ethercat;
 mod file;
 mod gains;
@@ -40,6 +41,12 @@ pub enum ConfigError {
         value: String,
         problem: String,
         line: Option<usize>,
+    },
+    /// A problem of one `[[axis]]` (its own key or a top-level default it inherits).
+    #[error("axis {axis}: {source}")]
+    Axis {
+        axis: String,
+        source: Box<ConfigError>,
     },
 }
 
@@ -207,6 +214,9 @@ pub struct SocketSettings {
     pub on_lease_expired: Fallback,
 }
 
+/// Default `[bus] bitrate` (bit/s).
+pub const DEFAULT_BITRATE: u32 = 1_000_000;
+
 /// Default `[socket] max_clients`.
 pub const DEFAULT_MAX_CLIENTS: usize = 16;
 
@@ -216,10 +226,11 @@ pub struct TelemetrySettings {
     pub status_line: bool,
 }
 
-/// A configuration every part of the daemon may trust.
+/// One actuator: its drive and sensor board, its constants, limits, controller and reference.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Settings {
-    pub bus: BusSettings,
+pub struct AxisSettings {
+    /// Unique in the group; what the socket's `"axis"` and `seactl --axis` name.
+    pub name: String,
     pub drive: DriveSettings,
     pub sensor: SensorSettings,
     pub actuator: ActuatorSettings,
@@ -227,25 +238,97 @@ pub struct Settings {
     /// The law and its full, validated parameters.
     pub controller: Gains,
     pub reference: ReferenceSettings,
+}
+
+/// The name of the one axis of a file without `[[axis]]` tables.
+pub const SINGLE_AXIS_NAME: &str = "sea";
+
+/// What a fault on one axis does to the others.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultPolicy {
+    /// A fault on any axis acts on every axis in the same cycle (`on_peer_fault` says how).
+    All,
+    /// Only the faulted axis stops (independent actuators on a bench).
+    PerAxis,
+}
+
+/// What the axes that did not fault do under `FaultPolicy::All`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PeerFaultReaction {
+    /// Zero torque in the same cycle, drive disabled the next (the fault `peer-fault`).
+    ZeroTorque,
+    /// Stay enabled and controlled, transparent (zero force).
+    ZeroForce,
+    /// Stay enabled, impedance around the joint position at the fault.
+    Hold,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroupSettings {
+    pub fault_policy: FaultPolicy,
+    pub on_peer_fault: PeerFaultReaction,
+    /// Joint stiffness (Nm/rad) of `PeerFaultReaction::Hold`.
+    pub hold_stiffness_nm_per_rad: f64,
+}
+
+impl Default for GroupSettings {
+    fn default() -> Self {
+        Self {
+            fault_policy: FaultPolicy::All,
+            on_peer_fault: PeerFaultReaction::ZeroTorque,
+            hold_stiffness_nm_per_rad: DEFAULT_JOINT_WALL_NM_PER_RAD,
+        }
+    }
+}
+
+/// A configuration every part of the daemon may trust.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    pub bus: BusSettings,
+    /// CAN bit rate (bit/s) for `sead --check`'s bus budget (`[bus] bitrate`; default 1 Mbit/s).
+    pub bitrate: u32,
+    /// At least one, at most `io::actuator::MAX_AXES`, in the order of the file (axis 0 first).
+    pub axes: Vec<AxisSettings>,
+    pub group: GroupSettings,
     pub cycle: LoopSettings,
     pub socket: SocketSettings,
     pub telemetry: TelemetrySettings,
 }
 
 impl Settings {
+    /// Axis 0 (every configuration has it): the single axis of a file without `[[axis]]`.
+    pub fn first(&self) -> &AxisSettings {
+        &self.axes[0]
+    }
+
+    pub fn first_mut(&mut self) -> &mut AxisSettings {
+        &mut self.axes[0]
+    }
+
+    /// The index of the axis called `name`.
+    pub fn axis_index(&self, name: &str) -> Option<usize> {
+        self.axes.iter().position(|a| a.name == name)
+    }
+
     /// Read and validate a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = read(path)?;
         Checker {
             text: &text,
             dir: path.parent(),
+            axis: None,
         }
         .parse()
     }
 
     /// Parse and validate TOML text; a relative `sensor.dbc` is taken from the working directory.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        Checker { text, dir: None }.parse()
+        Checker {
+            text,
+            dir: None,
+            axis: None,
+        }
+        .parse()
     }
 }
 
@@ -261,6 +344,8 @@ struct Checker<'a> {
     text: &'a str,
     /// Folder of the config file, against which a relative DBC path is resolved.
     dir: Option<&'a Path>,
+    /// The `[[axis]]` being validated (its index in the file), to point at its own lines first.
+    axis: Option<usize>,
 }
 
 impl Checker<'_> {
@@ -269,7 +354,7 @@ impl Checker<'_> {
             line: e.span().map(|s| locate::line_of_offset(self.text, s.start)),
             message: e.message().to_string(),
         })?;
-        self.settings(raw)
+        self.axes(raw)
     }
 
     fn invalid(
@@ -282,8 +367,15 @@ impl Checker<'_> {
             key,
             value: value.to_string(),
             problem: problem.into(),
-            line: locate::line_of_key(self.text, key),
+            line: self.line_of(key),
         }
+    }
+
+    /// The line of `key`: in the current `[[axis]]` where it sets it, else in the top-level table.
+    fn line_of(&self, key: &str) -> Option<usize> {
+        self.axis
+            .and_then(|i| locate::line_of_axis_key(self.text, i, key))
+            .or_else(|| locate::line_of_key(self.text, key))
     }
 
     fn positive(&self, key: &'static str, v: f64) -> Result<f64, ConfigError> {
@@ -302,7 +394,31 @@ impl Checker<'_> {
         }
     }
 
-    fn settings(&self, f: file::File) -> Result<Settings, ConfigError> {
+    /// The loop, socket, telemetry, bus and group: what every axis shares.
+    fn settings(&self, f: &file::File, axes: Vec<AxisSettings>) -> Result<Settings, ConfigError> {
+        Ok(Settings {
+            bus: match self.ethercat(&f.bus, f.ethercat.as_ref())? {
+                Some(e) => BusSettings::Ethercat(e),
+                None => self.bus(&f.bus)?,
+            },
+            bitrate: match f.bus.bitrate {
+                None => DEFAULT_BITRATE,
+                Some(b) => self.count("bus.bitrate", b, 10_000, 1_000_000)?,
+            },
+            axes,
+            group: self.group(f.group.as_ref())?,
+            cycle: self.cycle(&f.cycle)?,
+            socket: self.socket(&f.socket)?,
+            telemetry: TelemetrySettings {
+                queue_len: self.count("telemetry.queue_len", f.telemetry.queue_len, 16, 1 << 20)?
+                    as usize,
+                status_line: f.telemetry.status_line,
+            },
+        })
+    }
+
+    /// One axis from a whole file (the top-level tables, or an `[[axis]]` merged over them).
+    fn axis_settings(&self, f: &file::File, name: String) -> Result<AxisSettings, ConfigError> {
         let cycle = self.cycle(&f.cycle)?;
         let limits = self.limits(&f.limits, cycle.period)?;
         let k_l = self.positive(
@@ -331,11 +447,8 @@ impl Checker<'_> {
                 ),
             ));
         }
-        Ok(Settings {
-            bus: match self.ethercat(&f.bus, f.ethercat.as_ref())? {
-                Some(e) => BusSettings::Ethercat(e),
-                None => self.bus(&f.bus)?,
-            },
+        Ok(AxisSettings {
+            name,
             drive,
             sensor,
             actuator: ActuatorSettings {
@@ -347,13 +460,41 @@ impl Checker<'_> {
             limits,
             controller: self.controller(&f.controller, &limits)?,
             reference: self.reference(&f.reference, &limits)?,
-            cycle,
-            socket: self.socket(&f.socket)?,
-            telemetry: TelemetrySettings {
-                queue_len: self.count("telemetry.queue_len", f.telemetry.queue_len, 16, 1 << 20)?
-                    as usize,
-                status_line: f.telemetry.status_line,
+        })
+    }
+
+    fn group(&self, g: Option<&file::Group>) -> Result<GroupSettings, ConfigError> {
+        let d = GroupSettings::default();
+        let Some(g) = g else { return Ok(d) };
+        Ok(GroupSettings {
+            fault_policy: match g.fault_policy.as_deref() {
+                None | Some("all") => FaultPolicy::All,
+                Some("per-axis") => FaultPolicy::PerAxis,
+                Some(other) => {
+                    return Err(self.invalid(
+                        "group.fault_policy",
+                        other,
+                        "must be \"all\" or \"per-axis\"",
+                    ));
+                }
             },
+            on_peer_fault: match g.on_peer_fault.as_deref() {
+                None | Some("zero-torque") => PeerFaultReaction::ZeroTorque,
+                Some("zero-force") => PeerFaultReaction::ZeroForce,
+                Some("hold") => PeerFaultReaction::Hold,
+                Some(other) => {
+                    return Err(self.invalid(
+                        "group.on_peer_fault",
+                        other,
+                        "must be \"zero-torque\", \"zero-force\" or \"hold\"",
+                    ));
+                }
+            },
+            hold_stiffness_nm_per_rad: self.positive(
+                "group.hold_stiffness_nm_per_rad",
+                g.hold_stiffness_nm_per_rad
+                    .unwrap_or(d.hold_stiffness_nm_per_rad),
+            )?,
         })
     }
 
@@ -724,7 +865,7 @@ impl Checker<'_> {
                     key: e.key(),
                     value,
                     problem: e.problem(),
-                    line: locate::line_of_key(self.text, e.key()),
+                    line: self.line_of(e.key()),
                 }
             })
     }

@@ -56,7 +56,7 @@ fn shipped_files_are_valid() {
         }
     );
     assert_eq!(hw.socket.group.as_deref(), Some("sead"));
-    assert_eq!(hw.reference, ReferenceSettings::ZeroForce);
+    assert_eq!(hw.first().reference, ReferenceSettings::ZeroForce);
 }
 
 #[test]
@@ -211,7 +211,7 @@ fn gains_are_checked_for_the_law() {
         e.contains("controller.kp = 0.1: does not apply to the eeso-mffc controller"),
         "{e}"
     );
-    let base = Settings::parse(SIM).expect("sim").controller;
+    let base = Settings::parse(SIM).expect("sim").first().controller;
     let keys = GainKeys {
         wo: Some(2.0),
         ..GainKeys::default()
@@ -241,8 +241,8 @@ fn gains_are_checked_for_the_law() {
 #[test]
 fn drive_timeouts_are_read_and_checked() {
     let s = Settings::parse(&with("drive", "sdo_timeout_ms", "sdo_timeout_ms = 750")).unwrap();
-    assert_eq!(s.drive.sdo_timeout, Duration::from_millis(750));
-    assert_eq!(s.drive.state_timeout, Duration::from_millis(200));
+    assert_eq!(s.first().drive.sdo_timeout, Duration::from_millis(750));
+    assert_eq!(s.first().drive.state_timeout, Duration::from_millis(200));
     let e = error(&with("drive", "state_timeout_ms", "state_timeout_ms = 0"));
     assert!(
         e.contains("drive.state_timeout_ms") && e.contains('0'),
@@ -250,7 +250,7 @@ fn drive_timeouts_are_read_and_checked() {
     );
     // Left out, they take the documented defaults.
     let s = Settings::parse(&with("drive", "sdo_timeout_ms", "")).unwrap();
-    assert_eq!(s.drive.sdo_timeout, Duration::from_millis(100));
+    assert_eq!(s.first().drive.sdo_timeout, Duration::from_millis(100));
 }
 
 #[test]
@@ -295,13 +295,13 @@ fn gain_ranges_derive_from_the_period_and_hold_the_configured_gains() {
     let s = Settings::parse(SIM).expect("sim.toml");
     let w = 0.75 * std::f64::consts::PI / 1e-3;
     assert!(
-        (s.limits.gains.wo_max - w).abs() < 1e-9,
+        (s.first().limits.gains.wo_max - w).abs() < 1e-9,
         "{:?}",
-        s.limits.gains
+        s.first().limits.gains
     );
     // A faster loop allows faster observers.
     let fast = Settings::parse(&with("loop", "period_us", "period_us = 500")).expect("500 µs");
-    assert!((fast.limits.gains.wo_max - 2.0 * w).abs() < 1e-9);
+    assert!((fast.first().limits.gains.wo_max - 2.0 * w).abs() < 1e-9);
     // The configured gains are held to the ranges: wo = 3000 at 1 kHz is refused, naming key and range.
     let e = error(&with("controller", "wo", "wo = 3000.0"));
     assert!(
@@ -340,7 +340,7 @@ fn joint_keys_go_together_and_are_checked() {
     ))
     .expect("joint range");
     assert_eq!(
-        s.limits.joint,
+        s.first().limits.joint,
         Some(JointRange {
             min_rad: -1.0,
             max_rad: 1.0,
@@ -348,8 +348,11 @@ fn joint_keys_go_together_and_are_checked() {
             wall_nm_per_rad: DEFAULT_JOINT_WALL_NM_PER_RAD,
         })
     );
-    assert_eq!(s.limits.joint_speed_rad_s, Some(5.0));
-    assert_eq!(Settings::parse(SIM).expect("sim").limits.joint, None);
+    assert_eq!(s.first().limits.joint_speed_rad_s, Some(5.0));
+    assert_eq!(
+        Settings::parse(SIM).expect("sim").first().limits.joint,
+        None
+    );
     let e = error(&with(
         "limits",
         "setpoint_rate_n_per_s",
@@ -379,13 +382,13 @@ fn joint_keys_go_together_and_are_checked() {
 #[test]
 fn master_supervision_keys_are_validated() {
     let s = Settings::parse(SIM).expect("sim.toml");
-    assert_eq!(s.drive.master_node_id, 0x7F);
-    assert_eq!(s.drive.master_heartbeat, Duration::from_millis(10));
-    assert_eq!(s.drive.master_timeout_ms, 50);
-    assert_eq!(s.drive.on_master_loss, MasterLoss::QuickStop);
+    assert_eq!(s.first().drive.master_node_id, 0x7F);
+    assert_eq!(s.first().drive.master_heartbeat, Duration::from_millis(10));
+    assert_eq!(s.first().drive.master_timeout_ms, 50);
+    assert_eq!(s.first().drive.on_master_loss, MasterLoss::QuickStop);
     // 0.15 Nm of 0.1 Nm rated; ramped to zero in 100 ms.
-    assert_eq!(s.drive.limit_permille, 1500);
-    assert_eq!(s.drive.torque_slope_permille_per_s(), 15_000);
+    assert_eq!(s.first().drive.limit_permille, 1500);
+    assert_eq!(s.first().drive.torque_slope_permille_per_s(), 15_000);
     let e = error(&with("drive", "master_node_id", "master_node_id = 1"));
     assert!(
         e.contains("drive.master_node_id = 1") && e.contains("drive.node_id"),
@@ -439,5 +442,168 @@ fn master_supervision_keys_are_validated() {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    assert_eq!(Settings::parse(&bare).expect("defaults").drive, s.drive);
+    assert_eq!(
+        Settings::parse(&bare).expect("defaults").first().drive,
+        s.first().drive
+    );
+}
+
+/// sim.toml with `[[axis]]` tables appended.
+fn with_axes(extra: &str) -> String {
+    format!("{SIM}\n{extra}")
+}
+
+const TWO_AXES: &str = r#"
+[group]
+fault_policy = "per-axis"
+on_peer_fault = "hold"
+
+[[axis]]
+name = "hip_l"
+node_id = 1
+sensor_frame_id = 0x120
+
+[[axis]]
+name = "hip_r"
+node_id = 2
+sensor_frame_id = 0x121
+[axis.limits]
+torque_nm = 0.1
+"#;
+
+#[test]
+fn a_file_without_axis_tables_is_one_axis() {
+    let s = Settings::parse(SIM).expect("sim");
+    assert_eq!(s.axes.len(), 1);
+    assert_eq!(s.first().name, SINGLE_AXIS_NAME);
+    assert_eq!(s.group, GroupSettings::default());
+}
+
+#[test]
+fn axis_tables_override_the_top_level_defaults() {
+    let s = Settings::parse(&with_axes(TWO_AXES)).expect("two axes");
+    let names: Vec<_> = s.axes.iter().map(|a| a.name.as_str()).collect();
+    assert_eq!(names, ["hip_l", "hip_r"]);
+    assert_eq!((s.axes[0].drive.node_id, s.axes[1].drive.node_id), (1, 2));
+    assert_eq!(
+        (
+            s.axes[0].sensor.params.can_id,
+            s.axes[1].sensor.params.can_id
+        ),
+        (0x120, 0x121)
+    );
+    assert_eq!(s.axes[0].limits.torque_nm, 0.15);
+    assert_eq!(s.axes[1].limits.torque_nm, 0.1);
+    // The drive's own limit follows the axis' torque limit.
+    assert_eq!(s.axes[1].drive.limit_permille, 1000);
+    assert_eq!(s.group.fault_policy, FaultPolicy::PerAxis);
+    assert_eq!(s.group.on_peer_fault, PeerFaultReaction::Hold);
+    assert_eq!(s.axis_index("hip_r"), Some(1));
+}
+
+#[test]
+fn an_axis_error_names_the_axis_and_its_line() {
+    let text = with_axes(&TWO_AXES.replace("torque_nm = 0.1", "torque_nm = -1.0"));
+    let e = error(&text);
+    let line = text
+        .lines()
+        .position(|l| l == "torque_nm = -1.0")
+        .expect("line")
+        + 1;
+    assert!(
+        e.starts_with(&format!("axis hip_r: line {line}: limits.torque_nm = -1")),
+        "{e}"
+    );
+}
+
+#[test]
+fn duplicate_names_node_ids_and_frames_are_refused() {
+    let e = error(&with_axes(&TWO_AXES.replace("\"hip_r\"", "\"hip_l\"")));
+    assert!(
+        e.contains("axis.name = hip_l") && e.contains("duplicate"),
+        "{e}"
+    );
+    let text = with_axes(&TWO_AXES.replace("node_id = 2", "node_id = 1"));
+    let e = error(&text);
+    let lines: Vec<&str> = text.lines().collect();
+    let line = lines
+        .iter()
+        .rposition(|l| *l == "node_id = 1")
+        .expect("line")
+        + 1;
+    assert!(
+        e.starts_with(&format!("axis hip_r: line {line}: drive.node_id = 0x081")),
+        "{e}"
+    );
+    assert!(e.contains("COB-ID collision"), "{e}");
+    let e = error(&with_axes(&TWO_AXES.replace("0x121", "0x120")));
+    assert!(
+        e.starts_with("axis hip_r:") && e.contains("sensor.frame_id = 0x120"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_sensor_frame_on_another_axis_cob_id_or_the_master_heartbeat_is_refused() {
+    // Axis 2's TPDO1 is 0x182.
+    let e = error(&with_axes(&TWO_AXES.replace("0x120", "0x182")));
+    assert!(
+        e.contains("axis hip_l's sensor frame") || e.contains("TPDO1"),
+        "{e}"
+    );
+    assert!(e.contains("0x182") && e.contains("COB-ID collision"), "{e}");
+    // sead's own heartbeat 0x77F.
+    let e = error(&with_axes(&TWO_AXES.replace("0x121", "0x77F")));
+    assert!(e.contains("axis hip_r") && e.contains("0x77F"), "{e}");
+    // A drive whose node id is the master's.
+    let e = error(&with_axes(
+        &TWO_AXES.replace("node_id = 2", "node_id = 127"),
+    ));
+    assert!(
+        e.contains("axis hip_r") && e.contains("must differ from drive.node_id"),
+        "{e}"
+    );
+}
+
+#[test]
+fn bus_wide_and_unknown_axis_keys_are_refused() {
+    let e = error(&with_axes(&format!(
+        "{TWO_AXES}[axis.drive]\nmaster_node_id = 100\n"
+    )));
+    assert!(
+        e.contains("axis hip_r") && e.contains("drive.master_node_id is the bus's"),
+        "{e}"
+    );
+    let e = error(&with_axes(&TWO_AXES.replace("node_id = 2", "nodeid = 2")));
+    assert!(e.contains("unknown key `nodeid`"), "{e}");
+    let e = error(&with_axes(&TWO_AXES.replace("name = \"hip_r\"\n", "")));
+    assert!(e.contains("axis.name") && e.contains("needs a name"), "{e}");
+    let e = error(&with_axes(&TWO_AXES.replace("\"hold\"", "\"freeze\"")));
+    assert!(e.contains("group.on_peer_fault = freeze"), "{e}");
+    let e = error(&with_axes(&TWO_AXES.replace("\"per-axis\"", "\"some\"")));
+    assert!(e.contains("group.fault_policy = some"), "{e}");
+}
+
+#[test]
+fn more_axes_than_the_loop_holds_are_refused() {
+    let many: String = (1..=9)
+        .map(|i| {
+            format!(
+                "[[axis]]\nname = \"a{i}\"\nnode_id = {i}\nsensor_frame_id = {}\n",
+                0x120 + i
+            )
+        })
+        .collect();
+    let e = error(&with_axes(&many));
+    assert!(e.contains("at most 8"), "{e}");
+}
+
+#[test]
+fn several_axes_over_ethercat_are_not_yet_supported() {
+    let text = format!(
+        "{}\n{TWO_AXES}",
+        include_str!("../../../config/ethercat.toml")
+    );
+    let e = error(&text);
+    assert!(e.contains("not yet") && e.contains("EtherCAT"), "{e}");
 }

@@ -5,6 +5,7 @@ use proptest::prelude::*;
 fn limits() -> Limits {
     Settings::parse(include_str!("../../../config/sim.toml"))
         .expect("sim.toml")
+        .first()
         .limits
 }
 

@@ -5,7 +5,12 @@ use crate::service::config::Settings;
 
 fn shared() -> Shared {
     let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
-    Shared::new(Arc::new(Channels::new(64)), s.limits, s.socket, false)
+    Shared::new(
+        Arc::new(Channels::new(64)),
+        s.first().limits,
+        s.socket,
+        false,
+    )
 }
 
 fn sample(cycle: u64) -> Sample {

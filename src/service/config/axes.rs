@@ -1,0 +1,211 @@
+//! Service side. `[[axis]]` tables: each is merged over the top-level `[drive]`, `[sensor]`, `[actuator]`,
+//! `[limits]`, `[controller]`, `[reference]` (the defaults every axis shares) and validated as one whole
+//! file; then the group is checked across axes (names, node ids, frame ids, every COB-ID on the bus). A file
+//! without `[[axis]]` is one axis, `SINGLE_AXIS_NAME`.
+
+use super::{BusSettings, Checker, ConfigError, SINGLE_AXIS_NAME, Settings, file};
+use crate::io::actuator::MAX_AXES;
+
+/// Tables an `[[axis]]` may override, key by key.
+const AXIS_TABLES: [&str; 6] = [
+    "drive",
+    "sensor",
+    "actuator",
+    "limits",
+    "controller",
+    "reference",
+];
+/// Keys of `[drive]` that are the bus's, not an axis's: sead has one heartbeat.
+const BUS_WIDE_DRIVE_KEYS: [&str; 2] = ["master_node_id", "master_heartbeat_ms"];
+
+/// SYNC (CiA 301): the one frame the whole bus shares.
+const SYNC_ID: u32 = 0x080;
+
+impl Checker<'_> {
+    pub(super) fn axes(&self, raw: file::File) -> Result<Settings, ConfigError> {
+        if raw.axis.is_empty() {
+            let axis = self.axis_settings(&raw, SINGLE_AXIS_NAME.to_string())?;
+            return self.settings(&raw, vec![axis]);
+        }
+        if raw.axis.len() > MAX_AXES {
+            return Err(self.invalid(
+                "axis",
+                raw.axis.len(),
+                format!("at most {MAX_AXES} [[axis]] tables"),
+            ));
+        }
+        let mut root: toml::Table = toml::from_str(self.text).map_err(|e| ConfigError::Syntax {
+            line: None,
+            message: e.message().to_string(),
+        })?;
+        root.remove("axis");
+        let mut axes = Vec::with_capacity(raw.axis.len());
+        for (i, table) in raw.axis.iter().enumerate() {
+            let checker = Checker {
+                axis: Some(i),
+                ..*self
+            };
+            let name = checker.axis_name(i, table)?;
+            let merged = checker.merged(&root, table).map_err(|e| named(&name, e))?;
+            let axis = checker
+                .axis_settings(&merged, name.clone())
+                .map_err(|e| named(&name, e))?;
+            axes.push(axis);
+        }
+        let settings = self.settings(&raw, axes)?;
+        self.group_fits(&settings)?;
+        Ok(settings)
+    }
+
+    fn axis_name(&self, i: usize, t: &toml::Table) -> Result<String, ConfigError> {
+        match t.get("name") {
+            Some(toml::Value::String(n))
+                if !n.is_empty()
+                    && n.len() <= 32
+                    && n.bytes()
+                        .all(|c| c.is_ascii_alphanumeric() || c == b'_' || c == b'-') =>
+            {
+                Ok(n.clone())
+            }
+            Some(v) => Err(self.invalid(
+                "axis.name",
+                v,
+                "must be 1 to 32 letters, digits, '_' or '-'",
+            )),
+            None => Err(self.invalid(
+                "axis.name",
+                format!("(missing in [[axis]] number {})", i + 1),
+                "every [[axis]] needs a name",
+            )),
+        }
+    }
+
+    /// The top-level tables with this axis' keys over them, read as a whole file.
+    fn merged(&self, root: &toml::Table, axis: &toml::Table) -> Result<file::File, ConfigError> {
+        let mut merged = root.clone();
+        for (key, value) in axis {
+            match (key.as_str(), value) {
+                ("name", _) => {}
+                ("node_id", v) => set(&mut merged, "drive", "node_id", v.clone()),
+                ("sensor_frame_id", v) => set(&mut merged, "sensor", "frame_id", v.clone()),
+                (table, toml::Value::Table(keys)) if AXIS_TABLES.contains(&table) => {
+                    for (k, v) in keys {
+                        if table == "drive" && BUS_WIDE_DRIVE_KEYS.contains(&k.as_str()) {
+                            return Err(ConfigError::Syntax {
+                                line: self.line_of(&format!("{table}.{k}")),
+                                message: format!(
+                                    "drive.{k} is the bus's (sead has one heartbeat): set it in the top-level [drive], not in an [[axis]]"
+                                ),
+                            });
+                        }
+                        set(&mut merged, table, k, v.clone());
+                    }
+                }
+                (other, _) => {
+                    return Err(ConfigError::Syntax {
+                        line: None,
+                        message: format!(
+                            "unknown key `{other}` in [[axis]]: expected name, node_id, sensor_frame_id or one of the tables {AXIS_TABLES:?}"
+                        ),
+                    });
+                }
+            }
+        }
+        toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                line: None,
+                message: e.message().to_string(),
+            })
+    }
+
+    /// Across axes: unique names, node ids and sensor frames, no two users of one COB-ID (the master's
+    /// heartbeat and SYNC included), and the transports that take several axes.
+    fn group_fits(&self, s: &Settings) -> Result<(), ConfigError> {
+        if matches!(s.bus, BusSettings::Ethercat(_)) && s.axes.len() > 1 {
+            return Err(self.invalid(
+                "axis",
+                s.axes.len(),
+                "not yet: several axes over EtherCAT are not supported; use bus.kind = \"sim\" or \"socketcan\"",
+            ));
+        }
+        for (i, a) in s.axes.iter().enumerate() {
+            if let Some(b) = s.axes[..i].iter().find(|b| b.name == a.name) {
+                return Err(self.invalid(
+                    "axis.name",
+                    &a.name,
+                    format!("duplicate: {} is named twice", b.name),
+                ));
+            }
+        }
+        // Every COB-ID on the bus and who uses it.
+        let master = s.first().drive.master_node_id;
+        let mut ids: Vec<(u32, String)> = vec![
+            (SYNC_ID, "the SYNC".into()),
+            (
+                0x700 + u32::from(master),
+                format!("sead's own heartbeat (drive.master_node_id = {master})"),
+            ),
+        ];
+        for a in &s.axes {
+            let n = u32::from(a.drive.node_id);
+            for (base, what) in [
+                (0x080, "EMCY"),
+                (0x180, "TPDO1"),
+                (0x200, "RPDO1"),
+                (0x580, "SDO response"),
+                (0x600, "SDO request"),
+                (0x700, "heartbeat"),
+            ] {
+                ids.push((
+                    base + n,
+                    format!("axis {}'s drive {what} (node id {n})", a.name),
+                ));
+            }
+            ids.push((
+                a.sensor.params.can_id,
+                format!("axis {}'s sensor frame", a.name),
+            ));
+        }
+        for (i, (id, who)) in ids.iter().enumerate() {
+            if let Some((_, first)) = ids[..i].iter().find(|(other, _)| other == id) {
+                let axis = s
+                    .axes
+                    .iter()
+                    .position(|a| who.starts_with(&format!("axis {}'", a.name)));
+                let key = if who.contains("sensor frame") {
+                    "sensor.frame_id"
+                } else {
+                    "drive.node_id"
+                };
+                let checker = Checker { axis, ..*self };
+                let e = checker.invalid(
+                    key,
+                    format!("0x{id:03X}"),
+                    format!("COB-ID collision: {who} is also {first}"),
+                );
+                return Err(match axis {
+                    Some(a) => named(&s.axes[a].name, e),
+                    None => e,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+fn named(axis: &str, e: ConfigError) -> ConfigError {
+    ConfigError::Axis {
+        axis: axis.to_string(),
+        source: Box::new(e),
+    }
+}
+
+fn set(root: &mut toml::Table, table: &str, key: &str, value: toml::Value) {
+    let entry = root
+        .entry(table.to_string())
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let toml::Value::Table(t) = entry {
+        t.insert(key.to_string(), value);
+    }
+}
