@@ -65,6 +65,7 @@ impl Rig {
                 client: 1,
                 pid: 0,
                 disable_seq: 0,
+                axis: sead::io::actuator::Axis::FIRST,
                 command,
             })
             .expect("queue");

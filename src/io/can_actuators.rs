@@ -13,7 +13,7 @@ use crate::io::actuator::{
     ActuatorFault, ActuatorIo, Axis, DriveCommand, DriveIdentity, DrivePhase, DriveStatus,
     Feedback, LinkReport, MAX_AXES, Power,
 };
-use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox};
+use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox, Received};
 use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
 use crate::io::canopen::nmt::{encode_sync, is_sync};
 use crate::io::canopen::{CobKind, classify};
@@ -22,16 +22,23 @@ use crate::io::sensor::{
     SensorDecoder, SensorError, SensorLayout, SensorMeasurement, SensorParamError, SensorScaling,
 };
 
-/// Frames one cycle may queue (SYNC, RPDO1, SDO traffic during start-up).
+/// Frames one axis' master may queue in one cycle (RPDO1, heartbeat, SDO traffic during start-up).
 const OUTBOX: usize = 16;
 
-/// Everything the CAN implementation needs, validated by the configuration layer.
+/// One axis on the bus: its drive and its sensor board, validated by the configuration layer.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CanSetup {
+pub struct CanAxisSetup {
     pub drive: DriveConfig,
     pub sensor_layout: SensorLayout,
     pub sensor_scaling: SensorScaling,
-    /// How long after SYNC the cycle waits for the sensor and drive frames.
+}
+
+/// Everything the CAN implementation needs: the axes on this bus (in the loop's order) and the collect
+/// deadline they share.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CanSetup {
+    pub axes: Vec<CanAxisSetup>,
+    /// How long after SYNC the cycle waits for the sensor and drive frames of every axis.
     pub collect_deadline: Duration,
 }
 
@@ -42,6 +49,8 @@ pub enum CanSetupError {
     Sensor(#[from] SensorParamError),
     #[error("drive node id: {0}")]
     Node(#[from] crate::io::canopen::BadNodeId),
+    #[error("{0} axes: one bus serves 1 to {MAX_AXES}")]
+    Axes(usize),
 }
 
 /// The CANopen master's latched fault, as the loop sees it.
@@ -95,7 +104,6 @@ struct Collected {
     /// The transport's receive timestamp of that frame.
     sensor_stamp_ns: Option<u64>,
     implausible: bool,
-    bus_error: bool,
     /// Samples lost before this cycle's (by the counter).
     lost: u16,
     restarted: bool,
@@ -114,32 +122,87 @@ struct CounterAnchor {
 /// a board restart rather than its wrap.
 const RESTART_SLACK_SYNCS: u64 = 2;
 
-/// One drive (CANopen, CiA 402 in cyclic synchronous torque) and one sensor board on a CAN bus: one axis.
-pub struct CanActuators<B: Bus> {
-    bus: B,
+/// One axis' drive master, sensor decoder and what it gathered this cycle.
+struct CanAxis {
     master: DriveMaster,
     sensors: SensorDecoder,
-    out: Outbox<OUTBOX>,
-    collect: Duration,
-    now: fn() -> u64,
-    /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
-    stamp_clock: Option<fn() -> u64>,
-    axes: FixedVec<Feedback, MAX_AXES>,
     /// The power last asked for (the master is told on changes only).
     power: Power,
     torque_nm: f64,
     collected: Collected,
     /// The master was running when this cycle's inputs were gathered.
     running_at_begin: bool,
-    /// SYNCs sent; the board samples (and counts) once per SYNC.
-    syncs: u64,
+    /// The drive ran when this cycle's collect began: its TPDO1 is awaited.
+    want_tpdo: bool,
+    /// This cycle's TPDO1 (after the SYNC) came.
+    got_tpdo: bool,
     anchor: Option<CounterAnchor>,
+    release_asked: bool,
+}
+
+/// CiA 402 drives (CANopen, cyclic synchronous torque) and their sensor boards on one CAN bus, one axis
+/// each: one SYNC for all, collect until every axis reported or the deadline, then every RPDO1.
+pub struct CanActuators<B: Bus> {
+    bus: B,
+    /// Built in `new`, never resized.
+    units: Vec<CanAxis>,
+    out: Outbox<OUTBOX>,
+    collect: Duration,
+    now: fn() -> u64,
+    /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
+    stamp_clock: Option<fn() -> u64>,
+    axes: FixedVec<Feedback, MAX_AXES>,
+    /// sead's own heartbeat (every master produces it; one per cycle goes out).
+    master_heartbeat_id: Option<u32>,
+    /// SYNCs sent; every board samples (and counts) once per SYNC.
+    syncs: u64,
     /// Sensor frames dropped because they belonged to an earlier SYNC.
     late_frames: u64,
-    release_asked: bool,
     /// Set where the bus hands back the frames this endpoint sends (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
     /// SYNC echoes read so far.
     sync_echo: Option<SyncEcho>,
+}
+
+impl CanAxis {
+    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart (a counter
+    /// back at 0 further on than the SYNCs sent since the last accepted sample allow). Without the SYNC's echo, lateness is
+    /// judged by the counter against the SYNCs sent (the board counts once per SYNC); with the echo, the
+    /// echo has judged it already and a board that missed a SYNC is simply followed.
+    fn sensor_frame_is_current(&mut self, syncs: u64, echo: bool, counter: u8) -> bool {
+        let c = &mut self.collected;
+        let modulus = self.sensors.counter_modulus();
+        let here = CounterAnchor {
+            counter,
+            sync: syncs,
+        };
+        let Some(a) = self.anchor else {
+            self.anchor = Some(here);
+            return true;
+        };
+        let elapsed = syncs.saturating_sub(a.sync);
+        let expected = ((u64::from(a.counter) + elapsed) % u64::from(modulus)) as u16;
+        let counter16 = u16::from(counter);
+        // The board counts once per SYNC: a continuous stream cannot have advanced more than the SYNCs
+        // sent since the last accepted sample. A counter back at 0 that did is a board that started over.
+        let advance = (counter16 + modulus - u16::from(a.counter)) % modulus;
+        // The slack: an anchor taken a SYNC or two off (a late frame accepted in a stalled cycle) must not
+        // turn the counter's ordinary wrap to 0 into a "restart" (seen in the emulated guest at the first
+        // wrap). A real restart that lands within the slack is still caught by the deflection check.
+        if counter == 0 && u64::from(advance) > elapsed + RESTART_SLACK_SYNCS {
+            // A board that starts over: its counter (and its encoder) begin again.
+            c.restarted = true;
+            self.sensors.restart();
+        } else if !echo && counter16 != expected {
+            let behind = (expected + modulus - counter16) % modulus;
+            if behind < modulus / 2 {
+                // An earlier SYNC's sample, late: not this cycle's.
+                c.late = c.late.saturating_add(1);
+                return false;
+            }
+        }
+        self.anchor = Some(here);
+        true
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -150,38 +213,52 @@ struct SyncEcho {
 impl<B: Bus> CanActuators<B> {
     /// Everything sized and validated here; `now` is the monotonic clock (ns) bounding the collect phase.
     pub fn new(bus: B, setup: &CanSetup, now: fn() -> u64) -> Result<Self, CanSetupError> {
-        let master = DriveMaster::new(setup.drive);
-        let sensors = SensorDecoder::new(setup.sensor_layout, setup.sensor_scaling)?;
+        if setup.axes.is_empty() || setup.axes.len() > MAX_AXES {
+            return Err(CanSetupError::Axes(setup.axes.len()));
+        }
+        let mut units = Vec::with_capacity(setup.axes.len());
         let mut axes = FixedVec::filled_with(Feedback::DISCONNECTED);
-        axes.push(Feedback {
-            sensor: None,
-            sensor_implausible: false,
-            sensor_lost: 0,
-            sensor_restarted: false,
-            sensor_late: 0,
-            drive: drive_status(&master.status()),
-        });
+        for a in &setup.axes {
+            let master = DriveMaster::new(a.drive);
+            axes.push(Feedback {
+                sensor: None,
+                sensor_implausible: false,
+                sensor_lost: 0,
+                sensor_restarted: false,
+                sensor_late: 0,
+                drive: drive_status(&master.status()),
+            });
+            units.push(CanAxis {
+                sensors: SensorDecoder::new(a.sensor_layout, a.sensor_scaling)?,
+                master,
+                power: if a.drive.enable_on_start {
+                    Power::On
+                } else {
+                    Power::Off
+                },
+                torque_nm: 0.0,
+                collected: Collected::default(),
+                running_at_begin: false,
+                want_tpdo: false,
+                got_tpdo: false,
+                anchor: None,
+                release_asked: false,
+            });
+        }
         Ok(Self {
             bus,
-            master,
-            sensors,
+            units,
             out: Outbox::new(),
             collect: setup.collect_deadline,
             now,
             stamp_clock: None,
             axes,
-            power: if setup.drive.enable_on_start {
-                Power::On
-            } else {
-                Power::Off
-            },
-            torque_nm: 0.0,
-            collected: Collected::default(),
-            running_at_begin: false,
+            master_heartbeat_id: setup.axes[0]
+                .drive
+                .supervision
+                .map(|s| 0x700 + u32::from(s.master_node.get())),
             syncs: 0,
-            anchor: None,
             late_frames: 0,
-            release_asked: false,
             sync_echo: None,
         })
     }
@@ -196,46 +273,6 @@ impl<B: Bus> CanActuators<B> {
     /// Sensor frames dropped so far because they came after their own SYNC's cycle.
     pub fn late_sensor_frames(&self) -> u64 {
         self.late_frames
-    }
-
-    /// Whether a sensor frame with `counter` belongs to this cycle's SYNC; notes a board restart (a counter
-    /// back at 0 further on than the SYNCs sent since the last accepted sample allow). Without the SYNC's echo, lateness is
-    /// judged by the counter against the SYNCs sent (the board counts once per SYNC); with the echo, the
-    /// echo has judged it already and a board that missed a SYNC is simply followed.
-    fn sensor_frame_is_current(&mut self, counter: u8, c: &mut Collected) -> bool {
-        let modulus = self.sensors.counter_modulus();
-        let here = CounterAnchor {
-            counter,
-            sync: self.syncs,
-        };
-        let Some(a) = self.anchor else {
-            self.anchor = Some(here);
-            return true;
-        };
-        let elapsed = self.syncs.saturating_sub(a.sync);
-        let expected = ((u64::from(a.counter) + elapsed) % u64::from(modulus)) as u16;
-        let counter16 = u16::from(counter);
-        // The board counts once per SYNC: a continuous stream cannot have advanced more than the SYNCs
-        // sent since the last accepted sample. A counter back at 0 that did is a board that started over.
-        let advance = (counter16 + modulus - u16::from(a.counter)) % modulus;
-        // The slack: an anchor taken a SYNC or two off (a late frame accepted in a stalled cycle) must not
-        // turn the counter's ordinary wrap to 0 into a "restart" (seen in the emulated guest at the first
-        // wrap). A real restart that lands within the slack is still caught by the deflection check.
-        if counter == 0 && u64::from(advance) > elapsed + RESTART_SLACK_SYNCS {
-            // A board that starts over: its counter (and its encoder) begin again.
-            c.restarted = true;
-            self.sensors.restart();
-        } else if self.sync_echo.is_none() && counter16 != expected {
-            let behind = (expected + modulus - counter16) % modulus;
-            if behind < modulus / 2 {
-                // An earlier SYNC's sample, late: not this cycle's.
-                c.late = c.late.saturating_add(1);
-                self.late_frames += 1;
-                return false;
-            }
-        }
-        self.anchor = Some(here);
-        true
     }
 
     /// Measure input-to-command latency from the kernel's receive timestamps, which are on `clock` (for
@@ -253,9 +290,9 @@ impl<B: Bus> CanActuators<B> {
         &mut self.bus
     }
 
-    /// The CANopen master, for diagnostics (an SDO of the caller's own once it runs).
+    /// Axis 0's CANopen master, for diagnostics (an SDO of the caller's own once it runs).
     pub fn master_mut(&mut self) -> &mut DriveMaster {
-        &mut self.master
+        &mut self.units[0].master
     }
 
     /// Give the bus back (benchmarks replay what it recorded).
@@ -263,103 +300,142 @@ impl<B: Bus> CanActuators<B> {
         self.bus
     }
 
-    /// The CANopen master, for diagnostics beyond the transport-neutral status.
+    /// Axis 0's CANopen master, for diagnostics beyond the transport-neutral status.
     pub fn master(&self) -> &DriveMaster {
-        &self.master
+        &self.units[0].master
     }
 
-    fn refresh_drive(&mut self) {
-        let drive = drive_status(&self.master.status());
-        if let Some(f) = self.axes.get_mut(Axis::FIRST.index()) {
-            f.drive = drive;
+    /// The CANopen master of `axis`.
+    pub fn master_of(&self, axis: Axis) -> Option<&DriveMaster> {
+        self.units.get(axis.index()).map(|u| &u.master)
+    }
+
+    fn refresh_drives(&mut self) {
+        for (u, f) in self.units.iter().zip(self.axes.as_mut_slice()) {
+            f.drive = drive_status(&u.master.status());
         }
     }
 
-    /// From the sensor frame's arrival to now: the kernel's receive stamp where asked for and given, else
-    /// the moment the cycle read the frame.
+    /// From the earliest sensor frame's arrival to now (the worst axis): the kernel's receive stamp where
+    /// asked for and given, else the moment the cycle read the frame.
     fn input_to_command_ns(&self) -> Option<u64> {
-        let c = &self.collected;
-        match (self.stamp_clock, c.sensor_stamp_ns) {
-            (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
-            _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
+        self.units
+            .iter()
+            .filter(|u| u.running_at_begin)
+            .filter_map(|u| {
+                let c = &u.collected;
+                match (self.stamp_clock, c.sensor_stamp_ns) {
+                    (Some(clock), Some(stamp)) => Some(clock().saturating_sub(stamp)),
+                    _ => c.sensor_rx_ns.map(|rx| (self.now)().saturating_sub(rx)),
+                }
+            })
+            .max()
+    }
+
+    /// Every axis has its sensor sample and, where its drive runs, its TPDO1.
+    fn all_reported(&self) -> bool {
+        self.units
+            .iter()
+            .all(|u| u.collected.sensor.is_some() && (u.got_tpdo || !u.want_tpdo))
+    }
+
+    /// One received frame or bus event, to the axis it belongs to.
+    fn dispatch(&mut self, rx: Received, t_ns: u64, bus_error: &mut bool) {
+        // With the SYNC's own echo: what the kernel received before it belongs to an earlier SYNC.
+        let after_sync = self.sync_echo.is_none_or(|e| e.seen == self.syncs);
+        let echo = self.sync_echo.is_some();
+        let f = match rx.event {
+            BusEvent::Frame(f) if echo && is_sync(&f) => {
+                if let Some(e) = &mut self.sync_echo {
+                    e.seen += 1;
+                }
+                return;
+            }
+            BusEvent::Frame(f) => f,
+            ev => {
+                if ev == BusEvent::Error(CanErrorKind::BusOff) {
+                    *bus_error = true;
+                }
+                for u in &mut self.units {
+                    u.master.handle(&ev, t_ns);
+                }
+                return;
+            }
+        };
+        if let Some(u) = self
+            .units
+            .iter_mut()
+            .find(|u| u.sensors.is_sensor_frame(&f))
+        {
+            if !after_sync {
+                u.collected.late = u.collected.late.saturating_add(1);
+                self.late_frames += 1;
+                return;
+            }
+            if let Some(n) = u.sensors.counter_of(&f) {
+                let late_before = u.collected.late;
+                if !u.sensor_frame_is_current(self.syncs, echo, n) {
+                    self.late_frames += u64::from(u.collected.late - late_before);
+                    return;
+                }
+            }
+            match u.sensors.decode(&f) {
+                Ok(s) => {
+                    let c = &mut u.collected;
+                    c.lost = c.lost.saturating_add(s.lost_before);
+                    c.sensor = Some(s);
+                    c.sensor_rx_ns = Some((self.now)());
+                    c.sensor_stamp_ns = rx.timestamp_ns;
+                }
+                Err(SensorError::SpringOutOfRange(_) | SensorError::JointOutOfRange(_)) => {
+                    u.collected.implausible = true;
+                }
+                Err(_) => {}
+            }
+            return;
+        }
+        let ev = BusEvent::Frame(f);
+        for u in &mut self.units {
+            // An earlier SYNC's TPDO1 still updates the drive's state, but does not end this cycle's wait
+            // for its own.
+            u.got_tpdo |= after_sync && classify(&f, u.master.config().node) == CobKind::Tpdo1;
+            u.master.handle(&ev, t_ns);
         }
     }
 
-    fn collect(&mut self, t_ns: u64) -> Collected {
-        let mut c = Collected::default();
-        let want_tpdo = self.master.status().phase == MasterPhase::Running;
-        let node = self.master.config().node;
+    /// Gather every axis' frames until all reported or the deadline; `true` on a bus error.
+    fn collect(&mut self, t_ns: u64) -> bool {
+        for u in &mut self.units {
+            u.collected = Collected::default();
+            u.got_tpdo = false;
+            u.want_tpdo = u.master.status().phase == MasterPhase::Running;
+        }
         let deadline = (self.now)() + self.collect.as_nanos() as u64;
-        let mut got_tpdo = false;
+        let mut bus_error = false;
         loop {
             loop {
-                let rx = match self.bus.try_recv() {
-                    Ok(Some(rx)) => rx,
+                match self.bus.try_recv() {
+                    Ok(Some(rx)) => self.dispatch(rx, t_ns, &mut bus_error),
                     Ok(None) => break,
                     Err(_) => {
-                        c.bus_error = true;
+                        bus_error = true;
                         break;
-                    }
-                };
-                // With the SYNC's own echo: what the kernel received before it belongs to an earlier SYNC.
-                let after_sync = self.sync_echo.is_none_or(|e| e.seen == self.syncs);
-                match rx.event {
-                    BusEvent::Frame(f) if self.sync_echo.is_some() && is_sync(&f) => {
-                        if let Some(e) = &mut self.sync_echo {
-                            e.seen += 1;
-                        }
-                    }
-                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) && !after_sync => {
-                        c.late = c.late.saturating_add(1);
-                        self.late_frames += 1;
-                    }
-                    BusEvent::Frame(f)
-                        if self.sensors.is_sensor_frame(&f)
-                            && self
-                                .sensors
-                                .counter_of(&f)
-                                .is_some_and(|n| !self.sensor_frame_is_current(n, &mut c)) => {}
-                    BusEvent::Frame(f) if self.sensors.is_sensor_frame(&f) => match self
-                        .sensors
-                        .decode(&f)
-                    {
-                        Ok(s) => {
-                            c.lost = c.lost.saturating_add(s.lost_before);
-                            c.sensor = Some(s);
-                            c.sensor_rx_ns = Some((self.now)());
-                            c.sensor_stamp_ns = rx.timestamp_ns;
-                        }
-                        Err(SensorError::SpringOutOfRange(_) | SensorError::JointOutOfRange(_)) => {
-                            c.implausible = true;
-                        }
-                        Err(_) => {}
-                    },
-                    ev => {
-                        if let BusEvent::Frame(f) = ev {
-                            // An earlier SYNC's TPDO1 still updates the drive's state, but does not end
-                            // this cycle's wait for its own.
-                            got_tpdo |= after_sync && classify(&f, node) == CobKind::Tpdo1;
-                        }
-                        if ev == BusEvent::Error(CanErrorKind::BusOff) {
-                            c.bus_error = true;
-                        }
-                        self.master.handle(&ev, t_ns);
                     }
                 }
             }
-            if c.sensor.is_some() && (got_tpdo || !want_tpdo) {
+            if self.all_reported() {
                 break;
             }
             let now = (self.now)();
-            if now >= deadline || c.bus_error {
+            if now >= deadline || bus_error {
                 break;
             }
             if self.bus.wait(Duration::from_nanos(deadline - now)).is_err() {
-                c.bus_error = true;
+                bus_error = true;
                 break;
             }
         }
-        c
+        bus_error
     }
 }
 
@@ -369,24 +445,24 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
     }
 
     fn begin_cycle(&mut self, now_ns: u64) -> LinkReport {
-        // SYNC: the drive and the sensor board sample now.
+        // SYNC: every drive and sensor board samples now.
         self.out.clear();
         self.out.push(encode_sync());
         let mut error = self.out.flush_to(&mut self.bus).is_err();
         if !error {
             self.syncs += 1;
         }
-        self.collected = self.collect(now_ns);
-        error |= self.collected.bus_error;
-        let status = self.master.status();
-        self.running_at_begin = status.phase == MasterPhase::Running;
-        if let Some(f) = self.axes.get_mut(Axis::FIRST.index()) {
+        error |= self.collect(now_ns);
+        for (u, f) in self.units.iter_mut().zip(self.axes.as_mut_slice()) {
+            let status = u.master.status();
+            u.running_at_begin = status.phase == MasterPhase::Running;
+            let c = &u.collected;
             *f = Feedback {
-                sensor: self.collected.sensor,
-                sensor_implausible: self.collected.implausible,
-                sensor_lost: self.collected.lost,
-                sensor_restarted: self.collected.restarted,
-                sensor_late: self.collected.late,
+                sensor: c.sensor,
+                sensor_implausible: c.implausible,
+                sensor_lost: c.lost,
+                sensor_restarted: c.restarted,
+                sensor_late: c.late,
                 drive: drive_status(&status),
             };
         }
@@ -403,35 +479,45 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
     }
 
     fn set_command(&mut self, axis: Axis, command: DriveCommand) {
-        if axis.index() >= self.axes.len() {
+        let Some(u) = self.units.get_mut(axis.index()) else {
             return;
-        }
+        };
         match command.power {
-            Power::FaultReset => self.master.request_fault_reset(),
-            p if p == self.power => {}
+            Power::FaultReset => u.master.request_fault_reset(),
+            p if p == u.power => {}
             p => {
                 match p {
-                    Power::On => self.master.request_enable(),
-                    Power::QuickStop => self.master.quick_stop(),
-                    _ => self.master.request_disable(),
+                    Power::On => u.master.request_enable(),
+                    Power::QuickStop => u.master.quick_stop(),
+                    _ => u.master.request_disable(),
                 }
-                self.power = p;
+                u.power = p;
             }
         }
-        self.torque_nm = command.torque_nm;
+        u.torque_nm = command.torque_nm;
     }
 
     fn end_cycle(&mut self, now_ns: u64) -> LinkReport {
-        self.master.set_target_torque_nm(self.torque_nm);
+        let mut error = false;
+        let mut heartbeat_sent = false;
+        for u in &mut self.units {
+            u.master.set_target_torque_nm(u.torque_nm);
+            self.out.clear();
+            u.master.poll(now_ns, &mut self.out);
+            // Every master produces sead's heartbeat on the same grid: one copy per cycle serves every drive.
+            for f in self.out.frames() {
+                if Some(f.id()) == self.master_heartbeat_id {
+                    if heartbeat_sent {
+                        continue;
+                    }
+                    heartbeat_sent = true;
+                }
+                error |= self.bus.send(f).is_err();
+            }
+        }
         self.out.clear();
-        self.master.poll(now_ns, &mut self.out);
-        let error = self.out.flush_to(&mut self.bus).is_err();
-        let input_to_command_ns = if self.running_at_begin {
-            self.input_to_command_ns()
-        } else {
-            None
-        };
-        self.refresh_drive();
+        let input_to_command_ns = self.input_to_command_ns();
+        self.refresh_drives();
         LinkReport {
             error,
             input_to_command_ns,
@@ -439,14 +525,18 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
     }
 
     fn request_release(&mut self) {
-        if !self.release_asked {
-            self.release_asked = true;
-            self.master.request_release();
+        for u in &mut self.units {
+            if !u.release_asked {
+                u.release_asked = true;
+                u.master.request_release();
+            }
         }
     }
 
     fn released(&self) -> bool {
-        matches!(self.master.status().release, master::Release::Done { .. })
-            || self.master.status().phase != MasterPhase::Running
+        self.units.iter().all(|u| {
+            matches!(u.master.status().release, master::Release::Done { .. })
+                || u.master.status().phase != MasterPhase::Running
+        })
     }
 }

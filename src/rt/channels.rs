@@ -10,7 +10,7 @@ use std::sync::atomic::{
 use crossbeam::queue::ArrayQueue;
 
 use crate::control::{ControlConfigError, Gains, ModeKind};
-use crate::io::actuator::{ActuatorFault, Axis};
+use crate::io::actuator::{ActuatorFault, Axis, MAX_AXES};
 use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
 use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
@@ -68,6 +68,8 @@ pub struct Envelope {
     /// `DisableLine::requested` when it was queued: an `Enable` queued before a disable that overtook it
     /// on the disable line is refused, never applied after it.
     pub disable_seq: u64,
+    /// The axis a per-axis command (mode, setpoint, gains, tare) addresses; group commands ignore it.
+    pub axis: Axis,
     pub command: Command,
 }
 
@@ -80,6 +82,18 @@ pub enum CommandError {
     Invalid(#[from] ControlConfigError),
     #[error("the drive is not running: {0}")]
     Drive(ActuatorFault),
+    #[error("axis {axis}: the drive is not running: {fault}")]
+    DriveOf {
+        axis: &'static str,
+        fault: ActuatorFault,
+    },
+    #[error("axis {axis}: {refusal}")]
+    RefusedOn {
+        axis: &'static str,
+        refusal: Refusal,
+    },
+    #[error("no axis number {0} in this loop")]
+    NoSuchAxis(u8),
     #[error("the drive is still starting up")]
     DriveStarting,
     #[error(transparent)]
@@ -113,26 +127,35 @@ pub enum TareRefusal {
     Implausible { offset_n: f64, max_n: f64 },
 }
 
-/// The spring force zero the loop uses (published by the loop, read by `status`).
+/// The spring force zero each axis uses (published by the loop, read by `status`).
 #[derive(Debug, Default)]
 pub struct ForceZero {
     /// Offset taken by the latest tare (N), subtracted from every spring force reading.
-    offset_bits: AtomicU64,
+    offset_bits: [AtomicU64; MAX_AXES],
     /// The spring potentiometer reading that means 0 N now (LSB).
-    zero_lsb_bits: AtomicU64,
+    zero_lsb_bits: [AtomicU64; MAX_AXES],
 }
 
 impl ForceZero {
+    /// Axis 0's.
     pub fn publish(&self, offset_n: f64, zero_lsb: f64) {
-        self.offset_bits.store(offset_n.to_bits(), Relaxed);
-        self.zero_lsb_bits.store(zero_lsb.to_bits(), Relaxed);
+        self.publish_axis(Axis::FIRST, offset_n, zero_lsb);
     }
 
-    /// (tare offset N, zero in LSB)
+    pub fn publish_axis(&self, axis: Axis, offset_n: f64, zero_lsb: f64) {
+        self.offset_bits[axis.index()].store(offset_n.to_bits(), Relaxed);
+        self.zero_lsb_bits[axis.index()].store(zero_lsb.to_bits(), Relaxed);
+    }
+
+    /// Axis 0's (tare offset N, zero in LSB).
     pub fn get(&self) -> (f64, f64) {
+        self.get_axis(Axis::FIRST)
+    }
+
+    pub fn get_axis(&self, axis: Axis) -> (f64, f64) {
         (
-            f64::from_bits(self.offset_bits.load(Relaxed)),
-            f64::from_bits(self.zero_lsb_bits.load(Relaxed)),
+            f64::from_bits(self.offset_bits[axis.index()].load(Relaxed)),
+            f64::from_bits(self.zero_lsb_bits[axis.index()].load(Relaxed)),
         )
     }
 }
@@ -297,6 +320,55 @@ pub struct LoopStatus {
     pub realtime: AtomicBool,
     /// Set by the loop when it has stopped the actuator and left.
     pub finished: AtomicBool,
+    /// Each axis' latest values (the top-level fields above are axis 0's).
+    axes: [AxisStatus; MAX_AXES],
+    /// Axes the loop has published (the configured ones).
+    axis_count: AtomicU8,
+}
+
+/// One axis' latest values in the status block.
+#[derive(Debug, Default)]
+struct AxisStatus {
+    state: AtomicU8,
+    fault: AtomicU8,
+    mode: AtomicU8,
+    force_bits: AtomicU64,
+    ref_bits: AtomicU64,
+    cmd_bits: AtomicU64,
+    voltage_enabled: AtomicBool,
+}
+
+/// One axis as `status` shows it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AxisSnapshot {
+    pub state: &'static str,
+    pub fault: Option<Fault>,
+    pub mode: ModeKind,
+    pub force_n: f64,
+    pub reference_n: f64,
+    pub command_nm: f64,
+    pub voltage_enabled: bool,
+}
+
+fn fault_code(s: State) -> u8 {
+    s.fault()
+        .and_then(|f| Fault::ALL.iter().position(|&x| x == f))
+        .map_or(0, |i| i as u8 + 1)
+}
+
+fn fault_from_code(c: u8) -> Option<Fault> {
+    match c {
+        0 => None,
+        i => Fault::ALL.get(usize::from(i) - 1).copied(),
+    }
+}
+
+fn state_name(c: u8) -> &'static str {
+    match c {
+        1 => "enabled",
+        2 => "fault",
+        _ => "disabled",
+    }
 }
 
 fn state_code(s: State) -> u8 {
@@ -327,16 +399,27 @@ pub struct StatusSnapshot {
 }
 
 impl LoopStatus {
-    /// Publish one cycle's values (plain atomic stores, no read-modify-write beyond the single writer's).
+    /// Publish one axis' values of one cycle (plain atomic stores, no read-modify-write beyond the single
+    /// writer's); axis 0's also fill the top-level fields and the smoothness summary.
     pub fn publish(&self, s: &Sample) {
+        let a = &self.axes[s.axis.index()];
+        a.state.store(state_code(s.state), Relaxed);
+        a.fault.store(fault_code(s.state), Relaxed);
+        a.mode.store(mode_code(s.mode), Relaxed);
+        a.force_bits.store(s.force_n.to_bits(), Relaxed);
+        a.ref_bits.store(s.ref_n.to_bits(), Relaxed);
+        a.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
+        a.voltage_enabled.store(s.voltage_enabled, Relaxed);
+        let count = s.axis.index() as u8 + 1;
+        if self.axis_count.load(Relaxed) < count {
+            self.axis_count.store(count, Relaxed);
+        }
+        if s.axis != Axis::FIRST {
+            return;
+        }
         self.cycles.store(s.cycle + 1, Relaxed);
         self.state.store(state_code(s.state), Relaxed);
-        let fault = s
-            .state
-            .fault()
-            .and_then(|f| Fault::ALL.iter().position(|&x| x == f))
-            .map_or(0, |i| i as u8 + 1);
-        self.fault.store(fault, Relaxed);
+        self.fault.store(fault_code(s.state), Relaxed);
         self.mode.store(mode_code(s.mode), Relaxed);
         self.force_bits.store(s.force_n.to_bits(), Relaxed);
         self.ref_bits.store(s.ref_n.to_bits(), Relaxed);
@@ -352,17 +435,28 @@ impl LoopStatus {
         counter.store(counter.load(Relaxed) + by, Relaxed);
     }
 
+    /// Axes published so far (the configured ones once the loop ran a cycle).
+    pub fn axis_count(&self) -> usize {
+        usize::from(self.axis_count.load(Relaxed))
+    }
+
+    pub fn axis_snapshot(&self, axis: Axis) -> AxisSnapshot {
+        let a = &self.axes[axis.index()];
+        AxisSnapshot {
+            state: state_name(a.state.load(Relaxed)),
+            fault: fault_from_code(a.fault.load(Relaxed)),
+            mode: mode_from_code(a.mode.load(Relaxed)),
+            force_n: f64::from_bits(a.force_bits.load(Relaxed)),
+            reference_n: f64::from_bits(a.ref_bits.load(Relaxed)),
+            command_nm: f64::from_bits(a.cmd_bits.load(Relaxed)),
+            voltage_enabled: a.voltage_enabled.load(Relaxed),
+        }
+    }
+
     pub fn snapshot(&self) -> StatusSnapshot {
-        let fault = match self.fault.load(Relaxed) {
-            0 => None,
-            i => Fault::ALL.get(usize::from(i) - 1).copied(),
-        };
+        let fault = fault_from_code(self.fault.load(Relaxed));
         StatusSnapshot {
-            state: match self.state.load(Relaxed) {
-                1 => "enabled",
-                2 => "fault",
-                _ => "disabled",
-            },
+            state: state_name(self.state.load(Relaxed)),
             fault,
             mode: mode_from_code(self.mode.load(Relaxed)),
             cycles: self.cycles.load(Relaxed),
@@ -412,12 +506,24 @@ impl Channels {
     }
 
     /// Queue `command` for the next cycle boundary, from `client` (its process `pid`, 0 when unknown),
-    /// stamped with the disable line's sequence now.
+    /// stamped with the disable line's sequence now; per-axis commands address axis 0.
     pub fn queue(
         &self,
         id: u64,
         client: ClientId,
         pid: u32,
+        command: Command,
+    ) -> Result<(), QueueFull> {
+        self.queue_to(id, client, pid, Axis::FIRST, command)
+    }
+
+    /// `queue`, a per-axis command addressing `axis`.
+    pub fn queue_to(
+        &self,
+        id: u64,
+        client: ClientId,
+        pid: u32,
+        axis: Axis,
         command: Command,
     ) -> Result<(), QueueFull> {
         self.commands
@@ -426,6 +532,7 @@ impl Channels {
                 client,
                 pid,
                 disable_seq: self.disable.requested.load(Acquire),
+                axis,
                 command,
             })
             .map_err(|_| QueueFull)

@@ -3,6 +3,7 @@
 //! socket's wire format (`service::protocol`) converts into these; the loop never sees the wire.
 
 use crate::control::{Gains, ModeKind};
+use crate::io::actuator::MAX_AXES;
 use crate::service::config::GainKeys;
 
 /// The force reference the loop should follow.
@@ -30,6 +31,9 @@ pub enum Command {
         stiffness_nm_per_rad: f64,
     },
     Track(Target),
+    /// One streamed setpoint (N) per axis, `None` leaves that axis alone; all applied at the same cycle
+    /// boundary (a gait generator's joints move together).
+    Setpoints([Option<f64>; MAX_AXES]),
     /// A complete, validated parameter set (same law: retune; another law: bumpless switch); SIGHUP.
     Gains(Gains),
     /// Gain keys applied by the loop over the gains it runs (the one writer); the ack carries the result.
@@ -49,6 +53,7 @@ impl Command {
             self,
             Command::Mode { .. }
                 | Command::Track(_)
+                | Command::Setpoints(_)
                 | Command::Gains(_)
                 | Command::Retune(_)
                 | Command::Tare

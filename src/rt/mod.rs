@@ -2,6 +2,7 @@
 //! runner, the queues to the rest, the histograms, the loop's OS code). No allocation, no lock, no blocking
 //! after start-up.
 
+mod axis;
 pub mod channels;
 pub mod command;
 pub mod cycle;

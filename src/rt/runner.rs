@@ -12,7 +12,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
-use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Power};
+use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, MAX_AXES, Power};
 use crate::io::cia402::Cia402State;
 use crate::rt::channels::{Channels, LoopStatus, Sample};
 use crate::rt::cycle::ControlCycle;
@@ -93,12 +93,12 @@ fn stop_after_panic<A: ActuatorIo>(
     cycle: &mut ControlCycle<A>,
     ch: &Channels,
     grid: (u64, u64, u64),
-    last: Option<Sample>,
+    last: &[Option<Sample>; MAX_AXES],
 ) -> (Option<u32>, bool) {
     let (start, mut next, period_ns) = grid;
     let io = cycle.io_mut();
     let publish = |n: u32, t_ns: u64| {
-        if let Some(mut s) = last {
+        for mut s in last.iter().flatten().copied() {
             s.cycle += u64::from(n) + 1;
             s.t_s = t_ns.saturating_sub(start) as f64 * 1e-9;
             s.cmd_nm = 0.0;
@@ -175,7 +175,7 @@ pub fn run_probed<A: ActuatorIo>(
     let mut faults_at_warm = None;
     let mut stopping: Option<u32> = None;
     let mut stopped_safely = false;
-    let mut last: Option<Sample> = None;
+    let mut last: [Option<Sample>; MAX_AXES] = [None; MAX_AXES];
     loop {
         os::sleep_until_ns(next);
         let woke = os::now_ns();
@@ -194,11 +194,11 @@ pub fn run_probed<A: ActuatorIo>(
         let bus_before = probe.map(|p| p.bus_send_ns.load(Relaxed));
 
         let stepped = catch_unwind(AssertUnwindSafe(|| cycle.step(next - start, overrun, ch)));
-        let mut sample = match stepped {
-            Ok(s) => s,
+        match stepped {
+            Ok(_) => {}
             Err(payload) => {
                 let (drive_off_after, io_panicked) =
-                    stop_after_panic(cycle, ch, (start, next, period_ns), last);
+                    stop_after_panic(cycle, ch, (start, next, period_ns), &last);
                 ch.status.finished.store(true, Relaxed);
                 return RunReport {
                     cycles: k + 1,
@@ -221,13 +221,16 @@ pub fn run_probed<A: ActuatorIo>(
             p.own_compute.record(compute.saturating_sub(in_bus));
             p.wake_us.record(late);
         }
-        sample.wake_latency_ns = late;
-        sample.compute_ns = compute;
-        if ch.telemetry.push(sample).is_err() {
-            LoopStatus::bump(&ch.status.telemetry_dropped, 1);
+        for (i, s) in cycle.samples().iter().enumerate() {
+            let mut sample = *s;
+            sample.wake_latency_ns = late;
+            sample.compute_ns = compute;
+            if ch.telemetry.push(sample).is_err() {
+                LoopStatus::bump(&ch.status.telemetry_dropped, 1);
+            }
+            ch.status.publish(&sample);
+            last[i] = Some(sample);
         }
-        ch.status.publish(&sample);
-        last = Some(sample);
         if k == 0 {
             ch.status.running.store(true, Relaxed);
         }

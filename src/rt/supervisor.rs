@@ -2,7 +2,7 @@
 //! torque may reach the motor and whether the drive stays enabled. Any fault means zero torque in the same
 //! cycle, then the drive disabled; the fault latches until an explicit reset once its cause is gone.
 
-use crate::service::config::{Limits, OverrunPolicy, Settings};
+use crate::service::config::{AxisSettings, Limits, LoopSettings, OverrunPolicy};
 
 /// Why the supervisor stopped the actuator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,11 +41,14 @@ pub enum Fault {
     SensorReboot,
     /// More sensor samples lost (by the board's counter) within the window than allowed.
     SensorFramesLost,
+    /// Another axis of the group faulted (`[group] fault_policy = "all"`, `on_peer_fault = "zero-torque"`);
+    /// this axis has no cause of its own, a group reset clears it once the other's cause is gone.
+    PeerFault,
 }
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 21] = [
+    pub const ALL: [Fault; 22] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -67,6 +70,7 @@ impl Fault {
         Fault::DriveFeedbackMissing,
         Fault::SensorReboot,
         Fault::SensorFramesLost,
+        Fault::PeerFault,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -93,6 +97,7 @@ impl Fault {
             Fault::DriveFeedbackMissing => "drive-feedback-missing",
             Fault::SensorReboot => "sensor-reboot",
             Fault::SensorFramesLost => "sensor-frames-lost",
+            Fault::PeerFault => "peer-fault",
         }
     }
 }
@@ -201,18 +206,19 @@ pub struct SupervisorParams {
 }
 
 impl SupervisorParams {
-    pub fn from_settings(s: &Settings) -> Self {
+    /// One axis' thresholds; the overrun policy is the loop's.
+    pub fn from_settings(a: &AxisSettings, cycle: &LoopSettings) -> Self {
         Self {
-            limits: s.first().limits,
-            force_range_n: s.first().sensor.force_range_n,
-            stale_cycles: s.first().sensor.stale_cycles,
-            stuck_cycles: s.first().sensor.stuck_cycles,
-            overrun_cycles: match s.cycle.overrun {
+            limits: a.limits,
+            force_range_n: a.sensor.force_range_n,
+            stale_cycles: a.sensor.stale_cycles,
+            stuck_cycles: a.sensor.stuck_cycles,
+            overrun_cycles: match cycle.overrun {
                 OverrunPolicy::Skip { fault_after } => fault_after,
                 OverrunPolicy::Fault => 1,
             },
-            lost_max: s.first().sensor.lost_max,
-            lost_window_cycles: s.first().sensor.lost_window_cycles,
+            lost_max: a.sensor.lost_max,
+            lost_window_cycles: a.sensor.lost_window_cycles,
         }
     }
 }
@@ -275,6 +281,13 @@ impl Supervisor {
     pub fn report(&mut self, cause: Fault) -> Verdict {
         self.active = Some(cause);
         self.trip(cause);
+        self.verdict()
+    }
+
+    /// Another axis of the group faulted: zero torque now, the drive off next cycle (`peer-fault`). No
+    /// cause of this axis' own, so a reset succeeds as soon as the group's does.
+    pub fn trip_by_peer(&mut self) -> Verdict {
+        self.trip(Fault::PeerFault);
         self.verdict()
     }
 

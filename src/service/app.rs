@@ -23,7 +23,7 @@ use nix::sys::signalfd::{SfdFlags, SignalFd};
 use crate::io::actuator::ActuatorIo;
 use crate::io::can::Bus;
 use crate::io::can::socketcan::{SocketCanBus, SocketCanOptions};
-use crate::io::can_actuators::{CanActuators, CanSetup, CanSetupError};
+use crate::io::can_actuators::{CanActuators, CanAxisSetup, CanSetup, CanSetupError};
 use crate::io::canopen::master::{DriveConfig, OnMasterLoss, PdoSetup, Supervision};
 use crate::io::canopen::{BadNodeId, NodeId};
 use crate::rt::channels::{Channels, StatusSnapshot};
@@ -32,12 +32,13 @@ use crate::rt::histogram::Percentiles;
 use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
-use crate::service::config::{BusSettings, ConfigError, MasterLoss, Settings};
+use crate::service::config::{AxisSettings, BusSettings, ConfigError, MasterLoss, Settings};
 use crate::service::identity::{self, EnableOnStartRefused};
 use crate::service::instance::{self, InstanceError, InstanceLock};
 use crate::service::notify::{self, Notifier};
+use crate::service::protocol::AxisTarget;
 use crate::service::server::{self, ServerError, Shared};
-use crate::service::simulated::sim_params;
+use crate::service::simulated::sim_params_all;
 use crate::sim::SimBus;
 use crate::sim::faults::FaultsConfig;
 
@@ -103,8 +104,16 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
         BusSettings::Sim { seed } => {
-            let bus = SimBus::new(&sim_params(&settings, *seed, FaultsConfig::default()))?;
-            tracing::info!("bus: embedded simulated SEA (seed {seed})");
+            let bus = SimBus::with_nodes(&sim_params_all(
+                &settings,
+                *seed,
+                0,
+                FaultsConfig::default(),
+            ))?;
+            tracing::info!(
+                "bus: embedded simulated SEA, {} axes (seed {seed})",
+                settings.axes.len()
+            );
             let io = can_actuators(bus, &settings, os::now_ns)?;
             run_with(io, settings, opts, lock)
         }
@@ -146,40 +155,52 @@ pub fn check_drive_may_enable_on_start<B: Bus>(
     Ok(())
 }
 
-/// What the CANopen-over-CAN actuators need from the settings (drive node, timeouts, the rated torque to
-/// check, the sensor frame).
+/// What the CANopen-over-CAN actuators need from the settings: every axis' drive (node, timeouts, the
+/// rated torque to check) and sensor frame, and the collect deadline.
 pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
     Ok(CanSetup {
-        drive: DriveConfig {
-            node: NodeId::new(s.first().drive.node_id)?,
-            heartbeat_producer_ms: s.first().drive.heartbeat_producer_ms,
-            heartbeat_timeout_ns: s.first().drive.heartbeat_timeout.as_nanos() as u64,
-            sdo_timeout_ns: s.first().drive.sdo_timeout.as_nanos() as u64,
-            transition_timeout_ns: s.first().drive.state_timeout.as_nanos() as u64,
-            pdo_setup: PdoSetup::Configure,
-            enable_on_start: false,
-            expected_rated_torque_nm: Some(s.first().drive.rated_torque_nm),
-            supervision: Some(Supervision {
-                master_node: NodeId::new(s.first().drive.master_node_id)?,
-                heartbeat_period_ns: s.first().drive.master_heartbeat.as_nanos() as u64,
-                consumer_timeout_ms: s.first().drive.master_timeout_ms,
-                on_loss: match s.first().drive.on_master_loss {
-                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
-                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
-                },
-                torque_slope_permille_per_s: s.first().drive.torque_slope_permille_per_s(),
-                max_torque_permille: s.first().drive.limit_permille,
-                max_current_permille: s.first().drive.limit_permille,
-            }),
-            tpdo_missing_cycles: s.first().drive.tpdo_missing_cycles,
-        },
-        sensor_layout: s.first().sensor.layout,
-        sensor_scaling: s.first().sensor.params,
+        axes: s
+            .axes
+            .iter()
+            .map(can_axis_setup)
+            .collect::<Result<_, _>>()?,
         collect_deadline: s.cycle.collect_deadline,
     })
 }
 
-/// CANopen over CAN on `bus`, as the settings describe it; `now` (ns, monotonic) bounds the collect phase.
+fn can_axis_setup(a: &AxisSettings) -> Result<CanAxisSetup, BadNodeId> {
+    let d = &a.drive;
+    Ok(CanAxisSetup {
+        drive: DriveConfig {
+            node: NodeId::new(d.node_id)?,
+            heartbeat_producer_ms: d.heartbeat_producer_ms,
+            heartbeat_timeout_ns: d.heartbeat_timeout.as_nanos() as u64,
+            sdo_timeout_ns: d.sdo_timeout.as_nanos() as u64,
+            transition_timeout_ns: d.state_timeout.as_nanos() as u64,
+            pdo_setup: PdoSetup::Configure,
+            enable_on_start: false,
+            expected_rated_torque_nm: Some(d.rated_torque_nm),
+            supervision: Some(Supervision {
+                master_node: NodeId::new(d.master_node_id)?,
+                heartbeat_period_ns: d.master_heartbeat.as_nanos() as u64,
+                consumer_timeout_ms: d.master_timeout_ms,
+                on_loss: match d.on_master_loss {
+                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
+                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
+                },
+                torque_slope_permille_per_s: d.torque_slope_permille_per_s(),
+                max_torque_permille: d.limit_permille,
+                max_current_permille: d.limit_permille,
+            }),
+            tpdo_missing_cycles: d.tpdo_missing_cycles,
+        },
+        sensor_layout: a.sensor.layout,
+        sensor_scaling: a.sensor.params,
+    })
+}
+
+/// CANopen over CAN on `bus`, every configured axis, as the settings describe them; `now` (ns, monotonic)
+/// bounds the collect phase.
 pub fn can_actuators<B: Bus>(
     bus: B,
     settings: &Settings,
@@ -300,9 +321,16 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
         let _ = std::fs::remove_file(&settings.socket.path);
         return Err(e);
     }
-    let shared = Arc::new(Shared::new(
+    let shared = Arc::new(Shared::for_axes(
         ch.clone(),
-        settings.first().limits,
+        settings
+            .axes
+            .iter()
+            .map(|a| AxisTarget {
+                name: a.name.clone(),
+                limits: a.limits,
+            })
+            .collect(),
         settings.socket.clone(),
         refused.is_empty(),
     ));
@@ -484,14 +512,29 @@ fn spawn_watchdog(ch: Arc<Channels>) -> Result<thread::JoinHandle<()>, AppError>
 }
 
 fn reload_gains(path: &Path, shared: &Shared) {
-    match Settings::load(path) {
-        Ok(s) => match shared.replace_gains(s.first().controller) {
-            Ok(()) => tracing::info!("SIGHUP: gains reloaded from {}", path.display()),
-            Err(e) => {
-                tracing::warn!("SIGHUP: the loop refused the new gains ({e}); keeping the old ones")
-            }
-        },
-        Err(e) => tracing::warn!("SIGHUP: {}: {e}; keeping the old gains", path.display()),
+    let s = match Settings::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("SIGHUP: {}: {e}; keeping the old gains", path.display());
+            return;
+        }
+    };
+    // Every axis its own gains (a file that changed its axes applies to those that are still there).
+    for (i, a) in s.axes.iter().enumerate() {
+        let Some(axis) = crate::io::actuator::Axis::new(i) else {
+            continue;
+        };
+        match shared.replace_gains_of(axis, a.controller) {
+            Ok(()) => tracing::info!(
+                "SIGHUP: axis {}: gains reloaded from {}",
+                a.name,
+                path.display()
+            ),
+            Err(e) => tracing::warn!(
+                "SIGHUP: axis {}: the loop refused the new gains ({e}); keeping the old ones",
+                a.name
+            ),
+        }
     }
 }
 

@@ -5,10 +5,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::ModeKind;
+use crate::io::actuator::{Axis, MAX_AXES};
 use crate::rt::command::{Command, Target};
 use crate::rt::histogram::Percentiles;
 use crate::rt::lease::{MAX_LEASE_MS, MIN_LEASE_MS};
-use crate::service::config::{GainKeys, Limits};
+use crate::service::config::{GainKeys, Limits, SINGLE_AXIS_NAME};
 
 /// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
 /// empty struct variants so that unknown fields are refused for them too.
@@ -54,6 +55,59 @@ pub enum Request {
     Renew {},
     /// Take the spring force zero from a short average (drive disabled, joint still).
     Tare {},
+    /// Every named axis' streamed setpoint (N), applied at the same cycle boundary.
+    Setpoints {
+        axes: std::collections::BTreeMap<String, f64>,
+    },
+}
+
+impl Request {
+    /// The request's `cmd`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Request::Status {} => "status",
+            Request::Enable {} => "enable",
+            Request::Disable {} => "disable",
+            Request::Reset {} => "reset",
+            Request::Mode { .. } => "mode",
+            Request::Setpoint { .. } => "setpoint",
+            Request::Sine { .. } => "sine",
+            Request::Gains(_) => "gains",
+            Request::Record { .. } => "record",
+            Request::RecordStop {} => "record-stop",
+            Request::Subscribe { .. } => "subscribe",
+            Request::Lease { .. } => "lease",
+            Request::Renew {} => "renew",
+            Request::Tare {} => "tare",
+            Request::Setpoints { .. } => "setpoints",
+        }
+    }
+
+    /// Requests that address one axis (`"axis"`); the others act on the group (or on none).
+    pub fn is_per_axis(&self) -> bool {
+        matches!(
+            self,
+            Request::Mode { .. }
+                | Request::Setpoint { .. }
+                | Request::Sine { .. }
+                | Request::Gains(_)
+                | Request::Tare {}
+        )
+    }
+}
+
+/// One axis as requests address it: its name and the limits its setpoints are checked against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AxisTarget {
+    pub name: String,
+    pub limits: Limits,
+}
+
+/// A validated request and the axis it addresses (axis 0 for requests that address none).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Addressed {
+    pub axis: Axis,
+    pub action: Action,
 }
 
 /// A mode on the wire is its name (`ModeKind::name`): "tracking", "zero-force", "impedance".
@@ -113,13 +167,109 @@ pub enum RequestError {
     Gain(crate::service::config::GainError),
     #[error("record path must be an absolute path to a .csv file, got {0:?}")]
     RecordPath(String),
+    #[error("no axis named {name:?}; the axes are: {known}")]
+    UnknownAxis { name: String, known: String },
+    #[error("axis must be a string (an axis name), got {0}")]
+    AxisNotAName(String),
+    #[error("{cmd} addresses one axis: add \"axis\" (one of: {known})")]
+    AxisRequired { cmd: &'static str, known: String },
+    #[error(
+        "{cmd} acts on every axis together (the group is enabled, disabled and reset as a whole): no \"axis\""
+    )]
+    GroupOnly { cmd: &'static str },
+    #[error("setpoints needs at least one axis in \"axes\"")]
+    NoSetpoints,
 }
 
-/// Parse and validate one request line against the limits.
+/// Parse and validate one request line against the limits of a single axis.
 pub fn parse(line: &str, limits: &Limits) -> Result<Action, RequestError> {
-    let req: Request =
-        serde_json::from_str(line).map_err(|e| RequestError::Malformed(e.to_string()))?;
-    validate(req, limits)
+    let one = [AxisTarget {
+        name: SINGLE_AXIS_NAME.into(),
+        limits: *limits,
+    }];
+    parse_for(line, &one).map(|a| a.action)
+}
+
+fn known(axes: &[AxisTarget]) -> String {
+    axes.iter()
+        .map(|a| a.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Parse one request line and validate it against the axis it addresses: `"axis"` names one of `axes`;
+/// without it a per-axis request addresses the only axis, and is refused when there are several.
+pub fn parse_for(line: &str, axes: &[AxisTarget]) -> Result<Addressed, RequestError> {
+    let malformed = |e: serde_json::Error| RequestError::Malformed(e.to_string());
+    let (req, name) = match serde_json::from_str::<Request>(line) {
+        Ok(req) => (req, None),
+        Err(first) => {
+            // Only an `"axis"` key makes a second reading worth it; otherwise the first error stands.
+            let mut v: serde_json::Value = serde_json::from_str(line).map_err(malformed)?;
+            let Some(axis) = v.as_object_mut().and_then(|o| o.remove("axis")) else {
+                return Err(malformed(first));
+            };
+            let serde_json::Value::String(name) = axis else {
+                return Err(RequestError::AxisNotAName(axis.to_string()));
+            };
+            (serde_json::from_value(v).map_err(malformed)?, Some(name))
+        }
+    };
+    let index = match &name {
+        Some(n) => Some(axes.iter().position(|a| &a.name == n).ok_or_else(|| {
+            RequestError::UnknownAxis {
+                name: n.clone(),
+                known: known(axes),
+            }
+        })?),
+        None => None,
+    };
+    let index = match (req.is_per_axis(), index) {
+        (true, Some(i)) => i,
+        (true, None) if axes.len() == 1 => 0,
+        (true, None) => {
+            return Err(RequestError::AxisRequired {
+                cmd: req.name(),
+                known: known(axes),
+            });
+        }
+        (false, Some(_)) if axes.len() > 1 => {
+            return Err(RequestError::GroupOnly { cmd: req.name() });
+        }
+        (false, _) => 0,
+    };
+    let (Some(target), Some(axis)) = (axes.get(index), Axis::new(index)) else {
+        return Err(RequestError::UnknownAxis {
+            name: name.unwrap_or_default(),
+            known: known(axes),
+        });
+    };
+    let action = match req {
+        Request::Setpoints { axes: forces } => setpoints(&forces, axes)?,
+        req => validate(req, &target.limits)?,
+    };
+    Ok(Addressed { axis, action })
+}
+
+fn setpoints(
+    forces: &std::collections::BTreeMap<String, f64>,
+    axes: &[AxisTarget],
+) -> Result<Action, RequestError> {
+    if forces.is_empty() {
+        return Err(RequestError::NoSetpoints);
+    }
+    let mut out = [None; MAX_AXES];
+    for (name, &f) in forces {
+        let i =
+            axes.iter()
+                .position(|a| &a.name == name)
+                .ok_or_else(|| RequestError::UnknownAxis {
+                    name: name.clone(),
+                    known: known(axes),
+                })?;
+        out[i] = Some(within("force_n", f, axes[i].limits.setpoint_force_n)?);
+    }
+    Ok(Action::Loop(Command::Setpoints(out)))
 }
 
 fn within(field: &'static str, value: f64, max: f64) -> Result<f64, RequestError> {
@@ -232,6 +382,13 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
         }
         Request::Renew {} => Action::Renew,
         Request::Tare {} => Action::Loop(Command::Tare),
+        Request::Setpoints { axes } => {
+            let one = [AxisTarget {
+                name: SINGLE_AXIS_NAME.into(),
+                limits: *limits,
+            }];
+            setpoints(&axes, &one)?
+        }
         Request::Subscribe { decimation } => {
             if !(1..=MAX_DECIMATION).contains(&decimation) {
                 return Err(RequestError::Invalid {
@@ -285,6 +442,24 @@ pub struct Status {
     /// ... and the spring potentiometer reading that means 0 N (LSB).
     #[serde(default)]
     pub spring_zero_lsb: f64,
+    /// Every axis, in configuration order; the top-level per-axis fields above are axis 0's.
+    #[serde(default)]
+    pub axes: Vec<AxisView>,
+}
+
+/// One axis in `status`: the per-axis fields of the top level, for that axis.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct AxisView {
+    pub name: String,
+    pub state: String,
+    pub fault: Option<String>,
+    pub mode: String,
+    pub force_n: f64,
+    pub reference_n: f64,
+    pub command_nm: f64,
+    pub drive_voltage_enabled: bool,
+    pub force_zero_n: f64,
+    pub spring_zero_lsb: f64,
 }
 
 /// The command lease in `status`.
@@ -308,6 +483,9 @@ pub struct LeaseView {
 /// One telemetry line sent to a subscriber.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct TelemetryLine {
+    /// The axis' name (`[[axis]] name`).
+    #[serde(default)]
+    pub axis: String,
     pub t_s: f64,
     pub ref_n: f64,
     pub force_n: f64,

@@ -1,5 +1,6 @@
 //! Service side. Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what
-//! the plot code (`experiments::plot`) reads. A `Recorder` blocks on its storage; it runs on its own
+//! the plot code (`experiments::plot`) reads; `axis` (the axis' index in the configuration) is last, so a
+//! reader by name sees the old columns unchanged. A `Recorder` blocks on its storage; it runs on its own
 //! thread behind a bounded queue (`service::telemetry`), so a stalled disk loses rows, never telemetry.
 
 use std::fs::OpenOptions;
@@ -10,13 +11,13 @@ use std::path::{Path, PathBuf};
 use crate::rt::channels::Sample;
 
 pub const HEADER: &str =
-    "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us";
+    "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us,axis";
 
 /// Write one sample as a CSV row.
 pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
     writeln!(
         w,
-        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3}",
+        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3},{}",
         s.t_s,
         s.ref_n,
         s.force_n,
@@ -28,6 +29,7 @@ pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
         s.mode.name(),
         s.wake_latency_ns as f64 / 1e3,
         s.compute_ns as f64 / 1e3,
+        s.axis.index(),
     )
 }
 

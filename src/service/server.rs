@@ -19,11 +19,15 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{Receiver, Sender, bounded};
 
 use crate::control::Gains;
+use crate::io::actuator::Axis;
 use crate::rt::channels::{Ack, Applied, Channels, Sample};
 use crate::rt::command::Command;
 use crate::rt::lease::{ClientId, LOCAL, LeaseState};
+use crate::service::config::SINGLE_AXIS_NAME;
 use crate::service::config::{Limits, SocketSettings, keys_of};
-use crate::service::protocol::{self, Action, LeaseView, Reply, Status, TelemetryLine};
+use crate::service::protocol::{
+    self, Action, AxisTarget, AxisView, LeaseView, Reply, Status, TelemetryLine,
+};
 use crate::service::telemetry::Fanout;
 
 /// Longest request line accepted (bytes).
@@ -80,7 +84,8 @@ pub struct Session {
 /// What the socket threads share.
 pub struct Shared {
     pub ch: Arc<Channels>,
-    limits: Limits,
+    /// Every axis' name and limits, in the loop's order.
+    axes: Vec<AxisTarget>,
     socket: SocketSettings,
     next_id: AtomicU64,
     next_client: AtomicU64,
@@ -103,14 +108,33 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// What handling a line produced.
 pub enum Outcome {
     Reply(Box<Reply>),
-    Subscribed(Receiver<Sample>),
+    /// Telemetry follows; of the samples on `rx`, those of every `cycles`-th cycle.
+    Subscribed {
+        rx: Receiver<Sample>,
+        cycles: u32,
+    },
 }
 
 impl Shared {
+    /// One axis (`SINGLE_AXIS_NAME`) with `limits`.
     pub fn new(ch: Arc<Channels>, limits: Limits, socket: SocketSettings, realtime: bool) -> Self {
+        let one = vec![AxisTarget {
+            name: SINGLE_AXIS_NAME.into(),
+            limits,
+        }];
+        Self::for_axes(ch, one, socket, realtime)
+    }
+
+    /// Every configured axis.
+    pub fn for_axes(
+        ch: Arc<Channels>,
+        axes: Vec<AxisTarget>,
+        socket: SocketSettings,
+        realtime: bool,
+    ) -> Self {
         Self {
             ch,
-            limits,
+            axes,
             socket,
             next_id: AtomicU64::new(0),
             next_client: AtomicU64::new(0),
@@ -202,7 +226,39 @@ impl Shared {
             lease: self.lease_view(snap.time_s),
             clients: self.clients(),
             max_clients: self.socket.max_clients,
+            axes: self.axis_views(),
         }
+    }
+
+    fn axis_views(&self) -> Vec<AxisView> {
+        let st = &self.ch.status;
+        self.axes
+            .iter()
+            .enumerate()
+            .take(st.axis_count())
+            .filter_map(|(i, a)| {
+                let axis = Axis::new(i)?;
+                let snap = st.axis_snapshot(axis);
+                let (force_zero_n, spring_zero_lsb) = self.ch.force_zero.get_axis(axis);
+                Some(AxisView {
+                    name: a.name.clone(),
+                    state: snap.state.to_string(),
+                    fault: snap.fault.map(|f| f.name().to_string()),
+                    mode: snap.mode.name().to_string(),
+                    force_n: snap.force_n,
+                    reference_n: snap.reference_n,
+                    command_nm: snap.command_nm,
+                    drive_voltage_enabled: snap.voltage_enabled,
+                    force_zero_n,
+                    spring_zero_lsb,
+                })
+            })
+            .collect()
+    }
+
+    /// The name of the axis a sample is of.
+    pub fn axis_name(&self, axis: Axis) -> &str {
+        self.axes.get(axis.index()).map_or("", |a| a.name.as_str())
     }
 
     /// Hand every acknowledgement the loop has given to the client waiting for it (late ones are dropped).
@@ -216,13 +272,22 @@ impl Shared {
 
     /// Queue a command for the loop and wait for its acknowledgement; no lock is held while waiting.
     pub fn submit(&self, peer: Peer, command: Command) -> Result<Applied, String> {
+        self.submit_to(peer, Axis::FIRST, command)
+    }
+
+    /// `submit`, a per-axis command addressing `axis`.
+    pub fn submit_to(&self, peer: Peer, axis: Axis, command: Command) -> Result<Applied, String> {
         if self.ch.status.finished.load(Relaxed) {
             return Err("the control loop has stopped".into());
         }
         let id = self.next_id.fetch_add(1, Relaxed) + 1;
         let (tx, rx) = bounded(1);
         lock(&self.pending).insert(id, tx);
-        if self.ch.queue(id, peer.client, peer.pid, command).is_err() {
+        if self
+            .ch
+            .queue_to(id, peer.client, peer.pid, axis, command)
+            .is_err()
+        {
             lock(&self.pending).remove(&id);
             return Err("the command queue is full; try again".into());
         }
@@ -269,7 +334,13 @@ impl Shared {
     /// Hand a complete, validated parameter set to the loop (SIGHUP reload); the loop checks it against
     /// the gain ranges too.
     pub fn replace_gains(&self, g: Gains) -> Result<(), String> {
-        self.submit(Peer::LOCAL, Command::Gains(g)).map(|_| ())
+        self.replace_gains_of(Axis::FIRST, g)
+    }
+
+    /// `replace_gains` for one axis.
+    pub fn replace_gains_of(&self, axis: Axis, g: Gains) -> Result<(), String> {
+        self.submit_to(Peer::LOCAL, axis, Command::Gains(g))
+            .map(|_| ())
     }
 
     pub fn start_recording(&self, path: &Path) -> Result<(), String> {
@@ -297,8 +368,8 @@ impl Shared {
         if holds {
             self.ch.lease.renew.store(peer.client, Relaxed);
         }
-        let action = match protocol::parse(line, &self.limits) {
-            Ok(a) => a,
+        let (axis, action) = match protocol::parse_for(line, &self.axes) {
+            Ok(a) => (a.axis, a.action),
             Err(e) => return Outcome::Reply(Box::new(Reply::error(e))),
         };
         let done = |r: Result<(), String>| {
@@ -314,8 +385,8 @@ impl Shared {
                 }
                 done(r.map(|_| ()))
             }
-            Action::Loop(c) => done(self.submit(peer, c).map(|_| ())),
-            Action::Gains(keys) => match self.submit(peer, Command::Retune(keys)) {
+            Action::Loop(c) => done(self.submit_to(peer, axis, c).map(|_| ())),
+            Action::Gains(keys) => match self.submit_to(peer, axis, Command::Retune(keys)) {
                 Ok(Applied::Gains(g)) => Outcome::Reply(Box::new(Reply::gains(keys_of(&g)))),
                 Ok(Applied::Done) => Outcome::Reply(Box::new(Reply::ok())),
                 Err(e) => Outcome::Reply(Box::new(Reply::error(e))),
@@ -326,9 +397,16 @@ impl Shared {
             )),
             Action::Record(path) => done(self.start_recording(Path::new(&path))),
             Action::RecordStop => done(self.stop_recording().map(|_| ())),
-            Action::Subscribe { decimation } => {
-                Outcome::Subscribed(lock(&self.telemetry).subscribe(decimation))
-            }
+            // Several axes: every sample reaches the connection, which keeps whole cycles
+            // (`decimation` counts cycles, every axis of a kept cycle goes out).
+            Action::Subscribe { decimation } if self.axes.len() > 1 => Outcome::Subscribed {
+                rx: lock(&self.telemetry).subscribe(1),
+                cycles: decimation,
+            },
+            Action::Subscribe { decimation } => Outcome::Subscribed {
+                rx: lock(&self.telemetry).subscribe(decimation),
+                cycles: 1,
+            },
         }
     }
 
@@ -348,7 +426,7 @@ impl Shared {
 
     /// Served on a connection beyond the slots: `status` and `disable`, anything else is "busy".
     fn overflow_reply(&self, line: &str) -> Reply {
-        match protocol::parse(line, &self.limits) {
+        match protocol::parse_for(line, &self.axes).map(|a| a.action) {
             Ok(Action::Status) => Reply::status(self.status()),
             Ok(Action::Loop(Command::Disable)) => {
                 self.disable().map_or_else(Reply::error, |()| Reply::ok())
@@ -365,8 +443,9 @@ impl Shared {
     }
 }
 
-pub fn telemetry_line(s: &Sample) -> TelemetryLine {
+pub fn telemetry_line(s: &Sample, axis: &str) -> TelemetryLine {
     TelemetryLine {
+        axis: axis.to_string(),
         t_s: s.t_s,
         ref_n: s.ref_n,
         force_n: s.force_n,
@@ -640,12 +719,16 @@ fn serve_session(stream: UnixStream, shared: &Shared, session: &mut Session) {
                     return;
                 }
             }
-            Outcome::Subscribed(rx) => {
+            Outcome::Subscribed { rx, cycles } => {
                 if write_json(&mut out, &Reply::ok()).is_err() {
                     return;
                 }
                 for s in rx {
-                    if write_json(&mut out, &telemetry_line(&s)).is_err() {
+                    if s.cycle % u64::from(cycles.max(1)) != 0 {
+                        continue;
+                    }
+                    let line = telemetry_line(&s, shared.axis_name(s.axis));
+                    if write_json(&mut out, &line).is_err() {
                         return;
                     }
                 }

@@ -3,15 +3,42 @@
 //! exactly what hardware with that configuration would send.
 
 use crate::plant::{HumanMotion, SensorParams};
-use crate::service::config::Settings;
+use crate::service::config::{AxisSettings, Settings};
 use crate::sim::faults::FaultsConfig;
 use crate::sim::{SimParams, Timing};
 
-/// Lockstep simulation: the plant advances one period per SYNC the loop sends.
+/// Lockstep simulation of axis 0: the plant advances one period per SYNC the loop sends.
 pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
+    axis_sim_params(s, s.first(), seed, faults)
+}
+
+/// One simulated node per `[[axis]]` (its node id, sensor frame, constants), each its own plant and noise
+/// (seed + axis index); `faults` go to the axis `faulty` only.
+pub fn sim_params_all(
+    s: &Settings,
+    seed: u64,
+    faulty: usize,
+    faults: FaultsConfig,
+) -> Vec<SimParams> {
+    let mut faults = Some(faults);
+    s.axes
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let f = if i == faulty {
+                faults.take().unwrap_or_default()
+            } else {
+                FaultsConfig::default()
+            };
+            axis_sim_params(s, a, seed.wrapping_add(i as u64), f)
+        })
+        .collect()
+}
+
+fn axis_sim_params(s: &Settings, a: &AxisSettings, seed: u64, faults: FaultsConfig) -> SimParams {
     let base = SimParams::default();
-    let k_l = s.first().actuator.spring_stiffness_n_per_m;
-    let p = &s.first().sensor.params;
+    let k_l = a.actuator.spring_stiffness_n_per_m;
+    let p = &a.sensor.params;
     let sensors = SensorParams {
         spring_pot_m_per_lsb: p.spring.scale / k_l,
         spring_pot_offset_lsb: -p.spring.offset / p.spring.scale,
@@ -22,18 +49,18 @@ pub fn sim_params(s: &Settings, seed: u64, faults: FaultsConfig) -> SimParams {
     };
     let mut sea = base.sea;
     sea.spring_stiffness_n_per_m = k_l;
-    sea.screw_pitch_m = s.first().actuator.screw_lead_m;
-    sea.joint_radius_m = s.first().actuator.joint_radius_m;
+    sea.screw_pitch_m = a.actuator.screw_lead_m;
+    sea.joint_radius_m = a.actuator.joint_radius_m;
     SimParams {
         sea,
         sensors,
         human: HumanMotion::Fixed,
         seed,
-        node_id: s.first().drive.node_id,
+        node_id: a.drive.node_id,
         period_s: s.cycle.period.as_secs_f64(),
         timing: Timing::Lockstep,
-        heartbeat_ms: s.first().drive.heartbeat_producer_ms,
-        rated_torque_nm: s.first().drive.rated_torque_nm,
+        heartbeat_ms: a.drive.heartbeat_producer_ms,
+        rated_torque_nm: a.drive.rated_torque_nm,
         sensor_frame_id: p.can_id,
         faults,
     }

@@ -1,5 +1,6 @@
 //! `SimBus`: the simulator as an in-process `Bus`, the daemon's embedded default. Sending hands the frame
-//! to the one `SimNode` at once; what the node sends comes back from `try_recv`. No socket, no thread.
+//! to every `SimNode` on it at once (one per axis, each its own drive, board and plant, each answering its
+//! own node id and sensor frame); what the nodes send comes back from `try_recv`. No socket, no thread.
 //!
 //! Clock: in lockstep the bus's time is simulated, one period per SYNC sent (plus `advance`), so a run is
 //! deterministic; in free-run it is the monotonic time since the bus was made. It is the node's clock too:
@@ -21,7 +22,8 @@ use crate::fixed::Fifo;
 pub const RX_CAPACITY: usize = 256;
 
 pub struct SimBus {
-    node: SimNode,
+    /// Built in `new`, never resized; axis 0's node first.
+    nodes: Vec<SimNode>,
     clock: Clock,
     rx: Fifo<Received, RX_CAPACITY>,
     rx_overflow: u64,
@@ -34,26 +36,47 @@ enum Clock {
 
 impl SimBus {
     pub fn new(params: &SimParams) -> Result<Self, SimError> {
-        let node = SimNode::new(params)?;
-        let clock = match params.timing {
+        Self::with_nodes(core::slice::from_ref(params))
+    }
+
+    /// One node per entry (the first one's timing and period rule the bus's clock).
+    pub fn with_nodes(params: &[SimParams]) -> Result<Self, SimError> {
+        let first = params.first().ok_or(SimError::NoNodes)?;
+        let nodes = params
+            .iter()
+            .map(SimNode::new)
+            .collect::<Result<Vec<_>, _>>()?;
+        let clock = match first.timing {
             Timing::Lockstep => Clock::Simulated(0),
             Timing::FreeRun => Clock::Monotonic(Instant::now()),
         };
         let mut bus = Self {
-            node,
+            nodes,
             clock,
             rx: Fifo::new(),
             rx_overflow: 0,
         };
-        // The node's clock (heartbeat grid, free-run steps) starts with the bus's.
+        // The nodes' clock (heartbeat grid, free-run steps) starts with the bus's.
         let now = bus.now_ns();
-        bus.node.poll(now);
-        bus.drain();
+        bus.poll_nodes(now);
         Ok(bus)
     }
 
+    /// Axis 0's node.
     pub fn node(&self) -> &SimNode {
-        &self.node
+        &self.nodes[0]
+    }
+
+    /// Every node, axis 0's first.
+    pub fn nodes(&self) -> &[SimNode] {
+        &self.nodes
+    }
+
+    fn poll_nodes(&mut self, now: u64) {
+        for i in 0..self.nodes.len() {
+            self.nodes[i].poll(now);
+            self.drain(i);
+        }
     }
 
     /// Simulated time passes without a SYNC (lockstep only; a free-running bus follows the real clock):
@@ -63,8 +86,7 @@ impl SimBus {
             *t += dt.as_nanos() as u64;
         }
         let now = self.now_ns();
-        self.node.poll(now);
-        self.drain();
+        self.poll_nodes(now);
     }
 
     /// Events lost because nobody read them.
@@ -79,9 +101,9 @@ impl SimBus {
         }
     }
 
-    fn drain(&mut self) {
+    fn drain(&mut self, node: usize) {
         let timestamp_ns = Some(self.now_ns());
-        while let Some(out) = self.node.pop() {
+        while let Some(out) = self.nodes[node].pop() {
             let event = match out {
                 SimOutput::Frame(f) => BusEvent::Frame(f),
                 SimOutput::Error(k) => BusEvent::Error(k),
@@ -102,8 +124,7 @@ impl SimBus {
     fn poll_free_run(&mut self) {
         if let Clock::Monotonic(_) = self.clock {
             let now = self.now_ns();
-            self.node.poll(now);
-            self.drain();
+            self.poll_nodes(now);
         }
     }
 }
@@ -113,11 +134,13 @@ impl Bus for SimBus {
         if let Clock::Simulated(t) = &mut self.clock
             && is_sync(frame)
         {
-            *t += self.node.period_ns();
+            *t += self.nodes[0].period_ns();
         }
         let now = self.now_ns();
-        self.node.handle(frame, now);
-        self.drain();
+        for i in 0..self.nodes.len() {
+            self.nodes[i].handle(frame, now);
+            self.drain(i);
+        }
         Ok(())
     }
 

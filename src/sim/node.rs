@@ -154,6 +154,8 @@ pub enum SimError {
     Period(f64),
     #[error("rated_torque_nm must be finite, positive and below 4294 Nm, got {0}")]
     RatedTorque(f64),
+    #[error("a simulated bus needs at least one node")]
+    NoNodes,
     #[error("delay_sensor.delay_s holds back more than {DELAY_CAPACITY} sensor frames")]
     DelayTooLong,
     #[error(

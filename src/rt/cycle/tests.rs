@@ -14,6 +14,7 @@ fn envelope(id: u64, command: Command) -> Envelope {
         client: 1,
         pid: 0,
         disable_seq: 0,
+        axis: crate::io::actuator::Axis::FIRST,
         command,
     }
 }

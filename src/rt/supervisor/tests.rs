@@ -3,7 +3,7 @@ use crate::service::config::Settings;
 
 fn params() -> SupervisorParams {
     let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
-    SupervisorParams::from_settings(&s)
+    SupervisorParams::from_settings(s.first(), &s.cycle)
 }
 
 /// A healthy cycle; `n` varies the raw reading so the stuck check stays quiet.
@@ -358,4 +358,26 @@ fn lost_samples_are_a_fault_only_beyond_the_windows_allowance() {
     // One more within the same window: the fault.
     assert_eq!(s.observe(&lossy(0, 1)), ZERO_THEN_ON);
     assert_eq!(s.state().fault(), Some(Fault::SensorFramesLost));
+}
+
+#[test]
+fn a_peer_trip_is_zero_torque_now_drive_off_next_and_resets_without_a_cause() {
+    let mut s = Supervisor::new(params());
+    s.enable().expect("enable");
+    assert!(s.observe(&ok(1)).torque);
+    let v = s.trip_by_peer();
+    assert_eq!(
+        (v.torque, v.drive_enabled),
+        (false, true),
+        "zero torque this cycle"
+    );
+    let v = s.observe(&ok(2));
+    assert_eq!(
+        (v.torque, v.drive_enabled),
+        (false, false),
+        "drive off next"
+    );
+    assert_eq!(s.state().fault(), Some(Fault::PeerFault));
+    s.reset().expect("no cause of its own");
+    assert_eq!(s.state(), State::Disabled);
 }

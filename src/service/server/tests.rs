@@ -36,7 +36,7 @@ fn sample(cycle: u64) -> Sample {
 fn reply(sh: &Shared, line: &str) -> Reply {
     match sh.handle_line(&mut sh.session(0), line) {
         Outcome::Reply(r) => *r,
-        Outcome::Subscribed(_) => panic!("subscribed"),
+        Outcome::Subscribed { .. } => panic!("subscribed"),
     }
 }
 
@@ -64,7 +64,7 @@ fn garbage_and_refused_requests_queue_nothing() {
 #[test]
 fn subscribers_get_every_nth_sample_and_leave_when_gone() {
     let sh = shared();
-    let Outcome::Subscribed(rx) =
+    let Outcome::Subscribed { rx, .. } =
         sh.handle_line(&mut sh.session(0), r#"{"cmd":"subscribe","decimation":10}"#)
     else {
         panic!("not subscribed");
