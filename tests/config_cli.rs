@@ -4,6 +4,12 @@
 use std::process::Command;
 
 fn check(text: &str, name: &str) -> (bool, String) {
+    let (ok, _, err) = check_output(text, name);
+    (ok, err)
+}
+
+/// Exit success, stdout, stderr of `sead --check` on `text`.
+fn check_output(text: &str, name: &str) -> (bool, String, String) {
     let dir = std::env::temp_dir().join(format!("sead-cli-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let path = dir.join("sead.toml");
@@ -17,8 +23,47 @@ fn check(text: &str, name: &str) -> (bool, String) {
     std::fs::remove_dir_all(&dir).expect("cleanup");
     (
         out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
+}
+
+/// config/vcan.toml with `n` axes and the collect deadline `deadline_us`.
+fn vcan_axes(n: usize, deadline_us: u32) -> String {
+    let mut text = include_str!("../config/vcan.toml").replace(
+        "collect_deadline_us = 500",
+        &format!("collect_deadline_us = {deadline_us}"),
+    );
+    for i in 1..=n {
+        text.push_str(&format!(
+            "\n[[axis]]\nname = \"j{i}\"\nnode_id = {i}\nsensor_frame_id = {}\n",
+            0x120 + i
+        ));
+    }
+    text
+}
+
+#[test]
+fn the_can_bus_budget_takes_two_axes_at_1_mbit_and_refuses_three() {
+    let (ok, out, err) = check_output(&vcan_axes(2, 620), "budget2");
+    assert!(ok, "{out}{err}");
+    assert!(
+        out.contains("SYNC 55 + 2 × TPDO1 135 + sensor frames 270 = 595 bits"),
+        "{out}"
+    );
+    assert!(out.contains("fits"), "{out}");
+    let (ok, out, err) = check_output(&vcan_axes(2, 400), "budget2early");
+    assert!(!ok && out.contains("between 595 and 681"), "{out}{err}");
+    assert!(err.contains("do not fit on the CAN bus"), "{err}");
+    let (ok, out, err) = check_output(&vcan_axes(3, 900), "budget3");
+    assert!(!ok, "{out}");
+    assert!(
+        out.contains("bus vcan0 at 1000000 bit/s")
+            && out.contains("another bus")
+            && out.contains("EtherCAT"),
+        "{out}"
+    );
+    assert!(err.contains("do not fit"), "{err}");
 }
 
 const SIM: &str = include_str!("../config/sim.toml");

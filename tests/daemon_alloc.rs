@@ -1,6 +1,8 @@
 //! The 1 kHz path allocates nothing after start-up: a counting global allocator (this test binary's own)
 //! watches thousands of cycles of the real cycle and the real loop, per `ActuatorIo` implementation: CANopen
-//! over the in-process simulated SEA and over a replayed recording of it.
+//! over the in-process simulated SEA and over a replayed recording of it; and six axes in one loop
+//! (`config/exo-sim.toml`) through a `setpoints` command, a sensor fault on one axis stopping all six,
+//! the group reset and enable.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
@@ -17,7 +19,7 @@ use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::{GainKeys, Settings};
-use sead::service::simulated::sim_params;
+use sead::service::simulated::{sim_params, sim_params_all};
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -293,6 +295,80 @@ fn lifecycle_allocates_nothing(s: &Settings) {
     );
 }
 
+/// Six axes: tracking, one `setpoints` for all, a sensor drop on axis 2 (every axis to zero torque, drives
+/// off), the group reset once it is gone and the group enable; then the real loop with six axes.
+fn six_axes_allocate_nothing() {
+    use sead::io::actuator::MAX_AXES;
+    use sead::rt::supervisor::State;
+    let exo = Settings::parse(include_str!("../config/exo-sim.toml")).expect("exo-sim.toml");
+    let faults: FaultsConfig =
+        toml::from_str("[drop_sensor]\nfrom_s = 3.0\nto_s = 3.5\n").expect("faults");
+    let bus = SimBus::with_nodes(&sim_params_all(&exo, 1, 2, faults)).expect("sim");
+    let io = app::can_actuators(bus, &exo, os::now_ns).expect("actuators");
+    let mut c = ControlCycle::new(io, &exo).expect("cycle");
+    let ch = Channels::new(256);
+    let mut k = 0;
+    let mut run = |c: &mut ControlCycle<_>, n: u64| {
+        for _ in 0..n {
+            c.step(k * 1_000_000, false, &ch);
+            k += 1;
+            while ch.telemetry.pop().is_some() {}
+        }
+    };
+    run(&mut c, 1500);
+    ALLOCATIONS.store(0, Relaxed);
+    COUNTING.store(true, Relaxed);
+    let mut forces = [None; MAX_AXES];
+    forces[..6].copy_from_slice(&[Some(5.0); 6]);
+    ch.queue(1, sead::rt::lease::LOCAL, 0, Command::Setpoints(forces))
+        .expect("queue");
+    run(&mut c, 1600);
+    let all_faulted = c.states().all(|s| s.fault().is_some());
+    // Past the drop and the sensor's lost-frames window.
+    run(&mut c, 1500);
+    ch.queue(2, sead::rt::lease::LOCAL, 0, Command::Reset)
+        .expect("queue");
+    run(&mut c, 300);
+    ch.queue(3, sead::rt::lease::LOCAL, 0, Command::Enable)
+        .expect("queue");
+    run(&mut c, 500);
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations with six axes through setpoints, a fault, reset and enable"
+    );
+    assert!(all_faulted, "every axis in fault after the drop on one");
+    let acks: Vec<_> = std::iter::from_fn(|| ch.acks.pop()).collect();
+    let states: Vec<State> = c.states().collect();
+    assert!(
+        c.states().all(|s| s == State::Enabled),
+        "{acks:?} {states:?}"
+    );
+
+    let bus =
+        SimBus::with_nodes(&sim_params_all(&exo, 1, 0, FaultsConfig::default())).expect("sim");
+    let io = app::can_actuators(bus, &exo, os::now_ns).expect("actuators");
+    let mut c = ControlCycle::new(io, &exo).expect("cycle");
+    let ch = Channels::new(256);
+    ALLOCATIONS.store(0, Relaxed);
+    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let report = runner::run(
+        &mut c,
+        &ch,
+        Duration::from_millis(1),
+        RunFor::Cycles(1500),
+        &mut start_counting,
+    );
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations in the running loop with six axes"
+    );
+    assert!(report.stopped_safely, "{report:?}");
+}
+
 /// One test, so that no other test thread allocates while this one counts.
 #[test]
 fn the_loop_allocates_nothing_after_start_up() {
@@ -306,6 +382,7 @@ fn the_loop_allocates_nothing_after_start_up() {
         "CANopen over a replayed recording",
     );
     lifecycle_allocates_nothing(&s);
+    six_axes_allocate_nothing();
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
     let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));

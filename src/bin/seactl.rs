@@ -19,6 +19,10 @@ struct Cli {
     /// The daemon's control socket (its configuration's socket.path).
     #[arg(long, default_value = DEFAULT_SOCKET, global = true)]
     socket: PathBuf,
+    /// The axis (its `[[axis]] name`) that mode, force, sine, gains and tare address; needed when the
+    /// daemon drives several. Enable, disable and reset act on every axis.
+    #[arg(long, global = true)]
+    axis: Option<String>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -102,7 +106,9 @@ enum Cmd {
     },
     /// Record telemetry to a CSV file (absolute path, written by the daemon), or `record stop`.
     Record { file: String },
-    /// A live line: force, reference, error, latency.
+    /// Streamed setpoints for several axes in the same cycle: `NAME=NEWTONS ...`.
+    Setpoints { forces: Vec<String> },
+    /// A live line per axis: force, reference, error, latency.
     Watch {
         /// Samples per line update at 1 kHz.
         #[arg(long, default_value_t = 50)]
@@ -115,10 +121,19 @@ fn connect(path: &Path) -> anyhow::Result<UnixStream> {
         .with_context(|| format!("cannot reach sead at {} (is it running?)", path.display()))
 }
 
+/// The request line: per-axis requests carry `"axis"` when one was named.
+fn encode(req: &Request, axis: Option<&str>) -> anyhow::Result<String> {
+    let mut v = serde_json::to_value(req)?;
+    if let (Some(name), true, Some(o)) = (axis, req.is_per_axis(), v.as_object_mut()) {
+        o.insert("axis".into(), name.into());
+    }
+    Ok(serde_json::to_string(&v)?)
+}
+
 /// Send one request line on a fresh connection; the stream is left open for what follows the reply.
-fn send(path: &Path, req: &Request) -> anyhow::Result<BufReader<UnixStream>> {
+fn send(path: &Path, req: &Request, axis: Option<&str>) -> anyhow::Result<BufReader<UnixStream>> {
     let mut s = connect(path)?;
-    writeln!(s, "{}", serde_json::to_string(req)?)?;
+    writeln!(s, "{}", encode(req, axis)?)?;
     Ok(BufReader::new(s))
 }
 
@@ -131,29 +146,31 @@ fn read_reply(line: &str) -> anyhow::Result<Reply> {
     Ok(reply)
 }
 
-fn request(path: &Path, req: Request) -> anyhow::Result<Reply> {
+fn request(path: &Path, req: Request, axis: Option<&str>) -> anyhow::Result<Reply> {
     let mut line = String::new();
-    send(path, &req)?.read_line(&mut line)?;
+    send(path, &req, axis)?.read_line(&mut line)?;
     read_reply(&line)
 }
 
 /// One connection that sends several requests and reads each reply.
-struct Session {
+struct Session<'a> {
     out: UnixStream,
     reader: BufReader<UnixStream>,
+    axis: Option<&'a str>,
 }
 
-impl Session {
-    fn open(path: &Path) -> anyhow::Result<Self> {
+impl<'a> Session<'a> {
+    fn open(path: &Path, axis: Option<&'a str>) -> anyhow::Result<Self> {
         let s = connect(path)?;
         Ok(Self {
             out: s.try_clone()?,
             reader: BufReader::new(s),
+            axis,
         })
     }
 
     fn request(&mut self, req: &Request) -> anyhow::Result<Reply> {
-        writeln!(self.out, "{}", serde_json::to_string(req)?)?;
+        writeln!(self.out, "{}", encode(req, self.axis)?)?;
         let mut line = String::new();
         if self.reader.read_line(&mut line)? == 0 {
             bail!("sead closed the connection");
@@ -164,8 +181,13 @@ impl Session {
 
 /// Take the lease, send `then` on the same connection, and keep renewing at a third of the lease until
 /// interrupted (or the lease is lost).
-fn hold_lease(path: &Path, ms: u32, then: Option<Request>) -> anyhow::Result<()> {
-    let mut s = Session::open(path)?;
+fn hold_lease(
+    path: &Path,
+    axis: Option<&str>,
+    ms: u32,
+    then: Option<Request>,
+) -> anyhow::Result<()> {
+    let mut s = Session::open(path, axis)?;
     s.request(&Request::Lease { ms: Some(ms) })?;
     if let Some(req) = then {
         s.request(&req)?;
@@ -246,38 +268,108 @@ fn print_status(s: &Status) {
         "force zero {:.1} LSB ({:+.3} N from the configured zero; seactl tare re-takes it)",
         s.spring_zero_lsb, s.force_zero_n
     );
+    if s.axes.len() > 1 {
+        println!(
+            "axes       (the per-axis lines above are {}'s)",
+            s.axes[0].name
+        );
+        for a in &s.axes {
+            let fault = a
+                .fault
+                .as_deref()
+                .map(|f| format!(" ({f})"))
+                .unwrap_or_default();
+            println!(
+                "  {:<10} {}{fault} {}  force {:8.3} N  reference {:8.3} N  command {:8.5} Nm  zero {:+.3} N{}",
+                a.name,
+                a.state,
+                a.mode,
+                a.force_n,
+                a.reference_n,
+                a.command_nm,
+                a.force_zero_n,
+                if a.drive_voltage_enabled {
+                    ""
+                } else {
+                    "  NO VOLTAGE"
+                }
+            );
+        }
+    }
 }
 
+/// One axis' live line.
+fn watch_line(t: &TelemetryLine) -> String {
+    let fault = t
+        .fault
+        .as_deref()
+        .map(|f| format!(" ({f})"))
+        .unwrap_or_default();
+    format!(
+        "{:<8} {:9.3} s {}{fault} {} | F {:7.2} N  ref {:7.2} N  err {:6.2} N | u {:7.4} Nm | wake {:6.1} µs  compute {:5.1} µs",
+        t.axis,
+        t.t_s,
+        t.state,
+        t.mode,
+        t.force_n,
+        t.ref_n,
+        t.ref_n - t.force_n,
+        t.cmd_nm,
+        t.wake_latency_us,
+        t.compute_us
+    )
+}
+
+/// One line per axis, redrawn in place once every axis of a cycle has come.
 fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
-    let mut lines = send(path, &Request::Subscribe { decimation })?.lines();
+    let mut lines = send(path, &Request::Subscribe { decimation }, None)?.lines();
     let first = lines.next().context("sead closed the connection")??;
     read_reply(&first)?;
+    let mut block: Vec<(String, String)> = Vec::new();
+    let mut drawn = 0;
     for line in lines {
         let t: TelemetryLine = serde_json::from_str(&line?)?;
-        let fault = t.fault.map(|f| format!(" ({f})")).unwrap_or_default();
-        eprint!(
-            "\r\x1b[K{:9.3} s {}{fault} {} | F {:7.2} N  ref {:7.2} N  err {:6.2} N | u {:7.4} Nm | wake {:6.1} µs  compute {:5.1} µs",
-            t.t_s,
-            t.state,
-            t.mode,
-            t.force_n,
-            t.ref_n,
-            t.ref_n - t.force_n,
-            t.cmd_nm,
-            t.wake_latency_us,
-            t.compute_us
-        );
+        if block.first().is_some_and(|(a, _)| *a == t.axis) {
+            // A new cycle: redraw the previous one over the lines drawn before.
+            if drawn > 0 {
+                eprint!("\x1b[{drawn}A");
+            }
+            for (_, l) in &block {
+                eprintln!("\r\x1b[K{l}");
+            }
+            drawn = block.len();
+            block.clear();
+        }
+        block.push((t.axis.clone(), watch_line(&t)));
     }
-    eprintln!();
     bail!("sead closed the connection")
+}
+
+/// `NAME=NEWTONS` pairs → the setpoints request.
+fn setpoints(forces: &[String]) -> anyhow::Result<Request> {
+    let mut axes = std::collections::BTreeMap::new();
+    for f in forces {
+        let (name, n) = f
+            .split_once('=')
+            .with_context(|| format!("{f:?}: expected NAME=NEWTONS"))?;
+        let n: f64 = n
+            .parse()
+            .with_context(|| format!("{f:?}: {n:?} is not a number of newtons"))?;
+        axes.insert(name.to_string(), n);
+    }
+    if axes.is_empty() {
+        bail!("setpoints needs at least one NAME=NEWTONS");
+    }
+    Ok(Request::Setpoints { axes })
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let sock = cli.socket.as_path();
+    let axis = cli.axis.as_deref();
     match cli.cmd {
         Cmd::Status { json } => {
-            let r = request(sock, Request::Status {})?;
+            let r = request(sock, Request::Status {}, axis)?;
             let s = r.status.context("status reply without a status")?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
@@ -285,21 +377,21 @@ fn main() -> anyhow::Result<()> {
                 print_status(&s);
             }
         }
-        Cmd::Enable => _ = request(sock, Request::Enable {})?,
-        Cmd::Disable => _ = request(sock, Request::Disable {})?,
-        Cmd::Reset => _ = request(sock, Request::Reset {})?,
+        Cmd::Enable => _ = request(sock, Request::Enable {}, axis)?,
+        Cmd::Disable => _ = request(sock, Request::Disable {}, axis)?,
+        Cmd::Reset => _ = request(sock, Request::Reset {}, axis)?,
         Cmd::Mode { mode, stiffness } => {
             let req = Request::Mode {
                 mode: mode.into(),
                 stiffness_nm_per_deg: stiffness,
             };
-            request(sock, req)?;
+            request(sock, req, axis)?;
         }
         Cmd::Force { newtons, lease_ms } => {
             let req = Request::Setpoint { force_n: newtons };
             match lease_ms {
-                Some(ms) => hold_lease(sock, ms, Some(req))?,
-                None => _ = request(sock, req)?,
+                Some(ms) => hold_lease(sock, axis, ms, Some(req))?,
+                None => _ = request(sock, req, axis)?,
             }
         }
         Cmd::Sine {
@@ -314,20 +406,24 @@ fn main() -> anyhow::Result<()> {
                 offset_n: offset,
             };
             match lease_ms {
-                Some(ms) => hold_lease(sock, ms, Some(req))?,
-                None => _ = request(sock, req)?,
+                Some(ms) => hold_lease(sock, axis, ms, Some(req))?,
+                None => _ = request(sock, req, axis)?,
             }
         }
-        Cmd::Lease { ms } => hold_lease(sock, ms, None)?,
+        Cmd::Lease { ms } => hold_lease(sock, axis, ms, None)?,
         Cmd::Tare => {
-            request(sock, Request::Tare {})?;
-            let s = request(sock, Request::Status {})?
+            request(sock, Request::Tare {}, axis)?;
+            let s = request(sock, Request::Status {}, axis)?
                 .status
                 .context("status reply without a status")?;
-            println!(
-                "force zero: {:.1} LSB ({:+.3} N from the configured zero)",
-                s.spring_zero_lsb, s.force_zero_n
-            );
+            let (lsb, n) = s
+                .axes
+                .iter()
+                .find(|a| Some(a.name.as_str()) == axis)
+                .map_or((s.spring_zero_lsb, s.force_zero_n), |a| {
+                    (a.spring_zero_lsb, a.force_zero_n)
+                });
+            println!("force zero: {lsb:.1} LSB ({n:+.3} N from the configured zero)");
         }
         Cmd::Gains {
             wc,
@@ -345,20 +441,21 @@ fn main() -> anyhow::Result<()> {
                 ki,
                 kd,
             });
-            let r = request(sock, req)?;
+            let r = request(sock, req, axis)?;
             if let Some(g) = r.gains {
                 println!("applied: {}", serde_json::to_string(&g)?);
             }
         }
-        Cmd::Record { file } if file == "stop" => _ = request(sock, Request::RecordStop {})?,
+        Cmd::Record { file } if file == "stop" => _ = request(sock, Request::RecordStop {}, axis)?,
         Cmd::Record { file } => {
             let path = std::path::absolute(&file).with_context(|| file.clone())?;
             let req = Request::Record {
                 path: path.display().to_string(),
             };
-            request(sock, req)?;
+            request(sock, req, axis)?;
             println!("recording to {}", path.display());
         }
+        Cmd::Setpoints { forces } => _ = request(sock, setpoints(&forces)?, axis)?,
         Cmd::Watch { decimation } => watch(sock, decimation)?,
     }
     Ok(())

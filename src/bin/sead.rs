@@ -4,12 +4,13 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use sead::rt::histogram::Percentiles;
 use sead::service::app::{self, Options};
 use sead::service::bench::{self, BenchOptions, BenchReport};
 use sead::service::config::Settings;
+use sead::service::config::budget::can_budget;
 
 /// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
 struct Counting;
@@ -142,11 +143,30 @@ fn main() -> anyhow::Result<()> {
         None if cli.check => {
             let s =
                 Settings::load(&cli.config).with_context(|| format!("{}", cli.config.display()))?;
-            println!("{}: ok", cli.config.display());
             println!(
                 "force zero: spring pot {:.1} LSB = 0 N (sensor.spring_zero_lsb; seactl tare re-takes it while running)",
                 s.first().sensor.params.spring.invert(0.0)
             );
+            if s.axes.len() > 1 {
+                for a in &s.axes {
+                    println!(
+                        "axis {}: node {}, sensor frame 0x{:03X}",
+                        a.name, a.drive.node_id, a.sensor.params.can_id
+                    );
+                }
+            }
+            if let Some(b) = can_budget(&s) {
+                for l in &b.lines {
+                    println!("{l}");
+                }
+                if !b.fits {
+                    bail!(
+                        "{}: the cyclic frames do not fit on the CAN bus (see above)",
+                        cli.config.display()
+                    );
+                }
+            }
+            println!("{}: ok", cli.config.display());
         }
         None => app::run(&Options {
             config: cli.config.clone(),

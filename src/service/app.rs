@@ -124,7 +124,16 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
                 ..SocketCanOptions::default()
             };
             let mut bus = SocketCanBus::open(iface, &options)?;
-            tracing::info!("bus: SocketCAN {iface}");
+            tracing::info!("bus: SocketCAN {iface}, {} axes", settings.axes.len());
+            // `sead --check` refuses a configuration whose cyclic frames do not fit; a start goes on (an
+            // overloaded bus shows as late frames, which the supervisor stops on), loudly.
+            if let Some(b) = crate::service::config::budget::can_budget(&settings)
+                && !b.fits
+            {
+                for l in &b.lines {
+                    tracing::warn!("bus budget: {l}");
+                }
+            }
             if settings.cycle.enable_on_start {
                 check_drive_may_enable_on_start(&mut bus, &settings)?;
             }

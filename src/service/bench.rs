@@ -16,7 +16,7 @@ use crate::rt::probe::Probe;
 use crate::rt::runner::RunFor;
 use crate::service::app::{AppError, Plan, can_actuators, check_rt, spawn_loop};
 use crate::service::config::{BusSettings, Settings};
-use crate::service::simulated::sim_params;
+use crate::service::simulated::sim_params_all;
 use crate::sim::SimBus;
 use crate::sim::faults::FaultsConfig;
 
@@ -95,7 +95,7 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         ..Probe::default()
     });
     let bus = TimedBus {
-        inner: SimBus::new(&sim_params(&settings, seed, FaultsConfig::default()))?,
+        inner: SimBus::with_nodes(&sim_params_all(&settings, seed, 0, FaultsConfig::default()))?,
         probe: probe.clone(),
     };
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));

@@ -3,6 +3,7 @@
 //! line.
 
 mod axes;
+pub mod budget;
 mod ethercat;
 mod file;
 mod gains;

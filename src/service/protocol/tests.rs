@@ -208,3 +208,94 @@ fn lease_renew_and_tare_parse_and_bad_durations_are_refused() {
     let e = err(r#"{"cmd":"gains","wo":1e6}"#);
     assert!(e.contains("controller.wo") && e.contains("wo_max"), "{e}");
 }
+
+fn two_axes() -> Vec<AxisTarget> {
+    let mut knee = limits();
+    knee.setpoint_force_n = 10.0;
+    vec![
+        AxisTarget {
+            name: "hip".into(),
+            limits: limits(),
+        },
+        AxisTarget {
+            name: "knee".into(),
+            limits: knee,
+        },
+    ]
+}
+
+fn err_for(line: &str) -> String {
+    parse_for(line, &two_axes())
+        .expect_err("refused")
+        .to_string()
+}
+
+#[test]
+fn a_per_axis_request_names_its_axis_and_is_checked_against_its_limits() {
+    let a = parse_for(
+        r#"{"cmd":"setpoint","force_n":50.0,"axis":"hip"}"#,
+        &two_axes(),
+    )
+    .expect("hip");
+    assert_eq!(a.axis.index(), 0);
+    assert_eq!(
+        a.action,
+        Action::Loop(Command::Track(Target::Setpoint(50.0)))
+    );
+    let e = err_for(r#"{"cmd":"setpoint","force_n":50.0,"axis":"knee"}"#);
+    assert!(e.contains("force_n = 50") && e.contains("limit"), "{e}");
+    let a = parse_for(r#"{"axis":"knee","cmd":"tare"}"#, &two_axes()).expect("knee");
+    assert_eq!(a.axis.index(), 1);
+}
+
+#[test]
+fn an_ambiguous_unknown_or_misplaced_axis_is_named() {
+    let e = err_for(r#"{"cmd":"setpoint","force_n":5.0}"#);
+    assert!(
+        e.contains("setpoint addresses one axis") && e.contains("hip, knee"),
+        "{e}"
+    );
+    let e = err_for(r#"{"cmd":"mode","mode":"zero-force","axis":"elbow"}"#);
+    assert!(
+        e.contains("no axis named \"elbow\"") && e.contains("hip, knee"),
+        "{e}"
+    );
+    let e = err_for(r#"{"cmd":"enable","axis":"hip"}"#);
+    assert!(e.contains("enable acts on every axis"), "{e}");
+    let e = err_for(r#"{"cmd":"setpoint","force_n":5.0,"axis":3}"#);
+    assert!(e.contains("axis must be a string"), "{e}");
+    // Group requests need no axis; a single axis needs none either.
+    assert_eq!(
+        parse_for(r#"{"cmd":"enable"}"#, &two_axes())
+            .expect("group")
+            .action,
+        Action::Loop(Command::Enable)
+    );
+    assert!(parse(r#"{"cmd":"setpoint","force_n":5.0}"#, &limits()).is_ok());
+    assert!(
+        parse(
+            r#"{"cmd":"setpoint","force_n":5.0,"axis":"sea"}"#,
+            &limits()
+        )
+        .is_ok()
+    );
+}
+
+#[test]
+fn setpoints_sets_every_named_axis_within_its_limits() {
+    let a = parse_for(
+        r#"{"cmd":"setpoints","axes":{"knee":3.0,"hip":12.0}}"#,
+        &two_axes(),
+    )
+    .expect("setpoints");
+    let mut want = [None; MAX_AXES];
+    want[0] = Some(12.0);
+    want[1] = Some(3.0);
+    assert_eq!(a.action, Action::Loop(Command::Setpoints(want)));
+    let e = err_for(r#"{"cmd":"setpoints","axes":{"knee":30.0}}"#);
+    assert!(e.contains("force_n = 30"), "{e}");
+    let e = err_for(r#"{"cmd":"setpoints","axes":{"ankle":1.0}}"#);
+    assert!(e.contains("no axis named \"ankle\""), "{e}");
+    let e = err_for(r#"{"cmd":"setpoints","axes":{}}"#);
+    assert!(e.contains("at least one axis"), "{e}");
+}
