@@ -62,3 +62,19 @@ fn bad_lifecycle_fault_flags_are_clear_errors() {
         assert!(stderr.contains(want), "{args:?}: want {want:?} in {stderr}");
     }
 }
+
+#[test]
+fn bad_axis_counts_and_fault_axes_are_errors_naming_them() {
+    let (code, stderr) = run(&["--axes", "9"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("--axes 9: must be 1 to 8"), "{stderr}");
+    let (code, stderr) = run(&["--axes", "2", "--drop-sensor", "axis = 3, from_s = 1.0"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains("--drop-sensor") && stderr.contains("axis = 3: must be 1 to 2"),
+        "{stderr}"
+    );
+    let (code, stderr) = run(&["--axes", "2", "--node-id", "127"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("node ids beyond 127"), "{stderr}");
+}

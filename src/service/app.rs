@@ -149,18 +149,21 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     }
 }
 
-/// `enable_on_start` on a bus: only for the project's simulated drive (identity 0x1018), refused otherwise.
+/// `enable_on_start` on a bus: only for the project's simulated drives (identity 0x1018 of every axis'
+/// drive), refused otherwise.
 pub fn check_drive_may_enable_on_start<B: Bus>(
     bus: &mut B,
     settings: &Settings,
 ) -> Result<(), AppError> {
-    let node = NodeId::new(settings.first().drive.node_id).map_err(CanSetupError::from)?;
-    let read = identity::read_identity(bus, node, settings.first().drive.sdo_timeout, os::now_ns);
-    if let Ok(id) = &read {
-        tracing::info!("drive identity 0x1018: {id}");
+    for a in &settings.axes {
+        let node = NodeId::new(a.drive.node_id).map_err(CanSetupError::from)?;
+        let read = identity::read_identity(bus, node, a.drive.sdo_timeout, os::now_ns);
+        if let Ok(id) = &read {
+            tracing::info!("axis {}: drive identity 0x1018: {id}", a.name);
+        }
+        identity::check_enable_on_start(node, read)?;
     }
-    identity::check_enable_on_start(node, read)?;
-    tracing::info!("enable_on_start: the drive is the project's simulator");
+    tracing::info!("enable_on_start: every drive is the project's simulator");
     Ok(())
 }
 

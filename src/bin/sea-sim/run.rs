@@ -50,6 +50,12 @@ pub struct Args {
     /// Stop after this many seconds.
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Simulated axes, each its own drive, sensor board and plant (1..=8): axis k (1 = the first) at node
+    /// id `node_id + k − 1`, sensor frame `sensor_frame_id + k − 1`, seed `seed + k − 1` (as sead's
+    /// `[[axis]]` tables of config/exo-vcan.toml). A fault flag starting with `axis = k,` acts on axis k
+    /// only (default the first), e.g. --drop-sensor 'axis = 2, from_s = 3.0, to_s = 3.5'.
+    #[arg(long, default_value_t = 1)]
+    axes: usize,
     #[command(flatten)]
     faults: Box<FaultFlags>,
 }
@@ -57,7 +63,8 @@ pub struct Args {
 /// Faults, each the fields of its `[faults]` entry in the config file.
 #[derive(clap::Args)]
 struct FaultFlags {
-    /// Fault: drop sensor frames, e.g. 'from_s = 2.0, to_s = 2.1, every = 3'.
+    /// Fault: drop sensor frames, e.g. 'from_s = 2.0, to_s = 2.1, every = 3' (any fault: a leading
+    /// 'axis = k,' picks the axis of --axes).
     #[arg(long, value_name = "FIELDS")]
     drop_sensor: Option<String>,
     /// Fault: delay sensor frames, e.g. 'from_s = 3.0, to_s = 3.1, delay_s = 0.003'.
@@ -121,8 +128,30 @@ fn install_signal_handlers() -> anyhow::Result<()> {
     Ok(())
 }
 
-fn params(args: &Args) -> anyhow::Result<SimParams> {
-    let mut cfg = match &args.config {
+/// Most simulated axes (`sead::io::actuator::MAX_AXES`).
+const MAX_AXES: usize = sead::io::actuator::MAX_AXES;
+
+/// A fault flag's fields without its leading `axis = k,` and the axis it picks (0-based; the first by
+/// default).
+fn axis_of(fields: &str, axes: usize) -> anyhow::Result<(usize, String)> {
+    let Some((first, rest)) = fields.split_once(',') else {
+        return Ok((0, fields.to_string()));
+    };
+    let Some(("axis", k)) = first.split_once('=').map(|(a, b)| (a.trim(), b.trim())) else {
+        return Ok((0, fields.to_string()));
+    };
+    match k.parse::<usize>() {
+        Ok(k) if (1..=axes).contains(&k) => Ok((k - 1, rest.trim().to_string())),
+        _ => bail!("axis = {k}: must be 1 to {axes} (--axes)"),
+    }
+}
+
+/// One simulator per axis.
+fn params(args: &Args) -> anyhow::Result<Vec<SimParams>> {
+    if !(1..=MAX_AXES).contains(&args.axes) {
+        bail!("--axes {}: must be 1 to {MAX_AXES}", args.axes);
+    }
+    let cfg = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
@@ -130,6 +159,11 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
         }
         None => SimConfig::default(),
     };
+    // The file's faults are the first axis'; the others start clean.
+    let mut faults = vec![cfg.faults; args.axes];
+    for f in faults.iter_mut().skip(1) {
+        *f = Default::default();
+    }
     let f = &args.faults;
     for (kind, fields) in [
         ("drop_sensor", &f.drop_sensor),
@@ -147,23 +181,36 @@ fn params(args: &Args) -> anyhow::Result<SimParams> {
         ("bus_off", &f.bus_off),
     ] {
         if let Some(fields) = fields {
-            cfg.faults = cfg
-                .faults
-                .with_flag(kind, fields)
-                .with_context(|| format!("--{}", kind.replace('_', "-")))?;
+            let flag = || format!("--{}", kind.replace('_', "-"));
+            let (axis, fields) = axis_of(fields, args.axes).with_context(flag)?;
+            faults[axis] = faults[axis].with_flag(kind, &fields).with_context(flag)?;
         }
     }
-    let mut p = cfg.params();
+    let mut base = cfg.params();
     if args.lockstep {
-        p.timing = Timing::Lockstep;
+        base.timing = Timing::Lockstep;
     }
     if args.free_run {
-        p.timing = Timing::FreeRun;
+        base.timing = Timing::FreeRun;
     }
-    p.node_id = args.node_id.unwrap_or(p.node_id);
-    p.seed = args.seed.unwrap_or(p.seed);
-    p.sensor_frame_id = args.sensor_frame_id.unwrap_or(p.sensor_frame_id);
-    Ok(p)
+    base.node_id = args.node_id.unwrap_or(base.node_id);
+    base.seed = args.seed.unwrap_or(base.seed);
+    base.sensor_frame_id = args.sensor_frame_id.unwrap_or(base.sensor_frame_id);
+    let mut all = Vec::with_capacity(args.axes);
+    for (k, faults) in faults.into_iter().enumerate() {
+        let node_id = u8::try_from(usize::from(base.node_id) + k)
+            .ok()
+            .filter(|&n| n <= 127)
+            .with_context(|| format!("--axes {}: node ids beyond 127", args.axes))?;
+        all.push(SimParams {
+            node_id,
+            seed: base.seed.wrapping_add(k as u64),
+            sensor_frame_id: base.sensor_frame_id + k as u32,
+            faults,
+            ..base
+        });
+    }
+    Ok(all)
 }
 
 fn parse_can_id(s: &str) -> Result<u32, String> {
@@ -268,8 +315,12 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         },
         None => None,
     };
-    let p = params(&args)?;
-    let mut node = SimNode::new(&p).context("simulator parameters")?;
+    let ps = params(&args)?;
+    let mut nodes = ps
+        .iter()
+        .map(SimNode::new)
+        .collect::<Result<Vec<_>, _>>()
+        .context("simulator parameters")?;
     install_signal_handlers()?;
     let options = SocketCanOptions {
         rx_buffer_bytes: Some(RX_BUFFER_BYTES),
@@ -293,20 +344,26 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         tx_full: 0,
         err_frames_refused: 0,
     };
-    tracing::info!(
-        iface = %args.iface,
-        node = p.node_id,
-        timing = ?p.timing,
-        period_s = p.period_s,
-        "sea-sim running"
-    );
+    for p in &ps {
+        tracing::info!(
+            iface = %args.iface,
+            node = p.node_id,
+            sensor_frame = format!("0x{:03X}", p.sensor_frame_id),
+            timing = ?p.timing,
+            period_s = p.period_s,
+            "sea-sim running"
+        );
+    }
     let start = Instant::now();
     let mono_ns = || start.elapsed().as_nanos() as u64;
     // The longest the loop sleeps: one period, so heartbeats and free-run steps stay on time.
-    let tick = Duration::from_nanos(node.period_ns()).min(Duration::from_millis(1));
-    node.poll(mono_ns());
-    sink.drain(&mut node)?;
-    let mut shown = (node.nmt_state(), node.power_state(), node.master_lost());
+    let tick = Duration::from_nanos(nodes[0].period_ns()).min(Duration::from_millis(1));
+    for node in &mut nodes {
+        node.poll(mono_ns());
+        sink.drain(node)?;
+    }
+    let state = |n: &SimNode| (n.nmt_state(), n.power_state(), n.master_lost());
+    let mut shown: Vec<_> = nodes.iter().map(state).collect();
     while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| start.elapsed() < d) {
         sink.bus.wait(tick)?;
         while let Some(r) = sink.bus.try_recv()? {
@@ -314,54 +371,62 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 d.write(r.timestamp_ns.unwrap_or_else(wall_ns), &r.event)?;
             }
             if let BusEvent::Frame(f) = r.event {
-                node.handle(&f, mono_ns());
-                sink.drain(&mut node)?;
+                for node in &mut nodes {
+                    node.handle(&f, mono_ns());
+                    sink.drain(node)?;
+                }
             }
         }
-        node.poll(mono_ns());
-        sink.drain(&mut node)?;
-        let now_shown = (node.nmt_state(), node.power_state(), node.master_lost());
-        if now_shown != shown {
-            // Times on the simulator's own clock (ms since it started), so a test can time the drive's
-            // reaction without trusting its own (possibly emulated, slow) clock.
-            let timed_out_ms = match node.consumer() {
-                ConsumerState::TimedOut { at_ns } => Some(at_ns as f64 * 1e-6),
-                _ => None,
-            };
-            tracing::info!(
-                nmt = ?now_shown.0,
-                cia402 = ?now_shown.1,
-                master_lost = now_shown.2,
-                consumer_timed_out_ms = ?timed_out_ms,
-                state_since_ms = node.state_since_ns() as f64 * 1e-6,
-                sim_ms = node.now_ns() as f64 * 1e-6,
-                torque_actual_permille = node.torque_actual_permille(),
-                "drive state"
-            );
-            shown = now_shown;
+        for (k, node) in nodes.iter_mut().enumerate() {
+            node.poll(mono_ns());
+            sink.drain(node)?;
+            let now_shown = state(node);
+            if now_shown != shown[k] {
+                // Times on the simulator's own clock (ms since it started), so a test can time the drive's
+                // reaction without trusting its own (possibly emulated, slow) clock.
+                let timed_out_ms = match node.consumer() {
+                    ConsumerState::TimedOut { at_ns } => Some(at_ns as f64 * 1e-6),
+                    _ => None,
+                };
+                tracing::info!(
+                    axis = k + 1,
+                    nmt = ?now_shown.0,
+                    cia402 = ?now_shown.1,
+                    master_lost = now_shown.2,
+                    consumer_timed_out_ms = ?timed_out_ms,
+                    state_since_ms = node.state_since_ns() as f64 * 1e-6,
+                    sim_ms = node.now_ns() as f64 * 1e-6,
+                    torque_actual_permille = node.torque_actual_permille(),
+                    "drive state"
+                );
+                shown[k] = now_shown;
+            }
         }
     }
     if let Some(d) = &mut sink.dump {
         d.out.flush()?;
     }
-    let s = node.stats();
-    tracing::info!(
-        syncs = s.syncs,
-        plant_steps = s.plant_steps,
-        sensor_frames = s.sensor_frames,
-        sensor_dropped = s.sensor_dropped,
-        heartbeats = s.heartbeats,
-        master_heartbeats = s.master_heartbeats,
-        consumer_timeouts = s.consumer_timeouts,
-        unsynced_steps = s.unsynced_steps,
-        drive_frames_suppressed = s.drive_frames_suppressed,
-        sdo_requests = s.sdo_requests,
-        emcys = s.emcys,
-        error_frames = s.error_frames,
-        error_frames_refused = sink.err_frames_refused,
-        tx_full = sink.tx_full,
-        outbox_overflow = s.outbox_overflow,
-        "sea-sim stopped"
-    );
+    for (k, node) in nodes.iter().enumerate() {
+        let s = node.stats();
+        tracing::info!(
+            axis = k + 1,
+            syncs = s.syncs,
+            plant_steps = s.plant_steps,
+            sensor_frames = s.sensor_frames,
+            sensor_dropped = s.sensor_dropped,
+            heartbeats = s.heartbeats,
+            master_heartbeats = s.master_heartbeats,
+            consumer_timeouts = s.consumer_timeouts,
+            unsynced_steps = s.unsynced_steps,
+            drive_frames_suppressed = s.drive_frames_suppressed,
+            sdo_requests = s.sdo_requests,
+            emcys = s.emcys,
+            error_frames = s.error_frames,
+            error_frames_refused = sink.err_frames_refused,
+            tx_full = sink.tx_full,
+            outbox_overflow = s.outbox_overflow,
+            "sea-sim stopped"
+        );
+    }
     Ok(())
 }
