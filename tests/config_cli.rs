@@ -74,6 +74,8 @@ fn shipped_configs_pass() {
         ("sim", SIM),
         ("vcan", include_str!("../config/vcan.toml")),
         ("hw", include_str!("../config/sead.toml")),
+        ("exo-sim", include_str!("../config/exo-sim.toml")),
+        ("exo-vcan", include_str!("../config/exo-vcan.toml")),
     ] {
         let (ok, err) = check(text, name);
         assert!(ok, "{name}: {err}");
