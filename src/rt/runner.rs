@@ -234,7 +234,9 @@ pub fn run_probed<A: ActuatorIo>(
         if k == 0 {
             ch.status.running.store(true, Relaxed);
         }
-        if k == WARMUP_CYCLES {
+        // `>=`, once: an overrun that skips periods may jump over the warm-up cycle itself (the benchmark's
+        // allocation and page-fault marks would then never be taken).
+        if k >= WARMUP_CYCLES && faults_at_warm.is_none() {
             faults_at_warm = Some(os::thread_minor_faults());
             if let Some(p) = probe {
                 p.reset();
