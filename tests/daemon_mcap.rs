@@ -31,7 +31,7 @@ fn reply(
 ) -> (bool, Option<String>) {
     match shared.handle_line(session, line) {
         Outcome::Reply(r) => (r.ok, r.error.clone()),
-        Outcome::Subscribed(_) => panic!("no subscription here"),
+        Outcome::Subscribed { .. } => panic!("no subscription here"),
     }
 }
 
@@ -54,7 +54,7 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
             &mut || {},
         )
     });
-    let shared = Arc::new(Shared::new(ch.clone(), s.limits, s.socket.clone(), false));
+    let shared = Arc::new(Shared::new(ch.clone(), s.first().limits, s.socket.clone(), false));
     let config = ConfigSource::new(Path::new("config/sim.toml"), text.to_string());
     shared.set_config(config.clone());
     let fan = shared.clone();

@@ -23,7 +23,7 @@ use nix::sys::signalfd::{SfdFlags, SignalFd};
 use crate::io::actuator::ActuatorIo;
 use crate::io::can::Bus;
 use crate::io::can::socketcan::{SocketCanBus, SocketCanOptions};
-use crate::io::can_actuators::{CanActuators, CanSetup, CanSetupError};
+use crate::io::can_actuators::{CanActuators, CanAxisSetup, CanSetup, CanSetupError};
 use crate::io::canopen::master::{DriveConfig, OnMasterLoss, PdoSetup, Supervision};
 use crate::io::canopen::{BadNodeId, NodeId};
 use crate::rt::channels::{Channels, StatusSnapshot};
@@ -32,12 +32,13 @@ use crate::rt::histogram::Percentiles;
 use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::{self, RunFor, RunReport};
-use crate::service::config::{BusSettings, ConfigError, MasterLoss, Settings};
+use crate::service::config::{AxisSettings, BusSettings, ConfigError, MasterLoss, Settings};
 use crate::service::identity::{self, EnableOnStartRefused};
 use crate::service::instance::{self, InstanceError, InstanceLock};
 use crate::service::notify::{self, Notifier};
+use crate::service::protocol::AxisTarget;
 use crate::service::server::{self, ServerError, Shared};
-use crate::service::simulated::sim_params;
+use crate::service::simulated::sim_params_all;
 use crate::sim::SimBus;
 use crate::sim::faults::FaultsConfig;
 
@@ -103,8 +104,16 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
         BusSettings::Sim { seed } => {
-            let bus = SimBus::new(&sim_params(&settings, *seed, FaultsConfig::default()))?;
-            tracing::info!("bus: embedded simulated SEA (seed {seed})");
+            let bus = SimBus::with_nodes(&sim_params_all(
+                &settings,
+                *seed,
+                0,
+                FaultsConfig::default(),
+            ))?;
+            tracing::info!(
+                "bus: embedded simulated SEA, {} axes (seed {seed})",
+                settings.axes.len()
+            );
             let io = can_actuators(bus, &settings, os::now_ns)?;
             run_with(io, settings, opts, lock)
         }
@@ -115,7 +124,16 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
                 ..SocketCanOptions::default()
             };
             let mut bus = SocketCanBus::open(iface, &options)?;
-            tracing::info!("bus: SocketCAN {iface}");
+            tracing::info!("bus: SocketCAN {iface}, {} axes", settings.axes.len());
+            // `sead --check` refuses a configuration whose cyclic frames do not fit; a start goes on (an
+            // overloaded bus shows as late frames, which the supervisor stops on), loudly.
+            if let Some(b) = crate::service::config::budget::can_budget(&settings)
+                && !b.fits
+            {
+                for l in &b.lines {
+                    tracing::warn!("bus budget: {l}");
+                }
+            }
             if settings.cycle.enable_on_start {
                 check_drive_may_enable_on_start(&mut bus, &settings)?;
             }
@@ -131,55 +149,70 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     }
 }
 
-/// `enable_on_start` on a bus: only for the project's simulated drive (identity 0x1018), refused otherwise.
+/// `enable_on_start` on a bus: only for the project's simulated drives (identity 0x1018 of every axis'
+/// drive), refused otherwise.
 pub fn check_drive_may_enable_on_start<B: Bus>(
     bus: &mut B,
     settings: &Settings,
 ) -> Result<(), AppError> {
-    let node = NodeId::new(settings.drive.node_id).map_err(CanSetupError::from)?;
-    let read = identity::read_identity(bus, node, settings.drive.sdo_timeout, os::now_ns);
-    if let Ok(id) = &read {
-        tracing::info!("drive identity 0x1018: {id}");
+    for a in &settings.axes {
+        let node = NodeId::new(a.drive.node_id).map_err(CanSetupError::from)?;
+        let read = identity::read_identity(bus, node, a.drive.sdo_timeout, os::now_ns);
+        if let Ok(id) = &read {
+            tracing::info!("axis {}: drive identity 0x1018: {id}", a.name);
+        }
+        identity::check_enable_on_start(node, read)?;
     }
-    identity::check_enable_on_start(node, read)?;
-    tracing::info!("enable_on_start: the drive is the project's simulator");
+    tracing::info!("enable_on_start: every drive is the project's simulator");
     Ok(())
 }
 
-/// What the CANopen-over-CAN actuators need from the settings (drive node, timeouts, the rated torque to
-/// check, the sensor frame).
+/// What the CANopen-over-CAN actuators need from the settings: every axis' drive (node, timeouts, the
+/// rated torque to check) and sensor frame, and the collect deadline.
 pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
     Ok(CanSetup {
-        drive: DriveConfig {
-            node: NodeId::new(s.drive.node_id)?,
-            heartbeat_producer_ms: s.drive.heartbeat_producer_ms,
-            heartbeat_timeout_ns: s.drive.heartbeat_timeout.as_nanos() as u64,
-            sdo_timeout_ns: s.drive.sdo_timeout.as_nanos() as u64,
-            transition_timeout_ns: s.drive.state_timeout.as_nanos() as u64,
-            pdo_setup: PdoSetup::Configure,
-            enable_on_start: false,
-            expected_rated_torque_nm: Some(s.drive.rated_torque_nm),
-            supervision: Some(Supervision {
-                master_node: NodeId::new(s.drive.master_node_id)?,
-                heartbeat_period_ns: s.drive.master_heartbeat.as_nanos() as u64,
-                consumer_timeout_ms: s.drive.master_timeout_ms,
-                on_loss: match s.drive.on_master_loss {
-                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
-                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
-                },
-                torque_slope_permille_per_s: s.drive.torque_slope_permille_per_s(),
-                max_torque_permille: s.drive.limit_permille,
-                max_current_permille: s.drive.limit_permille,
-            }),
-            tpdo_missing_cycles: s.drive.tpdo_missing_cycles,
-        },
-        sensor_layout: s.sensor.layout,
-        sensor_scaling: s.sensor.params,
+        axes: s
+            .axes
+            .iter()
+            .map(can_axis_setup)
+            .collect::<Result<_, _>>()?,
         collect_deadline: s.cycle.collect_deadline,
     })
 }
 
-/// CANopen over CAN on `bus`, as the settings describe it; `now` (ns, monotonic) bounds the collect phase.
+fn can_axis_setup(a: &AxisSettings) -> Result<CanAxisSetup, BadNodeId> {
+    let d = &a.drive;
+    Ok(CanAxisSetup {
+        drive: DriveConfig {
+            node: NodeId::new(d.node_id)?,
+            heartbeat_producer_ms: d.heartbeat_producer_ms,
+            heartbeat_timeout_ns: d.heartbeat_timeout.as_nanos() as u64,
+            sdo_timeout_ns: d.sdo_timeout.as_nanos() as u64,
+            transition_timeout_ns: d.state_timeout.as_nanos() as u64,
+            pdo_setup: PdoSetup::Configure,
+            enable_on_start: false,
+            expected_rated_torque_nm: Some(d.rated_torque_nm),
+            supervision: Some(Supervision {
+                master_node: NodeId::new(d.master_node_id)?,
+                heartbeat_period_ns: d.master_heartbeat.as_nanos() as u64,
+                consumer_timeout_ms: d.master_timeout_ms,
+                on_loss: match d.on_master_loss {
+                    MasterLoss::QuickStop => OnMasterLoss::QuickStop,
+                    MasterLoss::DisableVoltage => OnMasterLoss::DisableVoltage,
+                },
+                torque_slope_permille_per_s: d.torque_slope_permille_per_s(),
+                max_torque_permille: d.limit_permille,
+                max_current_permille: d.limit_permille,
+            }),
+            tpdo_missing_cycles: d.tpdo_missing_cycles,
+        },
+        sensor_layout: a.sensor.layout,
+        sensor_scaling: a.sensor.params,
+    })
+}
+
+/// CANopen over CAN on `bus`, every configured axis, as the settings describe them; `now` (ns, monotonic)
+/// bounds the collect phase.
 pub fn can_actuators<B: Bus>(
     bus: B,
     settings: &Settings,
@@ -300,9 +333,16 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
         let _ = std::fs::remove_file(&settings.socket.path);
         return Err(e);
     }
-    let shared = Arc::new(Shared::new(
+    let shared = Arc::new(Shared::for_axes(
         ch.clone(),
-        settings.limits,
+        settings
+            .axes
+            .iter()
+            .map(|a| AxisTarget {
+                name: a.name.clone(),
+                limits: a.limits,
+            })
+            .collect(),
         settings.socket.clone(),
         refused.is_empty(),
     ));
@@ -492,14 +532,29 @@ fn spawn_watchdog(ch: Arc<Channels>) -> Result<thread::JoinHandle<()>, AppError>
 }
 
 fn reload_gains(path: &Path, shared: &Shared) {
-    match Settings::load(path) {
-        Ok(s) => match shared.replace_gains(s.controller) {
-            Ok(()) => tracing::info!("SIGHUP: gains reloaded from {}", path.display()),
-            Err(e) => {
-                tracing::warn!("SIGHUP: the loop refused the new gains ({e}); keeping the old ones")
-            }
-        },
-        Err(e) => tracing::warn!("SIGHUP: {}: {e}; keeping the old gains", path.display()),
+    let s = match Settings::load(path) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("SIGHUP: {}: {e}; keeping the old gains", path.display());
+            return;
+        }
+    };
+    // Every axis its own gains (a file that changed its axes applies to those that are still there).
+    for (i, a) in s.axes.iter().enumerate() {
+        let Some(axis) = crate::io::actuator::Axis::new(i) else {
+            continue;
+        };
+        match shared.replace_gains_of(axis, a.controller) {
+            Ok(()) => tracing::info!(
+                "SIGHUP: axis {}: gains reloaded from {}",
+                a.name,
+                path.display()
+            ),
+            Err(e) => tracing::warn!(
+                "SIGHUP: axis {}: the loop refused the new gains ({e}); keeping the old ones",
+                a.name
+            ),
+        }
     }
 }
 
