@@ -54,7 +54,12 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
             &mut || {},
         )
     });
-    let shared = Arc::new(Shared::new(ch.clone(), s.first().limits, s.socket.clone(), false));
+    let shared = Arc::new(Shared::new(
+        ch.clone(),
+        s.first().limits,
+        s.socket.clone(),
+        false,
+    ));
     let config = ConfigSource::new(Path::new("config/sim.toml"), text.to_string());
     shared.set_config(config.clone());
     let fan = shared.clone();

@@ -186,8 +186,9 @@ fn sead_bring_up_sets_the_drive_limits_and_supervision() {
     assert_eq!(wire.borrow().esc.al_state(), AlState::Op);
     let sd = group.subdevice(&md, index).expect("the drive");
     // 0.15 Nm of 0.05 Nm rated: 3000 per mille, in both clamps (as the CAN path writes them).
-    let permille =
-        (settings.first().limits.torque_nm / settings.first().drive.rated_torque_nm * 1000.0).ceil() as u16;
+    let permille = (settings.first().limits.torque_nm / settings.first().drive.rated_torque_nm
+        * 1000.0)
+        .ceil() as u16;
     assert_eq!(permille, 3000);
     assert_eq!(
         run(&wire, &clock, sd.sdo_read::<u16>(0x6072, 0)),

@@ -340,7 +340,9 @@ impl Shared {
     /// `replace_gains` for one axis.
     pub fn replace_gains_of(&self, axis: Axis, g: Gains) -> Result<(), String> {
         let queued_cycle = self.ch.status.cycles.load(Acquire);
-        let r = self.submit_to(Peer::LOCAL, axis, Command::Gains(g)).map(|_| ());
+        let r = self
+            .submit_to(Peer::LOCAL, axis, Command::Gains(g))
+            .map(|_| ());
         let line = r#"{"cmd":"sighup-reload"}"#;
         self.note_command(Peer::LOCAL, line, queued_cycle, r.clone().err());
         r
