@@ -25,7 +25,8 @@ use crate::wire::Telemetry;
 /// JSON schema of a telemetry message: sead's telemetry line, forwarded as sead wrote it (scripts/bridge-tests.sh
 /// checks these properties against the lines of a running sead).
 pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object","properties":{
-"axis":{"type":"integer","description":"axis index (absent: 0)"},
+"axis":{"type":"string","description":"the axis' name ([[axis]] name)"},
+"axis_index":{"type":"integer","description":"the axis' index in sead's configuration (absent: 0)"},
 "t_s":{"type":"number","description":"loop time, s"},
 "ref_n":{"type":"number","description":"force reference F_d, N"},
 "force_n":{"type":"number","description":"measured spring force, N"},

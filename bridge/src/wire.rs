@@ -60,8 +60,9 @@ pub fn status_mode(status: &serde_json::Map<String, serde_json::Value>) -> Optio
 /// What the bridge reads of a telemetry line (the line itself is forwarded unchanged).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct Telemetry {
-    /// Lines before the several-axes protocol carry no `axis`: they are axis 0's.
-    #[serde(default)]
+    /// The axis' index (`axis_index`; sead's `axis` is its name, for people). Lines before the
+    /// several-axes protocol carry neither: they are axis 0's.
+    #[serde(default, rename = "axis_index")]
     pub axis: usize,
     pub t_s: f64,
     pub state: String,
@@ -118,7 +119,9 @@ mod tests {
         let base = r#""t_s":1.5,"ref_n":2.0,"force_n":1.9,"cmd_nm":0.01,"d_hat":0.1,"alpha_hat":1e6,"state":"enabled","fault":null,"mode":"tracking","wake_latency_us":40.0,"compute_us":9.0"#;
         let t: Telemetry = serde_json::from_str(&format!("{{{base}}}")).unwrap();
         assert_eq!((t.axis, t.t_s, t.state.as_str()), (0, 1.5, "enabled"));
-        let t: Telemetry = serde_json::from_str(&format!("{{\"axis\":3,{base}}}")).unwrap();
+        let t: Telemetry =
+            serde_json::from_str(&format!("{{\"axis\":\"knee_l\",\"axis_index\":3,{base}}}"))
+                .unwrap();
         assert_eq!(t.axis, 3);
         assert!(serde_json::from_str::<Telemetry>(r#"{"t_s":1}"#).is_err());
     }

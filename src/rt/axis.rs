@@ -503,9 +503,11 @@ impl AxisLoop {
                     sp.set(f);
                 }
             }
+            // Reported as the limiter restarted at: the measured force clamped to the setpoint limit (a
+            // spring relaxing after a disable may read beyond it; no reference ever is).
             return (
                 Reference {
-                    f: self.force_n,
+                    f: self.limiter.last(),
                     ..Reference::default()
                 },
                 0.0,

@@ -29,6 +29,11 @@ impl SetpointLimiter {
         };
     }
 
+    /// The reference it let through last (or restarted at): always within ±`max_force`.
+    pub fn last(&self) -> f64 {
+        self.last
+    }
+
     /// Limit one reference sample for a period `dt` (s). When the limits bite, the derivatives handed on are
     /// those of the limited signal, so the feed-forward does not push past the limit.
     pub fn limit(&mut self, r: &Reference, dt: f64) -> Reference {

@@ -489,6 +489,9 @@ pub struct TelemetryLine {
     /// The axis' name (`[[axis]] name`).
     #[serde(default)]
     pub axis: String,
+    /// The axis' index in the configuration (the MCAP topics' and the CSV's axis, the live view's channel).
+    #[serde(default)]
+    pub axis_index: usize,
     pub t_s: f64,
     pub ref_n: f64,
     pub force_n: f64,
