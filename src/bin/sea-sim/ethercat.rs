@@ -73,15 +73,7 @@ extern "C" fn on_usr1(_: libc::c_int) {
 }
 
 /// CLOCK_MONOTONIC (ns): the log's time stamps, comparable with another process's on this machine.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+use sead::rt::os::now_ns as monotonic_ns;
 
 fn install_signal_handlers() -> anyhow::Result<()> {
     let action = SigAction::new(

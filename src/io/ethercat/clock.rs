@@ -29,16 +29,8 @@ static POLL_VTABLE: RawWakerVTable =
 // SAFETY: the vtable's functions ignore the (null) data pointer and do nothing; clone returns the same.
 pub static POLL_WAKER: Waker = unsafe { Waker::from_raw(RawWaker::new(ptr::null(), &POLL_VTABLE)) };
 
-/// CLOCK_MONOTONIC (ns).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+/// CLOCK_MONOTONIC (ns): the loop's own clock.
+pub use crate::rt::os::now_ns as monotonic_ns;
 
 /// Seconds from 1970 to 2000-01-01, the EtherCAT epoch.
 const ETHERCAT_EPOCH_S: u64 = 946_684_800;
