@@ -476,14 +476,17 @@ impl AxisLoop {
         });
     }
 
-    /// The power the verdict asks of the drive; the cycle's one `set_command` carries it (the actuators
-    /// act on a change of it).
-    pub(crate) fn sync_power(&mut self) {
-        self.power = if self.verdict.drive_enabled {
+    /// The power the verdict asks for; `Some` when it changed.
+    pub(crate) fn power_change(&mut self) -> Option<Power> {
+        let power = if self.verdict.drive_enabled {
             Power::On
         } else {
             Power::Off
         };
+        (power != self.power).then(|| {
+            self.power = power;
+            power
+        })
     }
 
     /// The reference and the controller's command (not yet gated by the drive state).

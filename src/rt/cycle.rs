@@ -446,7 +446,15 @@ impl<A: ActuatorIo> ControlCycle<A> {
             self.group_policy(t_ns);
         }
         for (i, a) in self.axes.iter_mut().enumerate() {
-            a.sync_power();
+            if let Some(power) = a.power_change() {
+                self.io.set_command(
+                    a.axis,
+                    DriveCommand {
+                        power,
+                        torque_nm: 0.0,
+                    },
+                );
+            }
             if !(a.verdict.torque && a.fb.drive.torque_enabled) {
                 commands[i] = 0.0;
             }
