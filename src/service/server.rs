@@ -356,7 +356,8 @@ impl Shared {
             t.config()
         };
         let r = crate::service::telemetry::open_recorder(path, config.as_deref())?;
-        lock(&self.telemetry).start_recorder(r)?;
+        let from_cycle = self.ch.status.cycles.load(Acquire);
+        lock(&self.telemetry).start_recorder_from(r, from_cycle)?;
         *lock(&self.recording) = Some(path.display().to_string());
         Ok(())
     }

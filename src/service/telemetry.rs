@@ -50,6 +50,8 @@ pub struct Recording {
     /// Samples and notes dropped (shared with the thread, which writes them into an MCAP's counts).
     dropped: Arc<[AtomicU64; 2]>,
     takes_notes: bool,
+    /// The first cycle recorded: samples of older cycles still queued when the recording starts are not.
+    from_cycle: u64,
 }
 
 /// How a recording ended.
@@ -102,6 +104,7 @@ impl Recording {
             thread: Some(thread),
             dropped,
             takes_notes,
+            from_cycle: 0,
         })
     }
 
@@ -263,8 +266,21 @@ impl Fanout {
 
     /// Record into an already open recorder (any writer, either format).
     pub fn start_recorder(&mut self, r: impl Into<Sink>) -> Result<(), String> {
+        self.start_recorder_from(r, 0)
+    }
+
+    /// Record the samples of cycle `from_cycle` on (the loop's cycle count when `record` is answered):
+    /// samples of earlier cycles still queued between the loop and the fan-out are left out, so a
+    /// recording holds exactly the cycles from its start.
+    pub fn start_recorder_from(
+        &mut self,
+        r: impl Into<Sink>,
+        from_cycle: u64,
+    ) -> Result<(), String> {
         self.not_recording()?;
-        self.recording = Some(Recording::start(r)?);
+        let mut rec = Recording::start(r)?;
+        rec.from_cycle = from_cycle;
+        self.recording = Some(rec);
         self.last_status = None;
         Ok(())
     }
@@ -291,6 +307,7 @@ impl Fanout {
     /// Give one sample to every consumer. Never blocks.
     pub fn deliver(&mut self, s: &Sample) {
         if let Some(r) = self.recording.as_mut()
+            && s.cycle >= r.from_cycle
             && !r.offer(s)
             && let Some(r) = self.recording.take()
         {
@@ -386,6 +403,40 @@ mod tests {
         drop(all);
         f.deliver(&sample(30));
         assert_eq!(f.subscribers(), 2);
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn a_recording_holds_the_cycles_from_its_start_not_older_queued_ones() {
+        let dir = std::env::temp_dir().join(format!("sead-fanout-from-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("from.csv");
+        let _ = std::fs::remove_file(&path);
+        let mut f = Fanout::default();
+        let all = f.subscribe(1);
+        let r = open_recorder(&path, None).expect("open");
+        // The loop had counted 10 cycles when `record` was answered; cycles 4..10 were still queued.
+        f.start_recorder_from(r, 10).expect("record");
+        for k in 4..30 {
+            f.deliver(&sample(k));
+        }
+        assert_eq!(f.stop_recording(), Ok(20));
+        assert_eq!(all.try_iter().count(), 26, "subscribers get every sample");
+        let text = std::fs::read_to_string(&path).expect("read");
+        // The first column is t_s, 1 ms per cycle in `sample`.
+        let cycles: Vec<u64> = text
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let t: f64 = l
+                    .split(',')
+                    .next()
+                    .and_then(|c| c.parse().ok())
+                    .expect("t_s");
+                (t * 1e3).round() as u64
+            })
+            .collect();
+        assert_eq!(cycles, (10..30).collect::<Vec<_>>());
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 
