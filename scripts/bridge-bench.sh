@@ -1,18 +1,23 @@
 #!/usr/bin/env bash
 # Benchmark (not a test): the loop's wake latency and compute p99 (sead's status histograms) with and
-# without the live view. Each run is a fresh sead on a temp copy of config/sim.toml for SECONDS; "bridge"
-# runs add sead-bridge at decimation 1 (full rate) with a WebSocket client subscribed to the telemetry,
-# status and events. Runs alternate (alone, bridge, alone, ...) ROUNDS times; medians per case.
+# without the live view, and whether anything drops at 1 kHz for every axis. Each run is a fresh sead on a
+# temp copy of CONFIG (default config/sim.toml; config/exo-sim.toml for six axes) for SECONDS; "bridge" runs
+# add sead-bridge at decimation 1 (full rate) with a WebSocket client subscribed to every channel (it counts
+# telemetry messages and cycle gaps per axis channel); "record" runs are "bridge" plus an MCAP recording of
+# the whole run (its `sead.recording` counts read back with the `mcap` Python package). Runs alternate
+# (alone, bridge, record, alone, ...) ROUNDS times; medians per case.
 #
-#   scripts/bridge-bench.sh [--seconds 20] [--rounds 3] [--json]
+#   scripts/bridge-bench.sh [--config config/exo-sim.toml] [--seconds 20] [--rounds 3] [--json]
 #
-# Runs release binaries from this tree (cargo build --release --bin sead -p sead && cargo build --release
-# -p sead-bridge); needs Python `websockets` (scripts/bridge-tests.sh installs it).
+# Runs release binaries from this tree (cargo build --release --bin sead --bin seactl -p sead && cargo build
+# --release -p sead-bridge); needs Python `websockets` and `mcap` (scripts/bridge-tests.sh and
+# scripts/mcap-tests.sh install them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-seconds=20 rounds=3 json=0
+seconds=20 rounds=3 json=0 config=$root/config/sim.toml
 while [[ $# -gt 0 ]]; do
     case $1 in
+        --config) config=$(realpath "$2"); shift 2 ;;
         --seconds) seconds=$2; shift 2 ;;
         --rounds) rounds=$2; shift 2 ;;
         --json) json=1; shift ;;
@@ -32,8 +37,9 @@ cleanup() {
 }
 trap cleanup EXIT
 sock=$dir/sead.sock
-sed -e "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" -e "s|^status_line = .*|status_line = false|" \
-    "$root/config/sim.toml" >"$dir/sim.toml"
+sed -e "s#^path = \"/tmp/sead[a-z-]*.sock\"#path = \"$sock\"#" -e "s|^status_line = .*|status_line = false|" \
+    "$config" >"$dir/sim.toml"
+grep -q "^path = \"$sock\"" "$dir/sim.toml" || { echo "no socket path to replace in $config" >&2; exit 1; }
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 printf '[socket]\npath = "%s"\n[foxglove]\nlisten = "127.0.0.1:%s"\ndecimation = 1\n' "$sock" "$port" >"$dir/bridge.toml"
 
@@ -48,37 +54,73 @@ print(json.dumps({"wake_p99_us": st["wake_latency_us"]["p99"], "compute_p99_us":
 EOF
 }
 
-# A Foxglove client draining the bridge: subscribes to every channel, counts telemetry messages.
+# A Foxglove client draining the bridge: subscribes to every channel; per telemetry channel the messages
+# received and the cycles missing between the first and the last (JSON {"topic": [messages, gaps]}).
 client() {
     python3 - "$port" "$seconds" <<'EOF'
-import json, sys, time
+import json, struct, sys, time
 from websockets.sync.client import connect
 port, seconds = sys.argv[1], float(sys.argv[2])
 with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
-    chans, n, end, subscribed = {}, 0, time.monotonic() + seconds, False
+    chans, subs, end = {}, {}, time.monotonic() + seconds
+    per, last = {}, {}
     while time.monotonic() < end:
         try:
             m = ws.recv(timeout=0.5)
         except TimeoutError:
             continue
         if isinstance(m, bytes):
-            n += m[0] == 1
+            if m[0] != 1:
+                continue
+            topic = subs.get(struct.unpack_from("<I", m, 1)[0])
+            if not topic or not topic.endswith("/telemetry"):
+                continue
+            cycle = json.loads(m[13:])["cycle"]
+            n, gaps = per.get(topic, (0, 0))
+            if topic in last and cycle > last[topic] + 1:
+                gaps += cycle - last[topic] - 1
+            last[topic] = cycle
+            per[topic] = (n + 1, gaps)
             continue
         m = json.loads(m)
         if m.get("op") == "advertise":
-            chans.update({c["id"]: c["topic"] for c in m["channels"]})
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": c} for i, c in enumerate(chans)]}))
-    print(n)
+            new = [c for c in m["channels"] if c["id"] not in chans]
+            chans.update({c["id"]: c["topic"] for c in new})
+            start = len(subs)
+            subs.update({start + i: c["topic"] for i, c in enumerate(new)})
+            ws.send(json.dumps({"op": "subscribe",
+                                "subscriptions": [{"id": start + i, "channelId": c["id"]} for i, c in enumerate(new)]}))
+    print(json.dumps(per))
 EOF
 }
 
+# The `sead.recording` counts of a finished MCAP recording.
+recording_counts() {
+    python3 - "$1" <<'EOF'
+import json, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+r = meta.get("sead.recording", {})
+n, first, last = (int(r.get(k, -1)) for k in ("telemetry_messages", "first_cycle", "last_cycle"))
+axes = len({c.topic for c in make_reader(open(sys.argv[1], "rb")).get_summary().channels.values()
+            if c.topic.endswith("/telemetry")})
+print(json.dumps({"recorded": n, "record_dropped": int(r.get("dropped_samples", -1)),
+                  "record_missing": (last - first + 1) * axes - n}))
+EOF
+}
+
+ctl() { "$root/target/release/seactl" --socket "$sock" "$@"; }
+
 run() { # case
     : >"$dir/sead.log"
+    rm -f "$dir/run.mcap"
     "$sead_bin" --config "$dir/sim.toml" >>"$dir/sead.log" 2>&1 &
-    local sead=$! bridge="" got=""
+    local sead=$! bridge="" got="{}" rec='{}'
     pids+=("$sead")
     for _ in $(seq 100); do [[ -S $sock ]] && status >/dev/null 2>&1 && break; sleep 0.1; done
-    if [[ $1 == bridge ]]; then
+    [[ $1 == record ]] && ctl record "$dir/run.mcap" >/dev/null
+    if [[ $1 != alone ]]; then
         "$bridge_bin" --config "$dir/bridge.toml" >"$dir/bridge.log" 2>&1 &
         bridge=$!
         pids+=("$bridge")
@@ -89,15 +131,22 @@ run() { # case
     fi
     local st
     st=$(status)
+    if [[ $1 == record ]]; then
+        ctl record stop >/dev/null
+        rec=$(recording_counts "$dir/run.mcap")
+    fi
     [[ -n $bridge ]] && { kill "$bridge"; wait "$bridge" 2>/dev/null || true; }
     kill "$sead"; wait "$sead" 2>/dev/null || true
     rm -f "$sock"
-    python3 -c "import json,sys; d=json.loads(sys.argv[1]); d['case']=sys.argv[2]; d['ws_messages']=int(sys.argv[3] or 0); print(json.dumps(d))" "$st" "$1" "${got:-0}"
+    python3 -c "
+import json, sys
+d = json.loads(sys.argv[1]); d['case'] = sys.argv[2]; d['ws'] = json.loads(sys.argv[3]); d.update(json.loads(sys.argv[4]))
+print(json.dumps(d))" "$st" "$1" "$got" "$rec"
 }
 
 results=()
 for r in $(seq "$rounds"); do
-    for c in alone bridge; do
+    for c in alone bridge record; do
         line=$(run "$c")
         results+=("$line")
         [[ $json == 1 ]] || echo "round $r: $line"
@@ -105,14 +154,23 @@ for r in $(seq "$rounds"); do
 done
 printf '%s\n' "${results[@]}" | python3 -c '
 import json, statistics, sys
+seconds = float(sys.argv[1])
 rows = [json.loads(l) for l in sys.stdin]
 out = {}
-for case in ("alone", "bridge"):
+for case in ("alone", "bridge", "record"):
     rs = [r for r in rows if r["case"] == case]
-    out[case] = {k: statistics.median(r[k] for r in rs) for k in ("wake_p99_us", "compute_p99_us")}
-    out[case]["wake_p99_runs"] = [r["wake_p99_us"] for r in rs]
-    out[case]["compute_p99_runs"] = [r["compute_p99_us"] for r in rs]
-    out[case]["telemetry_dropped"] = sum(r["telemetry_dropped"] for r in rs)
-out["bridge"]["ws_messages_per_s"] = [round(r["ws_messages"] / float(sys.argv[1])) for r in rows if r["case"] == "bridge"]
+    o = out[case] = {k: statistics.median(r[k] for r in rs) for k in ("wake_p99_us", "compute_p99_us")}
+    o["wake_p99_runs"] = [r["wake_p99_us"] for r in rs]
+    o["compute_p99_runs"] = [r["compute_p99_us"] for r in rs]
+    o["telemetry_dropped"] = sum(r["telemetry_dropped"] for r in rs)
+    o["missed_periods"] = sum(r["missed_periods"] for r in rs)
+    if case != "alone":
+        o["ws_axes"] = [len(r["ws"]) for r in rs]
+        o["ws_messages_per_s_per_axis"] = [sorted(round(n / seconds) for n, _ in r["ws"].values()) for r in rs]
+        o["ws_cycle_gaps"] = sum(g for r in rs for _, g in r["ws"].values())
+    if case == "record":
+        o["recorded_messages"] = [r["recorded"] for r in rs]
+        o["record_dropped"] = sum(r["record_dropped"] for r in rs)
+        o["record_missing"] = sum(r["record_missing"] for r in rs)
 print(json.dumps(out, indent=1))
 ' "$seconds"

@@ -492,6 +492,10 @@ pub struct TelemetryLine {
     /// The axis' index in the configuration (the MCAP topics' and the CSV's axis, the live view's channel).
     #[serde(default)]
     pub axis_index: usize,
+    /// The loop's cycle count: consecutive lines of one axis differ by the decimation; a larger step is
+    /// a sample lost on the way (a missed period skips `t_s`, not the cycle).
+    #[serde(default)]
+    pub cycle: u64,
     pub t_s: f64,
     pub ref_n: f64,
     pub force_n: f64,

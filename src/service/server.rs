@@ -491,6 +491,7 @@ pub fn telemetry_line(s: &Sample, axis: &str) -> TelemetryLine {
     TelemetryLine {
         axis: axis.to_string(),
         axis_index: s.axis.index(),
+        cycle: s.cycle,
         t_s: s.t_s,
         ref_n: s.ref_n,
         force_n: s.force_n,
