@@ -12,7 +12,7 @@ use crate::io::can::{Bus, BusError, BusEvent, Outbox};
 use crate::io::canopen::NodeId;
 use crate::io::canopen::sdo::ObjAddr;
 use crate::io::canopen::sdo_client::{SdoClient, SdoDone, SdoError};
-use crate::sim::od::{ObjectDictionary, OdDefaults, idx};
+use crate::sim::od::idx;
 
 /// A drive's 0x1018:1 and 0x1018:2.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,19 +31,11 @@ impl std::fmt::Display for Identity {
     }
 }
 
-/// The identity the project's simulated drive reports (from its object dictionary).
+/// The identity the project's simulated drive reports (`sim::od`'s 0x1018).
 pub fn simulator_identity() -> Identity {
-    let od = ObjectDictionary::new(&OdDefaults {
-        node_id: 1,
-        heartbeat_ms: 0,
-        rated_torque_mnm: 1,
-        rated_current_ma: 1,
-        max_torque_permille: 1000,
-        max_current_permille: 1000,
-    });
     Identity {
-        vendor_id: od.get(idx::IDENTITY, 1),
-        product_code: od.get(idx::IDENTITY, 2),
+        vendor_id: crate::sim::od::VENDOR_ID,
+        product_code: crate::sim::od::PRODUCT_CODE,
     }
 }
 
@@ -211,8 +203,21 @@ mod tests {
 
     #[test]
     fn the_simulator_may_be_enabled_on_start() {
+        use crate::sim::od::{ObjectDictionary, OdDefaults, idx};
+        let od = ObjectDictionary::new(&OdDefaults {
+            node_id: 1,
+            heartbeat_ms: 0,
+            rated_torque_mnm: 1,
+            rated_current_ma: 1,
+            max_torque_permille: 1000,
+            max_current_permille: 1000,
+        });
         let sim = simulator_identity();
-        assert_eq!(sim.product_code, 0x5EA0_0001, "sim::od's product code");
+        assert_eq!(
+            (sim.vendor_id, sim.product_code),
+            (od.get(idx::IDENTITY, 1), od.get(idx::IDENTITY, 2)),
+            "what the simulated drive's 0x1018 answers"
+        );
         ask(Some(sim)).expect("the simulator's identity is accepted");
     }
 

@@ -13,6 +13,11 @@ pub use crate::io::cia402::MODE_CST;
 /// Supported drive modes (0x6502): bit 9 = cyclic synchronous torque, the only mode this drive has.
 pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
 
+/// The simulated drive's 0x1018:1 vendor id: none registered (what `enable_on_start` recognises).
+pub const VENDOR_ID: u32 = 0;
+/// The simulated drive's 0x1018:2 product code.
+pub const PRODUCT_CODE: u32 = 0x5EA0_0001;
+
 /// Object indices the simulator itself reads or writes.
 pub mod idx {
     pub const DEVICE_TYPE: u16 = 0x1000;
@@ -176,10 +181,10 @@ impl ObjectDictionary {
             e(CONSUMER_HEARTBEAT, 1, Rw, 4, 0), // off until the master configures it
             e(HEARTBEAT_TIME, 0, Rw, 2, u32::from(d.heartbeat_ms)),
             e(IDENTITY, 0, Const, 1, 4),
-            e(IDENTITY, 1, Const, 4, 0), // vendor id: none registered
-            e(IDENTITY, 2, Const, 4, 0x5EA0_0001), // product code
+            e(IDENTITY, 1, Const, 4, VENDOR_ID),
+            e(IDENTITY, 2, Const, 4, PRODUCT_CODE),
             e(IDENTITY, 3, Const, 4, 0x0001_0000), // revision
-            e(IDENTITY, 4, Const, 4, 0), // serial
+            e(IDENTITY, 4, Const, 4, 0),           // serial
             e(RPDO1_COMM, 0, Const, 1, 2),
             e(RPDO1_COMM, 1, Rw, 4, 0x200 + id),
             e(RPDO1_COMM, 2, Rw, 1, 255), // asynchronous: applied on receipt
