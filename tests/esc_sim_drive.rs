@@ -177,14 +177,15 @@ fn sead_bring_up_sets_the_drive_limits_and_supervision() {
         panic!("not an EtherCAT config")
     };
     let setup = sead::service::ethercat::ethercat_setup(e, &settings);
-    let (group, index, _link) = run(
+    let (group, drives) = run(
         &wire,
         &clock,
         sead::io::ethercat::start::bring_up(&md, &setup, || clock.now()),
     )
     .expect("bring_up to OP");
     assert_eq!(wire.borrow().esc.al_state(), AlState::Op);
-    let sd = group.subdevice(&md, index).expect("the drive");
+    assert_eq!(drives.len(), 1);
+    let sd = group.subdevice(&md, drives[0].index).expect("the drive");
     // 0.15 Nm of 0.05 Nm rated: 3000 per mille, in both clamps (as the CAN path writes them).
     let permille = (settings.first().limits.torque_nm / settings.first().drive.rated_torque_nm
         * 1000.0)

@@ -1,4 +1,4 @@
-//! Service side. `bus.kind = "ethercat"`: the settings → [`EthercatSetup`], the MainDevice on the
+//! Service side. `bus.kind = "ethercat"`: the settings → [`EthercatSetup`] (one drive per axis), the MainDevice on the
 //! interface (`io::ethercat::raw`, driven by the thread that waits: this one at start-up, the loop's
 //! after), the start-up to OP before the loop starts, and the `sead-ecat-recovery` thread
 //! (`io::ethercat::recovery`); the one place `EthercatActuators` is built from the settings.
@@ -12,7 +12,9 @@ use crate::io::ethercat::clock::ethercat_now;
 use crate::io::ethercat::raw::{PduLink, RawSocket};
 use crate::io::ethercat::recovery::Recovery;
 use crate::io::ethercat::start::bring_up;
-use crate::io::ethercat::{EthercatActuators, EthercatSetup, Segment, StartError, SubDeviceSelect};
+use crate::io::ethercat::{
+    DriveSetup, EthercatActuators, EthercatSetup, Segment, StartError, SubDeviceSelect,
+};
 use crate::service::config::{EthercatSettings, Settings, SubDeviceAddress};
 
 /// Frames in flight at once (start-up has a few; the cycle one).
@@ -45,23 +47,32 @@ pub enum EthercatError {
     Start { iface: String, error: StartError },
 }
 
-/// What the EtherCAT start-up needs from the settings.
+/// What the EtherCAT start-up needs from the settings: each axis' drive (`e.subdevices` has one per
+/// axis, in the same order).
 pub fn ethercat_setup(e: &EthercatSettings, s: &Settings) -> EthercatSetup {
     EthercatSetup {
-        subdevice: match e.subdevice {
-            SubDeviceAddress::Position(p) => SubDeviceSelect::Position(p),
-            SubDeviceAddress::Alias(a) => SubDeviceSelect::Alias(a),
-        },
-        expected_rated_torque_nm: s.first().drive.rated_torque_nm,
-        torque_limit_nm: s.first().limits.torque_nm,
+        drives: s
+            .axes
+            .iter()
+            .zip(&e.subdevices)
+            .map(|(a, sd)| DriveSetup {
+                axis: a.name.clone(),
+                subdevice: match *sd {
+                    SubDeviceAddress::Position(p) => SubDeviceSelect::Position(p),
+                    SubDeviceAddress::Alias(a) => SubDeviceSelect::Alias(a),
+                },
+                expected_rated_torque_nm: a.drive.rated_torque_nm,
+                torque_limit_nm: a.limits.torque_nm,
+                transition_timeout_ns: a.drive.state_timeout.as_nanos() as u64,
+                sensor_layout: a.sensor.layout,
+                sensor_scaling: a.sensor.params,
+            })
+            .collect(),
         sm_watchdog: e.sm_watchdog,
         abort_connection_option: e.abort_connection_option,
         quick_stop_option: e.quick_stop_option,
         fault_reaction_option: e.fault_reaction_option,
         lost_cycles: e.lost_cycles,
-        transition_timeout_ns: s.first().drive.state_timeout.as_nanos() as u64,
-        sensor_layout: s.first().sensor.layout,
-        sensor_scaling: s.first().sensor.params,
         dc_sync0: e.dc_sync0.then_some(s.cycle.period),
         required_identity: s.cycle.enable_on_start.then(|| {
             let sim = crate::service::identity::simulator_identity();
@@ -102,8 +113,8 @@ pub fn main_device(
     Ok((md, PduLink::new(socket, tx, rx)))
 }
 
-/// The drive over EtherCAT, in OP and configured, ready for the loop; `now` (ns, monotonic) times the
-/// round trip.
+/// Every axis' drive over EtherCAT, in OP and configured, ready for the loop; `now` (ns, monotonic)
+/// times the round trip.
 pub fn ethercat_actuators(
     e: &EthercatSettings,
     settings: &Settings,
@@ -123,14 +134,21 @@ pub fn ethercat_actuators(
         iface: e.iface.clone(),
         error,
     };
-    let (group, index, link) = pdu
+    let (group, drives) = pdu
         .run(bring_up(md, &setup, ethercat_now), None, now)
         .ok_or(StartError::Timeout)
         .and_then(|r| r)
         .map_err(start_error)?;
+    let at: Vec<String> = settings
+        .axes
+        .iter()
+        .zip(&drives)
+        .map(|(a, d)| format!("{} = SubDevice {}", a.name, d.index))
+        .collect();
     tracing::info!(
-        "bus: EtherCAT on {} — SubDevice {index} in OP, cyclic synchronous torque",
-        e.iface
+        "bus: EtherCAT on {} — {} in OP, cyclic synchronous torque",
+        e.iface,
+        at.join(", ")
     );
     let recovery = Recovery::spawn(md, e.state_timeout, now).map_err(EthercatError::Recovery)?;
     Ok(EthercatActuators::new(
@@ -138,10 +156,9 @@ pub fn ethercat_actuators(
             md,
             pdu,
             group,
-            index,
+            drives,
         },
         recovery,
-        link,
         now,
         e.pdu_timeout,
         e.state_timeout,

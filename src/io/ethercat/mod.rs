@@ -1,17 +1,20 @@
-//! 1 kHz path (the cycle) and start-up (`start`). EtherCAT as an [`ActuatorIo`]: one CiA 402 drive in
-//! cyclic synchronous torque with the sensor board's values mapped into its inputs, through ethercrab's
-//! MainDevice. A cycle: `begin_cycle` exchanges the process data once (one LRW with the AL status read in
-//! the same frame: the outputs written by the previous `end_cycle` go out, the inputs come back) and gives
-//! them to the sans-IO [`link::DriveLink`]; `end_cycle` writes the next outputs into the image.
+//! 1 kHz path (the cycle) and start-up (`start`). EtherCAT as an [`ActuatorIo`]: one CiA 402 drive per
+//! axis in cyclic synchronous torque with its sensor board's values mapped into its inputs, all on one
+//! segment (one group) through ethercrab's MainDevice. A cycle: `begin_cycle` exchanges the process data
+//! of every drive at once (one LRW for the whole image with the AL status read in the same frame: the
+//! outputs written by the previous `end_cycle` go out, the inputs come back) and gives each drive's part
+//! to its sans-IO [`link::DriveLink`]; `end_cycle` writes every axis' next outputs into the image.
 //!
 //! Who owns the group (ethercrab's typestate, consumed by state changes): [`start::bring_up`] (service
 //! side, before the loop) owns it through INIT → PRE-OP (CoE configuration) → SAFE-OP → OP and hands the
 //! OP group with its PDU link ([`SegmentIo`]) to [`EthercatActuators`], which the loop thread owns from
-//! then on. When the drive's AL state, read in every exchange, is not OP, the loop latches the fault
-//! (zero torque) and hands the `SegmentIo` to the `sead-ecat-recovery` thread ([`recovery`]), which
-//! brings the segment back to OP and hands it back; the loop takes it at a cycle boundary. Dropping
+//! then on. When any drive's AL state, read in every exchange, is not OP, its link latches the fault
+//! (zero torque; the other drives see the working counter short, and then the segment away, so every
+//! axis latches a fault of its own besides the group policy) and the loop hands the `SegmentIo` to the
+//! `sead-ecat-recovery` thread ([`recovery`]), which brings the whole segment back to OP and hands it
+//! back; the loop takes it at a cycle boundary. Dropping
 //! `EthercatActuators` (after the loop's safe stop) takes the segment back from wherever it is, sends
-//! zero torque with the drive disabled and takes the segment back to INIT.
+//! zero torque with every drive disabled and takes the segment back to INIT.
 //!
 //! Architecture invariant: no SDO and no state change on the loop thread while the loop runs; the cycle
 //! allocates nothing of its own and takes no lock (the handover is an atomic pointer swap).
@@ -28,24 +31,24 @@ use core::time::Duration;
 use ethercrab::subdevice_group::{HasDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
-use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport};
-use link::{DriveLink, Exchange};
+use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport, MAX_AXES};
+use link::Exchange;
 use raw::{PduLink, TxRxStats};
 use recovery::Recovery;
 pub use recovery::SegmentIo;
 
 pub use link::{EcatFault, LinkConfig, LinkStats};
-pub use start::{EthercatSetup, StartError, SubDeviceSelect};
+pub use start::{AxisDrive, DriveSetup, EthercatSetup, StartError, SubDeviceSelect};
 
 /// SubDevices one segment may have.
 pub const MAX_SUBDEVICES: usize = 8;
-/// Bytes of the segment's process-data image.
-pub const MAX_PDI: usize = 128;
+/// Bytes of the segment's process-data image (`MAX_AXES` drives of sead's mapping take 168).
+pub const MAX_PDI: usize = 256;
 
 /// The group in OP, as the loop drives it (with a DC reference clock; SYNC0 if `dc_sync0`).
 pub type OpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, HasDc>;
 
-/// One drive on an EtherCAT segment: one axis.
+/// The drives of one EtherCAT segment, one per axis.
 pub struct EthercatActuators {
     md: &'static MainDevice<'static>,
     /// `None` while the recovery thread has it (or after shut-down).
@@ -53,9 +56,8 @@ pub struct EthercatActuators {
     recovery: Recovery,
     /// The link's counts when it was last here.
     frame_stats: TxRxStats,
-    /// The drive's index in the group.
-    index: usize,
-    link: DriveLink,
+    /// Per axis (fixed at `new`): its drive's index in the group and its link.
+    drives: Vec<AxisDrive>,
     now: fn() -> u64,
     /// When this cycle's inputs came back (input-to-command).
     inputs_at_ns: Option<u64>,
@@ -66,22 +68,22 @@ pub struct EthercatActuators {
     cycle_timeout_ns: u64,
 }
 
-/// The segment in OP as start-up hands it over: the MainDevice, its PDU link, the group and the drive's
-/// index in it.
+/// The segment in OP as start-up hands it over: the MainDevice, its PDU link, the group and each axis'
+/// drive in it.
 pub struct Segment {
     pub md: &'static MainDevice<'static>,
     pub pdu: PduLink,
     pub group: OpGroup,
-    pub index: usize,
+    pub drives: Vec<AxisDrive>,
 }
 
 impl EthercatActuators {
     /// `now`: the monotonic clock (ns), to bound the exchange (`cycle_timeout`) and to time it. The one
-    /// allocation: the box the segment's IO travels in between the loop and `recovery`.
+    /// allocation: the box the segment's IO travels in between the loop and `recovery`. At most
+    /// `MAX_AXES` drives (more are not served).
     pub fn new(
         segment: Segment,
         recovery: Recovery,
-        link: DriveLink,
         now: fn() -> u64,
         cycle_timeout: Duration,
         state_timeout: Duration,
@@ -90,15 +92,15 @@ impl EthercatActuators {
             md,
             pdu,
             group,
-            index,
+            mut drives,
         } = segment;
+        drives.truncate(MAX_AXES);
         Self {
             md,
             io: Some(Box::new(SegmentIo { group, pdu })),
             recovery,
             frame_stats: TxRxStats::default(),
-            index,
-            link,
+            drives,
             now,
             inputs_at_ns: None,
             last_round_trip_ns: 0,
@@ -107,13 +109,26 @@ impl EthercatActuators {
         }
     }
 
-    /// The EtherCAT-level fault behind the neutral one.
+    /// The first axis' EtherCAT-level fault behind the neutral one.
     pub fn fault(&self) -> Option<EcatFault> {
-        self.link.fault()
+        self.axis_fault(Axis::FIRST)
     }
 
+    /// An axis' EtherCAT-level fault (`None` for an axis it does not have).
+    pub fn axis_fault(&self, axis: Axis) -> Option<EcatFault> {
+        self.drives.get(axis.index()).and_then(|d| d.link.fault())
+    }
+
+    /// The first axis' link counts (the working counter and frames are the segment's, the same on every
+    /// axis).
     pub fn stats(&self) -> LinkStats {
-        self.link.stats()
+        self.axis_stats(Axis::FIRST)
+    }
+
+    pub fn axis_stats(&self, axis: Axis) -> LinkStats {
+        self.drives
+            .get(axis.index())
+            .map_or_else(LinkStats::default, |d| d.link.stats())
     }
 
     /// Frames sent, received, and late replies dropped (as of the latest cycle the segment was here).
@@ -138,10 +153,12 @@ impl EthercatActuators {
         self.last_round_trip_ns
     }
 
-    /// One exchange; `Some(in_op)` from a reply.
+    /// One exchange for every drive; `Some(every drive in OP)` from a reply.
     fn exchange(&mut self) -> Option<bool> {
         let Some(io) = self.io.as_deref_mut() else {
-            self.link.on_exchange(Exchange::Away);
+            for d in &mut self.drives {
+                d.link.on_exchange(Exchange::Away);
+            }
             return None;
         };
         let SegmentIo { group, pdu } = io;
@@ -155,23 +172,29 @@ impl EthercatActuators {
         self.last_round_trip_ns = t1.saturating_sub(t0);
         let Some(Ok(resp)) = r else {
             self.inputs_at_ns = None;
-            self.link.on_exchange(Exchange::Lost);
+            for d in &mut self.drives {
+                d.link.on_exchange(Exchange::Lost);
+            }
             return None;
         };
         self.inputs_at_ns = Some(t1);
-        let in_op = resp.subdevice_states.get(self.index) == Some(&SubDeviceState::Op);
-        match group.subdevice(self.md, self.index) {
-            Ok(sd) => {
-                let io = sd.io_raw();
-                self.link.on_exchange(Exchange::Reply {
-                    working_counter: resp.working_counter,
-                    in_op,
-                    inputs: io.inputs(),
-                });
+        let mut all_op = true;
+        for d in &mut self.drives {
+            let in_op = resp.subdevice_states.get(d.index) == Some(&SubDeviceState::Op);
+            all_op &= in_op;
+            match group.subdevice(self.md, d.index) {
+                Ok(sd) => {
+                    let io = sd.io_raw();
+                    d.link.on_exchange(Exchange::Reply {
+                        working_counter: resp.working_counter,
+                        in_op,
+                        inputs: io.inputs(),
+                    });
+                }
+                Err(_) => d.link.on_exchange(Exchange::Lost),
             }
-            Err(_) => self.link.on_exchange(Exchange::Lost),
         }
-        Some(in_op)
+        Some(all_op)
     }
 
     /// At the cycle boundary: the segment back from the recovery thread if it is done.
@@ -183,7 +206,7 @@ impl EthercatActuators {
         }
     }
 
-    /// The drive is not in OP: the segment goes to the recovery thread (the fault is latched already).
+    /// A drive is not in OP: the segment goes to the recovery thread (the faults are latched already).
     fn hand_over(&mut self) {
         if let Some(io) = self.io.take() {
             self.frame_stats = io.pdu.stats();
@@ -193,45 +216,50 @@ impl EthercatActuators {
     }
 
     fn write_outputs(&mut self, now_ns: u64) {
-        match self
-            .io
-            .as_ref()
-            .map(|io| io.group.subdevice(self.md, self.index))
-        {
-            Some(Ok(sd)) => {
-                let mut io = sd.io_raw_mut();
-                self.link.fill_outputs(now_ns, io.outputs());
+        for d in &mut self.drives {
+            match self
+                .io
+                .as_ref()
+                .map(|io| io.group.subdevice(self.md, d.index))
+            {
+                Some(Ok(sd)) => {
+                    let mut io = sd.io_raw_mut();
+                    d.link.fill_outputs(now_ns, io.outputs());
+                }
+                _ => d.link.fill_outputs(now_ns, &mut [0u8; pdo::OUTPUT_BYTES]),
             }
-            _ => self
-                .link
-                .fill_outputs(now_ns, &mut [0u8; pdo::OUTPUT_BYTES]),
         }
     }
 
-    /// Zero torque, drive disabled, segment to INIT (after the loop stopped; blocking).
+    /// Zero torque, every drive disabled, segment to INIT (after the loop stopped; blocking).
     pub fn shut_down(&mut self) {
         let Some(io) = self.io.take().or_else(|| self.recovery.stop()) else {
             return;
         };
-        let s = self.link.stats();
+        // The working counter and the frames are the segment's (the same on every axis); not in OP is
+        // the sum over the drives.
+        let s = self.stats();
+        let not_op: u64 = self.drives.iter().map(|d| d.link.stats().not_op).sum();
         let (recoveries, failed) = self.recovery.counts();
         tracing::info!(
-            "EtherCAT: {} exchanges, {} working-counter errors, {} lost, {} not in OP, {} cycles away, {recoveries} recoveries ({failed} failed attempts)",
+            "EtherCAT: {} drives, {} exchanges, {} working-counter errors, {} lost, {not_op} not in OP, {} cycles away, {recoveries} recoveries ({failed} failed attempts)",
+            self.drives.len(),
             s.exchanges,
             s.wrong_wkc,
             s.lost,
-            s.not_op,
             s.away
         );
         let SegmentIo { group, mut pdu } = *io;
         let md = self.md;
-        if let Ok(sd) = group.subdevice(md, self.index) {
-            let mut io = sd.io_raw_mut();
-            let off = pdo::Outputs {
-                controlword: crate::io::cia402::Command::DisableVoltage.controlword(),
-                target_torque: 0,
-            };
-            let _ = off.encode(io.outputs());
+        for d in &self.drives {
+            if let Ok(sd) = group.subdevice(md, d.index) {
+                let mut io = sd.io_raw_mut();
+                let off = pdo::Outputs {
+                    controlword: crate::io::cia402::Command::DisableVoltage.controlword(),
+                    target_torque: 0,
+                };
+                let _ = off.encode(io.outputs());
+            }
         }
         let now = self.now;
         for _ in 0..3 {
@@ -249,7 +277,9 @@ impl EthercatActuators {
             now,
         );
         match r {
-            Some(Ok(_)) => tracing::info!("EtherCAT: zero torque, drive disabled, segment in INIT"),
+            Some(Ok(_)) => {
+                tracing::info!("EtherCAT: zero torque, drives disabled, segment in INIT")
+            }
             Some(Err(e)) => {
                 tracing::warn!("EtherCAT: segment not back to INIT ({e}; timeout {timeout:?})")
             }
@@ -266,13 +296,13 @@ impl Drop for EthercatActuators {
 
 impl ActuatorIo for EthercatActuators {
     fn axes(&self) -> usize {
-        1
+        self.drives.len()
     }
 
     fn begin_cycle(&mut self, _now_ns: u64) -> LinkReport {
         // A lost frame is not a link error by itself: `DriveLink` latches one after
-        // `ethercat.lost_cycles` in a row. A drive out of OP is latched by `DriveLink` and recovered
-        // off this thread.
+        // `ethercat.lost_cycles` in a row. A drive out of OP is latched by its `DriveLink` and the
+        // segment recovered off this thread.
         self.take_back();
         if self.exchange() == Some(false) {
             self.hand_over();
@@ -284,16 +314,14 @@ impl ActuatorIo for EthercatActuators {
     }
 
     fn feedback(&self, axis: Axis) -> &Feedback {
-        if axis == Axis::FIRST {
-            self.link.feedback()
-        } else {
-            &Feedback::DISCONNECTED
-        }
+        self.drives
+            .get(axis.index())
+            .map_or(&Feedback::DISCONNECTED, |d| d.link.feedback())
     }
 
     fn set_command(&mut self, axis: Axis, command: DriveCommand) {
-        if axis == Axis::FIRST {
-            self.link.set_command(command);
+        if let Some(d) = self.drives.get_mut(axis.index()) {
+            d.link.set_command(command);
         }
     }
 

@@ -1,5 +1,6 @@
-//! Start-up, on the service side before the loop (never on the loop thread): scan the segment, find the
-//! drive (position or station alias), configure it over CoE in PRE-OP (0x6060 = 10 CST checked through
+//! Start-up, on the service side before the loop (never on the loop thread): scan the segment, find each
+//! axis' drive (position or station alias; two axes on one SubDevice or an axis without one is an error
+//! naming the axis), configure each over CoE in PRE-OP (0x6060 = 10 CST checked through
 //! 0x6061, 0x6076 read and checked against the configuration as the CAN path does, the torque and current
 //! limits 0x6072 / 0x6073 written and read back, 0x6007 / 0x605A / 0x605E), set its SyncManager watchdog (0x0400 / 0x0420), check the process
 //! data against sead's mapping, then distributed clocks (SYNC0 at sead's period, `dc_sync0`) and SAFE-OP →
@@ -8,14 +9,17 @@
 use core::time::Duration;
 
 use ethercrab::error::Error;
-use ethercrab::subdevice_group::DcConfiguration;
-use ethercrab::{DcSync, MainDevice};
+use ethercrab::subdevice_group::{DcConfiguration, PreOp};
+use ethercrab::{DcSync, DefaultLock, MainDevice, SubDeviceGroup};
 
 use super::link::{DriveLink, LinkConfig};
 use super::pdo::{INPUT_BYTES, OUTPUT_BYTES};
 use super::{MAX_PDI, MAX_SUBDEVICES, OpGroup};
 use crate::io::cia402::{MODE_CST, obj};
 use crate::io::sensor::{SensorDecoder, SensorLayout, SensorParamError, SensorScaling};
+
+/// The group as the scan leaves it.
+type PreOpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOp>;
 
 /// Which SubDevice is the drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,22 +28,31 @@ pub enum SubDeviceSelect {
     Alias(u16),
 }
 
-/// Everything the EtherCAT start-up needs, validated by the configuration layer.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EthercatSetup {
+/// One axis' drive on the segment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DriveSetup {
+    /// The axis' name, for the errors.
+    pub axis: String,
     pub subdevice: SubDeviceSelect,
     /// The rated torque 0x6076 must be this (in whole mNm).
     pub expected_rated_torque_nm: f64,
     /// Written to 0x6072 in per mille of 0x6076 (rounded up): the drive's own clamp.
     pub torque_limit_nm: f64,
+    pub transition_timeout_ns: u64,
+    pub sensor_layout: SensorLayout,
+    pub sensor_scaling: SensorScaling,
+}
+
+/// Everything the EtherCAT start-up needs, validated by the configuration layer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EthercatSetup {
+    /// One per axis, in the axes' order (at most `MAX_AXES`).
+    pub drives: Vec<DriveSetup>,
     pub sm_watchdog: Duration,
     pub abort_connection_option: i16,
     pub quick_stop_option: i16,
     pub fault_reaction_option: i16,
     pub lost_cycles: u32,
-    pub transition_timeout_ns: u64,
-    pub sensor_layout: SensorLayout,
-    pub sensor_scaling: SensorScaling,
     /// `enable_on_start`: the drive's identity 0x1018:1/2 (vendor, product) must be this one, the
     /// project's simulator's; `None`: not checked.
     pub required_identity: Option<(u32, u32)>,
@@ -48,9 +61,17 @@ pub struct EthercatSetup {
     pub dc_sync0: Option<Duration>,
 }
 
-/// Why the drive could not be brought to OP.
+/// Why the drives could not be brought to OP.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
+    /// A problem of one axis' drive.
+    #[error("axis {axis}: {error}")]
+    Axis {
+        axis: String,
+        error: Box<StartError>,
+    },
+    #[error("SubDevice {index} is axis {other}'s drive already")]
+    SameSubDevice { index: usize, other: String },
     #[error("scanning the segment: {0}")]
     Scan(Error),
     #[error("no SubDevice at position {position} (the segment has {found})")]
@@ -107,31 +128,138 @@ const DC_SETTLE_FRAMES: usize = 100;
 /// SYNC0's first pulse, after its configuration (rounded to a whole period by ethercrab).
 const SYNC0_START_DELAY: Duration = Duration::from_millis(100);
 
-/// Scan, configure and take the drive to OP. Returns the group in OP, the drive's index in it and its
-/// cyclic link (the rated torque as read).
+/// One axis' drive as start-up leaves it: its index in the group and its cyclic link (the rated torque
+/// as read).
+pub struct AxisDrive {
+    pub index: usize,
+    pub link: DriveLink,
+}
+
+fn for_axis(axis: &str) -> impl FnOnce(StartError) -> StartError + '_ {
+    move |error| StartError::Axis {
+        axis: axis.to_string(),
+        error: Box::new(error),
+    }
+}
+
+/// Scan, configure and take every axis' drive to OP. Returns the group in OP and, per axis, its drive.
 pub async fn bring_up(
     md: &MainDevice<'_>,
     setup: &EthercatSetup,
     now: impl Fn() -> u64 + Copy,
-) -> Result<(OpGroup, usize, DriveLink), StartError> {
-    let sensors = SensorDecoder::new(setup.sensor_layout, setup.sensor_scaling)?;
+) -> Result<(OpGroup, Vec<AxisDrive>), StartError> {
     let mut group = md
         .init_single_group::<MAX_SUBDEVICES, MAX_PDI>(now)
         .await
         .map_err(StartError::Scan)?;
-    let index = match setup.subdevice {
-        SubDeviceSelect::Position(p) if usize::from(p) < group.len() => usize::from(p),
-        SubDeviceSelect::Position(position) => {
-            return Err(StartError::NoSuchPosition {
-                position,
-                found: group.len(),
-            });
+    let mut found: Vec<(usize, f64)> = Vec::with_capacity(setup.drives.len());
+    for d in &setup.drives {
+        let index = find(md, &group, d).map_err(for_axis(&d.axis))?;
+        if let Some(other) = found
+            .iter()
+            .position(|(i, _)| *i == index)
+            .map(|k| setup.drives[k].axis.clone())
+        {
+            return Err(for_axis(&d.axis)(StartError::SameSubDevice {
+                index,
+                other,
+            }));
         }
+        let rated_nm = configure(md, &mut group, index, d, setup)
+            .await
+            .map_err(for_axis(&d.axis))?;
+        found.push((index, rated_nm));
+    }
+    if setup.dc_sync0.is_some() {
+        for (d, (index, _)) in setup.drives.iter().zip(&found) {
+            let drive = group.subdevice(md, *index).map_err(StartError::Scan)?;
+            if !drive.dc_support().any() {
+                return Err(for_axis(&d.axis)(StartError::NoDcSupport));
+            }
+        }
+        for mut sd in group.iter_mut(md) {
+            if sd.dc_support().any() {
+                sd.set_dc_sync(DcSync::Sync0);
+            }
+        }
+    }
+    let period = setup.dc_sync0.unwrap_or(Duration::from_millis(1));
+    let dc = |error| StartError::Dc { period, error };
+    let group = group.into_pre_op_pdi(md).await.map_err(StartError::Op)?;
+    // Let the clocks settle before SYNC0 starts (ethercrab's static sync ran at init).
+    for _ in 0..DC_SETTLE_FRAMES {
+        group.tx_rx_sync_system_time(md).await.map_err(dc)?;
+    }
+    // Without SYNC0 (no SubDevice asked for it) this writes nothing: only the typestate.
+    let group = group
+        .configure_dc_sync(
+            md,
+            DcConfiguration {
+                start_delay: SYNC0_START_DELAY,
+                sync0_period: period,
+                sync0_shift: Duration::ZERO,
+            },
+        )
+        .await
+        .map_err(dc)?;
+    let group = group.into_safe_op(md).await.map_err(StartError::Op)?;
+    let group = group.into_op(md).await.map_err(StartError::Op)?;
+    // The whole segment's count: every SubDevice in the one LRW, ours or not.
+    let mut expected_wkc = 0u16;
+    for sd in group.iter(md) {
+        let io = sd.io_raw();
+        expected_wkc += if io.outputs().is_empty() { 0 } else { 2 };
+        expected_wkc += if io.inputs().is_empty() { 0 } else { 1 };
+    }
+    let mut drives = Vec::with_capacity(found.len());
+    for (d, (index, rated_torque_nm)) in setup.drives.iter().zip(found) {
+        {
+            let sd = group.subdevice(md, index).map_err(StartError::Op)?;
+            let io = sd.io_raw();
+            let (inputs, outputs) = (io.inputs().len(), io.outputs().len());
+            if inputs < INPUT_BYTES || outputs < OUTPUT_BYTES {
+                return Err(for_axis(&d.axis)(StartError::Mapping { inputs, outputs }));
+            }
+        }
+        let sensors = SensorDecoder::new(d.sensor_layout, d.sensor_scaling)
+            .map_err(|e| for_axis(&d.axis)(e.into()))?;
+        let link = DriveLink::new(
+            LinkConfig {
+                rated_torque_nm,
+                expected_wkc,
+                lost_cycles: setup.lost_cycles,
+                transition_timeout_ns: d.transition_timeout_ns,
+            },
+            sensors,
+        );
+        drives.push(AxisDrive { index, link });
+    }
+    Ok((group, drives))
+}
+
+/// The group index of an axis' drive.
+fn find(md: &MainDevice<'_>, group: &PreOpGroup, d: &DriveSetup) -> Result<usize, StartError> {
+    match d.subdevice {
+        SubDeviceSelect::Position(p) if usize::from(p) < group.len() => Ok(usize::from(p)),
+        SubDeviceSelect::Position(position) => Err(StartError::NoSuchPosition {
+            position,
+            found: group.len(),
+        }),
         SubDeviceSelect::Alias(alias) => group
             .iter(md)
             .position(|sd| sd.alias_address() == alias)
-            .ok_or(StartError::NoSuchAlias { alias })?,
-    };
+            .ok_or(StartError::NoSuchAlias { alias }),
+    }
+}
+
+/// One drive's CoE configuration in PRE-OP and its SM watchdog; returns its rated torque (Nm).
+async fn configure(
+    md: &MainDevice<'_>,
+    group: &mut PreOpGroup,
+    index: usize,
+    d: &DriveSetup,
+    setup: &EthercatSetup,
+) -> Result<f64, StartError> {
     let rated_nm;
     {
         let sd = group.subdevice(md, index).map_err(StartError::Scan)?;
@@ -161,7 +289,7 @@ pub async fn bring_up(
             .sdo_read(obj::RATED_TORQUE, 0)
             .await
             .map_err(sdo(obj::RATED_TORQUE, 0))?;
-        let expected_mnm = (setup.expected_rated_torque_nm * 1000.0).round() as u32;
+        let expected_mnm = (d.expected_rated_torque_nm * 1000.0).round() as u32;
         if got_mnm == 0 || got_mnm != expected_mnm {
             return Err(StartError::RatedTorque {
                 got_mnm,
@@ -169,7 +297,7 @@ pub async fn bring_up(
             });
         }
         rated_nm = f64::from(got_mnm) / 1000.0;
-        let max_torque = (setup.torque_limit_nm / rated_nm * 1000.0)
+        let max_torque = (d.torque_limit_nm / rated_nm * 1000.0)
             .ceil()
             .clamp(1.0, f64::from(u16::MAX)) as u16;
         // The drive's own clamps, as the CAN path sets them: max torque 0x6072 and max current 0x6073,
@@ -201,60 +329,5 @@ pub async fn bring_up(
                 .map_err(|error| StartError::Watchdog { register, error })?;
         }
     }
-    if setup.dc_sync0.is_some() {
-        let drive = group.subdevice(md, index).map_err(StartError::Scan)?;
-        if !drive.dc_support().any() {
-            return Err(StartError::NoDcSupport);
-        }
-        for mut sd in group.iter_mut(md) {
-            if sd.dc_support().any() {
-                sd.set_dc_sync(DcSync::Sync0);
-            }
-        }
-    }
-    let period = setup.dc_sync0.unwrap_or(Duration::from_millis(1));
-    let dc = |error| StartError::Dc { period, error };
-    let group = group.into_pre_op_pdi(md).await.map_err(StartError::Op)?;
-    // Let the clocks settle before SYNC0 starts (ethercrab's static sync ran at init).
-    for _ in 0..DC_SETTLE_FRAMES {
-        group.tx_rx_sync_system_time(md).await.map_err(dc)?;
-    }
-    // Without SYNC0 (no SubDevice asked for it) this writes nothing: only the typestate.
-    let group = group
-        .configure_dc_sync(
-            md,
-            DcConfiguration {
-                start_delay: SYNC0_START_DELAY,
-                sync0_period: period,
-                sync0_shift: Duration::ZERO,
-            },
-        )
-        .await
-        .map_err(dc)?;
-    let group = group.into_safe_op(md).await.map_err(StartError::Op)?;
-    let group = group.into_op(md).await.map_err(StartError::Op)?;
-    let mut expected_wkc = 0u16;
-    for sd in group.iter(md) {
-        let io = sd.io_raw();
-        expected_wkc += if io.outputs().is_empty() { 0 } else { 2 };
-        expected_wkc += if io.inputs().is_empty() { 0 } else { 1 };
-    }
-    {
-        let sd = group.subdevice(md, index).map_err(StartError::Op)?;
-        let io = sd.io_raw();
-        let (inputs, outputs) = (io.inputs().len(), io.outputs().len());
-        if inputs < INPUT_BYTES || outputs < OUTPUT_BYTES {
-            return Err(StartError::Mapping { inputs, outputs });
-        }
-    }
-    let link = DriveLink::new(
-        LinkConfig {
-            rated_torque_nm: rated_nm,
-            expected_wkc,
-            lost_cycles: setup.lost_cycles,
-            transition_timeout_ns: setup.transition_timeout_ns,
-        },
-        sensors,
-    );
-    Ok((group, index, link))
+    Ok(rated_nm)
 }

@@ -52,7 +52,8 @@ impl Checker<'_> {
                 .map_err(|e| named(&name, e))?;
             axes.push(axis);
         }
-        let settings = self.settings(&raw, axes)?;
+        let mut settings = self.settings(&raw, axes)?;
+        self.ethercat_axes(&raw, &mut settings)?;
         self.group_fits(&settings)?;
         Ok(settings)
     }
@@ -86,6 +87,8 @@ impl Checker<'_> {
         for (key, value) in axis {
             match (key.as_str(), value) {
                 ("name", _) => {}
+                // The axis' SubDevice: read by `ethercat_axes`.
+                (k, _) if super::ethercat::AXIS_KEYS.contains(&k) => {}
                 ("node_id", v) => set(&mut merged, "drive", "node_id", v.clone()),
                 ("sensor_frame_id", v) => set(&mut merged, "sensor", "frame_id", v.clone()),
                 (table, toml::Value::Table(keys)) if AXIS_TABLES.contains(&table) => {
@@ -105,7 +108,7 @@ impl Checker<'_> {
                     return Err(ConfigError::Syntax {
                         line: None,
                         message: format!(
-                            "unknown key `{other}` in [[axis]]: expected name, node_id, sensor_frame_id or one of the tables {AXIS_TABLES:?}"
+                            "unknown key `{other}` in [[axis]]: expected name, node_id, sensor_frame_id, ethercat_position, ethercat_alias or one of the tables {AXIS_TABLES:?}"
                         ),
                     });
                 }
@@ -120,15 +123,8 @@ impl Checker<'_> {
     }
 
     /// Across axes: unique names, node ids and sensor frames, no two users of one COB-ID (the master's
-    /// heartbeat and SYNC included), and the transports that take several axes.
+    /// heartbeat and SYNC included; CAN only: EtherCAT's SubDevices are checked by `ethercat_axes`).
     fn group_fits(&self, s: &Settings) -> Result<(), ConfigError> {
-        if matches!(s.bus, BusSettings::Ethercat(_)) && s.axes.len() > 1 {
-            return Err(self.invalid(
-                "axis",
-                s.axes.len(),
-                "not yet: several axes over EtherCAT are not supported; use bus.kind = \"sim\" or \"socketcan\"",
-            ));
-        }
         for (i, a) in s.axes.iter().enumerate() {
             if let Some(b) = s.axes[..i].iter().find(|b| b.name == a.name) {
                 return Err(self.invalid(
@@ -137,6 +133,9 @@ impl Checker<'_> {
                     format!("duplicate: {} is named twice", b.name),
                 ));
             }
+        }
+        if matches!(s.bus, BusSettings::Ethercat(_)) {
+            return Ok(());
         }
         // Every COB-ID on the bus and who uses it.
         let master = s.first().drive.master_node_id;
@@ -194,7 +193,7 @@ impl Checker<'_> {
     }
 }
 
-fn named(axis: &str, e: ConfigError) -> ConfigError {
+pub(super) fn named(axis: &str, e: ConfigError) -> ConfigError {
     ConfigError::Axis {
         axis: axis.to_string(),
         source: Box::new(e),

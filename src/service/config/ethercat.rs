@@ -1,6 +1,7 @@
 //! Service side. The `[ethercat]` table (`bus.kind = "ethercat"`): the interface, which SubDevice is the
 //! drive, the SyncManager watchdog, the PDU timeout of the cyclic exchange and the CiA 402 objects written
-//! in PRE-OP. Validated into [`EthercatSettings`]; names no ethercrab type.
+//! in PRE-OP; with `[[axis]]` tables each axis' SubDevice (`ethercat_position` or `ethercat_alias`, unique
+//! across axes). Validated into [`EthercatSettings`]; names no ethercrab type.
 
 use std::time::Duration;
 
@@ -38,7 +39,8 @@ pub enum SubDeviceAddress {
 #[derive(Clone, Debug, PartialEq)]
 pub struct EthercatSettings {
     pub iface: String,
-    pub subdevice: SubDeviceAddress,
+    /// Each axis' drive, in the order of the axes (one for a file without `[[axis]]`).
+    pub subdevices: Vec<SubDeviceAddress>,
     /// Process-data watchdog of the SubDevice (SM2): no outputs for this long and it leaves OP with zero
     /// torque on its own.
     pub sm_watchdog: Duration,
@@ -154,7 +156,7 @@ impl Checker<'_> {
         )?;
         Ok(Some(EthercatSettings {
             iface: t.iface.clone(),
-            subdevice,
+            subdevices: vec![subdevice],
             sm_watchdog: Duration::from_secs_f64(wd_ms / 1e3),
             pdu_timeout: Duration::from_micros(u64::from(pdu_us)),
             lost_cycles: self.count("ethercat.lost_cycles", t.lost_cycles.unwrap_or(2), 1, 100)?,
@@ -186,6 +188,116 @@ impl Checker<'_> {
     }
 }
 
+/// An `[[axis]]`'s own SubDevice keys.
+pub(super) const AXIS_KEYS: [&str; 2] = ["ethercat_position", "ethercat_alias"];
+
+impl Checker<'_> {
+    /// With `[[axis]]` tables on EtherCAT: each axis' SubDevice (its `ethercat_position` or
+    /// `ethercat_alias`; a single `[[axis]]` may use the `[ethercat]` table's), none twice. On another bus
+    /// the keys are refused.
+    pub(super) fn ethercat_axes(
+        &self,
+        raw: &file::File,
+        settings: &mut super::Settings,
+    ) -> Result<(), ConfigError> {
+        let names: Vec<String> = settings.axes.iter().map(|a| a.name.clone()).collect();
+        let super::BusSettings::Ethercat(e) = &mut settings.bus else {
+            for (i, t) in raw.axis.iter().enumerate() {
+                if let Some(key) = AXIS_KEYS.iter().find(|k| t.contains_key(**k)) {
+                    let c = Checker {
+                        axis: Some(i),
+                        ..*self
+                    };
+                    return Err(super::axes::named(
+                        &names[i],
+                        c.invalid(
+                            key,
+                            t[*key].clone(),
+                            "is for bus.kind = \"ethercat\" (the drive's SubDevice on the segment)",
+                        ),
+                    ));
+                }
+            }
+            return Ok(());
+        };
+        if raw.axis.is_empty() {
+            return Ok(());
+        }
+        let top = raw.ethercat.as_ref();
+        let top_given = top.is_some_and(|t| t.position.is_some() || t.alias.is_some());
+        if top_given && raw.axis.len() > 1 {
+            let key = if top.is_some_and(|t| t.alias.is_some()) {
+                "ethercat.alias"
+            } else {
+                "ethercat.position"
+            };
+            return Err(self.invalid(
+                key,
+                "(given)",
+                format!(
+                    "is the drive of a one-axis file; with {} [[axis]] tables give each its ethercat_position or ethercat_alias",
+                    raw.axis.len()
+                ),
+            ));
+        }
+        let mut subdevices = Vec::with_capacity(raw.axis.len());
+        for (i, t) in raw.axis.iter().enumerate() {
+            let c = Checker {
+                axis: Some(i),
+                ..*self
+            };
+            let int = |key: &'static str| -> Result<Option<i64>, ConfigError> {
+                match t.get(key) {
+                    None => Ok(None),
+                    Some(toml::Value::Integer(v)) => Ok(Some(*v)),
+                    Some(v) => Err(c.invalid(key, v, "must be an integer")),
+                }
+            };
+            let address = match (int("ethercat_position"), int("ethercat_alias")) {
+                (Err(e), _) | (_, Err(e)) => Err(e),
+                (Ok(Some(_)), Ok(Some(a))) => Err(c.invalid(
+                    "ethercat_alias",
+                    a,
+                    "give either ethercat_position or ethercat_alias, not both",
+                )),
+                (Ok(Some(p)), Ok(None)) => c
+                    .count("ethercat_position", p, 0, 0xFFFE)
+                    .map(|p| SubDeviceAddress::Position(p as u16)),
+                (Ok(None), Ok(Some(a))) => c
+                    .count("ethercat_alias", a, 1, 0xFFFF)
+                    .map(|a| SubDeviceAddress::Alias(a as u16)),
+                (Ok(None), Ok(None)) if raw.axis.len() == 1 => Ok(e.subdevices[0]),
+                (Ok(None), Ok(None)) => Err(c.invalid(
+                    "ethercat_position",
+                    "(missing)",
+                    format!(
+                        "every [[axis]] needs its ethercat_position or ethercat_alias ({} axes share the segment)",
+                        raw.axis.len()
+                    ),
+                )),
+            }
+            .map_err(|e| super::axes::named(&names[i], e))?;
+            if let Some(j) = subdevices.iter().position(|s| *s == address) {
+                let (key, value) = match address {
+                    SubDeviceAddress::Position(p) => ("ethercat_position", p),
+                    SubDeviceAddress::Alias(a) => ("ethercat_alias", a),
+                };
+                return Err(super::axes::named(
+                    &names[i],
+                    c.invalid(
+                        key,
+                        value,
+                        format!("duplicate: axis {} is that SubDevice already", names[j]),
+                    ),
+                ));
+            }
+            subdevices.push(address);
+        }
+        e.subdevices = subdevices;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -211,7 +323,7 @@ mod tests {
             panic!("{:?}", s.bus)
         };
         assert_eq!(e.iface, "ecA");
-        assert_eq!(e.subdevice, SubDeviceAddress::Position(0));
+        assert_eq!(e.subdevices, [SubDeviceAddress::Position(0)]);
         assert_eq!(e.sm_watchdog, Duration::from_millis(100));
         assert_eq!(e.pdu_timeout, Duration::from_micros(500));
         assert_eq!(e.abort_connection_option, 2);
@@ -261,6 +373,116 @@ mod tests {
         assert!(
             e.contains("ethercat.position = -1: must be an integer from 0 to 65534"),
             "{e}"
+        );
+    }
+
+    /// ethercat.toml without its `position` line, with `[[axis]]` tables appended.
+    fn with_axes(axes: &str) -> String {
+        format!("{}\n{axes}", replaced("position = 0\n", ""))
+    }
+
+    fn axis(name: &str, key: &str) -> String {
+        format!("[[axis]]\nname = \"{name}\"\n{key}\n")
+    }
+
+    #[test]
+    fn each_axis_gets_its_subdevice() {
+        let text = with_axes(&format!(
+            "{}{}{}",
+            axis("hip_l", "ethercat_position = 0"),
+            axis("hip_r", "ethercat_position = 2"),
+            axis("knee_l", "ethercat_alias = 0x5EA"),
+        ));
+        let s = Settings::parse(&text).expect("three axes on EtherCAT");
+        let BusSettings::Ethercat(e) = &s.bus else {
+            panic!("{:?}", s.bus)
+        };
+        assert_eq!(
+            e.subdevices,
+            [
+                SubDeviceAddress::Position(0),
+                SubDeviceAddress::Position(2),
+                SubDeviceAddress::Alias(0x5EA)
+            ]
+        );
+        assert_eq!(s.axes.len(), 3);
+        // The CAN node id every axis inherits is no collision here.
+        assert!(s.axes.iter().all(|a| a.drive.node_id == 1));
+        // One [[axis]] without an address keeps the [ethercat] table's.
+        let s = Settings::parse(&format!("{ECAT}\n{}", axis("hip", ""))).expect("one axis");
+        let BusSettings::Ethercat(e) = &s.bus else {
+            panic!("{:?}", s.bus)
+        };
+        assert_eq!(e.subdevices, [SubDeviceAddress::Position(0)]);
+    }
+
+    #[test]
+    fn axis_subdevice_errors_name_the_axis() {
+        let e = error(&with_axes(&format!(
+            "{}{}",
+            axis("hip_l", "ethercat_position = 1"),
+            axis("hip_r", "ethercat_position = 1"),
+        )));
+        assert!(
+            e.starts_with("axis hip_r: ")
+                && e.contains("ethercat_position = 1: duplicate: axis hip_l"),
+            "{e}"
+        );
+        let e = error(&with_axes(&format!(
+            "{}{}",
+            axis("hip_l", "ethercat_alias = 7"),
+            axis("hip_r", "ethercat_alias = 7"),
+        )));
+        assert!(
+            e.starts_with("axis hip_r: ") && e.contains("ethercat_alias = 7: duplicate"),
+            "{e}"
+        );
+        let e = error(&with_axes(&format!(
+            "{}{}",
+            axis("hip_l", "ethercat_position = 0"),
+            axis("hip_r", ""),
+        )));
+        assert!(
+            e.starts_with("axis hip_r: ") && e.contains("needs its ethercat_position"),
+            "{e}"
+        );
+        let e = error(&with_axes(&axis(
+            "hip_l",
+            "ethercat_position = 0\nethercat_alias = 3",
+        )));
+        assert!(
+            e.starts_with("axis hip_l: ") && e.contains("not both"),
+            "{e}"
+        );
+        let e = error(&with_axes(&axis("hip_l", "ethercat_position = -2")));
+        assert!(
+            e.contains("axis hip_l: ") && e.contains("ethercat_position = -2"),
+            "{e}"
+        );
+        let e = error(&with_axes(&axis("hip_l", "ethercat_position = \"one\"")));
+        assert!(e.contains("must be an integer"), "{e}");
+        // On a CAN bus the key is refused.
+        let sim = include_str!("../../../config/sim.toml");
+        let e = error(&format!(
+            "{sim}\n[[axis]]\nname = \"a\"\nethercat_position = 0\n"
+        ));
+        assert!(
+            e.starts_with("axis a: ") && e.contains("is for bus.kind = \"ethercat\""),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_six_axis_file_is_valid() {
+        let s = Settings::parse(include_str!("../../../config/exo-ethercat.toml"))
+            .expect("exo-ethercat.toml");
+        let BusSettings::Ethercat(e) = &s.bus else {
+            panic!("{:?}", s.bus)
+        };
+        assert_eq!(s.axes.len(), 6);
+        assert_eq!(
+            e.subdevices,
+            (0..6).map(SubDeviceAddress::Position).collect::<Vec<_>>()
         );
     }
 }

@@ -599,11 +599,15 @@ fn more_axes_than_the_loop_holds_are_refused() {
 }
 
 #[test]
-fn several_axes_over_ethercat_are_not_yet_supported() {
+fn several_axes_over_ethercat_need_their_own_subdevices() {
+    // ethercat.toml's `[ethercat] position` is a one-axis file's drive (config::ethercat's tests: the rest).
     let text = format!(
         "{}\n{TWO_AXES}",
         include_str!("../../../config/ethercat.toml")
     );
     let e = error(&text);
-    assert!(e.contains("not yet") && e.contains("EtherCAT"), "{e}");
+    assert!(
+        e.contains("ethercat.position") && e.contains("ethercat_position"),
+        "{e}"
+    );
 }
