@@ -62,3 +62,54 @@ fn config_errors_name_the_file() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("no interface 'sead-none0'"), "{stderr}");
 }
+
+#[test]
+fn axes_and_per_axis_faults_are_checked() {
+    for (args, want) in [
+        (&["--axes", "0"][..], "--axes 0: must be 1 to 8"),
+        (&["--axes", "9"][..], "--axes 9: must be 1 to 8"),
+        (&["--axes", "2", "--usr1-axis", "3"][..], "--usr1-axis 3"),
+        (
+            &["--axes", "2", "--leave-op", "axis = 3, at_s = 1.0"][..],
+            "--leave-op: axis = 3: must be 1 to 2",
+        ),
+        (&["--leave-op", "at_s = -1"][..], "--leave-op at_s"),
+        (&["--leave-op", "when = 1"][..], "--leave-op 'when = 1'"),
+        (
+            &["--axes", "6", "--drive-fault", "axis = 7, at_s = 1.0"][..],
+            "axis = 7: must be 1 to 6",
+        ),
+        (
+            &[
+                "--axes",
+                "2",
+                "--drive-fault",
+                "axis = 2, at_s = 1.0, cod = 1",
+            ][..],
+            "--drive-fault",
+        ),
+        (
+            &["--axes", "2", "--alias", "5", "--demo"][..],
+            "--alias is for one",
+        ),
+    ] {
+        let mut all = vec!["--iface", "sead-none0"];
+        all.extend_from_slice(args);
+        let (code, stderr) = run(&all);
+        assert_eq!(code, Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
+    // Valid: six axes with a fault on the third get as far as the (missing) interface.
+    let (code, stderr) = run(&[
+        "--iface",
+        "sead-none0",
+        "--axes",
+        "6",
+        "--leave-op",
+        "axis = 3, at_s = 2.0",
+        "--drive-fault",
+        "axis = 3, at_s = 6.0, code = 0x2310",
+    ]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("sead-none0"), "{stderr}");
+}

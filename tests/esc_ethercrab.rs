@@ -491,9 +491,16 @@ fn enable_on_start_refuses_a_drive_that_is_not_the_simulator() {
     let setup = sead::service::ethercat::ethercat_setup(e, &s);
     let now = || clock.now();
     match run(&wire, &clock, bring_up(&md, &setup, now)) {
-        Err(err @ StartError::NotSimulator { vendor, .. }) => {
+        Err(err @ StartError::Axis { .. }) => {
+            let StartError::Axis { error, .. } = &err else {
+                unreachable!()
+            };
+            let StartError::NotSimulator { vendor, .. } = **error else {
+                panic!("expected the identity refusal, got {err:?}")
+            };
             assert_eq!(vendor, 0x0A5E);
             let text = err.to_string();
+            assert!(text.starts_with("axis sea: "), "{text}");
             assert!(
                 text.contains("enable_on_start = false") && text.contains("0x00000a5e"),
                 "{text}"

@@ -25,7 +25,7 @@ mod wire {
     use super::*;
     use ethercrab::{PduRx, PduTx};
     use futures_lite::future::{block_on, or};
-    use sead::sim::ethercat::EscApplication;
+    use sead::sim::ethercat::{EscApplication, FrameError, Line};
     use std::cell::{Cell, RefCell};
     use std::future::{Future, poll_fn};
     use std::task::Poll;
@@ -52,9 +52,26 @@ mod wire {
         }
     }
 
-    /// ethercrab's side of the PDU loop wired to the ESC.
-    pub struct Wire<A = DemoDrive> {
-        pub esc: Esc<A>,
+    /// What answers on the wire: one ESC or a line of them.
+    pub trait Segment {
+        fn answer(&mut self, frame: &mut [u8], now: u64) -> Result<usize, FrameError>;
+    }
+
+    impl<A: EscApplication> Segment for Esc<A> {
+        fn answer(&mut self, frame: &mut [u8], now: u64) -> Result<usize, FrameError> {
+            self.process_frame(frame, now)
+        }
+    }
+
+    impl<A: EscApplication> Segment for Line<A> {
+        fn answer(&mut self, frame: &mut [u8], now: u64) -> Result<usize, FrameError> {
+            self.process_frame(frame, now)
+        }
+    }
+
+    /// ethercrab's side of the PDU loop wired to the ESC (or the line).
+    pub struct Wire<S = Esc<DemoDrive>> {
+        pub esc: S,
         tx: PduTx<'static>,
         rx: PduRx<'static>,
         buf: Vec<u8>,
@@ -62,8 +79,8 @@ mod wire {
         pub lost: u64,
     }
 
-    impl<A: EscApplication> Wire<A> {
-        pub fn new(esc: Esc<A>, tx: PduTx<'static>, rx: PduRx<'static>) -> RefCell<Self> {
+    impl<S: Segment> Wire<S> {
+        pub fn new(esc: S, tx: PduTx<'static>, rx: PduRx<'static>) -> RefCell<Self> {
             RefCell::new(Self {
                 esc,
                 tx,
@@ -86,7 +103,7 @@ mod wire {
                     })
                     .expect("send into the wire");
                 self.frames += 1;
-                match self.esc.process_frame(&mut self.buf[..len], now) {
+                match self.esc.answer(&mut self.buf[..len], now) {
                     Ok(n) => {
                         self.rx
                             .receive_frame(&self.buf[..n])
@@ -99,11 +116,7 @@ mod wire {
     }
 
     /// Run one of ethercrab's futures to completion with the ESC answering its frames.
-    pub fn run<A: EscApplication, F: Future>(
-        wire: &RefCell<Wire<A>>,
-        clock: &Clock,
-        fut: F,
-    ) -> F::Output {
+    pub fn run<S: Segment, F: Future>(wire: &RefCell<Wire<S>>, clock: &Clock, fut: F) -> F::Output {
         let pump = poll_fn(|cx| {
             let mut w = wire.borrow_mut();
             w.tx.replace_waker(cx.waker());

@@ -133,7 +133,7 @@ const MAX_AXES: usize = sead::io::actuator::MAX_AXES;
 
 /// A fault flag's fields without its leading `axis = k,` and the axis it picks (0-based; the first by
 /// default).
-fn axis_of(fields: &str, axes: usize) -> anyhow::Result<(usize, String)> {
+pub(crate) fn axis_of(fields: &str, axes: usize) -> anyhow::Result<(usize, String)> {
     let Some((first, rest)) = fields.split_once(',') else {
         return Ok((0, fields.to_string()));
     };

@@ -317,6 +317,16 @@ impl<A: EscApplication> Esc<A> {
         self.set_error(code);
     }
 
+    /// Another SubDevice follows on port 1 (a line's ESCs but the last): port 1 shows link and
+    /// communication with its loop open in the DL status, as a MainDevice's topology scan expects of a
+    /// pass-through device. Off (the default): port 1's loop closed, the segment's end.
+    pub fn set_downstream(&mut self, on: bool) {
+        let port1 = DL_LINK_PORT1 | DL_SIGNAL_PORT1;
+        let mut v = self.get16(DL_STATUS) & !(port1 | DL_LOOP_PORT1);
+        v |= if on { port1 } else { DL_LOOP_PORT1 };
+        self.put16(DL_STATUS, v);
+    }
+
     /// Time-driven work without a frame: SII busy, SM watchdog, SYNC0.
     pub fn poll(&mut self, now_ns: u64) {
         self.now = now_ns;

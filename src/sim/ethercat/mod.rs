@@ -12,12 +12,14 @@
 //!   (outputs in, inputs out), AL state changes, watchdog expiry and SYNC0. [`sim_drive::SimDrive`] puts
 //!   the CAN face's simulated drive + sensor board + plant there; [`demo::DemoDrive`] is a small stand-in
 //!   with the same CiA 402 torque mapping.
+//! - [`line::Line`] chains several ESCs on one wire (a segment of N SubDevices: `sea-sim ethercat --axes`).
 //! - `sii.rs` builds the EEPROM image, `al.rs` holds the state-machine rules and AL status codes,
 //!   `mailbox.rs` the mailbox header and the CoE SDO server, `regs.rs` the register map.
 
 pub mod al;
 pub mod demo;
 pub mod esc;
+pub mod line;
 pub mod mailbox;
 pub mod regs;
 pub mod sii;
@@ -25,6 +27,7 @@ pub mod sim_drive;
 
 pub use al::{AlState, AlStatusCode};
 pub use esc::{Esc, EscConfig, EscError, EscFaults, EscStats, FrameError};
+pub use line::Line;
 pub use sii::{Identity, SiiConfig, SmLayout};
 
 use crate::io::canopen::sdo::SdoAbort;

@@ -24,6 +24,10 @@ pub const STATION_ALIAS: u16 = 0x0012;
 pub const DL_CONTROL: u16 = 0x0100;
 /// DL status (u16).
 pub const DL_STATUS: u16 = 0x0110;
+/// `DL_STATUS` bits of port 1: link, loop closed, communication.
+pub const DL_LINK_PORT1: u16 = 0x0020;
+pub const DL_LOOP_PORT1: u16 = 0x0400;
+pub const DL_SIGNAL_PORT1: u16 = 0x0800;
 /// AL control (u16).
 pub const AL_CONTROL: u16 = 0x0120;
 /// AL status (u16).
