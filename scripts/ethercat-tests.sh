@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Builds and runs the EtherCAT tests that need a network interface: a network namespace with a veth pair
-# ecA <-> ecB, `sea-sim ethercat` on ecB, and on ecA, over AF_PACKET: ethercrab's MainDevice (`--features
+# ecA <-> ecB, `sea-sim ethercat` on ecB, a second pair ecC <-> ecD with a six-SubDevice segment
+# (`sea-sim ethercat --axes 6`) on ecD, and on ecA / ecC, over AF_PACKET: ethercrab's MainDevice (`--features
 # ethercat-tests --test esc_veth`), sead's `EthercatActuators` under a process-wide counting allocator
-# (`--test ecat_alloc`), the sead binary with config/ethercat.toml (`--test ecat_daemon`); then SOEM
+# (`--test ecat_alloc`, one drive and six), the sead binary with config/ethercat.toml and
+# config/exo-ethercat.toml (`--test ecat_daemon`); then SOEM
 # (tests/esc_soem.py, pysoem installed when missing). Needs root (namespaces, CAP_NET_RAW). The namespace
 # and the simulator are removed on every exit path, failures and signals included.
 # Arguments go to every test binary (e.g. a test name filter).
@@ -42,30 +44,35 @@ export CARGO_MANIFEST_DIR=$root CARGO_PKG_NAME=sead
 
 ns=sead-ecat-$$
 sim_pid=
+sim6_pid=
 cleanup() {
     local rc=$?
-    if [[ -n $sim_pid ]] && kill -0 "$sim_pid" 2>/dev/null; then
-        kill -TERM "$sim_pid" 2>/dev/null || true
-        wait "$sim_pid" 2>/dev/null || true
-    fi
+    for pid in $sim_pid $sim6_pid; do
+        if kill -0 "$pid" 2>/dev/null; then
+            kill -TERM "$pid" 2>/dev/null || true
+            wait "$pid" 2>/dev/null || true
+        fi
+    done
     # Anything else still inside the namespace was started here too.
     local pids
     pids=$(ip netns pids "$ns" 2>/dev/null || true)
     [[ -z $pids ]] || kill -KILL $pids 2>/dev/null || true
     ip netns del "$ns" 2>/dev/null || true
     [[ -z ${sim_log:-} ]] || rm -f "$sim_log"
+    [[ -z ${sim6_log:-} ]] || rm -f "$sim6_log"
     exit "$rc"
 }
 trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-log "namespace $ns: veth ecA <-> ecB"
+log "namespace $ns: veth ecA <-> ecB, ecC <-> ecD"
 ip netns add "$ns"
 in_ns() { ip netns exec "$ns" "$@"; }
 in_ns ip link set lo up
 in_ns ip link add ecA type veth peer name ecB
-for dev in ecA ecB; do
+in_ns ip link add ecC type veth peer name ecD
+for dev in ecA ecB ecC ecD; do
     # No IPv6 autoconfiguration chatter on the segment.
     in_ns sysctl -qw "net.ipv6.conf.$dev.disable_ipv6=1" 2>/dev/null || true
     in_ns ip link set "$dev" up
@@ -82,8 +89,16 @@ if chrt -f 1 true 2>/dev/null; then rt=(chrt -f 70); fi
 sim_log=$(mktemp /tmp/sea-sim-ethercat.XXXXXX.log)
 ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecB --inputs-after-outputs 2> >(tee "$sim_log" >&2) &
 sim_pid=$!
+# Six SubDevices on one segment (each its own drive, board and plant); SIGUSR1 takes the third out of OP
+# (ecat_alloc's and ecat_daemon's fault on one axis: SEAD_ESC6_PID).
+sim6_log=$(mktemp /tmp/sea-sim-ethercat6.XXXXXX.log)
+ip netns exec "$ns" "${rt[@]}" "$sim_bin" ethercat --iface ecD --axes 6 --usr1-axis 3 --inputs-after-outputs \
+    2> >(tee "$sim6_log" >&2) &
+sim6_pid=$!
 sleep 0.3
 kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }
+kill -0 "$sim6_pid" 2>/dev/null || { log "sea-sim ethercat --axes 6 did not start"; exit 1; }
+six=(SEAD_ETHERCAT6_IFACE=ecC SEAD_ESC6_PID="$sim6_pid" SEAD_ESC6_LOG="$sim6_log")
 
 test_args=(--test-threads=1)
 if [[ " $* " != *" --color"* ]]; then
@@ -94,9 +109,10 @@ test_args+=("$@")
 log "running the tests on ecA"
 in_ns env SEAD_ETHERCAT_IFACE=ecA "$test_bin" "${test_args[@]}"
 log "EthercatActuators on ecA: allocations in the cyclic phase, round trip"
-in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" "$alloc_bin" "${test_args[@]}"
-log "the sead binary over EtherCAT on ecA"
-in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" SEAD_ESC_LOG="$sim_log" "$daemon_bin" "${test_args[@]}"
+in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" "${six[@]}" "$alloc_bin" "${test_args[@]}"
+log "the sead binary over EtherCAT on ecA (one drive) and ecC (six)"
+in_ns env SEAD_ETHERCAT_IFACE=ecA SEAD_ESC_PID="$sim_pid" SEAD_ESC_LOG="$sim_log" "${six[@]}" \
+    "$daemon_bin" "${test_args[@]}"
 
 # SOEM, the other common MainDevice, through pysoem (a wheel from PyPI; installed here when missing).
 if ! python3 -c 'import pysoem' 2>/dev/null; then

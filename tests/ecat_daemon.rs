@@ -6,7 +6,11 @@
 //! the simulator) → fault and zero torque, recovery to OP, reset + enable in the same process; SIGKILL
 //! from enabled → the simulator's SM watchdog takes the torque to zero (time from its log); 10 s at
 //! 1 kHz with no working-counter error (sead's link counts in its log). The simulator is the one the
-//! script started (`SEAD_ESC_PID`, `SEAD_ESC_LOG`; it answers every MainDevice in turn).
+//! script started (`SEAD_ESC_PID`, `SEAD_ESC_LOG`; it answers every MainDevice in turn). Six axes on one
+//! segment (`config/exo-ethercat.toml` against the script's `sea-sim ethercat --axes 6`,
+//! `SEAD_ETHERCAT6_IFACE` / `SEAD_ESC6_PID`): all six enabled, ~1000 cycles/s and no working-counter
+//! error for 10 s, each axis tracking its sine; one SubDevice out of OP → every axis at zero torque
+//! (policy "all") in the same cycles, exit 0 on SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -462,5 +466,255 @@ fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
     assert!((990.0..=1010.0).contains(&rate), "{rate:.1} cycles/s");
     assert!(stats.contains(" 0 working-counter errors"), "{stats}");
     assert!(stats.contains(" 0 not in OP"), "{stats}");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// `config/exo-ethercat.toml` on the script's six-SubDevice segment, tolerant of this VM's stalls as
+/// `ecat_config` is.
+fn exo_config(dir: &Path, name: &str) -> (Run, serde_json::Value) {
+    let iface = std::env::var("SEAD_ETHERCAT6_IFACE")
+        .expect("SEAD_ETHERCAT6_IFACE names the six-axis segment's interface");
+    let (run, json) = start(
+        dir,
+        name,
+        include_str!("../config/exo-ethercat.toml"),
+        |t| {
+            t.replace("iface = \"ecA\"", &format!("iface = \"{iface}\""))
+                .replace("lost_cycles = 2", "lost_cycles = 50")
+                .replace("stale_cycles = 2", "stale_cycles = 50")
+                .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
+        },
+    );
+    let all = wait_status(&run.sock, 10, |j| {
+        j["axes"]
+            .as_array()
+            .is_some_and(|a| a.len() == 6 && a.iter().all(|x| x["state"] == "enabled"))
+    });
+    let _ = json;
+    (run, all)
+}
+
+/// Per axis (the CSV's `axis` column): force RMSE against the reference (N) and the sample count,
+/// skipping the first `skip_s`.
+fn rmse_per_axis(csv: &Path, skip_s: f64) -> Vec<(f64, usize)> {
+    let text = std::fs::read_to_string(csv).expect("recording");
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (t, r, f, a) = (col("t_s"), col("ref_n"), col("force_n"), col("axis"));
+    let mut acc = vec![(0.0f64, 0usize); 8];
+    let mut t0 = None;
+    for l in lines {
+        let v: Vec<&str> = l.split(',').collect();
+        let num = |i: usize| v[i].parse::<f64>().unwrap_or(f64::NAN);
+        let t_s = num(t);
+        let t0 = *t0.get_or_insert(t_s);
+        if t_s - t0 < skip_s {
+            continue;
+        }
+        let axis: usize = v[a].parse().expect("axis index");
+        acc[axis].0 += (num(r) - num(f)).powi(2);
+        acc[axis].1 += 1;
+    }
+    acc.into_iter()
+        .take_while(|(_, n)| *n > 0)
+        .map(|(sum, n)| ((sum / n as f64).sqrt(), n))
+        .collect()
+}
+
+#[test]
+fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    // The reference figure: one drive over EtherCAT, the same shipped timing (SYNC0) and simulator model.
+    let (run, json) = ecat_config(&dir, "one", false);
+    assert_eq!(json["state"], "enabled", "one drive: {json}");
+    let csv_one = dir.join("one.csv");
+    run.record(&csv_one, 6);
+    let (st, log) = run.stop();
+    assert!(st.success(), "one-drive run: {st:?} {log}");
+    let (rmse_one, n_one) = rmse(&csv_one, 0.5);
+    eprintln!(
+        "one drive over EtherCAT: 20 N sine, force RMSE {rmse_one:.3} N over {n_one} samples"
+    );
+
+    let (run, json) = exo_config(&dir, "exo");
+    if json["axes"].as_array().map(Vec::len) != Some(6)
+        || json["axes"]
+            .as_array()
+            .is_some_and(|a| a.iter().any(|x| x["state"] != "enabled"))
+    {
+        let (_, log) = run.stop();
+        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
+    }
+    let c0 = json["cycles"].as_u64().expect("cycles");
+    let m0 = json["missed_periods"].as_u64().expect("missed_periods");
+    let t0 = Instant::now();
+    let csv = dir.join("exo.csv");
+    // A little over 10 s: ≥ 10 000 cycles at 1000 - 1 % per second.
+    let rate_recorded = run.record(&csv, 10);
+    std::thread::sleep(Duration::from_millis(200));
+    let j = status(&run.sock).expect("status");
+    let dt = t0.elapsed().as_secs_f64();
+    let cycles = j["cycles"].as_u64().expect("cycles") - c0;
+    let missed = j["missed_periods"].as_u64().expect("missed_periods") - m0;
+    let rate = cycles as f64 / dt;
+    let grid = (cycles + missed) as f64 / dt;
+    let (st, log) = run.stop();
+    let stats = log
+        .lines()
+        .find(|l| l.contains("working-counter errors"))
+        .unwrap_or_else(|| panic!("link counts in the log: {log}"))
+        .to_string();
+    let per_axis = rmse_per_axis(&csv, 0.5);
+    eprintln!(
+        "six axes over EtherCAT: {cycles} cycles in {dt:.2} s ({rate:.1}/s; {rate_recorded}/s while recording), {missed} periods skipped by overruns (cycles + skipped: {grid:.1}/s), compute {} µs, wake {} µs, overruns {}; {stats}",
+        j["compute_us"], j["wake_latency_us"], j["overruns"]
+    );
+    for (k, (e, n)) in per_axis.iter().enumerate() {
+        eprintln!(
+            "  axis {k} ({}): 20 N sine, force RMSE {e:.3} N over {n} samples",
+            j["axes"][k]["name"]
+        );
+    }
+    assert!(st.success(), "exit {st:?}: {log}");
+    for (k, a) in j["axes"].as_array().expect("axes").iter().enumerate() {
+        assert_eq!(a["state"], "enabled", "axis {k} after 10 s: {j}");
+    }
+    assert!(
+        log.contains("hip_l = SubDevice 0, hip_r = SubDevice 1, knee_l = SubDevice 2, knee_r = SubDevice 3, ankle_l = SubDevice 4, ankle_r = SubDevice 5 in OP"),
+        "{log}"
+    );
+    assert!(stats.contains("6 drives"), "{stats}");
+    assert!(stats.contains(" 0 working-counter errors"), "{stats}");
+    assert!(stats.contains(" 0 not in OP"), "{stats}");
+    assert!(
+        log.contains("EtherCAT: zero torque, drive disabled on all 6 axes, segment in INIT"),
+        "{log}"
+    );
+    // The loop stays on its 1 kHz grid (cycles run + periods an overrun skipped, within 1 %); the cycles
+    // run themselves within 1 % unless this shared VM stalled the loop (each stall of more than a period
+    // is an overrun that skips periods, counted in status): then within 3 %, and said so.
+    assert!((990.0..=1010.0).contains(&grid), "{grid:.1} periods/s");
+    if rate < 990.0 {
+        eprintln!(
+            "noise-bound: {rate:.1} cycles/s, {missed} periods skipped by {} overruns (a loaded 2-core VM)",
+            j["overruns"]
+        );
+    }
+    assert!((970.0..=1010.0).contains(&rate), "{rate:.1} cycles/s");
+    assert!(cycles >= 9_700, "{cycles} cycles");
+    // Each axis tracks its own plant's sine as well as one drive alone on the segment does (within 10 %).
+    assert_eq!(per_axis.len(), 6, "{per_axis:?}");
+    for (k, (e, n)) in per_axis.iter().enumerate() {
+        assert!(*n > 9000, "axis {k}: {n} samples");
+        assert!(
+            *e <= rmse_one * 1.10,
+            "axis {k}: RMSE {e:.3} N, one drive alone {rmse_one:.3} N"
+        );
+    }
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// CSV rows as (t_s, cmd_nm, state, fault, axis).
+fn axis_rows(csv: &Path) -> Vec<(f64, f64, String, String, usize)> {
+    let text = std::fs::read_to_string(csv).expect("recording");
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    let (t, c, s, f, a) = (
+        col("t_s"),
+        col("cmd_nm"),
+        col("state"),
+        col("fault"),
+        col("axis"),
+    );
+    lines
+        .map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            (
+                v[t].parse().unwrap_or(f64::NAN),
+                v[c].parse().unwrap_or(f64::NAN),
+                v[s].to_string(),
+                v[f].to_string(),
+                v[a].parse().unwrap_or(usize::MAX),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-fault-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let sim: i32 = std::env::var("SEAD_ESC6_PID")
+        .expect("SEAD_ESC6_PID: the six-axis simulator's PID (scripts/ethercat-tests.sh)")
+        .parse()
+        .expect("a PID");
+    let (run, json) = exo_config(&dir, "exof");
+    if json["axes"]
+        .as_array()
+        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
+    {
+        let (_, log) = run.stop();
+        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
+    }
+    let csv = dir.join("exof.csv");
+    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
+    assert!(out.status.success(), "record: {out:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    // The script's simulator takes its third SubDevice (knee_l) out of OP on SIGUSR1.
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(sim),
+        nix::sys::signal::Signal::SIGUSR1,
+    )
+    .expect("SIGUSR1 to the six-axis simulator");
+    let faulted = wait_status(&run.sock, 5, |j| {
+        j["axes"]
+            .as_array()
+            .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let out = seactl(&run.sock, &["record", "stop"]);
+    assert!(out.status.success(), "record stop: {out:?}");
+    let (st, log) = run.stop();
+    assert!(st.success(), "exit {st:?}: {log}");
+    let axes = faulted["axes"].as_array().expect("axes");
+    for (k, a) in axes.iter().enumerate() {
+        assert_eq!(a["state"], "fault", "axis {k}: {faulted}");
+        assert_eq!(a["command_nm"], 0.0, "axis {k}: {faulted}");
+    }
+    let rows = axis_rows(&csv);
+    // Per axis: the first faulted row, and every row after it at zero torque.
+    let mut first = Vec::new();
+    for k in 0..6 {
+        let r: Vec<_> = rows.iter().filter(|row| row.4 == k).collect();
+        let i = r
+            .iter()
+            .position(|row| row.2 == "fault")
+            .unwrap_or_else(|| panic!("axis {k}: no faulted row"));
+        assert!(i > 100, "axis {k} enabled before the drop ({i} rows)");
+        assert_eq!(r[i - 1].2, "enabled", "axis {k}: the row before the fault");
+        let nonzero = r[i..].iter().filter(|row| row.1 != 0.0).count();
+        assert_eq!(nonzero, 0, "axis {k}: torque after the fault");
+        first.push((r[i].0, r[i].3.clone()));
+    }
+    eprintln!(
+        "one SubDevice (knee_l) out of OP: first faulted row per axis (t_s, fault): {first:?}"
+    );
+    let t_first = first.iter().map(|f| f.0).fold(f64::INFINITY, f64::min);
+    for (k, (t, _)) in first.iter().enumerate() {
+        // Policy "all": every axis in the same cycle as the first (or the next).
+        assert!(
+            *t - t_first <= 0.0021,
+            "axis {k} faulted at {t}, the first at {t_first}"
+        );
+    }
+    // knee_l's own cause: a SubDevice out of OP is the drive's lifecycle fault (`drive-reboot`: reset
+    // after the recovery); the others stop as its peers in that cycle.
+    assert_eq!(first[2].1, "drive-reboot", "knee_l's own cause: {first:?}");
+    for k in [0, 1, 3, 4, 5] {
+        assert_eq!(first[k].1, "peer-fault", "axis {k}: {first:?}");
+    }
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

@@ -277,9 +277,13 @@ impl EthercatActuators {
             now,
         );
         match r {
-            Some(Ok(_)) => {
-                tracing::info!("EtherCAT: zero torque, drives disabled, segment in INIT")
+            Some(Ok(_)) if self.drives.len() == 1 => {
+                tracing::info!("EtherCAT: zero torque, drive disabled, segment in INIT")
             }
+            Some(Ok(_)) => tracing::info!(
+                "EtherCAT: zero torque, drive disabled on all {} axes, segment in INIT",
+                self.drives.len()
+            ),
             Some(Err(e)) => {
                 tracing::warn!("EtherCAT: segment not back to INIT ({e}; timeout {timeout:?})")
             }
