@@ -1,5 +1,5 @@
 //! The emulated ESC's per-frame path allocates nothing: process data cycles (LRW + AL status), SDO
-//! exchanges through the mailbox, DC reads and the timers.
+//! exchanges through the mailbox, DC reads and the timers; nor does a `Line` of simulated drives.
 
 mod alloc_count;
 mod esc_support;
@@ -14,6 +14,7 @@ fn the_per_frame_path_allocates_nothing() {
     alloc_count::assert_counting();
     demo_drive_cycles_and_sdo();
     simulated_drive_cycles();
+    line_of_simulated_drives();
 }
 
 fn demo_drive_cycles_and_sdo() {
@@ -100,4 +101,44 @@ fn simulated_drive_cycles() {
         e.app().stats.syncs >= 1000,
         "every outputs buffer is a SYNC for the node"
     );
+}
+
+/// Three simulated drives in a line (each taken to OP on its own first, so all three answer the same
+/// station address and logical range: every datagram counts three times).
+fn line_of_simulated_drives() {
+    let escs = (0..3u64)
+        .map(|k| {
+            let mut e = sead::sim::ethercat::sim_drive::sim_esc(&sead::sim::SimParams {
+                seed: 1 + k,
+                ..sead::sim::SimParams::default()
+            })
+            .expect("sim ESC");
+            to_op(&mut e);
+            e
+        })
+        .collect();
+    let mut line = sead::sim::ethercat::Line::new(escs).expect("a line");
+    let mut outputs = [0u8; 21];
+    outputs[0..2].copy_from_slice(&0x000Fu16.to_le_bytes());
+    let cycle = frame(
+        ETHERCRAB_MAC,
+        &[(LRW, 0, &outputs), (FPRD, phys(ST, 0x0130), &[0; 2])],
+    );
+    let mut buf = [0u8; 256];
+    let (allocations, wkcs) = alloc_count::allocations_in(|| {
+        let mut wkcs = 0u32;
+        for k in 0..1000u64 {
+            let b = &mut buf[..cycle.len()];
+            b.copy_from_slice(&cycle);
+            // The LRW's working counter: after the Ethernet (14) and EtherCAT (2) headers, its own (10)
+            // and its 21 data bytes (`parse` would allocate).
+            if line.process_frame(b, k * 1_000_000).is_ok() {
+                wkcs += u32::from(u16::from_le_bytes([b[47], b[48]]) == 9);
+            }
+            line.poll(k * 1_000_000 + 500_000);
+        }
+        wkcs
+    });
+    assert_eq!((wkcs, allocations), (1000, 0));
+    assert!(line.iter().all(|e| e.app().stats.syncs >= 1000));
 }

@@ -160,6 +160,9 @@ fn sead_brings_six_drives_on_one_segment_to_op() {
     for _ in 0..200 {
         let resp = run(&wire, &clock, group.tx_rx_dc(&md)).expect("tx_rx_dc");
         assert_eq!(resp.working_counter, 18);
+        // Ethernet 14 + EtherCAT 2, FRMW system time 10 + 8 + 2, LRW 10 + 6 · (4 + 17) + 2, one AL
+        // status read per SubDevice 6 · (10 + 2 + 2): 258 bytes, one frame.
+        assert_eq!(wire.borrow().last_len, 258);
         assert_eq!(
             resp.subdevice_states.as_slice(),
             [ethercrab::SubDeviceState::Op; 6]

@@ -77,6 +77,8 @@ mod wire {
         buf: Vec<u8>,
         pub frames: u64,
         pub lost: u64,
+        /// Bytes of the latest frame ethercrab sent.
+        pub last_len: usize,
     }
 
     impl<S: Segment> Wire<S> {
@@ -88,6 +90,7 @@ mod wire {
                 buf: vec![0; 2048],
                 frames: 0,
                 lost: 0,
+                last_len: 0,
             })
         }
 
@@ -103,6 +106,7 @@ mod wire {
                     })
                     .expect("send into the wire");
                 self.frames += 1;
+                self.last_len = len;
                 match self.esc.answer(&mut self.buf[..len], now) {
                     Ok(n) => {
                         self.rx
