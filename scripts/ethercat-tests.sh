@@ -66,13 +66,15 @@ trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-log "namespace $ns: veth ecA <-> ecB, ecC <-> ecD"
+log "namespace $ns: veth ecA <-> ecB, ecC <-> ecD, ecE <-> ecF"
 ip netns add "$ns"
 in_ns() { ip netns exec "$ns" "$@"; }
 in_ns ip link set lo up
 in_ns ip link add ecA type veth peer name ecB
 in_ns ip link add ecC type veth peer name ecD
-for dev in ecA ecB ecC ecD; do
+# A spare pair: ecat_daemon starts a simulator of its own on ecF (a drive fault at a time it knows).
+in_ns ip link add ecE type veth peer name ecF
+for dev in ecA ecB ecC ecD ecE ecF; do
     # No IPv6 autoconfiguration chatter on the segment.
     in_ns sysctl -qw "net.ipv6.conf.$dev.disable_ipv6=1" 2>/dev/null || true
     in_ns ip link set "$dev" up
@@ -98,7 +100,8 @@ sim6_pid=$!
 sleep 0.3
 kill -0 "$sim_pid" 2>/dev/null || { log "sea-sim ethercat did not start"; exit 1; }
 kill -0 "$sim6_pid" 2>/dev/null || { log "sea-sim ethercat --axes 6 did not start"; exit 1; }
-six=(SEAD_ETHERCAT6_IFACE=ecC SEAD_ESC6_PID="$sim6_pid" SEAD_ESC6_LOG="$sim6_log")
+six=(SEAD_ETHERCAT6_IFACE=ecC SEAD_ESC6_PID="$sim6_pid" SEAD_ESC6_LOG="$sim6_log"
+    SEAD_ETHERCAT_SPARE_IFACE=ecE SEAD_ETHERCAT_SPARE_PEER=ecF)
 
 test_args=(--test-threads=1)
 if [[ " $* " != *" --color"* ]]; then

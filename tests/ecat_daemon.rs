@@ -9,8 +9,9 @@
 //! script started (`SEAD_ESC_PID`, `SEAD_ESC_LOG`; it answers every MainDevice in turn). Six axes on one
 //! segment (`config/exo-ethercat.toml` against the script's `sea-sim ethercat --axes 6`,
 //! `SEAD_ETHERCAT6_IFACE` / `SEAD_ESC6_PID`): all six enabled, ~1000 cycles/s and no working-counter
-//! error for 10 s, each axis tracking its sine; one SubDevice out of OP → every axis at zero torque
-//! (policy "all") in the same cycles, exit 0 on SIGTERM.
+//! error for 10 s, each axis tracking its sine as well as one drive alone; one SubDevice out of OP, or
+//! a drive fault on one (a simulator this test starts on the spare pair, `SEAD_ETHERCAT_SPARE_IFACE` /
+//! `_PEER`), → every axis at zero torque (policy "all") in the same cycle, exit 0 on SIGTERM.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -474,6 +475,10 @@ fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
 fn exo_config(dir: &Path, name: &str) -> (Run, serde_json::Value) {
     let iface = std::env::var("SEAD_ETHERCAT6_IFACE")
         .expect("SEAD_ETHERCAT6_IFACE names the six-axis segment's interface");
+    exo_config_on(dir, name, &iface)
+}
+
+fn exo_config_on(dir: &Path, name: &str, iface: &str) -> (Run, serde_json::Value) {
     let (run, json) = start(
         dir,
         name,
@@ -684,8 +689,17 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
         assert_eq!(a["state"], "fault", "axis {k}: {faulted}");
         assert_eq!(a["command_nm"], 0.0, "axis {k}: {faulted}");
     }
-    let rows = axis_rows(&csv);
-    // Per axis: the first faulted row, and every row after it at zero torque.
+    // knee_l's own cause: a SubDevice out of OP is the drive's lifecycle fault (`drive-reboot`: reset
+    // after the recovery); the others stop as its peers in that cycle.
+    every_axis_stops_with(&csv, 2, "drive-reboot", "one SubDevice (knee_l) out of OP");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// The recording of a fault on axis `faulted` (own cause `cause`) under policy "all": per axis the first
+/// faulted row, every row after it at zero torque, all six in the same cycle (or the next), the faulted
+/// axis its own cause and every other `peer-fault`.
+fn every_axis_stops_with(csv: &Path, faulted: usize, cause: &str, what: &str) {
+    let rows = axis_rows(csv);
     let mut first = Vec::new();
     for k in 0..6 {
         let r: Vec<_> = rows.iter().filter(|row| row.4 == k).collect();
@@ -693,28 +707,92 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
             .iter()
             .position(|row| row.2 == "fault")
             .unwrap_or_else(|| panic!("axis {k}: no faulted row"));
-        assert!(i > 100, "axis {k} enabled before the drop ({i} rows)");
+        assert!(i > 100, "axis {k} enabled before the fault ({i} rows)");
         assert_eq!(r[i - 1].2, "enabled", "axis {k}: the row before the fault");
         let nonzero = r[i..].iter().filter(|row| row.1 != 0.0).count();
         assert_eq!(nonzero, 0, "axis {k}: torque after the fault");
         first.push((r[i].0, r[i].3.clone()));
     }
-    eprintln!(
-        "one SubDevice (knee_l) out of OP: first faulted row per axis (t_s, fault): {first:?}"
-    );
+    eprintln!("{what}: first faulted row per axis (t_s, fault): {first:?}");
     let t_first = first.iter().map(|f| f.0).fold(f64::INFINITY, f64::min);
     for (k, (t, _)) in first.iter().enumerate() {
-        // Policy "all": every axis in the same cycle as the first (or the next).
         assert!(
             *t - t_first <= 0.0021,
             "axis {k} faulted at {t}, the first at {t_first}"
         );
     }
-    // knee_l's own cause: a SubDevice out of OP is the drive's lifecycle fault (`drive-reboot`: reset
-    // after the recovery); the others stop as its peers in that cycle.
-    assert_eq!(first[2].1, "drive-reboot", "knee_l's own cause: {first:?}");
-    for k in [0, 1, 3, 4, 5] {
-        assert_eq!(first[k].1, "peer-fault", "axis {k}: {first:?}");
+    assert_eq!(
+        first[faulted].1, cause,
+        "axis {faulted}'s own cause: {first:?}"
+    );
+    for (k, f) in first.iter().enumerate().filter(|(k, _)| *k != faulted) {
+        assert_eq!(f.1, "peer-fault", "axis {k}: {first:?}");
     }
+}
+
+/// A simulator this test starts (on the script's spare veth pair), stopped when dropped.
+struct OwnSimulator(Child);
+
+impl Drop for OwnSimulator {
+    fn drop(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn six_axes_a_drive_fault_on_one_stops_every_axis() {
+    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-drive-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let iface = std::env::var("SEAD_ETHERCAT_SPARE_IFACE").expect(
+        "SEAD_ETHERCAT_SPARE_IFACE: a veth end with nothing on it (scripts/ethercat-tests.sh)",
+    );
+    let peer = std::env::var("SEAD_ETHERCAT_SPARE_PEER").expect("SEAD_ETHERCAT_SPARE_PEER");
+    // knee_r's drive faults (CiA 402 FAULT, error code 0x2310) 8 s after the simulator starts: sead is
+    // enabled by then (asserted below through the recording).
+    let log = dir.join("sim.log");
+    let _sim = OwnSimulator(
+        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+            .args([
+                "ethercat",
+                "--iface",
+                &peer,
+                "--axes",
+                "6",
+                "--inputs-after-outputs",
+            ])
+            .args(["--drive-fault", "axis = 4, at_s = 8.0"])
+            .stderr(std::fs::File::create(&log).expect("log"))
+            .spawn()
+            .expect("spawn sea-sim ethercat"),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let (run, json) = exo_config_on(&dir, "exod", &iface);
+    if json["axes"]
+        .as_array()
+        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
+    {
+        let (_, log) = run.stop();
+        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
+    }
+    let csv = dir.join("exod.csv");
+    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
+    assert!(out.status.success(), "record: {out:?}");
+    let faulted = wait_status(&run.sock, 15, |j| {
+        j["axes"]
+            .as_array()
+            .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let out = seactl(&run.sock, &["record", "stop"]);
+    assert!(out.status.success(), "record stop: {out:?}");
+    let (st, log) = run.stop();
+    assert!(st.success(), "exit {st:?}: {log}");
+    for (k, a) in faulted["axes"].as_array().expect("axes").iter().enumerate() {
+        assert_eq!(a["state"], "fault", "axis {k}: {faulted}");
+        assert_eq!(a["command_nm"], 0.0, "axis {k}: {faulted}");
+    }
+    every_axis_stops_with(&csv, 3, "drive-fault", "knee_r's drive faults");
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
