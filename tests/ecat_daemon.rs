@@ -749,10 +749,10 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
         "SEAD_ETHERCAT_SPARE_IFACE: a veth end with nothing on it (scripts/ethercat-tests.sh)",
     );
     let peer = std::env::var("SEAD_ETHERCAT_SPARE_PEER").expect("SEAD_ETHERCAT_SPARE_PEER");
-    // knee_r's drive faults (CiA 402 FAULT, error code 0x2310) 8 s after the simulator starts: sead is
+    // knee_r's drive faults (CiA 402 FAULT, error code 0x2310) 12 s after the simulator starts: sead is
     // enabled by then (asserted below through the recording).
     let log = dir.join("sim.log");
-    let _sim = OwnSimulator(
+    let sim = OwnSimulator(
         Command::new(env!("CARGO_BIN_EXE_sea-sim"))
             .args([
                 "ethercat",
@@ -762,11 +762,17 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
                 "6",
                 "--inputs-after-outputs",
             ])
-            .args(["--drive-fault", "axis = 4, at_s = 8.0"])
+            .args(["--drive-fault", "axis = 4, at_s = 12.0"])
             .stderr(std::fs::File::create(&log).expect("log"))
             .spawn()
             .expect("spawn sea-sim ethercat"),
     );
+    // SCHED_FIFO 70 as the script gives its simulators (root): at normal priority a loaded machine makes
+    // it answer late, and frames lost in a row are a fault of their own. Without the privilege it runs as
+    // it is.
+    let param = libc::sched_param { sched_priority: 70 };
+    // SAFETY: the PID of our own child and a valid sched_param.
+    let _ = unsafe { libc::sched_setscheduler(sim.0.id() as i32, libc::SCHED_FIFO, &param) };
     std::thread::sleep(Duration::from_millis(300));
     let (run, json) = exo_config_on(&dir, "exod", &iface);
     if json["axes"]

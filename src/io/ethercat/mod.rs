@@ -242,8 +242,9 @@ impl EthercatActuators {
         let not_op: u64 = self.drives.iter().map(|d| d.link.stats().not_op).sum();
         let (recoveries, failed) = self.recovery.counts();
         tracing::info!(
-            "EtherCAT: {} drives, {} exchanges, {} working-counter errors, {} lost, {not_op} not in OP, {} cycles away, {recoveries} recoveries ({failed} failed attempts)",
+            "EtherCAT: {} drive{}, {} exchanges, {} working-counter errors, {} lost, {not_op} not in OP, {} cycles away, {recoveries} recoveries ({failed} failed attempts)",
             self.drives.len(),
+            if self.drives.len() == 1 { "" } else { "s" },
             s.exchanges,
             s.wrong_wkc,
             s.lost,
