@@ -109,3 +109,60 @@ fn an_unknown_key_stops_start_up() {
     assert!(!ok);
     assert!(err.contains("unknown field `force_limit`"), "{err}");
 }
+
+/// The daemon itself refuses what `sead --check` refuses: before the instance lock, the bus or the socket
+/// (the interface named does not exist: had sead opened it, the error would be the bus's), with the bus and
+/// the suggestion in the error, and a non-zero exit.
+#[test]
+fn the_daemon_refuses_a_configuration_over_the_bus_budget_before_opening_anything() {
+    let dir = std::env::temp_dir().join(format!("sead-cli-{}-overbudget", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let sock = dir.join("sead.sock");
+    let text = vcan_axes(2, 400)
+        .replace("iface = \"vcan0\"", "iface = \"nocan9\"")
+        .replace(
+            "path = \"/tmp/sead-vcan.sock\"",
+            &format!("path = \"{}\"", sock.display()),
+        );
+    assert!(
+        text.contains(&sock.display().to_string()),
+        "socket path replaced"
+    );
+    let path = dir.join("sead.toml");
+    std::fs::write(&path, &text).expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&path)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("run sead");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("bus nocan9: the cyclic frames do not fit")
+            && err.contains("between 595 and 681")
+            && err.contains("EtherCAT"),
+        "{err}"
+    );
+    assert!(!err.contains("No such device"), "the bus was opened: {err}");
+    assert!(!sock.exists(), "no socket");
+    assert!(!dir.join("sead.sock.lock").exists(), "no instance lock");
+    // The same file with a deadline that fits gets past the budget (and fails on the missing interface).
+    std::fs::write(
+        &path,
+        text.replace("collect_deadline_us = 400", "collect_deadline_us = 620"),
+    )
+    .expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&path)
+        .output()
+        .expect("run sead");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && !err.contains("do not fit"),
+        "{err}"
+    );
+    assert!(err.contains("nocan9"), "{err}");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}

@@ -68,6 +68,11 @@ pub enum AppError {
     Server(#[from] ServerError),
     #[error(transparent)]
     Ethercat(#[from] crate::service::ethercat::EthercatError),
+    /// The cyclic frames of the axes on a CAN bus do not fit in a period (`config::budget`).
+    #[error(
+        "bus {bus}: the cyclic frames do not fit in a period at worst-case bit stuffing: {verdict} (`sead --check` prints the arithmetic)"
+    )]
+    BusBudget { bus: String, verdict: String },
     #[error("--require-rt: {0}")]
     NotRealtime(String),
     #[error("cannot start the loop thread: {0}")]
@@ -100,6 +105,8 @@ pub struct Options {
 /// Run the daemon until SIGTERM/SIGINT; returns after the safe stop.
 pub fn run(opts: &Options) -> Result<(), AppError> {
     let settings = Settings::load(&opts.config)?;
+    // Before the lock, the bus or the socket: nothing is opened, nothing energized.
+    refuse_over_budget(&settings)?;
     // Before the bus or the socket: a second sead on this configuration stops here.
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
@@ -125,15 +132,6 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             };
             let mut bus = SocketCanBus::open(iface, &options)?;
             tracing::info!("bus: SocketCAN {iface}, {} axes", settings.axes.len());
-            // `sead --check` refuses a configuration whose cyclic frames do not fit; a start goes on (an
-            // overloaded bus shows as late frames, which the supervisor stops on), loudly.
-            if let Some(b) = crate::service::config::budget::can_budget(&settings)
-                && !b.fits
-            {
-                for l in &b.lines {
-                    tracing::warn!("bus budget: {l}");
-                }
-            }
             if settings.cycle.enable_on_start {
                 check_drive_may_enable_on_start(&mut bus, &settings)?;
             }
@@ -146,6 +144,23 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
             let io = crate::service::ethercat::ethercat_actuators(e, &settings, os::now_ns)?;
             run_with(io, settings, opts, lock)
         }
+    }
+}
+
+/// A CAN bus whose cyclic frames do not fit in a period (the arithmetic of `sead --check`) is refused before
+/// anything is opened: an overloaded bus would show only as late frames and faults with a person attached.
+pub fn refuse_over_budget(settings: &Settings) -> Result<(), AppError> {
+    match crate::service::config::budget::can_budget(settings) {
+        Some(b) if !b.fits => {
+            for l in &b.lines {
+                tracing::error!("bus budget: {l}");
+            }
+            Err(AppError::BusBudget {
+                verdict: b.verdict().to_string(),
+                bus: b.bus,
+            })
+        }
+        _ => Ok(()),
     }
 }
 

@@ -24,7 +24,9 @@ pub const fn worst_case_bits(bytes: u32) -> u32 {
 /// What `sead --check` prints for a CAN bus, and whether it fits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BusBudget {
-    /// The arithmetic, one line each.
+    /// The bus (its interface).
+    pub bus: String,
+    /// The arithmetic, one line each; the last is the verdict (with what to change when it does not fit).
     pub lines: Vec<String>,
     pub fits: bool,
     /// The collect deadlines (µs) that fit, if any do: from, to.
@@ -104,10 +106,18 @@ pub fn can_budget(s: &Settings) -> Option<BusBudget> {
         ),
     });
     Some(BusBudget {
+        bus: iface.clone(),
         lines,
         fits,
         deadline_range_us,
     })
+}
+
+impl BusBudget {
+    /// The verdict line: whether it fits, and what to change when it does not.
+    pub fn verdict(&self) -> &str {
+        self.lines.last().map_or("", |l| l.trim())
+    }
 }
 
 fn yes(b: bool) -> &'static str {
