@@ -76,6 +76,7 @@ fn shipped_configs_pass() {
         ("hw", include_str!("../config/sead.toml")),
         ("exo-sim", include_str!("../config/exo-sim.toml")),
         ("exo-vcan", include_str!("../config/exo-vcan.toml")),
+        ("exo-2bus", include_str!("../config/exo-2bus.toml")),
     ] {
         let (ok, err) = check(text, name);
         assert!(ok, "{name}: {err}");

@@ -2,7 +2,7 @@
 //! watches thousands of cycles of the real cycle and the real loop, per `ActuatorIo` implementation: CANopen
 //! over the in-process simulated SEA and over a replayed recording of it; and six axes in one loop
 //! (`config/exo-sim.toml`) through a `setpoints` command, a sensor fault on one axis stopping all six,
-//! the group reset and enable.
+//! the group reset and enable; and four axes on two buses (`config/exo-2bus.toml`) likewise.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
@@ -369,6 +369,72 @@ fn six_axes_allocate_nothing() {
     assert!(report.stopped_safely, "{report:?}");
 }
 
+/// Two buses (`config/exo-2bus.toml`: two axes on each, one SYNC per bus): tracking, a sensor drop on the
+/// second bus's axis stopping all four, the group reset and enable; then the real loop on both buses.
+fn two_buses_allocate_nothing() {
+    use sead::rt::supervisor::State;
+    let two = Settings::parse(include_str!("../config/exo-2bus.toml")).expect("exo-2bus.toml");
+    let faults: FaultsConfig =
+        toml::from_str("[drop_sensor]\nfrom_s = 3.0\nto_s = 3.5\n").expect("faults");
+    let buses = app::sim_buses(&two, 1, 3, faults).expect("sim");
+    let io = app::can_actuators_on(buses, &two, os::now_ns).expect("actuators");
+    assert_eq!(io.buses(), 2);
+    let mut c = ControlCycle::new(io, &two).expect("cycle");
+    let ch = Channels::new(256);
+    let mut k = 0;
+    let mut run = |c: &mut ControlCycle<_>, n: u64| {
+        for _ in 0..n {
+            c.step(k * 1_000_000, false, &ch);
+            k += 1;
+            while ch.telemetry.pop().is_some() {}
+        }
+    };
+    run(&mut c, 1500);
+    ALLOCATIONS.store(0, Relaxed);
+    COUNTING.store(true, Relaxed);
+    run(&mut c, 1600);
+    let all_faulted = c.states().all(|s| s.fault().is_some());
+    run(&mut c, 1500);
+    ch.queue(2, sead::rt::lease::LOCAL, 0, Command::Reset)
+        .expect("queue");
+    run(&mut c, 300);
+    ch.queue(3, sead::rt::lease::LOCAL, 0, Command::Enable)
+        .expect("queue");
+    run(&mut c, 500);
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations with two buses through a fault, reset and enable"
+    );
+    assert!(
+        all_faulted,
+        "every axis of both buses in fault after the drop on one"
+    );
+    assert!(c.states().all(|s| s == State::Enabled));
+
+    let buses = app::sim_buses(&two, 1, 0, FaultsConfig::default()).expect("sim");
+    let io = app::can_actuators_on(buses, &two, os::now_ns).expect("actuators");
+    let mut c = ControlCycle::new(io, &two).expect("cycle");
+    let ch = Channels::new(256);
+    ALLOCATIONS.store(0, Relaxed);
+    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let report = runner::run(
+        &mut c,
+        &ch,
+        Duration::from_millis(1),
+        RunFor::Cycles(1500),
+        &mut start_counting,
+    );
+    COUNTING.store(false, Relaxed);
+    assert_eq!(
+        ALLOCATIONS.load(Relaxed),
+        0,
+        "allocations in the running loop on two buses"
+    );
+    assert!(report.stopped_safely, "{report:?}");
+}
+
 /// One test, so that no other test thread allocates while this one counts.
 #[test]
 fn the_loop_allocates_nothing_after_start_up() {
@@ -383,6 +449,7 @@ fn the_loop_allocates_nothing_after_start_up() {
     );
     lifecycle_allocates_nothing(&s);
     six_axes_allocate_nothing();
+    two_buses_allocate_nothing();
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
     let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));

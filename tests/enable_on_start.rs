@@ -36,13 +36,13 @@ fn the_simulated_drive_may_be_enabled_on_start() {
     let s = settings();
     assert!(s.cycle.enable_on_start, "vcan.toml enables on start");
     let mut bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    app::check_drive_may_enable_on_start(&mut bus, &s).expect("the project's simulator");
+    app::check_drive_may_enable_on_start(&mut bus, &s, 0).expect("the project's simulator");
 }
 
 #[test]
 fn a_drive_whose_identity_cannot_be_read_is_refused() {
     let s = settings();
-    let err = app::check_drive_may_enable_on_start(&mut Silent, &s).expect_err("refused");
+    let err = app::check_drive_may_enable_on_start(&mut Silent, &s, 0).expect_err("refused");
     let text = err.to_string();
     println!("{text}");
     assert!(matches!(err, AppError::EnableOnStart(_)), "{err:?}");

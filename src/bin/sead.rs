@@ -10,7 +10,7 @@ use sead::rt::histogram::Percentiles;
 use sead::service::app::{self, Options};
 use sead::service::bench::{self, BenchOptions, BenchReport};
 use sead::service::config::Settings;
-use sead::service::config::budget::can_budget;
+use sead::service::config::budget::can_budgets;
 
 /// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
 struct Counting;
@@ -150,21 +150,28 @@ fn main() -> anyhow::Result<()> {
             if s.axes.len() > 1 {
                 for a in &s.axes {
                     println!(
-                        "axis {}: node {}, sensor frame 0x{:03X}",
-                        a.name, a.drive.node_id, a.sensor.params.can_id
+                        "axis {}: bus {}, node {}, sensor frame 0x{:03X}",
+                        a.name, s.buses[a.bus].name, a.drive.node_id, a.sensor.params.can_id
                     );
                 }
             }
-            if let Some(b) = can_budget(&s) {
+            let budgets = can_budgets(&s);
+            for b in &budgets {
                 for l in &b.lines {
                     println!("{l}");
                 }
-                if !b.fits {
-                    bail!(
-                        "{}: the cyclic frames do not fit on the CAN bus (see above)",
-                        cli.config.display()
-                    );
-                }
+            }
+            let over: Vec<&str> = budgets
+                .iter()
+                .filter(|b| !b.fits)
+                .map(|b| b.bus.as_str())
+                .collect();
+            if !over.is_empty() {
+                bail!(
+                    "{}: the cyclic frames do not fit on the CAN bus {} (see above)",
+                    cli.config.display(),
+                    over.join(", ")
+                );
             }
             println!("{}: ok", cli.config.display());
         }

@@ -1,6 +1,7 @@
-//! 1 kHz path. [`CanActuators`]: the [`ActuatorIo`] of one CiA 402 drive on CANopen plus the sensor board's
-//! frame, over any [`Bus`] (the embedded simulator's `SimBus`, vcan, can0). A cycle: SYNC → collect the
-//! sensor and drive frames until the deadline → decode; then the commands → the master's RPDO1.
+//! 1 kHz path. [`CanActuators`]: the [`ActuatorIo`] of CiA 402 drives on CANopen plus their sensor boards'
+//! frames, over one or several [`Bus`]es of one kind (the embedded simulator's `SimBus`, vcan, can0). A
+//! cycle: one SYNC per bus, back to back → collect the sensor and drive frames on every bus until each axis
+//! reported or its bus's deadline → decode; then the commands → the masters' RPDO1s.
 //!
 //! Architecture invariant: the only IO is the bus; the protocol state machines get the cycle's grid time as
 //! a number. The wall clock is read only to bound the collect phase and to time input-to-command latency.
@@ -25,21 +26,26 @@ use crate::io::sensor::{
 /// Frames one axis' master may queue in one cycle (RPDO1, heartbeat, SDO traffic during start-up).
 const OUTBOX: usize = 16;
 
+/// Most CAN buses one `CanActuators` drives (each its own SYNC, collect deadline and budget).
+pub const MAX_BUSES: usize = 4;
+
 /// One axis on the bus: its drive and its sensor board, validated by the configuration layer.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CanAxisSetup {
+    /// The index of its bus (in the order the buses are given to `CanActuators::on_buses`).
+    pub bus: usize,
     pub drive: DriveConfig,
     pub sensor_layout: SensorLayout,
     pub sensor_scaling: SensorScaling,
 }
 
-/// Everything the CAN implementation needs: the axes on this bus (in the loop's order) and the collect
-/// deadline they share.
+/// Everything the CAN implementation needs: the axes (in the loop's order, each naming its bus) and each
+/// bus's collect deadline.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CanSetup {
     pub axes: Vec<CanAxisSetup>,
-    /// How long after SYNC the cycle waits for the sensor and drive frames of every axis.
-    pub collect_deadline: Duration,
+    /// Per bus: how long after its SYNC the cycle waits for the sensor and drive frames of its axes.
+    pub collect_deadlines: Vec<Duration>,
 }
 
 /// Why the CAN actuators could not be built.
@@ -49,8 +55,16 @@ pub enum CanSetupError {
     Sensor(#[from] SensorParamError),
     #[error("drive node id: {0}")]
     Node(#[from] crate::io::canopen::BadNodeId),
-    #[error("{0} axes: one bus serves 1 to {MAX_AXES}")]
+    #[error("{0} axes: the actuators serve 1 to {MAX_AXES}")]
     Axes(usize),
+    #[error(
+        "{buses} buses given for {deadlines} collect deadlines (1 to {MAX_BUSES} buses, one deadline each)"
+    )]
+    Buses { buses: usize, deadlines: usize },
+    #[error("an axis is on bus {bus}, and there are {buses} buses")]
+    AxisBus { bus: usize, buses: usize },
+    #[error("bus {0} has no axis")]
+    EmptyBus(usize),
 }
 
 /// The CANopen master's latched fault, as the loop sees it.
@@ -124,6 +138,8 @@ const RESTART_SLACK_SYNCS: u64 = 2;
 
 /// One axis' drive master, sensor decoder and what it gathered this cycle.
 struct CanAxis {
+    /// Its bus (an index into `CanActuators::lines`).
+    bus: usize,
     master: DriveMaster,
     sensors: SensorDecoder,
     /// The power last asked for (the master is told on changes only).
@@ -140,27 +156,38 @@ struct CanAxis {
     release_asked: bool,
 }
 
-/// CiA 402 drives (CANopen, cyclic synchronous torque) and their sensor boards on one CAN bus, one axis
-/// each: one SYNC for all, collect until every axis reported or the deadline, then every RPDO1.
-pub struct CanActuators<B: Bus> {
+/// One CAN bus and what the cycle keeps of it.
+struct CanLine<B: Bus> {
     bus: B,
+    collect: Duration,
+    /// SYNCs sent on it; every board on it samples (and counts) once per SYNC.
+    syncs: u64,
+    /// Set where the bus hands back the frames this endpoint sends (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
+    /// SYNC echoes read so far.
+    sync_echo: Option<SyncEcho>,
+    /// This cycle: a bus error was seen.
+    error: bool,
+    /// This cycle's collect phase: until then (monotonic ns).
+    deadline_ns: u64,
+}
+
+/// CiA 402 drives (CANopen, cyclic synchronous torque) and their sensor boards on one or several CAN buses,
+/// one axis each: one SYNC per bus (back to back), collect on every bus until every axis reported or its
+/// bus's deadline, then every RPDO1.
+pub struct CanActuators<B: Bus> {
+    /// Built in `new`, never resized.
+    lines: Vec<CanLine<B>>,
     /// Built in `new`, never resized.
     units: Vec<CanAxis>,
     out: Outbox<OUTBOX>,
-    collect: Duration,
     now: fn() -> u64,
     /// Set where the bus gives kernel receive timestamps: the clock they are on (SocketCAN: CLOCK_REALTIME).
     stamp_clock: Option<fn() -> u64>,
     axes: FixedVec<Feedback, MAX_AXES>,
-    /// sead's own heartbeat (every master produces it; one per cycle goes out).
+    /// sead's own heartbeat (every master produces it; one per cycle and bus goes out).
     master_heartbeat_id: Option<u32>,
-    /// SYNCs sent; every board samples (and counts) once per SYNC.
-    syncs: u64,
     /// Sensor frames dropped because they belonged to an earlier SYNC.
     late_frames: u64,
-    /// Set where the bus hands back the frames this endpoint sends (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
-    /// SYNC echoes read so far.
-    sync_echo: Option<SyncEcho>,
 }
 
 impl CanAxis {
@@ -211,11 +238,48 @@ struct SyncEcho {
 }
 
 impl<B: Bus> CanActuators<B> {
-    /// Everything sized and validated here; `now` is the monotonic clock (ns) bounding the collect phase.
+    /// Every axis on one bus; `now` is the monotonic clock (ns) bounding the collect phase.
     pub fn new(bus: B, setup: &CanSetup, now: fn() -> u64) -> Result<Self, CanSetupError> {
+        Self::on_buses(vec![bus], setup, now)
+    }
+
+    /// The axes on `buses` (each axis names its bus by index); everything sized and validated here.
+    pub fn on_buses(
+        buses: Vec<B>,
+        setup: &CanSetup,
+        now: fn() -> u64,
+    ) -> Result<Self, CanSetupError> {
         if setup.axes.is_empty() || setup.axes.len() > MAX_AXES {
             return Err(CanSetupError::Axes(setup.axes.len()));
         }
+        let n = buses.len();
+        if n == 0 || n > MAX_BUSES || n != setup.collect_deadlines.len() {
+            return Err(CanSetupError::Buses {
+                buses: n,
+                deadlines: setup.collect_deadlines.len(),
+            });
+        }
+        if let Some(a) = setup.axes.iter().find(|a| a.bus >= n) {
+            return Err(CanSetupError::AxisBus {
+                bus: a.bus,
+                buses: n,
+            });
+        }
+        if let Some(b) = (0..n).find(|&b| setup.axes.iter().all(|a| a.bus != b)) {
+            return Err(CanSetupError::EmptyBus(b));
+        }
+        let lines = buses
+            .into_iter()
+            .zip(&setup.collect_deadlines)
+            .map(|(bus, &collect)| CanLine {
+                bus,
+                collect,
+                syncs: 0,
+                sync_echo: None,
+                error: false,
+                deadline_ns: 0,
+            })
+            .collect();
         let mut units = Vec::with_capacity(setup.axes.len());
         let mut axes = FixedVec::filled_with(Feedback::DISCONNECTED);
         for a in &setup.axes {
@@ -229,6 +293,7 @@ impl<B: Bus> CanActuators<B> {
                 drive: drive_status(&master.status()),
             });
             units.push(CanAxis {
+                bus: a.bus,
                 sensors: SensorDecoder::new(a.sensor_layout, a.sensor_scaling)?,
                 master,
                 power: if a.drive.enable_on_start {
@@ -246,10 +311,9 @@ impl<B: Bus> CanActuators<B> {
             });
         }
         Ok(Self {
-            bus,
+            lines,
             units,
             out: Outbox::new(),
-            collect: setup.collect_deadline,
             now,
             stamp_clock: None,
             axes,
@@ -257,9 +321,7 @@ impl<B: Bus> CanActuators<B> {
                 .drive
                 .supervision
                 .map(|s| 0x700 + u32::from(s.master_node.get())),
-            syncs: 0,
             late_frames: 0,
-            sync_echo: None,
         })
     }
 
@@ -267,7 +329,9 @@ impl<B: Bus> CanActuators<B> {
     /// `receive_own`): a sensor frame or TPDO1 received before this cycle's SYNC echo belongs to an earlier
     /// SYNC and is not this cycle's (sensor frames are dropped and counted as late).
     pub fn expect_sync_echo(&mut self) {
-        self.sync_echo = Some(SyncEcho { seen: self.syncs });
+        for l in &mut self.lines {
+            l.sync_echo = Some(SyncEcho { seen: l.syncs });
+        }
     }
 
     /// Sensor frames dropped so far because they came after their own SYNC's cycle.
@@ -281,13 +345,29 @@ impl<B: Bus> CanActuators<B> {
         self.stamp_clock = Some(clock);
     }
 
+    /// The first bus.
     pub fn bus(&self) -> &B {
-        &self.bus
+        &self.lines[0].bus
     }
 
-    /// The bus itself (tests inject frames and move a simulated clock).
+    /// The first bus itself (tests inject frames and move a simulated clock).
     pub fn bus_mut(&mut self) -> &mut B {
-        &mut self.bus
+        &mut self.lines[0].bus
+    }
+
+    /// How many buses.
+    pub fn buses(&self) -> usize {
+        self.lines.len()
+    }
+
+    /// Bus `index`.
+    pub fn bus_at(&self, index: usize) -> Option<&B> {
+        self.lines.get(index).map(|l| &l.bus)
+    }
+
+    /// Bus `index` itself.
+    pub fn bus_at_mut(&mut self, index: usize) -> Option<&mut B> {
+        self.lines.get_mut(index).map(|l| &mut l.bus)
     }
 
     /// Axis 0's CANopen master, for diagnostics (an SDO of the caller's own once it runs).
@@ -295,9 +375,14 @@ impl<B: Bus> CanActuators<B> {
         &mut self.units[0].master
     }
 
-    /// Give the bus back (benchmarks replay what it recorded).
+    /// Give the first bus back (benchmarks replay what it recorded).
     pub fn into_bus(self) -> B {
-        self.bus
+        self.into_buses().swap_remove(0)
+    }
+
+    /// Give every bus back, in order.
+    pub fn into_buses(self) -> Vec<B> {
+        self.lines.into_iter().map(|l| l.bus).collect()
     }
 
     /// Axis 0's CANopen master, for diagnostics beyond the transport-neutral status.
@@ -332,21 +417,24 @@ impl<B: Bus> CanActuators<B> {
             .max()
     }
 
-    /// Every axis has its sensor sample and, where its drive runs, its TPDO1.
-    fn all_reported(&self) -> bool {
+    /// Every axis on bus `line` has its sensor sample and, where its drive runs, its TPDO1.
+    fn all_reported(&self, line: usize) -> bool {
         self.units
             .iter()
+            .filter(|u| u.bus == line)
             .all(|u| u.collected.sensor.is_some() && (u.got_tpdo || !u.want_tpdo))
     }
 
-    /// One received frame or bus event, to the axis it belongs to.
-    fn dispatch(&mut self, rx: Received, t_ns: u64, bus_error: &mut bool) {
+    /// One frame or bus event received on bus `line`, to the axis on it it belongs to.
+    fn dispatch(&mut self, line: usize, rx: Received, t_ns: u64) {
+        let l = &mut self.lines[line];
         // With the SYNC's own echo: what the kernel received before it belongs to an earlier SYNC.
-        let after_sync = self.sync_echo.is_none_or(|e| e.seen == self.syncs);
-        let echo = self.sync_echo.is_some();
+        let after_sync = l.sync_echo.is_none_or(|e| e.seen == l.syncs);
+        let echo = l.sync_echo.is_some();
+        let syncs = l.syncs;
         let f = match rx.event {
             BusEvent::Frame(f) if echo && is_sync(&f) => {
-                if let Some(e) = &mut self.sync_echo {
+                if let Some(e) = &mut l.sync_echo {
                     e.seen += 1;
                 }
                 return;
@@ -354,9 +442,9 @@ impl<B: Bus> CanActuators<B> {
             BusEvent::Frame(f) => f,
             ev => {
                 if ev == BusEvent::Error(CanErrorKind::BusOff) {
-                    *bus_error = true;
+                    l.error = true;
                 }
-                for u in &mut self.units {
+                for u in self.units.iter_mut().filter(|u| u.bus == line) {
                     u.master.handle(&ev, t_ns);
                 }
                 return;
@@ -365,7 +453,7 @@ impl<B: Bus> CanActuators<B> {
         if let Some(u) = self
             .units
             .iter_mut()
-            .find(|u| u.sensors.is_sensor_frame(&f))
+            .find(|u| u.bus == line && u.sensors.is_sensor_frame(&f))
         {
             if !after_sync {
                 u.collected.late = u.collected.late.saturating_add(1);
@@ -374,7 +462,7 @@ impl<B: Bus> CanActuators<B> {
             }
             if let Some(n) = u.sensors.counter_of(&f) {
                 let late_before = u.collected.late;
-                if !u.sensor_frame_is_current(self.syncs, echo, n) {
+                if !u.sensor_frame_is_current(syncs, echo, n) {
                     self.late_frames += u64::from(u.collected.late - late_before);
                     return;
                 }
@@ -395,7 +483,7 @@ impl<B: Bus> CanActuators<B> {
             return;
         }
         let ev = BusEvent::Frame(f);
-        for u in &mut self.units {
+        for u in self.units.iter_mut().filter(|u| u.bus == line) {
             // An earlier SYNC's TPDO1 still updates the drive's state, but does not end this cycle's wait
             // for its own.
             u.got_tpdo |= after_sync && classify(&f, u.master.config().node) == CobKind::Tpdo1;
@@ -403,39 +491,44 @@ impl<B: Bus> CanActuators<B> {
         }
     }
 
-    /// Gather every axis' frames until all reported or the deadline; `true` on a bus error.
+    /// Gather every axis' frames until each reported or its bus's deadline passed; `true` on a bus error.
+    /// One wait at a time, on the first bus still waited for: frames of the others queue meanwhile and are
+    /// read the moment it is done, so the phase lasts as long as the slowest bus (no poll over several).
     fn collect(&mut self, t_ns: u64) -> bool {
         for u in &mut self.units {
             u.collected = Collected::default();
             u.got_tpdo = false;
             u.want_tpdo = u.master.status().phase == MasterPhase::Running;
         }
-        let deadline = (self.now)() + self.collect.as_nanos() as u64;
-        let mut bus_error = false;
+        let start = (self.now)();
+        for l in &mut self.lines {
+            l.deadline_ns = start + l.collect.as_nanos() as u64;
+        }
         loop {
-            loop {
-                match self.bus.try_recv() {
-                    Ok(Some(rx)) => self.dispatch(rx, t_ns, &mut bus_error),
-                    Ok(None) => break,
-                    Err(_) => {
-                        bus_error = true;
-                        break;
+            for i in 0..self.lines.len() {
+                while !self.lines[i].error {
+                    match self.lines[i].bus.try_recv() {
+                        Ok(Some(rx)) => self.dispatch(i, rx, t_ns),
+                        Ok(None) => break,
+                        Err(_) => self.lines[i].error = true,
                     }
                 }
             }
-            if self.all_reported() {
-                break;
-            }
             let now = (self.now)();
-            if now >= deadline || bus_error {
-                break;
-            }
-            if self.bus.wait(Duration::from_nanos(deadline - now)).is_err() {
-                bus_error = true;
-                break;
+            let waiting = (0..self.lines.len()).find(|&i| {
+                let l = &self.lines[i];
+                !l.error && now < l.deadline_ns && !self.all_reported(i)
+            });
+            let Some(i) = waiting else { break };
+            let l = &mut self.lines[i];
+            if l.bus
+                .wait(Duration::from_nanos(l.deadline_ns - now))
+                .is_err()
+            {
+                l.error = true;
             }
         }
-        bus_error
+        self.lines.iter().any(|l| l.error)
     }
 }
 
@@ -445,13 +538,20 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
     }
 
     fn begin_cycle(&mut self, now_ns: u64) -> LinkReport {
-        // SYNC: every drive and sensor board samples now.
-        self.out.clear();
-        self.out.push(encode_sync());
-        let mut error = self.out.flush_to(&mut self.bus).is_err();
-        if !error {
-            self.syncs += 1;
+        // SYNC on every bus, back to back: every drive and sensor board samples now.
+        let mut error = false;
+        for l in &mut self.lines {
+            l.error = false;
+            self.out.clear();
+            self.out.push(encode_sync());
+            if self.out.flush_to(&mut l.bus).is_err() {
+                l.error = true;
+                error = true;
+            } else {
+                l.syncs += 1;
+            }
         }
+        self.out.clear();
         error |= self.collect(now_ns);
         for (u, f) in self.units.iter_mut().zip(self.axes.as_mut_slice()) {
             let status = u.master.status();
@@ -499,20 +599,22 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
 
     fn end_cycle(&mut self, now_ns: u64) -> LinkReport {
         let mut error = false;
-        let mut heartbeat_sent = false;
+        let mut heartbeat_sent = [false; MAX_BUSES];
         for u in &mut self.units {
             u.master.set_target_torque_nm(u.torque_nm);
             self.out.clear();
             u.master.poll(now_ns, &mut self.out);
-            // Every master produces sead's heartbeat on the same grid: one copy per cycle serves every drive.
+            // Every master produces sead's heartbeat on the same grid: one copy per cycle and bus serves
+            // every drive on it.
+            let bus = &mut self.lines[u.bus].bus;
             for f in self.out.frames() {
                 if Some(f.id()) == self.master_heartbeat_id {
-                    if heartbeat_sent {
+                    if heartbeat_sent[u.bus] {
                         continue;
                     }
-                    heartbeat_sent = true;
+                    heartbeat_sent[u.bus] = true;
                 }
-                error |= self.bus.send(f).is_err();
+                error |= bus.send(f).is_err();
             }
         }
         self.out.clear();

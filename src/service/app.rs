@@ -111,31 +111,38 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
         BusSettings::Sim { seed } => {
-            let bus = SimBus::with_nodes(&sim_params_all(
-                &settings,
-                *seed,
-                0,
-                FaultsConfig::default(),
-            ))?;
+            let buses = sim_buses(&settings, *seed, 0, FaultsConfig::default())?;
             tracing::info!(
-                "bus: embedded simulated SEA, {} axes (seed {seed})",
-                settings.axes.len()
+                "bus: embedded simulated SEA, {} axes on {} buses (seed {seed})",
+                settings.axes.len(),
+                buses.len()
             );
-            let io = can_actuators(bus, &settings, os::now_ns)?;
+            let io = can_actuators_on(buses, &settings, os::now_ns)?;
             run_with(io, settings, opts, lock)
         }
-        BusSettings::SocketCan { iface } => {
+        BusSettings::SocketCan { .. } => {
             // Its own SYNC comes back (CAN_RAW_RECV_OWN_MSGS): frames received before it are not this cycle's.
             let options = SocketCanOptions {
                 receive_own: true,
                 ..SocketCanOptions::default()
             };
-            let mut bus = SocketCanBus::open(iface, &options)?;
-            tracing::info!("bus: SocketCAN {iface}, {} axes", settings.axes.len());
-            if settings.cycle.enable_on_start {
-                check_drive_may_enable_on_start(&mut bus, &settings)?;
+            let mut buses = Vec::with_capacity(settings.buses.len());
+            for (b, line) in settings.buses.iter().enumerate() {
+                let BusSettings::SocketCan { iface } = &line.transport else {
+                    unreachable!("config: every [[bus]] is of the first's kind")
+                };
+                let mut bus = SocketCanBus::open(iface, &options)?;
+                tracing::info!(
+                    "bus {}: SocketCAN {iface}, {} axes",
+                    line.name,
+                    settings.axes_on(b).count()
+                );
+                if settings.cycle.enable_on_start {
+                    check_drive_may_enable_on_start(&mut bus, &settings, b)?;
+                }
+                buses.push(bus);
             }
-            let mut io = can_actuators(bus, &settings, os::now_ns)?;
+            let mut io = can_actuators_on(buses, &settings, os::now_ns)?;
             io.measure_from_kernel_timestamps(os::realtime_now_ns);
             io.expect_sync_echo();
             run_with(io, settings, opts, lock)
@@ -150,8 +157,9 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
 /// A CAN bus whose cyclic frames do not fit in a period (the arithmetic of `sead --check`) is refused before
 /// anything is opened: an overloaded bus would show only as late frames and faults with a person attached.
 pub fn refuse_over_budget(settings: &Settings) -> Result<(), AppError> {
-    match crate::service::config::budget::can_budget(settings) {
-        Some(b) if !b.fits => {
+    let budgets = crate::service::config::budget::can_budgets(settings);
+    match budgets.into_iter().find(|b| !b.fits) {
+        Some(b) => {
             for l in &b.lines {
                 tracing::error!("bus budget: {l}");
             }
@@ -160,17 +168,18 @@ pub fn refuse_over_budget(settings: &Settings) -> Result<(), AppError> {
                 bus: b.bus,
             })
         }
-        _ => Ok(()),
+        None => Ok(()),
     }
 }
 
-/// `enable_on_start` on a bus: only for the project's simulated drives (identity 0x1018 of every axis'
-/// drive), refused otherwise.
+/// `enable_on_start` on bus `bus_index`: only for the project's simulated drives (identity 0x1018 of every
+/// drive on it), refused otherwise.
 pub fn check_drive_may_enable_on_start<B: Bus>(
     bus: &mut B,
     settings: &Settings,
+    bus_index: usize,
 ) -> Result<(), AppError> {
-    for a in &settings.axes {
+    for a in settings.axes_on(bus_index).map(|i| &settings.axes[i]) {
         let node = NodeId::new(a.drive.node_id).map_err(CanSetupError::from)?;
         let read = identity::read_identity(bus, node, a.drive.sdo_timeout, os::now_ns);
         if let Ok(id) = &read {
@@ -191,13 +200,14 @@ pub fn can_setup(s: &Settings) -> Result<CanSetup, BadNodeId> {
             .iter()
             .map(can_axis_setup)
             .collect::<Result<_, _>>()?,
-        collect_deadline: s.cycle.collect_deadline,
+        collect_deadlines: s.buses.iter().map(|b| b.collect_deadline).collect(),
     })
 }
 
 fn can_axis_setup(a: &AxisSettings) -> Result<CanAxisSetup, BadNodeId> {
     let d = &a.drive;
     Ok(CanAxisSetup {
+        bus: a.bus,
         drive: DriveConfig {
             node: NodeId::new(d.node_id)?,
             heartbeat_producer_ms: d.heartbeat_producer_ms,
@@ -227,13 +237,39 @@ fn can_axis_setup(a: &AxisSettings) -> Result<CanAxisSetup, BadNodeId> {
 }
 
 /// CANopen over CAN on `bus`, every configured axis, as the settings describe them; `now` (ns, monotonic)
-/// bounds the collect phase.
+/// bounds the collect phase. A configuration of several buses needs `can_actuators_on`.
 pub fn can_actuators<B: Bus>(
     bus: B,
     settings: &Settings,
     now: fn() -> u64,
 ) -> Result<CanActuators<B>, CanSetupError> {
-    CanActuators::new(bus, &can_setup(settings)?, now)
+    can_actuators_on(vec![bus], settings, now)
+}
+
+/// CANopen over CAN on `buses`, one per `Settings::buses` in that order, every configured axis on its bus.
+pub fn can_actuators_on<B: Bus>(
+    buses: Vec<B>,
+    settings: &Settings,
+    now: fn() -> u64,
+) -> Result<CanActuators<B>, CanSetupError> {
+    CanActuators::on_buses(buses, &can_setup(settings)?, now)
+}
+
+/// The embedded simulator: one `SimBus` per configured bus, each with the simulated drives and boards of
+/// the axes on it (`sim_params_all`: `faults` on axis `faulty`).
+pub fn sim_buses(
+    settings: &Settings,
+    seed: u64,
+    faulty: usize,
+    faults: FaultsConfig,
+) -> Result<Vec<SimBus>, crate::sim::SimError> {
+    let params = sim_params_all(settings, seed, faulty, faults);
+    (0..settings.buses.len())
+        .map(|b| {
+            let on: Vec<_> = settings.axes_on(b).map(|i| params[i]).collect();
+            SimBus::with_nodes(&on)
+        })
+        .collect()
 }
 
 /// How long the loop runs, what it calls after warm-up, and the benchmark's extra measurements.

@@ -25,7 +25,9 @@ impl Checker<'_> {
     pub(super) fn axes(&self, raw: file::File) -> Result<Settings, ConfigError> {
         if raw.axis.is_empty() {
             let axis = self.axis_settings(&raw, SINGLE_AXIS_NAME.to_string())?;
-            return self.settings(&raw, vec![axis]);
+            let settings = self.settings(&raw, vec![axis])?;
+            self.every_bus_used(&settings)?;
+            return Ok(settings);
         }
         if raw.axis.len() > MAX_AXES {
             return Err(self.invalid(
@@ -52,9 +54,32 @@ impl Checker<'_> {
                 .map_err(|e| named(&name, e))?;
             axes.push(axis);
         }
-        let settings = self.settings(&raw, axes)?;
+        let mut settings = self.settings(&raw, axes)?;
+        for (i, table) in raw.axis.iter().enumerate() {
+            let checker = Checker {
+                axis: Some(i),
+                ..*self
+            };
+            let bus = checker
+                .axis_bus(&settings.buses, table)
+                .map_err(|e| named(&settings.axes[i].name, e))?;
+            settings.axes[i].bus = bus;
+        }
+        self.every_bus_used(&settings)?;
         self.group_fits(&settings)?;
         Ok(settings)
+    }
+
+    /// A bus without an axis is a mistake in the file (an axis named the wrong bus).
+    fn every_bus_used(&self, s: &Settings) -> Result<(), ConfigError> {
+        match (0..s.buses.len()).find(|&b| s.axes_on(b).next().is_none()) {
+            Some(b) => Err(self.invalid(
+                "bus.name",
+                &s.buses[b].name,
+                "no [[axis]] is on this bus (bus = \"NAME\" in an [[axis]])",
+            )),
+            None => Ok(()),
+        }
     }
 
     fn axis_name(&self, i: usize, t: &toml::Table) -> Result<String, ConfigError> {
@@ -85,7 +110,7 @@ impl Checker<'_> {
         let mut merged = root.clone();
         for (key, value) in axis {
             match (key.as_str(), value) {
-                ("name", _) => {}
+                ("name" | "bus", _) => {}
                 ("node_id", v) => set(&mut merged, "drive", "node_id", v.clone()),
                 ("sensor_frame_id", v) => set(&mut merged, "sensor", "frame_id", v.clone()),
                 (table, toml::Value::Table(keys)) if AXIS_TABLES.contains(&table) => {
@@ -105,7 +130,7 @@ impl Checker<'_> {
                     return Err(ConfigError::Syntax {
                         line: None,
                         message: format!(
-                            "unknown key `{other}` in [[axis]]: expected name, node_id, sensor_frame_id or one of the tables {AXIS_TABLES:?}"
+                            "unknown key `{other}` in [[axis]]: expected name, bus, node_id, sensor_frame_id or one of the tables {AXIS_TABLES:?}"
                         ),
                     });
                 }
@@ -138,7 +163,15 @@ impl Checker<'_> {
                 ));
             }
         }
-        // Every COB-ID on the bus and who uses it.
+        // Every COB-ID on each bus and who uses it (the same node id on two buses is two drives).
+        for bus in 0..s.buses.len() {
+            self.cob_ids_unique(s, bus)?;
+        }
+        Ok(())
+    }
+
+    /// No two users of one COB-ID on bus `bus` (its SYNC and sead's heartbeat included).
+    fn cob_ids_unique(&self, s: &Settings, bus: usize) -> Result<(), ConfigError> {
         let master = s.first().drive.master_node_id;
         let mut ids: Vec<(u32, String)> = vec![
             (SYNC_ID, "the SYNC".into()),
@@ -147,7 +180,7 @@ impl Checker<'_> {
                 format!("sead's own heartbeat (drive.master_node_id = {master})"),
             ),
         ];
-        for a in &s.axes {
+        for a in s.axes_on(bus).map(|i| &s.axes[i]) {
             let n = u32::from(a.drive.node_id);
             for (base, what) in [
                 (0x080, "EMCY"),
@@ -167,6 +200,11 @@ impl Checker<'_> {
                 format!("axis {}'s sensor frame", a.name),
             ));
         }
+        let on = if s.buses.len() > 1 {
+            format!(" on bus {}", s.buses[bus].name)
+        } else {
+            String::new()
+        };
         for (i, (id, who)) in ids.iter().enumerate() {
             if let Some((_, first)) = ids[..i].iter().find(|(other, _)| other == id) {
                 let axis = s
@@ -182,7 +220,7 @@ impl Checker<'_> {
                 let e = checker.invalid(
                     key,
                     format!("0x{id:03X}"),
-                    format!("COB-ID collision: {who} is also {first}"),
+                    format!("COB-ID collision: {who} is also {first}{on}"),
                 );
                 return Err(match axis {
                     Some(a) => named(&s.axes[a].name, e),

@@ -33,35 +33,59 @@ pub struct BusBudget {
     pub deadline_range_us: Option<(f64, f64)>,
 }
 
-/// The budget of the configuration's CAN bus; `None` for a bus that is not CAN (the embedded simulator,
-/// EtherCAT).
+/// The budget of every CAN bus of the configuration, in order; empty for buses that are not CAN (the
+/// embedded simulator, EtherCAT).
+pub fn can_budgets(s: &Settings) -> Vec<BusBudget> {
+    (0..s.buses.len())
+        .filter_map(|b| bus_budget(s, b))
+        .collect()
+}
+
+/// The first CAN bus's budget (a configuration of one bus).
 pub fn can_budget(s: &Settings) -> Option<BusBudget> {
-    let BusSettings::SocketCan { iface } = &s.bus else {
+    can_budgets(s).into_iter().next()
+}
+
+/// The budget of bus `index` with the axes on it.
+fn bus_budget(s: &Settings, index: usize) -> Option<BusBudget> {
+    let bus = &s.buses[index];
+    let BusSettings::SocketCan { iface } = &bus.transport else {
         return None;
     };
-    let n = s.axes.len() as u32;
-    let bit_us = 1e6 / f64::from(s.bitrate);
+    let label = if &bus.name == iface {
+        iface.clone()
+    } else {
+        format!("{} ({iface})", bus.name)
+    };
+    // Where the deadline is set: the bus's own key with several buses, the loop's otherwise.
+    let deadline_key = if s.buses.len() > 1 {
+        format!("bus.collect_deadline_us of bus {}", bus.name)
+    } else {
+        "loop.collect_deadline_us".to_string()
+    };
+    let axes: Vec<_> = s.axes_on(index).map(|i| &s.axes[i]).collect();
+    let n = axes.len() as u32;
+    let bit_us = 1e6 / f64::from(bus.bitrate);
     let us = |bits: u32| f64::from(bits) * bit_us;
     let sync = worst_case_bits(SYNC_BYTES);
     let tpdo = worst_case_bits(TPDO1_BYTES);
     let rpdo = worst_case_bits(RPDO1_BYTES);
     let hb = worst_case_bits(HEARTBEAT_BYTES);
-    let sensor_bits: u32 = s
-        .axes
+    let sensor_bits: u32 = axes
         .iter()
         .map(|a| worst_case_bits(u32::from(a.sensor.layout.dlc)))
         .sum();
     let inbound = sync + n * tpdo + sensor_bits;
     let outbound = n * rpdo + hb;
     let period_us = s.cycle.period.as_secs_f64() * 1e6;
-    let deadline_us = s.cycle.collect_deadline.as_secs_f64() * 1e6;
+    let deadline_us = bus.collect_deadline.as_secs_f64() * 1e6;
     let after_us = period_us - deadline_us;
     let mut lines = Vec::new();
     let mut line = String::new();
     let _ = write!(
         line,
-        "bus {iface} at {} bit/s ({bit_us:.3} µs/bit), {n} axes, period {period_us:.0} µs, collect deadline {deadline_us:.0} µs; worst-case stuffed frames: SYNC {sync}, TPDO1 {tpdo}, RPDO1 {rpdo}, heartbeat {hb} bits",
-        s.bitrate
+        "bus {label} at {} bit/s ({bit_us:.3} µs/bit), {n} axes, period {period_us:.0} µs, collect deadline {deadline_us:.0} µs; worst-case stuffed frames: SYNC {sync}, TPDO1 {tpdo}, RPDO1 {rpdo}, heartbeat {hb} bits",
+        bus.bitrate
     );
     lines.push(line);
     lines.push(format!(
@@ -76,8 +100,7 @@ pub fn can_budget(s: &Settings) -> Option<BusBudget> {
         (1.0 - MARGIN) * 100.0,
         yes(us(outbound) <= room)
     ));
-    let hb_ms = s
-        .axes
+    let hb_ms = axes
         .iter()
         .map(|a| u32::from(a.drive.heartbeat_producer_ms))
         .min()
@@ -96,7 +119,7 @@ pub fn can_budget(s: &Settings) -> Option<BusBudget> {
     lines.push(match (fits, deadline_range_us) {
         (true, _) => format!("  fits (collect deadlines from {from:.0} to {to:.0} µs would)"),
         (false, Some((a, b))) => format!(
-            "  does NOT fit: set loop.collect_deadline_us between {:.0} and {:.0}, put axes on another bus, or use EtherCAT",
+            "  does NOT fit: set {deadline_key} between {:.0} and {:.0}, put axes on another bus, or use EtherCAT",
             a.ceil(),
             b.floor()
         ),
@@ -106,7 +129,7 @@ pub fn can_budget(s: &Settings) -> Option<BusBudget> {
         ),
     });
     Some(BusBudget {
-        bus: iface.clone(),
+        bus: label,
         lines,
         fits,
         deadline_range_us,

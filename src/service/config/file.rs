@@ -6,7 +6,8 @@ use serde::Deserialize;
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct File {
-    pub bus: Bus,
+    /// `[bus]` (one bus) or `[[bus]]` tables (several CAN buses, each named).
+    pub bus: Buses,
     pub drive: Drive,
     pub sensor: Sensor,
     pub actuator: Actuator,
@@ -36,10 +37,45 @@ pub struct Group {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bus {
+    /// What `[[axis]] bus` names (required with several `[[bus]]` tables).
+    pub name: Option<String>,
     pub kind: String,
     pub iface: Option<String>,
     pub seed: Option<u64>,
     pub bitrate: Option<i64>,
+    /// This bus's collect deadline (default `loop.collect_deadline_us`).
+    pub collect_deadline_us: Option<i64>,
+}
+
+/// The single `[bus]` table, or an array of `[[bus]]` tables.
+#[derive(Debug)]
+pub enum Buses {
+    One(Bus),
+    Many(Vec<Bus>),
+}
+
+impl Buses {
+    pub fn all(&self) -> &[Bus] {
+        match self {
+            Self::One(b) => std::slice::from_ref(b),
+            Self::Many(v) => v,
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Buses {
+    // By hand: an untagged enum would hide the key that is wrong behind "did not match any variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        match toml::Value::deserialize(d)? {
+            v @ toml::Value::Table(_) => v.try_into().map(Self::One).map_err(D::Error::custom),
+            v @ toml::Value::Array(_) => v.try_into().map(Self::Many).map_err(D::Error::custom),
+            other => Err(D::Error::custom(format!(
+                "bus must be a [bus] table or [[bus]] tables, not {}",
+                other.type_str()
+            ))),
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]

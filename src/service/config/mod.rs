@@ -4,6 +4,7 @@
 
 mod axes;
 pub mod budget;
+mod buses;
 mod ethercat;
 mod file;
 mod gains;
@@ -64,6 +65,23 @@ pub enum BusSettings {
     SocketCan { iface: String },
     /// An EtherCAT segment on a network interface (the `[ethercat]` table).
     Ethercat(EthercatSettings),
+}
+
+/// Most CAN buses one daemon drives (`[[bus]]` tables).
+pub use crate::io::can_actuators::MAX_BUSES;
+
+/// One bus of the configuration: the `[bus]` table, or one of the `[[bus]]` tables (every one of the same
+/// kind, "sim" or "socketcan"). Each has its own SYNC, collect deadline and budget.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BusLine {
+    /// What `[[axis]] bus` names; a single `[bus]` without a name is called by its interface (or `sim`,
+    /// `ethercat`).
+    pub name: String,
+    pub transport: BusSettings,
+    /// CAN bit rate (bit/s) for the bus budget.
+    pub bitrate: u32,
+    /// How long after this bus's SYNC the cycle waits for its axes' frames.
+    pub collect_deadline: Duration,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -232,6 +250,8 @@ pub struct TelemetrySettings {
 pub struct AxisSettings {
     /// Unique in the group; what the socket's `"axis"` and `seactl --axis` name.
     pub name: String,
+    /// The index in `Settings::buses` of the bus its drive and sensor board are on.
+    pub bus: usize,
     pub drive: DriveSettings,
     pub sensor: SensorSettings,
     pub actuator: ActuatorSettings,
@@ -285,9 +305,12 @@ impl Default for GroupSettings {
 /// A configuration every part of the daemon may trust.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {
+    /// The first bus's transport (`buses[0].transport`), what single-bus code reads.
     pub bus: BusSettings,
-    /// CAN bit rate (bit/s) for `sead --check`'s bus budget (`[bus] bitrate`; default 1 Mbit/s).
+    /// The first bus's bit rate (`buses[0].bitrate`; `[bus] bitrate`, default 1 Mbit/s).
     pub bitrate: u32,
+    /// Every bus, at least one, at most `MAX_BUSES`; more than one only for CAN (`[[bus]]`).
+    pub buses: Vec<BusLine>,
     /// At least one, at most `io::actuator::MAX_AXES`, in the order of the file (axis 0 first).
     pub axes: Vec<AxisSettings>,
     pub group: GroupSettings,
@@ -304,6 +327,15 @@ impl Settings {
 
     pub fn first_mut(&mut self) -> &mut AxisSettings {
         &mut self.axes[0]
+    }
+
+    /// The indices of the axes on bus `bus`, in the loop's order.
+    pub fn axes_on(&self, bus: usize) -> impl Iterator<Item = usize> + '_ {
+        self.axes
+            .iter()
+            .enumerate()
+            .filter(move |(_, a)| a.bus == bus)
+            .map(|(i, _)| i)
     }
 
     /// The index of the axis called `name`.
@@ -397,18 +429,15 @@ impl Checker<'_> {
 
     /// The loop, socket, telemetry, bus and group: what every axis shares.
     fn settings(&self, f: &file::File, axes: Vec<AxisSettings>) -> Result<Settings, ConfigError> {
+        let cycle = self.cycle(&f.cycle)?;
+        let buses = self.buses(f, &cycle)?;
         Ok(Settings {
-            bus: match self.ethercat(&f.bus, f.ethercat.as_ref())? {
-                Some(e) => BusSettings::Ethercat(e),
-                None => self.bus(&f.bus)?,
-            },
-            bitrate: match f.bus.bitrate {
-                None => DEFAULT_BITRATE,
-                Some(b) => self.count("bus.bitrate", b, 10_000, 1_000_000)?,
-            },
+            bus: buses[0].transport.clone(),
+            bitrate: buses[0].bitrate,
+            buses,
             axes,
             group: self.group(f.group.as_ref())?,
-            cycle: self.cycle(&f.cycle)?,
+            cycle,
             socket: self.socket(&f.socket)?,
             telemetry: TelemetrySettings {
                 queue_len: self.count("telemetry.queue_len", f.telemetry.queue_len, 16, 1 << 20)?
@@ -450,6 +479,7 @@ impl Checker<'_> {
         }
         Ok(AxisSettings {
             name,
+            bus: 0,
             drive,
             sensor,
             actuator: ActuatorSettings {
