@@ -85,6 +85,19 @@ fn six_axes_run_at_1_khz_and_answer_per_axis() {
     // The top level stays axis 0's.
     assert_eq!(later["state"], later["axes"][0]["state"]);
     assert_eq!(later["axes"][3]["name"], "knee_r");
+    // Every axis its own command smoothness (enabled for more than a second by now); the top level axis 0's.
+    for i in 0..6 {
+        let tv = later["axes"][i]["cmd_tv_nm_per_s"].as_f64();
+        assert!(tv.is_some_and(|v| v > 0.0), "axis {i}: {later}");
+        assert!(
+            later["axes"][i]["at_limit_pct"].as_f64().is_some(),
+            "{later}"
+        );
+    }
+    assert_eq!(
+        later["cmd_tv_nm_per_s"],
+        later["axes"][0]["cmd_tv_nm_per_s"]
+    );
 
     // One axis by name; an ambiguous one is refused naming the axes.
     let out = seactl(&sock, &["force", "7"]);

@@ -310,8 +310,6 @@ pub struct LoopStatus {
     pub wake_latency: Histogram,
     pub compute: Histogram,
     pub frame_to_command: Histogram,
-    /// Command total variation and cycles at the torque limit since the latest enable.
-    pub smoothness: Smoothness,
     /// The drive's "voltage enabled" (statusword bit 4) in the latest cycle: false under STO.
     voltage_enabled: AtomicBool,
     /// Set once the loop has run its first cycle.
@@ -336,6 +334,8 @@ struct AxisStatus {
     ref_bits: AtomicU64,
     cmd_bits: AtomicU64,
     voltage_enabled: AtomicBool,
+    /// Its command's total variation and cycles at the torque limit since the latest enable.
+    smoothness: Smoothness,
 }
 
 /// One axis as `status` shows it.
@@ -348,6 +348,7 @@ pub struct AxisSnapshot {
     pub reference_n: f64,
     pub command_nm: f64,
     pub voltage_enabled: bool,
+    pub smoothness: SmoothnessSummary,
 }
 
 fn fault_code(s: State) -> u8 {
@@ -400,7 +401,7 @@ pub struct StatusSnapshot {
 
 impl LoopStatus {
     /// Publish one axis' values of one cycle (plain atomic stores, no read-modify-write beyond the single
-    /// writer's); axis 0's also fill the top-level fields and the smoothness summary.
+    /// writer's), its smoothness included; axis 0's also fill the top-level fields.
     pub fn publish(&self, s: &Sample) {
         let a = &self.axes[s.axis.index()];
         a.state.store(state_code(s.state), Relaxed);
@@ -410,6 +411,8 @@ impl LoopStatus {
         a.ref_bits.store(s.ref_n.to_bits(), Relaxed);
         a.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
         a.voltage_enabled.store(s.voltage_enabled, Relaxed);
+        a.smoothness
+            .record(s.t_s, s.cmd_nm, s.state == State::Enabled, s.at_limit);
         let count = s.axis.index() as u8 + 1;
         if self.axis_count.load(Relaxed) < count {
             self.axis_count.store(count, Relaxed);
@@ -426,8 +429,6 @@ impl LoopStatus {
         self.cmd_bits.store(s.cmd_nm.to_bits(), Relaxed);
         self.time_bits.store(s.t_s.to_bits(), Relaxed);
         self.voltage_enabled.store(s.voltage_enabled, Relaxed);
-        self.smoothness
-            .record(s.t_s, s.cmd_nm, s.state == State::Enabled, s.at_limit);
     }
 
     /// Add one to a counter the loop alone writes.
@@ -450,6 +451,7 @@ impl LoopStatus {
             reference_n: f64::from_bits(a.ref_bits.load(Relaxed)),
             command_nm: f64::from_bits(a.cmd_bits.load(Relaxed)),
             voltage_enabled: a.voltage_enabled.load(Relaxed),
+            smoothness: a.smoothness.summary(),
         }
     }
 
@@ -467,7 +469,8 @@ impl LoopStatus {
             reference_n: f64::from_bits(self.ref_bits.load(Relaxed)),
             command_nm: f64::from_bits(self.cmd_bits.load(Relaxed)),
             time_s: f64::from_bits(self.time_bits.load(Relaxed)),
-            smoothness: self.smoothness.summary(),
+            // Axis 0's, as every top-level per-axis field.
+            smoothness: self.axes[0].smoothness.summary(),
             voltage_enabled: self.voltage_enabled.load(Relaxed),
         }
     }

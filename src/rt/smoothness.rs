@@ -1,7 +1,8 @@
 //! 1 kHz path. How smooth the command is while the actuator is enabled: the total variation of the command
 //! per second (Σ|u_k − u_{k−1}| over the enabled time) and the share of enabled cycles at the torque limit.
 //! A person holding the joint feels both: a rough command as buzz, one at the limit as knocks. Counted from
-//! the latest enable (a new enable starts afresh); fault and disabled cycles do not count.
+//! the latest enable (a new enable starts afresh); fault and disabled cycles do not count. One per axis in
+//! the status block (`status`'s `axes` array; the top level shows axis 0's).
 //!
 //! Architecture invariant: one writer (the loop, through `LoopStatus::publish`), plain loads and stores of
 //! atomics, no allocation; any thread may read.

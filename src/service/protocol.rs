@@ -463,6 +463,12 @@ pub struct AxisView {
     pub drive_voltage_enabled: bool,
     pub force_zero_n: f64,
     pub spring_zero_lsb: f64,
+    /// This axis' command total variation per second of enabled time since the latest enable (Nm/s) ...
+    #[serde(default)]
+    pub cmd_tv_nm_per_s: f64,
+    /// ... and its share of enabled cycles at the torque limit (%).
+    #[serde(default)]
+    pub at_limit_pct: f64,
 }
 
 /// The command lease in `status`.

@@ -251,6 +251,8 @@ impl Shared {
                     drive_voltage_enabled: snap.voltage_enabled,
                     force_zero_n,
                     spring_zero_lsb,
+                    cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
+                    at_limit_pct: snap.smoothness.at_limit_pct,
                 })
             })
             .collect()
