@@ -78,3 +78,42 @@ fn bad_axis_counts_and_fault_axes_are_errors_naming_them() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("node ids beyond 127"), "{stderr}");
 }
+
+/// `sea-sim run --config` with `[[axis]]` tables: a flag that contradicts them, or tables that collide, is an
+/// error naming the problem before any socket opens.
+#[test]
+fn axis_tables_in_the_config_file_and_flags_that_contradict_them() {
+    let dir = std::env::temp_dir().join(format!("sea-sim-axes-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let file = dir.join("sim.toml");
+    std::fs::write(&file, include_str!("../config/sea-sim-exo-vcan.toml")).expect("write");
+    let path = file.to_str().expect("utf-8 path");
+    let (code, stderr) = run(&["--config", path, "--axes", "3"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("lists 2 [[axis]] tables"), "{stderr}");
+    let (code, stderr) = run(&["--config", path, "--node-id", "5"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("give every axis' address"), "{stderr}");
+    let (code, stderr) = run(&["--config", path, "--drop-sensor", "axis = 3, from_s = 1.0"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("axis = 3: must be 1 to 2"), "{stderr}");
+    // Past the axes: the only error left is the missing interface.
+    let (code, stderr) = run(&["--config", path, "--drop-sensor", "axis = 2, from_s = 1.0"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        !stderr.contains("axis") && stderr.contains("sead-none0"),
+        "{stderr}"
+    );
+    std::fs::write(
+        &file,
+        include_str!("../config/sea-sim-exo-vcan.toml").replace("node_id = 2", "node_id = 1"),
+    )
+    .expect("write");
+    let (code, stderr) = run(&["--config", path]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains("node_id 1 is axis number 1's too"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}

@@ -26,7 +26,8 @@ pub struct Args {
     /// CAN interface to put the simulated devices on.
     #[arg(long, default_value = "vcan0")]
     iface: String,
-    /// TOML file (see tests/data/sea-sim.toml); flags override it.
+    /// TOML file (see tests/data/sea-sim.toml; several axes: `[[axis]]` tables at the daemon's addresses, as
+    /// config/sea-sim-exo-vcan.toml); flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Each SYNC advances the plant one period (the default).
@@ -52,7 +53,7 @@ pub struct Args {
     duration_s: Option<f64>,
     /// Simulated axes, each its own drive, sensor board and plant (1..=8): axis k (1 = the first) at node
     /// id `node_id + k − 1`, sensor frame `sensor_frame_id + k − 1`, seed `seed + k − 1` (as sead's
-    /// `[[axis]]` tables of config/exo-vcan.toml). A fault flag starting with `axis = k,` acts on axis k
+    /// `[[axis]]` tables of config/exo-vcan.toml; or the config file's own `[[axis]]` tables). A fault flag starting with `axis = k,` acts on axis k
     /// only (default the first), e.g. --drop-sensor 'axis = 2, from_s = 3.0, to_s = 3.5'.
     #[arg(long, default_value_t = 1)]
     axes: usize,
@@ -146,24 +147,48 @@ fn axis_of(fields: &str, axes: usize) -> anyhow::Result<(usize, String)> {
     }
 }
 
-/// One simulator per axis.
+/// One simulator per axis: `--axes N` from the flags' address, or the config file's `[[axis]]` tables.
 fn params(args: &Args) -> anyhow::Result<Vec<SimParams>> {
     if !(1..=MAX_AXES).contains(&args.axes) {
         bail!("--axes {}: must be 1 to {MAX_AXES}", args.axes);
     }
-    let cfg = match &args.config {
+    let (cfg, name) = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("reading {}", path.display()))?;
-            SimConfig::parse(&text).with_context(|| format!("parsing {}", path.display()))?
+            let cfg =
+                SimConfig::parse(&text).with_context(|| format!("parsing {}", path.display()))?;
+            (cfg, path.display().to_string())
         }
-        None => SimConfig::default(),
+        None => (SimConfig::default(), String::new()),
     };
-    // The file's faults are the first axis'; the others start clean.
-    let mut faults = vec![cfg.faults; args.axes];
-    for f in faults.iter_mut().skip(1) {
-        *f = Default::default();
+    let listed = !cfg.axis.is_empty();
+    let file_axes = cfg.axis_params().with_context(|| name.clone())?;
+    if listed {
+        if args.axes != 1 && args.axes != file_axes.len() {
+            bail!(
+                "--axes {}: {name} lists {} [[axis]] tables (leave --axes out)",
+                args.axes,
+                file_axes.len()
+            );
+        }
+        if args.node_id.is_some() || args.sensor_frame_id.is_some() {
+            bail!(
+                "--node-id / --sensor-frame-id: {name}'s [[axis]] tables give every axis' address"
+            );
+        }
     }
+    let n = if listed { file_axes.len() } else { args.axes };
+    // Without [[axis]] the file's faults are the first axis'; the others start clean.
+    let mut faults: Vec<_> = if listed {
+        file_axes.iter().map(|p| p.faults).collect()
+    } else {
+        let mut f = vec![cfg.faults; n];
+        for x in f.iter_mut().skip(1) {
+            *x = Default::default();
+        }
+        f
+    };
     let f = &args.faults;
     for (kind, fields) in [
         ("drop_sensor", &f.drop_sensor),
@@ -182,21 +207,36 @@ fn params(args: &Args) -> anyhow::Result<Vec<SimParams>> {
     ] {
         if let Some(fields) = fields {
             let flag = || format!("--{}", kind.replace('_', "-"));
-            let (axis, fields) = axis_of(fields, args.axes).with_context(flag)?;
+            let (axis, fields) = axis_of(fields, n).with_context(flag)?;
             faults[axis] = faults[axis].with_flag(kind, &fields).with_context(flag)?;
         }
     }
+    let timing = if args.lockstep {
+        Some(Timing::Lockstep)
+    } else if args.free_run {
+        Some(Timing::FreeRun)
+    } else {
+        None
+    };
+    if listed {
+        return Ok(file_axes
+            .into_iter()
+            .zip(faults)
+            .enumerate()
+            .map(|(k, (p, faults))| SimParams {
+                timing: timing.unwrap_or(p.timing),
+                seed: args.seed.map_or(p.seed, |s| s.wrapping_add(k as u64)),
+                faults,
+                ..p
+            })
+            .collect());
+    }
     let mut base = cfg.params();
-    if args.lockstep {
-        base.timing = Timing::Lockstep;
-    }
-    if args.free_run {
-        base.timing = Timing::FreeRun;
-    }
+    base.timing = timing.unwrap_or(base.timing);
     base.node_id = args.node_id.unwrap_or(base.node_id);
     base.seed = args.seed.unwrap_or(base.seed);
     base.sensor_frame_id = args.sensor_frame_id.unwrap_or(base.sensor_frame_id);
-    let mut all = Vec::with_capacity(args.axes);
+    let mut all = Vec::with_capacity(n);
     for (k, faults) in faults.into_iter().enumerate() {
         let node_id = u8::try_from(usize::from(base.node_id) + k)
             .ok()
