@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds and runs the tests that need a live vcan0 (`--features vcan-tests --test vcan`), one at a time.
+# Builds and runs the tests that need a live vcan0 (and vcan1, for two buses; `--features vcan-tests --test
+# vcan`), one at a time.
 # Where the host kernel has vcan they run here, on vcan0; elsewhere in a QEMU guest (scripts/vm/) that
 # boots Debian's stock kernel, which has CAN. Arguments go to the test binary (e.g. a test name filter).
 #
@@ -63,9 +64,11 @@ trap 'rm -f "$output"' EXIT
 set +e
 case $where in
     host)
-        ip link show dev vcan0 >/dev/null 2>&1 || ip link add dev vcan0 type vcan
-        ip link set dev vcan0 up
-        log "running on the host's vcan0"
+        for dev in vcan0 vcan1; do
+            ip link show dev "$dev" >/dev/null 2>&1 || ip link add dev "$dev" type vcan
+            ip link set dev "$dev" up
+        done
+        log "running on the host's vcan0 and vcan1"
         "$test_bin" "${test_args[@]}" 2>&1 | tee "$output"
         status=${PIPESTATUS[0]}
         ;;

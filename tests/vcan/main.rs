@@ -3,6 +3,7 @@
 
 mod axes;
 mod binaries;
+mod buses;
 mod can;
 mod daemon;
 mod master;

@@ -17,8 +17,13 @@ impl SeaSim {
     /// Runs `sea-sim run --iface vcan0 <extra>` and waits for its boot-up message on `bus`, opened before so
     /// that the message cannot be missed.
     pub fn start(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
+        Self::start_on(IFACE, bus, extra)
+    }
+
+    /// `sea-sim run --iface <iface> <extra>`, waiting for its boot-up message on `bus` (open on `iface`).
+    pub fn start_on(iface: &str, bus: &mut SocketCanBus, extra: &[&str]) -> Self {
         let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", IFACE])
+            .args(["run", "--iface", iface])
             .args(extra)
             .spawn()
             .expect("spawn sea-sim run");
