@@ -111,7 +111,9 @@ mod tests {
     fn line(t_s: f64, state: &str, fault: Option<&str>, mode: &str) -> Telemetry {
         Telemetry {
             axis: 0,
+            name: None,
             t_s,
+            values: Default::default(),
             state: state.into(),
             fault: fault.map(Into::into),
             mode: mode.into(),

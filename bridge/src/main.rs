@@ -1,4 +1,5 @@
-//! `sead-bridge --config FILE`: sead's live view (Foxglove WebSocket) as a client of its control socket.
+//! `sead-bridge --config FILE`: sead's live view (Foxglove WebSocket, and zenoh with the `zenoh` feature) as
+//! a client of its control socket.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -57,6 +58,58 @@ fn main() -> anyhow::Result<()> {
         fox.allow_set,
         settings.socket.display()
     );
-    let faces: Vec<Arc<dyn Face>> = vec![Arc::new(face)];
+    let mut faces: Vec<Arc<dyn Face>> = vec![Arc::new(face)];
+    if let Some(z) = &settings.zenoh {
+        faces.push(zenoh_face(z, &settings)?);
+    }
     match bridge::run(&settings, faces).context("starting the bridge's status thread")? {}
+}
+
+#[cfg(feature = "zenoh")]
+fn zenoh_face(
+    z: &config::ZenohSettings,
+    settings: &config::Settings,
+) -> anyhow::Result<Arc<dyn Face>> {
+    let loopback_only = z.listen.iter().all(|e| {
+        let address = e.split_once('/').map_or("", |(_, a)| a);
+        address.starts_with("127.")
+            || address.starts_with("[::1]")
+            || address.starts_with("localhost:")
+    });
+    if !loopback_only {
+        tracing::warn!(
+            "zenoh.listen = {:?}: reachable from the network (docs/ros2.md: TLS and access control){}",
+            z.listen,
+            if z.accept_setpoints {
+                " with accept_setpoints = true"
+            } else {
+                ""
+            }
+        );
+    }
+    // Its own connection: the lease it takes is this connection's, apart from Foxglove's.
+    let relay = (z.accept_setpoints || z.accept_enable)
+        .then(|| Arc::new(Relay::new(settings.socket.clone())));
+    let face =
+        sead_bridge::zenoh_face::ZenohFace::start(z, relay).context("starting the zenoh face")?;
+    tracing::info!(
+        "zenoh {} on {:?} (connect {:?}), keys sead/{}/..., decimation {}, accept_setpoints = {}, \
+         accept_enable = {}",
+        z.mode.name(),
+        z.listen,
+        z.connect,
+        z.instance,
+        z.decimation,
+        z.accept_setpoints,
+        z.accept_enable
+    );
+    Ok(Arc::new(face))
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn zenoh_face(_: &config::ZenohSettings, _: &config::Settings) -> anyhow::Result<Arc<dyn Face>> {
+    anyhow::bail!(
+        "the configuration has a [zenoh] table, but this sead-bridge was built without the `zenoh` feature \
+         (cargo build -p sead-bridge --features zenoh)"
+    )
 }

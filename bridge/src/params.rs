@@ -75,7 +75,7 @@ impl Known {
                     self.gains = g;
                 }
             }
-            Request::Mode { mode } => self.mode = Some(mode.clone()),
+            Request::Mode { mode, .. } => self.mode = Some(mode.clone()),
             _ => {}
         }
     }
@@ -108,7 +108,14 @@ impl ParamRequest {
             out.push((Request::Gains(self.gains), names));
         }
         if let Some(mode) = &self.mode {
-            out.push((Request::Mode { mode: mode.clone() }, vec![MODE.to_string()]));
+            out.push((
+                Request::Mode {
+                    mode: mode.clone(),
+                    stiffness_nm_per_deg: None,
+                    axis: None,
+                },
+                vec![MODE.to_string()],
+            ));
         }
         out
     }

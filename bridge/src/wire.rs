@@ -17,9 +17,35 @@ pub const MODES: [&str; 3] = ["tracking", "zero-force", "impedance"];
 #[serde(tag = "cmd", rename_all = "kebab-case")]
 pub enum Request {
     Status {},
-    Subscribe { decimation: u32 },
-    Mode { mode: String },
+    Subscribe {
+        decimation: u32,
+    },
+    Mode {
+        mode: String,
+        /// `impedance` only (sead's default when absent).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        stiffness_nm_per_deg: Option<f64>,
+        /// The axis' name; needed only with several axes.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        axis: Option<String>,
+    },
     Gains(GainKeys),
+    Setpoint {
+        force_n: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        axis: Option<String>,
+    },
+    /// Several axes' setpoints in one cycle, by axis name.
+    Setpoints {
+        axes: std::collections::BTreeMap<String, f64>,
+    },
+    /// Take or extend the command lease (`ms: 0` releases it).
+    Lease {
+        ms: u64,
+    },
+    Enable {},
+    Disable {},
+    Reset {},
 }
 
 /// sead's gain keys (the body of `gains`, and what its reply says the law runs).
@@ -64,11 +90,49 @@ pub struct Telemetry {
     /// several-axes protocol carry neither: they are axis 0's.
     #[serde(default, rename = "axis_index")]
     pub axis: usize,
+    /// The axis' name (`axis`), absent in lines before the several-axes protocol.
+    #[serde(default, rename = "axis")]
+    pub name: Option<String>,
     pub t_s: f64,
+    #[serde(flatten)]
+    pub values: Values,
     pub state: String,
     #[serde(default)]
     pub fault: Option<String>,
     pub mode: String,
+}
+
+/// A sample's numbers (the faces that re-encode samples read them; Foxglove's forwards the line).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+pub struct Values {
+    #[serde(default)]
+    pub ref_n: f64,
+    #[serde(default)]
+    pub force_n: f64,
+    #[serde(default)]
+    pub cmd_nm: f64,
+    #[serde(default)]
+    pub d_hat: f64,
+    #[serde(default)]
+    pub alpha_hat: f64,
+    #[serde(default)]
+    pub wake_latency_us: f64,
+    #[serde(default)]
+    pub compute_us: f64,
+}
+
+impl Telemetry {
+    /// The loop's cycle count: sead's `t_s` is the cycle × 1 ms.
+    pub fn cycle(&self) -> u64 {
+        (self.t_s * 1e3).round().max(0.0) as u64
+    }
+
+    /// The axis' name, or `axis<index>` for lines without one.
+    pub fn axis_name(&self) -> String {
+        self.name
+            .clone()
+            .unwrap_or_else(|| format!("axis{}", self.axis))
+    }
 }
 
 #[cfg(test)]
@@ -86,9 +150,28 @@ mod tests {
             (
                 Request::Mode {
                     mode: "zero-force".into(),
+                    stiffness_nm_per_deg: None,
+                    axis: None,
                 },
                 r#"{"cmd":"mode","mode":"zero-force"}"#,
             ),
+            (
+                Request::Setpoint {
+                    force_n: 12.5,
+                    axis: Some("knee_l".into()),
+                },
+                r#"{"cmd":"setpoint","force_n":12.5,"axis":"knee_l"}"#,
+            ),
+            (
+                Request::Setpoints {
+                    axes: [("hip_l".to_string(), 12.0), ("knee_l".to_string(), -3.5)].into(),
+                },
+                r#"{"cmd":"setpoints","axes":{"hip_l":12.0,"knee_l":-3.5}}"#,
+            ),
+            (Request::Lease { ms: 200 }, r#"{"cmd":"lease","ms":200}"#),
+            (Request::Enable {}, r#"{"cmd":"enable"}"#),
+            (Request::Disable {}, r#"{"cmd":"disable"}"#),
+            (Request::Reset {}, r#"{"cmd":"reset"}"#),
             (
                 Request::Gains(GainKeys {
                     wc: Some(12.0),
@@ -122,7 +205,9 @@ mod tests {
         let t: Telemetry =
             serde_json::from_str(&format!("{{\"axis\":\"knee_l\",\"axis_index\":3,{base}}}"))
                 .unwrap();
-        assert_eq!(t.axis, 3);
+        assert_eq!((t.axis, t.axis_name().as_str()), (3, "knee_l"));
+        assert_eq!((t.values.force_n, t.values.compute_us), (1.9, 9.0));
+        assert_eq!(t.cycle(), 1500);
         assert!(serde_json::from_str::<Telemetry>(r#"{"t_s":1}"#).is_err());
     }
 }
