@@ -5,7 +5,7 @@
 //! through the control socket under sead's lease, for one commander at a time (`commander`). zenoh's own
 //! threads only decode and queue: they never wait on sead.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -19,7 +19,7 @@ use zenoh::query::Queryable;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Session, Wait};
 
-use crate::commander::{Commanders, Refusal};
+use crate::commander::Commanders;
 use crate::config::{ZenohMode, ZenohSettings};
 use crate::events::{Event, Level};
 use crate::face::{BridgeStatus, Face, Status};
@@ -257,7 +257,7 @@ impl ZenohFace {
         let mut subscribers = Vec::new();
         if let Some(relay) = relay {
             let (tx, rx) = mpsc::channel::<Input>();
-            let mut sub = |key: String, decode: fn(&Sample) -> Result<NetCommand, String>| {
+            let sub = |key: String, decode: fn(&Sample) -> Result<NetCommand, String>| {
                 let tx = tx.clone();
                 session
                     .declare_subscriber(key.clone())
@@ -305,7 +305,7 @@ impl ZenohFace {
                 lease_ms: s.max_silence.as_millis() as u64,
                 counters: counters.clone(),
                 events: events.clone(),
-                last_report: String::new(),
+                reported: BTreeSet::new(),
             };
             thread::Builder::new()
                 .name("zenoh-commands".into())
@@ -452,8 +452,9 @@ struct CommandWorker {
     lease_ms: u64,
     counters: Arc<Counters>,
     events: Arc<Publisher<'static>>,
-    /// The last refusal reported (a commander streaming refused setpoints is reported once per cause).
-    last_report: String,
+    /// Refusals reported since the last relayed command (a commander streaming refused setpoints is
+    /// reported once per cause).
+    reported: BTreeSet<String>,
 }
 
 impl CommandWorker {
@@ -474,24 +475,20 @@ impl CommandWorker {
         }
     }
 
-    fn report(&mut self, level: Level, message: String) {
+    fn report(&self, level: Level, message: String) {
         match level {
             Level::Error => tracing::error!("zenoh: {message}"),
             Level::Warning => tracing::warn!("zenoh: {message}"),
             Level::Info => tracing::info!("zenoh: {message}"),
         }
-        put(
-            &self.events,
-            &log_msg(&Event::bridge(level, message.clone())),
-        );
-        self.last_report = message;
+        put(&self.events, &log_msg(&Event::bridge(level, message)));
     }
 
     fn refuse(&mut self, why: String) {
         self.counters.refused.fetch_add(1, Ordering::Relaxed);
-        if why != self.last_report {
+        if !self.reported.contains(&why) {
             self.report(Level::Warning, format!("command refused: {why}"));
-            self.last_report = why;
+            self.reported.insert(why);
         }
     }
 
@@ -533,16 +530,13 @@ impl CommandWorker {
                     );
                 }
                 Ok(_) => {}
-                Err(refusal @ (Refusal::Contested(_) | Refusal::NotTheCommander { .. })) => {
-                    return self.refuse(refusal.to_string());
-                }
                 Err(refusal) => return self.refuse(refusal.to_string()),
             }
         }
         match self.send(&command.request()) {
             Ok(()) => {
                 self.counters.relayed.fetch_add(1, Ordering::Relaxed);
-                self.last_report.clear();
+                self.reported.clear();
             }
             Err(why) => {
                 if why.contains("lease") {

@@ -1,0 +1,111 @@
+#!/usr/bin/env bash
+# The zenoh face end to end (docs/ros2.md): `sead` on the embedded simulator (a temp copy of
+# config/sim.toml with its own socket), `sead-bridge --features zenoh` listening on loopback with
+# accept_setpoints, and a zenoh peer in another process that is not the zenoh crate (bridge/tests/zenoh_peer.py:
+# the `eclipse-zenoh` Python package, payloads decoded by `rosbags` with bridge/msg/*.msg registered; both
+# installed here when missing): telemetry at the configured rate without cycle gaps, joint_states, the status
+# queryable, a setpoint the loop applies, the setpoint → telemetry round trip, a SIGSTOPped commander's lease
+# lapsing into the fallback within max_silence_ms, a second commander refused. Called by scripts/test.sh,
+# after `cargo clippy -p sead-bridge --features zenoh` (zenoh is built once more here, for the tests).
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
+
+log() { printf '[zenoh-tests] %s\n' "$*"; }
+
+log "unit tests of sead-bridge with the zenoh feature"
+cargo test -p sead-bridge --features zenoh
+
+if ! python3 -c 'import zenoh, rosbags' 2>/dev/null; then
+    log "installing eclipse-zenoh and rosbags (Python) for the zenoh peer"
+    python3 -m pip install --quiet 'eclipse-zenoh==1.10.2' 'rosbags>=0.10' 2>/dev/null ||
+        python3 -m pip install --quiet --break-system-packages 'eclipse-zenoh==1.10.2' 'rosbags>=0.10' ||
+        { log "cannot install eclipse-zenoh / rosbags: the zenoh test cannot run"; exit 1; }
+fi
+
+cargo build --bin sead -p sead
+cargo build --bin sead-bridge -p sead-bridge --features zenoh
+target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+sead_bin=$target/debug/sead
+bridge_bin=$target/debug/sead-bridge
+
+dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-zenoh-tests.XXXXXX")
+pids=()
+cleanup() {
+    local status=$?
+    for pid in "${pids[@]}"; do
+        kill -CONT "$pid" 2>/dev/null || true
+        kill "$pid" 2>/dev/null || true
+    done
+    for pid in "${pids[@]}"; do
+        wait "$pid" 2>/dev/null || true
+    done
+    if [[ $status -ne 0 ]]; then
+        for f in "$dir"/*.log; do
+            [[ -f $f ]] && { echo "--- $f"; tail -n 40 "$f"; }
+        done
+    fi
+    rm -rf "$dir"
+}
+trap cleanup EXIT
+
+sock=$dir/sead.sock
+sed "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" config/sim.toml >"$dir/sim.toml"
+grep -q "^path = \"$sock\"" "$dir/sim.toml" || { log "config/sim.toml has no [socket] path line to replace"; exit 1; }
+fallback=$(sed -n 's/^on_lease_expired = "\(.*\)"/\1/p' "$dir/sim.toml")
+
+wait_for() { # what, seconds, command...
+    local what=$1 seconds=$2
+    shift 2
+    for _ in $(seq $((seconds * 10))); do
+        if "$@" 2>/dev/null; then return 0; fi
+        sleep 0.1
+    done
+    log "$what did not come up within $seconds s"
+    return 1
+}
+sead_answers() {
+    python3 - "$sock" <<'EOF'
+import socket, sys
+s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
+s.sendall(b'{"cmd":"status"}\n'); assert b'"ok":true' in s.recv(65536)
+EOF
+}
+free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
+port_open() { python3 -c "import socket,sys; socket.create_connection(('127.0.0.1', int(sys.argv[1])), 1)" "$1"; }
+
+"$sead_bin" --config "$dir/sim.toml" >"$dir/sead.log" 2>&1 &
+pids+=($!)
+wait_for "sead" 20 sead_answers
+
+zenoh_port=$(free_port)
+fox_port=$(free_port)
+while [[ $fox_port == "$zenoh_port" ]]; do fox_port=$(free_port); done
+decimation=1
+max_silence_ms=200
+cat >"$dir/bridge.toml" <<EOF
+[socket]
+path = "$sock"
+[foxglove]
+listen = "127.0.0.1:$fox_port"
+[zenoh]
+mode = "peer"
+listen = ["tcp/127.0.0.1:$zenoh_port"]
+instance = "ztest"
+decimation = $decimation
+accept_setpoints = true
+max_silence_ms = $max_silence_ms
+EOF
+"$bridge_bin" --config "$dir/bridge.toml" >"$dir/bridge.log" 2>&1 &
+pids+=($!)
+wait_for "sead-bridge's zenoh listener on $zenoh_port" 20 port_open "$zenoh_port"
+
+log "zenoh peer (Python) on tcp/127.0.0.1:$zenoh_port; sead's lease fallback: $fallback"
+python3 bridge/tests/zenoh_peer.py check --endpoint "tcp/127.0.0.1:$zenoh_port" --prefix sead/ztest \
+    --socket "$sock" --decimation "$decimation" --max-silence-ms "$max_silence_ms" \
+    ${ZENOH_TESTS_JSON:+--json-out "$ZENOH_TESTS_JSON"}
+grep -q "command refused: 2 commanders are live" "$dir/bridge.log" ||
+    { log "the bridge's log does not report the refused second commander"; exit 1; }
+echo "test result: ok. 1 passed; 0 failed; (zenoh-tests.sh: the bridge logged the refusal)"
