@@ -46,6 +46,10 @@ cargo clippy --all-targets -- -D warnings
 section "cargo clippy -p sead-bridge --all-targets -- -D warnings"
 cargo clippy -p sead-bridge --all-targets -- -D warnings
 
+# The zenoh face (feature `zenoh`, ~190 crates more): checked once here, built once by scripts/zenoh-tests.sh.
+section "cargo clippy -p sead-bridge --all-targets --features zenoh -- -D warnings"
+cargo clippy -p sead-bridge --all-targets --features zenoh -- -D warnings
+
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
 
@@ -65,6 +69,9 @@ scripts/bridge-tests.sh 2>&1 | tee -a "$results"
 
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh
+
+section "zenoh: sead + sead-bridge --features zenoh + a Python zenoh peer (scripts/zenoh-tests.sh)"
+scripts/zenoh-tests.sh 2>&1 | tee -a "$results"
 
 section "EtherCAT tests over veth (scripts/ethercat-tests.sh)"
 scripts/ethercat-tests.sh 2>&1 | tee -a "$results"

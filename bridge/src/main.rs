@@ -60,7 +60,7 @@ fn main() -> anyhow::Result<()> {
     );
     let mut faces: Vec<Arc<dyn Face>> = vec![Arc::new(face)];
     if let Some(z) = &settings.zenoh {
-        faces.push(zenoh_face(z, &settings)?);
+        faces.extend(zenoh_face(z, &settings)?);
     }
     match bridge::run(&settings, faces).context("starting the bridge's status thread")? {}
 }
@@ -69,7 +69,7 @@ fn main() -> anyhow::Result<()> {
 fn zenoh_face(
     z: &config::ZenohSettings,
     settings: &config::Settings,
-) -> anyhow::Result<Arc<dyn Face>> {
+) -> anyhow::Result<Option<Arc<dyn Face>>> {
     let loopback_only = z.listen.iter().all(|e| {
         let address = e.split_once('/').map_or("", |(_, a)| a);
         address.starts_with("127.")
@@ -103,13 +103,18 @@ fn zenoh_face(
         z.accept_setpoints,
         z.accept_enable
     );
-    Ok(Arc::new(face))
+    Ok(Some(Arc::new(face)))
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn zenoh_face(_: &config::ZenohSettings, _: &config::Settings) -> anyhow::Result<Arc<dyn Face>> {
-    anyhow::bail!(
-        "the configuration has a [zenoh] table, but this sead-bridge was built without the `zenoh` feature \
-         (cargo build -p sead-bridge --features zenoh)"
-    )
+fn zenoh_face(
+    _: &config::ZenohSettings,
+    _: &config::Settings,
+) -> anyhow::Result<Option<Arc<dyn Face>>> {
+    // Observability only (a build without zenoh accepts no network command either): said, not fatal.
+    tracing::warn!(
+        "the configuration has a [zenoh] table, but this sead-bridge was built without the `zenoh` \
+         feature: no zenoh face (cargo build -p sead-bridge --features zenoh)"
+    );
+    Ok(None)
 }
