@@ -1,5 +1,5 @@
-//! Not real-time. A face is one way the bridge shows sead to the outside (Foxglove's WebSocket today; zenoh
-//! is to sit beside it): it gets every sample at its decimation, the status and the events, and relays
+//! Not real-time. A face is one way the bridge shows sead to the outside (Foxglove's WebSocket; zenoh with
+//! the `zenoh` feature): it gets every sample at its decimation, the status and the events, and relays
 //! commands only through [`crate::relay::Relay`], i.e. through the control socket.
 
 use serde::Serialize;
