@@ -46,10 +46,6 @@ cargo clippy --all-targets -- -D warnings
 section "cargo clippy -p sead-bridge --all-targets -- -D warnings"
 cargo clippy -p sead-bridge --all-targets -- -D warnings
 
-# The zenoh face (feature `zenoh`, ~190 crates more): checked once here, built once by scripts/zenoh-tests.sh.
-section "cargo clippy -p sead-bridge --all-targets --features zenoh -- -D warnings"
-cargo clippy -p sead-bridge --all-targets --features zenoh -- -D warnings
-
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
 
@@ -70,7 +66,9 @@ scripts/bridge-tests.sh 2>&1 | tee -a "$results"
 section "systemd units (scripts/check-units.sh)"
 scripts/check-units.sh
 
-section "zenoh: sead + sead-bridge --features zenoh + a Python zenoh peer (scripts/zenoh-tests.sh)"
+# The zenoh face (feature `zenoh`, ~190 crates more): its clippy check is its build there (clippy-driver
+# wrapping rustc), so zenoh is compiled once.
+section "zenoh: clippy + build of sead-bridge --features zenoh, sead + the bridge + a Python zenoh peer (scripts/zenoh-tests.sh)"
 scripts/zenoh-tests.sh 2>&1 | tee -a "$results"
 
 section "EtherCAT tests over veth (scripts/ethercat-tests.sh)"

@@ -5,8 +5,12 @@
 # the `eclipse-zenoh` Python package, payloads decoded by `rosbags` with bridge/msg/*.msg registered; both
 # installed here when missing): telemetry at the configured rate without cycle gaps, joint_states, the status
 # queryable, a setpoint the loop applies, the setpoint → telemetry round trip, a SIGSTOPped commander's lease
-# lapsing into the fallback within max_silence_ms, a second commander refused. Called by scripts/test.sh,
-# after `cargo clippy -p sead-bridge --features zenoh` (zenoh is built once more here, for the tests).
+# lapsing into the fallback within max_silence_ms, a second commander refused. Called by scripts/test.sh.
+#
+# The build here is also the clippy check of the feature (`-D warnings`): clippy-driver wraps rustc for the
+# workspace's own crates (what `cargo clippy` does, but producing the binaries), so zenoh's ~190 crates are
+# compiled once instead of once checked by clippy and once built. The same flags for every bridge build
+# below, or cargo would build zenoh again.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -15,8 +19,11 @@ export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 
 log() { printf '[zenoh-tests] %s\n' "$*"; }
 
-log "unit tests of sead-bridge with the zenoh feature"
-cargo test -p sead-bridge --features zenoh
+clippy_driver=$(command -v clippy-driver) || { log "clippy-driver not found (rustup component add clippy)"; exit 1; }
+bridge_cargo() { RUSTC_WORKSPACE_WRAPPER=$clippy_driver RUSTFLAGS="${RUSTFLAGS:-} -D warnings" cargo "$@"; }
+
+log "sead-bridge with the zenoh feature: clippy -D warnings over every target while building, then its unit tests"
+bridge_cargo test -p sead-bridge --features zenoh --all-targets
 
 if ! python3 -c 'import zenoh, rosbags' 2>/dev/null; then
     log "installing eclipse-zenoh and rosbags (Python) for the zenoh peer"
@@ -26,7 +33,7 @@ if ! python3 -c 'import zenoh, rosbags' 2>/dev/null; then
 fi
 
 cargo build --bin sead -p sead
-cargo build --bin sead-bridge -p sead-bridge --features zenoh
+bridge_cargo build --bin sead-bridge -p sead-bridge --features zenoh
 target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
 sead_bin=$target/debug/sead
 bridge_bin=$target/debug/sead-bridge
