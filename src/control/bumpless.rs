@@ -6,7 +6,7 @@
 /// Time constant (s) over which a hand-over offset fades out.
 pub const BUMP_TAU_S: f64 = 0.05;
 
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Bump {
     pending: Option<f64>,
     offset: f64,

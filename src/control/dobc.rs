@@ -10,7 +10,7 @@ use super::params::{ControlConfigError, DobcParams};
 use super::pid_fc::integrate_unless_saturated;
 use super::{ControlFault, Estimates, ForceController, Reference, finite_inputs};
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Dobc {
     params: DobcParams,
     deriv: FilteredDerivative,

@@ -94,7 +94,7 @@ use super::ipd::IpdGains;
 use super::params::{AlphaAdaptation, ControlConfigError, EesoParams};
 use super::{ControlFault, Estimates, ForceController, InputHistory, Reference, finite_inputs};
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EesoMffc {
     params: EesoParams,
     gains: IpdGains,

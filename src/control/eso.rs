@@ -14,7 +14,7 @@ use nalgebra::{Matrix3, Matrix4, RowVector3, Vector3};
 use super::params::{ControlConfigError, Discretization, positive};
 
 /// Discrete observer matrices for one (ωo, T).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ZohObserver {
     pub phi: [[f64; 3]; 3],
     pub gamma: [f64; 3],
@@ -65,7 +65,7 @@ impl ZohObserver {
 }
 
 /// Observer state plus whatever its discretization needs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Eso3 {
     wo: f64,
     disc: Discretization,

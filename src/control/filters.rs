@@ -3,7 +3,7 @@
 
 /// A continuous biquad (n2·s² + n1·s + n0) / (s² + d1·s + d0), run as a Tustin discretization in direct
 /// form II transposed.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Biquad {
     num: [f64; 3],
     den: [f64; 2],
@@ -68,7 +68,7 @@ impl Biquad {
 }
 
 /// Band-limited derivative ω·s / (s + ω) by Tustin.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FilteredDerivative {
     bw: f64,
     prev_x: f64,

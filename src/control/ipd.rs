@@ -3,7 +3,7 @@
 use super::Reference;
 
 /// kp = ωc², kd = 2ωc (14): both closed-loop error poles at −ωc.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct IpdGains {
     pub kp: f64,
     pub kd: f64,

@@ -7,7 +7,7 @@ use super::ipd::IpdGains;
 use super::params::{ControlConfigError, LesoParams};
 use super::{ControlFault, Estimates, ForceController, InputHistory, Reference, finite_inputs};
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LesoMffc {
     params: LesoParams,
     gains: IpdGains,

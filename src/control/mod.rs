@@ -62,7 +62,7 @@ pub enum ControlFault {
 }
 
 /// The commands of the last few periods, newest first.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct InputHistory([f64; params::MAX_INPUT_DELAY + 1]);
 
 impl InputHistory {

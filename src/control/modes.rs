@@ -15,7 +15,7 @@ pub struct JointState {
 }
 
 /// Eq (64) with optional damping.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ImpedanceParams {
     /// Joint stiffness K (Nm/rad); the paper's 0.035 Nm/deg is `0.035 * 180/π`.
     pub stiffness_nm_per_rad: f64,
@@ -68,7 +68,7 @@ impl ImpedanceParams {
 
 /// Which kind of reference the loop follows, as users name it (socket, status, recordings). A [`Mode`] is
 /// one of these with its parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ModeKind {
     /// A streamed setpoint or a trajectory.
     Tracking,
@@ -94,7 +94,7 @@ impl ModeKind {
 }
 
 /// Where the force reference comes from.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Mode {
     Trajectory(Trajectory),
     Setpoint(SetpointFilter),

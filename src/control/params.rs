@@ -53,7 +53,7 @@ fn delay(field: &'static str, d: usize) -> Result<(), ControlConfigError> {
 pub const K_M_NM_PER_A: f64 = 0.0276;
 
 /// How the extended state observer is turned into a difference equation.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Discretization {
     /// Forward Euler of (17)/(31), as the paper runs it; unstable once ωo·T ≥ 2.
     Euler,
@@ -63,7 +63,7 @@ pub enum Discretization {
 }
 
 /// How EESO-MFFC adapts its input gain α̂ (the default, `Rls`, and how it was chosen: `control::eeso`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum AlphaAdaptation {
     /// The paper's projected gradient (31): α̂' = γ·w·u. Its scale depends on α0 and on u in Nm.
     Gradient { gamma: f64 },
@@ -182,7 +182,7 @@ impl AlphaAdaptation {
 }
 
 /// EESO-MFFC (31)-(33).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EesoParams {
     /// Control bandwidth ωc (rad/s): kp = ωc², kd = 2ωc (14).
     pub wc: f64,
@@ -255,7 +255,7 @@ impl EesoParams {
 }
 
 /// LESO-MFFC (17)-(19) with a fixed α.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LesoParams {
     pub wc: f64,
     pub wo: f64,
@@ -293,7 +293,7 @@ impl LesoParams {
 
 /// The static friction model (62) in amps of drive current as a function of force velocity v (N/s):
 /// i(v) = scale·(coulomb + stribeck·e^(−|v/v_s|) + viscous·|v|)·sat(v/v_s).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrictionModel {
     pub scale: f64,
     pub coulomb_a: f64,
@@ -336,7 +336,7 @@ impl FrictionModel {
 }
 
 /// PID with friction compensation (63).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PidFcParams {
     /// Nm/N.
     pub kp: f64,
@@ -393,7 +393,7 @@ impl PidFcParams {
 }
 
 /// The identified nominal force model (61): P_n(s) = b / (s² + a1·s + a2), F in N, u in Nm.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NominalModel {
     pub b: f64,
     pub a1: f64,
@@ -420,7 +420,7 @@ impl NominalModel {
 }
 
 /// Disturbance-observer-based control (fig 9): PD on the nominal model plus a DOB with a 2nd-order Q filter.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DobcParams {
     pub model: NominalModel,
     /// Q(s) = ωq² / (s² + 2ζωq·s + ωq²).

@@ -25,7 +25,7 @@ pub(super) fn integrate_unless_saturated(
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PidFc {
     params: PidFcParams,
     deriv: FilteredDerivative,

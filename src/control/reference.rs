@@ -6,7 +6,7 @@ use super::params::{ControlConfigError, non_negative, positive};
 use core::f64::consts::TAU;
 
 /// Built-in force trajectories (N); all times in s, frequencies in Hz.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Trajectory {
     Constant {
         f: f64,
@@ -143,7 +143,7 @@ impl Trajectory {
 }
 
 /// Limits and bandwidth of the setpoint tracking differentiator.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PrefilterParams {
     /// Bandwidth ω (rad/s) of the critically damped 2nd-order prefilter r'' = ω²(s − r) − 2ω r'.
     pub bw: f64,
@@ -174,7 +174,7 @@ impl PrefilterParams {
 
 /// A streamed setpoint through a rate- and acceleration-limited 2nd-order prefilter. Integrated with the
 /// exact constant-acceleration step, so F_d' is the derivative of F_d that the controller sees.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SetpointFilter {
     params: PrefilterParams,
     setpoint: f64,

@@ -10,7 +10,7 @@ use super::pid_fc::PidFc;
 use super::{ControlFault, Estimates, ForceController, Reference};
 
 /// Which law.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum ControllerKind {
     Eeso,
     Leso,
@@ -42,7 +42,7 @@ impl ControllerKind {
 }
 
 /// The parameters of one law; the variant selects the law.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Gains {
     Eeso(EesoParams),
     Leso(LesoParams),
@@ -71,7 +71,7 @@ impl Gains {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 enum Law {
     Eeso(EesoMffc),
     Leso(LesoMffc),
@@ -109,7 +109,7 @@ impl Law {
 }
 
 /// Any force controller, switchable at run time. `Copy` and fixed-size: no allocation anywhere.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Controller {
     law: Law,
     gains: Gains,

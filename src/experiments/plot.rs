@@ -506,6 +506,7 @@ mod tests {
                 sensor_fresh: true,
                 at_limit: false,
                 voltage_enabled: true,
+                inputs: crate::rt::snapshot::CycleInputs::NONE,
             })
             .collect();
         let mut r =

@@ -13,7 +13,7 @@ use crate::io::sensor::SensorMeasurement;
 pub const MAX_AXES: usize = 8;
 
 /// An axis index below [`MAX_AXES`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct Axis(u8);
 
 impl Axis {
@@ -34,7 +34,7 @@ impl Axis {
 }
 
 /// Where the drive's bring-up is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum DrivePhase {
     /// Configuring the drive; no torque yet.
     Starting,
@@ -46,7 +46,9 @@ pub enum DrivePhase {
 
 /// Why the transport stopped trusting a drive, whatever the transport. The first cause is latched by the
 /// implementation until a fault reset.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, thiserror::Error, serde::Serialize, serde::Deserialize,
+)]
 pub enum ActuatorFault {
     /// The link to the drive went silent (CANopen: heartbeat lost).
     #[error("drive link lost")]
@@ -86,14 +88,14 @@ pub enum ActuatorFault {
 }
 
 /// The drive's identity as it reports it (CiA 301 0x1018 on CANopen; the same object on EtherCAT CoE).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct DriveIdentity {
     pub vendor_id: u32,
     pub product_code: u32,
 }
 
 /// The drive as the loop sees it.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DriveStatus {
     pub phase: DrivePhase,
     pub state: Option<Cia402State>,
@@ -110,7 +112,7 @@ pub struct DriveStatus {
 }
 
 /// What one axis delivered this cycle.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Feedback {
     /// The sensor sample that arrived this cycle, if a valid one did.
     pub sensor: Option<SensorMeasurement>,
@@ -147,7 +149,7 @@ impl Feedback {
 }
 
 /// The power the loop wants for a drive; the implementation runs the CiA 402 sequencing towards it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Power {
     Off,
     On,
@@ -165,7 +167,7 @@ pub struct DriveCommand {
 }
 
 /// How the transport fared in one half of a cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LinkReport {
     /// Sending or receiving failed.
     pub error: bool,

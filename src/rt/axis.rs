@@ -12,11 +12,12 @@ use crate::control::{
 };
 use crate::io::actuator::{ActuatorFault, Axis, Feedback, LinkReport, Power};
 use crate::io::sensor::{Linear, SensorMeasurement};
-use crate::rt::channels::{Ack, Applied, Channels, CommandError, TareRefusal};
+use crate::rt::channels::{Ack, Applied, AppliedAt, Channels, CommandError, Envelope, TareRefusal};
 use crate::rt::command::Target;
 use crate::rt::limiter::SetpointLimiter;
 use crate::rt::supervisor::{
-    Fault, JointReading, Observation, SensorReading, State, Supervisor, SupervisorParams, Verdict,
+    Fault, JointReading, Observation, SensorReading, State, Supervisor, SupervisorMemory,
+    SupervisorParams, Verdict,
 };
 use crate::service::config::{
     AxisSettings, GainKeys, GainRanges, JointRange, LoopSettings, ReferenceSettings, apply_gains,
@@ -36,7 +37,7 @@ const TARE_MAX_OFFSET_FRACTION: f64 = 0.1;
 const JOINT_DIFF_BW: f64 = 60.0;
 
 /// The joint angle and its filtered derivatives, for impedance control.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 struct JointTracker {
     q: f64,
     dq: FilteredDerivative,
@@ -61,7 +62,7 @@ impl JointTracker {
 
 /// Spring deflection from the encoders, G·θm − r·q, zeroed against the spring pot at the first sample: an
 /// estimate independent of the force channel.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 struct Deflection {
     lead_per_rad: f64,
     radius_m: f64,
@@ -102,9 +103,11 @@ fn fingerprint(s: &SensorMeasurement) -> u64 {
 }
 
 /// A force tare collecting its samples.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 struct TareRun {
-    id: u64,
+    /// The tare command and where it was applied (its ack carries both).
+    env: Envelope,
+    at: AppliedAt,
     cycles: u32,
     n: u32,
     sum: f64,
@@ -130,6 +133,27 @@ fn initial_target(r: &ReferenceSettings) -> (Target, ModeKind) {
         ),
         ReferenceSettings::ZeroForce => (Target::Setpoint(0.0), ModeKind::ZeroForce),
     }
+}
+
+/// Everything of one axis that carries from cycle to cycle and is not its configuration: what a loop
+/// snapshot holds per axis (`rt::snapshot`). `Copy`: taken on the loop thread without allocating.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AxisState {
+    supervisor: SupervisorMemory,
+    controller: Controller,
+    limiter: SetpointLimiter,
+    mode: Mode,
+    target: Target,
+    mode_start_ns: u64,
+    joint: JointTracker,
+    deflection: Deflection,
+    force_n: f64,
+    power: Power,
+    tare_n: f64,
+    tare: Option<TareRun>,
+    sensor_restarted: bool,
+    fb: Feedback,
+    verdict: Verdict,
 }
 
 /// One axis' state across cycles, and what it saw and decided in the current one.
@@ -234,6 +258,46 @@ impl AxisLoop {
         Ok(x)
     }
 
+    /// This axis' state now, for a snapshot.
+    pub(crate) fn state(&self) -> AxisState {
+        AxisState {
+            supervisor: self.supervisor.memory(),
+            controller: self.controller,
+            limiter: self.limiter,
+            mode: self.mode,
+            target: self.target,
+            mode_start_ns: self.mode_start_ns,
+            joint: self.joint,
+            deflection: self.deflection,
+            force_n: self.force_n,
+            power: self.power,
+            tare_n: self.tare_n,
+            tare: self.tare,
+            sensor_restarted: self.sensor_restarted,
+            fb: self.fb,
+            verdict: self.verdict,
+        }
+    }
+
+    /// Continue from `s` (a snapshot of an axis built from the same configuration).
+    pub(crate) fn restore(&mut self, s: &AxisState) {
+        self.supervisor.restore(&s.supervisor);
+        self.controller = s.controller;
+        self.limiter = s.limiter;
+        self.mode = s.mode;
+        self.target = s.target;
+        self.mode_start_ns = s.mode_start_ns;
+        self.joint = s.joint;
+        self.deflection = s.deflection;
+        self.force_n = s.force_n;
+        self.power = s.power;
+        self.tare_n = s.tare_n;
+        self.tare = s.tare;
+        self.sensor_restarted = s.sensor_restarted;
+        self.fb = s.fb;
+        self.verdict = s.verdict;
+    }
+
     pub(crate) fn gains(&self) -> &Gains {
         self.controller.gains()
     }
@@ -318,7 +382,12 @@ impl AxisLoop {
     }
 
     /// Start a force tare; its answer comes once enough samples are in.
-    pub(crate) fn start_tare(&mut self, id: u64, drive_idle: bool) -> Result<(), TareRefusal> {
+    pub(crate) fn start_tare(
+        &mut self,
+        env: Envelope,
+        at: AppliedAt,
+        drive_idle: bool,
+    ) -> Result<(), TareRefusal> {
         if self.supervisor.state() == State::Enabled || !drive_idle {
             return Err(TareRefusal::DriveEnabled);
         }
@@ -326,7 +395,8 @@ impl AxisLoop {
             return Err(TareRefusal::Busy);
         }
         self.tare = Some(TareRun {
-            id,
+            env,
+            at,
             cycles: 0,
             n: 0,
             sum: 0.0,
@@ -471,8 +541,10 @@ impl AxisLoop {
         };
         self.tare = None;
         let _ = ch.acks.push(Ack {
-            id: t.id,
+            id: t.env.id,
             result: result.map(|()| Applied::Done).map_err(CommandError::from),
+            at: t.at,
+            envelope: t.env,
         });
     }
 

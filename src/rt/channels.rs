@@ -15,6 +15,7 @@ use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
 use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
 use crate::rt::smoothness::{Smoothness, SmoothnessSummary};
+use crate::rt::snapshot::{CycleInputs, SnapshotSlot};
 use crate::rt::supervisor::{Fault, Refusal, State};
 use crate::service::config::GainError;
 
@@ -55,10 +56,12 @@ pub struct Sample {
     pub at_limit: bool,
     /// The drive reports its power stage supplied (CiA 402 statusword bit 4); false under STO.
     pub voltage_enabled: bool,
+    /// What the cycle read (for exact replay): this axis' feedback and the loop-wide inputs.
+    pub inputs: CycleInputs,
 }
 
 /// A command with the id its acknowledgement will carry.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Envelope {
     pub id: u64,
     /// Who sent it (the lease decides whether it may); `lease::LOCAL` for the daemon itself.
@@ -168,10 +171,22 @@ pub enum Applied {
     Gains(Gains),
 }
 
+/// Where the loop applied a command: the cycle whose boundary took it from the queue, and its place among
+/// the commands that boundary took (a replay applies them again there, in that order).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AppliedAt {
+    pub cycle: u64,
+    pub order: u8,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ack {
     pub id: u64,
     pub result: Result<Applied, CommandError>,
+    /// Where it was applied (a reset or a tare answers later: still the cycle that took it).
+    pub at: AppliedAt,
+    /// The command as the loop took it.
+    pub envelope: Envelope,
 }
 
 /// The way in for `disable` that no other request can block: a sequence the service side bumps and the
@@ -489,6 +504,8 @@ pub struct Channels {
     pub disable: DisableLine,
     pub lease: LeaseBlock,
     pub force_zero: ForceZero,
+    /// A state snapshot for a recording that starts mid-run (exact replay).
+    pub snapshot: SnapshotSlot,
 }
 
 impl Channels {
@@ -502,6 +519,7 @@ impl Channels {
             disable: DisableLine::default(),
             lease: LeaseBlock::default(),
             force_zero: ForceZero::default(),
+            snapshot: SnapshotSlot::default(),
         }
     }
 
@@ -567,6 +585,7 @@ mod tests {
                 at_limit: false,
                 voltage_enabled: true,
                 axis: Axis::FIRST,
+                inputs: CycleInputs::NONE,
             };
             st.publish(&s);
             let snap = st.snapshot();

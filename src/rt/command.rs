@@ -7,7 +7,7 @@ use crate::io::actuator::MAX_AXES;
 use crate::service::config::GainKeys;
 
 /// The force reference the loop should follow.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Target {
     /// A streamed constant setpoint (N), smoothed by the prefilter.
     Setpoint(f64),
@@ -19,7 +19,7 @@ pub enum Target {
 }
 
 /// A validated instruction for the loop.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Command {
     Enable,
     Disable,

@@ -10,12 +10,15 @@
 use std::sync::atomic::Ordering::AcqRel;
 
 use crate::control::{Gains, ModeKind};
-use crate::io::actuator::{ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Power};
+use crate::io::actuator::{
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, Feedback, MAX_AXES, Power,
+};
 use crate::io::cia402::Cia402State;
 use crate::rt::axis::AxisLoop;
-use crate::rt::channels::{Ack, Applied, Channels, CommandError, Envelope, Sample};
+use crate::rt::channels::{Ack, Applied, AppliedAt, Channels, CommandError, Envelope, Sample};
 use crate::rt::command::{Command, Target};
 use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
+use crate::rt::snapshot::{CycleInputs, LoopSnapshot, PendingReset};
 use crate::rt::supervisor::{Fault, Refusal, State};
 use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings};
 
@@ -31,13 +34,6 @@ pub enum CycleError {
     Reference(#[from] CommandError),
     #[error("the actuators serve {served} axes, the configuration has {configured}")]
     Axes { served: usize, configured: usize },
-}
-
-/// A reset waiting for the drives (and every other cause) to clear.
-#[derive(Clone, Copy, Debug)]
-struct PendingReset {
-    id: u64,
-    cycles_left: u32,
 }
 
 pub struct ControlCycle<A: ActuatorIo> {
@@ -57,6 +53,16 @@ pub struct ControlCycle<A: ActuatorIo> {
     disable_seen: u64,
     /// A safe stop was asked: once the drives are off, the actuators release their supervision.
     stopping: bool,
+    /// The loop-wide inputs of the cycle being run (every sample carries them, with its axis' feedback).
+    inputs: CycleInputs,
+}
+
+/// A snapshot that does not fit the loop it is restored into.
+#[derive(Debug, thiserror::Error)]
+#[error("the snapshot has {snapshot} axes, the loop {configured}")]
+pub struct RestoreError {
+    pub snapshot: usize,
+    pub configured: usize,
 }
 
 const IDLE_SAMPLE: Sample = Sample {
@@ -75,6 +81,7 @@ const IDLE_SAMPLE: Sample = Sample {
     sensor_fresh: false,
     at_limit: false,
     voltage_enabled: false,
+    inputs: CycleInputs::NONE,
 };
 
 impl<A: ActuatorIo> ControlCycle<A> {
@@ -113,7 +120,69 @@ impl<A: ActuatorIo> ControlCycle<A> {
             }),
             disable_seen: 0,
             stopping: false,
+            inputs: CycleInputs::NONE,
         })
+    }
+
+    /// Copy the loop's state, as it is before its next cycle, into `s` (no allocation: the loop thread
+    /// does this at a cycle boundary when a recording asks).
+    pub fn snapshot_into(&self, s: &mut LoopSnapshot) {
+        s.cycle = self.cycle;
+        s.axes = self.axes.len();
+        for (i, slot) in s.axis.iter_mut().enumerate() {
+            *slot = self.axes.get(i).map(AxisLoop::state);
+        }
+        for (a, f) in self.axes.iter().zip(s.feedback.iter_mut()) {
+            *f = *self.io.feedback(a.axis);
+        }
+        s.peer_reacted = self.peer_reacted;
+        s.pending_reset = self.pending_reset;
+        s.lease = Some(self.lease);
+        s.disable_seen = self.disable_seen;
+        s.stopping = self.stopping;
+    }
+
+    /// Continue from `s`, a snapshot of a loop built from the same configuration (a replay; the
+    /// actuators must serve `s.feedback()` until their first `begin_cycle`).
+    pub fn restore(&mut self, s: &LoopSnapshot) -> Result<(), RestoreError> {
+        let states = s.axis.iter().take(s.axes.min(MAX_AXES)).flatten().count();
+        if s.axes != self.axes.len() || states != s.axes {
+            return Err(RestoreError {
+                snapshot: s.axes,
+                configured: self.axes.len(),
+            });
+        }
+        for (a, st) in self.axes.iter_mut().zip(s.axis.iter().flatten()) {
+            a.restore(st);
+        }
+        self.cycle = s.cycle;
+        self.peer_reacted = s.peer_reacted;
+        self.pending_reset = s.pending_reset;
+        if let Some(l) = s.lease {
+            self.lease = l;
+        }
+        self.disable_seen = s.disable_seen;
+        self.stopping = s.stopping;
+        Ok(())
+    }
+
+    /// Whether a safe stop was asked (`request_stop`).
+    pub fn stopping(&self) -> bool {
+        self.stopping
+    }
+
+    /// Replace axis `axis`' gains as a `Gains` command would (range-checked, bumpless): an offline replay
+    /// trying another tuning on recorded inputs.
+    pub fn retune_axis(&mut self, axis: Axis, g: Gains) -> Result<Applied, CommandError> {
+        match self.axes.get_mut(axis.index()) {
+            Some(a) => a.retune(g),
+            None => Err(CommandError::NoSuchAxis(axis.index() as u8)),
+        }
+    }
+
+    /// The number of the next cycle to run.
+    pub fn cycle(&self) -> u64 {
+        self.cycle
     }
 
     pub fn io(&self) -> &A {
@@ -205,7 +274,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
     }
 
     /// Apply one command; `None` when its answer comes in a later cycle (a fault reset, a tare).
-    fn apply(&mut self, env: Envelope, t_ns: u64) -> Option<Result<Applied, CommandError>> {
+    fn apply(
+        &mut self,
+        env: Envelope,
+        at: AppliedAt,
+        t_ns: u64,
+    ) -> Option<Result<Applied, CommandError>> {
         if env.command.is_owned()
             && let Err(e) = self.lease.authorize(env.client, env.pid, t_ns)
         {
@@ -248,7 +322,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
                     }
                 }
                 self.pending_reset = Some(PendingReset {
-                    id: env.id,
+                    env,
+                    at,
                     cycles_left: RESET_WAIT_CYCLES,
                 });
                 return None;
@@ -272,7 +347,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             Command::Retune(keys) => self.axes[x].retune_keys(&keys),
             Command::Tare => {
                 let idle = self.axis_idle(x);
-                match self.axes[x].start_tare(env.id, idle) {
+                match self.axes[x].start_tare(env, at, idle) {
                     Ok(()) => return None,
                     Err(e) => Err(e.into()),
                 }
@@ -298,25 +373,45 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
     fn apply_commands(&mut self, ch: &Channels, t_ns: u64) {
         // First, before anything else: the disable line, which no queued request can hold up.
-        if let Some(seq) = ch.disable.take(self.disable_seen) {
+        let taken = ch.disable.take(self.disable_seen);
+        if let Some(seq) = taken {
             self.disable_group();
             self.disable_seen = seq;
             ch.disable.applied(seq);
         }
         // The lease: its holder's renewals and disconnect, then its deadline on the loop's clock.
-        self.lease.renew(ch.lease.renew.swap(0, AcqRel), t_ns);
+        let renew = ch.lease.renew.swap(0, AcqRel);
+        self.lease.renew(renew, t_ns);
         let gone = ch.lease.gone.swap(0, AcqRel);
         if let Some(f) = self.lease.gone(gone).or_else(|| self.lease.tick(t_ns)) {
             self.lease_fallback(f, t_ns);
         }
-        while let Some(env) = ch.commands.pop() {
-            if let Some(result) = self.apply(env, t_ns) {
+        let mut order: u8 = 0;
+        // At most 255 commands a boundary (the queue holds 64): `order` numbers them.
+        while order < u8::MAX
+            && let Some(env) = ch.commands.pop()
+        {
+            let at = AppliedAt {
+                cycle: self.cycle,
+                order,
+            };
+            order += 1;
+            if let Some(result) = self.apply(env, at, t_ns) {
                 // The lease as it is now, before the answer (a status after a lease reply shows it).
                 ch.lease.publish(self.lease.state());
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
-                let _ = ch.acks.push(Ack { id: env.id, result });
+                let _ = ch.acks.push(Ack {
+                    id: env.id,
+                    result,
+                    at,
+                    envelope: env,
+                });
             }
         }
+        self.inputs.disable_taken = taken;
+        self.inputs.lease_renew = renew;
+        self.inputs.lease_gone = gone;
+        self.inputs.commands = order;
         ch.lease.publish(self.lease.state());
         for a in &self.axes {
             ch.force_zero
@@ -356,7 +451,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
             Some(e) => Err(e.into()),
         };
         self.pending_reset = None;
-        let _ = ch.acks.push(Ack { id: p.id, result });
+        let _ = ch.acks.push(Ack {
+            id: p.env.id,
+            result,
+            at: p.at,
+            envelope: p.env,
+        });
     }
 
     /// Ask for a safe stop: every axis disables, the next cycles send zero torque and disable the drives.
@@ -415,12 +515,23 @@ impl<A: ActuatorIo> ControlCycle<A> {
     /// Run one cycle at grid time `t_ns` (since the loop started). `overrun`: this cycle started late.
     /// Returns axis 0's sample; `samples` has every axis'.
     pub fn step(&mut self, t_ns: u64, overrun: bool, ch: &Channels) -> Sample {
+        // A recording starting: the state before this cycle, at its boundary (a copy, no allocation).
+        ch.snapshot.offer(|s| self.snapshot_into(s));
+        self.inputs = CycleInputs {
+            t_ns,
+            overrun,
+            stopping: self.stopping,
+            ..CycleInputs::NONE
+        };
         self.apply_commands(ch, t_ns);
 
         // Every drive and sensor samples now; their inputs come in until the transport's deadline.
         let link = self.io.begin_cycle(t_ns);
-        for a in &mut self.axes {
-            a.observe(self.io.feedback(a.axis), link, overrun);
+        self.inputs.begin = link;
+        let mut raw = [Feedback::DISCONNECTED; MAX_AXES];
+        for (a, r) in self.axes.iter_mut().zip(raw.iter_mut()) {
+            *r = *self.io.feedback(a.axis);
+            a.observe(r, link, overrun);
         }
         // Every axis observed: the group answers any fault before a single command goes out.
         self.group_policy(t_ns);
@@ -470,6 +581,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             self.io.request_release();
         }
         let sent = self.io.end_cycle(t_ns);
+        self.inputs.end_error = sent.error;
         if sent.error {
             for a in &mut self.axes {
                 a.supervisor.report(Fault::LinkError);
@@ -481,6 +593,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
 
         for (i, a) in self.axes.iter().enumerate() {
             let est = a.estimates();
+            let drive_after = self.io.feedback(a.axis).drive;
             self.samples[i] = Sample {
                 axis: a.axis,
                 cycle: self.cycle,
@@ -497,6 +610,11 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 sensor_fresh: a.fb.sensor.is_some(),
                 at_limit: commands[i].abs() >= a.torque_limit_nm(),
                 voltage_enabled: a.fb.drive.voltage_enabled,
+                inputs: CycleInputs {
+                    feedback: raw[i],
+                    drive_after,
+                    ..self.inputs
+                },
             };
         }
         self.cycle += 1;

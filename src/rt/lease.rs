@@ -15,7 +15,7 @@ pub const MIN_LEASE_MS: u32 = 10;
 pub const MAX_LEASE_MS: u32 = 600_000;
 
 /// What the axis does when a lease runs out or its holder goes away.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Fallback {
     /// Keep the drive enabled and follow zero interaction force.
     ZeroForce,
@@ -41,7 +41,7 @@ impl Fallback {
 }
 
 /// Why a lease ended without being released.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Expiry {
     /// The holder sent nothing for the lease's duration.
     Timeout,
@@ -58,7 +58,7 @@ impl Expiry {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LeaseParams {
     /// Lease taken implicitly by the first client that sends an owned command, and the duration of a
     /// `lease` request without `ms`; 0 = no implicit lease.
@@ -66,7 +66,7 @@ pub struct LeaseParams {
     pub fallback: Fallback,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum LeaseState {
     /// Nobody holds the lease: any client may command.
     Free,
@@ -115,7 +115,7 @@ pub enum LeaseRefusal {
     NotHolder,
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Lease {
     params: LeaseParams,
     state: LeaseState,

@@ -3,7 +3,7 @@
 
 use crate::control::Reference;
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SetpointLimiter {
     max_force: f64,
     max_rate: f64,

@@ -13,4 +13,5 @@ pub mod os;
 pub mod probe;
 pub mod runner;
 pub mod smoothness;
+pub mod snapshot;
 pub mod supervisor;

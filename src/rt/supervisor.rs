@@ -5,7 +5,7 @@
 use crate::service::config::{AxisSettings, Limits, LoopSettings, OverrunPolicy};
 
 /// Why the supervisor stopped the actuator.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Fault {
     SensorStale,
     SensorStuck,
@@ -103,7 +103,7 @@ impl Fault {
 }
 
 /// The actuator's state as users see it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum State {
     /// Drive disabled, no fault: ready to enable.
     Disabled,
@@ -172,7 +172,7 @@ pub struct Observation {
 }
 
 /// What the supervisor allows this cycle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Verdict {
     /// The controller's torque may be sent; otherwise the command is exactly zero.
     pub torque: bool,
@@ -223,7 +223,7 @@ impl SupervisorParams {
     }
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 pub struct Supervisor {
     params: SupervisorParams,
     state: State,
@@ -238,7 +238,46 @@ pub struct Supervisor {
     window_cycles: u32,
 }
 
+/// What a supervisor carries from cycle to cycle (its parameters come from the configuration): the
+/// part of a loop snapshot (`rt::snapshot`) that restores it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SupervisorMemory {
+    state: State,
+    missed_sensor: u32,
+    same_raw: u32,
+    last_raw: Option<u64>,
+    overruns_in_a_row: u32,
+    active: Option<Fault>,
+    lost_in_window: u32,
+    window_cycles: u32,
+}
+
 impl Supervisor {
+    pub fn memory(&self) -> SupervisorMemory {
+        SupervisorMemory {
+            state: self.state,
+            missed_sensor: self.missed_sensor,
+            same_raw: self.same_raw,
+            last_raw: self.last_raw,
+            overruns_in_a_row: self.overruns_in_a_row,
+            active: self.active,
+            lost_in_window: self.lost_in_window,
+            window_cycles: self.window_cycles,
+        }
+    }
+
+    /// Continue from `m` with this supervisor's own parameters.
+    pub fn restore(&mut self, m: &SupervisorMemory) {
+        self.state = m.state;
+        self.missed_sensor = m.missed_sensor;
+        self.same_raw = m.same_raw;
+        self.last_raw = m.last_raw;
+        self.overruns_in_a_row = m.overruns_in_a_row;
+        self.active = m.active;
+        self.lost_in_window = m.lost_in_window;
+        self.window_cycles = m.window_cycles;
+    }
+
     pub fn new(params: SupervisorParams) -> Self {
         Self {
             params,

@@ -2,13 +2,16 @@
 //! (`service::mcap_recorder`) and the readers (`service::mcap_read`, tests): the topics, the JSON messages
 //! and their JSON Schemas, the metadata names, and the configuration source a recording carries.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::control::ModeKind;
 use crate::io::actuator::Axis;
-use crate::rt::channels::Sample;
+use crate::rt::channels::{AppliedAt, Envelope, Sample};
+use crate::rt::snapshot::{CycleInputs, LoopSnapshot};
 use crate::rt::supervisor::State;
 use crate::service::protocol::Status;
 
@@ -24,6 +27,66 @@ pub const COMMAND_SCHEMA: &str = "sead.Command";
 pub const CONFIG_METADATA: &str = "sead.config";
 /// Metadata written by `finish`: what the recording holds and lost.
 pub const RECORDING_METADATA: &str = "sead.recording";
+/// Metadata: the build that recorded (`version`, `commit`); a replay by another build says so.
+pub const BUILD_METADATA: &str = "sead.build";
+/// What exact replay reads (`service::replay`), CBOR-encoded (f64 bit-exact, NaN and infinities
+/// included; Foxglove decodes CBOR without a schema): per axis and cycle the loop's inputs and the
+/// outputs a replay compares, ...
+pub const REPLAY_ENCODING: &str = "cbor";
+/// ... every command as the loop applied it (its ack), ...
+pub const APPLIED_TOPIC: &str = "/sead/applied";
+/// ... and the loop's state before the first recorded cycle.
+pub const SNAPSHOT_TOPIC: &str = "/sead/snapshot";
+
+/// One axis' replay record topic.
+pub fn inputs_topic(axis: Axis) -> String {
+    format!("/sead/axis{}/inputs", axis.index())
+}
+
+/// The build this process is: the crate version and, when the build was given one (`SEAD_GIT_COMMIT`
+/// in the environment of `cargo build`), the git commit.
+pub fn build_id() -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        (
+            "commit".to_string(),
+            option_env!("SEAD_GIT_COMMIT").unwrap_or("").to_string(),
+        ),
+    ])
+}
+
+/// One axis in one cycle, for replay: what the loop read and what it answered.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct InputsMessage {
+    pub cycle: u64,
+    pub inputs: CycleInputs,
+    /// The outputs a replay compares (bit for bit).
+    pub cmd_nm: f64,
+    pub ref_n: f64,
+    pub state: State,
+    pub mode: ModeKind,
+}
+
+impl InputsMessage {
+    pub fn of(s: &Sample) -> Self {
+        Self {
+            cycle: s.cycle,
+            inputs: s.inputs,
+            cmd_nm: s.cmd_nm,
+            ref_n: s.ref_n,
+            state: s.state,
+            mode: s.mode,
+        }
+    }
+}
+
+/// One command as the loop applied it (from its ack).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct AppliedMessage {
+    pub at: AppliedAt,
+    pub envelope: Envelope,
+    pub ok: bool,
+}
 
 /// The topic of one axis' telemetry.
 pub fn telemetry_topic(axis: Axis) -> String {
@@ -77,6 +140,9 @@ pub struct CommandNote {
     pub reply_cycle: u64,
     /// Loop time of the reply (s).
     pub reply_t_s: f64,
+    /// The cycle whose boundary applied it (from the loop's ack; `None`: not a loop command, or no ack).
+    #[serde(default)]
+    pub applied_cycle: Option<u64>,
 }
 
 /// What the recorder thread is given besides samples.
@@ -84,6 +150,8 @@ pub struct CommandNote {
 pub enum Note {
     Status(Box<Status>),
     Command(Box<CommandNote>),
+    Applied(Box<AppliedMessage>),
+    Snapshot(Box<LoopSnapshot>),
 }
 
 /// One telemetry message: every field of [`Sample`].
@@ -252,7 +320,7 @@ pub(crate) fn log_schema() -> serde_json::Value {
 pub(crate) fn command_schema() -> serde_json::Value {
     serde_json::json!({
         "title": COMMAND_SCHEMA,
-        "description": "a socket command; applied by the loop in queued_cycle..=reply_cycle",
+        "description": "a socket command; applied by the loop at the boundary of applied_cycle (queued_cycle <= applied_cycle <= reply_cycle)",
         "type": "object",
         "properties": {
             "client": {"type": "integer"}, "pid": {"type": "integer"},
@@ -260,6 +328,7 @@ pub(crate) fn command_schema() -> serde_json::Value {
             "error": {"type": ["string", "null"]},
             "queued_cycle": {"type": "integer"}, "reply_cycle": {"type": "integer"},
             "reply_t_s": {"type": "number"},
+            "applied_cycle": {"type": ["integer", "null"]},
         },
     })
 }

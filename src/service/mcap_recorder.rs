@@ -3,6 +3,9 @@
 //! status at a low rate (`/sead/status`), state changes as Foxglove `foxglove.Log` messages (`/sead/log`),
 //! the socket's commands with the cycles around them (`/sead/commands`), the configuration text as an
 //! attachment with its SHA-256 in the `sead.config` metadata, and the counts in `sead.recording` at the end.
+//! For exact replay (`service::replay`), CBOR-encoded: per axis and cycle the loop's inputs with the
+//! outputs compared (`/sead/axis<N>/inputs`), every command as the loop applied it (`/sead/applied`), the
+//! loop's state before the first recorded cycle (`/sead/snapshot`), and the build (`sead.build`).
 //!
 //! Chunks are lz4-compressed and closed every [`CHUNK_SECONDS`] of loop time (and when the queue goes
 //! idle), so a recording cut by SIGKILL stays readable up to its last closed chunk; `finish` writes the
@@ -20,10 +23,11 @@ use crate::io::actuator::MAX_AXES;
 use crate::rt::channels::Sample;
 use crate::rt::supervisor::State;
 use crate::service::mcap_messages::{
-    COMMAND_SCHEMA, COMMAND_TOPIC, CONFIG_METADATA, ConfigSource, LOG_ERROR, LOG_INFO, LOG_SCHEMA,
-    LOG_TOPIC, LogMessage, LogTime, Note, RECORDING_METADATA, STATUS_SCHEMA, STATUS_TOPIC,
-    TELEMETRY_SCHEMA, TelemetryMessage, command_schema, log_schema, status_schema,
-    telemetry_schema, telemetry_topic,
+    APPLIED_TOPIC, BUILD_METADATA, COMMAND_SCHEMA, COMMAND_TOPIC, CONFIG_METADATA, ConfigSource,
+    InputsMessage, LOG_ERROR, LOG_INFO, LOG_SCHEMA, LOG_TOPIC, LogMessage, LogTime, Note,
+    RECORDING_METADATA, REPLAY_ENCODING, SNAPSHOT_TOPIC, STATUS_SCHEMA, STATUS_TOPIC,
+    TELEMETRY_SCHEMA, TelemetryMessage, build_id, command_schema, inputs_topic, log_schema,
+    status_schema, telemetry_schema, telemetry_topic,
 };
 
 /// Longest stretch of loop time one chunk covers: what a SIGKILL can cost at most.
@@ -39,6 +43,8 @@ pub enum McapRecordError {
     Mcap(#[from] mcap::McapError),
     #[error("encoding a message: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("encoding a replay record: {0}")]
+    Cbor(String),
     #[error("an MCAP recording needs a new regular file; record into a FIFO as .csv")]
     NotARegularFile,
 }
@@ -104,6 +110,12 @@ pub struct McapRecorder<W: Write + Seek = BufWriter<File>> {
     log: Channel,
     commands: Channel,
     telemetry_added: [bool; MAX_AXES],
+    /// Per axis, added with the axis' telemetry channel.
+    inputs: [Channel; MAX_AXES],
+    applied: Channel,
+    snapshot: Channel,
+    /// Loop time of the latest sample (notes without a time of their own are put there).
+    last_t_s: f64,
     clock: Option<LogClock>,
     seen: [Option<Seen>; MAX_AXES],
     rows: u64,
@@ -162,6 +174,16 @@ impl<W: Write + Seek> McapRecorder<W> {
         let status = channel(&mut out, STATUS_SCHEMA, status_schema(), STATUS_TOPIC)?;
         let log = channel(&mut out, LOG_SCHEMA, log_schema(), LOG_TOPIC)?;
         let commands = channel(&mut out, COMMAND_SCHEMA, command_schema(), COMMAND_TOPIC)?;
+        let cbor = |out: &mut mcap::Writer<W>, topic: &str| {
+            let id = out.add_channel(0, topic, REPLAY_ENCODING, &BTreeMap::new())?;
+            Ok::<_, McapRecordError>(Channel { id, sequence: 0 })
+        };
+        let applied = cbor(&mut out, APPLIED_TOPIC)?;
+        let snapshot = cbor(&mut out, SNAPSHOT_TOPIC)?;
+        out.write_metadata(&mcap::records::Metadata {
+            name: BUILD_METADATA.into(),
+            metadata: build_id(),
+        })?;
         if let Some(c) = config {
             let now = wall_ns();
             out.write_metadata(&mcap::records::Metadata {
@@ -193,6 +215,10 @@ impl<W: Write + Seek> McapRecorder<W> {
             status,
             log,
             commands,
+            inputs: [Channel::default(); MAX_AXES],
+            applied,
+            snapshot,
+            last_t_s: 0.0,
             clock: None,
             seen: [None; MAX_AXES],
             rows: 0,
@@ -224,6 +250,9 @@ impl<W: Write + Seek> McapRecorder<W> {
             ChannelRef::Status => &mut self.status,
             ChannelRef::Log => &mut self.log,
             ChannelRef::Commands => &mut self.commands,
+            ChannelRef::Inputs(i) => &mut self.inputs[i],
+            ChannelRef::Applied => &mut self.applied,
+            ChannelRef::Snapshot => &mut self.snapshot,
         };
         let header = mcap::records::MessageHeader {
             channel_id: ch.id,
@@ -258,6 +287,13 @@ impl<W: Write + Seek> McapRecorder<W> {
                 &BTreeMap::new(),
             )?;
             self.telemetry[i] = Channel { id, sequence: 0 };
+            let id = self.out.add_channel(
+                0,
+                &inputs_topic(s.axis),
+                REPLAY_ENCODING,
+                &BTreeMap::new(),
+            )?;
+            self.inputs[i] = Channel { id, sequence: 0 };
             self.telemetry_added[i] = true;
         }
         let now = Seen {
@@ -292,6 +328,9 @@ impl<W: Write + Seek> McapRecorder<W> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, &TelemetryMessage::of(s))?;
         self.put(ChannelRef::Telemetry(i), s.t_s)?;
+        self.cbor(&InputsMessage::of(s))?;
+        self.put(ChannelRef::Inputs(i), s.t_s)?;
+        self.last_t_s = s.t_s;
         self.rows += 1;
         self.first_cycle.get_or_insert(s.cycle);
         self.last_cycle = Some(s.cycle);
@@ -333,7 +372,21 @@ impl<W: Write + Seek> McapRecorder<W> {
                 serde_json::to_writer(&mut self.buf, c)?;
                 self.put(ChannelRef::Commands, c.reply_t_s)
             }
+            Note::Applied(a) => {
+                self.cbor(a)?;
+                self.put(ChannelRef::Applied, self.last_t_s)
+            }
+            Note::Snapshot(snap) => {
+                self.cbor(snap)?;
+                self.put(ChannelRef::Snapshot, self.last_t_s)
+            }
         }
+    }
+
+    /// `v` as CBOR into `self.buf`.
+    fn cbor(&mut self, v: &impl serde::Serialize) -> Result<(), McapRecordError> {
+        self.buf.clear();
+        ciborium::into_writer(v, &mut self.buf).map_err(|e| McapRecordError::Cbor(e.to_string()))
     }
 
     /// Write the counts (`sead.recording`), the summary and the indexes, flush: the file is complete.
@@ -372,6 +425,9 @@ enum ChannelRef {
     Status,
     Log,
     Commands,
+    Inputs(usize),
+    Applied,
+    Snapshot,
 }
 
 fn wall_ns() -> u64 {

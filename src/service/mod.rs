@@ -15,6 +15,7 @@ pub mod notify;
 pub mod protocol;
 pub mod record_sink;
 pub mod recorder;
+pub mod replay;
 pub mod server;
 pub mod simulated;
 pub mod telemetry;

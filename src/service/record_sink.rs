@@ -29,6 +29,8 @@ impl Format {
 
 /// What goes through a recording's queue.
 #[derive(Clone, Debug, PartialEq)]
+// Samples are nearly every entry: boxing them would allocate 1000 times a second per axis.
+#[allow(clippy::large_enum_variant)]
 pub enum Entry {
     Sample(Sample),
     Note(Note),

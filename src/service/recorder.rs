@@ -118,6 +118,7 @@ mod tests {
             at_limit: false,
             voltage_enabled: true,
             axis: crate::io::actuator::Axis::FIRST,
+            inputs: crate::rt::snapshot::CycleInputs::NONE,
         }
     }
 

@@ -264,6 +264,13 @@ impl Shared {
     /// Hand every acknowledgement the loop has given to the client waiting for it (late ones are dropped).
     pub fn route_acks(&self) {
         while let Some(a) = self.ch.acks.pop() {
+            // Every command the loop applied, answered in time or not, for a replayable recording.
+            {
+                let mut t = lock(&self.telemetry);
+                if t.wants_notes() {
+                    t.note_applied(&a);
+                }
+            }
             if let Some(tx) = lock(&self.pending).remove(&a.id) {
                 let _ = tx.try_send(a);
             }
@@ -277,6 +284,13 @@ impl Shared {
 
     /// `submit`, a per-axis command addressing `axis`.
     pub fn submit_to(&self, peer: Peer, axis: Axis, command: Command) -> Result<Applied, String> {
+        self.submit_acked(peer, axis, command)
+            .and_then(|a| a.result.map_err(|e| e.to_string()))
+    }
+
+    /// `submit_to`, answering with the loop's whole ack (the cycle it applied the command in); `Err`
+    /// only when the command did not reach the loop or no ack came.
+    fn submit_acked(&self, peer: Peer, axis: Axis, command: Command) -> Result<Ack, String> {
         if self.ch.status.finished.load(Relaxed) {
             return Err("the control loop has stopped".into());
         }
@@ -295,7 +309,7 @@ impl Shared {
         loop {
             self.route_acks();
             match rx.recv_timeout(Duration::from_millis(1)) {
-                Ok(a) => return a.result.map_err(|e| e.to_string()),
+                Ok(a) => return Ok(a),
                 Err(_) if Instant::now() >= deadline => break,
                 Err(_) => {}
             }
@@ -340,11 +354,11 @@ impl Shared {
     /// `replace_gains` for one axis.
     pub fn replace_gains_of(&self, axis: Axis, g: Gains) -> Result<(), String> {
         let queued_cycle = self.ch.status.cycles.load(Acquire);
-        let r = self
-            .submit_to(Peer::LOCAL, axis, Command::Gains(g))
-            .map(|_| ());
+        let acked = self.submit_acked(Peer::LOCAL, axis, Command::Gains(g));
+        let applied = acked.as_ref().ok().map(|a| a.at.cycle);
+        let r = acked.and_then(|a| a.result.map(|_| ()).map_err(|e| e.to_string()));
         let line = r#"{"cmd":"sighup-reload"}"#;
-        self.note_command(Peer::LOCAL, line, queued_cycle, r.clone().err());
+        self.note_command(Peer::LOCAL, line, queued_cycle, applied, r.clone().err());
         r
     }
 
@@ -357,7 +371,12 @@ impl Shared {
         };
         let r = crate::service::telemetry::open_recorder(path, config.as_deref())?;
         let from_cycle = self.ch.status.cycles.load(Acquire);
-        lock(&self.telemetry).start_recorder_from(r, from_cycle)?;
+        let replayable = r.takes_notes();
+        lock(&self.telemetry).start_recorder_at_snapshot(r, from_cycle)?;
+        if replayable {
+            // The loop copies its state at its next boundary; the fan-out starts the recording there.
+            self.ch.snapshot.request();
+        }
         *lock(&self.recording) = Some(path.display().to_string());
         Ok(())
     }
@@ -371,6 +390,7 @@ impl Shared {
     pub fn stop_recording(&self) -> Result<u64, String> {
         // Waiting for the recorder's thread happens outside the lock: the fan-out goes on meanwhile.
         let r = lock(&self.telemetry).take_recording();
+        self.ch.snapshot.cancel();
         *lock(&self.recording) = None;
         crate::service::telemetry::finish_recording(r)
     }
@@ -391,6 +411,7 @@ impl Shared {
             Outcome::Reply(Box::new(r.map_or_else(Reply::error, |()| Reply::ok())))
         };
         let noted = matches!(action, Action::Loop(_) | Action::Gains(_));
+        let mut applied = None;
         let queued_cycle = self.ch.status.cycles.load(Acquire);
         let outcome = match action {
             Action::Status => Outcome::Reply(Box::new(Reply::status(self.status()))),
@@ -402,8 +423,16 @@ impl Shared {
                 }
                 done(r.map(|_| ()))
             }
-            Action::Loop(c) => done(self.submit_to(peer, axis, c).map(|_| ())),
-            Action::Gains(keys) => match self.submit_to(peer, axis, Command::Retune(keys)) {
+            Action::Loop(c) => done(self.submit_acked(peer, axis, c).and_then(|a| {
+                applied = Some(a.at.cycle);
+                a.result.map(|_| ()).map_err(|e| e.to_string())
+            })),
+            Action::Gains(keys) => match self
+                .submit_acked(peer, axis, Command::Retune(keys))
+                .and_then(|a| {
+                    applied = Some(a.at.cycle);
+                    a.result.map_err(|e| e.to_string())
+                }) {
                 Ok(Applied::Gains(g)) => Outcome::Reply(Box::new(Reply::gains(keys_of(&g)))),
                 Ok(Applied::Done) => Outcome::Reply(Box::new(Reply::ok())),
                 Err(e) => Outcome::Reply(Box::new(Reply::error(e))),
@@ -426,13 +455,20 @@ impl Shared {
             },
         };
         if noted && let Outcome::Reply(r) = &outcome {
-            self.note_command(peer, line, queued_cycle, r.error.clone());
+            self.note_command(peer, line, queued_cycle, applied, r.error.clone());
         }
         outcome
     }
 
     /// Give a recording that keeps commands this one (with the cycles it was queued and answered in).
-    fn note_command(&self, peer: Peer, line: &str, queued_cycle: u64, error: Option<String>) {
+    fn note_command(
+        &self,
+        peer: Peer,
+        line: &str,
+        queued_cycle: u64,
+        applied_cycle: Option<u64>,
+        error: Option<String>,
+    ) {
         if !lock(&self.telemetry).wants_notes() {
             return;
         }
@@ -446,6 +482,7 @@ impl Shared {
             queued_cycle,
             reply_cycle: st.cycles.load(Acquire),
             reply_t_s: st.snapshot().time_s,
+            applied_cycle,
         };
         lock(&self.telemetry).note_command(note);
     }
@@ -465,7 +502,7 @@ impl Shared {
             let s = self.status();
             lock(&self.telemetry).note_status(s);
         }
-        lock(&self.telemetry).drain(&self.ch.telemetry)
+        lock(&self.telemetry).drain_from(&self.ch.telemetry, &self.ch.snapshot)
     }
 
     /// Served on a connection beyond the slots: `status` and `disable`, anything else is "busy".

@@ -8,7 +8,9 @@
 //! logged, reported when the recording stops) and never blocks the fan-out, the socket or the loop.
 //! The file's extension picks the format (`service::record_sink`); an MCAP recording also gets the
 //! daemon's status every `STATUS_PERIOD_S` and the socket's commands (notes, dropped and counted the same
-//! way), and the configuration text given by `set_config`.
+//! way), and the configuration text given by `set_config`. An MCAP recording started with
+//! `start_recorder_at_snapshot` starts at the loop's state snapshot (`rt::snapshot`): its samples from the
+//! snapshot's cycle on, the snapshot itself and every command the loop applied (for exact replay).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -19,8 +21,9 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
 use crossbeam::queue::ArrayQueue;
 
-use crate::rt::channels::Sample;
-use crate::service::mcap_messages::{CommandNote, ConfigSource, Note};
+use crate::rt::channels::{Ack, Sample};
+use crate::rt::snapshot::SnapshotSlot;
+use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
 use crate::service::mcap_recorder::STATUS_PERIOD_S;
 use crate::service::protocol::Status;
 use crate::service::record_sink::{Entry, Sink};
@@ -52,6 +55,9 @@ pub struct Recording {
     takes_notes: bool,
     /// The first cycle recorded: samples of older cycles still queued when the recording starts are not.
     from_cycle: u64,
+    /// Waiting for the loop's state snapshot: nothing is recorded until it comes, then the cycles from
+    /// its own on.
+    awaiting_snapshot: bool,
 }
 
 /// How a recording ended.
@@ -105,6 +111,7 @@ impl Recording {
             dropped,
             takes_notes,
             from_cycle: 0,
+            awaiting_snapshot: false,
         })
     }
 
@@ -236,6 +243,17 @@ impl Fanout {
         }
     }
 
+    /// A command the loop applied (its ack), for a recording that keeps them (exact replay).
+    pub fn note_applied(&mut self, a: &Ack) {
+        if let Some(r) = self.recording.as_mut() {
+            r.note(Note::Applied(Box::new(AppliedMessage {
+                at: a.at,
+                envelope: a.envelope,
+                ok: a.result.is_ok(),
+            })));
+        }
+    }
+
     /// Whether a recording that keeps notes (status, commands) is running.
     pub fn wants_notes(&self) -> bool {
         self.recording.as_ref().is_some_and(|r| r.takes_notes)
@@ -285,6 +303,26 @@ impl Fanout {
         Ok(())
     }
 
+    /// Record from the loop's state snapshot on (asked of the loop by the caller through
+    /// `Channels::snapshot`; `drain_from` picks it up): an MCAP recording that can be replayed exactly.
+    /// A format without notes (CSV) starts at `from_cycle` as `start_recorder_from` does.
+    pub fn start_recorder_at_snapshot(
+        &mut self,
+        r: impl Into<Sink>,
+        from_cycle: u64,
+    ) -> Result<(), String> {
+        self.start_recorder_from(r, from_cycle)?;
+        if let Some(rec) = self.recording.as_mut() {
+            rec.awaiting_snapshot = rec.takes_notes;
+        }
+        Ok(())
+    }
+
+    /// Whether the recording still waits for the loop's snapshot.
+    pub fn awaiting_snapshot(&self) -> bool {
+        self.recording.as_ref().is_some_and(|r| r.awaiting_snapshot)
+    }
+
     /// Take the recording out (quick; finish it outside any lock with `Recording::finish`).
     pub fn take_recording(&mut self) -> Option<Recording> {
         self.recording.take()
@@ -307,6 +345,7 @@ impl Fanout {
     /// Give one sample to every consumer. Never blocks.
     pub fn deliver(&mut self, s: &Sample) {
         if let Some(r) = self.recording.as_mut()
+            && !r.awaiting_snapshot
             && s.cycle >= r.from_cycle
             && !r.offer(s)
             && let Some(r) = self.recording.take()
@@ -322,6 +361,27 @@ impl Fanout {
             sub.count = 0;
             !matches!(sub.tx.try_send(*s), Err(TrySendError::Disconnected(_)))
         });
+    }
+
+    /// `drain`, and a recording waiting for the loop's snapshot takes it from `slot` as soon as it is
+    /// there: the loop wrote it before the first sample of its cycle, so no sample of the recording is
+    /// missed.
+    pub fn drain_from(&mut self, queue: &ArrayQueue<Sample>, slot: &SnapshotSlot) -> usize {
+        let mut n = 0;
+        loop {
+            if self.awaiting_snapshot()
+                && let Some(snap) = slot.take()
+                && let Some(r) = self.recording.as_mut()
+            {
+                r.from_cycle = snap.cycle;
+                r.awaiting_snapshot = false;
+                r.note(Note::Snapshot(Box::new(snap)));
+            }
+            let Some(s) = queue.pop() else { break };
+            n += 1;
+            self.deliver(&s);
+        }
+        n
     }
 
     /// Move everything the loop queued to every consumer; returns samples moved.
@@ -373,6 +433,7 @@ mod tests {
             at_limit: false,
             voltage_enabled: true,
             axis: crate::io::actuator::Axis::FIRST,
+            inputs: crate::rt::snapshot::CycleInputs::NONE,
         }
     }
 
@@ -461,6 +522,7 @@ mod tests {
             queued_cycle: 0,
             reply_cycle: 1,
             reply_t_s: 0.001,
+            applied_cycle: None,
         });
         assert!(!f.status_due(), "nothing to give a status to");
         f.start_recording(&path).expect("record");
@@ -479,6 +541,7 @@ mod tests {
             queued_cycle: 30,
             reply_cycle: 31,
             reply_t_s: 0.031,
+            applied_cycle: None,
         });
         assert_eq!(f.stop_recording(), Ok(30));
         let bytes = std::fs::read(&path).expect("read");

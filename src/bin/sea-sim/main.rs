@@ -4,6 +4,7 @@
 mod ethercat;
 mod experiment;
 mod plot;
+mod replay;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +26,8 @@ enum Cmd {
     Plot(plot::Args),
     /// Emulate an EtherCAT SubDevice (register-level ESC) on a network interface.
     Ethercat(ethercat::Args),
+    /// Replay an MCAP recording through the same loop offline and compare every command exactly.
+    Replay(replay::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,5 +36,6 @@ fn main() -> anyhow::Result<()> {
         Cmd::Run(a) => run::main(a),
         Cmd::Plot(a) => plot::main(a),
         Cmd::Ethercat(a) => ethercat::main(a),
+        Cmd::Replay(a) => replay::main(a),
     }
 }

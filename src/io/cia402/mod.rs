@@ -67,7 +67,7 @@ pub mod cw {
 pub const MODE_CST: i8 = 10;
 
 /// The power state machine of a CiA 402 drive.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Cia402State {
     NotReadyToSwitchOn,
     SwitchOnDisabled,

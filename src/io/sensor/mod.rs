@@ -196,7 +196,7 @@ impl SensorLayout {
 }
 
 /// One sample as the board sends it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct RawSample {
     pub encoder_counts: i32,
     pub spring_adc: u16,
@@ -279,7 +279,7 @@ impl SensorScaling {
 }
 
 /// A decoded sample in SI units.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SensorMeasurement {
     pub raw: RawSample,
     pub motor_angle_rad: f64,

@@ -141,11 +141,8 @@ fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
     send(1, Command::Track(Target::Setpoint(30.0)));
     let samples = run(&mut c, &ch, 500, 2500);
     assert_eq!(
-        ch.acks.pop(),
-        Some(Ack {
-            id: 1,
-            result: Ok(Applied::Done)
-        })
+        ch.acks.pop().map(|a| (a.id, a.result)),
+        Some((1, Ok(Applied::Done)))
     );
     let last = samples.last().expect("samples");
     assert!(
@@ -162,21 +159,15 @@ fn commands_apply_at_the_cycle_boundary_and_are_acknowledged() {
     send(2, Command::Reset);
     run(&mut c, &ch, 3000, 1);
     assert_eq!(
-        ch.acks.pop(),
-        Some(Ack {
-            id: 2,
-            result: Err(Refusal::NotFaulted.into())
-        })
+        ch.acks.pop().map(|a| (a.id, a.result)),
+        Some((2, Err(Refusal::NotFaulted.into())))
     );
 
     send(3, Command::Disable);
     let samples = run(&mut c, &ch, 3001, 50);
     assert_eq!(
-        ch.acks.pop(),
-        Some(Ack {
-            id: 3,
-            result: Ok(Applied::Done)
-        })
+        ch.acks.pop().map(|a| (a.id, a.result)),
+        Some((3, Ok(Applied::Done)))
     );
     assert!(
         samples
@@ -206,11 +197,8 @@ fn a_drive_fault_latches_and_resets_once_cleared() {
         .expect("queue");
     run(&mut c, &ch, 1500, 300);
     assert_eq!(
-        ch.acks.pop(),
-        Some(Ack {
-            id: 9,
-            result: Ok(Applied::Done)
-        })
+        ch.acks.pop().map(|a| (a.id, a.result)),
+        Some((9, Ok(Applied::Done)))
     );
     assert_eq!(c.state(), State::Disabled);
     ch.commands
@@ -218,11 +206,96 @@ fn a_drive_fault_latches_and_resets_once_cleared() {
         .expect("queue");
     let samples = run(&mut c, &ch, 1800, 1000);
     assert_eq!(
-        ch.acks.pop(),
-        Some(Ack {
-            id: 10,
-            result: Ok(Applied::Done)
-        })
+        ch.acks.pop().map(|a| (a.id, a.result)),
+        Some((10, Ok(Applied::Done)))
     );
     assert_eq!(samples.last().map(|s| s.state), Some(State::Enabled));
+}
+
+/// A snapshot taken mid-run through the slot, carried through CBOR and restored into a loop over the
+/// recorded inputs: the restored loop continues bit for bit (commands, references, states), through a
+/// gain change, a mode change, a sensor-stale fault, its reset and an enable.
+#[test]
+fn a_restored_snapshot_continues_bit_identical() {
+    use crate::control::ModeKind;
+    use crate::service::config::GainKeys;
+    use crate::service::mcap_messages::InputsMessage;
+    use crate::service::replay::ReplayIo;
+    let faults = FaultsConfig {
+        drop_sensor: Some(DropConfig {
+            // 10 frames: `sensor-stale`, fewer than `sensor-frames-lost` counts.
+            from_s: 2.2,
+            to_s: Some(2.21),
+            every: 1,
+        }),
+        ..FaultsConfig::default()
+    };
+    let (mut a, ch) = rig(faults);
+    run(&mut a, &ch, 0, 1500);
+    ch.snapshot.request();
+    assert!(ch.snapshot.take().is_none(), "not before the boundary");
+    let script = |k: u64| match k {
+        1600 => Some(Command::Retune(GainKeys {
+            wc: Some(14.0),
+            ..GainKeys::default()
+        })),
+        1800 => Some(Command::Mode {
+            mode: ModeKind::ZeroForce,
+            stiffness_nm_per_rad: 0.0,
+        }),
+        1900 => Some(Command::Mode {
+            mode: ModeKind::Tracking,
+            stiffness_nm_per_rad: 0.0,
+        }),
+        2400 => Some(Command::Reset),
+        2700 => Some(Command::Enable),
+        _ => None,
+    };
+    let mut recorded = Vec::new();
+    let mut snap = None;
+    for k in 1500..3200 {
+        if let Some(c) = script(k) {
+            ch.commands.push(envelope(k, c)).expect("queue");
+        }
+        recorded.push(a.step(k * MS, false, &ch));
+        while ch.acks.pop().is_some() {}
+        if k == 1500 {
+            snap = ch.snapshot.take();
+        }
+    }
+    let snap = snap.expect("the loop wrote the snapshot at its boundary");
+    assert_eq!(snap.cycle, 1500);
+    assert!(
+        recorded.iter().any(|s| s.state.fault().is_some()),
+        "a fault"
+    );
+    assert_eq!(recorded.last().map(|s| s.state), Some(State::Enabled));
+    let mut bytes = Vec::new();
+    ciborium::into_writer(&snap, &mut bytes).expect("cbor");
+    let snap: crate::rt::snapshot::LoopSnapshot = ciborium::from_reader(&bytes[..]).expect("cbor");
+
+    let s = settings();
+    let mut b = ControlCycle::new(ReplayIo::new(snap.feedback()), &s).expect("cycle");
+    b.restore(&snap).expect("restore");
+    let mut again = crate::rt::snapshot::LoopSnapshot::EMPTY;
+    b.snapshot_into(&mut again);
+    assert_eq!(again, snap, "restore takes every field of the snapshot");
+    let chb = Channels::new(4);
+    for r in &recorded {
+        let k = r.cycle;
+        if let Some(c) = script(k) {
+            chb.commands.push(envelope(k, c)).expect("queue");
+        }
+        let mut staged = [None; MAX_AXES];
+        staged[0] = Some(InputsMessage::of(r));
+        b.io_mut().stage(&staged);
+        let s = b.step(r.inputs.t_ns, r.inputs.overrun, &chb);
+        while chb.acks.pop().is_some() {}
+        assert_eq!(s.cycle, k);
+        assert_eq!(
+            (s.cmd_nm.to_bits(), s.ref_n.to_bits(), s.state, s.mode),
+            (r.cmd_nm.to_bits(), r.ref_n.to_bits(), r.state, r.mode),
+            "cycle {k}"
+        );
+    }
 }

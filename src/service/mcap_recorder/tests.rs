@@ -52,6 +52,7 @@ fn sample(cycle: u64, state: State) -> Sample {
         sensor_fresh: !cycle.is_multiple_of(7),
         at_limit: cycle.is_multiple_of(11),
         voltage_enabled: true,
+        inputs: crate::rt::snapshot::CycleInputs::NONE,
     }
 }
 
@@ -114,6 +115,7 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
         queued_cycle: 2000,
         reply_cycle: 2002,
         reply_t_s: 2.002,
+        applied_cycle: Some(2000),
     };
     r.write_note(&Note::Command(Box::new(cmd.clone())))
         .expect("command");

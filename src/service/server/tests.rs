@@ -30,6 +30,7 @@ fn sample(cycle: u64) -> Sample {
         at_limit: false,
         voltage_enabled: true,
         axis: crate::io::actuator::Axis::FIRST,
+        inputs: crate::rt::snapshot::CycleInputs::NONE,
     }
 }
 
@@ -169,6 +170,8 @@ fn acks_reach_the_client_that_asked() {
                 .push(crate::rt::channels::Ack {
                     id: e.id,
                     result: Ok(Applied::Gains(Gains::Eeso(g))),
+                    at: crate::rt::channels::AppliedAt::default(),
+                    envelope: *e,
                 })
                 .expect("ack");
         }
