@@ -5,13 +5,15 @@
 #     `record stop`: channels and schemas listed, telemetry count = the cycles recorded (the recording's own
 #     count, the status cycles around it), fields sane, commands and configuration present;
 #  2. a second recording cut by SIGKILL of sead after 3.5 s: no summary, readable front to back up to its
-#     last chunk (at least 2 s of telemetry).
+#     last chunk (at least 2 s of telemetry);
+#  3. `sea-sim replay` of the first recording (started mid-run, with the gain and mode changes, the disable
+#     line and the enable): every recorded command reproduced bit for bit.
 # Uses the debug binaries (built here). Called by scripts/test.sh.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 export CARGO_INCREMENTAL=0
-cargo build --quiet --bin sead --bin seactl
+cargo build --quiet --bin sead --bin seactl --bin sea-sim
 if ! python3 -c 'import mcap, lz4' 2>/dev/null; then
     echo "installing the mcap Python package"
     python3 -m pip install --quiet mcap 2>/dev/null ||
@@ -87,6 +89,9 @@ awk -v a="$ticks0" -v b="$ticks1" -v t0="$t0" -v t1="$t1" -v hz="$(getconf CLK_T
     printf "recorder thread CPU: %.1f %% of one core over %.1f s (debug build)\n", 100 * (b - a) / hz / (t1 - t0), t1 - t0 }'
 target/debug/sead plot "$tmp/run.mcap" --out "$tmp/run.svg" >/dev/null
 if grep -q "<svg" "$tmp/run.svg"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
+
+echo "== sea-sim replay of the 10 s recording"
+if target/debug/sea-sim replay "$tmp/run.mcap"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
 
 echo "== a recording cut by SIGKILL"
 ctl record "$tmp/killed.mcap" >/dev/null

@@ -25,6 +25,9 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 TELEMETRY = "/sead/axis0/telemetry"
+# Exact replay's records (`sea-sim replay`): CBOR, schemaless; counted here, decoded by the replay.
+INPUTS = "/sead/axis0/inputs"
+REPLAY = {INPUTS, "/sead/applied", "/sead/snapshot"}
 TOPICS = {
     TELEMETRY: "sead.Telemetry",
     "/sead/status": "sead.Status",
@@ -88,22 +91,30 @@ def finished(path, config_path, before_path, after_path):
         reader = make_reader(f)
         summary = reader.get_summary()
         check(summary is not None, "a finished recording has a summary")
-        listed = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        listed = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()
+                  if c.topic not in REPLAY}
+        replay = {c.topic: c for c in summary.channels.values() if c.topic in REPLAY}
+        check(set(replay) == REPLAY, f"replay channels listed: {sorted(replay)}")
+        for c in replay.values():
+            check(c.message_encoding == "cbor" and c.schema_id == 0, f"{c.topic} is schemaless CBOR")
         check(set(listed) == set(TOPICS), f"channels listed: {sorted(listed)}")
         for topic, schema in listed.items():
             check(schema.name == TOPICS[topic] and schema.encoding == "jsonschema",
                   f"{topic}: schema {schema.name} ({schema.encoding})")
             json.loads(schema.data)
         for c in summary.channels.values():
-            check(c.message_encoding == "json", f"{c.topic} is JSON")
+            check(c.topic in REPLAY or c.message_encoding == "json", f"{c.topic} is JSON")
         ids = {c.topic: c.id for c in summary.channels.values()}
         counts = summary.statistics.channel_message_counts
         check(all(ci.compression == "lz4" for ci in summary.chunk_indexes), "chunks are lz4")
         spans = [(ci.message_end_time - ci.message_start_time) / 1e9 for ci in summary.chunk_indexes]
         check(max(spans) <= 1.01, f"chunks span at most ~1 s (longest {max(spans):.3f} s)")
-        by_topic = {t: [] for t in TOPICS}
+        by_topic = {t: [] for t in list(TOPICS) + sorted(REPLAY)}
         for _schema, channel, message in reader.iter_messages():
-            by_topic[channel.topic].append(json.loads(message.data))
+            if channel.topic in REPLAY:
+                by_topic[channel.topic].append(message.data)
+            else:
+                by_topic[channel.topic].append(json.loads(message.data))
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         attachments = list(reader.iter_attachments())
     tel = by_topic[TELEMETRY]
@@ -116,6 +127,9 @@ def finished(path, config_path, before_path, after_path):
     first, last = tel[0]["cycle"], tel[-1]["cycle"]
     check(int(rec["first_cycle"]) == first and int(rec["last_cycle"]) == last, "first/last cycle")
     check(last - first + 1 == n, f"telemetry count {n} = cycles recorded {last - first + 1}")
+    check(len(by_topic[INPUTS]) == n, f"one replay record per telemetry message ({len(by_topic[INPUTS])})")
+    check(len(by_topic["/sead/snapshot"]) == 1, "one loop snapshot")
+    check("version" in metadata.get("sead.build", {}), "the build is recorded (sead.build)")
     check(before["cycles"] <= first and last < after["cycles"],
           f"recorded cycles {first}..{last} inside the status cycles {before['cycles']}..{after['cycles']}")
     check(9000 <= n <= 12000, f"about 10 s at 1 kHz ({n})")
@@ -142,7 +156,8 @@ def finished(path, config_path, before_path, after_path):
     dur = (last - first + 1) / 1000.0
     print(f"finished: {n} telemetry messages = cycles {first}..{last}; {len(status)} status, "
           f"{len(logs)} log, {len(cmds)} commands; {len(summary.chunk_indexes)} chunks; "
-          f"{size} bytes = {size / dur / 1e3:.1f} kB/s; force RMSE {rmse:.2f} N")
+          f"{size} bytes = {size / dur / 1e3:.1f} kB/s (replay inputs uncompressed "
+          f"{sum(len(d) for d in by_topic[INPUTS]) / dur / 1e3:.1f} kB/s); force RMSE {rmse:.2f} N")
 
 
 def killed(path, config_path, min_samples):
@@ -170,7 +185,7 @@ def killed(path, config_path, min_samples):
         cut = type(e).__name__
     check(cut is not None, "the stream ends where the file was cut")
     check(len(tel) >= min_samples, f"{len(tel)} telemetry messages readable, want >= {min_samples}")
-    check(set(channels.values()) == set(TOPICS), "channels readable from the stream")
+    check(set(channels.values()) == set(TOPICS) | REPLAY, "channels readable from the stream")
     sane_telemetry(tel, config_path)
     check("sead.recording" not in metadata, "no closing counts: the recording never finished")
     check_config(metadata.get("sead.config", {}), attachments, config_path)

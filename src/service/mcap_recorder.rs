@@ -114,8 +114,10 @@ pub struct McapRecorder<W: Write + Seek = BufWriter<File>> {
     inputs: [Channel; MAX_AXES],
     applied: Channel,
     snapshot: Channel,
-    /// Loop time of the latest sample (notes without a time of their own are put there).
+    /// Loop time of the latest sample (notes without a time of their own are put there) ...
     last_t_s: f64,
+    /// ... and such notes before the first sample, put at its time (a chunk spans loop time).
+    deferred: Vec<(ChannelRef, Vec<u8>)>,
     clock: Option<LogClock>,
     seen: [Option<Seen>; MAX_AXES],
     rows: u64,
@@ -219,6 +221,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             applied,
             snapshot,
             last_t_s: 0.0,
+            deferred: Vec::new(),
             clock: None,
             seen: [None; MAX_AXES],
             rows: 0,
@@ -331,6 +334,10 @@ impl<W: Write + Seek> McapRecorder<W> {
         self.cbor(&InputsMessage::of(s))?;
         self.put(ChannelRef::Inputs(i), s.t_s)?;
         self.last_t_s = s.t_s;
+        for (which, bytes) in std::mem::take(&mut self.deferred) {
+            self.buf = bytes;
+            self.put(which, s.t_s)?;
+        }
         self.rows += 1;
         self.first_cycle.get_or_insert(s.cycle);
         self.last_cycle = Some(s.cycle);
@@ -374,13 +381,22 @@ impl<W: Write + Seek> McapRecorder<W> {
             }
             Note::Applied(a) => {
                 self.cbor(a)?;
-                self.put(ChannelRef::Applied, self.last_t_s)
+                self.put_untimed(ChannelRef::Applied)
             }
             Note::Snapshot(snap) => {
                 self.cbor(snap)?;
-                self.put(ChannelRef::Snapshot, self.last_t_s)
+                self.put_untimed(ChannelRef::Snapshot)
             }
         }
+    }
+
+    /// `self.buf` at the latest sample's time, or at the first sample's when none came yet.
+    fn put_untimed(&mut self, which: ChannelRef) -> Result<(), McapRecordError> {
+        if self.rows == 0 {
+            self.deferred.push((which, std::mem::take(&mut self.buf)));
+            return Ok(());
+        }
+        self.put(which, self.last_t_s)
     }
 
     /// `v` as CBOR into `self.buf`.
@@ -396,6 +412,10 @@ impl<W: Write + Seek> McapRecorder<W> {
         dropped_samples: u64,
         dropped_notes: u64,
     ) -> Result<(McapSummary, W), McapRecordError> {
+        for (which, bytes) in std::mem::take(&mut self.deferred) {
+            self.buf = bytes;
+            self.put(which, self.last_t_s)?;
+        }
         let opt = |v: Option<u64>| v.map_or_else(String::new, |c| c.to_string());
         self.out.write_metadata(&mcap::records::Metadata {
             name: RECORDING_METADATA.into(),

@@ -129,9 +129,30 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
     let summary = mcap::Summary::read(&bytes)
         .expect("summary")
         .expect("a finished file has one");
+    // The replay records: CBOR, schemaless (Foxglove decodes CBOR without one).
+    let mut replay: Vec<(String, String, u16)> = summary
+        .channels
+        .values()
+        .filter(|c| c.message_encoding == REPLAY_ENCODING)
+        .map(|c| {
+            let schema = c.schema.as_ref().map_or(0, |s| s.id);
+            (c.topic.clone(), c.message_encoding.clone(), schema)
+        })
+        .collect();
+    replay.sort();
+    let cbor = |t: &str| (t.to_string(), "cbor".to_string(), 0);
+    assert_eq!(
+        replay,
+        vec![
+            cbor(APPLIED_TOPIC),
+            cbor("/sead/axis0/inputs"),
+            cbor(SNAPSHOT_TOPIC)
+        ]
+    );
     let mut topics: Vec<(String, String, String)> = summary
         .channels
         .values()
+        .filter(|c| c.message_encoding != REPLAY_ENCODING)
         .map(|c| {
             let s = c.schema.as_ref().expect("every channel has a schema");
             (c.topic.clone(), s.name.clone(), s.encoding.clone())
@@ -163,6 +184,11 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
         stats.channel_message_counts[&id]
     };
     assert_eq!(count("/sead/axis0/telemetry"), N);
+    assert_eq!(
+        count("/sead/axis0/inputs"),
+        N,
+        "one replay record per sample"
+    );
     assert_eq!(count(STATUS_TOPIC), 25);
     assert_eq!(count(COMMAND_TOPIC), 1);
     assert_eq!(count(LOG_TOPIC), 4, "start, fault, drive off, disabled");
