@@ -371,12 +371,8 @@ impl Shared {
         };
         let r = crate::service::telemetry::open_recorder(path, config.as_deref())?;
         let from_cycle = self.ch.status.cycles.load(Acquire);
-        let replayable = r.takes_notes();
-        lock(&self.telemetry).start_recorder_at_snapshot(r, from_cycle)?;
-        if replayable {
-            // The loop copies its state at its next boundary; the fan-out starts the recording there.
-            self.ch.snapshot.request();
-        }
+        // An MCAP recording asks the loop for its state: the fan-out starts it at that cycle.
+        lock(&self.telemetry).start_recorder_at_snapshot(r, from_cycle, &self.ch.snapshot)?;
         *lock(&self.recording) = Some(path.display().to_string());
         Ok(())
     }

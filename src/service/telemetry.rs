@@ -303,17 +303,22 @@ impl Fanout {
         Ok(())
     }
 
-    /// Record from the loop's state snapshot on (asked of the loop by the caller through
-    /// `Channels::snapshot`; `drain_from` picks it up): an MCAP recording that can be replayed exactly.
-    /// A format without notes (CSV) starts at `from_cycle` as `start_recorder_from` does.
+    /// Record from the loop's state snapshot on (asked of the loop here, through `slot`; `drain_from`
+    /// picks it up): an MCAP recording that can be replayed exactly. Asked under the same `&mut self` as
+    /// `drain_from` takes it, so a snapshot left over from a recording stopped before it came is never
+    /// taken for this one. A format without notes (CSV) starts at `from_cycle` as `start_recorder_from`.
     pub fn start_recorder_at_snapshot(
         &mut self,
         r: impl Into<Sink>,
         from_cycle: u64,
+        slot: &SnapshotSlot,
     ) -> Result<(), String> {
         self.start_recorder_from(r, from_cycle)?;
-        if let Some(rec) = self.recording.as_mut() {
-            rec.awaiting_snapshot = rec.takes_notes;
+        if let Some(rec) = self.recording.as_mut()
+            && rec.takes_notes
+        {
+            slot.request();
+            rec.awaiting_snapshot = true;
         }
         Ok(())
     }
@@ -464,6 +469,38 @@ mod tests {
         drop(all);
         f.deliver(&sample(30));
         assert_eq!(f.subscribers(), 2);
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn an_mcap_recording_starts_at_the_loops_snapshot() {
+        let dir = std::env::temp_dir().join(format!("sead-fanout-snap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("snap.mcap");
+        let _ = std::fs::remove_file(&path);
+        let mut f = Fanout::default();
+        let slot = SnapshotSlot::default();
+        let q = ArrayQueue::new(64);
+        for k in 0..5 {
+            q.push(sample(k)).expect("queue");
+        }
+        let r = open_recorder(&path, None).expect("open");
+        f.start_recorder_at_snapshot(r, 3, &slot).expect("record");
+        assert!(slot.asked(), "the loop is asked for its state");
+        // Nothing is recorded before the snapshot comes.
+        assert_eq!(f.drain_from(&q, &slot), 5);
+        slot.offer(|s| s.cycle = 7);
+        for k in 5..20 {
+            q.push(sample(k)).expect("queue");
+        }
+        f.drain_from(&q, &slot);
+        assert!(!slot.asked() && slot.take().is_none(), "taken");
+        assert_eq!(f.stop_recording(), Ok(13), "cycles 7..20");
+        let bytes = std::fs::read(&path).expect("read");
+        let read =
+            crate::service::mcap_read::read_telemetry(&bytes, crate::io::actuator::Axis::FIRST)
+                .expect("telemetry");
+        assert_eq!(read.points.first().map(|p| p.cycle), Some(7));
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 
