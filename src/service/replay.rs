@@ -23,7 +23,7 @@ use crate::service::mcap_messages::{
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     #[error("not an MCAP file: {0}")]
-    NotMcap(mcap::McapError),
+    NotMcap(String),
     #[error("{topic} message {sequence}: {error}")]
     Decode {
         topic: String,
@@ -95,11 +95,16 @@ fn decode<T: serde::de::DeserializeOwned>(
 
 /// Read what a replay needs from the bytes of a recording (finished or cut).
 pub fn read_recording(mcap: &[u8]) -> Result<Recorded, ReplayError> {
+    if !mcap.starts_with(mcap::MAGIC) {
+        return Err(ReplayError::NotMcap("no MCAP magic at its start".into()));
+    }
     let opts = mcap::read::Options::IgnoreEndMagic.into();
     let mut config_text = None;
     let mut build = None;
     let mut cut = None;
-    for r in mcap::read::LinearReader::new_with_options(mcap, opts).map_err(ReplayError::NotMcap)? {
+    for r in mcap::read::LinearReader::new_with_options(mcap, opts)
+        .map_err(|e| ReplayError::NotMcap(e.to_string()))?
+    {
         match r {
             Ok(mcap::records::Record::Metadata(m)) if m.name == BUILD_METADATA => {
                 build = Some(m.metadata)
@@ -126,7 +131,8 @@ pub fn read_recording(mcap: &[u8]) -> Result<Recorded, ReplayError> {
     let mut snapshot = None;
     let mut cycles: BTreeMap<u64, [Option<InputsMessage>; MAX_AXES]> = BTreeMap::new();
     let mut applied = BTreeMap::new();
-    let stream = mcap::MessageStream::new_with_options(mcap, opts).map_err(ReplayError::NotMcap)?;
+    let stream = mcap::MessageStream::new_with_options(mcap, opts)
+        .map_err(|e| ReplayError::NotMcap(e.to_string()))?;
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -368,6 +374,13 @@ pub fn replay(rec: &Recorded, opts: &ReplayOptions) -> Result<ReplayReport, Repl
         None => recorded_settings,
     };
     let snap = &rec.snapshot;
+    if snap.axes != settings.axes.len() {
+        return Err(RestoreError {
+            snapshot: snap.axes,
+            configured: settings.axes.len(),
+        }
+        .into());
+    }
     let mut cycle = ControlCycle::new(ReplayIo::new(snap.feedback()), &settings)?;
     cycle.restore(snap)?;
     if opts.other_config.is_some() {
@@ -484,4 +497,84 @@ pub fn replay(rec: &Recorded, opts: &ReplayOptions) -> Result<ReplayReport, Repl
         report.first_mismatch = None;
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::ModeKind;
+    use crate::rt::channels::Sample;
+    use crate::rt::snapshot::CycleInputs;
+    use crate::rt::supervisor::State;
+    use crate::service::mcap_messages::ConfigSource;
+    use crate::service::mcap_recorder::McapRecorder;
+
+    fn recording(snapshot: bool) -> Vec<u8> {
+        let config = ConfigSource::new(
+            std::path::Path::new("config/sim.toml"),
+            include_str!("../../config/sim.toml").to_string(),
+        );
+        let mut r = McapRecorder::to_writer(
+            std::path::Path::new("r.mcap"),
+            std::io::Cursor::new(Vec::new()),
+            Some(&config),
+        )
+        .expect("recorder");
+        if snapshot {
+            let s = LoopSnapshot {
+                cycle: 5,
+                ..LoopSnapshot::EMPTY
+            };
+            r.write_note(&crate::service::mcap_messages::Note::Snapshot(Box::new(s)))
+                .expect("snapshot");
+        }
+        r.write_sample(&Sample {
+            axis: Axis::FIRST,
+            cycle: 5,
+            t_s: 0.005,
+            ref_n: 0.0,
+            force_n: 0.0,
+            cmd_nm: 0.0,
+            d_hat: 0.0,
+            alpha_hat: 0.0,
+            state: State::Disabled,
+            mode: ModeKind::Tracking,
+            wake_latency_ns: 0,
+            compute_ns: 0,
+            sensor_fresh: false,
+            at_limit: false,
+            voltage_enabled: false,
+            inputs: CycleInputs::NONE,
+        })
+        .expect("sample");
+        r.finish(0, 0).expect("finish").1.into_inner()
+    }
+
+    #[test]
+    fn a_recording_without_a_snapshot_or_of_another_build_is_refused_by_name() {
+        assert!(matches!(
+            read_recording(&recording(false)),
+            Err(ReplayError::NoSnapshot)
+        ));
+        assert!(matches!(
+            read_recording(b"t_s,ref_n\n0,0\n"),
+            Err(ReplayError::NotMcap(_))
+        ));
+        let mut rec = read_recording(&recording(true)).expect("read");
+        assert_eq!(rec.build, build_id(), "the build is recorded");
+        rec.build.insert("commit".into(), "0123abc".into());
+        let e = replay(&rec, &ReplayOptions::default())
+            .err()
+            .expect("refused");
+        assert!(
+            matches!(&e, ReplayError::OtherBuild { recorded, .. } if recorded.contains("0123abc")),
+            "{e}"
+        );
+        // An empty snapshot (no axes) against a one-axis configuration: refused, not replayed.
+        let opts = ReplayOptions {
+            other_build: true,
+            ..ReplayOptions::default()
+        };
+        assert!(matches!(replay(&rec, &opts), Err(ReplayError::Restore(_))));
+    }
 }
