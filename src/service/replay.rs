@@ -563,9 +563,7 @@ mod tests {
         let mut rec = read_recording(&recording(true)).expect("read");
         assert_eq!(rec.build, build_id(), "the build is recorded");
         rec.build.insert("commit".into(), "0123abc".into());
-        let e = replay(&rec, &ReplayOptions::default())
-            .err()
-            .expect("refused");
+        let e = replay(&rec, &ReplayOptions::default()).expect_err("refused");
         assert!(
             matches!(&e, ReplayError::OtherBuild { recorded, .. } if recorded.contains("0123abc")),
             "{e}"
