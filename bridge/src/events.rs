@@ -112,6 +112,7 @@ mod tests {
         Telemetry {
             axis: 0,
             name: None,
+            line_cycle: None,
             t_s,
             values: Default::default(),
             state: state.into(),

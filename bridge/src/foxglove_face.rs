@@ -27,6 +27,7 @@ use crate::wire::Telemetry;
 pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object","properties":{
 "axis":{"type":"string","description":"the axis' name ([[axis]] name)"},
 "axis_index":{"type":"integer","description":"the axis' index in sead's configuration (absent: 0)"},
+"cycle":{"type":"integer","description":"the loop's cycle count (a missed period skips t_s, not the cycle)"},
 "t_s":{"type":"number","description":"loop time, s"},
 "ref_n":{"type":"number","description":"force reference F_d, N"},
 "force_n":{"type":"number","description":"measured spring force, N"},

@@ -93,6 +93,9 @@ pub struct Telemetry {
     /// The axis' name (`axis`), absent in lines before the several-axes protocol.
     #[serde(default, rename = "axis")]
     pub name: Option<String>,
+    /// The loop's cycle count (`cycle`), absent in lines of a sead before it was sent.
+    #[serde(default, rename = "cycle")]
+    pub line_cycle: Option<u64>,
     pub t_s: f64,
     #[serde(flatten)]
     pub values: Values,
@@ -122,9 +125,11 @@ pub struct Values {
 }
 
 impl Telemetry {
-    /// The loop's cycle count: sead's `t_s` is the cycle × 1 ms.
+    /// The loop's cycle count: the line's own, else (an older sead) `t_s` at 1 ms a cycle, which a
+    /// missed period moves on without a cycle.
     pub fn cycle(&self) -> u64 {
-        (self.t_s * 1e3).round().max(0.0) as u64
+        self.line_cycle
+            .unwrap_or_else(|| (self.t_s * 1e3).round().max(0.0) as u64)
     }
 
     /// The axis' name, or `axis<index>` for lines without one.
@@ -208,6 +213,8 @@ mod tests {
         assert_eq!((t.axis, t.axis_name().as_str()), (3, "knee_l"));
         assert_eq!((t.values.force_n, t.values.compute_us), (1.9, 9.0));
         assert_eq!(t.cycle(), 1500);
+        let t: Telemetry = serde_json::from_str(&format!("{{\"cycle\":1497,{base}}}")).unwrap();
+        assert_eq!(t.cycle(), 1497, "the line's own cycle, not t_s's");
         assert!(serde_json::from_str::<Telemetry>(r#"{"t_s":1}"#).is_err());
     }
 }
