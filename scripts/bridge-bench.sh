@@ -7,17 +7,22 @@
 # the whole run (its `sead.recording` counts read back with the `mcap` Python package). Runs alternate
 # (alone, bridge, record, alone, ...) ROUNDS times; medians per case.
 #
-#   scripts/bridge-bench.sh [--config config/exo-sim.toml] [--seconds 20] [--rounds 3] [--json]
+#   scripts/bridge-bench.sh [--config config/exo-sim.toml] [--zenoh] [--seconds 20] [--rounds 3] [--json]
+#
+# --zenoh: the bridge also runs its zenoh face on loopback at decimation 1 (build it with --features zenoh),
+# and a Python zenoh peer (eclipse-zenoh, scripts/zenoh-tests.sh installs it) subscribes to every key of it,
+# so the bridge publishes every sample over zenoh too; `zenoh_samples_per_s` counts them.
 #
 # Runs release binaries from this tree (cargo build --release --bin sead --bin seactl -p sead && cargo build
 # --release -p sead-bridge); needs Python `websockets` and `mcap` (scripts/bridge-tests.sh and
 # scripts/mcap-tests.sh install them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-seconds=20 rounds=3 json=0 config=$root/config/sim.toml
+seconds=20 rounds=3 json=0 zenoh=0 config=$root/config/sim.toml
 while [[ $# -gt 0 ]]; do
     case $1 in
         --config) config=$(realpath "$2"); shift 2 ;;
+        --zenoh) zenoh=1; shift ;;
         --seconds) seconds=$2; shift 2 ;;
         --rounds) rounds=$2; shift 2 ;;
         --json) json=1; shift ;;
@@ -42,6 +47,31 @@ sed -e "s#^path = \"/tmp/sead[a-z-]*.sock\"#path = \"$sock\"#" -e "s|^status_lin
 grep -q "^path = \"$sock\"" "$dir/sim.toml" || { echo "no socket path to replace in $config" >&2; exit 1; }
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 printf '[socket]\npath = "%s"\n[foxglove]\nlisten = "127.0.0.1:%s"\ndecimation = 1\n' "$sock" "$port" >"$dir/bridge.toml"
+zport=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+if [[ $zenoh == 1 ]]; then
+    printf '[zenoh]\nmode = "peer"\nlisten = ["tcp/127.0.0.1:%s"]\ninstance = "bench"\ndecimation = 1\n' "$zport" >>"$dir/bridge.toml"
+fi
+
+# A zenoh peer subscribed to every key the bridge publishes; prints the telemetry samples it got.
+zenoh_peer() {
+    python3 - "$zport" "$seconds" <<'EOF'
+import sys, time, zenoh
+port, seconds = sys.argv[1], float(sys.argv[2])
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{port}"]')
+conf.insert_json5("listen/endpoints", "[]")
+conf.insert_json5("scouting/multicast/enabled", "false")
+n = [0]
+def on(sample):
+    if str(sample.key_expr).endswith("/telemetry"):
+        n[0] += 1
+with zenoh.open(conf) as session:
+    sub = session.declare_subscriber("sead/bench/**", on)
+    time.sleep(seconds)
+print(n[0])
+EOF
+}
 
 status() {
     python3 - "$sock" <<'EOF'
@@ -116,7 +146,7 @@ run() { # case
     : >"$dir/sead.log"
     rm -f "$dir/run.mcap"
     "$sead_bin" --config "$dir/sim.toml" >>"$dir/sead.log" 2>&1 &
-    local sead=$! bridge="" got="{}" rec='{}'
+    local sead=$! bridge="" got="{}" rec='{}' zpeer="" zn=0
     pids+=("$sead")
     for _ in $(seq 100); do [[ -S $sock ]] && status >/dev/null 2>&1 && break; sleep 0.1; done
     [[ $1 == record ]] && ctl record "$dir/run.mcap" >/dev/null
@@ -125,7 +155,9 @@ run() { # case
         bridge=$!
         pids+=("$bridge")
         for _ in $(seq 100); do python3 -c "import socket; socket.create_connection(('127.0.0.1', $port), 1)" 2>/dev/null && break; sleep 0.1; done
+        [[ $zenoh == 1 ]] && { zenoh_peer >"$dir/zenoh.out" 2>"$dir/zenoh.err" & zpeer=$!; }
         got=$(client)
+        [[ $zenoh == 1 ]] && { wait "$zpeer" || true; zn=$(cat "$dir/zenoh.out"); }
     else
         sleep "$seconds"
     fi
@@ -141,7 +173,8 @@ run() { # case
     python3 -c "
 import json, sys
 d = json.loads(sys.argv[1]); d['case'] = sys.argv[2]; d['ws'] = json.loads(sys.argv[3]); d.update(json.loads(sys.argv[4]))
-print(json.dumps(d))" "$st" "$1" "$got" "$rec"
+d['zenoh_samples'] = int(sys.argv[5] or 0)
+print(json.dumps(d))" "$st" "$1" "$got" "$rec" "${zn:-0}"
 }
 
 results=()
@@ -168,6 +201,7 @@ for case in ("alone", "bridge", "record"):
         o["ws_axes"] = [len(r["ws"]) for r in rs]
         o["ws_messages_per_s_per_axis"] = [sorted(round(n / seconds) for n, _ in r["ws"].values()) for r in rs]
         o["ws_cycle_gaps"] = sum(g for r in rs for _, g in r["ws"].values())
+        o["zenoh_samples_per_s"] = [round(r["zenoh_samples"] / seconds) for r in rs]
     if case == "record":
         o["recorded_messages"] = [r["recorded"] for r in rs]
         o["record_dropped"] = sum(r["record_dropped"] for r in rs)
