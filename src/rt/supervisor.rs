@@ -226,6 +226,13 @@ impl SupervisorParams {
 #[derive(Clone, Copy, Debug)]
 pub struct Supervisor {
     params: SupervisorParams,
+    m: SupervisorMemory,
+}
+
+/// What a supervisor carries from cycle to cycle (its parameters come from the configuration): the
+/// part of a loop snapshot (`rt::snapshot`) that restores it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SupervisorMemory {
     state: State,
     missed_sensor: u32,
     same_raw: u32,
@@ -238,62 +245,34 @@ pub struct Supervisor {
     window_cycles: u32,
 }
 
-/// What a supervisor carries from cycle to cycle (its parameters come from the configuration): the
-/// part of a loop snapshot (`rt::snapshot`) that restores it.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct SupervisorMemory {
-    state: State,
-    missed_sensor: u32,
-    same_raw: u32,
-    last_raw: Option<u64>,
-    overruns_in_a_row: u32,
-    active: Option<Fault>,
-    lost_in_window: u32,
-    window_cycles: u32,
-}
-
 impl Supervisor {
     pub fn memory(&self) -> SupervisorMemory {
-        SupervisorMemory {
-            state: self.state,
-            missed_sensor: self.missed_sensor,
-            same_raw: self.same_raw,
-            last_raw: self.last_raw,
-            overruns_in_a_row: self.overruns_in_a_row,
-            active: self.active,
-            lost_in_window: self.lost_in_window,
-            window_cycles: self.window_cycles,
-        }
+        self.m
     }
 
     /// Continue from `m` with this supervisor's own parameters.
     pub fn restore(&mut self, m: &SupervisorMemory) {
-        self.state = m.state;
-        self.missed_sensor = m.missed_sensor;
-        self.same_raw = m.same_raw;
-        self.last_raw = m.last_raw;
-        self.overruns_in_a_row = m.overruns_in_a_row;
-        self.active = m.active;
-        self.lost_in_window = m.lost_in_window;
-        self.window_cycles = m.window_cycles;
+        self.m = *m;
     }
 
     pub fn new(params: SupervisorParams) -> Self {
         Self {
             params,
-            state: State::Disabled,
-            missed_sensor: 0,
-            same_raw: 0,
-            last_raw: None,
-            overruns_in_a_row: 0,
-            active: None,
-            lost_in_window: 0,
-            window_cycles: 0,
+            m: SupervisorMemory {
+                state: State::Disabled,
+                missed_sensor: 0,
+                same_raw: 0,
+                last_raw: None,
+                overruns_in_a_row: 0,
+                active: None,
+                lost_in_window: 0,
+                window_cycles: 0,
+            },
         }
     }
 
     pub fn state(&self) -> State {
-        self.state
+        self.m.state
     }
 
     /// Step once per cycle, before the controller. Returns what is allowed this cycle.
@@ -301,16 +280,16 @@ impl Supervisor {
         if let State::Fault {
             cause,
             drive_off: false,
-        } = self.state
+        } = self.m.state
         {
             // The zero-torque cycle has been sent; now disable the drive.
-            self.state = State::Fault {
+            self.m.state = State::Fault {
                 cause,
                 drive_off: true,
             };
         }
-        self.active = self.detect(o);
-        if let Some(cause) = self.active {
+        self.m.active = self.detect(o);
+        if let Some(cause) = self.m.active {
             self.trip(cause);
         }
         self.verdict()
@@ -318,7 +297,7 @@ impl Supervisor {
 
     /// A fault found after `observe` (the controller's output was not finite): zero torque this cycle.
     pub fn report(&mut self, cause: Fault) -> Verdict {
-        self.active = Some(cause);
+        self.m.active = Some(cause);
         self.trip(cause);
         self.verdict()
     }
@@ -331,30 +310,30 @@ impl Supervisor {
     }
 
     pub fn enable(&mut self) -> Result<(), Refusal> {
-        match self.state {
+        match self.m.state {
             State::Fault { cause, .. } => Err(Refusal::Faulted(cause)),
             _ => {
-                self.state = State::Enabled;
+                self.m.state = State::Enabled;
                 Ok(())
             }
         }
     }
 
     pub fn disable(&mut self) {
-        if self.state == State::Enabled {
-            self.state = State::Disabled;
+        if self.m.state == State::Enabled {
+            self.m.state = State::Disabled;
         }
     }
 
     /// Leave the fault state, only once the cycle just observed showed no cause.
     pub fn reset(&mut self) -> Result<(), Refusal> {
-        match (self.state, self.active) {
+        match (self.m.state, self.m.active) {
             (State::Fault { .. }, Some(active)) => Err(Refusal::CauseActive(active)),
             (State::Fault { .. }, None) => {
-                self.state = State::Disabled;
-                self.overruns_in_a_row = 0;
-                self.lost_in_window = 0;
-                self.window_cycles = 0;
+                self.m.state = State::Disabled;
+                self.m.overruns_in_a_row = 0;
+                self.m.lost_in_window = 0;
+                self.m.window_cycles = 0;
                 Ok(())
             }
             _ => Err(Refusal::NotFaulted),
@@ -362,17 +341,17 @@ impl Supervisor {
     }
 
     fn trip(&mut self, cause: Fault) {
-        match self.state {
+        match self.m.state {
             State::Fault { .. } => {}
             // Already disabled: nothing to ramp down, the drive is off.
             State::Disabled => {
-                self.state = State::Fault {
+                self.m.state = State::Fault {
                     cause,
                     drive_off: true,
                 }
             }
             State::Enabled => {
-                self.state = State::Fault {
+                self.m.state = State::Fault {
                     cause,
                     drive_off: false,
                 }
@@ -381,7 +360,7 @@ impl Supervisor {
     }
 
     fn verdict(&self) -> Verdict {
-        match self.state {
+        match self.m.state {
             State::Enabled => Verdict {
                 torque: true,
                 drive_enabled: true,
@@ -403,7 +382,7 @@ impl Supervisor {
         if let Some(r) = l.joint {
             // Trips beyond the margin; once tripped, the cause stays until the joint is back inside the
             // range itself (hysteresis: a noisy reading at the edge cannot reset and re-trip).
-            let margin = if self.state.fault() == Some(Fault::JointOutOfRange) {
+            let margin = if self.m.state.fault() == Some(Fault::JointOutOfRange) {
                 0.0
             } else {
                 r.margin_rad
@@ -422,35 +401,38 @@ impl Supervisor {
 
     fn detect(&mut self, o: &Observation) -> Option<Fault> {
         let p = &self.params;
-        self.overruns_in_a_row = if o.overrun {
-            self.overruns_in_a_row + 1
+        self.m.overruns_in_a_row = if o.overrun {
+            self.m.overruns_in_a_row + 1
         } else {
             0
         };
         match o.sensor {
-            None => self.missed_sensor = self.missed_sensor.saturating_add(1),
+            None => self.m.missed_sensor = self.m.missed_sensor.saturating_add(1),
             Some(s) => {
-                self.missed_sensor = 0;
-                self.same_raw = if self.last_raw == Some(s.fingerprint) {
-                    self.same_raw + 1
+                self.m.missed_sensor = 0;
+                self.m.same_raw = if self.m.last_raw == Some(s.fingerprint) {
+                    self.m.same_raw + 1
                 } else {
                     0
                 };
-                self.last_raw = Some(s.fingerprint);
+                self.m.last_raw = Some(s.fingerprint);
             }
         }
         if o.sensor_implausible {
             // A rejected frame is still a frame: the stream is alive, the reading is not.
-            self.missed_sensor = 0;
+            self.m.missed_sensor = 0;
         }
         let frames_lost = if p.lost_window_cycles > 0 {
-            if self.window_cycles >= p.lost_window_cycles {
-                self.window_cycles = 0;
-                self.lost_in_window = 0;
+            if self.m.window_cycles >= p.lost_window_cycles {
+                self.m.window_cycles = 0;
+                self.m.lost_in_window = 0;
             }
-            self.window_cycles += 1;
-            self.lost_in_window = self.lost_in_window.saturating_add(u32::from(o.sensor_lost));
-            self.lost_in_window > p.lost_max
+            self.m.window_cycles += 1;
+            self.m.lost_in_window = self
+                .m
+                .lost_in_window
+                .saturating_add(u32::from(o.sensor_lost));
+            self.m.lost_in_window > p.lost_max
         } else {
             false
         };
@@ -460,7 +442,7 @@ impl Supervisor {
                 || !s.deflection_m.is_finite()
             {
                 Some(Fault::SensorOutOfRange)
-            } else if p.stuck_cycles > 0 && self.same_raw >= p.stuck_cycles {
+            } else if p.stuck_cycles > 0 && self.m.same_raw >= p.stuck_cycles {
                 Some(Fault::SensorStuck)
             } else if s.force_n.abs() > p.limits.force_n {
                 Some(Fault::ForceOverLimit)
@@ -478,7 +460,7 @@ impl Supervisor {
             Some(Fault::LinkLost)
         } else if o.sensor_restarted {
             Some(Fault::SensorReboot)
-        } else if self.missed_sensor >= p.stale_cycles {
+        } else if self.m.missed_sensor >= p.stale_cycles {
             Some(Fault::SensorStale)
         } else if frames_lost {
             Some(Fault::SensorFramesLost)
@@ -486,7 +468,7 @@ impl Supervisor {
             Some(Fault::SensorOutOfRange)
         } else if sensor_fault.is_some() {
             sensor_fault
-        } else if self.overruns_in_a_row >= p.overrun_cycles {
+        } else if self.m.overruns_in_a_row >= p.overrun_cycles {
             Some(Fault::Overrun)
         } else {
             self.joint_fault(o.joint)
