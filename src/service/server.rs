@@ -201,6 +201,25 @@ impl Shared {
         let st = &self.ch.status;
         let snap = st.snapshot();
         let (force_zero_n, spring_zero_lsb) = self.ch.force_zero.get();
+        let axes = self.axis_views();
+        // The top level is axis 0's: its continuously changing figures from the same read as `axes[0]`, so
+        // one reply never shows two values of one quantity.
+        let (force_n, reference_n, command_nm, cmd_tv_nm_per_s, at_limit_pct) = match axes.first() {
+            Some(a) => (
+                a.force_n,
+                a.reference_n,
+                a.command_nm,
+                a.cmd_tv_nm_per_s,
+                a.at_limit_pct,
+            ),
+            None => (
+                snap.force_n,
+                snap.reference_n,
+                snap.command_nm,
+                snap.smoothness.cmd_tv_nm_per_s,
+                snap.smoothness.at_limit_pct,
+            ),
+        };
         Status {
             force_zero_n,
             spring_zero_lsb,
@@ -212,21 +231,21 @@ impl Shared {
             overruns: snap.overruns,
             missed_periods: snap.missed_periods,
             telemetry_dropped: snap.telemetry_dropped,
-            force_n: snap.force_n,
-            reference_n: snap.reference_n,
-            command_nm: snap.command_nm,
+            force_n,
+            reference_n,
+            command_nm,
             wake_latency_us: st.wake_latency.percentiles(),
             compute_us: st.compute.percentiles(),
             frame_to_command_us: st.frame_to_command.percentiles(),
-            cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
-            at_limit_pct: snap.smoothness.at_limit_pct,
+            cmd_tv_nm_per_s,
+            at_limit_pct,
             drive_voltage_enabled: snap.voltage_enabled,
             recording: lock(&self.recording).clone(),
             realtime: self.realtime,
             lease: self.lease_view(snap.time_s),
             clients: self.clients(),
             max_clients: self.socket.max_clients,
-            axes: self.axis_views(),
+            axes,
         }
     }
 
