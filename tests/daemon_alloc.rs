@@ -2,7 +2,8 @@
 //! watches thousands of cycles of the real cycle and the real loop, per `ActuatorIo` implementation: CANopen
 //! over the in-process simulated SEA and over a replayed recording of it; and six axes in one loop
 //! (`config/exo-sim.toml`) through a `setpoints` command, a sensor fault on one axis stopping all six,
-//! the group reset and enable; and four axes on two buses (`config/exo-2bus.toml`) likewise.
+//! the group reset and enable; and four axes on two buses (`config/exo-2bus.toml`) likewise. The frame
+//! tap is on throughout, as during an MCAP recording (frames kept, and dropped once its queue is full).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
@@ -63,10 +64,17 @@ fn sim_bus(s: &Settings) -> SimBus {
 }
 
 fn cycle<A: ActuatorIo>(io: A) -> (ControlCycle<A>, Channels) {
-    (
-        ControlCycle::new(io, &settings()).expect("cycle"),
-        Channels::new(256),
-    )
+    let ch = Channels::new(256);
+    let io = tapped(io, &ch);
+    (ControlCycle::new(io, &settings()).expect("cycle"), ch)
+}
+
+/// `io` putting its frames on `ch`'s tap, turned on as an MCAP recording does: keeping frames (and
+/// dropping them once the queue is full) allocates nothing either.
+fn tapped<A: ActuatorIo>(mut io: A, ch: &Channels) -> A {
+    io.tap_frames(ch.frames.clone());
+    ch.frames.start();
+    io
 }
 
 /// Keeps what each cycle received (a cycle starts at each SYNC sent).
@@ -221,6 +229,10 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         0,
         "allocations in 10 000 cycles ({what})"
     );
+    assert!(
+        ch.frames.dropped() > 0,
+        "{what}: nobody drained the frame tap, so it filled and dropped (without allocating)"
+    );
     let acks: Vec<_> = std::iter::from_fn(|| ch.acks.pop()).collect();
     let ok: Vec<bool> = acks.iter().take(7).map(|a| a.result.is_ok()).collect();
     assert_eq!(
@@ -304,15 +316,23 @@ fn six_axes_allocate_nothing() {
     let faults: FaultsConfig =
         toml::from_str("[drop_sensor]\nfrom_s = 3.0\nto_s = 3.5\n").expect("faults");
     let bus = SimBus::with_nodes(&sim_params_all(&exo, 1, 2, faults)).expect("sim");
-    let io = app::can_actuators(bus, &exo, os::now_ns).expect("actuators");
-    let mut c = ControlCycle::new(io, &exo).expect("cycle");
     let ch = Channels::new(256);
+    let io = tapped(
+        app::can_actuators(bus, &exo, os::now_ns).expect("actuators"),
+        &ch,
+    );
+    let mut c = ControlCycle::new(io, &exo).expect("cycle");
     let mut k = 0;
+    let mut frames = 0u64;
     let mut run = |c: &mut ControlCycle<_>, n: u64| {
         for _ in 0..n {
             c.step(k * 1_000_000, false, &ch);
             k += 1;
             while ch.telemetry.pop().is_some() {}
+            // The recorder's side of the tap.
+            while ch.frames.pop().is_some() {
+                frames += 1;
+            }
         }
     };
     run(&mut c, 1500);
@@ -338,6 +358,8 @@ fn six_axes_allocate_nothing() {
         0,
         "allocations with six axes through setpoints, a fault, reset and enable"
     );
+    // Six drives and boards: at least a SYNC, an RPDO1 and a sensor frame per axis and cycle.
+    assert!(frames > 5400 * 6, "{frames} frames tapped in 5400 cycles");
     assert!(all_faulted, "every axis in fault after the drop on one");
     let acks: Vec<_> = std::iter::from_fn(|| ch.acks.pop()).collect();
     let states: Vec<State> = c.states().collect();
@@ -348,9 +370,12 @@ fn six_axes_allocate_nothing() {
 
     let bus =
         SimBus::with_nodes(&sim_params_all(&exo, 1, 0, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &exo, os::now_ns).expect("actuators");
-    let mut c = ControlCycle::new(io, &exo).expect("cycle");
     let ch = Channels::new(256);
+    let io = tapped(
+        app::can_actuators(bus, &exo, os::now_ns).expect("actuators"),
+        &ch,
+    );
+    let mut c = ControlCycle::new(io, &exo).expect("cycle");
     ALLOCATIONS.store(0, Relaxed);
     let mut start_counting = || COUNTING.store(true, Relaxed);
     let report = runner::run(
@@ -377,10 +402,13 @@ fn two_buses_allocate_nothing() {
     let faults: FaultsConfig =
         toml::from_str("[drop_sensor]\nfrom_s = 3.0\nto_s = 3.5\n").expect("faults");
     let buses = app::sim_buses(&two, 1, 3, faults).expect("sim");
-    let io = app::can_actuators_on(buses, &two, os::now_ns).expect("actuators");
+    let ch = Channels::new(256);
+    let io = tapped(
+        app::can_actuators_on(buses, &two, os::now_ns).expect("actuators"),
+        &ch,
+    );
     assert_eq!(io.buses(), 2);
     let mut c = ControlCycle::new(io, &two).expect("cycle");
-    let ch = Channels::new(256);
     let mut k = 0;
     let mut run = |c: &mut ControlCycle<_>, n: u64| {
         for _ in 0..n {
@@ -414,9 +442,12 @@ fn two_buses_allocate_nothing() {
     assert!(c.states().all(|s| s == State::Enabled));
 
     let buses = app::sim_buses(&two, 1, 0, FaultsConfig::default()).expect("sim");
-    let io = app::can_actuators_on(buses, &two, os::now_ns).expect("actuators");
-    let mut c = ControlCycle::new(io, &two).expect("cycle");
     let ch = Channels::new(256);
+    let io = tapped(
+        app::can_actuators_on(buses, &two, os::now_ns).expect("actuators"),
+        &ch,
+    );
+    let mut c = ControlCycle::new(io, &two).expect("cycle");
     ALLOCATIONS.store(0, Relaxed);
     let mut start_counting = || COUNTING.store(true, Relaxed);
     let report = runner::run(
@@ -475,6 +506,12 @@ fn the_loop_allocates_nothing_after_start_up() {
         "nobody drained telemetry: drops are counted"
     );
     assert_eq!(ch.status.wake_latency.count(), ch.status.compute.count());
+    let tapped = std::iter::from_fn(|| ch.frames.pop()).count() as u64;
+    assert!(
+        tapped > report.cycles * 3,
+        "{tapped} frames tapped in {} cycles",
+        report.cycles
+    );
 
     // The running loop on the replayed recording: the drive's replayed statusword never confirms the
     // disable, so only the allocations are judged.

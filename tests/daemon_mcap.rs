@@ -9,12 +9,14 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
+use sead::io::actuator::ActuatorIo;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::Settings;
+use sead::service::mcap_frames::{CanFrameMessage, can_frames_topic};
 use sead::service::mcap_messages::{
     COMMAND_TOPIC, CONFIG_METADATA, CommandNote, ConfigSource, RECORDING_METADATA, STATUS_TOPIC,
 };
@@ -41,7 +43,9 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
     let s = Settings::parse(text).expect("sim.toml");
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let mut io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    // As `app::run_with` wires it.
+    io.tap_frames(ch.frames.clone());
     let mut cycle = ControlCycle::new(io, &s).expect("cycle");
     let loop_ch = ch.clone();
     let period = s.cycle.period;
@@ -216,5 +220,63 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
     assert_eq!(meta[CONFIG_METADATA]["sha256"], config.sha256);
     let a = mcap::read::attachment(&bytes, &summary.attachment_indexes[0]).expect("attachment");
     assert_eq!(&*a.data, text.as_bytes());
+
+    // The raw frames, both ways, of every recorded cycle: the SYNC and the drive's RPDO1 out, its TPDO1
+    // and the sensor board's frame back (the simulator answers each SYNC within the cycle), each after
+    // its cycle's grid time.
+    let frames: Vec<CanFrameMessage> =
+        sead::service::mcap_read::read_topic(&bytes, &can_frames_topic(0)).expect("frames");
+    let node = u32::from(s.first().drive.node_id);
+    let sensor = s.first().sensor.params.can_id;
+    let t_of: HashMap<u64, f64> = telemetry
+        .iter()
+        .map(|t| (cycle(t), t["t_s"].as_f64().expect("t_s")))
+        .collect();
+    let mut per_cycle: HashMap<u64, Vec<(&str, u32)>> = HashMap::new();
+    for f in &frames {
+        let Some(id) = f.id else { continue };
+        per_cycle
+            .entry(f.cycle)
+            .or_default()
+            .push((f.dir.as_str(), id));
+        if let Some(&t) = t_of.get(&f.cycle) {
+            assert!(
+                f.t_s >= t && f.t_s < t + 1.0,
+                "cycle {} at {t} s, frame at {} s",
+                f.cycle,
+                f.t_s
+            );
+        }
+    }
+    assert!(
+        frames.iter().all(|f| f.cycle >= first),
+        "no frame before the first cycle"
+    );
+    for k in first..=last {
+        let seen = per_cycle.get(&k).cloned().unwrap_or_default();
+        let count = |dir: &str, id: u32| seen.iter().filter(|&&f| f == (dir, id)).count();
+        assert_eq!(
+            (
+                count("tx", 0x80),
+                count("tx", 0x200 + node),
+                count("rx", 0x180 + node),
+                count("rx", sensor)
+            ),
+            (1, 1, 1, 1),
+            "cycle {k}: {seen:x?}"
+        );
+    }
+    let rpdo = frames
+        .iter()
+        .find(|f| f.id == Some(0x200 + node))
+        .expect("an RPDO1");
+    assert_eq!(
+        rpdo.data.len(),
+        2 * 4,
+        "controlword + torque: {}",
+        rpdo.data
+    );
+    assert_eq!(meta[RECORDING_METADATA]["dropped_frames"], "0");
+    assert_eq!(meta[RECORDING_METADATA]["frames"], frames.len().to_string());
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

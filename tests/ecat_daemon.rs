@@ -214,8 +214,11 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     }
     let csv = dir.join("dc.csv");
     let rate = run.record(&csv, 4);
+    let mcap = dir.join("dc.mcap");
+    run.record(&mcap, 2);
     let (st, log) = run.stop();
     let (rmse_dc, n) = rmse(&csv, 0.5);
+    process_data_recorded(&mcap);
     eprintln!(
         "20 N sine with SYNC0: force RMSE {rmse_dc:.3} N ({n} samples, {rate} cycles/s; {:.0} % above embedded)",
         (rmse_dc / rmse_sim - 1.0) * 100.0
@@ -227,6 +230,63 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
         "RMSE {rmse_dc:.3} N with SYNC0 vs {rmse_sim:.3} N embedded"
     );
     std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// An MCAP recording over EtherCAT holds the drive's process data of every recorded cycle: the outputs
+/// written (controlword + target torque, 4 bytes) and the inputs back (17 bytes) with the exchange's
+/// working counter (3: the drive read and written) and its DC system time, one period apart.
+fn process_data_recorded(mcap: &Path) {
+    use sead::service::mcap_frames::{PROCESS_DATA_TOPIC, ProcessDataMessage};
+    let bytes = std::fs::read(mcap).expect("recording");
+    let pd: Vec<ProcessDataMessage> =
+        sead::service::mcap_read::read_topic(&bytes, PROCESS_DATA_TOPIC).expect("process data");
+    let telemetry =
+        sead::service::mcap_read::read_telemetry(&bytes, sead::io::actuator::Axis::FIRST)
+            .expect("telemetry");
+    let (first, last) = (
+        telemetry.points[0].cycle,
+        telemetry.points[telemetry.points.len() - 1].cycle,
+    );
+    let outputs: Vec<_> = pd.iter().filter(|m| m.dir == "tx").collect();
+    let inputs: Vec<_> = pd.iter().filter(|m| m.dir == "rx").collect();
+    let cycles = last - first + 1;
+    eprintln!(
+        "EtherCAT MCAP: {} output and {} input records for cycles {first}..={last}",
+        outputs.len(),
+        inputs.len()
+    );
+    assert!(cycles > 1000, "{cycles} cycles recorded");
+    for k in first..=last {
+        assert_eq!(
+            outputs.iter().filter(|m| m.cycle == k).count(),
+            1,
+            "cycle {k}: one output record"
+        );
+    }
+    assert!(outputs.iter().all(|m| m.data.len() == 2 * 4 && m.axis == 0));
+    // An exchange may be lost on this shared VM: nearly every cycle has its inputs.
+    assert!(
+        inputs.len() as u64 >= cycles * 99 / 100,
+        "{} inputs",
+        inputs.len()
+    );
+    assert!(
+        inputs
+            .iter()
+            .all(|m| m.data.len() == 2 * 17 && m.working_counter == Some(3)),
+        "{:?}",
+        inputs.iter().find(|m| m.working_counter != Some(3))
+    );
+    let dc: Vec<u64> = inputs.iter().filter_map(|m| m.dc_system_time_ns).collect();
+    assert_eq!(dc.len(), inputs.len());
+    let steps: Vec<u64> = dc.windows(2).map(|w| w[1].saturating_sub(w[0])).collect();
+    let mut sorted = steps.clone();
+    sorted.sort_unstable();
+    let median = sorted[sorted.len() / 2];
+    assert!(
+        (900_000..=1_100_000).contains(&median),
+        "DC system time advances by about one period per cycle: median step {median} ns"
+    );
 }
 
 /// The simulator the script started (`SEAD_ESC_PID`) and its log (`SEAD_ESC_LOG`).

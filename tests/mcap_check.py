@@ -25,6 +25,8 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 TELEMETRY = "/sead/axis0/telemetry"
+# The raw CAN frames both ways (bus 0, the only one of config/sim.toml).
+FRAMES = "/sead/can0/frames"
 # Exact replay's records (`sea-sim replay`): CBOR, schemaless; counted here, decoded by the replay.
 INPUTS = "/sead/axis0/inputs"
 REPLAY = {INPUTS, "/sead/applied", "/sead/snapshot"}
@@ -33,6 +35,7 @@ TOPICS = {
     "/sead/status": "sead.Status",
     "/sead/log": "foxglove.Log",
     "/sead/commands": "sead.Command",
+    FRAMES: "sead.CanFrame",
 }
 STATES = {"disabled", "enabled", "fault"}
 MODES = {"tracking", "zero-force", "impedance"}
@@ -75,6 +78,35 @@ def sane_telemetry(msgs, config_path, steady_until=None):
     check(err < 5.0, f"force follows the reference (RMSE {err:.2f} N)")
     check(all(m["alpha_hat"] > 0 for m in enabled), "alpha_hat positive")
     return err
+
+
+def check_frames(frames, tel, config_path):
+    """The raw frames: a SYNC sent in every recorded cycle, the drive's RPDO1 out and its TPDO1 back in
+    every cycle the drive was enabled, the sensor board's frame in every cycle the telemetry calls fresh;
+    each frame after its cycle's grid time. Returns the frames per cycle."""
+    config = tomllib.load(open(config_path, "rb"))
+    node = config.get("drive", {}).get("node_id", 1)
+    sensor = config.get("sensor", {}).get("frame_id", 0x120)
+    for f in frames:
+        check(f["dir"] in ("tx", "rx") and all(c in "0123456789abcdef" for c in f["data"])
+              and len(f["data"]) <= 16, f"frame fields: {f}")
+    by_cycle = {}
+    for f in frames:
+        if f["id"] is not None:
+            by_cycle.setdefault(f["cycle"], []).append((f["dir"], f["id"], f["t_s"]))
+    first = tel[0]["cycle"]
+    check(min(by_cycle) >= first, "no frame before the first recorded cycle")
+    for m in tel:
+        got = by_cycle.get(m["cycle"], [])
+        ids = [(d, i) for d, i, _t in got]
+        check(ids.count(("tx", 0x80)) == 1, f"cycle {m['cycle']}: one SYNC sent ({ids})")
+        if m["state"] == "enabled":
+            check(("tx", 0x200 + node) in ids and ("rx", 0x180 + node) in ids,
+                  f"cycle {m['cycle']}, enabled: RPDO1 out and TPDO1 back ({ids})")
+        if m["sensor_fresh"]:
+            check(("rx", sensor) in ids, f"cycle {m['cycle']}: fresh sensor sample, its frame ({ids})")
+        check(all(t >= m["t_s"] for _d, _i, t in got), f"cycle {m['cycle']}: frames after its grid time")
+    return len(frames) / len(tel)
 
 
 def check_config(config_meta, attachments, config_path):
@@ -148,6 +180,9 @@ def finished(path, config_path, before_path, after_path):
               f"command bracketed by cycles inside the recording: {c}")
     gains = next(c for c in cmds if c["request"]["cmd"] == "gains")
     check(gains["request"].get("wc") == 12.0, "the command's arguments are kept")
+    per_cycle = check_frames(by_topic[FRAMES], tel, config_path)
+    check(int(rec["frames"]) == len(by_topic[FRAMES]) and int(rec["dropped_frames"]) == 0,
+          f"frames counted {rec['frames']} = {len(by_topic[FRAMES])} read, none dropped")
     status = by_topic["/sead/status"]
     check(len(status) >= 50, f"status at a low rate ({len(status)} in 10 s)")
     check(all(a["cycles"] <= b["cycles"] for a, b in zip(status, status[1:])), "status cycles grow")
@@ -155,7 +190,8 @@ def finished(path, config_path, before_path, after_path):
     size = os.path.getsize(path)
     dur = (last - first + 1) / 1000.0
     print(f"finished: {n} telemetry messages = cycles {first}..{last}; {len(status)} status, "
-          f"{len(logs)} log, {len(cmds)} commands; {len(summary.chunk_indexes)} chunks; "
+          f"{len(logs)} log, {len(cmds)} commands, {len(by_topic[FRAMES])} CAN frames "
+          f"({per_cycle:.2f} per cycle); {len(summary.chunk_indexes)} chunks; "
           f"{size} bytes = {size / dur / 1e3:.1f} kB/s (replay inputs uncompressed "
           f"{sum(len(d) for d in by_topic[INPUTS]) / dur / 1e3:.1f} kB/s); force RMSE {rmse:.2f} N")
 

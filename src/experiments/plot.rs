@@ -519,7 +519,9 @@ mod tests {
             r.write_sample(s).unwrap();
             crate::service::recorder::write_row(&mut csv, s).unwrap();
         }
-        let (_, out) = r.finish(0, 0).unwrap();
+        let (_, out) = r
+            .finish(crate::service::mcap_recorder::Dropped::default())
+            .unwrap();
         let from_mcap = telemetry_figure_mcap(out.get_ref(), "t").unwrap();
         let from_csv = telemetry_figure(std::str::from_utf8(&csv).unwrap(), "t").unwrap();
         let points = |f: &Figure| {

@@ -6,7 +6,10 @@
 //! Architecture invariant: nothing here names a transport (no frame, no COB-ID, no SDO); an implementation
 //! allocates nothing and takes no lock in its cycle methods.
 
+use std::sync::Arc;
+
 use crate::io::cia402::Cia402State;
+use crate::io::frame_tap::FrameTap;
 use crate::io::sensor::SensorMeasurement;
 
 /// Most axes one `ActuatorIo` serves (and one loop controls): an exoskeleton has 2 to 6.
@@ -200,4 +203,7 @@ pub trait ActuatorIo {
     fn released(&self) -> bool {
         true
     }
+    /// Put every frame sent and received on `tap` from now on (it keeps them only while a recording asks:
+    /// `FrameTap::start`). Start-up only; the default has no wire to show.
+    fn tap_frames(&mut self, _tap: Arc<FrameTap>) {}
 }

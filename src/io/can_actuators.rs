@@ -8,6 +8,7 @@
 //! No allocation after `new`.
 
 use core::time::Duration;
+use std::sync::Arc;
 
 use crate::fixed::FixedVec;
 use crate::io::actuator::{
@@ -19,6 +20,7 @@ use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
 use crate::io::canopen::nmt::{encode_sync, is_sync};
 use crate::io::canopen::{CobKind, classify};
 use crate::io::cia402::{self, Cia402State};
+use crate::io::frame_tap::{Direction, FrameTap, Wire};
 use crate::io::sensor::{
     SensorDecoder, SensorError, SensorLayout, SensorMeasurement, SensorParamError, SensorScaling,
 };
@@ -188,6 +190,32 @@ pub struct CanActuators<B: Bus> {
     master_heartbeat_id: Option<u32>,
     /// Sensor frames dropped because they belonged to an earlier SYNC.
     late_frames: u64,
+    /// Where every frame sent and received goes for a recording (`tap_frames`).
+    tap: Option<Arc<FrameTap>>,
+}
+
+/// `wire` on `tap` if a recording asks for frames (the clock is read only then).
+fn tap_put(
+    tap: Option<&FrameTap>,
+    now: fn() -> u64,
+    bus: usize,
+    direction: Direction,
+    wire: Wire,
+    stamp_ns: Option<u64>,
+) {
+    if let Some(t) = tap
+        && t.is_on()
+    {
+        t.put(now(), stamp_ns, bus as u8, direction, wire);
+    }
+}
+
+/// A received event as the tap shows it.
+fn rx_wire(rx: &Received) -> Wire {
+    match rx.event {
+        BusEvent::Frame(f) => Wire::Can(f),
+        BusEvent::Error(e) => Wire::CanError(e),
+    }
 }
 
 impl CanAxis {
@@ -322,6 +350,7 @@ impl<B: Bus> CanActuators<B> {
                 .supervision
                 .map(|s| 0x700 + u32::from(s.master_node.get())),
             late_frames: 0,
+            tap: None,
         })
     }
 
@@ -508,7 +537,11 @@ impl<B: Bus> CanActuators<B> {
             for i in 0..self.lines.len() {
                 while !self.lines[i].error {
                     match self.lines[i].bus.try_recv() {
-                        Ok(Some(rx)) => self.dispatch(i, rx, t_ns),
+                        Ok(Some(rx)) => {
+                            let (tap, now) = (self.tap.as_deref(), self.now);
+                            tap_put(tap, now, i, Direction::Rx, rx_wire(&rx), rx.timestamp_ns);
+                            self.dispatch(i, rx, t_ns);
+                        }
                         Ok(None) => break,
                         Err(_) => self.lines[i].error = true,
                     }
@@ -540,7 +573,7 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
     fn begin_cycle(&mut self, now_ns: u64) -> LinkReport {
         // SYNC on every bus, back to back: every drive and sensor board samples now.
         let mut error = false;
-        for l in &mut self.lines {
+        for (i, l) in self.lines.iter_mut().enumerate() {
             l.error = false;
             self.out.clear();
             self.out.push(encode_sync());
@@ -549,6 +582,8 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
                 error = true;
             } else {
                 l.syncs += 1;
+                let sync = Wire::Can(encode_sync());
+                tap_put(self.tap.as_deref(), self.now, i, Direction::Tx, sync, None);
             }
         }
         self.out.clear();
@@ -614,7 +649,13 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
                     }
                     heartbeat_sent[u.bus] = true;
                 }
-                error |= bus.send(f).is_err();
+                match bus.send(f) {
+                    Ok(()) => {
+                        let (tap, now) = (self.tap.as_deref(), self.now);
+                        tap_put(tap, now, u.bus, Direction::Tx, Wire::Can(*f), None);
+                    }
+                    Err(_) => error = true,
+                }
             }
         }
         self.out.clear();
@@ -633,6 +674,10 @@ impl<B: Bus> ActuatorIo for CanActuators<B> {
                 u.master.request_release();
             }
         }
+    }
+
+    fn tap_frames(&mut self, tap: Arc<FrameTap>) {
+        self.tap = Some(tap);
     }
 
     fn released(&self) -> bool {

@@ -1,5 +1,6 @@
 //! 1 kHz path. The actuators' inputs and outputs: transports (`can`), protocols (`canopen`, the sensor board
-//! in `sensor`) and the drive profile every drive transport shares (`cia402`).
+//! in `sensor`), the drive profile every drive transport shares (`cia402`), and the tap that shows a
+//! recording what went over the wire (`frame_tap`).
 
 pub mod actuator;
 pub mod can;
@@ -7,4 +8,5 @@ pub mod can_actuators;
 pub mod canopen;
 pub mod cia402;
 pub mod ethercat;
+pub mod frame_tap;
 pub mod sensor;

@@ -2,6 +2,7 @@
 //! acknowledgements and telemetry out) and a status block of atomics. All storage is sized before the loop
 //! starts; the loop never blocks on any of it.
 
+use std::sync::Arc;
 use std::sync::atomic::{
     AtomicBool, AtomicU8, AtomicU64,
     Ordering::{AcqRel, Acquire, Relaxed, Release},
@@ -11,6 +12,7 @@ use crossbeam::queue::ArrayQueue;
 
 use crate::control::{ControlConfigError, Gains, ModeKind};
 use crate::io::actuator::{ActuatorFault, Axis, MAX_AXES};
+use crate::io::frame_tap::FrameTap;
 use crate::rt::command::Command;
 use crate::rt::histogram::Histogram;
 use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
@@ -509,6 +511,8 @@ pub struct Channels {
     pub force_zero: ForceZero,
     /// A state snapshot for a recording that starts mid-run (exact replay).
     pub snapshot: SnapshotSlot,
+    /// The transports' frames for a recording (the loop stamps them with its cycle).
+    pub frames: Arc<FrameTap>,
 }
 
 impl Channels {
@@ -523,6 +527,7 @@ impl Channels {
             lease: LeaseBlock::default(),
             force_zero: ForceZero::default(),
             snapshot: SnapshotSlot::default(),
+            frames: Arc::new(FrameTap::default()),
         }
     }
 

@@ -517,6 +517,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
     pub fn step(&mut self, t_ns: u64, overrun: bool, ch: &Channels) -> Sample {
         // A recording starting: the state before this cycle, at its boundary (a copy, no allocation).
         ch.snapshot.offer(|s| self.snapshot_into(s));
+        // The transport's frames from here on are this cycle's.
+        ch.frames.set_cycle(self.cycle);
         self.inputs = CycleInputs {
             t_ns,
             overrun,

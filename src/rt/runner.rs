@@ -171,6 +171,7 @@ pub fn run_probed<A: ActuatorIo>(
         None => now + period_ns,
     };
     let mut next = start;
+    ch.frames.set_origin_ns(start);
     let mut k: u64 = 0;
     let mut faults_at_warm = None;
     let mut stopping: Option<u32> = None;

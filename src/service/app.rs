@@ -348,7 +348,7 @@ pub(crate) fn check_rt(refused: &[String], require_rt: bool) -> Result<(), AppEr
 /// configuration's instance lock, held until the return. Returns after the safe stop; an error when a
 /// thread panicked (the loop stopped the drive first) or the start failed.
 pub fn run_with<A: ActuatorIo + Send + 'static>(
-    io: A,
+    mut io: A,
     settings: Settings,
     opts: &Options,
     lock: InstanceLock,
@@ -364,6 +364,7 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
         .map_err(AppError::Signal)?;
 
     let ch = Arc::new(Channels::new(settings.telemetry.queue_len));
+    io.tap_frames(ch.frames.clone());
     let cycle = ControlCycle::new(io, &settings)?;
     let listener = server::bind(&settings.socket.path, settings.socket.group.as_deref())?;
     let elsewhere = install_panic_hook(ch.clone());

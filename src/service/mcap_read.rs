@@ -80,3 +80,29 @@ pub fn read_telemetry(mcap: &[u8], axis: Axis) -> Result<TelemetryRead, McapRead
     }
     Ok(TelemetryRead { points, cut })
 }
+
+/// Every message of `topic` (JSON) as `T`, front to back, as far as the file could be read (finished or
+/// cut): the raw frames (`service::mcap_frames`) and any other JSON channel.
+pub fn read_topic<T: serde::de::DeserializeOwned>(
+    mcap: &[u8],
+    topic: &str,
+) -> Result<Vec<T>, McapReadError> {
+    let stream =
+        mcap::MessageStream::new_with_options(mcap, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(McapReadError::NotMcap)?;
+    let mut out = Vec::new();
+    for m in stream {
+        let Ok(m) = m else { break };
+        if m.channel.topic != topic {
+            continue;
+        }
+        out.push(
+            serde_json::from_slice(&m.data).map_err(|error| McapReadError::Message {
+                topic: topic.to_string(),
+                sequence: m.sequence,
+                error,
+            })?,
+        );
+    }
+    Ok(out)
+}

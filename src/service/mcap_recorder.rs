@@ -20,8 +20,14 @@ use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use crate::io::actuator::MAX_AXES;
+use crate::io::can_actuators::MAX_BUSES;
+use crate::io::frame_tap::TappedFrame;
 use crate::rt::channels::Sample;
 use crate::rt::supervisor::State;
+use crate::service::mcap_frames::{
+    CAN_FRAME_SCHEMA, FrameMessage, PROCESS_DATA_SCHEMA, PROCESS_DATA_TOPIC, can_frame_schema,
+    can_frames_topic, process_data_schema,
+};
 use crate::service::mcap_messages::{
     APPLIED_TOPIC, BUILD_METADATA, COMMAND_SCHEMA, COMMAND_TOPIC, CONFIG_METADATA, ConfigSource,
     InputsMessage, LOG_ERROR, LOG_INFO, LOG_SCHEMA, LOG_TOPIC, LogMessage, LogTime, Note,
@@ -91,6 +97,15 @@ struct Seen {
     mode: crate::control::ModeKind,
 }
 
+/// What a recording could not keep: samples and notes (status, commands) its queue had no room for,
+/// and frames the tap's or its queue had none for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Dropped {
+    pub samples: u64,
+    pub notes: u64,
+    pub frames: u64,
+}
+
 /// What a finished recording holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct McapSummary {
@@ -114,6 +129,11 @@ pub struct McapRecorder<W: Write + Seek = BufWriter<File>> {
     inputs: [Channel; MAX_AXES],
     applied: Channel,
     snapshot: Channel,
+    /// The frames' schemas, and their channels, added with a bus' (or the segment's) first frame.
+    frame_schemas: [u16; 2],
+    can_frames: [Option<Channel>; MAX_BUSES],
+    process_data: Option<Channel>,
+    frames: u64,
     /// Loop time of the latest sample (notes without a time of their own are put there) ...
     last_t_s: f64,
     /// ... and such notes before the first sample, put at its time (a chunk spans loop time).
@@ -180,6 +200,18 @@ impl<W: Write + Seek> McapRecorder<W> {
             let id = out.add_channel(0, topic, REPLAY_ENCODING, &BTreeMap::new())?;
             Ok::<_, McapRecordError>(Channel { id, sequence: 0 })
         };
+        let frame_schemas = [
+            out.add_schema(
+                CAN_FRAME_SCHEMA,
+                json,
+                &serde_json::to_vec(&can_frame_schema())?,
+            )?,
+            out.add_schema(
+                PROCESS_DATA_SCHEMA,
+                json,
+                &serde_json::to_vec(&process_data_schema())?,
+            )?,
+        ];
         let applied = cbor(&mut out, APPLIED_TOPIC)?;
         let snapshot = cbor(&mut out, SNAPSHOT_TOPIC)?;
         out.write_metadata(&mcap::records::Metadata {
@@ -220,6 +252,10 @@ impl<W: Write + Seek> McapRecorder<W> {
             inputs: [Channel::default(); MAX_AXES],
             applied,
             snapshot,
+            frame_schemas,
+            can_frames: [None; MAX_BUSES],
+            process_data: None,
+            frames: 0,
             last_t_s: 0.0,
             deferred: Vec::new(),
             clock: None,
@@ -256,6 +292,8 @@ impl<W: Write + Seek> McapRecorder<W> {
             ChannelRef::Inputs(i) => &mut self.inputs[i],
             ChannelRef::Applied => &mut self.applied,
             ChannelRef::Snapshot => &mut self.snapshot,
+            ChannelRef::CanFrames(b) => self.can_frames[b].get_or_insert_default(),
+            ChannelRef::ProcessData => self.process_data.get_or_insert_default(),
         };
         let header = mcap::records::MessageHeader {
             channel_id: ch.id,
@@ -265,7 +303,9 @@ impl<W: Write + Seek> McapRecorder<W> {
         };
         ch.sequence = ch.sequence.wrapping_add(1);
         self.out.write_to_known_channel(&header, &self.buf)?;
-        let start = *self.chunk_t_s.get_or_insert(t_s);
+        // Frames come in batches a little behind the samples: a chunk starts at the earliest time in it.
+        let start = self.chunk_t_s.map_or(t_s, |s| s.min(t_s));
+        self.chunk_t_s = Some(start);
         if t_s - start >= CHUNK_SECONDS {
             self.close_chunk()?;
         }
@@ -344,6 +384,56 @@ impl<W: Write + Seek> McapRecorder<W> {
         Ok(())
     }
 
+    /// Frames the loop's transports tapped (`origin_ns`: the monotonic time of the loop's time 0), each
+    /// on its bus' channel (added with its first frame).
+    pub fn write_frames(
+        &mut self,
+        frames: &[TappedFrame],
+        origin_ns: u64,
+    ) -> Result<(), McapRecordError> {
+        for f in frames {
+            let (which, t_s) = match FrameMessage::of(f, origin_ns) {
+                FrameMessage::Can(m) => {
+                    let bus = usize::from(m.bus).min(MAX_BUSES - 1);
+                    if self.can_frames[bus].is_none() {
+                        let id = self.out.add_channel(
+                            self.frame_schemas[0],
+                            &can_frames_topic(bus as u8),
+                            "json",
+                            &BTreeMap::new(),
+                        )?;
+                        self.can_frames[bus] = Some(Channel { id, sequence: 0 });
+                    }
+                    self.buf.clear();
+                    serde_json::to_writer(&mut self.buf, &m)?;
+                    (ChannelRef::CanFrames(bus), m.t_s)
+                }
+                FrameMessage::ProcessData(m) => {
+                    if self.process_data.is_none() {
+                        let id = self.out.add_channel(
+                            self.frame_schemas[1],
+                            PROCESS_DATA_TOPIC,
+                            "json",
+                            &BTreeMap::new(),
+                        )?;
+                        self.process_data = Some(Channel { id, sequence: 0 });
+                    }
+                    self.buf.clear();
+                    serde_json::to_writer(&mut self.buf, &m)?;
+                    (ChannelRef::ProcessData, m.t_s)
+                }
+            };
+            self.put(which, t_s)?;
+            self.frames += 1;
+        }
+        Ok(())
+    }
+
+    /// Frames written.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
     fn log(
         &mut self,
         t_s: f64,
@@ -407,11 +497,7 @@ impl<W: Write + Seek> McapRecorder<W> {
 
     /// Write the counts (`sead.recording`), the summary and the indexes, flush: the file is complete.
     /// Gives the writer back.
-    pub fn finish(
-        mut self,
-        dropped_samples: u64,
-        dropped_notes: u64,
-    ) -> Result<(McapSummary, W), McapRecordError> {
+    pub fn finish(mut self, dropped: Dropped) -> Result<(McapSummary, W), McapRecordError> {
         for (which, bytes) in std::mem::take(&mut self.deferred) {
             self.buf = bytes;
             self.put(which, self.last_t_s)?;
@@ -423,8 +509,10 @@ impl<W: Write + Seek> McapRecorder<W> {
                 ("telemetry_messages".into(), self.rows.to_string()),
                 ("first_cycle".into(), opt(self.first_cycle)),
                 ("last_cycle".into(), opt(self.last_cycle)),
-                ("dropped_samples".into(), dropped_samples.to_string()),
-                ("dropped_notes".into(), dropped_notes.to_string()),
+                ("dropped_samples".into(), dropped.samples.to_string()),
+                ("dropped_notes".into(), dropped.notes.to_string()),
+                ("frames".into(), self.frames.to_string()),
+                ("dropped_frames".into(), dropped.frames.to_string()),
             ]),
         })?;
         self.out.finish()?;
@@ -448,6 +536,8 @@ enum ChannelRef {
     Inputs(usize),
     Applied,
     Snapshot,
+    CanFrames(usize),
+    ProcessData,
 }
 
 fn wall_ns() -> u64 {

@@ -1,12 +1,13 @@
 //! Service side (the recorder thread; blocking storage IO, never the 1 kHz loop). What a recording writes
 //! into, chosen by the file's extension: `.csv` → [`Recorder`] (samples only), `.mcap` →
-//! [`McapRecorder`] (samples and the notes: status, commands).
+//! [`McapRecorder`] (samples, the notes: status, commands, and the raw frames).
 
 use std::path::Path;
 
+use crate::io::frame_tap::TappedFrame;
 use crate::rt::channels::Sample;
 use crate::service::mcap_messages::{ConfigSource, Note};
-use crate::service::mcap_recorder::McapRecorder;
+use crate::service::mcap_recorder::{Dropped, McapRecorder};
 use crate::service::recorder::Recorder;
 
 /// A recording's file format, named by its extension.
@@ -34,6 +35,11 @@ impl Format {
 pub enum Entry {
     Sample(Sample),
     Note(Note),
+    /// Frames the transports tapped (MCAP only); `origin_ns` puts them on the loop's time line.
+    Frames {
+        origin_ns: u64,
+        frames: Vec<TappedFrame>,
+    },
 }
 
 /// An open recording of either format.
@@ -78,9 +84,12 @@ impl Sink {
     pub fn write(&mut self, e: &Entry) -> Result<(), String> {
         match (self, e) {
             (Self::Csv(r), Entry::Sample(s)) => r.write(s).map_err(|e| e.to_string()),
-            (Self::Csv(_), Entry::Note(_)) => Ok(()),
+            (Self::Csv(_), Entry::Note(_) | Entry::Frames { .. }) => Ok(()),
             (Self::Mcap(r), Entry::Sample(s)) => r.write_sample(s).map_err(|e| e.to_string()),
             (Self::Mcap(r), Entry::Note(n)) => r.write_note(n).map_err(|e| e.to_string()),
+            (Self::Mcap(r), Entry::Frames { origin_ns, frames }) => r
+                .write_frames(frames, *origin_ns)
+                .map_err(|e| e.to_string()),
         }
     }
 
@@ -101,11 +110,11 @@ impl Sink {
     }
 
     /// Flush and close (MCAP: the counts, summary and indexes); the samples written.
-    pub fn finish(self, dropped_samples: u64, dropped_notes: u64) -> Result<u64, String> {
+    pub fn finish(self, dropped: Dropped) -> Result<u64, String> {
         match self {
             Self::Csv(r) => r.finish().map_err(|e| e.to_string()),
             Self::Mcap(r) => r
-                .finish(dropped_samples, dropped_notes)
+                .finish(dropped)
                 .map(|(s, _)| s.telemetry_messages)
                 .map_err(|e| e.to_string()),
         }

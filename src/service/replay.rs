@@ -547,7 +547,10 @@ mod tests {
             inputs: CycleInputs::NONE,
         })
         .expect("sample");
-        r.finish(0, 0).expect("finish").1.into_inner()
+        r.finish(crate::service::mcap_recorder::Dropped::default())
+            .expect("finish")
+            .1
+            .into_inner()
     }
 
     #[test]

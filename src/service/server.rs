@@ -132,6 +132,8 @@ impl Shared {
         socket: SocketSettings,
         realtime: bool,
     ) -> Self {
+        let mut fanout = Fanout::default();
+        fanout.set_frame_tap(ch.frames.clone());
         Self {
             ch,
             axes,
@@ -139,7 +141,7 @@ impl Shared {
             next_id: AtomicU64::new(0),
             next_client: AtomicU64::new(0),
             pending: Mutex::new(HashMap::new()),
-            telemetry: Mutex::new(Fanout::default()),
+            telemetry: Mutex::new(fanout),
             recording: Mutex::new(None),
             clients: AtomicUsize::new(0),
             realtime,

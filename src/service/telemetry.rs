@@ -21,10 +21,11 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
 use crossbeam::queue::ArrayQueue;
 
+use crate::io::frame_tap::FrameTap;
 use crate::rt::channels::{Ack, Sample};
 use crate::rt::snapshot::SnapshotSlot;
 use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
-use crate::service::mcap_recorder::STATUS_PERIOD_S;
+use crate::service::mcap_recorder::{Dropped, STATUS_PERIOD_S};
 use crate::service::protocol::Status;
 use crate::service::record_sink::{Entry, Sink};
 
@@ -50,8 +51,9 @@ pub struct Recording {
     /// The thread's outcome: rows written, or why it stopped.
     done: Receiver<Result<u64, String>>,
     thread: Option<JoinHandle<()>>,
-    /// Samples and notes dropped (shared with the thread, which writes them into an MCAP's counts).
-    dropped: Arc<[AtomicU64; 2]>,
+    /// Samples, notes and frames dropped (shared with the thread, which writes them into an MCAP's
+    /// counts).
+    dropped: Arc<[AtomicU64; 3]>,
     takes_notes: bool,
     /// The first cycle recorded: samples of older cycles still queued when the recording starts are not.
     from_cycle: u64,
@@ -78,7 +80,7 @@ impl Recording {
         let takes_notes = sink.takes_notes();
         let (tx, rx) = bounded::<Entry>(RECORDER_QUEUE);
         let (done_tx, done) = bounded(1);
-        let dropped = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let dropped = Arc::new([AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)]);
         let counts = dropped.clone();
         let thread = std::thread::Builder::new()
             .name("sead-recorder".into())
@@ -97,9 +99,14 @@ impl Recording {
                     }
                 }
                 let rows = r.rows();
-                let [samples, notes] = &*counts;
-                let result =
-                    outcome.and_then(|()| r.finish(samples.load(Relaxed), notes.load(Relaxed)));
+                let [samples, notes, frames] = &*counts;
+                let result = outcome.and_then(|()| {
+                    r.finish(Dropped {
+                        samples: samples.load(Relaxed),
+                        notes: notes.load(Relaxed),
+                        frames: frames.load(Relaxed),
+                    })
+                });
                 let _ = done_tx.send(result.map(|_| rows));
             })
             .map_err(|e| format!("cannot start the recorder thread: {e}"))?;
@@ -138,15 +145,18 @@ impl Recording {
 
     fn queue(&mut self, e: Entry) -> bool {
         let Some(tx) = &self.tx else { return false };
-        let (counter, what) = match e {
-            Entry::Sample(_) => (&self.dropped[0], "rows"),
-            Entry::Note(_) => (&self.dropped[1], "notes (status, commands)"),
+        let (counter, what, count) = match &e {
+            Entry::Sample(_) => (&self.dropped[0], "rows", 1),
+            Entry::Note(_) => (&self.dropped[1], "notes (status, commands)", 1),
+            Entry::Frames { frames, .. } => (&self.dropped[2], "frames", frames.len() as u64),
         };
         match tx.try_send(e) {
             Ok(()) => true,
             Err(TrySendError::Full(_)) => {
-                let n = counter.fetch_add(1, Relaxed) + 1;
-                if n == 1 || n.is_power_of_two() {
+                let before = counter.fetch_add(count, Relaxed);
+                let n = before + count;
+                // The first, then each time the count passes a power of two.
+                if before == 0 || before.ilog2() != n.ilog2() {
                     tracing::warn!(
                         "recording to {}: storage is not keeping up, {n} {what} dropped so far",
                         self.path.display(),
@@ -204,6 +214,8 @@ pub struct Fanout {
     config: Option<Arc<ConfigSource>>,
     /// When the recording was last given a status.
     last_status: Option<Instant>,
+    /// The transports' frames, kept while an MCAP recording runs.
+    frames: Option<Arc<FrameTap>>,
 }
 
 impl Fanout {
@@ -220,6 +232,11 @@ impl Fanout {
 
     pub fn subscribers(&self) -> usize {
         self.subscribers.len()
+    }
+
+    /// Where the loop's transports put their frames: an MCAP recording turns it on and files them.
+    pub fn set_frame_tap(&mut self, tap: Arc<FrameTap>) {
+        self.frames = Some(tap);
     }
 
     pub fn start_recording(&mut self, path: &Path) -> Result<(), String> {
@@ -319,6 +336,10 @@ impl Fanout {
         {
             slot.request();
             rec.awaiting_snapshot = true;
+            if let Some(tap) = &self.frames {
+                tap.clear();
+                tap.start();
+            }
         }
         Ok(())
     }
@@ -328,9 +349,25 @@ impl Fanout {
         self.recording.as_ref().is_some_and(|r| r.awaiting_snapshot)
     }
 
-    /// Take the recording out (quick; finish it outside any lock with `Recording::finish`).
+    /// Take the recording out (quick; finish it outside any lock with `Recording::finish`): the frames
+    /// the tap could not keep go into its counts.
     pub fn take_recording(&mut self) -> Option<Recording> {
-        self.recording.take()
+        let r = self.recording.take();
+        self.stop_frames(r.as_ref());
+        r
+    }
+
+    /// No more frames are kept; those the tap dropped are counted in `r`'s frames dropped.
+    fn stop_frames(&self, r: Option<&Recording>) {
+        if let Some(tap) = &self.frames
+            && tap.is_on()
+        {
+            tap.stop();
+            tap.clear();
+            if let Some(r) = r {
+                r.dropped[2].fetch_add(tap.dropped(), Relaxed);
+            }
+        }
     }
 
     /// Stop and flush the recording (waits up to `RECORDER_FINISH_TIMEOUT`); the number of rows written.
@@ -353,7 +390,7 @@ impl Fanout {
             && !r.awaiting_snapshot
             && s.cycle >= r.from_cycle
             && !r.offer(s)
-            && let Some(r) = self.recording.take()
+            && let Some(r) = self.take_recording()
         {
             let why = r.finish(Duration::ZERO).err().unwrap_or_default();
             tracing::error!("{why}; recording stopped");
@@ -374,19 +411,53 @@ impl Fanout {
     pub fn drain_from(&mut self, queue: &ArrayQueue<Sample>, slot: &SnapshotSlot) -> usize {
         let mut n = 0;
         loop {
-            if self.awaiting_snapshot()
-                && let Some(snap) = slot.take()
-                && let Some(r) = self.recording.as_mut()
-            {
-                r.from_cycle = snap.cycle;
-                r.awaiting_snapshot = false;
-                r.note(Note::Snapshot(Box::new(snap)));
-            }
+            self.take_snapshot(slot);
             let Some(s) = queue.pop() else { break };
             n += 1;
             self.deliver(&s);
         }
+        self.drain_frames(slot);
         n
+    }
+
+    /// A recording waiting for the loop's snapshot takes it if it is there.
+    fn take_snapshot(&mut self, slot: &SnapshotSlot) {
+        if self.awaiting_snapshot()
+            && let Some(snap) = slot.take()
+            && let Some(r) = self.recording.as_mut()
+        {
+            r.from_cycle = snap.cycle;
+            r.awaiting_snapshot = false;
+            r.note(Note::Snapshot(Box::new(snap)));
+        }
+    }
+
+    /// The frames the transports tapped, to the recording: those of its cycles, in one entry. The loop
+    /// offers a cycle's snapshot before that cycle's first frame, so a frame is judged only after the
+    /// slot was looked at again.
+    fn drain_frames(&mut self, slot: &SnapshotSlot) {
+        let Some(tap) = self.frames.clone() else {
+            return;
+        };
+        let mut kept = Vec::new();
+        loop {
+            self.take_snapshot(slot);
+            let Some(f) = tap.pop() else { break };
+            if let Some(r) = &self.recording
+                && !r.awaiting_snapshot
+                && f.cycle >= r.from_cycle
+            {
+                kept.push(f);
+            }
+        }
+        if !kept.is_empty()
+            && let Some(r) = self.recording.as_mut()
+        {
+            r.queue(Entry::Frames {
+                origin_ns: tap.origin_ns(),
+                frames: kept,
+            });
+        }
     }
 
     /// Move everything the loop queued to every consumer; returns samples moved.
@@ -501,6 +572,56 @@ mod tests {
             crate::service::mcap_read::read_telemetry(&bytes, crate::io::actuator::Axis::FIRST)
                 .expect("telemetry");
         assert_eq!(read.points.first().map(|p| p.cycle), Some(7));
+        std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn an_mcap_recording_keeps_the_frames_of_its_cycles_and_turns_the_tap_off_when_it_ends() {
+        use crate::io::can::CanFrame;
+        use crate::io::frame_tap::{Direction, Wire};
+        use crate::service::mcap_frames::{CanFrameMessage, can_frames_topic};
+        let dir = std::env::temp_dir().join(format!("sead-fanout-frames-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("frames.mcap");
+        let _ = std::fs::remove_file(&path);
+        let tap = Arc::new(FrameTap::new(1024));
+        let mut f = Fanout::default();
+        f.set_frame_tap(tap.clone());
+        let slot = SnapshotSlot::default();
+        let q = ArrayQueue::new(64);
+        let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
+        // The loop: cycle k's frames, then its sample.
+        let cycle = |k: u64| {
+            tap.set_cycle(k);
+            tap.put(k, None, 0, Direction::Tx, sync);
+            q.push(sample(k)).expect("queue");
+        };
+        cycle(0);
+        assert!(!tap.is_on(), "no recording, no frames");
+        f.drain_from(&q, &slot);
+        let r = open_recorder(&path, None).expect("open");
+        f.start_recorder_at_snapshot(r, 1, &slot).expect("record");
+        assert!(tap.is_on(), "an MCAP recording asks for frames");
+        // Frames before the snapshot's cycle are not the recording's.
+        for k in 1..4 {
+            cycle(k);
+        }
+        f.drain_from(&q, &slot);
+        slot.offer(|s| s.cycle = 4);
+        for k in 4..10 {
+            cycle(k);
+        }
+        f.drain_from(&q, &slot);
+        let r = f.take_recording().expect("recording");
+        assert!(!tap.is_on(), "the tap stops with the recording");
+        cycle(10);
+        assert_eq!(tap.pop(), None);
+        r.finish(RECORDER_FINISH_TIMEOUT).expect("finish");
+        let bytes = std::fs::read(&path).expect("read");
+        let frames: Vec<CanFrameMessage> =
+            crate::service::mcap_read::read_topic(&bytes, &can_frames_topic(0)).expect("frames");
+        let cycles: Vec<u64> = frames.iter().map(|m| m.cycle).collect();
+        assert_eq!(cycles, (4..10).collect::<Vec<_>>());
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 

@@ -27,11 +27,13 @@ pub mod recovery;
 pub mod start;
 
 use core::time::Duration;
+use std::sync::Arc;
 
 use ethercrab::subdevice_group::{HasDc, Op};
 use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
 use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport, MAX_AXES};
+use crate::io::frame_tap::{Direction, FrameTap, ProcessData, Wire};
 use link::Exchange;
 use raw::{PduLink, TxRxStats};
 use recovery::Recovery;
@@ -66,6 +68,8 @@ pub struct EthercatActuators {
     /// The loop thread waits this long at most for the exchange (ethercrab's own PDU timeout is the
     /// start-up's, longer).
     cycle_timeout_ns: u64,
+    /// Where each drive's process data goes for a recording (`tap_frames`).
+    tap: Option<Arc<FrameTap>>,
 }
 
 /// The segment in OP as start-up hands it over: the MainDevice, its PDU link, the group and each axis'
@@ -106,6 +110,7 @@ impl EthercatActuators {
             last_round_trip_ns: 0,
             state_timeout,
             cycle_timeout_ns: cycle_timeout.as_nanos() as u64,
+            tap: None,
         }
     }
 
@@ -178,13 +183,23 @@ impl EthercatActuators {
             return None;
         };
         self.inputs_at_ns = Some(t1);
+        let tap = self.tap.as_deref().filter(|t| t.is_on());
         let mut all_op = true;
-        for d in &mut self.drives {
+        for (axis, d) in self.drives.iter_mut().enumerate() {
             let in_op = resp.subdevice_states.get(d.index) == Some(&SubDeviceState::Op);
             all_op &= in_op;
             match group.subdevice(self.md, d.index) {
                 Ok(sd) => {
                     let io = sd.io_raw();
+                    if let Some(t) = tap {
+                        let pd = ProcessData::new(
+                            axis as u8,
+                            io.inputs(),
+                            resp.working_counter,
+                            Some(resp.extra.dc_system_time),
+                        );
+                        t.put(t1, None, 0, Direction::Rx, Wire::ProcessData(pd));
+                    }
                     d.link.on_exchange(Exchange::Reply {
                         working_counter: resp.working_counter,
                         in_op,
@@ -216,7 +231,8 @@ impl EthercatActuators {
     }
 
     fn write_outputs(&mut self, now_ns: u64) {
-        for d in &mut self.drives {
+        let tap = self.tap.as_deref().filter(|t| t.is_on());
+        for (axis, d) in self.drives.iter_mut().enumerate() {
             match self
                 .io
                 .as_ref()
@@ -225,6 +241,11 @@ impl EthercatActuators {
                 Some(Ok(sd)) => {
                     let mut io = sd.io_raw_mut();
                     d.link.fill_outputs(now_ns, io.outputs());
+                    if let Some(t) = tap {
+                        // Written into the image now; on the wire with the next exchange.
+                        let pd = ProcessData::new(axis as u8, io.outputs(), 0, None);
+                        t.put((self.now)(), None, 0, Direction::Tx, Wire::ProcessData(pd));
+                    }
                 }
                 _ => d.link.fill_outputs(now_ns, &mut [0u8; pdo::OUTPUT_BYTES]),
             }
@@ -328,6 +349,10 @@ impl ActuatorIo for EthercatActuators {
         if let Some(d) = self.drives.get_mut(axis.index()) {
             d.link.set_command(command);
         }
+    }
+
+    fn tap_frames(&mut self, tap: Arc<FrameTap>) {
+        self.tap = Some(tap);
     }
 
     fn end_cycle(&mut self, now_ns: u64) -> LinkReport {

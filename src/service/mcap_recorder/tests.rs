@@ -119,7 +119,13 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
     };
     r.write_note(&Note::Command(Box::new(cmd.clone())))
         .expect("command");
-    let (sum, _) = r.finish(5, 1).expect("finish");
+    let (sum, _) = r
+        .finish(Dropped {
+            samples: 5,
+            notes: 1,
+            frames: 0,
+        })
+        .expect("finish");
     assert_eq!(sum.telemetry_messages, N);
     assert_eq!((sum.first_cycle, sum.last_cycle), (Some(0), Some(N - 1)));
 
@@ -335,7 +341,7 @@ fn a_recording_never_overwrites_and_refuses_what_is_not_a_regular_file() {
         McapRecorder::create(&path, None),
         Err(McapRecordError::Io(_))
     ));
-    r.finish(0, 0).expect("finish");
+    r.finish(Dropped::default()).expect("finish");
     let fifo = dir.join("live.mcap");
     let _ = std::fs::remove_file(&fifo);
     nix::unistd::mkfifo(&fifo, nix::sys::stat::Mode::from_bits_truncate(0o600)).expect("mkfifo");
@@ -345,4 +351,94 @@ fn a_recording_never_overwrites_and_refuses_what_is_not_a_regular_file() {
     assert!(matches!(e, McapRecordError::NotARegularFile), "{e}");
     assert!(e.to_string().contains(".csv"), "{e}");
     std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn frames_go_to_one_channel_per_bus_and_one_for_process_data_on_the_loops_time_line() {
+    use crate::io::can::{CanErrorKind, CanFrame};
+    use crate::io::frame_tap::{Direction, ProcessData, TappedFrame, Wire};
+    use crate::service::mcap_frames::{
+        CanFrameMessage, PROCESS_DATA_TOPIC, ProcessDataMessage, can_frames_topic,
+    };
+    use crate::service::mcap_read::read_topic;
+
+    let storage = Storage::default();
+    let mut r = recorder(&storage);
+    let origin = 1_000_000_000;
+    let frame = |cycle: u64, bus, direction, wire| TappedFrame {
+        cycle,
+        mono_ns: origin + cycle * 1_000_000 + 50_000,
+        stamp_ns: None,
+        bus,
+        direction,
+        wire,
+    };
+    let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
+    let rpdo = Wire::Can(CanFrame::new(0x201, &[0x0f, 0, 0x10, 0]).expect("rpdo"));
+    let mut frames = Vec::new();
+    for k in 0..2000 {
+        r.write_sample(&sample(k, State::Enabled)).expect("sample");
+        frames.push(frame(k, 0, Direction::Tx, sync));
+        frames.push(frame(k, 1, Direction::Tx, sync));
+        frames.push(frame(k, 0, Direction::Tx, rpdo));
+        let pd = ProcessData::new(0, &[1, 2, 3], 3, Some(k));
+        frames.push(frame(k, 0, Direction::Rx, Wire::ProcessData(pd)));
+        if k % 250 == 0 {
+            r.write_frames(&frames, origin).expect("frames");
+            frames.clear();
+        }
+    }
+    let bus_off = frame(1999, 1, Direction::Rx, Wire::CanError(CanErrorKind::BusOff));
+    frames.push(bus_off);
+    r.write_frames(&frames, origin).expect("frames");
+    assert_eq!(r.frames(), 4 * 2000 + 1);
+    r.finish(Dropped {
+        frames: 7,
+        ..Dropped::default()
+    })
+    .expect("finish");
+
+    let bytes = storage.bytes();
+    let bus0: Vec<CanFrameMessage> = read_topic(&bytes, &can_frames_topic(0)).expect("bus 0");
+    let bus1: Vec<CanFrameMessage> = read_topic(&bytes, &can_frames_topic(1)).expect("bus 1");
+    let pd: Vec<ProcessDataMessage> = read_topic(&bytes, PROCESS_DATA_TOPIC).expect("pd");
+    assert_eq!((bus0.len(), bus1.len(), pd.len()), (4000, 2001, 2000));
+    let syncs = bus0.iter().filter(|m| m.id == Some(0x80)).count();
+    assert_eq!(syncs, 2000, "one SYNC per cycle on bus 0");
+    let rp = bus0.iter().find(|m| m.id == Some(0x201)).expect("an RPDO1");
+    assert_eq!((rp.dir.as_str(), rp.data.as_str()), ("tx", "0f001000"));
+    assert_eq!(
+        bus1.last().and_then(|m| m.error.as_deref()),
+        Some("bus-off")
+    );
+    let last = pd.last().expect("process data");
+    assert_eq!((last.cycle, last.dc_system_time_ns), (1999, Some(1999)));
+    assert!((last.t_s - 1.99905).abs() < 1e-9, "{}", last.t_s);
+
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("a summary");
+    let schema_of = |topic: &str| {
+        summary
+            .channels
+            .values()
+            .find(|c| c.topic == topic)
+            .and_then(|c| c.schema.as_ref().map(|s| s.name.clone()))
+    };
+    assert_eq!(
+        schema_of("/sead/can0/frames").as_deref(),
+        Some("sead.CanFrame")
+    );
+    assert_eq!(
+        schema_of(PROCESS_DATA_TOPIC).as_deref(),
+        Some("sead.ProcessData")
+    );
+    let counts = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == RECORDING_METADATA)
+        .expect("counts");
+    let meta = mcap::read::metadata(&bytes, counts).expect("metadata");
+    assert_eq!(meta.metadata["frames"], "8001");
+    assert_eq!(meta.metadata["dropped_frames"], "7");
 }
