@@ -155,6 +155,14 @@ fn main() -> anyhow::Result<()> {
                     );
                 }
             }
+            let faults = s.simulator.faults.kinds();
+            if !faults.is_empty() {
+                println!(
+                    "simulator faults on axis {} (simulated time, [simulator.faults]): {}",
+                    s.axes[s.simulator.faults_axis].name,
+                    faults.join(", ")
+                );
+            }
             let budgets = can_budgets(&s);
             for b in &budgets {
                 for l in &b.lines {

@@ -111,7 +111,8 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
         BusSettings::Sim { seed } => {
-            let buses = sim_buses(&settings, *seed, 0, FaultsConfig::default())?;
+            let sim = settings.simulator;
+            let buses = sim_buses(&settings, *seed, sim.faults_axis, sim.faults)?;
             tracing::info!(
                 "bus: embedded simulated SEA, {} axes on {} buses (seed {seed})",
                 settings.axes.len(),

@@ -302,6 +302,28 @@ impl FaultsConfig {
         })
     }
 
+    /// The keys of the faults scheduled, in `[faults]` order (what `sead --check` lists).
+    pub fn kinds(&self) -> Vec<&'static str> {
+        [
+            ("drop_sensor", self.drop_sensor.is_some()),
+            ("delay_sensor", self.delay_sensor.is_some()),
+            ("freeze_sensor", self.freeze_sensor.is_some()),
+            ("noise_burst", self.noise_burst.is_some()),
+            ("drive_fault", self.drive_fault.is_some()),
+            ("heartbeat_loss", self.heartbeat_loss.is_some()),
+            ("error_frames", self.error_frames.is_some()),
+            ("drive_reboot", self.drive_reboot.is_some()),
+            ("quick_stop", self.quick_stop.is_some()),
+            ("sto", self.sto.is_some()),
+            ("sensor_reboot", self.sensor_reboot.is_some()),
+            ("tpdo_stop", self.tpdo_stop.is_some()),
+            ("bus_off", self.bus_off.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(name, set)| set.then_some(name))
+        .collect()
+    }
+
     pub fn validate(&self) -> Result<Faults, FaultConfigError> {
         let drop_sensor = self
             .drop_sensor
@@ -445,6 +467,16 @@ mod tests {
         assert_eq!(f.freeze_sensor.unwrap().window.end_ns, u64::MAX);
         assert_eq!(f.drive_fault.unwrap().clears_at_ns, Some(3_500_000_000));
         assert_eq!(f.error_frames.unwrap().kind, CanErrorKind::BusOff);
+        assert_eq!(
+            c.kinds(),
+            [
+                "drop_sensor",
+                "freeze_sensor",
+                "drive_fault",
+                "error_frames"
+            ]
+        );
+        assert!(FaultsConfig::default().kinds().is_empty());
         assert!(f.delay_sensor.is_none() && f.heartbeat_loss.is_none());
     }
 

@@ -21,6 +21,8 @@ pub struct File {
     pub telemetry: Telemetry,
     pub ethercat: Option<super::ethercat::File>,
     pub group: Option<Group>,
+    /// `[simulator]`: the embedded simulator's fault schedule (`bus.kind = "sim"` only).
+    pub simulator: Option<super::simulator::File>,
     /// `[[axis]]` tables, each merged over the top-level tables before it is read as a whole `File`.
     #[serde(default)]
     pub axis: Vec<toml::Table>,

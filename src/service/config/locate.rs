@@ -28,6 +28,21 @@ pub fn line_of_key(text: &str, dotted: &str) -> Option<usize> {
     None
 }
 
+/// 1-based line of the header of `[table]` or of its first sub-table `[table.x]`.
+pub fn line_of_table(text: &str, table: &str) -> Option<usize> {
+    text.lines()
+        .position(|line| {
+            line.trim()
+                .strip_prefix('[')
+                .and_then(|l| l.strip_suffix(']'))
+                .map(str::trim)
+                .is_some_and(|h| {
+                    h == table || h.strip_prefix(table).is_some_and(|r| r.starts_with('.'))
+                })
+        })
+        .map(|i| i + 1)
+}
+
 /// 1-based line where the `axis`-th `[[axis]]` (0-based) sets `table.key`: in an `[axis.table]` section
 /// after it, or as its shorthand (`node_id`, `sensor_frame_id`, `name`) directly under it.
 pub fn line_of_axis_key(text: &str, axis: usize, dotted: &str) -> Option<usize> {

@@ -9,12 +9,14 @@ mod ethercat;
 mod file;
 mod gains;
 mod locate;
+mod simulator;
 
 pub use ethercat::{EthercatSettings, SubDeviceAddress};
 pub use gains::{
     BANDWIDTH_NYQUIST_CAP, BANDWIDTH_NYQUIST_FRACTION, GainError, GainKeys, GainRanges,
     apply as apply_gains, keys_of,
 };
+pub use simulator::SimulatorSettings;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -317,6 +319,8 @@ pub struct Settings {
     pub cycle: LoopSettings,
     pub socket: SocketSettings,
     pub telemetry: TelemetrySettings,
+    /// The embedded simulator's fault schedule (`[simulator]`; none by default, and none but on `sim`).
+    pub simulator: SimulatorSettings,
 }
 
 impl Settings {
@@ -431,7 +435,9 @@ impl Checker<'_> {
     fn settings(&self, f: &file::File, axes: Vec<AxisSettings>) -> Result<Settings, ConfigError> {
         let cycle = self.cycle(&f.cycle)?;
         let buses = self.buses(f, &cycle)?;
+        let simulator = self.simulator(f.simulator.as_ref(), &buses[0].transport, &axes)?;
         Ok(Settings {
+            simulator,
             bus: buses[0].transport.clone(),
             bitrate: buses[0].bitrate,
             buses,
