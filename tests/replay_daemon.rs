@@ -1,7 +1,12 @@
-//! Exact replay of the `sead` binary's recording with six axes (`config/exo-sim.toml` on the embedded
-//! simulator), driven by `seactl` only: recording started mid-run, then a per-axis gain change, a
-//! per-axis mode change, setpoints on two axes, a SIGHUP gain reload (a `Gains` command per axis from the
-//! daemon itself), the disable line and an enable. `sea-sim replay` reproduces every cycle of every axis.
+//! Exact replay of the `sead` binary's recordings on the embedded simulator, driven by `seactl` only:
+//! - six axes (`config/exo-sim.toml`): recording started mid-run, then a per-axis gain change, a per-axis
+//!   mode change, setpoints on two axes, a SIGHUP gain reload (a `Gains` command per axis from the daemon
+//!   itself), the disable line and an enable;
+//! - one axis (`config/sim.toml` with its `[simulator]` example on: the sensor board silent for 10 ms at 8 s
+//!   of simulated time): recording started mid-run, a gain change, two mode changes, the simulator's fault
+//!   latched as `sensor-stale`, `seactl reset` and `seactl enable`.
+//!
+//! `sea-sim replay` reproduces every cycle of every axis.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -44,6 +49,82 @@ impl Drop for Daemon {
     }
 }
 
+fn spawn_sead(cfg: &Path, log: &Path) -> Daemon {
+    Daemon(Some(
+        Command::new(env!("CARGO_BIN_EXE_sead"))
+            .arg("--config")
+            .arg(cfg)
+            .env_remove("NOTIFY_SOCKET")
+            .stderr(std::fs::File::create(log).expect("log"))
+            .spawn()
+            .expect("spawn sead"),
+    ))
+}
+
+/// Poll `seactl status --json` until `done` holds (a bound against a hang, not a speed check).
+fn wait_for(
+    sock: &Path,
+    daemon: &mut Daemon,
+    what: &str,
+    done: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let sead = daemon.0.as_mut().expect("child");
+    let t = Instant::now();
+    loop {
+        assert!(sead.try_wait().expect("wait").is_none(), "sead exited");
+        let s = status(sock);
+        if let Some(s) = s.as_ref().filter(|s| done(s)) {
+            return s.clone();
+        }
+        assert!(t.elapsed() < Duration::from_secs(180), "{what}: {s:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn cycles(s: &serde_json::Value) -> u64 {
+    s["cycles"].as_u64().expect("cycles")
+}
+
+/// `config/sim.toml` with its commented `[simulator]` example switched on (everything from the line
+/// `# [simulator]` on, uncommented).
+fn sim_toml_with_its_fault_example() -> String {
+    let sim = include_str!("../config/sim.toml");
+    let at = sim
+        .find("\n# [simulator]\n")
+        .expect("the example in sim.toml")
+        + 1;
+    let example: String = sim[at..]
+        .lines()
+        .map(|l| format!("{}\n", l.strip_prefix("# ").unwrap_or(l)))
+        .collect();
+    format!("{}{example}", &sim[..at])
+}
+
+/// `sea-sim replay FILE`: it succeeds, every cycle identical, none left out; the cycles compared.
+fn replay_exactly(file: &Path) -> (u64, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        .arg("replay")
+        .arg(file)
+        .output()
+        .expect("sea-sim");
+    let report = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{report}");
+    assert!(out.status.success(), "{report}");
+    assert!(report.contains("mismatched cycles: 0"), "{report}");
+    assert!(!report.contains("stopped early"), "{report}");
+    let compared: u64 = report
+        .lines()
+        .find_map(|l| l.strip_prefix("cycles compared: "))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .expect("a count");
+    (compared, report)
+}
+
 #[test]
 fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
     let dir = std::env::temp_dir().join(format!("sead-replay-exo-{}", std::process::id()));
@@ -56,15 +137,7 @@ fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
     );
     std::fs::write(&cfg, &text).expect("config");
     let log_path = dir.join("sead.log");
-    let mut daemon = Daemon(Some(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(&cfg)
-            .env_remove("NOTIFY_SOCKET")
-            .stderr(std::fs::File::create(&log_path).expect("log"))
-            .spawn()
-            .expect("spawn sead"),
-    ));
+    let mut daemon = spawn_sead(&cfg, &log_path);
     let sead = daemon.0.as_mut().expect("child");
     let t = Instant::now();
     loop {
@@ -109,26 +182,7 @@ fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
         "the SIGHUP reload ran: {log}"
     );
 
-    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-        .arg("replay")
-        .arg(&file)
-        .output()
-        .expect("sea-sim");
-    let report = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    println!("{report}");
-    assert!(out.status.success(), "{report}");
-    assert!(report.contains("mismatched cycles: 0"), "{report}");
-    assert!(!report.contains("stopped early"), "{report}");
-    let compared: u64 = report
-        .lines()
-        .find_map(|l| l.strip_prefix("cycles compared: "))
-        .and_then(|l| l.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .expect("a count");
+    let (compared, report) = replay_exactly(&file);
     assert!(compared > 1200, "{report}");
 
     // What the file holds: six axes' inputs, the applied commands of all of the above.
@@ -157,5 +211,139 @@ fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
             .any(|c| c[0].is_some_and(|r| r.inputs.disable_taken.is_some())),
         "the disable line is in the inputs"
     );
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+/// The simulator's sensor drop of `config/sim.toml`'s example, in simulated seconds (≈ cycles / 1000).
+const DROP_FROM_S: f64 = 8.0;
+const DROP_TO_S: f64 = 8.01;
+
+#[test]
+fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
+    let dir = std::env::temp_dir().join(format!("sead-replay-fault-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let sock = dir.join("sead.sock");
+    let cfg = dir.join("sim.toml");
+    let text = sim_toml_with_its_fault_example()
+        .replace(
+            "path = \"/tmp/sead.sock\"",
+            &format!("path = \"{}\"", sock.display()),
+        )
+        .replace("status_line = true", "status_line = false");
+    assert!(
+        text.contains(&format!(
+            "drop_sensor = {{ from_s = {DROP_FROM_S:?}, to_s = {DROP_TO_S:?} }}"
+        )),
+        "the example's schedule is the one this test expects"
+    );
+    std::fs::write(&cfg, &text).expect("config");
+    let check = Command::new(env!("CARGO_BIN_EXE_sead"))
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--check")
+        .output()
+        .expect("sead --check");
+    let check_out = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success(), "{check_out}");
+    assert!(
+        check_out.contains(
+            "simulator faults on axis sea (simulated time, [simulator.faults]): drop_sensor"
+        ),
+        "{check_out}"
+    );
+
+    let log_path = dir.join("sead.log");
+    let mut daemon = spawn_sead(&cfg, &log_path);
+    // Recording from cycle ~1500 on: the drop (≈ cycle 8000) comes well after its first cycle.
+    let up = wait_for(&sock, &mut daemon, "enabled", |s| {
+        s["state"] == "enabled" && cycles(s) > 1500
+    });
+    println!("recording from about cycle {}", cycles(&up));
+    let file = dir.join("fault.mcap");
+    let _ = std::fs::remove_file(&file);
+    ok(&sock, &["record", file.to_str().expect("path")]);
+    std::thread::sleep(Duration::from_millis(200));
+    ok(&sock, &["gains", "--wc", "14"]);
+    std::thread::sleep(Duration::from_millis(200));
+    ok(&sock, &["mode", "zero-force"]);
+    std::thread::sleep(Duration::from_millis(200));
+    ok(&sock, &["mode", "tracking"]);
+    // The simulator's drop, seen by sead: latched until a reset.
+    let faulted = wait_for(&sock, &mut daemon, "the sensor-stale fault", |s| {
+        s["state"] == "fault"
+    });
+    assert_eq!(faulted["fault"], "sensor-stale", "{faulted}");
+    println!("fault seen at cycle {}", cycles(&faulted));
+    // Reset once the window is over (simulated time: cycles, however slow the machine).
+    let at = cycles(&faulted);
+    wait_for(&sock, &mut daemon, "the drop's window over", |s| {
+        cycles(s) > at + 200
+    });
+    ok(&sock, &["reset"]);
+    wait_for(&sock, &mut daemon, "the fault cleared", |s| {
+        s["state"] == "disabled"
+    });
+    ok(&sock, &["enable"]);
+    let enabled = wait_for(&sock, &mut daemon, "enabled again", |s| {
+        s["state"] == "enabled"
+    });
+    let at = cycles(&enabled);
+    wait_for(&sock, &mut daemon, "running after the enable", |s| {
+        cycles(s) > at + 300
+    });
+    ok(&sock, &["record", "stop"]);
+    let sead = daemon.0.as_mut().expect("child");
+    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+    let st = sead.wait().expect("exit");
+    daemon.0 = None;
+    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    assert!(st.success(), "{log}");
+
+    let (compared, report) = replay_exactly(&file);
+
+    // What the file holds: mid-run start, the commands, the fault in the loop's states and telemetry.
+    let bytes = std::fs::read(&file).expect("read");
+    let rec = sead::service::replay::read_recording(&bytes).expect("recording");
+    assert_eq!(compared as usize, rec.cycles.len(), "{report}");
+    assert!(rec.snapshot.cycle > 1500, "{}", rec.snapshot.cycle);
+    let kinds: Vec<String> = rec
+        .applied
+        .values()
+        .map(|a| format!("{:?}", a.envelope.command))
+        .collect();
+    for want in ["Retune", "Mode", "Reset", "Enable"] {
+        assert!(
+            kinds.iter().any(|k| k.starts_with(want)),
+            "{want} in {kinds:?}"
+        );
+    }
+    let states: Vec<_> = rec
+        .cycles
+        .values()
+        .filter_map(|c| c[0])
+        .map(|r| r.state)
+        .collect();
+    let stale = states
+        .iter()
+        .filter(|s| s.fault().map(|f| f.name()) == Some("sensor-stale"))
+        .count();
+    println!(
+        "{stale} of {} recorded cycles in sensor-stale",
+        states.len()
+    );
+    assert!(stale > 0, "a fault in the recording");
+    assert_eq!(states.first().map(|s| s.name()), Some("enabled"));
+    assert_eq!(states.last().map(|s| s.name()), Some("enabled"));
+    let telemetry_faults = mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .map(|m| m.expect("message"))
+        .filter(|m| m.channel.topic == "/sead/axis0/telemetry")
+        .filter(|m| {
+            serde_json::from_slice::<serde_json::Value>(&m.data).expect("json")["fault"]
+                == "sensor-stale"
+        })
+        .count();
+    assert_eq!(telemetry_faults, stale, "the telemetry names the fault");
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
