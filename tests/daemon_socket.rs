@@ -13,7 +13,7 @@ use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
-use sead::service::config::Settings;
+use sead::service::config::{GainKeys, Settings};
 use sead::service::protocol::{Reply, TelemetryLine};
 use sead::service::server::{self, Shared};
 use sead::service::simulated::sim_params;
@@ -95,6 +95,50 @@ fn socket_requests_against_the_running_loop() {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(enabled, "the loop enables on start with config/sim.toml");
+    // Status shows the gains the loop runs from the start: config/sim.toml's [controller].
+    let configured = GainKeys {
+        wc: Some(10.0),
+        wo: Some(200.0),
+        alpha0: Some(1e6),
+        ..GainKeys::default()
+    };
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(st.gains, Some(configured), "{st:?}");
+    assert_eq!(st.axes[0].gains, Some(configured), "{st:?}");
+
+    // Every line carries F̂': over each 0.1 s of the running 20 N, 0.5 Hz sine it integrates to the change
+    // of the measured force.
+    {
+        let sub = UnixStream::connect(&path).expect("connect");
+        let mut rate = Client {
+            out: sub.try_clone().expect("clone"),
+            lines: BufReader::new(sub).lines(),
+        };
+        assert!(rate.send(r#"{"cmd":"subscribe","decimation":1}"#).ok);
+        let lines: Vec<TelemetryLine> = (0..1500)
+            .map(|_| {
+                serde_json::from_str(&rate.lines.next().expect("line").expect("read"))
+                    .expect("json")
+            })
+            .collect();
+        let mut checked = 0;
+        for w in lines.chunks(100) {
+            // Whole runs of consecutive cycles only (a dropped line would bias the sum).
+            if w.windows(2).any(|p| p[1].cycle != p[0].cycle + 1) {
+                continue;
+            }
+            let rise: f64 = w[1..].iter().map(|l| l.force_rate_hat * 1e-3).sum();
+            let change = w[w.len() - 1].force_n - w[0].force_n;
+            if change.abs() > 2.0 {
+                checked += 1;
+                assert!(
+                    (rise - change).abs() < 0.2 * change.abs() + 0.3,
+                    "∫F̂' dt {rise:.3} N vs ΔF {change:.3} N"
+                );
+            }
+        }
+        assert!(checked >= 5, "{checked} windows with the force moving");
+    }
 
     for garbage in [
         "hello",
@@ -166,11 +210,23 @@ fn socket_requests_against_the_running_loop() {
     let r = c.send(r#"{"cmd":"gains","wc":14}"#);
     assert_eq!(r.gains.and_then(|g| g.wc), Some(14.0), "{r:?}");
     assert_eq!(r.gains.and_then(|g| g.wo), Some(200.0), "{r:?}");
+    let retuned = GainKeys {
+        wc: Some(14.0),
+        ..configured
+    };
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(
+        (st.gains, st.axes[0].gains),
+        (Some(retuned), Some(retuned)),
+        "status right after the reply shows the new gains"
+    );
     let r = c.send(r#"{"cmd":"gains","wo":100000}"#);
     assert!(
         r.error.as_deref().is_some_and(|e| e.contains("wo_max")),
         "{r:?}"
     );
+    let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
+    assert_eq!(st.gains, Some(retuned), "a refused set changes nothing");
 
     // The lease: one holder owns setpoints, the others are refused, status and renew say so.
     let connect = || {

@@ -34,6 +34,7 @@ pub const TELEMETRY_SCHEMA: &str = r#"{"title":"sead.Telemetry","type":"object",
 "cmd_nm":{"type":"number","description":"motor torque command, Nm"},
 "d_hat":{"type":"number","description":"observer's disturbance estimate"},
 "alpha_hat":{"type":"number","description":"input gain estimate, N/s^2 per Nm"},
+"force_rate_hat":{"type":"number","description":"observer's force-rate estimate F_hat', N/s"},
 "state":{"type":"string","enum":["disabled","enabled","fault"]},
 "fault":{"type":["string","null"]},
 "mode":{"type":"string","enum":["tracking","zero-force","impedance"]},
@@ -50,7 +51,9 @@ pub const STATUS_SCHEMA: &str = r#"{"title":"sead.Status","type":"object","prope
 "cmd_tv_nm_per_s":{"type":"number"},"at_limit_pct":{"type":"number"},
 "drive_voltage_enabled":{"type":"boolean"},"recording":{"type":["string","null"]},
 "realtime":{"type":"boolean"},"lease":{"type":"object"},"clients":{"type":"integer"},
-"max_clients":{"type":"integer"},"force_zero_n":{"type":"number"},"spring_zero_lsb":{"type":"number"}}}"#;
+"max_clients":{"type":"integer"},"force_zero_n":{"type":"number"},"spring_zero_lsb":{"type":"number"},
+"gains":{"type":["object","null"],"description":"the gains axis 0's law runs"},
+"axes":{"type":"array","description":"every axis: name, state, mode, forces, gains, ..."}}}"#;
 
 /// JSON schema of `/sead/bridge`: the bridge's own counters ([`BridgeStatus`]).
 pub const BRIDGE_SCHEMA: &str = r#"{"title":"sead.BridgeStatus","type":"object","properties":{
@@ -323,8 +326,9 @@ impl Face for FoxgloveFace {
         if let Ok(b) = serde_json::to_vec(bridge) {
             self.bridge.log(&b);
         }
-        if self.params.known().learn_status(status) {
-            self.params.publish(&[params::MODE.to_string()]);
+        let changed = self.params.known().learn_status(status);
+        if !changed.is_empty() {
+            self.params.publish(&changed);
         }
     }
 
@@ -411,6 +415,7 @@ mod tests {
             "ref_n",
             "cmd_nm",
             "alpha_hat",
+            "force_rate_hat",
             "wake_latency_us",
             "compute_us",
         ] {

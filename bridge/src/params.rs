@@ -2,7 +2,7 @@
 //! gain keys). Pure: Foxglove parameters ↔ sead's `mode` / `gains` requests; ranges are sead's to check.
 
 use crate::face::Status;
-use crate::wire::{GainKeys, MODES, Reply, Request, status_mode};
+use crate::wire::{GainKeys, MODES, Reply, Request, status_gains, status_mode};
 use foxglove::websocket::{Parameter, ParameterValue};
 
 pub const MODE: &str = "mode";
@@ -30,8 +30,8 @@ fn gain_slot<'a>(g: &'a mut GainKeys, name: &str) -> Option<&'a mut Option<f64>>
     })
 }
 
-/// What the bridge knows sead runs: the mode from `status`, the gains from sead's replies to `gains`
-/// (sead's status does not carry gains; until a set, none are known).
+/// What the bridge knows sead runs: the mode and the gains from `status` (so they are known from the first
+/// poll on), and what sead's replies to `mode` / `gains` say runs after a set (until the next poll).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Known {
     pub mode: Option<String>,
@@ -80,13 +80,28 @@ impl Known {
         }
     }
 
-    /// Take in the mode `status` shows; `true` when it changed.
-    pub fn learn_status(&mut self, status: &Status) -> bool {
-        let Some(mode) = status_mode(status) else {
-            return false;
-        };
-        let changed = self.mode.as_deref() != Some(mode);
-        self.mode = Some(mode.to_string());
+    /// Take in the mode and the gains `status` shows; the names of the parameters that changed.
+    pub fn learn_status(&mut self, status: &Status) -> Vec<String> {
+        let mut changed = Vec::new();
+        if let Some(mode) = status_mode(status)
+            && self.mode.as_deref() != Some(mode)
+        {
+            self.mode = Some(mode.to_string());
+            changed.push(MODE.to_string());
+        }
+        if let Some(mut gains) = status_gains(status) {
+            let mut old = self.gains;
+            for name in GAINS {
+                // Both exist: `GAINS` is what `gain_slot` maps.
+                if let (Some(new), Some(was)) =
+                    (gain_slot(&mut gains, name), gain_slot(&mut old, name))
+                    && new != was
+                {
+                    changed.push(name.to_string());
+                }
+            }
+            self.gains = gains;
+        }
         changed
     }
 }
@@ -212,14 +227,14 @@ mod tests {
         assert!(k.parameters(&[]).is_empty(), "nothing known yet");
         let mut status = Status::new();
         assert!(
-            !k.learn_status(&status),
+            k.learn_status(&status).is_empty(),
             "a status without a mode changes nothing"
         );
         status.insert("mode".into(), "tracking".into());
-        assert!(k.learn_status(&status));
-        assert!(!k.learn_status(&status));
+        assert_eq!(k.learn_status(&status), ["mode"]);
+        assert!(k.learn_status(&status).is_empty());
         status.insert("mode".into(), "impedance".into());
-        assert!(k.learn_status(&status));
+        assert_eq!(k.learn_status(&status), ["mode"]);
         let ran = GainKeys {
             wc: Some(15.0),
             wo: Some(240.0),
@@ -238,5 +253,57 @@ mod tests {
         assert_eq!(names, ["mode", "gains.wc", "gains.wo", "gains.alpha0"]);
         let wc = k.parameters(&["gains.wc".into()]);
         assert_eq!(wc, [Parameter::float64("gains.wc", 15.0)]);
+    }
+
+    /// A status as sead writes it (`{"cmd":"status"}`'s reply object), with `gains` for EESO-MFFC.
+    fn status_with(gains: &str) -> Status {
+        let line = format!(
+            r#"{{"ok":true,"status":{{"state":"enabled","fault":null,"mode":"tracking","cycles":5,"gains":{gains},"axes":[]}}}}"#
+        );
+        serde_json::from_str::<Reply>(&line)
+            .unwrap()
+            .status
+            .unwrap()
+    }
+
+    #[test]
+    fn the_gains_are_known_from_status_before_any_set() {
+        let mut k = Known::default();
+        let changed = k.learn_status(&status_with(r#"{"wc":10.0,"wo":200.0,"alpha0":1000000.0}"#));
+        assert_eq!(changed, ["mode", "gains.wc", "gains.wo", "gains.alpha0"]);
+        assert_eq!(
+            k.parameters(&[]),
+            [
+                Parameter::string("mode", "tracking"),
+                Parameter::float64("gains.wc", 10.0),
+                Parameter::float64("gains.wo", 200.0),
+                Parameter::float64("gains.alpha0", 1e6),
+            ]
+        );
+        // A retune elsewhere (another client, SIGHUP): the next poll says so, only what changed.
+        let changed = k.learn_status(&status_with(r#"{"wc":14.0,"wo":200.0,"alpha0":1000000.0}"#));
+        assert_eq!(changed, ["gains.wc"]);
+        assert_eq!(
+            k.parameters(&["gains.wc".into()]),
+            [Parameter::float64("gains.wc", 14.0)]
+        );
+        // SIGHUP switched the law: its keys replace the old ones.
+        let changed = k.learn_status(&status_with(r#"{"kp":0.002,"ki":0.01,"kd":0.0001}"#));
+        assert_eq!(
+            changed,
+            [
+                "gains.wc",
+                "gains.wo",
+                "gains.alpha0",
+                "gains.kp",
+                "gains.ki",
+                "gains.kd"
+            ]
+        );
+        let names: Vec<String> = k.parameters(&[]).iter().map(|p| p.name.clone()).collect();
+        assert_eq!(names, ["mode", "gains.kp", "gains.ki", "gains.kd"]);
+        // A status of a sead before it reported gains (or before its first cycle) keeps what is known.
+        assert!(k.learn_status(&status_with("null")).is_empty());
+        assert_eq!(k.gains.kp, Some(0.002));
     }
 }

@@ -83,6 +83,14 @@ pub fn status_mode(status: &serde_json::Map<String, serde_json::Value>) -> Optio
     status.get("mode").and_then(|m| m.as_str())
 }
 
+/// The gains a status object shows axis 0's law running (`gains`; absent from a sead before it reported
+/// them, `null` before its loop's first cycle).
+pub fn status_gains(status: &serde_json::Map<String, serde_json::Value>) -> Option<GainKeys> {
+    status
+        .get("gains")
+        .and_then(|g| GainKeys::deserialize(g).ok())
+}
+
 /// What the bridge reads of a telemetry line (the line itself is forwarded unchanged).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct Telemetry {
@@ -118,6 +126,9 @@ pub struct Values {
     pub d_hat: f64,
     #[serde(default)]
     pub alpha_hat: f64,
+    /// F̂' (N/s); absent from a sead before it was sent.
+    #[serde(default)]
+    pub force_rate_hat: f64,
     #[serde(default)]
     pub wake_latency_us: f64,
     #[serde(default)]

@@ -147,8 +147,8 @@ def telemetry_rate(c, decimation, seconds=5.0):
     check("telemetry channel is JSON, its schema names exactly the fields sead sends (axis optional)",
           c.channels[topic]["encoding"] == "json" and c.channels[topic]["schemaName"] == "sead.Telemetry"
           and schema - {"axis"} == fields - {"axis"}
-          and {"t_s", "ref_n", "force_n", "cmd_nm", "d_hat", "alpha_hat", "state", "mode",
-               "wake_latency_us", "compute_us"} <= fields,
+          and {"t_s", "ref_n", "force_n", "cmd_nm", "d_hat", "alpha_hat", "force_rate_hat", "state",
+               "mode", "wake_latency_us", "compute_us"} <= fields,
           f"fields {sorted(fields)}, schema {sorted(schema)}")
     check(f"telemetry at decimation {decimation}: ≥ 90 % of {expected:.0f} per second over {seconds:.0f} s",
           len(got) >= 0.9 * expected * seconds and min(buckets) > 0,
@@ -190,9 +190,14 @@ def run(c, args):
           statuses and set(statuses[-1]) == direct and status_schema <= direct,
           f"{len(statuses)} status messages, schema beyond sead's: {sorted(status_schema - direct)}")
 
-    before = sead_status(args.socket)["mode"]
+    direct = sead_status(args.socket)
+    before = direct["mode"]
     params = c.get_parameters("get-1")
     check("parameters show the mode", params.get("mode") == before, f"{params}")
+    running = {f"gains.{k}": v for k, v in (direct.get("gains") or {}).items()}
+    check("parameters show the gains sead's status reports, before any set",
+          running and all(params.get(k) == v for k, v in running.items()),
+          f"status gains {running}, parameters {params}")
 
     if args.read_only:
         n = len(c.statuses)

@@ -499,6 +499,7 @@ mod tests {
                 cmd_nm: -f64::from(k) * 1e-3,
                 d_hat: 0.0,
                 alpha_hat: 1e6 + f64::from(k),
+                force_rate_hat: 0.0,
                 state: crate::rt::supervisor::State::Enabled,
                 mode: crate::control::ModeKind::Tracking,
                 wake_latency_ns: 0,

@@ -5,6 +5,7 @@
 use std::sync::atomic::{
     AtomicBool, AtomicU8, AtomicU64,
     Ordering::{AcqRel, Acquire, Relaxed, Release},
+    fence,
 };
 
 use crossbeam::queue::ArrayQueue;
@@ -17,7 +18,7 @@ use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
 use crate::rt::smoothness::{Smoothness, SmoothnessSummary};
 use crate::rt::snapshot::{CycleInputs, SnapshotSlot};
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::config::GainError;
+use crate::service::config::{GainError, GainKeys};
 
 /// Commands waiting for the next cycle boundary.
 pub const COMMAND_QUEUE: usize = 64;
@@ -46,6 +47,8 @@ pub struct Sample {
     pub cmd_nm: f64,
     pub d_hat: f64,
     pub alpha_hat: f64,
+    /// The law's force-rate estimate F̂' (N/s; `control::Estimates::force_rate`).
+    pub force_rate_hat: f64,
     pub state: State,
     pub mode: ModeKind,
     pub wake_latency_ns: u64,
@@ -351,6 +354,64 @@ struct AxisStatus {
     voltage_enabled: AtomicBool,
     /// Its command's total variation and cycles at the torque limit since the latest enable.
     smoothness: Smoothness,
+    /// The gains its law runs.
+    gains: GainsCell,
+}
+
+/// The gain keys of the running law, written by the loop when they change (its first boundary, a restore, an
+/// applied `Gains` / `Retune` before its ack), read by `status`: a sequence lock, so a reader never sees half
+/// of a retune. The writer (the loop, the only one) never waits and allocates nothing; a reader retries
+/// while a write is under way. Kept here rather than on the service side from the acks: the loop is the one
+/// writer of the gains and sees every way they change (socket, SIGHUP, a replay's `retune_axis`, a restored
+/// snapshot), and the start-up values need no second copy of the settings in the socket's state.
+#[derive(Debug, Default)]
+struct GainsCell {
+    /// Odd while a write is under way; 0: never written.
+    seq: AtomicU64,
+    /// `wc, wo, alpha0, kp, ki, kd` as f64 bits, `ABSENT` for a key the law does not have.
+    keys: [AtomicU64; 6],
+}
+
+/// A NaN pattern: never a valid gain (gains are finite).
+const ABSENT: u64 = u64::MAX;
+
+fn key_slots(k: &GainKeys) -> [Option<f64>; 6] {
+    [k.wc, k.wo, k.alpha0, k.kp, k.ki, k.kd]
+}
+
+impl GainsCell {
+    fn publish(&self, k: &GainKeys) {
+        let s = self.seq.load(Relaxed);
+        self.seq.store(s | 1, Relaxed);
+        fence(Release);
+        for (slot, v) in self.keys.iter().zip(key_slots(k)) {
+            slot.store(v.map_or(ABSENT, f64::to_bits), Relaxed);
+        }
+        self.seq.store((s | 1) + 1, Release);
+    }
+
+    fn read(&self) -> Option<GainKeys> {
+        loop {
+            let before = self.seq.load(Acquire);
+            if before == 0 {
+                return None;
+            }
+            let bits: [u64; 6] = std::array::from_fn(|i| self.keys[i].load(Relaxed));
+            fence(Acquire);
+            if before & 1 == 0 && self.seq.load(Relaxed) == before {
+                let v = |i: usize| (bits[i] != ABSENT).then(|| f64::from_bits(bits[i]));
+                return Some(GainKeys {
+                    wc: v(0),
+                    wo: v(1),
+                    alpha0: v(2),
+                    kp: v(3),
+                    ki: v(4),
+                    kd: v(5),
+                });
+            }
+            std::hint::spin_loop();
+        }
+    }
 }
 
 /// One axis as `status` shows it.
@@ -364,6 +425,8 @@ pub struct AxisSnapshot {
     pub command_nm: f64,
     pub voltage_enabled: bool,
     pub smoothness: SmoothnessSummary,
+    /// The gains its law runs (`None` before the loop's first cycle).
+    pub gains: Option<GainKeys>,
 }
 
 fn fault_code(s: State) -> u8 {
@@ -446,6 +509,11 @@ impl LoopStatus {
         self.voltage_enabled.store(s.voltage_enabled, Relaxed);
     }
 
+    /// The gains `axis`' law runs now (the loop, at start-up and before it acknowledges a gains change).
+    pub fn publish_gains(&self, axis: Axis, keys: &GainKeys) {
+        self.axes[axis.index()].gains.publish(keys);
+    }
+
     /// Add one to a counter the loop alone writes.
     pub fn bump(counter: &AtomicU64, by: u64) {
         counter.store(counter.load(Relaxed) + by, Relaxed);
@@ -467,6 +535,7 @@ impl LoopStatus {
             command_nm: f64::from_bits(a.cmd_bits.load(Relaxed)),
             voltage_enabled: a.voltage_enabled.load(Relaxed),
             smoothness: a.smoothness.summary(),
+            gains: a.gains.read(),
         }
     }
 
@@ -577,6 +646,7 @@ mod tests {
                 cmd_nm: 0.01,
                 d_hat: 0.0,
                 alpha_hat: 0.0,
+                force_rate_hat: 0.0,
                 state: State::Fault {
                     cause: f,
                     drive_off: true,
@@ -601,5 +671,56 @@ mod tests {
                 (i as u64 + 1, -2.5, 1.5)
             );
         }
+    }
+
+    #[test]
+    fn gains_read_back_as_published_and_never_half_of_a_retune() {
+        let st = LoopStatus::default();
+        assert_eq!(
+            st.axis_snapshot(Axis::FIRST).gains,
+            None,
+            "before the loop ran"
+        );
+        let mffc = |wc: f64| GainKeys {
+            wc: Some(wc),
+            wo: Some(20.0 * wc),
+            alpha0: Some(1e6),
+            ..GainKeys::default()
+        };
+        let pid = GainKeys {
+            kp: Some(0.01),
+            ki: Some(0.1),
+            kd: Some(1e-4),
+            ..GainKeys::default()
+        };
+        st.publish_gains(Axis::FIRST, &mffc(10.0));
+        assert_eq!(st.axis_snapshot(Axis::FIRST).gains, Some(mffc(10.0)));
+        st.publish_gains(Axis::FIRST, &pid);
+        assert_eq!(
+            st.axis_snapshot(Axis::FIRST).gains,
+            Some(pid),
+            "keys of another law only"
+        );
+        let second = Axis::new(1).expect("axis 1");
+        assert_eq!(st.axis_snapshot(second).gains, None, "per axis");
+        // One writer flipping between two tunings: every read is one of them, whole.
+        let st = std::sync::Arc::new(st);
+        let writer = {
+            let st = st.clone();
+            std::thread::spawn(move || {
+                for k in 0..20_000 {
+                    let g = if k % 2 == 0 { mffc(10.0) } else { mffc(30.0) };
+                    st.publish_gains(Axis::FIRST, &g);
+                }
+            })
+        };
+        for _ in 0..20_000 {
+            let g = st.axis_snapshot(Axis::FIRST).gains;
+            assert!(
+                g == Some(mffc(10.0)) || g == Some(mffc(30.0)) || g == Some(pid),
+                "{g:?}"
+            );
+        }
+        writer.join().expect("writer");
     }
 }

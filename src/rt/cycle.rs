@@ -20,7 +20,7 @@ use crate::rt::command::{Command, Target};
 use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::snapshot::{CycleInputs, LoopSnapshot, PendingReset};
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings};
+use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings, keys_of};
 
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
@@ -55,6 +55,9 @@ pub struct ControlCycle<A: ActuatorIo> {
     stopping: bool,
     /// The loop-wide inputs of the cycle being run (every sample carries them, with its axis' feedback).
     inputs: CycleInputs,
+    /// Gains changed outside a command (built, restored, `retune_axis`): the status block learns them at
+    /// the next boundary (an applied gains command publishes its own before its ack).
+    gains_unpublished: bool,
 }
 
 /// A snapshot that does not fit the loop it is restored into.
@@ -74,6 +77,7 @@ const IDLE_SAMPLE: Sample = Sample {
     cmd_nm: 0.0,
     d_hat: 0.0,
     alpha_hat: 0.0,
+    force_rate_hat: 0.0,
     state: State::Disabled,
     mode: ModeKind::ZeroForce,
     wake_latency_ns: 0,
@@ -121,6 +125,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             disable_seen: 0,
             stopping: false,
             inputs: CycleInputs::NONE,
+            gains_unpublished: true,
         })
     }
 
@@ -163,6 +168,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
         }
         self.disable_seen = s.disable_seen;
         self.stopping = s.stopping;
+        self.gains_unpublished = true;
         Ok(())
     }
 
@@ -174,6 +180,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
     /// Replace axis `axis`' gains as a `Gains` command would (range-checked, bumpless): an offline replay
     /// trying another tuning on recorded inputs.
     pub fn retune_axis(&mut self, axis: Axis, g: Gains) -> Result<Applied, CommandError> {
+        self.gains_unpublished = true;
         match self.axes.get_mut(axis.index()) {
             Some(a) => a.retune(g),
             None => Err(CommandError::NoSuchAxis(axis.index() as u8)),
@@ -386,6 +393,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
         if let Some(f) = self.lease.gone(gone).or_else(|| self.lease.tick(t_ns)) {
             self.lease_fallback(f, t_ns);
         }
+        if self.gains_unpublished {
+            for a in &self.axes {
+                ch.status.publish_gains(a.axis, &keys_of(a.gains()));
+            }
+            self.gains_unpublished = false;
+        }
         let mut order: u8 = 0;
         // At most 255 commands a boundary (the queue holds 64): `order` numbers them.
         while order < u8::MAX
@@ -397,8 +410,12 @@ impl<A: ActuatorIo> ControlCycle<A> {
             };
             order += 1;
             if let Some(result) = self.apply(env, at, t_ns) {
-                // The lease as it is now, before the answer (a status after a lease reply shows it).
+                // The lease and the gains as they are now, before the answer (a status after the reply
+                // shows them).
                 ch.lease.publish(self.lease.state());
+                if let Ok(Applied::Gains(g)) = &result {
+                    ch.status.publish_gains(env.axis, &keys_of(g));
+                }
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
                 let _ = ch.acks.push(Ack {
                     id: env.id,
@@ -603,6 +620,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 cmd_nm: commands[i],
                 d_hat: est.disturbance,
                 alpha_hat: est.alpha,
+                force_rate_hat: est.force_rate,
                 state: a.supervisor.state(),
                 mode: a.mode.kind(),
                 wake_latency_ns: 0,

@@ -171,6 +171,9 @@ pub struct TelemetryMessage<'a> {
     pub d_hat: f64,
     #[serde(deserialize_with = "null_is_nan")]
     pub alpha_hat: f64,
+    /// Absent in recordings made before it was recorded (read as NaN).
+    #[serde(default = "nan", deserialize_with = "null_is_nan")]
+    pub force_rate_hat: f64,
     #[serde(borrow)]
     pub state: &'a str,
     #[serde(borrow)]
@@ -197,6 +200,7 @@ impl TelemetryMessage<'static> {
             cmd_nm: s.cmd_nm,
             d_hat: s.d_hat,
             alpha_hat: s.alpha_hat,
+            force_rate_hat: s.force_rate_hat,
             state: s.state.name(),
             fault: s.state.fault().map(|f| f.name()),
             drive_off: matches!(
@@ -234,6 +238,10 @@ pub struct LogTime {
     pub nsec: u32,
 }
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
 /// JSON has no NaN: serde_json writes a non-finite number as `null`, read back as NaN.
 fn null_is_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
@@ -261,6 +269,7 @@ pub(crate) fn telemetry_schema() -> serde_json::Value {
             "cmd_nm": num("motor torque command u (Nm)"),
             "d_hat": num("observer's disturbance estimate"),
             "alpha_hat": num("estimated input gain (N/(Nm s^2))"),
+            "force_rate_hat": num("observer's force-rate estimate F_hat' (N/s)"),
             "state": text("disabled, enabled or fault"),
             "fault": {"type": ["string", "null"], "description": "the latched fault's name"},
             "drive_off": boolean("in a fault: the drive has been told to disable"),
@@ -296,6 +305,7 @@ pub(crate) fn status_schema() -> serde_json::Value {
             "lease": {"type": "object"}, "clients": {"type": "integer"},
             "max_clients": {"type": "integer"}, "force_zero_n": {"type": "number"},
             "spring_zero_lsb": {"type": "number"},
+            "gains": {"type": ["object", "null"], "description": "the gains axis 0's law runs"},
         },
     })
 }

@@ -445,6 +445,10 @@ pub struct Status {
     /// ... and the spring potentiometer reading that means 0 N (LSB).
     #[serde(default)]
     pub spring_zero_lsb: f64,
+    /// The gains axis 0's law runs (the keys `gains` takes for that law); `null` before the loop's first
+    /// cycle.
+    #[serde(default)]
+    pub gains: Option<GainKeys>,
     /// Every axis, in configuration order; the top-level per-axis fields above are axis 0's.
     #[serde(default)]
     pub axes: Vec<AxisView>,
@@ -469,6 +473,9 @@ pub struct AxisView {
     /// ... and its share of enabled cycles at the torque limit (%).
     #[serde(default)]
     pub at_limit_pct: f64,
+    /// The gains its law runs now, as the loop published them (the keys `gains` takes for that law).
+    #[serde(default)]
+    pub gains: Option<GainKeys>,
 }
 
 /// The command lease in `status`.
@@ -508,6 +515,9 @@ pub struct TelemetryLine {
     pub cmd_nm: f64,
     pub d_hat: f64,
     pub alpha_hat: f64,
+    /// The law's force-rate estimate F̂' (N/s).
+    #[serde(default)]
+    pub force_rate_hat: f64,
     pub state: String,
     pub fault: Option<String>,
     pub mode: String,

@@ -1,6 +1,7 @@
 //! Service side. Telemetry to CSV, one row per cycle, on the non-real-time side. The column names are what
-//! the plot code (`experiments::plot`) reads; `axis` (the axis' index in the configuration) is last, so a
-//! reader by name sees the old columns unchanged. A `Recorder` blocks on its storage; it runs on its own
+//! the plot code (`experiments::plot`) reads; columns added later (`axis`, the axis' index in the
+//! configuration; `force_rate_hat`, F̂' in N/s) go at the end, so a reader by name or by position sees the
+//! old columns unchanged. A `Recorder` blocks on its storage; it runs on its own
 //! thread behind a bounded queue (`service::telemetry`), so a stalled disk loses rows, never telemetry.
 
 use std::fs::OpenOptions;
@@ -10,14 +11,13 @@ use std::path::{Path, PathBuf};
 
 use crate::rt::channels::Sample;
 
-pub const HEADER: &str =
-    "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us,axis";
+pub const HEADER: &str = "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us,axis,force_rate_hat";
 
 /// Write one sample as a CSV row.
 pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
     writeln!(
         w,
-        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3},{}",
+        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{}",
         s.t_s,
         s.ref_n,
         s.force_n,
@@ -30,6 +30,7 @@ pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
         s.wake_latency_ns as f64 / 1e3,
         s.compute_ns as f64 / 1e3,
         s.axis.index(),
+        s.force_rate_hat,
     )
 }
 
@@ -110,6 +111,7 @@ mod tests {
             cmd_nm: -0.01,
             d_hat: 2.0,
             alpha_hat: 1e6,
+            force_rate_hat: -42.5,
             state,
             mode: ModeKind::Tracking,
             wake_latency_ns: 12_345,
@@ -143,6 +145,7 @@ mod tests {
         assert_eq!(col("state"), "fault");
         assert_eq!(col("fault"), "sensor-stale");
         assert_eq!(col("wake_latency_us"), "12.345");
+        assert_eq!(col("force_rate_hat"), "-42.5");
     }
 
     #[test]

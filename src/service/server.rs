@@ -245,6 +245,7 @@ impl Shared {
             lease: self.lease_view(snap.time_s),
             clients: self.clients(),
             max_clients: self.socket.max_clients,
+            gains: axes.first().and_then(|a| a.gains),
             axes,
         }
     }
@@ -272,6 +273,7 @@ impl Shared {
                     spring_zero_lsb,
                     cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
                     at_limit_pct: snap.smoothness.at_limit_pct,
+                    gains: snap.gains,
                 })
             })
             .collect()
@@ -552,6 +554,7 @@ pub fn telemetry_line(s: &Sample, axis: &str) -> TelemetryLine {
         cmd_nm: s.cmd_nm,
         d_hat: s.d_hat,
         alpha_hat: s.alpha_hat,
+        force_rate_hat: s.force_rate_hat,
         state: s.state.name().to_string(),
         fault: s.state.fault().map(|f| f.name().to_string()),
         mode: s.mode.name().to_string(),

@@ -430,6 +430,7 @@ mod tests {
             cmd_nm: 0.0,
             d_hat: 0.0,
             alpha_hat: 0.0,
+            force_rate_hat: 0.0,
             state: State::Enabled,
             mode: ModeKind::Tracking,
             wake_latency_ns: 0,

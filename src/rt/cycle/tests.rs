@@ -299,3 +299,94 @@ fn a_restored_snapshot_continues_bit_identical() {
         );
     }
 }
+
+#[test]
+fn every_sample_carries_the_laws_force_rate_estimate() {
+    let (mut c, ch) = rig(FaultsConfig::default());
+    let mut samples = Vec::new();
+    for k in 0..4000 {
+        let s = c.step(k * MS, false, &ch);
+        // The running law's own F̂', bit for bit (not the force, not d̂).
+        let own = c.axes[0].estimates().force_rate;
+        assert_eq!(s.force_rate_hat.to_bits(), own.to_bits(), "cycle {k}");
+        samples.push(s);
+    }
+    // And it is the measured force's rate: over each 0.1 s of the 20 N, 0.5 Hz sine, F̂' integrates to the
+    // change of the force.
+    let mut checked = 0;
+    for w in samples[2000..].chunks(100) {
+        let rise: f64 = w[1..].iter().map(|s| s.force_rate_hat * 1e-3).sum();
+        let change = w[w.len() - 1].force_n - w[0].force_n;
+        if change.abs() > 2.0 {
+            checked += 1;
+            assert!(
+                (rise - change).abs() < 0.2 * change.abs() + 0.3,
+                "∫F̂' dt {rise:.3} N vs ΔF {change:.3} N"
+            );
+        }
+    }
+    assert!(checked >= 8, "{checked} windows with the force moving");
+}
+
+#[test]
+fn the_status_block_shows_the_gains_the_loop_runs() {
+    use crate::service::config::GainKeys;
+    let (mut c, ch) = rig(FaultsConfig::default());
+    let gains = || ch.status.axis_snapshot(Axis::FIRST).gains;
+    assert_eq!(gains(), None, "nothing before the first cycle");
+    run(&mut c, &ch, 0, 1);
+    let configured = GainKeys {
+        wc: Some(10.0),
+        wo: Some(200.0),
+        alpha0: Some(1e6),
+        ..GainKeys::default()
+    };
+    assert_eq!(gains(), Some(configured), "config/sim.toml's [controller]");
+    let send = |id, command| ch.commands.push(envelope(id, command)).expect("queue");
+    send(
+        1,
+        Command::Retune(GainKeys {
+            wc: Some(14.0),
+            ..GainKeys::default()
+        }),
+    );
+    run(&mut c, &ch, 1, 1);
+    assert!(matches!(
+        ch.acks.pop().map(|a| a.result),
+        Some(Ok(Applied::Gains(_)))
+    ));
+    let retuned = GainKeys {
+        wc: Some(14.0),
+        ..configured
+    };
+    assert_eq!(gains(), Some(retuned));
+    // Refused (outside [limits] wo_max): unchanged.
+    send(
+        2,
+        Command::Retune(GainKeys {
+            wo: Some(100_000.0),
+            ..GainKeys::default()
+        }),
+    );
+    run(&mut c, &ch, 2, 1);
+    assert!(matches!(ch.acks.pop().map(|a| a.result), Some(Err(_))));
+    assert_eq!(gains(), Some(retuned));
+    // A whole parameter set (SIGHUP's way).
+    let mut g = *c.axes[0].gains();
+    if let Gains::Eeso(p) = &mut g {
+        p.wo = 150.0;
+    }
+    send(3, Command::Gains(g));
+    run(&mut c, &ch, 3, 1);
+    assert!(matches!(
+        ch.acks.pop().map(|a| a.result),
+        Some(Ok(Applied::Gains(_)))
+    ));
+    assert_eq!(
+        gains(),
+        Some(GainKeys {
+            wo: Some(150.0),
+            ..retuned
+        })
+    );
+}

@@ -45,6 +45,7 @@ fn sample(cycle: u64, state: State) -> Sample {
         cmd_nm: 0.01 * cycle as f64,
         d_hat: -0.5,
         alpha_hat: 1.2e6,
+        force_rate_hat: 19.5 * std::f64::consts::PI * (t_s * std::f64::consts::PI).cos(),
         state,
         mode: ModeKind::Tracking,
         wake_latency_ns: 1_000 + cycle,

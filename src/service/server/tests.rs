@@ -22,6 +22,7 @@ fn sample(cycle: u64) -> Sample {
         cmd_nm: 0.0,
         d_hat: 0.0,
         alpha_hat: 0.0,
+        force_rate_hat: 0.0,
         state: State::Enabled,
         mode: ModeKind::Tracking,
         wake_latency_ns: 0,
