@@ -3,7 +3,7 @@
 # socket), two `sead-bridge`s on it — one with allow_set at full rate (decimation 1), one read-only at
 # decimation 10 — and a Foxglove WebSocket client that is not the foxglove crate (bridge/tests/live_view.py,
 # Python `websockets`, installed here when missing): telemetry ≥ 90 % of 1000/decimation messages in every
-# second for 5 s, parameters set through the socket (mode in sead's status, gains in sead's reply), an
+# second for 5 s, parameters shown from sead's status (mode and gains) and set through the socket, an
 # out-of-range gain refused with sead's error, nothing settable without allow_set (checked while the other
 # bridge is stopped by SIGSTOP: the loop's telemetry queue drops nothing); then sead restarts and the
 # read-only bridge, reconnecting by itself, streams again. Called by scripts/test.sh.

@@ -206,11 +206,13 @@ def run(c, args):
                                             {"name": "gains.wc", "value": 11.0, "type": "float64"}])
         errors = c.errors_since(n) if c.wait(lambda: c.errors_since(n), 2) else []
         time.sleep(0.3)
-        after = sead_status(args.socket)["mode"]
-        check("without allow_set a set is refused and nothing changes",
+        now = sead_status(args.socket)
+        after = now["mode"]
+        check("without allow_set a set is refused and nothing changes (the reply: the values unchanged)",
               any("read-only" in e for e in errors) and after == before and reply.get("mode") == before
-              and "gains.wc" not in reply,
-              f"errors {errors}, mode {before} → {after}, reply {reply}")
+              and reply.get("gains.wc") == running.get("gains.wc") != 11.0
+              and now.get("gains") == direct.get("gains"),
+              f"errors {errors}, mode {before} → {after}, reply {reply}, gains {direct.get('gains')} → {now.get('gains')}")
     else:
         reply = c.set_parameters("set-mode", [{"name": "mode", "value": "zero-force"}])
         ok = c.wait(lambda: sead_status(args.socket)["mode"] == "zero-force", 3)
