@@ -147,8 +147,8 @@ def telemetry_rate(c, decimation, seconds=5.0):
     check("telemetry channel is JSON, its schema names exactly the fields sead sends (axis optional)",
           c.channels[topic]["encoding"] == "json" and c.channels[topic]["schemaName"] == "sead.Telemetry"
           and schema - {"axis"} == fields - {"axis"}
-          and {"t_s", "ref_n", "force_n", "cmd_nm", "d_hat", "alpha_hat", "state", "mode",
-               "wake_latency_us", "compute_us"} <= fields,
+          and {"t_s", "ref_n", "force_n", "cmd_nm", "d_hat", "alpha_hat", "force_rate_hat", "state",
+               "mode", "wake_latency_us", "compute_us"} <= fields,
           f"fields {sorted(fields)}, schema {sorted(schema)}")
     check(f"telemetry at decimation {decimation}: ≥ 90 % of {expected:.0f} per second over {seconds:.0f} s",
           len(got) >= 0.9 * expected * seconds and min(buckets) > 0,
@@ -190,9 +190,14 @@ def run(c, args):
           statuses and set(statuses[-1]) == direct and status_schema <= direct,
           f"{len(statuses)} status messages, schema beyond sead's: {sorted(status_schema - direct)}")
 
-    before = sead_status(args.socket)["mode"]
+    direct = sead_status(args.socket)
+    before = direct["mode"]
     params = c.get_parameters("get-1")
     check("parameters show the mode", params.get("mode") == before, f"{params}")
+    running = {f"gains.{k}": v for k, v in (direct.get("gains") or {}).items()}
+    check("parameters show the gains sead's status reports, before any set",
+          running and all(params.get(k) == v for k, v in running.items()),
+          f"status gains {running}, parameters {params}")
 
     if args.read_only:
         n = len(c.statuses)
@@ -201,11 +206,13 @@ def run(c, args):
                                             {"name": "gains.wc", "value": 11.0, "type": "float64"}])
         errors = c.errors_since(n) if c.wait(lambda: c.errors_since(n), 2) else []
         time.sleep(0.3)
-        after = sead_status(args.socket)["mode"]
-        check("without allow_set a set is refused and nothing changes",
+        now = sead_status(args.socket)
+        after = now["mode"]
+        check("without allow_set a set is refused and nothing changes (the reply: the values unchanged)",
               any("read-only" in e for e in errors) and after == before and reply.get("mode") == before
-              and "gains.wc" not in reply,
-              f"errors {errors}, mode {before} → {after}, reply {reply}")
+              and reply.get("gains.wc") == running.get("gains.wc") != 11.0
+              and now.get("gains") == direct.get("gains"),
+              f"errors {errors}, mode {before} → {after}, reply {reply}, gains {direct.get('gains')} → {now.get('gains')}")
     else:
         reply = c.set_parameters("set-mode", [{"name": "mode", "value": "zero-force"}])
         ok = c.wait(lambda: sead_status(args.socket)["mode"] == "zero-force", 3)
