@@ -7,17 +7,19 @@
 #  2. a second recording cut by SIGKILL of sead after 3.5 s: no summary, readable front to back up to its
 #     last chunk (at least 2 s of telemetry);
 #  3. `sea-sim replay` of the first recording (started mid-run, with the gain and mode changes, the disable
-#     line and the enable): every recorded command reproduced bit for bit.
+#     line and the enable): every recorded command reproduced bit for bit;
+#  4. `seactl frames` (the raw frames over the socket, candump's log format) parsed by cantools, the sensor
+#     board's frames decoded with config/sensor_board.dbc.
 # Uses the debug binaries (built here). Called by scripts/test.sh.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 export CARGO_INCREMENTAL=0
 cargo build --quiet --bin sead --bin seactl --bin sea-sim
-if ! python3 -c 'import mcap, lz4' 2>/dev/null; then
-    echo "installing the mcap Python package"
-    python3 -m pip install --quiet mcap 2>/dev/null ||
-        python3 -m pip install --quiet --break-system-packages mcap
+if ! python3 -c 'import mcap, lz4, cantools' 2>/dev/null; then
+    echo "installing the mcap and cantools Python packages"
+    python3 -m pip install --quiet mcap cantools 2>/dev/null ||
+        python3 -m pip install --quiet --break-system-packages mcap cantools
 fi
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/sead-mcap.XXXXXX")
 pid=""
@@ -92,6 +94,14 @@ if grep -q "<svg" "$tmp/run.svg"; then passed=$((passed + 1)); else failed=$((fa
 
 echo "== sea-sim replay of the 10 s recording"
 if target/debug/sea-sim replay "$tmp/run.mcap"; then passed=$((passed + 1)); else failed=$((failed + 1)); fi
+
+echo "== seactl frames, read by cantools"
+ctl frames --count 5000 >"$tmp/frames.log"
+if python3 tests/frames_check.py "$tmp/frames.log" config/sensor_board.dbc 1; then
+    passed=$((passed + 1))
+else
+    failed=$((failed + 1))
+fi
 
 echo "== a recording cut by SIGKILL"
 ctl record "$tmp/killed.mcap" >/dev/null

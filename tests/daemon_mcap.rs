@@ -33,7 +33,9 @@ fn reply(
 ) -> (bool, Option<String>) {
     match shared.handle_line(session, line) {
         Outcome::Reply(r) => (r.ok, r.error.clone()),
-        Outcome::Subscribed { .. } => panic!("no subscription here"),
+        Outcome::Subscribed { .. } | Outcome::FramesSubscribed { .. } => {
+            panic!("no subscription here")
+        }
     }
 }
 

@@ -27,7 +27,9 @@ use sead::sim::faults::{DropConfig, FaultsConfig};
 fn reply(shared: &Shared, session: &mut sead::service::server::Session, line: &str) -> bool {
     match shared.handle_line(session, line) {
         Outcome::Reply(r) => r.ok,
-        Outcome::Subscribed { .. } => panic!("no subscription here"),
+        Outcome::Subscribed { .. } | Outcome::FramesSubscribed { .. } => {
+            panic!("no subscription here")
+        }
     }
 }
 

@@ -8,6 +8,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use sead::control::ModeKind;
 use sead::service::config::GainKeys;
+use sead::service::mcap_frames::FrameMessage;
 use sead::service::protocol::{Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
@@ -114,6 +115,17 @@ enum Cmd {
         /// Samples per line update at 1 kHz.
         #[arg(long, default_value_t = 50)]
         decimation: u32,
+    },
+    /// The raw frames the loop sends and receives, one line each: CAN in candump's log format with a
+    /// direction flag (`(t_s) canN ID#DATA T|R`, t_s the loop's time), EtherCAT as each drive's process
+    /// data (`(t_s) ecat axisK tx|rx DATA wkc=W`).
+    Frames {
+        /// Stop after this many frames.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Print sead's JSON lines as they come.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -321,6 +333,56 @@ fn watch_line(t: &TelemetryLine) -> String {
     )
 }
 
+/// Every raw frame, one line each, until sead closes the connection or `count` were printed.
+fn frames(path: &Path, count: Option<u64>, json: bool) -> anyhow::Result<()> {
+    let mut lines = send(path, &Request::SubscribeFrames {}, None)?.lines();
+    let first = lines.next().context("sead closed the connection")??;
+    read_reply(&first)?;
+    let mut out = std::io::stdout().lock();
+    for (n, line) in lines.enumerate() {
+        if count.is_some_and(|c| n as u64 >= c) {
+            break;
+        }
+        let line = line?;
+        if json {
+            writeln!(out, "{line}")?;
+            continue;
+        }
+        match serde_json::from_str::<FrameMessage>(&line)? {
+            FrameMessage::Can(f) => {
+                // candump's log format, with the direction flag cantools' log reader takes (T / R).
+                let flag = if f.dir == "tx" { "T" } else { "R" };
+                let data = f.data.to_uppercase();
+                match f.id {
+                    Some(id) if f.extended => {
+                        writeln!(out, "({:.6}) can{} {id:08X}#{data} {flag}", f.t_s, f.bus)?
+                    }
+                    Some(id) => {
+                        writeln!(out, "({:.6}) can{} {id:03X}#{data} {flag}", f.t_s, f.bus)?
+                    }
+                    None => {
+                        let e = f.error.unwrap_or_default();
+                        writeln!(out, "({:.6}) can{} error {e}", f.t_s, f.bus)?
+                    }
+                }
+            }
+            FrameMessage::ProcessData(p) => {
+                let wkc = p
+                    .working_counter
+                    .map(|w| format!(" wkc={w}"))
+                    .unwrap_or_default();
+                let data = p.data.to_uppercase();
+                writeln!(
+                    out,
+                    "({:.6}) ecat axis{} {} {data}{wkc}",
+                    p.t_s, p.axis, p.dir
+                )?
+            }
+        }
+    }
+    Ok(())
+}
+
 /// One line per axis, redrawn in place once every axis of a cycle has come.
 fn watch(path: &Path, decimation: u32) -> anyhow::Result<()> {
     let mut lines = send(path, &Request::Subscribe { decimation }, None)?.lines();
@@ -458,6 +520,7 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::Setpoints { forces } => _ = request(sock, setpoints(&forces)?, axis)?,
         Cmd::Watch { decimation } => watch(sock, decimation)?,
+        Cmd::Frames { count, json } => frames(sock, count, json)?,
     }
     Ok(())
 }

@@ -58,14 +58,17 @@ pub struct ProcessDataMessage {
     pub dc_system_time_ns: Option<u64>,
 }
 
-/// A tapped frame as its message: the CAN one or the process-data one. `origin_ns`: the monotonic time
-/// of the loop's time 0.
+/// A tapped frame as its message: the CAN one or the process-data one. On the control socket (after
+/// `subscribe-frames`) each frame is one line of this, tagged: `{"can":{...}}` or `{"process_data":{...}}`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum FrameMessage {
     Can(CanFrameMessage),
     ProcessData(ProcessDataMessage),
 }
 
 impl FrameMessage {
+    /// `origin_ns`: the monotonic time of the loop's time 0.
     pub fn of(f: &TappedFrame, origin_ns: u64) -> Self {
         let t_s = f.mono_ns.saturating_sub(origin_ns) as f64 * 1e-9;
         let dir = f.direction.name().to_string();

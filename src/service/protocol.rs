@@ -45,6 +45,8 @@ pub enum Request {
     Subscribe {
         decimation: u32,
     },
+    /// Every raw frame the loop's transports send and receive, from now on, one line each (`FrameLine`).
+    SubscribeFrames {},
     /// Take (or extend) the command lease for `ms` (the configured `[socket] lease_ms` when absent); `ms = 0`
     /// releases it (and leaves an expired lease's fallback).
     Lease {
@@ -76,6 +78,7 @@ impl Request {
             Request::Record { .. } => "record",
             Request::RecordStop {} => "record-stop",
             Request::Subscribe { .. } => "subscribe",
+            Request::SubscribeFrames {} => "subscribe-frames",
             Request::Lease { .. } => "lease",
             Request::Renew {} => "renew",
             Request::Tare {} => "tare",
@@ -140,6 +143,7 @@ pub enum Action {
     Subscribe {
         decimation: u32,
     },
+    SubscribeFrames,
     /// Renew this connection's lease (answered by the service side; the loop sees the renewal).
     Renew,
 }
@@ -370,6 +374,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             Action::Record(path)
         }
         Request::RecordStop {} => Action::RecordStop,
+        Request::SubscribeFrames {} => Action::SubscribeFrames,
         Request::Lease { ms } => {
             if let Some(ms) = ms
                 && ms != 0

@@ -20,11 +20,13 @@ use crossbeam::channel::{Receiver, Sender, bounded};
 
 use crate::control::Gains;
 use crate::io::actuator::Axis;
+use crate::io::frame_tap::TappedFrame;
 use crate::rt::channels::{Ack, Applied, Channels, Sample};
 use crate::rt::command::Command;
 use crate::rt::lease::{ClientId, LOCAL, LeaseState};
 use crate::service::config::SINGLE_AXIS_NAME;
 use crate::service::config::{Limits, SocketSettings, keys_of};
+use crate::service::mcap_frames::FrameMessage;
 use crate::service::protocol::{
     self, Action, AxisTarget, AxisView, LeaseView, Reply, Status, TelemetryLine,
 };
@@ -112,6 +114,10 @@ pub enum Outcome {
     Subscribed {
         rx: Receiver<Sample>,
         cycles: u32,
+    },
+    /// Raw frames follow (`subscribe-frames`), one line each.
+    FramesSubscribed {
+        rx: Receiver<TappedFrame>,
     },
 }
 
@@ -474,6 +480,9 @@ impl Shared {
                 rx: lock(&self.telemetry).subscribe(decimation),
                 cycles: 1,
             },
+            Action::SubscribeFrames => Outcome::FramesSubscribed {
+                rx: lock(&self.telemetry).subscribe_frames(),
+            },
         };
         if noted && let Outcome::Reply(r) = &outcome {
             self.note_command(peer, line, queued_cycle, applied, r.error.clone());
@@ -823,6 +832,18 @@ fn serve_session(stream: UnixStream, shared: &Shared, session: &mut Session) {
                 if write_json(&mut out, &*r).is_err() {
                     return;
                 }
+            }
+            Outcome::FramesSubscribed { rx } => {
+                if write_json(&mut out, &Reply::ok()).is_err() {
+                    return;
+                }
+                for f in rx {
+                    let line = FrameMessage::of(&f, shared.ch.frames.origin_ns());
+                    if write_json(&mut out, &line).is_err() {
+                        return;
+                    }
+                }
+                return;
             }
             Outcome::Subscribed { rx, cycles } => {
                 if write_json(&mut out, &Reply::ok()).is_err() {

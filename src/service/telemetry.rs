@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
 use crossbeam::queue::ArrayQueue;
 
-use crate::io::frame_tap::FrameTap;
+use crate::io::frame_tap::{FrameTap, TappedFrame};
 use crate::rt::channels::{Ack, Sample};
 use crate::rt::snapshot::SnapshotSlot;
 use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
@@ -31,6 +31,8 @@ use crate::service::record_sink::{Entry, Sink};
 
 /// Samples buffered per subscriber before its samples are dropped.
 pub const SUBSCRIBER_QUEUE: usize = 1024;
+/// Frames buffered per frame subscriber before its frames are dropped (about 3 s of one axis on CAN).
+pub const FRAME_SUBSCRIBER_QUEUE: usize = 16 * 1024;
 /// Samples buffered for the recorder's thread (4 s at 1 kHz) before recording rows are dropped.
 pub const RECORDER_QUEUE: usize = 4096;
 /// How long stopping a recording waits for its thread to write what is queued and flush.
@@ -60,6 +62,9 @@ pub struct Recording {
     /// Waiting for the loop's state snapshot: nothing is recorded until it comes, then the cycles from
     /// its own on.
     awaiting_snapshot: bool,
+    /// The frame tap's drop count when this recording started (the tap may have been on already for a
+    /// frame subscriber).
+    tap_dropped_at_start: u64,
 }
 
 /// How a recording ended.
@@ -119,6 +124,7 @@ impl Recording {
             takes_notes,
             from_cycle: 0,
             awaiting_snapshot: false,
+            tap_dropped_at_start: 0,
         })
     }
 
@@ -214,8 +220,9 @@ pub struct Fanout {
     config: Option<Arc<ConfigSource>>,
     /// When the recording was last given a status.
     last_status: Option<Instant>,
-    /// The transports' frames, kept while an MCAP recording runs.
+    /// The transports' frames, kept while an MCAP recording runs or a frame subscriber is there.
     frames: Option<Arc<FrameTap>>,
+    frame_subscribers: Vec<Sender<TappedFrame>>,
 }
 
 impl Fanout {
@@ -234,9 +241,37 @@ impl Fanout {
         self.subscribers.len()
     }
 
-    /// Where the loop's transports put their frames: an MCAP recording turns it on and files them.
+    /// Where the loop's transports put their frames: an MCAP recording or a frame subscriber turns it on.
     pub fn set_frame_tap(&mut self, tap: Arc<FrameTap>) {
         self.frames = Some(tap);
+    }
+
+    /// A new consumer of every raw frame from now on (the tap is on while it is there); it leaves when the
+    /// receiver is dropped. A subscriber that does not keep up loses its own frames.
+    pub fn subscribe_frames(&mut self) -> Receiver<TappedFrame> {
+        let (tx, rx) = bounded(FRAME_SUBSCRIBER_QUEUE);
+        self.frame_subscribers.push(tx);
+        self.update_tap();
+        rx
+    }
+
+    pub fn frame_subscribers(&self) -> usize {
+        self.frame_subscribers.len()
+    }
+
+    /// The tap on while someone wants frames (an MCAP recording, a frame subscriber), off otherwise; turned
+    /// on empty.
+    fn update_tap(&mut self) {
+        let Some(tap) = &self.frames else { return };
+        let recording = self.recording.as_ref().is_some_and(|r| r.takes_notes);
+        let wanted = recording || !self.frame_subscribers.is_empty();
+        if wanted && !tap.is_on() {
+            tap.clear();
+            tap.start();
+        } else if !wanted && tap.is_on() {
+            tap.stop();
+            tap.clear();
+        }
     }
 
     pub fn start_recording(&mut self, path: &Path) -> Result<(), String> {
@@ -336,11 +371,13 @@ impl Fanout {
         {
             slot.request();
             rec.awaiting_snapshot = true;
-            if let Some(tap) = &self.frames {
-                tap.clear();
-                tap.start();
-            }
+            rec.tap_dropped_at_start = self
+                .frames
+                .as_ref()
+                .filter(|t| t.is_on())
+                .map_or(0, |t| t.dropped());
         }
+        self.update_tap();
         Ok(())
     }
 
@@ -353,21 +390,14 @@ impl Fanout {
     /// the tap could not keep go into its counts.
     pub fn take_recording(&mut self) -> Option<Recording> {
         let r = self.recording.take();
-        self.stop_frames(r.as_ref());
-        r
-    }
-
-    /// No more frames are kept; those the tap dropped are counted in `r`'s frames dropped.
-    fn stop_frames(&self, r: Option<&Recording>) {
-        if let Some(tap) = &self.frames
-            && tap.is_on()
+        if let (Some(r), Some(tap)) = (&r, &self.frames)
+            && r.takes_notes
         {
-            tap.stop();
-            tap.clear();
-            if let Some(r) = r {
-                r.dropped[2].fetch_add(tap.dropped(), Relaxed);
-            }
+            let lost = tap.dropped().saturating_sub(r.tap_dropped_at_start);
+            r.dropped[2].fetch_add(lost, Relaxed);
         }
+        self.update_tap();
+        r
     }
 
     /// Stop and flush the recording (waits up to `RECORDER_FINISH_TIMEOUT`); the number of rows written.
@@ -432,17 +462,23 @@ impl Fanout {
         }
     }
 
-    /// The frames the transports tapped, to the recording: those of its cycles, in one entry. The loop
-    /// offers a cycle's snapshot before that cycle's first frame, so a frame is judged only after the
-    /// slot was looked at again.
+    /// The frames the transports tapped, to every frame subscriber and to the recording: those of its
+    /// cycles, in one entry. The loop offers a cycle's snapshot before that cycle's first frame, so a frame
+    /// is judged only after the slot was looked at again.
     fn drain_frames(&mut self, slot: &SnapshotSlot) {
         let Some(tap) = self.frames.clone() else {
             return;
         };
         let mut kept = Vec::new();
+        let mut left = false;
         loop {
             self.take_snapshot(slot);
             let Some(f) = tap.pop() else { break };
+            self.frame_subscribers.retain(|s| {
+                let gone = matches!(s.try_send(f), Err(TrySendError::Disconnected(_)));
+                left |= gone;
+                !gone
+            });
             if let Some(r) = &self.recording
                 && !r.awaiting_snapshot
                 && f.cycle >= r.from_cycle
@@ -457,6 +493,9 @@ impl Fanout {
                 origin_ns: tap.origin_ns(),
                 frames: kept,
             });
+        }
+        if left {
+            self.update_tap();
         }
     }
 
@@ -624,6 +663,50 @@ mod tests {
         let cycles: Vec<u64> = frames.iter().map(|m| m.cycle).collect();
         assert_eq!(cycles, (4..10).collect::<Vec<_>>());
         std::fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn a_frame_subscriber_turns_the_tap_on_gets_every_frame_and_turns_it_off_by_leaving() {
+        use crate::io::can::CanFrame;
+        use crate::io::frame_tap::{Direction, Wire};
+        let tap = Arc::new(FrameTap::new(1024));
+        let mut f = Fanout::default();
+        f.set_frame_tap(tap.clone());
+        let slot = SnapshotSlot::default();
+        let q = ArrayQueue::new(64);
+        let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
+        let put = |k: u64| {
+            tap.set_cycle(k);
+            tap.put(k, None, 0, Direction::Tx, sync);
+        };
+        put(0);
+        assert!(!tap.is_on());
+        let a = f.subscribe_frames();
+        let b = f.subscribe_frames();
+        assert!(tap.is_on(), "a frame subscriber turns the tap on");
+        for k in 1..6 {
+            put(k);
+        }
+        f.drain_from(&q, &slot);
+        let cycles =
+            |rx: &Receiver<TappedFrame>| rx.try_iter().map(|x| x.cycle).collect::<Vec<_>>();
+        assert_eq!(
+            cycles(&a),
+            (1..6).collect::<Vec<_>>(),
+            "every frame, to each"
+        );
+        assert_eq!(cycles(&b), (1..6).collect::<Vec<_>>());
+        drop(a);
+        put(6);
+        f.drain_from(&q, &slot);
+        assert_eq!((f.frame_subscribers(), tap.is_on()), (1, true));
+        drop(b);
+        put(7);
+        f.drain_from(&q, &slot);
+        assert_eq!(f.frame_subscribers(), 0);
+        assert!(!tap.is_on(), "the last one leaving turns it off");
+        put(8);
+        assert_eq!(tap.pop(), None);
     }
 
     #[test]

@@ -38,7 +38,7 @@ fn sample(cycle: u64) -> Sample {
 fn reply(sh: &Shared, line: &str) -> Reply {
     match sh.handle_line(&mut sh.session(0), line) {
         Outcome::Reply(r) => *r,
-        Outcome::Subscribed { .. } => panic!("subscribed"),
+        Outcome::Subscribed { .. } | Outcome::FramesSubscribed { .. } => panic!("subscribed"),
     }
 }
 
