@@ -124,6 +124,18 @@ with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_siz
 EOF
 }
 
+# CPU time (clock ticks) of sead's recorder thread so far (its whole life: it starts with the recording).
+recorder_ticks() { # pid
+    local t
+    for t in /proc/"$1"/task/*; do
+        if [[ $(cat "$t/comm" 2>/dev/null) == sead-recorder ]]; then
+            awk '{ print $14 + $15 }' "$t/stat"
+            return
+        fi
+    done
+    echo 0
+}
+
 # The `sead.recording` counts of a finished MCAP recording.
 recording_counts() {
     python3 - "$1" <<'EOF'
@@ -136,7 +148,8 @@ n, first, last = (int(r.get(k, -1)) for k in ("telemetry_messages", "first_cycle
 axes = len({c.topic for c in make_reader(open(sys.argv[1], "rb")).get_summary().channels.values()
             if c.topic.endswith("/telemetry")})
 print(json.dumps({"recorded": n, "record_dropped": int(r.get("dropped_samples", -1)),
-                  "record_missing": (last - first + 1) * axes - n}))
+                  "record_missing": (last - first + 1) * axes - n,
+                  "frames": int(r.get("frames", 0)), "frames_dropped": int(r.get("dropped_frames", 0))}))
 EOF
 }
 
@@ -149,6 +162,8 @@ run() { # case
     local sead=$! bridge="" got="{}" rec='{}' zpeer="" zn=0
     pids+=("$sead")
     for _ in $(seq 100); do [[ -S $sock ]] && status >/dev/null 2>&1 && break; sleep 0.1; done
+    local t0
+    t0=$(date +%s.%N)
     [[ $1 == record ]] && ctl record "$dir/run.mcap" >/dev/null
     if [[ $1 != alone ]]; then
         "$bridge_bin" --config "$dir/bridge.toml" >"$dir/bridge.log" 2>&1 &
@@ -164,8 +179,12 @@ run() { # case
     local st
     st=$(status)
     if [[ $1 == record ]]; then
+        local ticks t1
+        ticks=$(recorder_ticks "$sead") t1=$(date +%s.%N)
         ctl record stop >/dev/null
-        rec=$(recording_counts "$dir/run.mcap")
+        rec=$(recording_counts "$dir/run.mcap" |
+            python3 -c 'import json, sys; d = json.load(sys.stdin); d["recorder_cpu_pct"] = round(100 * float(sys.argv[1]) / float(sys.argv[2]) / (float(sys.argv[3]) - float(sys.argv[4])), 1); print(json.dumps(d))' \
+                "$ticks" "$(getconf CLK_TCK)" "$t1" "$t0")
     fi
     [[ -n $bridge ]] && { kill "$bridge"; wait "$bridge" 2>/dev/null || true; }
     kill "$sead"; wait "$sead" 2>/dev/null || true
@@ -206,5 +225,8 @@ for case in ("alone", "bridge", "record"):
         o["recorded_messages"] = [r["recorded"] for r in rs]
         o["record_dropped"] = sum(r["record_dropped"] for r in rs)
         o["record_missing"] = sum(r["record_missing"] for r in rs)
+        o["recorded_frames"] = [r["frames"] for r in rs]
+        o["frames_dropped"] = sum(r["frames_dropped"] for r in rs)
+        o["recorder_cpu_pct"] = [r["recorder_cpu_pct"] for r in rs]
 print(json.dumps(out, indent=1))
 ' "$seconds"

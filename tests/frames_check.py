@@ -15,15 +15,7 @@ import sys
 import cantools
 from cantools.logreader import Parser
 
-
-def fail(what):
-    print(f"FAIL: {what}")
-    sys.exit(1)
-
-
-def check(ok, what):
-    if not ok:
-        fail(what)
+from mcap_check import check
 
 
 def main(log_path, dbc_path, node_id):

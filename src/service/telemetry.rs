@@ -615,25 +615,35 @@ mod tests {
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 
-    #[test]
-    fn an_mcap_recording_keeps_the_frames_of_its_cycles_and_turns_the_tap_off_when_it_ends() {
+    /// A fan-out with a frame tap, and the loop's side of it: cycle `k`'s SYNC onto the tap.
+    fn tapped_fanout() -> (Arc<FrameTap>, Fanout, impl Fn(u64)) {
         use crate::io::can::CanFrame;
         use crate::io::frame_tap::{Direction, Wire};
+        let tap = Arc::new(FrameTap::new(1024));
+        let mut f = Fanout::default();
+        f.set_frame_tap(tap.clone());
+        let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
+        let loop_side = tap.clone();
+        let put = move |k: u64| {
+            loop_side.set_cycle(k);
+            loop_side.put(k, None, 0, Direction::Tx, sync);
+        };
+        (tap, f, put)
+    }
+
+    #[test]
+    fn an_mcap_recording_keeps_the_frames_of_its_cycles_and_turns_the_tap_off_when_it_ends() {
         use crate::service::mcap_frames::{CanFrameMessage, can_frames_topic};
         let dir = std::env::temp_dir().join(format!("sead-fanout-frames-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         let path = dir.join("frames.mcap");
         let _ = std::fs::remove_file(&path);
-        let tap = Arc::new(FrameTap::new(1024));
-        let mut f = Fanout::default();
-        f.set_frame_tap(tap.clone());
+        let (tap, mut f, put) = tapped_fanout();
         let slot = SnapshotSlot::default();
         let q = ArrayQueue::new(64);
-        let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
         // The loop: cycle k's frames, then its sample.
         let cycle = |k: u64| {
-            tap.set_cycle(k);
-            tap.put(k, None, 0, Direction::Tx, sync);
+            put(k);
             q.push(sample(k)).expect("queue");
         };
         cycle(0);
@@ -667,18 +677,9 @@ mod tests {
 
     #[test]
     fn a_frame_subscriber_turns_the_tap_on_gets_every_frame_and_turns_it_off_by_leaving() {
-        use crate::io::can::CanFrame;
-        use crate::io::frame_tap::{Direction, Wire};
-        let tap = Arc::new(FrameTap::new(1024));
-        let mut f = Fanout::default();
-        f.set_frame_tap(tap.clone());
+        let (tap, mut f, put) = tapped_fanout();
         let slot = SnapshotSlot::default();
         let q = ArrayQueue::new(64);
-        let sync = Wire::Can(CanFrame::new(0x80, &[]).expect("sync"));
-        let put = |k: u64| {
-            tap.set_cycle(k);
-            tap.put(k, None, 0, Direction::Tx, sync);
-        };
         put(0);
         assert!(!tap.is_on());
         let a = f.subscribe_frames();
