@@ -378,6 +378,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     let faulted = wait_status(&run.sock, 5, |j| j["state"] == "fault");
     assert_eq!(faulted["state"], "fault", "{faulted}");
     assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
+    assert_eq!(faulted["fault"], "drive-not-operational", "{faulted}");
     std::thread::sleep(Duration::from_millis(300));
     let out = seactl(&run.sock, &["record", "stop"]);
     assert!(out.status.success(), "record stop: {out:?}");
@@ -749,9 +750,14 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
         assert_eq!(a["state"], "fault", "axis {k}: {faulted}");
         assert_eq!(a["command_nm"], 0.0, "axis {k}: {faulted}");
     }
-    // knee_l's own cause: a SubDevice out of OP is the drive's lifecycle fault (`drive-reboot`: reset
-    // after the recovery); the others stop as its peers in that cycle.
-    every_axis_stops_with(&csv, 2, "drive-reboot", "one SubDevice (knee_l) out of OP");
+    // knee_l's own cause: a SubDevice out of OP is `drive-not-operational` (reset after the recovery);
+    // the others stop as its peers in that cycle.
+    every_axis_stops_with(
+        &csv,
+        2,
+        "drive-not-operational",
+        "one SubDevice (knee_l) out of OP",
+    );
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 

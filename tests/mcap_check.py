@@ -203,7 +203,7 @@ def killed(path, config_path, min_samples):
         except McapError:
             summary = None
         check(summary is None, "a recording cut by SIGKILL has no summary")
-    tel, metadata, attachments = [], {}, []
+    tel, frames, metadata, attachments = [], [], {}, []
     channels = {}
     cut = None
     data = open(path, "rb").read()
@@ -213,6 +213,8 @@ def killed(path, config_path, min_samples):
                 channels[r.id] = r.topic
             elif isinstance(r, Message) and channels.get(r.channel_id) == TELEMETRY:
                 tel.append(json.loads(r.data))
+            elif isinstance(r, Message) and channels.get(r.channel_id) == FRAMES:
+                frames.append(json.loads(r.data))
             elif isinstance(r, Metadata):
                 metadata[r.name] = r.metadata
             elif isinstance(r, Attachment):
@@ -223,6 +225,10 @@ def killed(path, config_path, min_samples):
     check(len(tel) >= min_samples, f"{len(tel)} telemetry messages readable, want >= {min_samples}")
     check(set(channels.values()) == set(TOPICS) | REPLAY, "channels readable from the stream")
     sane_telemetry(tel, config_path)
+    # The raw frames of the readable cycles are readable too (those of the last readable cycles may be in
+    # the chunk that was cut).
+    check_frames([f for f in frames if f["cycle"] <= tel[-1]["cycle"] - 100],
+                 [m for m in tel if m["cycle"] <= tel[-1]["cycle"] - 100], config_path)
     check("sead.recording" not in metadata, "no closing counts: the recording never finished")
     check_config(metadata.get("sead.config", {}), attachments, config_path)
     # The non-seeking reader of the same package sees the same messages up to the cut.
@@ -234,7 +240,8 @@ def killed(path, config_path, min_samples):
     except (McapError, EOFError, ValueError):
         pass
     check(seen == len(tel), f"NonSeekingReader read {seen}, the stream {len(tel)}")
-    print(f"killed: {len(tel)} telemetry messages readable (cycles {tel[0]['cycle']}..{tel[-1]['cycle']}), "
+    print(f"killed: {len(tel)} telemetry messages and {len(frames)} CAN frames readable "
+          f"(cycles {tel[0]['cycle']}..{tel[-1]['cycle']}), "
           f"{len(data)} bytes, stream ended with {cut}")
 
 

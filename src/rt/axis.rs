@@ -81,7 +81,8 @@ impl Deflection {
 /// The supervisor's name for a drive fault that has one beyond `drive-fault`.
 fn named_drive_fault(f: ActuatorFault) -> Option<Fault> {
     Some(match f {
-        ActuatorFault::Rebooted | ActuatorFault::LeftOperation => Fault::DriveReboot,
+        ActuatorFault::Rebooted => Fault::DriveReboot,
+        ActuatorFault::LeftOperation => Fault::DriveNotOperational,
         ActuatorFault::LeftEnabled {
             quick_stop: true, ..
         } => Fault::DriveQuickStop,
@@ -593,5 +594,32 @@ impl AxisLoop {
             Ok(u) => (r, u.clamp(-self.torque_limit_nm, self.torque_limit_nm)),
             Err(_) => (r, f64::NAN),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_drive_that_left_its_operational_state_is_not_a_reboot() {
+        let name = |f| named_drive_fault(f).map(Fault::name);
+        assert_eq!(name(ActuatorFault::Rebooted), Some("drive-reboot"));
+        assert_eq!(
+            name(ActuatorFault::LeftOperation),
+            Some("drive-not-operational")
+        );
+        let left = |voltage_enabled, quick_stop| ActuatorFault::LeftEnabled {
+            voltage_enabled,
+            quick_stop,
+        };
+        assert_eq!(name(left(true, true)), Some("drive-quick-stop"));
+        assert_eq!(name(left(false, false)), Some("drive-sto"));
+        assert_eq!(name(left(true, false)), Some("drive-left-operation"));
+        assert_eq!(
+            name(ActuatorFault::Drive { code: 0x2310 }),
+            None,
+            "drive-fault"
+        );
     }
 }

@@ -37,6 +37,10 @@ pub enum Fault {
     DriveStatusUndefined,
     /// The drive's cyclic feedback (TPDO1) stopped for the configured number of cycles.
     DriveFeedbackMissing,
+    /// The drive left its operational communication state without a reboot (CANopen: an NMT state other
+    /// than operational; EtherCAT: its AL state out of OP): it no longer applies cyclic commands; `reset`
+    /// brings it back (CANopen: the whole start-up; EtherCAT: the segment back in OP first).
+    DriveNotOperational,
     /// The sensor board restarted (its counter began again); its encoder zero is gone until `reset`.
     SensorReboot,
     /// More sensor samples lost (by the board's counter) within the window than allowed.
@@ -48,7 +52,7 @@ pub enum Fault {
 
 impl Fault {
     /// Every fault, in a fixed order (the status block stores a fault as its index here).
-    pub const ALL: [Fault; 22] = [
+    pub const ALL: [Fault; 23] = [
         Fault::SensorStale,
         Fault::SensorStuck,
         Fault::SensorOutOfRange,
@@ -71,6 +75,8 @@ impl Fault {
         Fault::SensorReboot,
         Fault::SensorFramesLost,
         Fault::PeerFault,
+        // Last: each fault's position here is its code in the status block.
+        Fault::DriveNotOperational,
     ];
 
     /// Stable name for telemetry, the socket and recordings.
@@ -98,6 +104,7 @@ impl Fault {
             Fault::SensorReboot => "sensor-reboot",
             Fault::SensorFramesLost => "sensor-frames-lost",
             Fault::PeerFault => "peer-fault",
+            Fault::DriveNotOperational => "drive-not-operational",
         }
     }
 }

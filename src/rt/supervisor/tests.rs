@@ -303,6 +303,7 @@ fn joint_beyond_its_range_or_too_fast_trips_and_resets_only_back_inside() {
 fn named_drive_faults_and_a_sensor_restart_trip_under_their_own_names() {
     for cause in [
         Fault::DriveReboot,
+        Fault::DriveNotOperational,
         Fault::DriveQuickStop,
         Fault::DriveSto,
         Fault::DriveLeftOperation,
