@@ -8,6 +8,8 @@
 //!
 //! `sea-sim replay` reproduces every cycle of every axis.
 
+mod replay_support;
+
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
@@ -307,23 +309,8 @@ fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
     let rec = sead::service::replay::read_recording(&bytes).expect("recording");
     assert_eq!(compared as usize, rec.cycles.len(), "{report}");
     assert!(rec.snapshot.cycle > 1500, "{}", rec.snapshot.cycle);
-    let kinds: Vec<String> = rec
-        .applied
-        .values()
-        .map(|a| format!("{:?}", a.envelope.command))
-        .collect();
-    for want in ["Retune", "Mode", "Reset", "Enable"] {
-        assert!(
-            kinds.iter().any(|k| k.starts_with(want)),
-            "{want} in {kinds:?}"
-        );
-    }
-    let states: Vec<_> = rec
-        .cycles
-        .values()
-        .filter_map(|c| c[0])
-        .map(|r| r.state)
-        .collect();
+    replay_support::assert_applied(&rec, &["Retune", "Mode", "Reset", "Enable"]);
+    let states = replay_support::axis0_states(&rec);
     let stale = states
         .iter()
         .filter(|s| s.fault().map(|f| f.name()) == Some("sensor-stale"))

@@ -5,6 +5,8 @@
 //! recorded command bit for bit; a recording with one corrupted input, and a replay with other gains,
 //! do not.
 
+mod replay_support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -229,23 +231,8 @@ fn a_recording_started_mid_run_replays_every_command_exactly() {
     assert!(rec.snapshot.cycle > 1200, "{}", rec.snapshot.cycle);
     let first = *rec.cycles.keys().next().expect("cycles");
     assert_eq!(first, rec.snapshot.cycle);
-    let kinds: Vec<String> = rec
-        .applied
-        .values()
-        .map(|a| format!("{:?}", a.envelope.command))
-        .collect();
-    for want in ["Retune", "Mode", "Reset", "Enable"] {
-        assert!(
-            kinds.iter().any(|k| k.starts_with(want)),
-            "{want} in {kinds:?}"
-        );
-    }
-    let states: Vec<_> = rec
-        .cycles
-        .values()
-        .filter_map(|c| c[0])
-        .map(|r| r.state)
-        .collect();
+    replay_support::assert_applied(&rec, &["Retune", "Mode", "Reset", "Enable"]);
+    let states = replay_support::axis0_states(&rec);
     assert!(states.iter().any(|s| s.fault().is_some()), "a fault");
     assert_eq!(
         states.last().map(|s| s.name()),
