@@ -3,10 +3,12 @@
 # socket), two `sead-bridge`s on it — one with allow_set at full rate (decimation 1), one read-only at
 # decimation 10 — and a Foxglove WebSocket client that is not the foxglove crate (bridge/tests/live_view.py,
 # Python `websockets`, installed here when missing): telemetry ≥ 90 % of 1000/decimation messages in every
-# second for 5 s, parameters shown from sead's status (mode and gains) and set through the socket, an
-# out-of-range gain refused with sead's error, nothing settable without allow_set (checked while the other
-# bridge is stopped by SIGSTOP: the loop's telemetry queue drops nothing); then sead restarts and the
-# read-only bridge, reconnecting by itself, streams again. Called by scripts/test.sh.
+# second for 5 s, raw frames only while a client is subscribed to /sead/can0/frames (the bridge's own
+# frames connection to sead comes and goes with the subscription: sead's `clients`), parameters shown
+# from sead's status (mode and gains) and set through the socket, an out-of-range gain refused with
+# sead's error, nothing settable without allow_set (checked while the other bridge is stopped by
+# SIGSTOP: the loop's telemetry queue drops nothing); then sead restarts and the read-only bridge,
+# reconnecting by itself, streams again. Called by scripts/test.sh.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -117,8 +119,8 @@ pids+=($!)
 wait_for "sead-bridge (allow_set) on $port_set" 20 port_open "$port_set"
 wait_for "sead-bridge (read-only) on $port_ro" 20 port_open "$port_ro"
 
-log "allow_set, decimation 1 (full rate)"
-python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_set" --socket "$sock" --decimation 1 --allow-set
+log "allow_set, decimation 1 (full rate), raw frames when asked"
+python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_set" --socket "$sock" --decimation 1 --allow-set --frames
 log "read-only, decimation 10, while the full-rate bridge is stopped (SIGSTOP): sead drops that one's samples only"
 dropped_before=$(sead_field telemetry_dropped)
 kill -STOP "$bridge_set_pid"

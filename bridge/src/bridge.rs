@@ -41,11 +41,7 @@ pub fn run(settings: &Settings, faces: Vec<Arc<dyn Face>>) -> std::io::Result<In
 }
 
 fn emit(faces: &[Arc<dyn Face>], event: &Event) {
-    match event.level {
-        Level::Error => tracing::error!("{}", event.message),
-        Level::Warning => tracing::warn!("{}", event.message),
-        Level::Info => tracing::info!("{}", event.message),
-    }
+    event.trace();
     for f in faces {
         f.event(event);
     }

@@ -27,6 +27,15 @@ impl Event {
             message: message.into(),
         }
     }
+
+    /// The event in the bridge's own log.
+    pub fn trace(&self) {
+        match self.level {
+            Level::Error => tracing::error!("{}", self.message),
+            Level::Warning => tracing::warn!("{}", self.message),
+            Level::Info => tracing::info!("{}", self.message),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -1,23 +1,29 @@
 //! Not real-time. The Foxglove face: the `foxglove` crate's WebSocket server (the v1 protocol, which the
 //! crate negotiates as `foxglove.sdk.v1`) with one JSON telemetry channel per axis (`/sead/axis<N>/telemetry`, made
-//! when the axis first appears), `/sead/status` and `/sead/bridge` at the status interval, and
-//! `/sead/events` as `foxglove.Log`. Parameters `mode` and `gains.*` are shown; set only with
-//! `allow_set`, through the [`Relay`] (sead validates; its refusal is shown to the client as an error).
+//! when the axis first appears), `/sead/status` and `/sead/bridge` at the status interval,
+//! `/sead/events` as `foxglove.Log`, and sead's raw frames when asked (`/sead/can<N>/frames`,
+//! `/sead/ethercat/process_data`: while a client is subscribed to one, [`FrameFeed`] streams them from
+//! sead). Parameters `mode` and `gains.*` are shown; set only with `allow_set`, through the [`Relay`]
+//! (sead validates; its refusal is shown to the client as an error).
 
 use std::collections::HashMap;
+use std::path::Path;
 use std::sync::mpsc::{Sender, channel};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::thread;
 
 use foxglove::messages::{Log, Timestamp, log};
 use foxglove::websocket::{
-    AnyClient, Capability, Parameter, ParameterHandler, SetParametersResponder,
+    AnyClient, Capability, ChannelView, Client, Parameter, ParameterHandler, ServerListener,
+    SetParametersResponder,
 };
 use foxglove::{Channel, ChannelBuilder, Context, RawChannel, Schema, WebSocketServerHandle};
 
 use crate::config::FoxgloveSettings;
 use crate::events::{Event, Level};
 use crate::face::{BridgeStatus, Face, Status};
+use crate::frame_feed::FrameFeed;
+use crate::frames::{self, FrameLine};
 use crate::params::{self, Known, ParamRequest};
 use crate::relay::Relay;
 use crate::wire::Telemetry;
@@ -74,8 +80,11 @@ pub enum FaceError {
         topic: String,
         source: foxglove::FoxgloveError,
     },
-    #[error("cannot start the relay thread: {0}")]
-    Thread(std::io::Error),
+    #[error("cannot start the {name} thread: {source}")]
+    Thread {
+        name: &'static str,
+        source: std::io::Error,
+    },
 }
 
 pub fn telemetry_topic(axis: usize) -> String {
@@ -174,20 +183,94 @@ impl ParameterHandler for Parameters {
     }
 }
 
+/// The server's subscription callbacks, for the frame channels: they tell the feed who wants frames.
+struct FrameListener {
+    feed: Arc<FrameFeed>,
+}
+
+impl ServerListener for FrameListener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if frames::is_frame_topic(channel.topic()) {
+            self.feed
+                .subscribed(client.id().into(), channel.id().into());
+        }
+    }
+
+    fn on_unsubscribe(&self, client: Client, channel: ChannelView) {
+        if frames::is_frame_topic(channel.topic()) {
+            self.feed
+                .unsubscribed(client.id().into(), channel.id().into());
+        }
+    }
+}
+
+/// Where the feed thread puts the frames: a channel per CAN bus (bus 0's advertised at start-up, the
+/// others when their first frame comes) and the process-data one.
+struct FrameChannels {
+    ctx: Arc<Context>,
+    can: Vec<Arc<RawChannel>>,
+    process_data: Arc<RawChannel>,
+}
+
+impl FrameChannels {
+    fn can_channel(ctx: &Arc<Context>, bus: u8) -> Result<Arc<RawChannel>, FaceError> {
+        json_channel(
+            ctx,
+            &frames::can_frames_topic(bus),
+            frames::CAN_FRAME_SCHEMA_NAME,
+            frames::CAN_FRAME_SCHEMA,
+        )
+    }
+
+    fn new(ctx: &Arc<Context>) -> Result<Self, FaceError> {
+        Ok(Self {
+            ctx: ctx.clone(),
+            can: vec![Self::can_channel(ctx, 0)?],
+            process_data: json_channel(
+                ctx,
+                frames::PROCESS_DATA_TOPIC,
+                frames::PROCESS_DATA_SCHEMA_NAME,
+                frames::PROCESS_DATA_SCHEMA,
+            )?,
+        })
+    }
+
+    fn publish(&mut self, line: FrameLine<'_>) {
+        let channel = match line {
+            FrameLine::ProcessData { .. } => &self.process_data,
+            FrameLine::Can { bus, .. } => {
+                while self.can.len() <= usize::from(bus) {
+                    match Self::can_channel(&self.ctx, self.can.len() as u8) {
+                        Ok(c) => self.can.push(c),
+                        Err(e) => {
+                            tracing::error!("{e}");
+                            return;
+                        }
+                    }
+                }
+                &self.can[usize::from(bus)]
+            }
+        };
+        channel.log(line.message().as_bytes());
+    }
+}
+
 pub struct FoxgloveFace {
     decimation: u32,
     ctx: Arc<Context>,
     axes: Mutex<Vec<Arc<RawChannel>>>,
     status: Arc<RawChannel>,
     bridge: Arc<RawChannel>,
-    events: Channel<Log>,
+    events: Arc<Channel<Log>>,
     params: Arc<Parameters>,
 }
 
 impl FoxgloveFace {
-    /// Start the server on `settings.listen`; with `allow_set`, `relay` carries the sets to sead.
+    /// Start the server on `settings.listen`; with `allow_set`, `relay` carries the sets to sead; frames
+    /// come from sead's `socket` when asked.
     pub fn start(
         settings: &FoxgloveSettings,
+        socket: &Path,
         relay: Option<Arc<Relay>>,
     ) -> Result<Self, FaceError> {
         let ctx = Context::new();
@@ -205,7 +288,10 @@ impl FoxgloveFace {
                             }
                         }
                     })
-                    .map_err(FaceError::Thread)?;
+                    .map_err(|source| FaceError::Thread {
+                        name: "bridge-relay",
+                        source,
+                    })?;
                 Some((Mutex::new(tx), params_slot))
             }
             _ => None,
@@ -224,21 +310,47 @@ impl FoxgloveFace {
         }
         let status = json_channel(&ctx, "/sead/status", "sead.Status", STATUS_SCHEMA)?;
         let bridge = json_channel(&ctx, "/sead/bridge", "sead.BridgeStatus", BRIDGE_SCHEMA)?;
-        let events = ChannelBuilder::new("/sead/events")
-            .context(&ctx)
-            .build::<Log>();
+        let events = Arc::new(
+            ChannelBuilder::new("/sead/events")
+                .context(&ctx)
+                .build::<Log>(),
+        );
         let axis0 = json_channel(
             &ctx,
             &telemetry_topic(0),
             "sead.Telemetry",
             TELEMETRY_SCHEMA,
         )?;
+        // Advertised before any frame: frames flow only once a client subscribes to one of them.
+        let mut frame_channels = FrameChannels::new(&ctx)?;
+        let feed = Arc::new(FrameFeed::default());
+        {
+            let (feed, events, socket) = (feed.clone(), events.clone(), socket.to_path_buf());
+            thread::Builder::new()
+                .name("bridge-frames".into())
+                .spawn(move || {
+                    feed.run(
+                        &socket,
+                        |line| frame_channels.publish(line),
+                        |event| {
+                            // The feed's events are this face's alone (the zenoh face has no frames).
+                            event.trace();
+                            log_event(&events, event);
+                        },
+                    )
+                })
+                .map_err(|source| FaceError::Thread {
+                    name: "bridge-frames",
+                    source,
+                })?;
+        }
         let server = ctx
             .websocket_server()
             .name("sead-bridge")
             .bind(settings.listen.ip().to_string(), settings.listen.port())
             .capabilities([Capability::Parameters])
             .parameter_handler(params.clone())
+            .listener(Arc::new(FrameListener { feed }))
             .server_info(HashMap::from([(
                 "allow_set".to_string(),
                 settings.allow_set.to_string(),
@@ -333,23 +445,28 @@ impl Face for FoxgloveFace {
     }
 
     fn event(&self, event: &Event) {
-        let level = match event.level {
-            Level::Info => log::Level::Info,
-            Level::Warning => log::Level::Warning,
-            Level::Error => log::Level::Error,
-        };
-        self.events.log(&Log {
-            timestamp: Some(Timestamp::now()),
-            level: level as i32,
-            message: event.message.clone(),
-            name: match event.axis {
-                Some(a) => format!("sead/axis{a}"),
-                None => "sead-bridge".into(),
-            },
-            file: String::new(),
-            line: 0,
-        });
+        log_event(&self.events, event);
     }
+}
+
+/// An event as a `foxglove.Log` on `/sead/events`.
+fn log_event(events: &Channel<Log>, event: &Event) {
+    let level = match event.level {
+        Level::Info => log::Level::Info,
+        Level::Warning => log::Level::Warning,
+        Level::Error => log::Level::Error,
+    };
+    events.log(&Log {
+        timestamp: Some(Timestamp::now()),
+        level: level as i32,
+        message: event.message.clone(),
+        name: match event.axis {
+            Some(a) => format!("sead/axis{a}"),
+            None => "sead-bridge".into(),
+        },
+        file: String::new(),
+        line: 0,
+    });
 }
 
 #[cfg(test)]

@@ -7,7 +7,8 @@
 //! - `wire` — sead's socket format, as far as the bridge speaks it; `sead_client` — the socket's client;
 //!   `relay` — the faces' one way to command sead
 //! - `bridge` — subscription + status poll, reconnect with `backoff`; `gaps`, `events` — pure counters
-//! - `face`, `foxglove_face`, `params` — the faces and the parameters they show
+//! - `face`, `foxglove_face`, `params` — the faces and the parameters they show; `frames` (pure: topics,
+//!   schemas, lines, who wants them) and `frame_feed` (the frames connection, open while asked)
 //! - `zenoh_face` (feature `zenoh`), `ros_msgs` (its CDR messages), `commander` (one network commander
 //!   at a time, under sead's lease)
 
@@ -18,6 +19,8 @@ pub mod config;
 pub mod events;
 pub mod face;
 pub mod foxglove_face;
+pub mod frame_feed;
+pub mod frames;
 pub mod gaps;
 pub mod params;
 pub mod relay;

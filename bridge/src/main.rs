@@ -50,7 +50,8 @@ fn main() -> anyhow::Result<()> {
     let relay = fox
         .allow_set
         .then(|| Arc::new(Relay::new(settings.socket.clone())));
-    let face = FoxgloveFace::start(fox, relay).context("starting the Foxglove WebSocket server")?;
+    let face = FoxgloveFace::start(fox, &settings.socket, relay)
+        .context("starting the Foxglove WebSocket server")?;
     tracing::info!(
         "Foxglove WebSocket on ws://{} (decimation {}, allow_set = {}); sead at {}",
         fox.listen,

@@ -80,6 +80,19 @@ impl SeadClient {
         Ok(TelemetryStream { client: self })
     }
 
+    /// Turn this connection into a stream of sead's raw frames (`subscribe-frames`): one line per frame
+    /// the loop sends or receives, while it stays open.
+    pub fn subscribe_frames(mut self) -> Result<FrameStream, ClientError> {
+        let reply = self.request(&Request::SubscribeFrames {})?;
+        if !reply.ok {
+            return Err(ClientError::Refused(reply.error.unwrap_or_default()));
+        }
+        self.reader
+            .get_ref()
+            .set_read_timeout(Some(TELEMETRY_TIMEOUT))?;
+        Ok(FrameStream { client: self })
+    }
+
     /// Nothing unasked is waiting: sead has not hung up (EOF) or said goodbye (its idle message). A
     /// connection that fails this is dropped, so reading a byte of it to see costs nothing.
     pub fn is_open(&self) -> bool {
@@ -117,5 +130,23 @@ impl TelemetryStream {
                 line: text.to_string(),
             }),
         }
+    }
+}
+
+/// The frame lines of a `subscribe-frames` connection.
+pub struct FrameStream {
+    client: SeadClient,
+}
+
+impl FrameStream {
+    /// The next frame line as sead wrote it.
+    pub fn next_line(&mut self) -> Result<&str, ClientError> {
+        self.client.read_line()
+    }
+
+    /// A handle on the same socket: its `shutdown` ends this stream from another thread (a blocked
+    /// `next_line` returns `Closed`) without waiting for it.
+    pub fn closer(&self) -> std::io::Result<UnixStream> {
+        self.client.writer.try_clone()
     }
 }

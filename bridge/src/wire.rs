@@ -20,6 +20,8 @@ pub enum Request {
     Subscribe {
         decimation: u32,
     },
+    /// Every raw frame from now on, one line each (`crate::frames::FrameLine`).
+    SubscribeFrames {},
     Mode {
         mode: String,
         /// `impedance` only (sead's default when absent).
@@ -163,6 +165,7 @@ mod tests {
                 Request::Subscribe { decimation: 10 },
                 r#"{"cmd":"subscribe","decimation":10}"#,
             ),
+            (Request::SubscribeFrames {}, r#"{"cmd":"subscribe-frames"}"#),
             (
                 Request::Mode {
                     mode: "zero-force".into(),

@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """sead-bridge seen by a Foxglove WebSocket client that is not the foxglove crate: Python `websockets`
 speaking the Foxglove WebSocket protocol v1 (serverInfo, advertise → subscribe → binary messageData,
-getParameters / setParameters, status). The client offers both names of that protocol,
+getParameters / setParameters, status; with --frames the raw frames, which flow only while subscribed).
+The client offers both names of that protocol,
 `foxglove.websocket.v1` (ws-protocol's) and `foxglove.sdk.v1` (the same messages under the name the foxglove
 crate ≥ 0.x negotiates); the server picks the latter. sead's own state is read straight from its socket.
 
-    live_view.py --url ws://127.0.0.1:PORT --socket /path/sead.sock --decimation N [--allow-set | --read-only]
+    live_view.py --url ws://127.0.0.1:PORT --socket /path/sead.sock --decimation N [--allow-set | --read-only] [--frames]
 
 Run by scripts/bridge-tests.sh against a running sead (embedded simulator) and sead-bridge. Prints one
 line per check and a closing `test result:` line; exits 1 when a check fails.
@@ -108,6 +109,9 @@ class Client:
         self.subs[topic] = sub
         return sub
 
+    def unsubscribe(self, topic):
+        self.ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [self.subs.pop(topic)]}))
+
     def set_parameters(self, req_id, params):
         self.ws.send(json.dumps({"op": "setParameters", "id": req_id, "parameters": params}))
         self.wait(lambda: req_id in self.replies)
@@ -156,6 +160,64 @@ def telemetry_rate(c, decimation, seconds=5.0):
     return len(got), lost
 
 
+def poll(cond, seconds):
+    """`cond()` true within `seconds` (polled; a bound for a stalled machine, not a timing claim)."""
+    end = time.monotonic() + seconds
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+CAN0_FRAMES = "/sead/can0/frames"
+PROCESS_DATA = "/sead/ethercat/process_data"
+SYNC_ID = 0x80
+SENSOR_ID = 0x120
+
+
+def frames_when_asked(c, path, seconds=1.0):
+    """Raw frames only while subscribed: the bridge opens its own `subscribe-frames` connection to sead
+    on the subscription (sead's `clients` goes up by one) and closes it on the unsubscription."""
+    check("frame channels advertised before any frame: /sead/can0/frames (sead.CanFrame), "
+          "/sead/ethercat/process_data (sead.ProcessData), JSON",
+          CAN0_FRAMES in c.channels and PROCESS_DATA in c.channels
+          and c.channels[CAN0_FRAMES]["schemaName"] == "sead.CanFrame"
+          and c.channels[PROCESS_DATA]["schemaName"] == "sead.ProcessData"
+          and {c.channels[t]["encoding"] for t in (CAN0_FRAMES, PROCESS_DATA)} == {"json"},
+          f"{sorted(t for t in c.channels if 'frames' in t or 'process' in t)}")
+    before = sead_status(path)["clients"]
+    sub = c.subscribe(CAN0_FRAMES)
+    first = c.wait(lambda: len(c.messages.get(sub, [])) > 0, 10)
+    opened = poll(lambda: sead_status(path)["clients"] == before + 1, 10)
+    check("a subscription to /sead/can0/frames: frames arrive, and the bridge holds one more connection to sead",
+          first and opened, f"clients {before} → {sead_status(path)['clients']}")
+    c.messages[sub] = []
+    c.pump(seconds)
+    msgs = [json.loads(p) for _, p in c.messages.get(sub, [])]
+    cycles = {m["cycle"] for m in msgs}
+    syncs = [m for m in msgs if m["id"] == SYNC_ID and m["dir"] == "tx"]
+    sensor = [m for m in msgs if m["id"] == SENSOR_ID and m["dir"] == "rx"]
+    schema = set(json.loads(c.channels[CAN0_FRAMES]["schema"])["properties"])
+    fields = {frozenset(m) for m in msgs}
+    check("frame messages are sead's CAN frame messages: the schema names exactly their fields, bus 0",
+          msgs and fields == {frozenset(schema)} and all(m["bus"] == 0 for m in msgs),
+          f"{len(msgs)} frames, schema {sorted(schema)}, fields {[sorted(f) for f in fields]}")
+    per_cycle = len(msgs) / max(1, len(cycles))
+    check(f"frames for {seconds:.0f} s: SYNCs (id {SYNC_ID}, tx) and the sensor board's 0x120 (rx), "
+          "each with its cycle, ≥ 3 per cycle on average",
+          syncs and sensor and all(isinstance(m["cycle"], int) for m in msgs) and per_cycle >= 3,
+          f"{len(msgs)} frames in {len(cycles)} cycles ({per_cycle:.2f} per cycle), {len(syncs)} SYNCs, "
+          f"{len(sensor)} sensor frames")
+    c.unsubscribe(CAN0_FRAMES)
+    closed = poll(lambda: sead_status(path)["clients"] == before, 10)
+    c.pump(0.3)
+    c.messages[sub] = []
+    c.pump(0.5)
+    check("unsubscribed: the bridge's frames connection to sead is gone and no frame arrives",
+          closed and not c.messages.get(sub), f"clients back to {sead_status(path)['clients']} (before {before})")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--url", required=True)
@@ -164,6 +226,7 @@ def main():
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--allow-set", action="store_true")
     mode.add_argument("--read-only", action="store_true")
+    ap.add_argument("--frames", action="store_true", help="also check the raw frames, when asked")
     args = ap.parse_args()
 
     with connect(args.url, subprotocols=OFFERED, max_size=None, open_timeout=5) as ws:
@@ -183,6 +246,8 @@ def run(c, args):
     events_sub = c.subscribe("/sead/events")
 
     telemetry_rate(c, args.decimation)
+    if args.frames:
+        frames_when_asked(c, args.socket)
     statuses = [json.loads(p) for _, p in c.messages.get(status_sub, [])]
     status_schema = set(json.loads(c.channels["/sead/status"]["schema"])["properties"])
     direct = set(sead_status(args.socket))
