@@ -10,6 +10,7 @@ float64 force_n                 # measured spring force (N)
 float64 cmd_nm                  # motor torque command (Nm)
 float64 d_hat                   # disturbance estimate
 float64 alpha_hat               # control-gain estimate
+float64 force_rate_hat          # the running law's force-rate estimate F_hat' (N/s)
 string state                    # disabled | enabled | fault
 string fault                    # the fault's name; empty when none
 string mode                     # tracking | zero-force | impedance

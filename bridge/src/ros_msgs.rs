@@ -139,6 +139,8 @@ pub struct AxisTelemetry {
     pub cmd_nm: f64,
     pub d_hat: f64,
     pub alpha_hat: f64,
+    /// F̂' (N/s).
+    pub force_rate_hat: f64,
     pub state: String,
     pub fault: String,
     pub mode: String,
@@ -275,8 +277,8 @@ mod tests {
         ) {
             let msg = AxisTelemetry {
                 stamp: Time { sec, nanosec }, axis, axis_index: index, cycle, t_s: x[0], ref_n: x[1],
-                force_n: x[2], cmd_nm: x[3], d_hat: x[4], alpha_hat: x[5], state, fault, mode,
-                wake_latency_us: x[6], compute_us: x[7],
+                force_n: x[2], cmd_nm: x[3], d_hat: x[4], alpha_hat: x[5], force_rate_hat: x[6], state,
+                fault, mode, wake_latency_us: x[7], compute_us: x[8],
             };
             let bytes = encode(&msg);
             prop_assert_eq!(&bytes[..4], &ENCAPSULATION_LE);

@@ -578,6 +578,7 @@ impl Face for ZenohFace {
             cmd_nm: v.cmd_nm,
             d_hat: v.d_hat,
             alpha_hat: v.alpha_hat,
+            force_rate_hat: v.force_rate_hat,
             state: sample.state.clone(),
             fault: sample.fault.clone().unwrap_or_default(),
             mode: sample.mode.clone(),

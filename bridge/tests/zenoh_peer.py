@@ -4,13 +4,14 @@ zenoh face publishes, decoded by an independent CDR implementation (rosbags, wit
 registered in its type system), and what it accepts (setpoints under sead's lease, one commander at a
 time). Subcommands:
 
-  check      telemetry rate and cycle gaps, joint_states, events, the status queryable, setpoint → reference,
+  check      telemetry rate and cycle gaps, the estimates (F̂' included) against sead's lines, joint_states, events, the status queryable, setpoint → reference,
              setpoint → telemetry round trip (p50/p99), a commander's SIGSTOP, a second commander
   commander  declare a commander token and stream one setpoint (used by `check` as a child process)
 """
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -77,6 +78,21 @@ def sead(sock_path, req):
 
 def sead_status(sock_path):
     return sead(sock_path, {"cmd": "status"})["status"]
+
+
+def sead_lines(sock_path, count):
+    """`count` telemetry lines (every cycle) straight from sead's socket (the bridge is not involved), by
+    cycle."""
+    s = socket.socket(socket.AF_UNIX)
+    s.settimeout(5)
+    s.connect(sock_path)
+    s.sendall(json.dumps({"cmd": "subscribe", "decimation": 1}).encode() + b"\n")
+    f = s.makefile("rb")
+    if not json.loads(f.readline()).get("ok"):
+        fail("sead refused a direct subscription")
+    lines = [json.loads(f.readline()) for _ in range(count)]
+    s.close()
+    return {m["cycle"]: m for m in lines}
 
 
 class Commander:
@@ -184,6 +200,24 @@ def check_main(args):
         fail(f"telemetry fields: {m}")
     print("test result: ok. 1 passed; 0 failed; (zenoh_peer.py: telemetry at the configured rate, "
           "no cycle gaps, decoded by rosbags)")
+
+    # The estimates of the same cycles as sead wrote them: d_hat, alpha_hat and F̂' (force_rate_hat), each
+    # in its own field, equal to 1e-12 relative (serde_json's default float parsing may be 1 ulp off). The
+    # zenoh subscriber goes on meanwhile: the samples it gets in these 0.5 s are among sead's lines.
+    direct = sead_lines(sock, 500)
+    with lock:
+        ours = {m.cycle: m for _, m in telemetry if m.cycle in direct}
+    fields = ("d_hat", "alpha_hat", "force_rate_hat")
+    wrong = [(c, f, getattr(m, f), direct[c][f]) for c, m in ours.items() for f in fields
+             if not math.isclose(getattr(m, f), direct[c][f], rel_tol=1e-12, abs_tol=1e-12)]
+    moving = any(direct[c]["force_rate_hat"] != 0 for c in ours)
+    say(f"estimates: {len(ours)} cycles both from zenoh and from sead's socket; force_rate_hat e.g. "
+        f"{[round(m.force_rate_hat, 3) for m in list(ours.values())[:3]]}")
+    if not ours or wrong or not moving:
+        fail(f"estimates differ from sead's lines ({len(ours)} common cycles, F̂' nonzero: {moving}): "
+             f"{wrong[:5]}")
+    print("test result: ok. 1 passed; 0 failed; (zenoh_peer.py: d_hat, alpha_hat, force_rate_hat as sead "
+          "wrote them)")
 
     with lock:
         js = list(joint_states)
