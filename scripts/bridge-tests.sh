@@ -8,7 +8,8 @@
 # from sead's status (mode and gains) and set through the socket, an out-of-range gain refused with
 # sead's error, nothing settable without allow_set (checked while the other bridge is stopped by
 # SIGSTOP: the loop's telemetry queue drops nothing); then sead restarts and the read-only bridge,
-# reconnecting by itself, streams again. Called by scripts/test.sh.
+# reconnecting by itself, streams again; and Foxglove's own client library (@foxglove/ws-protocol on
+# Node, bridge/tests/ws_protocol_client.mjs) reads the read-only bridge. Called by scripts/test.sh.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -149,3 +150,20 @@ if [[ $subscribed -lt 2 ]]; then
 fi
 log "the read-only bridge subscribed $subscribed times (reconnected after the restart)"
 echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: reconnect after a sead restart)"
+
+# Foxglove's own client library, as Foxglove's tooling and Lichtblick build on it: @foxglove/ws-protocol's
+# FoxgloveClient on Node's `ws` (from the npm registry, installed into the temp dir; Node from Debian's
+# packages when missing).
+if ! command -v npm >/dev/null; then
+    log "installing Node.js and npm (Debian packages) for Foxglove's client library"
+    apt-get update -qq && apt-get install -y -qq nodejs npm >/dev/null ||
+        { log "cannot install Node.js: the ws-protocol client check cannot run"; exit 1; }
+fi
+log "@foxglove/ws-protocol's FoxgloveClient on the read-only bridge"
+mkdir -p "$dir/ws-protocol"
+npm install --silent --no-audit --no-fund --prefix "$dir/ws-protocol" @foxglove/ws-protocol@0.8.0 ws@8 >/dev/null ||
+    { log "cannot install @foxglove/ws-protocol from npm"; exit 1; }
+# An ES module resolves its imports from where it lies: run a copy beside the packages.
+cp bridge/tests/ws_protocol_client.mjs "$dir/ws-protocol/"
+node "$dir/ws-protocol/ws_protocol_client.mjs" "ws://127.0.0.1:$port_ro" 10 3
+echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: Foxglove's ws-protocol client)"

@@ -7,7 +7,8 @@
 // status, bridge status, events) with their schemas; telemetry on /sead/axis0/telemetry at >= 90 % of
 // 1000 / DECIMATION per second for SECONDS, each message a JSON object with the schema's fields (F̂'
 // included) and cycles that grow; the parameters mode and gains.* read back; a set refused without
-// allow_set (an error status, the values unchanged). Prints one line of figures; exits 1 naming the first
+// allow_set (an error status, the values unchanged); the raw frames on /sead/can0/frames once subscribed
+// (one SYNC per cycle). Prints one line of figures; exits 1 naming the first
 // failed check.
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
@@ -50,9 +51,13 @@ client.on("advertise", (list) => {
     setTimeout(finish, seconds * 1000);
   }
 });
+let frames;
+const frameMessages = [];
 client.on("message", ({ subscriptionId, data }) => {
   if (subscriptionId === telemetry) {
     received.push(JSON.parse(decoder.decode(data)));
+  } else if (subscriptionId === frames) {
+    frameMessages.push(JSON.parse(decoder.decode(data)));
   }
 });
 
@@ -103,9 +108,20 @@ async function finish() {
   const after = Object.fromEntries(params.parameters.map((p) => [p.name, p.value]));
   check(after["gains.wc"] === wc, `a read-only bridge keeps gains.wc at ${wc}: ${after["gains.wc"]}`);
   check(statuses.slice(before).some((s) => s.level === 2), "the set is refused with an error status");
+
+  // The raw frames, when asked: subscribed for a second, then unsubscribed.
+  const fc = channels.get("/sead/can0/frames");
+  check(fc && fc.schemaName === "sead.CanFrame", `frames channel: ${fc && fc.schemaName}`);
+  frames = client.subscribe(fc.id);
+  await until(() => frameMessages.length > 1000, `frames on /sead/can0/frames: ${frameMessages.length}`, 10000);
+  client.unsubscribe(frames);
+  const syncs = frameMessages.filter((f) => f.id === 128 && f.dir === "tx").length;
+  const cycles = new Set(frameMessages.map((f) => f.cycle)).size;
+  check(syncs > 0 && Math.abs(syncs - cycles) <= 2, `one SYNC per cycle: ${syncs} SYNCs, ${cycles} cycles`);
   console.log(
     `@foxglove/ws-protocol FoxgloveClient: ${channels.size} channels, ${n} telemetry messages in ${seconds} s ` +
-      `(${(n / seconds).toFixed(1)}/s, want ${want}); mode ${got.mode}, gains.wc ${wc}; read-only set refused`
+      `(${(n / seconds).toFixed(1)}/s, want ${want}); mode ${got.mode}, gains.wc ${wc}; read-only set refused; ` +
+      `${frameMessages.length} raw frames when subscribed (${syncs} SYNCs in ${cycles} cycles)`
   );
   client.close();
   process.exit(0);
