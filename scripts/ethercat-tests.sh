@@ -32,11 +32,11 @@ for line in sys.stdin:
 
 log "building sea-sim, sead, seactl and the esc_veth / ecat_daemon test binaries"
 sim_bin=$(cargo build --bin sea-sim --message-format=json-render-diagnostics | artifact sea-sim)
-test_bin=$(cargo test --features ethercat-tests --test esc_veth --no-run --message-format=json-render-diagnostics |
+test_bin=$(cargo test --features vcan-tests,ethercat-tests --test esc_veth --no-run --message-format=json-render-diagnostics |
     artifact esc_veth)
-daemon_bin=$(cargo test --features ethercat-tests --test ecat_daemon --no-run --message-format=json-render-diagnostics |
+daemon_bin=$(cargo test --features vcan-tests,ethercat-tests --test ecat_daemon --no-run --message-format=json-render-diagnostics |
     artifact ecat_daemon)
-alloc_bin=$(cargo test --features ethercat-tests --test ecat_alloc --no-run --message-format=json-render-diagnostics |
+alloc_bin=$(cargo test --features vcan-tests,ethercat-tests --test ecat_alloc --no-run --message-format=json-render-diagnostics |
     artifact ecat_alloc)
 [[ -x $sim_bin && -x $test_bin && -x $daemon_bin && -x $alloc_bin ]] ||
     { log "cargo built no sea-sim, esc_veth, ecat_daemon or ecat_alloc binary"; exit 1; }

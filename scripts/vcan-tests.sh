@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Builds and runs the tests that need a live vcan0 (and vcan1, for two buses; `--features vcan-tests --test
-# vcan`), one at a time.
+# Builds and runs the tests that need a live vcan0 (and vcan1, for two buses; `--test vcan`), one at a time.
+# Built with both test features, as scripts/ethercat-tests.sh builds its binaries, so that the two share one
+# build of the sead crate.
 # Where the host kernel has vcan they run here, on vcan0; elsewhere in a QEMU guest (scripts/vm/) that
 # boots Debian's stock kernel, which has CAN. Arguments go to the test binary (e.g. a test name filter).
 #
@@ -14,7 +15,7 @@ log() { echo "vcan-tests: $*" >&2; }
 
 # cargo prints one JSON message per artifact; the test binary is the executable of target "vcan".
 log "building the vcan test binary"
-test_bin=$(cargo test --features vcan-tests --test vcan --no-run --message-format=json-render-diagnostics |
+test_bin=$(cargo test --features vcan-tests,ethercat-tests --test vcan --no-run --message-format=json-render-diagnostics |
     python3 -c '
 import json, sys
 for line in sys.stdin:
