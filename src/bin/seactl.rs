@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use sead::control::ModeKind;
+use sead::io::can::candump;
 use sead::service::config::GainKeys;
 use sead::service::mcap_frames::FrameMessage;
 use sead::service::protocol::{Reply, Request, Status, TelemetryLine};
@@ -350,21 +351,17 @@ fn frames(path: &Path, count: Option<u64>, json: bool) -> anyhow::Result<()> {
         }
         match serde_json::from_str::<FrameMessage>(&line)? {
             FrameMessage::Can(f) => {
-                // candump's log format, with the direction flag cantools' log reader takes (T / R).
+                // candump's log format (error events as can-utils writes them), with the direction
+                // flag cantools' log reader takes (T / R).
+                let event = f
+                    .event()
+                    .with_context(|| format!("sead sent an unreadable frame line: {line}"))?;
+                let mut buf = [0u8; candump::MAX_LINE];
+                let t_ns = (f.t_s.max(0.0) * 1e9).round() as u64;
+                let n = candump::write_line(&mut buf, t_ns, &format!("can{}", f.bus), &event)?;
+                let text = std::str::from_utf8(&buf[..n])?.trim_end();
                 let flag = if f.dir == "tx" { "T" } else { "R" };
-                let data = f.data.to_uppercase();
-                match f.id {
-                    Some(id) if f.extended => {
-                        writeln!(out, "({:.6}) can{} {id:08X}#{data} {flag}", f.t_s, f.bus)?
-                    }
-                    Some(id) => {
-                        writeln!(out, "({:.6}) can{} {id:03X}#{data} {flag}", f.t_s, f.bus)?
-                    }
-                    None => {
-                        let e = f.error.unwrap_or_default();
-                        writeln!(out, "({:.6}) can{} error {e}", f.t_s, f.bus)?
-                    }
-                }
+                writeln!(out, "{text} {flag}")?
             }
             FrameMessage::ProcessData(p) => {
                 let wkc = p

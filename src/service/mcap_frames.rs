@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use crate::io::can::CanErrorKind;
+use crate::io::can::{BusEvent, CanErrorKind, CanFrame};
 use crate::io::frame_tap::{TappedFrame, Wire};
 
 pub const CAN_FRAME_SCHEMA: &str = "sead.CanFrame";
@@ -40,6 +40,35 @@ pub struct CanFrameMessage {
     pub data: String,
     /// The error the interface reported (an error event), e.g. "bus-off".
     pub error: Option<String>,
+}
+
+impl CanFrameMessage {
+    /// The bus event it records (`None` for a message no tap wrote: bad hex, an id out of range, an
+    /// unknown error name).
+    pub fn event(&self) -> Option<BusEvent> {
+        if let Some(name) = &self.error {
+            return ERROR_KINDS
+                .into_iter()
+                .find(|&k| error_name(k) == name)
+                .map(BusEvent::Error);
+        }
+        let data = unhex(&self.data)?;
+        let frame = match (self.id?, self.extended) {
+            (id, true) => CanFrame::new_extended(id, &data),
+            (id, false) => CanFrame::new(id, &data),
+        };
+        frame.ok().map(BusEvent::Frame)
+    }
+}
+
+fn unhex(s: &str) -> Option<Vec<u8>> {
+    if !s.len().is_multiple_of(2) {
+        return None;
+    }
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok())
+        .collect()
 }
 
 /// One drive's process data of one exchange.
@@ -108,6 +137,17 @@ pub fn hex(bytes: &[u8]) -> String {
     }
     s
 }
+
+const ERROR_KINDS: [CanErrorKind; 8] = [
+    CanErrorKind::BusOff,
+    CanErrorKind::ErrorPassive,
+    CanErrorKind::ErrorWarning,
+    CanErrorKind::LostArbitration,
+    CanErrorKind::NoAck,
+    CanErrorKind::Protocol,
+    CanErrorKind::ControllerRestarted,
+    CanErrorKind::Other,
+];
 
 /// The name an error event is recorded under.
 pub fn error_name(e: CanErrorKind) -> &'static str {
@@ -206,6 +246,32 @@ mod tests {
         );
         assert!((m.t_s - 3.002).abs() < 1e-9, "{}", m.t_s);
         assert_eq!((m.stamp_ns, m.error), (Some(77), None));
+    }
+
+    #[test]
+    fn a_message_gives_back_the_event_it_records() {
+        let frame = CanFrame::new_extended(0x18FF_0001, &[0xde, 0xad]).expect("frame");
+        for (wire, event) in [
+            (Wire::Can(frame), BusEvent::Frame(frame)),
+            (
+                Wire::CanError(CanErrorKind::NoAck),
+                BusEvent::Error(CanErrorKind::NoAck),
+            ),
+        ] {
+            let FrameMessage::Can(m) = FrameMessage::of(&tapped(wire, Direction::Rx), 0) else {
+                panic!("a CAN message")
+            };
+            assert_eq!(m.event(), Some(event));
+        }
+        for k in ERROR_KINDS {
+            assert!(
+                ERROR_KINDS
+                    .iter()
+                    .filter(|&&o| error_name(o) == error_name(k))
+                    .count()
+                    == 1
+            );
+        }
     }
 
     #[test]
