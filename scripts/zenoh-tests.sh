@@ -9,8 +9,9 @@
 #
 # The build here is also the clippy check of the feature (`-D warnings`): clippy-driver wraps rustc for the
 # workspace's own crates (what `cargo clippy` does, but producing the binaries), so zenoh's ~190 crates are
-# compiled once instead of once checked by clippy and once built. The same flags for every bridge build
-# below, or cargo would build zenoh again.
+# compiled once instead of once checked by clippy and once built. `-D warnings` goes to clippy-driver alone
+# (CLIPPY_ARGS, as `cargo clippy` passes it), not in RUSTFLAGS: those are part of every crate's fingerprint,
+# and the dependencies the bridge's earlier plain build made would all be compiled again.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -20,7 +21,7 @@ export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 log() { printf '[zenoh-tests] %s\n' "$*"; }
 
 clippy_driver=$(command -v clippy-driver) || { log "clippy-driver not found (rustup component add clippy)"; exit 1; }
-bridge_cargo() { RUSTC_WORKSPACE_WRAPPER=$clippy_driver RUSTFLAGS="${RUSTFLAGS:-} -D warnings" cargo "$@"; }
+bridge_cargo() { RUSTC_WORKSPACE_WRAPPER=$clippy_driver CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__" cargo "$@"; }
 
 log "sead-bridge with the zenoh feature: clippy -D warnings over every target while building, then its unit tests"
 bridge_cargo test -p sead-bridge --features zenoh --all-targets

@@ -670,12 +670,18 @@ fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
     }
     assert!((970.0..=1010.0).contains(&rate), "{rate:.1} cycles/s");
     assert!(cycles >= 9_700, "{cycles} cycles");
-    // Each axis tracks its own plant's sine as well as one drive alone on the segment does (within 10 %).
+    // Each axis tracks its own plant's sine about as well as one drive alone on the segment does. The
+    // bound is 30 %: the one-drive figure itself moves by ~15 % from run to run on a shared VM (1.57 N on
+    // CI, 1.79-1.83 N here, the same code), and the six axes run at another time, with their own seeds;
+    // an axis driving another's drive or not tracking at all is off by tens of N. It does not resolve a
+    // period of delay (~6 %); the one-drive tests bound that against the embedded simulator.
     assert_eq!(per_axis.len(), 6, "{per_axis:?}");
+    let worst = per_axis.iter().map(|(e, _)| *e).fold(0.0, f64::max);
+    eprintln!("  worst axis / one drive alone: {:.2}", worst / rmse_one);
     for (k, (e, n)) in per_axis.iter().enumerate() {
         assert!(*n > 9000, "axis {k}: {n} samples");
         assert!(
-            *e <= rmse_one * 1.10,
+            *e <= rmse_one * 1.30,
             "axis {k}: RMSE {e:.3} N, one drive alone {rmse_one:.3} N"
         );
     }

@@ -332,5 +332,19 @@ fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
         })
         .count();
     assert_eq!(telemetry_faults, stale, "the telemetry names the fault");
+    // The journal (sead's stderr under systemd) tells the fault, its drive going off, and the recovery.
+    for line in [
+        "axis sea: fault sensor-stale: zero torque, mode tracking",
+        "axis sea: fault sensor-stale (drive off), mode tracking",
+        "axis sea: disabled, mode tracking",
+        "axis sea: enabled, mode tracking",
+    ] {
+        assert!(log.contains(line), "journal line `{line}`: {log}");
+    }
+    assert!(
+        log.lines()
+            .any(|l| l.contains("WARN") && l.contains("fault sensor-stale: zero torque")),
+        "a fault is a warning: {log}"
+    );
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

@@ -23,7 +23,6 @@ use crate::io::actuator::MAX_AXES;
 use crate::io::can_actuators::MAX_BUSES;
 use crate::io::frame_tap::TappedFrame;
 use crate::rt::channels::Sample;
-use crate::rt::supervisor::State;
 use crate::service::mcap_frames::{
     CAN_FRAME_SCHEMA, FrameMessage, PROCESS_DATA_SCHEMA, PROCESS_DATA_TOPIC, can_frame_schema,
     can_frames_topic, process_data_schema,
@@ -35,6 +34,7 @@ use crate::service::mcap_messages::{
     TELEMETRY_SCHEMA, TelemetryMessage, build_id, command_schema, inputs_topic, log_schema,
     status_schema, telemetry_schema, telemetry_topic,
 };
+use crate::service::state_log::StateLog;
 
 /// Longest stretch of loop time one chunk covers: what a SIGKILL can cost at most.
 pub const CHUNK_SECONDS: f64 = 1.0;
@@ -90,13 +90,6 @@ struct Channel {
     sequence: u32,
 }
 
-/// What one axis looked like in its previous sample (for state-change events).
-#[derive(Clone, Copy, PartialEq)]
-struct Seen {
-    state: State,
-    mode: crate::control::ModeKind,
-}
-
 /// What a recording could not keep: samples and notes (status, commands) its queue had no room for,
 /// and frames the tap's or its queue had none for.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -139,7 +132,7 @@ pub struct McapRecorder<W: Write + Seek = BufWriter<File>> {
     /// ... and such notes before the first sample, put at its time (a chunk spans loop time).
     deferred: Vec<(ChannelRef, Vec<u8>)>,
     clock: Option<LogClock>,
-    seen: [Option<Seen>; MAX_AXES],
+    seen: StateLog,
     rows: u64,
     first_cycle: Option<u64>,
     last_cycle: Option<u64>,
@@ -259,7 +252,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             last_t_s: 0.0,
             deferred: Vec::new(),
             clock: None,
-            seen: [None; MAX_AXES],
+            seen: StateLog::default(),
             rows: 0,
             first_cycle: None,
             last_cycle: None,
@@ -339,33 +332,13 @@ impl<W: Write + Seek> McapRecorder<W> {
             self.inputs[i] = Channel { id, sequence: 0 };
             self.telemetry_added[i] = true;
         }
-        let now = Seen {
-            state: s.state,
-            mode: s.mode,
-        };
-        if self.seen[i] != Some(now) {
-            let level = if s.state.fault().is_some() {
-                LOG_ERROR
+        if let Some(t) = self.seen.observe(s) {
+            let level = if t.is_fault() { LOG_ERROR } else { LOG_INFO };
+            let message = if t.first {
+                format!("cycle {}: recording starts: {}", t.cycle, t.describe())
             } else {
-                LOG_INFO
+                format!("cycle {}: {}", t.cycle, t.describe())
             };
-            let what = match s.state {
-                State::Fault {
-                    cause,
-                    drive_off: true,
-                } => format!("fault {} (drive off)", cause.name()),
-                State::Fault { cause, .. } => format!("fault {}", cause.name()),
-                _ => s.state.name().to_string(),
-            };
-            let message = match self.seen[i] {
-                None => format!(
-                    "cycle {}: recording starts: {what}, mode {}",
-                    s.cycle,
-                    s.mode.name()
-                ),
-                Some(_) => format!("cycle {}: {what}, mode {}", s.cycle, s.mode.name()),
-            };
-            self.seen[i] = Some(now);
             self.log(s.t_s, level, message, format!("sead/axis{i}"))?;
         }
         self.buf.clear();

@@ -19,4 +19,5 @@ pub mod recorder;
 pub mod replay;
 pub mod server;
 pub mod simulated;
+pub mod state_log;
 pub mod telemetry;

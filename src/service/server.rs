@@ -140,6 +140,7 @@ impl Shared {
     ) -> Self {
         let mut fanout = Fanout::default();
         fanout.set_frame_tap(ch.frames.clone());
+        fanout.set_axis_names(axes.iter().map(|a| a.name.clone()).collect());
         Self {
             ch,
             axes,

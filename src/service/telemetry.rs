@@ -28,6 +28,7 @@ use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, N
 use crate::service::mcap_recorder::{Dropped, STATUS_PERIOD_S};
 use crate::service::protocol::Status;
 use crate::service::record_sink::{Entry, Sink};
+use crate::service::state_log::StateLog;
 
 /// Samples buffered per subscriber before its samples are dropped.
 pub const SUBSCRIBER_QUEUE: usize = 1024;
@@ -223,6 +224,9 @@ pub struct Fanout {
     /// The transports' frames, kept while an MCAP recording runs or a frame subscriber is there.
     frames: Option<Arc<FrameTap>>,
     frame_subscribers: Vec<Sender<TappedFrame>>,
+    /// Each axis' state and mode changes, to the journal under the axis' name.
+    journal: StateLog,
+    axis_names: Vec<String>,
 }
 
 impl Fanout {
@@ -414,8 +418,25 @@ impl Fanout {
         self.recording.as_ref().map_or(0, Recording::dropped)
     }
 
-    /// Give one sample to every consumer. Never blocks.
+    /// The axes' names, for the journal's lines (`axis<N>` for an axis without one).
+    pub fn set_axis_names(&mut self, names: Vec<String>) {
+        self.axis_names = names;
+    }
+
+    /// Give one sample to every consumer, and each change of an axis' state or mode to the journal: a
+    /// fault as a warning, naming its cause. Never blocks.
     pub fn deliver(&mut self, s: &Sample) {
+        if let Some(t) = self.journal.observe(s) {
+            let name = self
+                .axis_names
+                .get(t.axis)
+                .map_or_else(|| format!("axis{}", t.axis), Clone::clone);
+            if t.is_fault() {
+                tracing::warn!("axis {name}: {} (cycle {})", t.describe(), t.cycle);
+            } else {
+                tracing::info!("axis {name}: {} (cycle {})", t.describe(), t.cycle);
+            }
+        }
         if let Some(r) = self.recording.as_mut()
             && !r.awaiting_snapshot
             && s.cycle >= r.from_cycle

@@ -12,6 +12,8 @@ use sead::io::can::candump::parse_line;
 use sead::io::can::{BusEvent, CanFrame};
 use sead::io::canopen::pdo::Rpdo1;
 
+use crate::guest;
+
 const IFACE: &str = "vcan0";
 /// Generous: the emulated guest is 15-20x slower than the host. It only stops a hung test.
 const BOUND: Duration = Duration::from_secs(30);
@@ -175,43 +177,6 @@ fn sea_sim_speaks_cia_301_402_to_cansend_and_candump() {
     assert_eq!(sensor.len(), 8, "sensor frame {sensor}");
 }
 
-/// config/vcan.toml with a socket of this test's own, and room for the emulated guest, which runs code
-/// 15-20x slower than the host and can stop a process for 100 ms and more: a 100 Hz loop (the ZOH observer
-/// has no ωo·T limit) with a 9 ms collect deadline, and stall-tolerant timeouts. The loop's timing at 1 kHz is
-/// the host's to judge (benches), not this test's.
-fn guest_config(sock: &str) -> String {
-    let shipped = include_str!("../../config/vcan.toml");
-    let text = shipped
-        .replace(
-            "path = \"/tmp/sead-vcan.sock\"",
-            &format!("path = \"{sock}\""),
-        )
-        .replace("stale_cycles = 2", "stale_cycles = 1000")
-        .replace("overrun_fault_after = 50", "overrun_fault_after = 100000")
-        .replace("heartbeat_timeout_ms = 100", "heartbeat_timeout_ms = 5000")
-        .replace("sdo_timeout_ms = 100", "sdo_timeout_ms = 5000")
-        .replace("state_timeout_ms = 200", "state_timeout_ms = 5000")
-        .replace("status_line = true", "status_line = false")
-        // The drive's supervision of sead and the feedback checks at guest scale: the guest stalls for
-        // tens of ms, which the shipped 50 ms master timeout would (rightly) treat as a dead sead.
-        .replace("master_timeout_ms = 50", "master_timeout_ms = 1000")
-        .replace("tpdo_missing_cycles = 3", "tpdo_missing_cycles = 1000")
-        .replace("lost_max = 20", "lost_max = 100000")
-        .replace(
-            "period_us = 1000",
-            &format!("period_us = {}", GUEST_PERIOD_MS * 1000),
-        )
-        .replace("collect_deadline_us = 500", "collect_deadline_us = 9000");
-    assert_ne!(
-        text, shipped,
-        "config/vcan.toml changed: update guest_config"
-    );
-    text
-}
-
-/// The loop period in the guest; `sea-sim run` advances its plant by the same step per SYNC.
-const GUEST_PERIOD_MS: u64 = 10;
-
 fn status(sock: &str) -> Option<serde_json::Value> {
     let out = Command::new(env!("CARGO_BIN_EXE_seactl"))
         .args(["--socket", sock, "status", "--json"])
@@ -229,10 +194,9 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
     let sock = dir.join(format!("sead-binaries-{}.sock", std::process::id()));
     let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
     let config = dir.join(format!("sead-binaries-{}.toml", std::process::id()));
-    std::fs::write(&config, guest_config(&sock)).expect("write config");
+    std::fs::write(&config, guest::sead_config(&sock)).expect("write config");
     let sim_config = dir.join(format!("sea-sim-binaries-{}.toml", std::process::id()));
-    let sim_toml = format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3);
-    std::fs::write(&sim_config, sim_toml).expect("write sea-sim config");
+    std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
 
     let dump = Candump::start();
     let _sim = Proc(
@@ -261,11 +225,12 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
             "sead never reported enabled: {:?}",
             status(&sock)
         );
-        if let Some(s) = status(&sock)
-            && s["state"] == "enabled"
-            && s["cycles"].as_u64().is_some_and(|c| c > 200)
-        {
-            break s;
+        if let Some(s) = status(&sock) {
+            // A fault latches until a reset: waiting on would only hide it.
+            assert!(s["fault"].is_null(), "sead faulted before running: {s}");
+            if s["state"] == "enabled" && s["cycles"].as_u64().is_some_and(|c| c > 200) {
+                break s;
+            }
         }
         assert!(
             sead.0.try_wait().expect("poll sead").is_none(),
@@ -348,13 +313,9 @@ fn a_second_sead_on_the_same_config_sends_nothing_to_the_live_drive() {
     let sock = dir.join(format!("sead-second-{}.sock", std::process::id()));
     let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
     let config = dir.join(format!("sead-second-{}.toml", std::process::id()));
-    std::fs::write(&config, guest_config(&sock)).expect("write config");
+    std::fs::write(&config, guest::sead_config(&sock)).expect("write config");
     let sim_config = dir.join(format!("sea-sim-second-{}.toml", std::process::id()));
-    std::fs::write(
-        &sim_config,
-        format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3),
-    )
-    .expect("write sea-sim config");
+    std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
 
     let dump = Candump::start();
     let _sim = Proc(
@@ -435,7 +396,7 @@ fn enable_on_start_is_refused_when_no_drive_says_it_is_the_simulator() {
     let sock = dir.join(format!("sead-noid-{}.sock", std::process::id()));
     let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
     let config = dir.join(format!("sead-noid-{}.toml", std::process::id()));
-    let text = guest_config(&sock).replace("sdo_timeout_ms = 5000", "sdo_timeout_ms = 500");
+    let text = guest::sead_config(&sock).replace("sdo_timeout_ms = 5000", "sdo_timeout_ms = 500");
     std::fs::write(&config, text).expect("write config");
     let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
         .arg("--config")

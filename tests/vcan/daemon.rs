@@ -77,6 +77,34 @@ fn run<A: ActuatorIo>(c: &mut ControlCycle<A>, ch: &Channels, from: u64, n: u64)
         .collect()
 }
 
+/// `run` from `from` on, until the actuator stopped at or after cycle `cut` and `after` cycles more ran (at
+/// most `max` cycles). Without the sensor stream every cycle waits out its whole collect deadline, 0.9 s
+/// on the slowed clock: cycles beyond what the test reads cost the suite a second each.
+fn run_until_stopped<A: ActuatorIo>(
+    c: &mut ControlCycle<A>,
+    ch: &Channels,
+    from: u64,
+    max: u64,
+    cut: u64,
+    after: usize,
+) -> Vec<Sample> {
+    let mut samples = Vec::new();
+    let mut left = None;
+    for k in from..from + max {
+        let s = run(c, ch, k, 1)[0];
+        if left.is_none() && s.cycle >= cut && s.state != State::Enabled {
+            left = Some(after);
+        }
+        samples.push(s);
+        match left.as_mut() {
+            Some(0) => break,
+            Some(n) => *n -= 1,
+            None => {}
+        }
+    }
+    samples
+}
+
 fn rmse(samples: &[Sample]) -> f64 {
     (samples
         .iter()
@@ -143,7 +171,7 @@ fn a_dropped_sensor_stream_faults_with_zero_torque_within_two_cycles() {
     let ch = Channels::new(64);
     let (_sim, bus) = start(&["--drop-sensor", "from_s = 3.0"]);
     let mut c = vcan_cycle(bus, &s);
-    let samples = run(&mut c, &ch, 0, 3100);
+    let samples = run_until_stopped(&mut c, &ch, 0, 3100, 2900, 3);
     // The simulator drops from its t = 3 s on: cycle 3000 in lockstep, give or take the start-up SYNCs.
     let (lost, stop) = loss_and_stop(&samples, 2900);
     assert!(
@@ -167,7 +195,7 @@ fn killing_the_simulator_faults_with_zero_torque_within_two_cycles() {
     let mut c = vcan_cycle(bus, &s);
     let mut samples = run(&mut c, &ch, 0, 2000);
     sim.kill();
-    samples.extend(run(&mut c, &ch, 2000, 20));
+    samples.extend(run_until_stopped(&mut c, &ch, 2000, 20, 2000, 3));
     let (lost, stop) = loss_and_stop(&samples, 2000);
     assert!(
         stop <= lost + 1,

@@ -6,6 +6,7 @@ mod binaries;
 mod buses;
 mod can;
 mod daemon;
+mod guest;
 mod master;
 mod sea_sim;
 mod sim_safety;

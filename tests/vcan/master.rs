@@ -7,6 +7,7 @@
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
+use crate::guest::{self, MASTER_TIMEOUT_MS};
 use crate::sea_sim::IFACE;
 use crate::sim_safety::{Sim, field_ms};
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
@@ -16,10 +17,7 @@ use sead::io::canopen::sdo::{Initiate, ObjAddr, SdoRequest, SdoResponse};
 
 /// Generous for an emulated guest: it only stops a hung test.
 const BOUND: Duration = Duration::from_secs(60);
-/// The loop period in the guest (`sea-sim run` steps its plant by the same per SYNC).
-const GUEST_PERIOD_MS: u64 = 10;
-/// Guest-sized consumer time: the guest can stall a process for 100 ms and more.
-const MASTER_TIMEOUT_MS: u64 = 1000;
+/// The drive's quick-stop ramp, config/vcan.toml's `quick_stop_ramp_ms`.
 const RAMP_MS: u64 = 100;
 
 /// SIGKILL on drop: a failing test leaves no sead on the bus.
@@ -51,48 +49,15 @@ fn files(tag: &str) -> Files {
     let pid = std::process::id();
     let sock = dir.join(format!("sead-master-{tag}-{pid}.sock"));
     let sock = sock.to_str().expect("utf-8").to_owned();
-    let shipped = include_str!("../../config/vcan.toml");
-    let text = shipped
-        .replace(
-            "path = \"/tmp/sead-vcan.sock\"",
-            &format!("path = \"{sock}\""),
-        )
-        .replace("stale_cycles = 2", "stale_cycles = 1000")
-        .replace("overrun_fault_after = 50", "overrun_fault_after = 100000")
-        .replace("heartbeat_timeout_ms = 100", "heartbeat_timeout_ms = 5000")
-        .replace("sdo_timeout_ms = 100", "sdo_timeout_ms = 5000")
-        .replace("state_timeout_ms = 200", "state_timeout_ms = 5000")
-        .replace("status_line = true", "status_line = false")
-        .replace(
-            "master_timeout_ms = 50",
-            &format!("master_timeout_ms = {MASTER_TIMEOUT_MS}"),
-        )
-        .replace("tpdo_missing_cycles = 3", "tpdo_missing_cycles = 1000")
-        .replace("lost_max = 20", "lost_max = 100000")
-        .replace(
-            "quick_stop_ramp_ms = 100",
-            &format!("quick_stop_ramp_ms = {RAMP_MS}"),
-        )
-        .replace(
-            "period_us = 1000",
-            &format!("period_us = {}", GUEST_PERIOD_MS * 1000),
-        )
-        .replace("collect_deadline_us = 500", "collect_deadline_us = 9000");
-    for key in [
-        "master_timeout_ms = 1000",
-        "tpdo_missing_cycles = 1000",
-        "period_us = 10000",
-    ] {
-        assert!(text.contains(key), "config/vcan.toml changed: {key}");
-    }
+    let text = guest::sead_config(&sock);
+    assert!(
+        text.contains(&format!("quick_stop_ramp_ms = {RAMP_MS}")),
+        "config/vcan.toml changed: quick_stop_ramp_ms"
+    );
     let config = dir.join(format!("sead-master-{tag}-{pid}.toml"));
     std::fs::write(&config, text).expect("write config");
     let sim_config = dir.join(format!("sea-sim-master-{tag}-{pid}.toml"));
-    std::fs::write(
-        &sim_config,
-        format!("period_s = {}\n", GUEST_PERIOD_MS as f64 / 1e3),
-    )
-    .expect("write sea-sim config");
+    std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
     Files {
         sock,
         config,

@@ -4,7 +4,7 @@ use std::sync::{Arc, Mutex};
 use super::*;
 use crate::control::ModeKind;
 use crate::io::actuator::Axis;
-use crate::rt::supervisor::Fault;
+use crate::rt::supervisor::{Fault, State};
 use crate::service::mcap_messages::CommandNote;
 use crate::service::mcap_read::read_telemetry;
 use crate::service::protocol::Status;
@@ -235,7 +235,10 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
         texts,
         vec![
             (2, "cycle 0: recording starts: enabled, mode tracking"),
-            (4, "cycle 1000: fault sensor-stale, mode tracking"),
+            (
+                4,
+                "cycle 1000: fault sensor-stale: zero torque, mode tracking"
+            ),
             (
                 4,
                 "cycle 1002: fault sensor-stale (drive off), mode tracking"
