@@ -105,6 +105,8 @@ fn socket_requests_against_the_running_loop() {
     let st = c.send(r#"{"cmd":"status"}"#).status.expect("status");
     assert_eq!(st.gains, Some(configured), "{st:?}");
     assert_eq!(st.axes[0].gains, Some(configured), "{st:?}");
+    assert_eq!(st.law.as_deref(), Some("eeso-mffc"), "{st:?}");
+    assert_eq!(st.axes[0].law, st.law, "{st:?}");
 
     // Every line carries F̂': over each 0.1 s of the running 20 N, 0.5 Hz sine it integrates to the change
     // of the measured force.

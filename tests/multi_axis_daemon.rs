@@ -128,6 +128,17 @@ fn six_axes_run_at_1_khz_and_answer_per_axis() {
     for name in ["hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"] {
         assert!(text.contains(name), "{text}");
     }
+    // The law and gains each axis runs (config/exo-sim.toml's [controller]), axis 0's on top.
+    assert!(
+        text.contains("law        eeso-mffc  wc 10 wo 200 alpha0 1000000"),
+        "{text}"
+    );
+    assert_eq!(
+        text.matches("law eeso-mffc  wc 10 wo 200 alpha0 1000000")
+            .count(),
+        6,
+        "{text}"
+    );
 
     let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");

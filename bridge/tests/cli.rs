@@ -6,7 +6,7 @@ use std::process::Command;
 
 /// Run the bridge on `config` (written to a file named `name`); its exit code and stderr.
 fn bridge(name: &str, config: &str) -> (i32, String) {
-    let dir = std::env::temp_dir().join(format!("sead-bridge-cli-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("sead-bridge-cli-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!("{name}.toml"));
     std::fs::File::create(&path)
@@ -18,6 +18,7 @@ fn bridge(name: &str, config: &str) -> (i32, String) {
         .arg(&path)
         .output()
         .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stderr).into_owned(),

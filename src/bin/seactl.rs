@@ -218,6 +218,23 @@ fn hold_lease(
     }
 }
 
+/// `wc 10 wo 200 alpha0 1000000`: the keys `gains` takes for the running law.
+fn gains_text(g: Option<&GainKeys>) -> String {
+    let Some(g) = g else { return String::new() };
+    [
+        ("wc", g.wc),
+        ("wo", g.wo),
+        ("alpha0", g.alpha0),
+        ("kp", g.kp),
+        ("ki", g.ki),
+        ("kd", g.kd),
+    ]
+    .iter()
+    .filter_map(|(k, v)| v.map(|v| format!("{k} {v}")))
+    .collect::<Vec<_>>()
+    .join(" ")
+}
+
 fn print_status(s: &Status) {
     let fault = s
         .fault
@@ -226,6 +243,9 @@ fn print_status(s: &Status) {
         .unwrap_or_default();
     println!("state      {}{fault}", s.state);
     println!("mode       {}", s.mode);
+    if let Some(law) = &s.law {
+        println!("law        {law}  {}", gains_text(s.gains.as_ref()));
+    }
     println!(
         "cycles     {}  overruns {}  missed periods {}  telemetry dropped {}",
         s.cycles, s.overruns, s.missed_periods, s.telemetry_dropped
@@ -308,6 +328,9 @@ fn print_status(s: &Status) {
                     "  NO VOLTAGE"
                 }
             );
+            if let Some(law) = &a.law {
+                println!("  {:<10} law {law}  {}", "", gains_text(a.gains.as_ref()));
+            }
         }
     }
 }

@@ -11,7 +11,7 @@ use std::sync::atomic::{
 
 use crossbeam::queue::ArrayQueue;
 
-use crate::control::{ControlConfigError, Gains, ModeKind};
+use crate::control::{ControlConfigError, ControllerKind, Gains, ModeKind};
 use crate::io::actuator::{ActuatorFault, Axis, MAX_AXES};
 use crate::io::frame_tap::FrameTap;
 use crate::rt::command::Command;
@@ -20,7 +20,7 @@ use crate::rt::lease::{ClientId, Expiry, LeaseRefusal, LeaseState};
 use crate::rt::smoothness::{Smoothness, SmoothnessSummary};
 use crate::rt::snapshot::{CycleInputs, SnapshotSlot};
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::config::{GainError, GainKeys};
+use crate::service::config::{GainError, GainKeys, keys_of};
 
 /// Commands waiting for the next cycle boundary.
 pub const COMMAND_QUEUE: usize = 64;
@@ -370,6 +370,8 @@ struct AxisStatus {
 struct GainsCell {
     /// Odd while a write is under way; 0: never written.
     seq: AtomicU64,
+    /// The law (its index in `ControllerKind::ALL`), written with its gains.
+    law: AtomicU8,
     /// `wc, wo, alpha0, kp, ki, kd` as f64 bits, `ABSENT` for a key the law does not have.
     keys: [AtomicU64; 6],
 }
@@ -382,34 +384,40 @@ fn key_slots(k: &GainKeys) -> [Option<f64>; 6] {
 }
 
 impl GainsCell {
-    fn publish(&self, k: &GainKeys) {
+    fn publish(&self, g: &Gains) {
         let s = self.seq.load(Relaxed);
         self.seq.store(s | 1, Relaxed);
         fence(Release);
-        for (slot, v) in self.keys.iter().zip(key_slots(k)) {
+        let law = ControllerKind::ALL.iter().position(|&k| k == g.kind());
+        self.law.store(law.map_or(u8::MAX, |i| i as u8), Relaxed);
+        for (slot, v) in self.keys.iter().zip(key_slots(&keys_of(g))) {
             slot.store(v.map_or(ABSENT, f64::to_bits), Relaxed);
         }
         self.seq.store((s | 1) + 1, Release);
     }
 
-    fn read(&self) -> Option<GainKeys> {
+    fn read(&self) -> Option<(ControllerKind, GainKeys)> {
         loop {
             let before = self.seq.load(Acquire);
             if before == 0 {
                 return None;
             }
+            let law = self.law.load(Relaxed);
             let bits: [u64; 6] = std::array::from_fn(|i| self.keys[i].load(Relaxed));
             fence(Acquire);
             if before & 1 == 0 && self.seq.load(Relaxed) == before {
                 let v = |i: usize| (bits[i] != ABSENT).then(|| f64::from_bits(bits[i]));
-                return Some(GainKeys {
+                let keys = GainKeys {
                     wc: v(0),
                     wo: v(1),
                     alpha0: v(2),
                     kp: v(3),
                     ki: v(4),
                     kd: v(5),
-                });
+                };
+                return ControllerKind::ALL
+                    .get(usize::from(law))
+                    .map(|&k| (k, keys));
             }
             std::hint::spin_loop();
         }
@@ -427,8 +435,8 @@ pub struct AxisSnapshot {
     pub command_nm: f64,
     pub voltage_enabled: bool,
     pub smoothness: SmoothnessSummary,
-    /// The gains its law runs (`None` before the loop's first cycle).
-    pub gains: Option<GainKeys>,
+    /// The law it runs and its gains (`None` before the loop's first cycle).
+    pub gains: Option<(ControllerKind, GainKeys)>,
 }
 
 fn fault_code(s: State) -> u8 {
@@ -511,9 +519,10 @@ impl LoopStatus {
         self.voltage_enabled.store(s.voltage_enabled, Relaxed);
     }
 
-    /// The gains `axis`' law runs now (the loop, at start-up and before it acknowledges a gains change).
-    pub fn publish_gains(&self, axis: Axis, keys: &GainKeys) {
-        self.axes[axis.index()].gains.publish(keys);
+    /// The law `axis` runs now and its gains (the loop, at start-up and before it acknowledges a gains
+    /// change). No allocation: the keys are copied into atomics.
+    pub fn publish_gains(&self, axis: Axis, gains: &Gains) {
+        self.axes[axis.index()].gains.publish(gains);
     }
 
     /// Add one to a counter the loop alone writes.
@@ -680,51 +689,52 @@ mod tests {
 
     #[test]
     fn gains_read_back_as_published_and_never_half_of_a_retune() {
+        use crate::control::{EesoParams, PidFcParams};
         let st = LoopStatus::default();
         assert_eq!(
             st.axis_snapshot(Axis::FIRST).gains,
             None,
             "before the loop ran"
         );
-        let mffc = |wc: f64| GainKeys {
-            wc: Some(wc),
-            wo: Some(20.0 * wc),
-            alpha0: Some(1e6),
-            ..GainKeys::default()
+        let eeso = |wc: f64| {
+            Gains::Eeso(EesoParams {
+                wc,
+                wo: 20.0 * wc,
+                ..EesoParams::default()
+            })
         };
-        let pid = GainKeys {
-            kp: Some(0.01),
-            ki: Some(0.1),
-            kd: Some(1e-4),
-            ..GainKeys::default()
-        };
-        st.publish_gains(Axis::FIRST, &mffc(10.0));
-        assert_eq!(st.axis_snapshot(Axis::FIRST).gains, Some(mffc(10.0)));
-        st.publish_gains(Axis::FIRST, &pid);
+        let pid = Gains::PidFc(PidFcParams::default());
+        let shown = |g: &Gains| Some((g.kind(), keys_of(g)));
+        st.publish_gains(Axis::FIRST, &eeso(10.0));
+        let read = st.axis_snapshot(Axis::FIRST).gains;
+        assert_eq!(read, shown(&eeso(10.0)));
         assert_eq!(
-            st.axis_snapshot(Axis::FIRST).gains,
-            Some(pid),
-            "keys of another law only"
+            read.map(|(law, k)| (law.name(), k.wc)),
+            Some(("eeso-mffc", Some(10.0)))
+        );
+        st.publish_gains(Axis::FIRST, &pid);
+        let read = st.axis_snapshot(Axis::FIRST).gains;
+        assert_eq!(read, shown(&pid), "another law, its keys only");
+        assert_eq!(
+            read.map(|(law, k)| (law.name(), k.wc.is_none())),
+            Some(("pid-fc", true))
         );
         let second = Axis::new(1).expect("axis 1");
         assert_eq!(st.axis_snapshot(second).gains, None, "per axis");
-        // One writer flipping between two tunings: every read is one of them, whole.
+        // One writer flipping between two laws: every read is one of them, whole (law and keys).
         let st = std::sync::Arc::new(st);
         let writer = {
             let st = st.clone();
             std::thread::spawn(move || {
                 for k in 0..20_000 {
-                    let g = if k % 2 == 0 { mffc(10.0) } else { mffc(30.0) };
+                    let g = if k % 2 == 0 { eeso(10.0) } else { pid };
                     st.publish_gains(Axis::FIRST, &g);
                 }
             })
         };
         for _ in 0..20_000 {
             let g = st.axis_snapshot(Axis::FIRST).gains;
-            assert!(
-                g == Some(mffc(10.0)) || g == Some(mffc(30.0)) || g == Some(pid),
-                "{g:?}"
-            );
+            assert!(g == shown(&eeso(10.0)) || g == shown(&pid), "{g:?}");
         }
         writer.join().expect("writer");
     }

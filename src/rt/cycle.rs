@@ -20,7 +20,7 @@ use crate::rt::command::{Command, Target};
 use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
 use crate::rt::snapshot::{CycleInputs, LoopSnapshot, PendingReset};
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings, keys_of};
+use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings};
 
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
@@ -395,7 +395,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
         }
         if self.gains_unpublished {
             for a in &self.axes {
-                ch.status.publish_gains(a.axis, &keys_of(a.gains()));
+                ch.status.publish_gains(a.axis, a.gains());
             }
             self.gains_unpublished = false;
         }
@@ -414,7 +414,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
                 // shows them).
                 ch.lease.publish(self.lease.state());
                 if let Ok(Applied::Gains(g)) = &result {
-                    ch.status.publish_gains(env.axis, &keys_of(g));
+                    ch.status.publish_gains(env.axis, g);
                 }
                 // The ack queue is as deep as the command queue: a full one means nobody is listening.
                 let _ = ch.acks.push(Ack {

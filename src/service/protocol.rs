@@ -450,8 +450,10 @@ pub struct Status {
     /// ... and the spring potentiometer reading that means 0 N (LSB).
     #[serde(default)]
     pub spring_zero_lsb: f64,
-    /// The gains axis 0's law runs (the keys `gains` takes for that law); `null` before the loop's first
-    /// cycle.
+    /// The law axis 0 runs ("eeso-mffc", "leso-mffc", "pid-fc", "dobc") ...
+    #[serde(default)]
+    pub law: Option<String>,
+    /// ... and its gains (the keys `gains` takes for that law); both `null` before the loop's first cycle.
     #[serde(default)]
     pub gains: Option<GainKeys>,
     /// Every axis, in configuration order; the top-level per-axis fields above are axis 0's.
@@ -478,7 +480,9 @@ pub struct AxisView {
     /// ... and its share of enabled cycles at the torque limit (%).
     #[serde(default)]
     pub at_limit_pct: f64,
-    /// The gains its law runs now, as the loop published them (the keys `gains` takes for that law).
+    /// The law it runs now and its gains, as the loop published them (the keys `gains` takes for that law).
+    #[serde(default)]
+    pub law: Option<String>,
     #[serde(default)]
     pub gains: Option<GainKeys>,
 }

@@ -254,6 +254,7 @@ impl Shared {
             lease: self.lease_view(snap.time_s),
             clients: self.clients(),
             max_clients: self.socket.max_clients,
+            law: axes.first().and_then(|a| a.law.clone()),
             gains: axes.first().and_then(|a| a.gains),
             axes,
         }
@@ -282,7 +283,8 @@ impl Shared {
                     spring_zero_lsb,
                     cmd_tv_nm_per_s: snap.smoothness.cmd_tv_nm_per_s,
                     at_limit_pct: snap.smoothness.at_limit_pct,
-                    gains: snap.gains,
+                    law: snap.gains.map(|(law, _)| law.name().to_string()),
+                    gains: snap.gains.map(|(_, keys)| keys),
                 })
             })
             .collect()

@@ -332,7 +332,15 @@ fn every_sample_carries_the_laws_force_rate_estimate() {
 fn the_status_block_shows_the_gains_the_loop_runs() {
     use crate::service::config::GainKeys;
     let (mut c, ch) = rig(FaultsConfig::default());
-    let gains = || ch.status.axis_snapshot(Axis::FIRST).gains;
+    let gains = || {
+        ch.status
+            .axis_snapshot(Axis::FIRST)
+            .gains
+            .map(|(law, keys)| {
+                assert_eq!(law.name(), "eeso-mffc", "config/sim.toml's law");
+                keys
+            })
+    };
     assert_eq!(gains(), None, "nothing before the first cycle");
     run(&mut c, &ch, 0, 1);
     let configured = GainKeys {
