@@ -221,18 +221,11 @@ fn hold_lease(
 /// `wc 10 wo 200 alpha0 1000000`: the keys `gains` takes for the running law.
 fn gains_text(g: Option<&GainKeys>) -> String {
     let Some(g) = g else { return String::new() };
-    [
-        ("wc", g.wc),
-        ("wo", g.wo),
-        ("alpha0", g.alpha0),
-        ("kp", g.kp),
-        ("ki", g.ki),
-        ("kd", g.kd),
-    ]
-    .iter()
-    .filter_map(|(k, v)| v.map(|v| format!("{k} {v}")))
-    .collect::<Vec<_>>()
-    .join(" ")
+    g.entries()
+        .iter()
+        .filter_map(|(k, v)| v.map(|v| format!("{k} {v}")))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn print_status(s: &Status) {

@@ -65,6 +65,30 @@ pub struct Sample {
     pub inputs: CycleInputs,
 }
 
+impl Sample {
+    /// Axis 0 before anything ran: disabled, zero force, every value 0, no sensor frame; a cycle fills
+    /// in the rest over it.
+    pub const IDLE: Sample = Sample {
+        axis: Axis::FIRST,
+        cycle: 0,
+        t_s: 0.0,
+        ref_n: 0.0,
+        force_n: 0.0,
+        cmd_nm: 0.0,
+        d_hat: 0.0,
+        alpha_hat: 0.0,
+        force_rate_hat: 0.0,
+        state: State::Disabled,
+        mode: ModeKind::ZeroForce,
+        wake_latency_ns: 0,
+        compute_ns: 0,
+        sensor_fresh: false,
+        at_limit: false,
+        voltage_enabled: false,
+        inputs: CycleInputs::NONE,
+    };
+}
+
 /// A command with the id its acknowledgement will carry.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Envelope {
@@ -379,10 +403,6 @@ struct GainsCell {
 /// A NaN pattern: never a valid gain (gains are finite).
 const ABSENT: u64 = u64::MAX;
 
-fn key_slots(k: &GainKeys) -> [Option<f64>; 6] {
-    [k.wc, k.wo, k.alpha0, k.kp, k.ki, k.kd]
-}
-
 impl GainsCell {
     fn publish(&self, g: &Gains) {
         let s = self.seq.load(Relaxed);
@@ -390,7 +410,7 @@ impl GainsCell {
         fence(Release);
         let law = ControllerKind::ALL.iter().position(|&k| k == g.kind());
         self.law.store(law.map_or(u8::MAX, |i| i as u8), Relaxed);
-        for (slot, v) in self.keys.iter().zip(key_slots(&keys_of(g))) {
+        for (slot, (_, v)) in self.keys.iter().zip(keys_of(g).entries()) {
             slot.store(v.map_or(ABSENT, f64::to_bits), Relaxed);
         }
         self.seq.store((s | 1) + 1, Release);
@@ -654,25 +674,17 @@ mod tests {
             let mode = [ModeKind::Tracking, ModeKind::ZeroForce, ModeKind::Impedance][i % 3];
             let s = Sample {
                 cycle: i as u64,
-                t_s: 0.0,
                 ref_n: 1.5,
                 force_n: -2.5,
                 cmd_nm: 0.01,
-                d_hat: 0.0,
-                alpha_hat: 0.0,
-                force_rate_hat: 0.0,
                 state: State::Fault {
                     cause: f,
                     drive_off: true,
                 },
                 mode,
-                wake_latency_ns: 0,
-                compute_ns: 0,
                 sensor_fresh: true,
-                at_limit: false,
                 voltage_enabled: true,
-                axis: Axis::FIRST,
-                inputs: CycleInputs::NONE,
+                ..Sample::IDLE
             };
             st.publish(&s);
             let snap = st.snapshot();

@@ -68,26 +68,6 @@ pub struct RestoreError {
     pub configured: usize,
 }
 
-const IDLE_SAMPLE: Sample = Sample {
-    axis: Axis::FIRST,
-    cycle: 0,
-    t_s: 0.0,
-    ref_n: 0.0,
-    force_n: 0.0,
-    cmd_nm: 0.0,
-    d_hat: 0.0,
-    alpha_hat: 0.0,
-    force_rate_hat: 0.0,
-    state: State::Disabled,
-    mode: ModeKind::ZeroForce,
-    wake_latency_ns: 0,
-    compute_ns: 0,
-    sensor_fresh: false,
-    at_limit: false,
-    voltage_enabled: false,
-    inputs: CycleInputs::NONE,
-};
-
 impl<A: ActuatorIo> ControlCycle<A> {
     /// Everything sized and validated here: one axis per `[[axis]]`, which the actuators must serve.
     pub fn new(io: A, s: &Settings) -> Result<Self, CycleError> {
@@ -107,7 +87,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
             axes.push(AxisLoop::new(axis, a, &s.cycle)?);
             samples.push(Sample {
                 axis,
-                ..IDLE_SAMPLE
+                ..Sample::IDLE
             });
         }
         Ok(Self {

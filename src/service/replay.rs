@@ -504,8 +504,6 @@ mod tests {
     use super::*;
     use crate::control::ModeKind;
     use crate::rt::channels::Sample;
-    use crate::rt::snapshot::CycleInputs;
-    use crate::rt::supervisor::State;
     use crate::service::mcap_messages::ConfigSource;
     use crate::service::mcap_recorder::McapRecorder;
 
@@ -529,23 +527,10 @@ mod tests {
                 .expect("snapshot");
         }
         r.write_sample(&Sample {
-            axis: Axis::FIRST,
             cycle: 5,
             t_s: 0.005,
-            ref_n: 0.0,
-            force_n: 0.0,
-            cmd_nm: 0.0,
-            d_hat: 0.0,
-            alpha_hat: 0.0,
-            force_rate_hat: 0.0,
-            state: State::Disabled,
             mode: ModeKind::Tracking,
-            wake_latency_ns: 0,
-            compute_ns: 0,
-            sensor_fresh: false,
-            at_limit: false,
-            voltage_enabled: false,
-            inputs: CycleInputs::NONE,
+            ..Sample::IDLE
         })
         .expect("sample");
         r.finish(crate::service::mcap_recorder::Dropped::default())

@@ -68,28 +68,15 @@ impl StateLog {
 mod tests {
     use super::*;
     use crate::io::actuator::Axis;
-    use crate::rt::snapshot::CycleInputs;
     use crate::rt::supervisor::Fault;
 
     fn sample(axis: usize, cycle: u64, state: State, mode: ModeKind) -> Sample {
         Sample {
             axis: Axis::new(axis).expect("axis"),
             cycle,
-            t_s: cycle as f64 * 1e-3,
-            ref_n: 0.0,
-            force_n: 0.0,
-            cmd_nm: 0.0,
-            d_hat: 0.0,
-            alpha_hat: 0.0,
-            force_rate_hat: 0.0,
             state,
             mode,
-            wake_latency_ns: 0,
-            compute_ns: 0,
-            sensor_fresh: true,
-            at_limit: false,
-            voltage_enabled: true,
-            inputs: CycleInputs::NONE,
+            ..Sample::IDLE
         }
     }
 

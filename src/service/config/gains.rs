@@ -27,6 +27,30 @@ pub struct GainKeys {
     pub kd: Option<f64>,
 }
 
+impl GainKeys {
+    /// Every key with its name, in the order wc, wo, alpha0, kp, ki, kd; `None` for a key not given.
+    pub fn entries(&self) -> [(&'static str, Option<f64>); 6] {
+        [
+            ("wc", self.wc),
+            ("wo", self.wo),
+            ("alpha0", self.alpha0),
+            ("kp", self.kp),
+            ("ki", self.ki),
+            ("kd", self.kd),
+        ]
+    }
+}
+
+/// `entries()`'s keys as the configuration names them (errors point at `[controller]`).
+const CONFIG_KEYS: [&str; 6] = [
+    "controller.wc",
+    "controller.wo",
+    "controller.alpha0",
+    "controller.kp",
+    "controller.ki",
+    "controller.kd",
+];
+
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum GainError {
     #[error("{key} does not apply to the {law} controller")]
@@ -264,14 +288,7 @@ impl GainRanges {
 
     /// Every key `k` gives inside its range.
     pub fn check_keys(&self, k: &GainKeys) -> Result<(), GainError> {
-        for (key, v) in [
-            ("controller.wc", k.wc),
-            ("controller.wo", k.wo),
-            ("controller.alpha0", k.alpha0),
-            ("controller.kp", k.kp),
-            ("controller.ki", k.ki),
-            ("controller.kd", k.kd),
-        ] {
+        for (key, (_, v)) in CONFIG_KEYS.into_iter().zip(k.entries()) {
             if let Some(v) = v {
                 self.check_key(key, v)?;
             }

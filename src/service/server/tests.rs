@@ -17,21 +17,11 @@ fn sample(cycle: u64) -> Sample {
     Sample {
         cycle,
         t_s: cycle as f64 * 1e-3,
-        ref_n: 0.0,
-        force_n: 0.0,
-        cmd_nm: 0.0,
-        d_hat: 0.0,
-        alpha_hat: 0.0,
-        force_rate_hat: 0.0,
         state: State::Enabled,
         mode: ModeKind::Tracking,
-        wake_latency_ns: 0,
-        compute_ns: 0,
         sensor_fresh: true,
-        at_limit: false,
         voltage_enabled: true,
-        axis: crate::io::actuator::Axis::FIRST,
-        inputs: crate::rt::snapshot::CycleInputs::NONE,
+        ..Sample::IDLE
     }
 }
 
