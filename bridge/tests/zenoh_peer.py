@@ -332,12 +332,10 @@ def check_main(args):
         if lapse_ms > args.max_silence_ms + args.poll_slack_ms:
             fail(f"the lease lapsed {lapse_ms:.0f} ms after SIGSTOP: more than max_silence_ms "
                  f"{args.max_silence_ms} (+{args.poll_slack_ms} ms polling slack)")
+        # One status is one boundary's view: the loop writes the modes its fallback set before the
+        # expired lease, and status reads the lease first.
         if fallback == "zero-force" and st["mode"] != "zero-force":
-            # The loop publishes the lease's state at the cycle boundary and the axis' mode after the
-            # cycle: a status read in between sees the expiry a cycle before the fallback mode.
-            st = wait_until("the fallback mode after the lapse", 0.5,
-                            lambda: (lambda s: s if s["mode"] == "zero-force" else None)(sead_status(sock)),
-                            step=0.002)
+            fail(f"the status that shows the lease expired shows mode {st['mode']}, not its fallback")
         # Resumed with its old token, it is refused: the axis stays in its fallback.
         os.kill(child.pid, signal.SIGCONT)
         time.sleep(0.5)

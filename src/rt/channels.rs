@@ -539,6 +539,16 @@ impl LoopStatus {
         self.voltage_enabled.store(s.voltage_enabled, Relaxed);
     }
 
+    /// `axis`' mode as a cycle boundary left it (what a lease expiry or a mode request changed), written
+    /// before the lease is published: a `status` that reads the lease first never shows an expired lease
+    /// with the mode from before its fallback.
+    pub fn publish_mode(&self, axis: Axis, mode: ModeKind) {
+        self.axes[axis.index()].mode.store(mode_code(mode), Relaxed);
+        if axis == Axis::FIRST {
+            self.mode.store(mode_code(mode), Relaxed);
+        }
+    }
+
     /// The law `axis` runs now and its gains (the loop, at start-up and before it acknowledges a gains
     /// change). No allocation: the keys are copied into atomics.
     pub fn publish_gains(&self, axis: Axis, gains: &Gains) {

@@ -21,7 +21,7 @@ use crossbeam::channel::{Receiver, Sender, bounded};
 use crate::control::Gains;
 use crate::io::actuator::Axis;
 use crate::io::frame_tap::TappedFrame;
-use crate::rt::channels::{Ack, Applied, Channels, Sample};
+use crate::rt::channels::{Ack, Applied, Channels, LeaseSnapshot, Sample};
 use crate::rt::command::Command;
 use crate::rt::lease::{ClientId, LOCAL, LeaseState};
 use crate::service::config::SINGLE_AXIS_NAME;
@@ -170,8 +170,7 @@ impl Shared {
         self.clients.load(Relaxed)
     }
 
-    fn lease_view(&self, time_s: f64) -> LeaseView {
-        let snap = self.ch.lease.snapshot();
+    fn lease_view(&self, snap: LeaseSnapshot, time_s: f64) -> LeaseView {
         let now_ns = (time_s * 1e9) as u64;
         let fallback = self.socket.on_lease_expired.name().to_string();
         match snap.state {
@@ -208,6 +207,9 @@ impl Shared {
 
     pub fn status(&self) -> Status {
         let st = &self.ch.status;
+        // The lease before the modes: the loop writes the modes a boundary left before the lease, so an
+        // expired lease is never shown with the mode from before its fallback.
+        let lease = self.ch.lease.snapshot();
         let snap = st.snapshot();
         let (force_zero_n, spring_zero_lsb) = self.ch.force_zero.get();
         let axes = self.axis_views();
@@ -251,7 +253,7 @@ impl Shared {
             drive_voltage_enabled: snap.voltage_enabled,
             recording: lock(&self.recording).clone(),
             realtime: self.realtime,
-            lease: self.lease_view(snap.time_s),
+            lease: self.lease_view(lease, snap.time_s),
             clients: self.clients(),
             max_clients: self.socket.max_clients,
             law: axes.first().and_then(|a| a.law.clone()),

@@ -398,3 +398,35 @@ fn the_status_block_shows_the_gains_the_loop_runs() {
         })
     );
 }
+
+#[test]
+fn the_boundary_writes_the_fallback_mode_before_the_expired_lease() {
+    use crate::rt::lease::LeaseState;
+    let (mut c, ch) = rig(FaultsConfig::default());
+    run(&mut c, &ch, 0, 100);
+    ch.commands
+        .push(envelope(1, Command::Lease { ms: Some(20) }))
+        .expect("queue");
+    run(&mut c, &ch, 100, 1);
+    assert!(matches!(ch.lease.snapshot().state, LeaseState::Held { .. }));
+    // No sample is published to the status block here (the runner does that after each cycle): what it
+    // shows is only what the boundaries wrote.
+    assert_eq!(ch.status.snapshot().mode, ModeKind::Tracking);
+    let mut k = 101;
+    while !matches!(ch.lease.snapshot().state, LeaseState::Expired { .. }) {
+        assert!(k < 200, "the 20 ms lease never expired");
+        run(&mut c, &ch, k, 1);
+        k += 1;
+    }
+    assert_eq!(
+        ch.status.snapshot().mode,
+        ModeKind::ZeroForce,
+        "the boundary that expired the lease wrote the fallback mode with it"
+    );
+    assert_eq!(
+        ch.status
+            .axis_snapshot(crate::io::actuator::Axis::FIRST)
+            .mode,
+        ModeKind::ZeroForce
+    );
+}
