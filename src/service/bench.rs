@@ -90,6 +90,14 @@ pub fn bench_loop(opts: &BenchOptions, allocations: fn() -> u64) -> Result<Bench
         BusSettings::Sim { seed } => seed,
         BusSettings::SocketCan { .. } | BusSettings::Ethercat(_) => 1,
     };
+    let scheduled = settings.simulator.faults.kinds();
+    if !scheduled.is_empty() {
+        // The benchmark's figures are the fault-free loop's; a schedule would measure its faults.
+        tracing::warn!(
+            "bench-loop: the [simulator] fault schedule ({}) is not injected: the benchmark runs fault-free",
+            scheduled.join(", ")
+        );
+    }
     let probe = Arc::new(Probe {
         grid_phase_ns: opts.phase_us.map(|us| us * 1000),
         ..Probe::default()

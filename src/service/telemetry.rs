@@ -47,6 +47,34 @@ struct Subscriber {
     count: u32,
 }
 
+/// What a recording's queue had no room for, counted by the fan-out as it happens; the recorder thread
+/// writes the totals (`Dropped`) into an MCAP's counts at the end.
+#[derive(Debug, Default)]
+struct DropCounts {
+    samples: AtomicU64,
+    notes: AtomicU64,
+    frames: AtomicU64,
+}
+
+impl DropCounts {
+    fn totals(&self) -> Dropped {
+        Dropped {
+            samples: self.samples.load(Relaxed),
+            notes: self.notes.load(Relaxed),
+            frames: self.frames.load(Relaxed),
+        }
+    }
+
+    /// The counter an entry goes to when it is dropped, what it counts, and by how much.
+    fn of(&self, e: &Entry) -> (&AtomicU64, &'static str, u64) {
+        match e {
+            Entry::Sample(_) => (&self.samples, "rows", 1),
+            Entry::Note(_) => (&self.notes, "notes (status, commands)", 1),
+            Entry::Frames { frames, .. } => (&self.frames, "frames", frames.len() as u64),
+        }
+    }
+}
+
 /// A recording in progress: its thread, the queue into it, the rows it could not take.
 pub struct Recording {
     path: PathBuf,
@@ -54,9 +82,8 @@ pub struct Recording {
     /// The thread's outcome: rows written, or why it stopped.
     done: Receiver<Result<u64, String>>,
     thread: Option<JoinHandle<()>>,
-    /// Samples, notes and frames dropped (shared with the thread, which writes them into an MCAP's
-    /// counts).
-    dropped: Arc<[AtomicU64; 3]>,
+    /// Samples, notes and frames dropped (shared with the thread).
+    dropped: Arc<DropCounts>,
     takes_notes: bool,
     /// The first cycle recorded: samples of older cycles still queued when the recording starts are not.
     from_cycle: u64,
@@ -86,7 +113,7 @@ impl Recording {
         let takes_notes = sink.takes_notes();
         let (tx, rx) = bounded::<Entry>(RECORDER_QUEUE);
         let (done_tx, done) = bounded(1);
-        let dropped = Arc::new([AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)]);
+        let dropped = Arc::new(DropCounts::default());
         let counts = dropped.clone();
         let thread = std::thread::Builder::new()
             .name("sead-recorder".into())
@@ -105,14 +132,7 @@ impl Recording {
                     }
                 }
                 let rows = r.rows();
-                let [samples, notes, frames] = &*counts;
-                let result = outcome.and_then(|()| {
-                    r.finish(Dropped {
-                        samples: samples.load(Relaxed),
-                        notes: notes.load(Relaxed),
-                        frames: frames.load(Relaxed),
-                    })
-                });
+                let result = outcome.and_then(|()| r.finish(counts.totals()));
                 let _ = done_tx.send(result.map(|_| rows));
             })
             .map_err(|e| format!("cannot start the recorder thread: {e}"))?;
@@ -135,7 +155,7 @@ impl Recording {
 
     /// Rows dropped so far because the recorder's queue was full.
     pub fn dropped(&self) -> u64 {
-        self.dropped[0].load(Relaxed)
+        self.dropped.samples.load(Relaxed)
     }
 
     /// Queue one sample; `false` once the recorder's thread has stopped (a write failed).
@@ -152,11 +172,7 @@ impl Recording {
 
     fn queue(&mut self, e: Entry) -> bool {
         let Some(tx) = &self.tx else { return false };
-        let (counter, what, count) = match &e {
-            Entry::Sample(_) => (&self.dropped[0], "rows", 1),
-            Entry::Note(_) => (&self.dropped[1], "notes (status, commands)", 1),
-            Entry::Frames { frames, .. } => (&self.dropped[2], "frames", frames.len() as u64),
-        };
+        let (counter, what, count) = self.dropped.of(&e);
         match tx.try_send(e) {
             Ok(()) => true,
             Err(TrySendError::Full(_)) => {
@@ -398,7 +414,7 @@ impl Fanout {
             && r.takes_notes
         {
             let lost = tap.dropped().saturating_sub(r.tap_dropped_at_start);
-            r.dropped[2].fetch_add(lost, Relaxed);
+            r.dropped.frames.fetch_add(lost, Relaxed);
         }
         self.update_tap();
         r
