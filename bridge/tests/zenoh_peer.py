@@ -11,7 +11,6 @@ time). Subcommands:
 
 import argparse
 import json
-import math
 import os
 import signal
 import socket
@@ -202,14 +201,14 @@ def check_main(args):
           "no cycle gaps, decoded by rosbags)")
 
     # The estimates of the same cycles as sead wrote them: d_hat, alpha_hat and F̂' (force_rate_hat), each
-    # in its own field, equal to 1e-12 relative (serde_json's default float parsing may be 1 ulp off). The
+    # in its own field, equal to the bit (the bridge parses sead's lines with serde_json's float_roundtrip). The
     # zenoh subscriber goes on meanwhile: the samples it gets in these 0.5 s are among sead's lines.
     direct = sead_lines(sock, 500)
     with lock:
         ours = {m.cycle: m for _, m in telemetry if m.cycle in direct}
     fields = ("d_hat", "alpha_hat", "force_rate_hat")
     wrong = [(c, f, getattr(m, f), direct[c][f]) for c, m in ours.items() for f in fields
-             if not math.isclose(getattr(m, f), direct[c][f], rel_tol=1e-12, abs_tol=1e-12)]
+             if getattr(m, f) != direct[c][f]]
     moving = any(direct[c]["force_rate_hat"] != 0 for c in ours)
     say(f"estimates: {len(ours)} cycles both from zenoh and from sead's socket; force_rate_hat e.g. "
         f"{[round(m.force_rate_hat, 3) for m in list(ours.values())[:3]]}")
