@@ -366,6 +366,8 @@ pub struct LoopStatus {
     axes: [AxisStatus; MAX_AXES],
     /// Axes the loop has published (the configured ones).
     axis_count: AtomicU8,
+    /// Odd while a cycle boundary publishes what it changed (`Channels::publish_boundary`).
+    boundary: AtomicU64,
 }
 
 /// One axis' latest values in the status block.
@@ -539,12 +541,15 @@ impl LoopStatus {
         self.voltage_enabled.store(s.voltage_enabled, Relaxed);
     }
 
-    /// `axis`' mode as a cycle boundary left it (what a lease expiry or a mode request changed), written
-    /// before the lease is published: a `status` that reads the lease first never shows an expired lease
-    /// with the mode from before its fallback.
-    pub fn publish_mode(&self, axis: Axis, mode: ModeKind) {
-        self.axes[axis.index()].mode.store(mode_code(mode), Relaxed);
+    /// `axis`' state and mode as a cycle boundary left them (`Channels::publish_boundary`).
+    fn publish_state_mode(&self, axis: Axis, state: State, mode: ModeKind) {
+        let a = &self.axes[axis.index()];
+        a.state.store(state_code(state), Relaxed);
+        a.fault.store(fault_code(state), Relaxed);
+        a.mode.store(mode_code(mode), Relaxed);
         if axis == Axis::FIRST {
+            self.state.store(state_code(state), Relaxed);
+            self.fault.store(fault_code(state), Relaxed);
             self.mode.store(mode_code(mode), Relaxed);
         }
     }
@@ -606,6 +611,9 @@ impl LoopStatus {
 #[error("the command queue is full")]
 pub struct QueueFull;
 
+/// Reads of a `status` before it takes a torn one (`Channels::boundary_consistent`).
+const BOUNDARY_READS: usize = 1000;
+
 /// The queues between the loop and the rest, allocated once.
 pub struct Channels {
     pub commands: ArrayQueue<Envelope>,
@@ -637,6 +645,45 @@ impl Channels {
             snapshot: SnapshotSlot::default(),
             frames: Arc::new(FrameTap::default()),
         }
+    }
+
+    /// What a cycle boundary changed, as one: every axis' state and mode (a lease's fallback, a mode
+    /// request, a disable), then the lease, inside a sequence lock; `boundary_consistent` sees all of it
+    /// or none. Atomics only: no lock, no allocation, never waits.
+    pub fn publish_boundary(
+        &self,
+        axes: impl IntoIterator<Item = (Axis, State, ModeKind)>,
+        lease: LeaseState,
+    ) {
+        let seq = &self.status.boundary;
+        let s = seq.load(Relaxed);
+        seq.store(s | 1, Relaxed);
+        fence(Release);
+        for (axis, state, mode) in axes {
+            self.status.publish_state_mode(axis, state, mode);
+        }
+        self.lease.publish(lease);
+        seq.store((s | 1) + 1, Release);
+    }
+
+    /// `read` (of the lease and the status block) again until no boundary published during it, so a
+    /// `status` never shows half of one: an expired lease with the mode from before its fallback, or a
+    /// held one with the fallback's mode. Bounded: after `BOUNDARY_READS` tries the last read is taken
+    /// (a loop stalled inside its publish must not hang the socket).
+    pub fn boundary_consistent<T>(&self, mut read: impl FnMut() -> T) -> T {
+        let seq = &self.status.boundary;
+        let mut last = None;
+        for _ in 0..BOUNDARY_READS {
+            let before = seq.load(Acquire);
+            let v = read();
+            fence(Acquire);
+            if before & 1 == 0 && seq.load(Relaxed) == before {
+                return v;
+            }
+            last = Some(v);
+            std::hint::spin_loop();
+        }
+        last.unwrap_or_else(read)
     }
 
     /// Queue `command` for the next cycle boundary, from `client` (its process `pid`, 0 when unknown),

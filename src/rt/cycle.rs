@@ -358,12 +358,14 @@ impl<A: ActuatorIo> ControlCycle<A> {
         }
     }
 
-    /// Every axis' mode, then the lease (the order `status` relies on: it reads the lease first).
-    fn publish_lease(&self, ch: &Channels) {
-        for a in &self.axes {
-            ch.status.publish_mode(a.axis, a.mode.kind());
-        }
-        ch.lease.publish(self.lease.state());
+    /// What the boundary changed, as one: every axis' state and mode, and the lease.
+    fn publish_boundary(&self, ch: &Channels) {
+        ch.publish_boundary(
+            self.axes
+                .iter()
+                .map(|a| (a.axis, a.supervisor.state(), a.mode.kind())),
+            self.lease.state(),
+        );
     }
 
     fn apply_commands(&mut self, ch: &Channels, t_ns: u64) {
@@ -398,9 +400,9 @@ impl<A: ActuatorIo> ControlCycle<A> {
             };
             order += 1;
             if let Some(result) = self.apply(env, at, t_ns) {
-                // The modes, the lease and the gains as they are now, before the answer (a status after
-                // the reply shows them).
-                self.publish_lease(ch);
+                // States, modes, the lease and the gains as they are now, before the answer (a status
+                // after the reply shows them).
+                self.publish_boundary(ch);
                 if let Ok(Applied::Gains(g)) = &result {
                     ch.status.publish_gains(env.axis, g);
                 }
@@ -417,7 +419,7 @@ impl<A: ActuatorIo> ControlCycle<A> {
         self.inputs.lease_renew = renew;
         self.inputs.lease_gone = gone;
         self.inputs.commands = order;
-        self.publish_lease(ch);
+        self.publish_boundary(ch);
         for a in &self.axes {
             ch.force_zero
                 .publish_axis(a.axis, a.tare_n, a.spring.invert(a.tare_n));

@@ -206,13 +206,16 @@ impl Shared {
     }
 
     pub fn status(&self) -> Status {
+        // The lease, states and modes of one boundary, never half of one (`boundary_consistent`).
+        let (lease, snap, axes) = self.ch.boundary_consistent(|| {
+            (
+                self.ch.lease.snapshot(),
+                self.ch.status.snapshot(),
+                self.axis_views(),
+            )
+        });
         let st = &self.ch.status;
-        // The lease before the modes: the loop writes the modes a boundary left before the lease, so an
-        // expired lease is never shown with the mode from before its fallback.
-        let lease = self.ch.lease.snapshot();
-        let snap = st.snapshot();
         let (force_zero_n, spring_zero_lsb) = self.ch.force_zero.get();
-        let axes = self.axis_views();
         // The top level is axis 0's: its continuously changing figures from the same read as `axes[0]`, so
         // one reply never shows two values of one quantity.
         let (force_n, reference_n, command_nm, cmd_tv_nm_per_s, at_limit_pct) = match axes.first() {

@@ -186,3 +186,58 @@ fn acks_reach_the_client_that_asked() {
     }
     lp.join().expect("loop");
 }
+
+#[test]
+fn a_status_never_shows_half_of_a_boundary() {
+    use crate::io::actuator::Axis;
+    use crate::rt::lease::{Expiry, LeaseState};
+    let sh = Arc::new(shared());
+    sh.ch.status.publish(&sample(0));
+    let held = LeaseState::Held {
+        holder: 7,
+        pid: 1,
+        ms: 200,
+        deadline_ns: u64::MAX / 2,
+    };
+    let expired = LeaseState::Expired {
+        holder: 7,
+        pid: 1,
+        why: Expiry::Timeout,
+    };
+    sh.ch
+        .publish_boundary([(Axis::FIRST, State::Enabled, ModeKind::Tracking)], held);
+    // The loop's side: 2000 boundaries flipping between a held lease while tracking and its expiry into
+    // a disabled zero-force fallback; statuses are read until it is done.
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer = {
+        let (sh, done) = (sh.clone(), done.clone());
+        std::thread::spawn(move || {
+            for k in 0..2000 {
+                let (state, mode, lease) = if k % 2 == 0 {
+                    (State::Enabled, ModeKind::Tracking, held)
+                } else {
+                    (State::Disabled, ModeKind::ZeroForce, expired)
+                };
+                sh.ch.publish_boundary([(Axis::FIRST, state, mode)], lease);
+                // A period between boundaries, as the loop has (shorter: more boundaries per read).
+                std::thread::sleep(std::time::Duration::from_micros(20));
+            }
+            done.store(true, Relaxed);
+        })
+    };
+    let mut seen = [0u32; 2];
+    while !done.load(Relaxed) {
+        let st = sh.status();
+        let view = (st.lease.state.as_str(), st.state.as_str(), st.mode.as_str());
+        let axis = (st.axes[0].state.as_str(), st.axes[0].mode.as_str());
+        match view {
+            ("held", "enabled", "tracking") => seen[0] += 1,
+            ("expired", "disabled", "zero-force") => seen[1] += 1,
+            _ => panic!("half of a boundary: {view:?}"),
+        }
+        assert_eq!(axis, (view.1, view.2), "axis 0 from the same boundary");
+    }
+    writer.join().expect("writer");
+    assert!(seen[0] > 0 && seen[1] > 0, "both sides read: {seen:?}");
+    println!("{seen:?} reads (held, expired) during 2000 boundaries");
+}
