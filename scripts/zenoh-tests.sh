@@ -11,7 +11,10 @@
 # workspace's own crates (what `cargo clippy` does, but producing the binaries), so zenoh's ~190 crates are
 # compiled once instead of once checked by clippy and once built. `-D warnings` goes to clippy-driver alone
 # (CLIPPY_ARGS, as `cargo clippy` passes it), not in RUSTFLAGS: those are part of every crate's fingerprint,
-# and the dependencies the bridge's earlier plain build made would all be compiled again.
+# and the dependencies the bridge's earlier plain build made would all be compiled again. (CLIPPY_ARGS and
+# its __CLIPPY_HACKERY__ separator are cargo-clippy's interface to clippy-driver, tracked in dep-info; were
+# a toolchain to change it, this step would print the lints as warnings instead of failing on them. The
+# `cargo clippy` steps of scripts/test.sh do not depend on it.)
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)

@@ -678,11 +678,20 @@ fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
     assert_eq!(per_axis.len(), 6, "{per_axis:?}");
     let worst = per_axis.iter().map(|(e, _)| *e).fold(0.0, f64::max);
     eprintln!("  worst axis / one drive alone: {:.2}", worst / rmse_one);
+    // And against the six axes' median, measured in the same run under the same noise: an axis worse
+    // than its peers by more than 15 % is that axis' problem, not the machine's (CI: 1.04 at most).
+    let mut sorted: Vec<f64> = per_axis.iter().map(|(e, _)| *e).collect();
+    sorted.sort_by(f64::total_cmp);
+    let median = (sorted[2] + sorted[3]) / 2.0;
     for (k, (e, n)) in per_axis.iter().enumerate() {
         assert!(*n > 9000, "axis {k}: {n} samples");
         assert!(
             *e <= rmse_one * 1.30,
             "axis {k}: RMSE {e:.3} N, one drive alone {rmse_one:.3} N"
+        );
+        assert!(
+            *e <= median * 1.15,
+            "axis {k}: RMSE {e:.3} N, the six axes' median {median:.3} N"
         );
     }
     std::fs::remove_dir_all(&dir).expect("cleanup");

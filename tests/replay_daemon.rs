@@ -332,7 +332,8 @@ fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
         })
         .count();
     assert_eq!(telemetry_faults, stale, "the telemetry names the fault");
-    // The journal (sead's stderr under systemd) tells the fault, its drive going off, and the recovery.
+    // The journal's lines (here on stderr; journald under systemd, the same `tracing` events) tell the
+    // fault, its drive going off, and the recovery.
     for line in [
         "axis sea: fault sensor-stale: zero torque, mode tracking",
         "axis sea: fault sensor-stale (drive off), mode tracking",

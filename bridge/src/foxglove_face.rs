@@ -58,8 +58,9 @@ pub const STATUS_SCHEMA: &str = r#"{"title":"sead.Status","type":"object","prope
 "drive_voltage_enabled":{"type":"boolean"},"recording":{"type":["string","null"]},
 "realtime":{"type":"boolean"},"lease":{"type":"object"},"clients":{"type":"integer"},
 "max_clients":{"type":"integer"},"force_zero_n":{"type":"number"},"spring_zero_lsb":{"type":"number"},
+"law":{"type":["string","null"],"description":"the law axis 0 runs"},
 "gains":{"type":["object","null"],"description":"the gains axis 0's law runs"},
-"axes":{"type":"array","description":"every axis: name, state, mode, forces, gains, ..."}}}"#;
+"axes":{"type":"array","description":"every axis: name, state, mode, forces, law, gains, ..."}}}"#;
 
 /// JSON schema of `/sead/bridge`: the bridge's own counters ([`BridgeStatus`]).
 pub const BRIDGE_SCHEMA: &str = r#"{"title":"sead.BridgeStatus","type":"object","properties":{

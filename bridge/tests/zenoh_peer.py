@@ -331,8 +331,8 @@ def check_main(args):
         if lapse_ms > args.max_silence_ms + args.poll_slack_ms:
             fail(f"the lease lapsed {lapse_ms:.0f} ms after SIGSTOP: more than max_silence_ms "
                  f"{args.max_silence_ms} (+{args.poll_slack_ms} ms polling slack)")
-        # One status is one boundary's view: the loop writes the modes its fallback set before the
-        # expired lease, and status reads the lease first.
+        # One status is one boundary's view: the loop publishes the lease with the states and modes its
+        # fallback set, inside one sequence lock, and status reads through it.
         if fallback == "zero-force" and st["mode"] != "zero-force":
             fail(f"the status that shows the lease expired shows mode {st['mode']}, not its fallback")
         # Resumed with its old token, it is refused: the axis stays in its fallback.

@@ -160,6 +160,9 @@ fn main() -> anyhow::Result<()> {
                     );
                 }
             }
+            for a in s.advisories() {
+                println!("note: {a}");
+            }
             let faults = s.simulator.faults.kinds();
             if !faults.is_empty() {
                 println!(

@@ -107,6 +107,9 @@ pub fn run(opts: &Options) -> Result<(), AppError> {
     let settings = Settings::load(&opts.config)?;
     // Before the lock, the bus or the socket: nothing is opened, nothing energized.
     refuse_over_budget(&settings)?;
+    for a in settings.advisories() {
+        tracing::warn!("{a}");
+    }
     // Before the bus or the socket: a second sead on this configuration stops here.
     let lock = instance::acquire(&settings.socket.path)?;
     match &settings.bus {
@@ -464,6 +467,7 @@ pub fn run_with<A: ActuatorIo + Send + 'static>(
     })?;
     let _ = watchdog.join();
     shared.fan_out();
+    shared.finish_journal();
     match shared.stop_recording() {
         Ok(rows) => tracing::info!("recording flushed ({rows} rows)"),
         Err(e) if e == "not recording" => {}

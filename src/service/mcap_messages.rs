@@ -305,6 +305,7 @@ pub(crate) fn status_schema() -> serde_json::Value {
             "lease": {"type": "object"}, "clients": {"type": "integer"},
             "max_clients": {"type": "integer"}, "force_zero_n": {"type": "number"},
             "spring_zero_lsb": {"type": "number"},
+            "law": {"type": ["string", "null"], "description": "the law axis 0 runs"},
             "gains": {"type": ["object", "null"], "description": "the gains axis 0's law runs"},
         },
     })

@@ -8,6 +8,7 @@ pub mod config;
 pub mod ethercat;
 pub mod identity;
 pub mod instance;
+pub mod journal;
 pub mod mcap_frames;
 pub mod mcap_messages;
 pub mod mcap_read;

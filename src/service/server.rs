@@ -140,7 +140,9 @@ impl Shared {
     ) -> Self {
         let mut fanout = Fanout::default();
         fanout.set_frame_tap(ch.frames.clone());
-        fanout.set_axis_names(axes.iter().map(|a| a.name.clone()).collect());
+        if let Err(e) = fanout.start_journal(axes.iter().map(|a| a.name.clone()).collect()) {
+            tracing::warn!("cannot start the journal thread ({e}): state changes are not logged");
+        }
         Self {
             ch,
             axes,
@@ -540,7 +542,14 @@ impl Shared {
             let s = self.status();
             lock(&self.telemetry).note_status(s);
         }
-        lock(&self.telemetry).drain_from(&self.ch.telemetry, &self.ch.snapshot)
+        let mut fanout = lock(&self.telemetry);
+        fanout.telemetry_dropped(self.ch.status.telemetry_dropped.load(Relaxed));
+        fanout.drain_from(&self.ch.telemetry, &self.ch.snapshot)
+    }
+
+    /// At shut-down, after the last `fan_out`: the journal's thread writes what it was given.
+    pub fn finish_journal(&self) {
+        lock(&self.telemetry).finish_journal();
     }
 
     /// Served on a connection beyond the slots: `status` and `disable`, anything else is "busy".

@@ -1,6 +1,7 @@
 //! Each axis' state and mode changes, as the journal and a recording's `/sead/log` tell them: seen in the
-//! telemetry (every sample of every cycle, so no change is missed however briefly it lasted), one
-//! `Transition` per change. Not on the 1 kHz path.
+//! telemetry (every sample the fan-out gets, however briefly a change lasted; a change inside samples the
+//! loop had to drop, its queue full, is not seen, and the journal says when it dropped), one `Transition`
+//! per change. Not on the 1 kHz path.
 
 use crate::control::ModeKind;
 use crate::io::actuator::MAX_AXES;

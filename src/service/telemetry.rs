@@ -24,6 +24,7 @@ use crossbeam::queue::ArrayQueue;
 use crate::io::frame_tap::{FrameTap, TappedFrame};
 use crate::rt::channels::{Ack, Sample};
 use crate::rt::snapshot::SnapshotSlot;
+use crate::service::journal::{Journal, Line};
 use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
 use crate::service::mcap_recorder::{Dropped, STATUS_PERIOD_S};
 use crate::service::protocol::Status;
@@ -240,9 +241,9 @@ pub struct Fanout {
     /// The transports' frames, kept while an MCAP recording runs or a frame subscriber is there.
     frames: Option<Arc<FrameTap>>,
     frame_subscribers: Vec<Sender<TappedFrame>>,
-    /// Each axis' state and mode changes, to the journal under the axis' name.
-    journal: StateLog,
-    axis_names: Vec<String>,
+    /// Each axis' state and mode changes, to the journal's thread (`None`: not started, as in tests).
+    state_log: StateLog,
+    journal: Option<Journal>,
 }
 
 impl Fanout {
@@ -434,24 +435,33 @@ impl Fanout {
         self.recording.as_ref().map_or(0, Recording::dropped)
     }
 
-    /// The axes' names, for the journal's lines (`axis<N>` for an axis without one).
-    pub fn set_axis_names(&mut self, names: Vec<String>) {
-        self.axis_names = names;
+    /// Start the journal's thread, which names the axes by `names` (`axis<N>` beyond them).
+    pub fn start_journal(&mut self, names: Vec<String>) -> std::io::Result<()> {
+        self.journal = Some(Journal::start(names)?);
+        Ok(())
     }
 
-    /// Give one sample to every consumer, and each change of an axis' state or mode to the journal: a
-    /// fault as a warning, naming its cause. Never blocks.
+    /// Write what the journal's thread was given, at shut-down (bounded wait).
+    pub fn finish_journal(&mut self) {
+        if let Some(j) = self.journal.as_mut() {
+            j.finish();
+        }
+    }
+
+    /// The loop's telemetry drop count now (`status.telemetry_dropped`), for the journal.
+    pub fn telemetry_dropped(&mut self, total: u64) {
+        if let Some(j) = self.journal.as_mut() {
+            j.telemetry_dropped(total);
+        }
+    }
+
+    /// Give one sample to every consumer, and each change of an axis' state or mode to the journal's
+    /// queue. Never blocks.
     pub fn deliver(&mut self, s: &Sample) {
-        if let Some(t) = self.journal.observe(s) {
-            let name = self
-                .axis_names
-                .get(t.axis)
-                .map_or_else(|| format!("axis{}", t.axis), Clone::clone);
-            if t.is_fault() {
-                tracing::warn!("axis {name}: {} (cycle {})", t.describe(), t.cycle);
-            } else {
-                tracing::info!("axis {name}: {} (cycle {})", t.describe(), t.cycle);
-            }
+        if let Some(t) = self.state_log.observe(s)
+            && let Some(j) = &self.journal
+        {
+            j.send(Line::Change(t));
         }
         if let Some(r) = self.recording.as_mut()
             && !r.awaiting_snapshot

@@ -79,7 +79,9 @@ fn run<A: ActuatorIo>(c: &mut ControlCycle<A>, ch: &Channels, from: u64, n: u64)
 
 /// `run` from `from` on, until the actuator stopped at or after cycle `cut` and `after` cycles more ran (at
 /// most `max` cycles). Without the sensor stream every cycle waits out its whole collect deadline, 0.9 s
-/// on the slowed clock: cycles beyond what the test reads cost the suite a second each.
+/// on the slowed clock: cycles beyond what the test reads cost the suite a second each. (That the fault
+/// then latches with zero torque for as long as it lasts is the host's tests' to show:
+/// `rt::cycle::tests::losing_the_sensor_stream_zeroes_torque_within_the_stale_budget`, the supervisor's.)
 fn run_until_stopped<A: ActuatorIo>(
     c: &mut ControlCycle<A>,
     ch: &Channels,

@@ -4,11 +4,12 @@
 //! and the LESO-MFFC law. The loop's timing at 1 kHz and the EESO's tracking are the host's to judge
 //! (benches, `daemon_tracks_a_sine_over_vcan_like_in_process`), not these tests'.
 //!
-//! Why LESO here: the EESO's α̂ update was designed and measured at 1 kHz. At 10 ms, with the stalls of
-//! the guest (SIGSTOP of 70 ms, ten times, on the host: α̂ from 1e6 down to 3.5e4 and 5 % of the cycles at
-//! the torque limit), 1/α̂ raises the loop gain until the command rings; one guest run drove the spring
-//! to its pot's rail and sead stopped with `sensor-out-of-range` (the right reaction, not what these tests
-//! are about). The LESO keeps α = α0: 0 % at the limit under the same stalls.
+//! Why LESO here: the EESO-MFFC was designed and measured at 1 kHz. At 10 ms its command rings into the
+//! torque limit (scripts/long-period-stalls.sh on the host: 3.9 % of enabled cycles without stalls, 5.0 %
+//! with ten SIGSTOPs of 70 ms; 0 % at 1 ms), and one guest run of these tests drove the spring to its
+//! pot's rail: sead stopped with `sensor-out-of-range` (the right reaction, not what these tests are about).
+//! The LESO with α = α0 never reaches the limit there (0 %, largest command 0.019 Nm; it tracks worse,
+//! which these tests do not judge).
 
 /// The loop period in the guest; `sea-sim run` advances its plant by the same step per SYNC.
 const GUEST_PERIOD_MS: u64 = 10;

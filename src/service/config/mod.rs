@@ -323,6 +323,9 @@ pub struct Settings {
     pub simulator: SimulatorSettings,
 }
 
+/// The longest period the EESO-MFFC is known to be smooth at (ms): its design point is 1 kHz.
+const EESO_MEASURED_PERIOD_MS: f64 = 2.0;
+
 impl Settings {
     /// Axis 0 (every configuration has it): the single axis of a file without `[[axis]]`.
     pub fn first(&self) -> &AxisSettings {
@@ -331,6 +334,24 @@ impl Settings {
 
     pub fn first_mut(&mut self) -> &mut AxisSettings {
         &mut self.axes[0]
+    }
+
+    /// What is valid but outside what the project measured, one sentence each (`sead --check` prints them,
+    /// the daemon logs them as warnings at start-up).
+    pub fn advisories(&self) -> Vec<String> {
+        let period_ms = self.cycle.period.as_secs_f64() * 1e3;
+        self.axes
+            .iter()
+            .filter(|a| matches!(a.controller, Gains::Eeso(_)) && period_ms > EESO_MEASURED_PERIOD_MS)
+            .map(|a| {
+                format!(
+                    "axis {}: eeso-mffc at a {period_ms} ms period: it was designed and measured at 1 ms; \
+                     at 10 ms on the simulator its command rings into the torque limit on ~4 % of the \
+                     cycles (docs/safety.md, scripts/long-period-stalls.sh)",
+                    a.name
+                )
+            })
+            .collect()
     }
 
     /// The indices of the axes on bus `bus`, in the loop's order.

@@ -611,3 +611,23 @@ fn several_axes_over_ethercat_need_their_own_subdevices() {
         "{e}"
     );
 }
+
+#[test]
+fn eeso_beyond_its_measured_period_is_noted_naming_the_axis() {
+    let shipped = include_str!("../../../config/sim.toml");
+    let at = |period_us: u32, law: &str| {
+        let text = shipped
+            .replace("period_us = 1000", &format!("period_us = {period_us}"))
+            .replace("kind = \"eeso-mffc\"", &format!("kind = \"{law}\""));
+        Settings::parse(&text).expect("valid").advisories()
+    };
+    assert!(at(1000, "eeso-mffc").is_empty(), "the shipped period");
+    assert!(at(2000, "eeso-mffc").is_empty());
+    let notes = at(10_000, "eeso-mffc");
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(
+        notes[0].starts_with("axis sea: eeso-mffc at a 10 ms period"),
+        "{notes:?}"
+    );
+    assert!(at(10_000, "leso-mffc").is_empty(), "another law");
+}
