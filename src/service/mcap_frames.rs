@@ -47,9 +47,9 @@ impl CanFrameMessage {
     /// unknown error name).
     pub fn event(&self) -> Option<BusEvent> {
         if let Some(name) = &self.error {
-            return ERROR_KINDS
+            return CanErrorKind::ALL
                 .into_iter()
-                .find(|&k| error_name(k) == name)
+                .find(|&k| k.name() == name)
                 .map(BusEvent::Error);
         }
         let data = unhex(&self.data)?;
@@ -111,7 +111,7 @@ impl FrameMessage {
             id,
             extended,
             data: hex(data),
-            error: error.map(|e| error_name(e).to_string()),
+            error: error.map(|e| e.name().to_string()),
         };
         match f.wire {
             Wire::Can(c) => Self::Can(can(Some(c.id()), c.is_extended(), c.data(), None)),
@@ -136,31 +136,6 @@ pub fn hex(bytes: &[u8]) -> String {
         let _ = write!(s, "{b:02x}");
     }
     s
-}
-
-const ERROR_KINDS: [CanErrorKind; 8] = [
-    CanErrorKind::BusOff,
-    CanErrorKind::ErrorPassive,
-    CanErrorKind::ErrorWarning,
-    CanErrorKind::LostArbitration,
-    CanErrorKind::NoAck,
-    CanErrorKind::Protocol,
-    CanErrorKind::ControllerRestarted,
-    CanErrorKind::Other,
-];
-
-/// The name an error event is recorded under.
-pub fn error_name(e: CanErrorKind) -> &'static str {
-    match e {
-        CanErrorKind::BusOff => "bus-off",
-        CanErrorKind::ErrorPassive => "error-passive",
-        CanErrorKind::ErrorWarning => "error-warning",
-        CanErrorKind::LostArbitration => "lost-arbitration",
-        CanErrorKind::NoAck => "no-ack",
-        CanErrorKind::Protocol => "protocol",
-        CanErrorKind::ControllerRestarted => "controller-restarted",
-        CanErrorKind::Other => "other",
-    }
 }
 
 fn common(
@@ -263,11 +238,11 @@ mod tests {
             };
             assert_eq!(m.event(), Some(event));
         }
-        for k in ERROR_KINDS {
+        for k in CanErrorKind::ALL {
             assert!(
-                ERROR_KINDS
+                CanErrorKind::ALL
                     .iter()
-                    .filter(|&&o| error_name(o) == error_name(k))
+                    .filter(|&&o| o.name() == k.name())
                     .count()
                     == 1
             );

@@ -78,16 +78,7 @@ mod tests {
 
     #[test]
     fn every_kind_round_trips_and_bus_off_wins() {
-        for k in [
-            CanErrorKind::BusOff,
-            CanErrorKind::ErrorPassive,
-            CanErrorKind::ErrorWarning,
-            CanErrorKind::LostArbitration,
-            CanErrorKind::NoAck,
-            CanErrorKind::Protocol,
-            CanErrorKind::ControllerRestarted,
-            CanErrorKind::Other,
-        ] {
+        for k in CanErrorKind::ALL {
             let (c, d) = encode(k);
             assert_eq!(classify(c, &d), k);
         }

@@ -72,6 +72,33 @@ pub enum CanErrorKind {
     Other,
 }
 
+impl CanErrorKind {
+    pub const ALL: [CanErrorKind; 8] = [
+        CanErrorKind::BusOff,
+        CanErrorKind::ErrorPassive,
+        CanErrorKind::ErrorWarning,
+        CanErrorKind::LostArbitration,
+        CanErrorKind::NoAck,
+        CanErrorKind::Protocol,
+        CanErrorKind::ControllerRestarted,
+        CanErrorKind::Other,
+    ];
+
+    /// The name an error event is recorded and shown under ("bus-off").
+    pub fn name(self) -> &'static str {
+        match self {
+            CanErrorKind::BusOff => "bus-off",
+            CanErrorKind::ErrorPassive => "error-passive",
+            CanErrorKind::ErrorWarning => "error-warning",
+            CanErrorKind::LostArbitration => "lost-arbitration",
+            CanErrorKind::NoAck => "no-ack",
+            CanErrorKind::Protocol => "protocol",
+            CanErrorKind::ControllerRestarted => "controller-restarted",
+            CanErrorKind::Other => "other",
+        }
+    }
+}
+
 /// One thing read from the bus.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BusEvent {
