@@ -51,7 +51,7 @@ impl Journal {
         std::thread::Builder::new()
             .name("sead-journal".into())
             .spawn(move || {
-                run(&rx, &names, &lost);
+                run(&rx, Limiter::new(names), &lost);
                 drop(done_tx);
             })?;
         Ok(Self {
@@ -94,8 +94,10 @@ struct Window {
     latest: Option<Transition>,
 }
 
-/// What the journal's thread keeps: per axis, its second; the telemetry drops last written.
+/// What the journal's thread keeps: the axes' names, per axis its second; the telemetry drops last
+/// written.
 pub struct Limiter {
+    names: Vec<String>,
     axes: [Window; MAX_AXES],
     telemetry_written: Option<Instant>,
     telemetry_pending: Option<u64>,
@@ -109,8 +111,10 @@ pub enum Out {
 }
 
 impl Limiter {
-    pub fn new() -> Self {
+    /// `names`: the axes' names in configuration order (`axis<N>` beyond them).
+    pub fn new(names: Vec<String>) -> Self {
         Self {
+            names,
             axes: [Window::default(); MAX_AXES],
             telemetry_written: None,
             telemetry_pending: None,
@@ -118,15 +122,16 @@ impl Limiter {
     }
 
     /// The lines `line` gives at `now` (none while held back).
-    pub fn take(&mut self, line: Line, now: Instant, name: &str) -> Vec<Out> {
+    pub fn take(&mut self, line: Line, now: Instant) -> Vec<Out> {
         let mut out = Vec::new();
         match line {
             Line::Change(t) => {
+                let name = axis_name(&self.names, t.axis);
                 let Some(w) = self.axes.get_mut(t.axis) else {
                     return out;
                 };
                 if w.start.is_none_or(|s| now.duration_since(s) >= WINDOW) {
-                    out.extend(summary(w, name));
+                    out.extend(summary(w, &name));
                     *w = Window {
                         start: Some(now),
                         ..Window::default()
@@ -159,12 +164,12 @@ impl Limiter {
         out
     }
 
-    /// The summaries of seconds that are over at `now` (`names` by axis).
-    pub fn tick(&mut self, now: Instant, names: &[String]) -> Vec<Out> {
+    /// The summaries of seconds that are over at `now`.
+    pub fn tick(&mut self, now: Instant) -> Vec<Out> {
         let mut out = Vec::new();
         for (i, w) in self.axes.iter_mut().enumerate() {
             if w.start.is_some_and(|s| now.duration_since(s) >= WINDOW) {
-                out.extend(summary(w, &axis_name(names, i)));
+                out.extend(summary(w, &axis_name(&self.names, i)));
                 *w = Window::default();
             }
         }
@@ -178,12 +183,6 @@ impl Limiter {
             out.push(Out::Warn(telemetry_text(total)));
         }
         out
-    }
-}
-
-impl Default for Limiter {
-    fn default() -> Self {
-        Self::new()
     }
 }
 
@@ -217,26 +216,19 @@ fn write(out: Vec<Out>) {
     }
 }
 
-fn run(rx: &Receiver<Line>, names: &[String], lost: &AtomicU64) {
-    let mut limiter = Limiter::new();
+fn run(rx: &Receiver<Line>, mut limiter: Limiter, lost: &AtomicU64) {
     let mut lost_written = 0;
     loop {
         match rx.recv_timeout(WINDOW) {
-            Ok(line) => {
-                let name = match line {
-                    Line::Change(t) => axis_name(names, t.axis),
-                    Line::TelemetryDropped(_) => String::new(),
-                };
-                write(limiter.take(line, Instant::now(), &name));
-            }
+            Ok(line) => write(limiter.take(line, Instant::now())),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => {
                 // Shut-down: what is still held back, summed up now.
-                write(limiter.tick(Instant::now() + WINDOW, names));
+                write(limiter.tick(Instant::now() + WINDOW));
                 break;
             }
         }
-        write(limiter.tick(Instant::now(), names));
+        write(limiter.tick(Instant::now()));
         let n = lost.load(Relaxed);
         if n > lost_written {
             lost_written = n;
@@ -263,9 +255,8 @@ mod tests {
 
     #[test]
     fn a_flapping_mode_is_held_back_and_summed_up_but_a_fault_is_always_written() {
-        let mut l = Limiter::new();
+        let mut l = Limiter::new(vec!["sea".to_string()]);
         let t0 = Instant::now();
-        let names = vec!["sea".to_string()];
         let mut infos = 0;
         for k in 0..50u64 {
             let mode = if k % 2 == 0 {
@@ -273,7 +264,7 @@ mod tests {
             } else {
                 ModeKind::Tracking
             };
-            let out = l.take(change(k, State::Enabled, mode), t0, "sea");
+            let out = l.take(change(k, State::Enabled, mode), t0);
             infos += out.len();
         }
         assert_eq!(infos, CHANGES_PER_S as usize, "the first ten of the second");
@@ -282,15 +273,15 @@ mod tests {
             drive_off: false,
         };
         assert_eq!(
-            l.take(change(60, fault, ModeKind::Tracking), t0, "sea"),
+            l.take(change(60, fault, ModeKind::Tracking), t0),
             vec![Out::Warn(
                 "axis sea: fault sensor-stale: zero torque, mode tracking (cycle 60)".into()
             )],
             "a fault beyond the limit is written"
         );
-        assert!(l.tick(t0 + Duration::from_millis(500), &names).is_empty());
+        assert!(l.tick(t0 + Duration::from_millis(500)).is_empty());
         assert_eq!(
-            l.tick(t0 + WINDOW, &names),
+            l.tick(t0 + WINDOW),
             vec![Out::Info(
                 "axis sea: 40 more state / mode changes in that second not written; the latest: \
                  enabled, mode tracking (cycle 49)"
@@ -301,8 +292,7 @@ mod tests {
         assert_eq!(
             l.take(
                 change(2000, State::Disabled, ModeKind::Tracking),
-                t0 + 2 * WINDOW,
-                "sea"
+                t0 + 2 * WINDOW
             )
             .len(),
             1
@@ -311,18 +301,18 @@ mod tests {
 
     #[test]
     fn telemetry_drops_are_written_at_most_once_a_second_with_the_latest_total() {
-        let mut l = Limiter::new();
+        let mut l = Limiter::new(Vec::new());
         let t0 = Instant::now();
-        let first = l.take(Line::TelemetryDropped(1), t0, "");
+        let first = l.take(Line::TelemetryDropped(1), t0);
         assert!(
             matches!(&first[..], [Out::Warn(s)] if s.starts_with("telemetry: 1 samples dropped"))
         );
-        assert!(l.take(Line::TelemetryDropped(5), t0, "").is_empty());
-        assert!(l.take(Line::TelemetryDropped(9), t0, "").is_empty());
-        let later = l.tick(t0 + WINDOW, &[]);
+        assert!(l.take(Line::TelemetryDropped(5), t0).is_empty());
+        assert!(l.take(Line::TelemetryDropped(9), t0).is_empty());
+        let later = l.tick(t0 + WINDOW);
         assert!(
             matches!(&later[..], [Out::Warn(s)] if s.starts_with("telemetry: 9 samples dropped"))
         );
-        assert!(l.tick(t0 + 3 * WINDOW, &[]).is_empty(), "nothing new");
+        assert!(l.tick(t0 + 3 * WINDOW).is_empty(), "nothing new");
     }
 }
