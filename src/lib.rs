@@ -6,6 +6,7 @@ pub mod control;
 pub mod experiments;
 pub mod fixed;
 pub mod io;
+pub mod os;
 pub mod plant;
 pub mod rt;
 pub mod service;

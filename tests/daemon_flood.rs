@@ -76,7 +76,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     s.cycle.overrun = OverrunPolicy::Skip {
         fault_after: 1_000_000,
     };
-    s.first_mut().sensor.stale_cycles = 1000;
+    s.first_mut().sensor.checks.stale_cycles = 1000;
 
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));

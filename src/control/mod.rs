@@ -11,6 +11,7 @@ pub mod dobc;
 pub mod eeso;
 pub mod eso;
 pub mod filters;
+pub mod gains;
 pub mod ipd;
 pub mod leso;
 pub mod modes;

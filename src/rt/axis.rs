@@ -6,21 +6,20 @@
 //! Architecture invariant: names no transport and reads no clock.
 
 use crate::control::filters::FilteredDerivative;
+use crate::control::gains::{GainKeys, GainRanges, apply as apply_gains};
 use crate::control::{
     Controller, Estimates, ForceController, Gains, ImpedanceParams, JointState, Mode, ModeKind,
     PrefilterParams, Reference, SetpointFilter, Trajectory,
 };
 use crate::io::actuator::{ActuatorFault, Axis, Feedback, LinkReport, Power};
 use crate::io::sensor::{Linear, SensorMeasurement};
-use crate::rt::channels::{Ack, Applied, AppliedAt, Channels, CommandError, Envelope, TareRefusal};
 use crate::rt::command::Target;
 use crate::rt::limiter::SetpointLimiter;
+use crate::rt::messages::{Ack, Applied, AppliedAt, CommandError, Envelope, TareRefusal};
+use crate::rt::params::{AxisParams, JointRange, LoopSettings, ReferenceSettings};
 use crate::rt::supervisor::{
     Fault, JointReading, Observation, SensorReading, State, Supervisor, SupervisorMemory,
     SupervisorParams, Verdict,
-};
-use crate::service::config::{
-    AxisSettings, GainKeys, GainRanges, JointRange, LoopSettings, ReferenceSettings, apply_gains,
 };
 
 /// Sensor samples a force tare averages (0.2 s at 1 kHz) ...
@@ -198,7 +197,7 @@ pub(crate) struct AxisLoop {
 impl AxisLoop {
     pub(crate) fn new(
         axis: Axis,
-        a: &AxisSettings,
+        a: &AxisParams,
         cycle: &LoopSettings,
     ) -> Result<Self, CommandError> {
         let period_ns = cycle.period.as_nanos() as u64;
@@ -209,7 +208,7 @@ impl AxisLoop {
         }
         .validate()?;
         let (target, mode_kind) = initial_target(&a.reference);
-        let mut supervisor = Supervisor::new(SupervisorParams::from_settings(a, cycle));
+        let mut supervisor = Supervisor::new(SupervisorParams::new(a, cycle));
         if cycle.enable_on_start {
             supervisor.enable().ok();
         }
@@ -246,7 +245,7 @@ impl AxisLoop {
             joint_range: a.limits.joint,
             tare_n: 0.0,
             tare: None,
-            spring: a.sensor.params.spring,
+            spring: a.spring,
             force_limit_n: a.limits.force_n,
             sensor_restarted: false,
             fb: Feedback::DISCONNECTED,
@@ -487,9 +486,10 @@ impl AxisLoop {
         matches!(self.supervisor.state().fault(), Some(f) if f != Fault::PeerFault)
     }
 
-    /// One cycle of a running tare: collect, and once enough samples (or cycles) are in, answer.
-    pub(crate) fn settle_tare(&mut self, ch: &Channels) {
-        let Some(mut t) = self.tare else { return };
+    /// One cycle of a running tare: collect, and once enough samples (or cycles) are in, the answer (on
+    /// success with the new zero in `force_zero`, which the caller publishes before the answer).
+    pub(crate) fn settle_tare(&mut self) -> Option<Ack> {
+        let mut t = self.tare?;
         t.cycles += 1;
         if let Some(s) = &self.fb.sensor {
             t.n += 1;
@@ -502,7 +502,7 @@ impl AxisLoop {
             Err(TareRefusal::EnabledDuring)
         } else if t.n < TARE_SAMPLES && t.cycles < TARE_MAX_CYCLES {
             self.tare = Some(t);
-            return;
+            return None;
         } else if t.n < TARE_SAMPLES {
             Err(TareRefusal::NoSensor {
                 got: t.n,
@@ -534,19 +534,21 @@ impl AxisLoop {
                 self.tare_n = offset_n;
                 // The encoder deflection estimate is zeroed against the spring pot: again, on the new zero.
                 self.deflection.offset = None;
-                // Published before the answer, so that a status after it shows the new zero.
-                ch.force_zero
-                    .publish_axis(self.axis, self.tare_n, self.spring.invert(self.tare_n));
                 Ok(())
             }
         };
         self.tare = None;
-        let _ = ch.acks.push(Ack {
+        Some(Ack {
             id: t.env.id,
             result: result.map(|()| Applied::Done).map_err(CommandError::from),
             at: t.at,
             envelope: t.env,
-        });
+        })
+    }
+
+    /// The spring force zero in use: the tare's offset (N) and the potentiometer reading that means 0 N.
+    pub(crate) fn force_zero(&self) -> (f64, f64) {
+        (self.tare_n, self.spring.invert(self.tare_n))
     }
 
     /// The power the verdict asks for; `Some` when it changed.

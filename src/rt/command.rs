@@ -2,9 +2,9 @@
 //! they cross the command queue (`Copy`, fixed size) and applied at the next cycle boundary. The control
 //! socket's wire format (`service::protocol`) converts into these; the loop never sees the wire.
 
+use crate::control::gains::GainKeys;
 use crate::control::{Gains, ModeKind};
 use crate::io::actuator::MAX_AXES;
-use crate::service::config::GainKeys;
 
 /// The force reference the loop should follow.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -17,10 +17,10 @@ use crate::io::cia402::Cia402State;
 use crate::rt::axis::AxisLoop;
 use crate::rt::channels::{Ack, Applied, AppliedAt, Channels, CommandError, Envelope, Sample};
 use crate::rt::command::{Command, Target};
-use crate::rt::lease::{Fallback, Lease, LeaseParams, LeaseState};
+use crate::rt::lease::{Fallback, Lease, LeaseState};
+use crate::rt::params::{CycleParams, FaultPolicy, GroupSettings, PeerFaultReaction};
 use crate::rt::snapshot::{CycleInputs, LoopSnapshot, PendingReset};
 use crate::rt::supervisor::{Fault, Refusal, State};
-use crate::service::config::{FaultPolicy, GroupSettings, PeerFaultReaction, Settings};
 
 /// Cycles a fault reset waits for the drive to leave its fault state before it is refused.
 const RESET_WAIT_CYCLES: u32 = 200;
@@ -69,22 +69,25 @@ pub struct RestoreError {
 }
 
 impl<A: ActuatorIo> ControlCycle<A> {
-    /// Everything sized and validated here: one axis per `[[axis]]`, which the actuators must serve.
-    pub fn new(io: A, s: &Settings) -> Result<Self, CycleError> {
-        if io.axes() < s.axes.len() {
+    /// Everything sized and validated here: one axis per `params.axes`, which the actuators must serve.
+    /// `params` is the loop's own (`rt::params`); the service side passes its validated settings, which
+    /// convert into it.
+    pub fn new(io: A, params: impl Into<CycleParams>) -> Result<Self, CycleError> {
+        let p: CycleParams = params.into();
+        if io.axes() < p.axes.len() {
             return Err(CycleError::Axes {
                 served: io.axes(),
-                configured: s.axes.len(),
+                configured: p.axes.len(),
             });
         }
-        let mut axes = Vec::with_capacity(s.axes.len());
-        let mut samples = Vec::with_capacity(s.axes.len());
-        for (i, a) in s.axes.iter().enumerate() {
+        let mut axes = Vec::with_capacity(p.axes.len());
+        let mut samples = Vec::with_capacity(p.axes.len());
+        for (i, a) in p.axes.iter().enumerate() {
             let axis = Axis::new(i).ok_or(CycleError::Axes {
                 served: io.axes(),
-                configured: s.axes.len(),
+                configured: p.axes.len(),
             })?;
-            axes.push(AxisLoop::new(axis, a, &s.cycle)?);
+            axes.push(AxisLoop::new(axis, a, &p.cycle)?);
             samples.push(Sample {
                 axis,
                 ..Sample::IDLE
@@ -94,14 +97,11 @@ impl<A: ActuatorIo> ControlCycle<A> {
             io,
             axes,
             samples,
-            group: s.group,
+            group: p.group,
             peer_reacted: false,
             pending_reset: None,
             cycle: 0,
-            lease: Lease::new(LeaseParams {
-                default_ms: s.socket.lease_ms,
-                fallback: s.socket.on_lease_expired,
-            }),
+            lease: Lease::new(p.lease),
             disable_seen: 0,
             stopping: false,
             inputs: CycleInputs::NONE,
@@ -421,8 +421,8 @@ impl<A: ActuatorIo> ControlCycle<A> {
         self.inputs.commands = order;
         self.publish_boundary(ch);
         for a in &self.axes {
-            ch.force_zero
-                .publish_axis(a.axis, a.tare_n, a.spring.invert(a.tare_n));
+            let (offset_n, zero_lsb) = a.force_zero();
+            ch.force_zero.publish_axis(a.axis, offset_n, zero_lsb);
         }
     }
 
@@ -546,7 +546,14 @@ impl<A: ActuatorIo> ControlCycle<A> {
         self.group_policy(t_ns);
         self.settle_reset(ch);
         for a in &mut self.axes {
-            a.settle_tare(ch);
+            if let Some(ack) = a.settle_tare() {
+                if ack.result.is_ok() {
+                    // Before the answer, so that a status after it shows the new zero.
+                    let (offset_n, zero_lsb) = a.force_zero();
+                    ch.force_zero.publish_axis(a.axis, offset_n, zero_lsb);
+                }
+                let _ = ch.acks.push(ack);
+            }
         }
 
         let mut commands = [0.0; crate::io::actuator::MAX_AXES];

@@ -9,9 +9,15 @@ pub mod cycle;
 pub mod histogram;
 pub mod lease;
 pub mod limiter;
-pub mod os;
+pub mod messages;
+/// The OS calls moved below `rt` and `io` (`crate::os`); the old path for existing callers.
+pub use crate::os;
+pub mod params;
 pub mod probe;
 pub mod runner;
+pub mod sample;
+pub mod seqlock;
 pub mod smoothness;
 pub mod snapshot;
+pub mod status;
 pub mod supervisor;

@@ -14,9 +14,9 @@ use std::time::Duration;
 
 use crate::io::actuator::{ActuatorIo, Axis, DriveCommand, MAX_AXES, Power};
 use crate::io::cia402::Cia402State;
+use crate::os;
 use crate::rt::channels::{Channels, LoopStatus, Sample};
 use crate::rt::cycle::ControlCycle;
-use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::supervisor::{Fault, State};
 

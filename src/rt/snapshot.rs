@@ -67,8 +67,8 @@ impl CycleInputs {
 /// A reset waiting for the drives (and every other cause) to clear.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct PendingReset {
-    pub(crate) env: crate::rt::channels::Envelope,
-    pub(crate) at: crate::rt::channels::AppliedAt,
+    pub(crate) env: crate::rt::messages::Envelope,
+    pub(crate) at: crate::rt::messages::AppliedAt,
     pub(crate) cycles_left: u32,
 }
 

@@ -2,7 +2,7 @@
 //! torque may reach the motor and whether the drive stays enabled. Any fault means zero torque in the same
 //! cycle, then the drive disabled; the fault latches until an explicit reset once its cause is gone.
 
-use crate::service::config::{AxisSettings, Limits, LoopSettings, OverrunPolicy};
+use crate::rt::params::{AxisParams, Limits, LoopSettings, OverrunPolicy};
 
 /// Why the supervisor stopped the actuator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -214,7 +214,7 @@ pub struct SupervisorParams {
 
 impl SupervisorParams {
     /// One axis' thresholds; the overrun policy is the loop's.
-    pub fn from_settings(a: &AxisSettings, cycle: &LoopSettings) -> Self {
+    pub fn new(a: &AxisParams, cycle: &LoopSettings) -> Self {
         Self {
             limits: a.limits,
             force_range_n: a.sensor.force_range_n,

@@ -8,10 +8,10 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
 use crate::io::can::{Bus, BusError, CanFrame, Received};
+use crate::os;
 use crate::rt::channels::Channels;
 use crate::rt::cycle::ControlCycle;
 use crate::rt::histogram::Percentiles;
-use crate::rt::os;
 use crate::rt::probe::Probe;
 use crate::rt::runner::RunFor;
 use crate::service::app::{AppError, Plan, can_actuators, check_rt, spawn_loop};

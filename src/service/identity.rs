@@ -192,12 +192,7 @@ mod tests {
             identity,
             inbox: Vec::new(),
         };
-        let read = read_identity(
-            &mut bus,
-            node,
-            Duration::from_millis(50),
-            crate::rt::os::now_ns,
-        );
+        let read = read_identity(&mut bus, node, Duration::from_millis(50), crate::os::now_ns);
         check_enable_on_start(node, read)
     }
 

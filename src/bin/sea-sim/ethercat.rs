@@ -95,7 +95,7 @@ extern "C" fn on_usr1(_: libc::c_int) {
 }
 
 /// CLOCK_MONOTONIC (ns): the log's time stamps, comparable with another process's on this machine.
-use sead::rt::os::now_ns as monotonic_ns;
+use sead::os::now_ns as monotonic_ns;
 
 fn install_signal_handlers() -> anyhow::Result<()> {
     let action = SigAction::new(

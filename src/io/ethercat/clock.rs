@@ -30,7 +30,7 @@ static POLL_VTABLE: RawWakerVTable =
 pub static POLL_WAKER: Waker = unsafe { Waker::from_raw(RawWaker::new(ptr::null(), &POLL_VTABLE)) };
 
 /// CLOCK_MONOTONIC (ns): the loop's own clock.
-pub use crate::rt::os::now_ns as monotonic_ns;
+pub use crate::os::now_ns as monotonic_ns;
 
 /// Seconds from 1970 to 2000-01-01, the EtherCAT epoch.
 const ETHERCAT_EPOCH_S: u64 = 946_684_800;

@@ -1,6 +1,7 @@
 use super::*;
 use crate::io::can_actuators::CanActuators;
 use crate::service::app::can_actuators;
+use crate::service::config::Settings;
 use crate::service::simulated::sim_params;
 use crate::sim::SimBus;
 use crate::sim::faults::{DropConfig, FaultsConfig};

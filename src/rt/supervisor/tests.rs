@@ -3,7 +3,7 @@ use crate::service::config::Settings;
 
 fn params() -> SupervisorParams {
     let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
-    SupervisorParams::from_settings(s.first(), &s.cycle)
+    SupervisorParams::new(&s.first().into(), &s.cycle)
 }
 
 /// A healthy cycle; `n` varies the raw reading so the stuck check stays quiet.

@@ -3,7 +3,8 @@
 //! file; then the group is checked across axes (names, node ids, frame ids, every COB-ID on the bus). A file
 //! without `[[axis]]` is one axis, `SINGLE_AXIS_NAME`.
 
-use super::{BusSettings, Checker, ConfigError, SINGLE_AXIS_NAME, Settings, file};
+use super::check::Checker;
+use super::{BusSettings, ConfigError, SINGLE_AXIS_NAME, Settings, file};
 use crate::io::actuator::MAX_AXES;
 
 /// Tables an `[[axis]]` may override, key by key.
@@ -48,10 +49,12 @@ impl Checker<'_> {
                 ..*self
             };
             let name = checker.axis_name(i, table)?;
-            let merged = checker.merged(&root, table).map_err(|e| named(&name, e))?;
+            let merged = checker
+                .merged(&root, table)
+                .map_err(|e| ConfigError::for_axis(&name, e))?;
             let axis = checker
                 .axis_settings(&merged, name.clone())
-                .map_err(|e| named(&name, e))?;
+                .map_err(|e| ConfigError::for_axis(&name, e))?;
             axes.push(axis);
         }
         let mut settings = self.settings(&raw, axes)?;
@@ -63,7 +66,7 @@ impl Checker<'_> {
             };
             let bus = checker
                 .axis_bus(&settings.buses, table)
-                .map_err(|e| named(&settings.axes[i].name, e))?;
+                .map_err(|e| ConfigError::for_axis(&settings.axes[i].name, e))?;
             settings.axes[i].bus = bus;
         }
         self.every_bus_used(&settings)?;
@@ -113,7 +116,7 @@ impl Checker<'_> {
             match (key.as_str(), value) {
                 ("name" | "bus", _) => {}
                 // The axis' SubDevice: read by `ethercat_axes`.
-                (k, _) if super::ethercat::AXIS_KEYS.contains(&k) => {}
+                (k, _) if file::ETHERCAT_AXIS_KEYS.contains(&k) => {}
                 ("node_id", v) => set(&mut merged, "drive", "node_id", v.clone()),
                 ("sensor_frame_id", v) => set(&mut merged, "sensor", "frame_id", v.clone()),
                 (table, toml::Value::Table(keys)) if AXIS_TABLES.contains(&table) => {
@@ -222,19 +225,12 @@ impl Checker<'_> {
                     format!("COB-ID collision: {who} is also {first}{on}"),
                 );
                 return Err(match axis {
-                    Some(a) => named(&s.axes[a].name, e),
+                    Some(a) => ConfigError::for_axis(&s.axes[a].name, e),
                     None => e,
                 });
             }
         }
         Ok(())
-    }
-}
-
-pub(super) fn named(axis: &str, e: ConfigError) -> ConfigError {
-    ConfigError::Axis {
-        axis: axis.to_string(),
-        source: Box::new(e),
     }
 }
 

@@ -4,9 +4,8 @@
 
 use std::time::Duration;
 
-use super::{
-    BusLine, BusSettings, Checker, ConfigError, DEFAULT_BITRATE, LoopSettings, MAX_BUSES, file,
-};
+use super::check::Checker;
+use super::{BusLine, BusSettings, ConfigError, DEFAULT_BITRATE, LoopSettings, MAX_BUSES, file};
 
 impl Checker<'_> {
     pub(super) fn buses(

@@ -5,26 +5,8 @@
 
 use std::time::Duration;
 
-use serde::Deserialize;
-
-use super::{Checker, ConfigError, file};
-
-/// The table as written.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct File {
-    pub iface: String,
-    pub position: Option<i64>,
-    pub alias: Option<i64>,
-    pub sm_watchdog_ms: Option<f64>,
-    pub pdu_timeout_us: Option<i64>,
-    pub lost_cycles: Option<i64>,
-    pub abort_connection_option: Option<i64>,
-    pub quick_stop_option: Option<i64>,
-    pub fault_reaction_option: Option<i64>,
-    pub state_timeout_ms: Option<f64>,
-    pub dc_sync0: Option<bool>,
-}
+use super::check::Checker;
+use super::{ConfigError, file};
 
 /// Which SubDevice on the segment is the drive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,7 +48,7 @@ impl Checker<'_> {
     pub(super) fn ethercat(
         &self,
         bus: &file::Bus,
-        table: Option<&File>,
+        table: Option<&file::Ethercat>,
     ) -> Result<Option<EthercatSettings>, ConfigError> {
         if bus.kind != "ethercat" {
             return match table {
@@ -188,9 +170,6 @@ impl Checker<'_> {
     }
 }
 
-/// An `[[axis]]`'s own SubDevice keys.
-pub(super) const AXIS_KEYS: [&str; 2] = ["ethercat_position", "ethercat_alias"];
-
 impl Checker<'_> {
     /// With `[[axis]]` tables on EtherCAT: each axis' SubDevice (its `ethercat_position` or
     /// `ethercat_alias`; a single `[[axis]]` may use the `[ethercat]` table's), none twice. On another bus
@@ -203,12 +182,15 @@ impl Checker<'_> {
         let names: Vec<String> = settings.axes.iter().map(|a| a.name.clone()).collect();
         let super::BusSettings::Ethercat(e) = &mut settings.bus else {
             for (i, t) in raw.axis.iter().enumerate() {
-                if let Some(key) = AXIS_KEYS.iter().find(|k| t.contains_key(**k)) {
+                if let Some(key) = file::ETHERCAT_AXIS_KEYS
+                    .iter()
+                    .find(|k| t.contains_key(**k))
+                {
                     let c = Checker {
                         axis: Some(i),
                         ..*self
                     };
-                    return Err(super::axes::named(
+                    return Err(ConfigError::for_axis(
                         &names[i],
                         c.invalid(
                             key,
@@ -276,13 +258,13 @@ impl Checker<'_> {
                     ),
                 )),
             }
-            .map_err(|e| super::axes::named(&names[i], e))?;
+            .map_err(|e| ConfigError::for_axis(&names[i], e))?;
             if let Some(j) = subdevices.iter().position(|s| *s == address) {
                 let (key, value) = match address {
                     SubDeviceAddress::Position(p) => ("ethercat_position", p),
                     SubDeviceAddress::Alias(a) => ("ethercat_alias", a),
                 };
-                return Err(super::axes::named(
+                return Err(ConfigError::for_axis(
                     &names[i],
                     c.invalid(
                         key,

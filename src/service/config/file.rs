@@ -3,6 +3,9 @@
 
 use serde::Deserialize;
 
+use crate::control::gains::GainKeys;
+use crate::sim::faults::FaultsConfig;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct File {
@@ -19,10 +22,10 @@ pub struct File {
     pub socket: Socket,
     #[serde(default)]
     pub telemetry: Telemetry,
-    pub ethercat: Option<super::ethercat::File>,
+    pub ethercat: Option<Ethercat>,
     pub group: Option<Group>,
     /// `[simulator]`: the embedded simulator's fault schedule (`bus.kind = "sim"` only).
-    pub simulator: Option<super::simulator::File>,
+    pub simulator: Option<Simulator>,
     /// `[[axis]]` tables, each merged over the top-level tables before it is read as a whole `File`.
     #[serde(default)]
     pub axis: Vec<toml::Table>,
@@ -158,8 +161,8 @@ pub struct Controller {
 }
 
 impl Controller {
-    pub fn keys(&self) -> super::GainKeys {
-        super::GainKeys {
+    pub fn keys(&self) -> GainKeys {
+        GainKeys {
             wc: self.wc,
             wo: self.wo,
             alpha0: self.alpha0,
@@ -221,3 +224,32 @@ impl Default for Telemetry {
         }
     }
 }
+
+/// `[ethercat]` (`bus.kind = "ethercat"`).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ethercat {
+    pub iface: String,
+    pub position: Option<i64>,
+    pub alias: Option<i64>,
+    pub sm_watchdog_ms: Option<f64>,
+    pub pdu_timeout_us: Option<i64>,
+    pub lost_cycles: Option<i64>,
+    pub abort_connection_option: Option<i64>,
+    pub quick_stop_option: Option<i64>,
+    pub fault_reaction_option: Option<i64>,
+    pub state_timeout_ms: Option<f64>,
+    pub dc_sync0: Option<bool>,
+}
+
+/// `[simulator]` (`bus.kind = "sim"` only).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulator {
+    pub faults_axis: Option<String>,
+    #[serde(default)]
+    pub faults: FaultsConfig,
+}
+
+/// An `[[axis]]`'s own SubDevice keys.
+pub const ETHERCAT_AXIS_KEYS: [&str; 2] = ["ethercat_position", "ethercat_alias"];

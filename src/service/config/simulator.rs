@@ -3,19 +3,9 @@
 //! run`'s `[faults]` (the same `FaultsConfig`, keys and validation), in simulated time. Refused on any other
 //! bus: there it would inject nothing.
 
-use serde::Deserialize;
-
-use super::{AxisSettings, BusSettings, Checker, ConfigError, locate};
+use super::check::Checker;
+use super::{AxisSettings, BusSettings, ConfigError, file, locate};
 use crate::sim::faults::FaultsConfig;
-
-/// The table as written.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct File {
-    pub faults_axis: Option<String>,
-    #[serde(default)]
-    pub faults: FaultsConfig,
-}
 
 /// What the embedded simulator injects; nothing unless a `[simulator]` table says so.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -29,7 +19,7 @@ pub struct SimulatorSettings {
 impl Checker<'_> {
     pub(super) fn simulator(
         &self,
-        table: Option<&File>,
+        table: Option<&file::Simulator>,
         bus: &BusSettings,
         axes: &[AxisSettings],
     ) -> Result<SimulatorSettings, ConfigError> {

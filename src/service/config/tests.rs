@@ -1,4 +1,7 @@
+use std::time::Duration;
+
 use super::*;
+use crate::control::Gains;
 use crate::rt::lease::Fallback;
 
 const SIM: &str = include_str!("../../../config/sim.toml");

@@ -1,4 +1,4 @@
-//! 1 kHz path (the loop thread's own OS calls). Real-time plumbing, the only OS-specific code of the loop:
+//! 1 kHz path. The process's real-time OS calls, below both `rt` and `io` (which both need monotonic time):
 //! memory locking, a prefaulted stack, SCHED_FIFO, CPU affinity, the absolute-time sleep on CLOCK_MONOTONIC
 //! and the thread's page-fault counter.
 

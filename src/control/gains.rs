@@ -1,5 +1,6 @@
-//! Service side. Controller gains as people give them (a few named keys) applied over a law's full parameter
-//! set, checked the same way at start-up, on SIGHUP and from the control socket.
+//! Controller gains as people give them (a few named keys) applied over a law's full parameter set, and the
+//! ranges they may take: checked the same way at start-up, on SIGHUP, from the control socket and by the loop
+//! (which applies a retune itself). Pure: no IO, no allocation.
 
 use serde::{Deserialize, Serialize};
 
