@@ -4,7 +4,7 @@ use crate::rt::supervisor::State;
 use crate::service::config::Settings;
 
 fn shared() -> Shared {
-    let s = Settings::parse(include_str!("../../../config/sim.toml")).expect("sim.toml");
+    let s = Settings::parse(include_str!("../../../../config/sim.toml")).expect("sim.toml");
     Shared::new(
         Arc::new(Channels::new(64)),
         s.first().limits,
