@@ -6,11 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use sead::control::ModeKind;
 use sead::io::can::candump;
-use sead::service::config::GainKeys;
 use sead::service::mcap_frames::FrameMessage;
-use sead::service::protocol::{Reply, Request, Status, TelemetryLine};
+// What crosses the socket is the wire crate's (the same types sead and the bridge use).
+use sead_wire::{GainKeys, Mode, Reply, Request, Status, TelemetryLine};
 
 /// The socket of config/sim.toml, so that `seactl status` works with no flags next to the default daemon.
 const DEFAULT_SOCKET: &str = "/tmp/sead.sock";
@@ -36,12 +35,12 @@ enum ModeArg {
     Impedance,
 }
 
-impl From<ModeArg> for ModeKind {
+impl From<ModeArg> for Mode {
     fn from(m: ModeArg) -> Self {
         match m {
-            ModeArg::Tracking => ModeKind::Tracking,
-            ModeArg::ZeroForce => ModeKind::ZeroForce,
-            ModeArg::Impedance => ModeKind::Impedance,
+            ModeArg::Tracking => Mode::Tracking,
+            ModeArg::ZeroForce => Mode::ZeroForce,
+            ModeArg::Impedance => Mode::Impedance,
         }
     }
 }

@@ -13,11 +13,14 @@ use crate::io::actuator::Axis;
 use crate::rt::channels::{AppliedAt, Envelope, Sample};
 use crate::rt::snapshot::{CycleInputs, LoopSnapshot};
 use crate::rt::supervisor::State;
-use crate::service::protocol::Status;
+use crate::service::status::Status;
 
-pub const TELEMETRY_SCHEMA: &str = "sead.Telemetry";
+/// The telemetry message and its schema are the wire crate's (one list of values: `sead_wire::telemetry`).
+pub use sead_wire::TelemetryMessage;
+
+pub const TELEMETRY_SCHEMA: &str = sead_wire::telemetry::MCAP_TELEMETRY_SCHEMA_NAME;
 pub const STATUS_TOPIC: &str = "/sead/status";
-pub const STATUS_SCHEMA: &str = "sead.Status";
+pub const STATUS_SCHEMA: &str = sead_wire::telemetry::MCAP_STATUS_SCHEMA_NAME;
 pub const LOG_TOPIC: &str = "/sead/log";
 /// Foxglove's Log panel recognises this schema name.
 pub const LOG_SCHEMA: &str = "foxglove.Log";
@@ -154,72 +157,6 @@ pub enum Note {
     Snapshot(Box<LoopSnapshot>),
 }
 
-/// One telemetry message: every field of [`Sample`].
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct TelemetryMessage<'a> {
-    pub axis: u8,
-    pub cycle: u64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub t_s: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub ref_n: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub force_n: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub cmd_nm: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub d_hat: f64,
-    #[serde(deserialize_with = "null_is_nan")]
-    pub alpha_hat: f64,
-    /// Absent in recordings made before it was recorded (read as NaN).
-    #[serde(default = "nan", deserialize_with = "null_is_nan")]
-    pub force_rate_hat: f64,
-    #[serde(borrow)]
-    pub state: &'a str,
-    #[serde(borrow)]
-    pub fault: Option<&'a str>,
-    /// In a fault: the drive has been told to disable.
-    pub drive_off: bool,
-    #[serde(borrow)]
-    pub mode: &'a str,
-    pub wake_latency_ns: u64,
-    pub compute_ns: u64,
-    pub sensor_fresh: bool,
-    pub at_limit: bool,
-    pub voltage_enabled: bool,
-}
-
-impl TelemetryMessage<'static> {
-    pub fn of(s: &Sample) -> Self {
-        Self {
-            axis: s.axis.index() as u8,
-            cycle: s.cycle,
-            t_s: s.t_s,
-            ref_n: s.ref_n,
-            force_n: s.force_n,
-            cmd_nm: s.cmd_nm,
-            d_hat: s.d_hat,
-            alpha_hat: s.alpha_hat,
-            force_rate_hat: s.force_rate_hat,
-            state: s.state.name(),
-            fault: s.state.fault().map(|f| f.name()),
-            drive_off: matches!(
-                s.state,
-                State::Fault {
-                    drive_off: true,
-                    ..
-                }
-            ),
-            mode: s.mode.name(),
-            wake_latency_ns: s.wake_latency_ns,
-            compute_ns: s.compute_ns,
-            sensor_fresh: s.sensor_fresh,
-            at_limit: s.at_limit,
-            voltage_enabled: s.voltage_enabled,
-        }
-    }
-}
-
 /// `foxglove.Log` (JSON): the fields Foxglove's Log panel reads.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct LogMessage {
@@ -238,77 +175,16 @@ pub struct LogTime {
     pub nsec: u32,
 }
 
-fn nan() -> f64 {
-    f64::NAN
-}
-
-/// JSON has no NaN: serde_json writes a non-finite number as `null`, read back as NaN.
-fn null_is_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
 pub(crate) const LOG_INFO: u8 = 2;
 pub(crate) const LOG_ERROR: u8 = 4;
 
-pub(crate) fn telemetry_schema() -> serde_json::Value {
-    // A non-finite value is written as null (JSON has no NaN).
-    let num = |d: &str| serde_json::json!({"type": ["number", "null"], "description": d});
-    let int = |d: &str| serde_json::json!({"type": "integer", "description": d});
-    let boolean = |d: &str| serde_json::json!({"type": "boolean", "description": d});
-    let text = |d: &str| serde_json::json!({"type": "string", "description": d});
-    serde_json::json!({
-        "title": TELEMETRY_SCHEMA,
-        "description": "one axis, one control cycle",
-        "type": "object",
-        "properties": {
-            "axis": int("axis index"),
-            "cycle": int("loop cycle"),
-            "t_s": num("loop time (s)"),
-            "ref_n": num("force reference F_d (N)"),
-            "force_n": num("measured spring force F (N)"),
-            "cmd_nm": num("motor torque command u (Nm)"),
-            "d_hat": num("observer's disturbance estimate"),
-            "alpha_hat": num("estimated input gain (N/(Nm s^2))"),
-            "force_rate_hat": num("observer's force-rate estimate F_hat' (N/s)"),
-            "state": text("disabled, enabled or fault"),
-            "fault": {"type": ["string", "null"], "description": "the latched fault's name"},
-            "drive_off": boolean("in a fault: the drive has been told to disable"),
-            "mode": text("tracking, zero-force or impedance"),
-            "wake_latency_ns": int("wake-up latency of this cycle (ns)"),
-            "compute_ns": int("compute time of this cycle (ns)"),
-            "sensor_fresh": boolean("a valid sensor frame arrived this cycle"),
-            "at_limit": boolean("the command sat at the torque limit"),
-            "voltage_enabled": boolean("the drive's power stage is supplied (false under STO)"),
-        },
-    })
+/// The MCAP schemas of telemetry and status: the wire crate's text (generated from its value list).
+pub(crate) fn telemetry_schema() -> String {
+    sead_wire::telemetry::mcap_telemetry_schema()
 }
 
-pub(crate) fn status_schema() -> serde_json::Value {
-    let pct = serde_json::json!({"type": "object", "properties": {
-        "p50": {"type": "number"}, "p99": {"type": "number"},
-        "p999": {"type": "number"}, "max": {"type": "number"}}});
-    serde_json::json!({
-        "title": STATUS_SCHEMA,
-        "description": "the control socket's status reply (docs/control-socket.md)",
-        "type": "object",
-        "properties": {
-            "state": {"type": "string"}, "fault": {"type": ["string", "null"]},
-            "mode": {"type": "string"}, "time_s": {"type": "number"},
-            "cycles": {"type": "integer"}, "overruns": {"type": "integer"},
-            "missed_periods": {"type": "integer"}, "telemetry_dropped": {"type": "integer"},
-            "force_n": {"type": "number"}, "reference_n": {"type": "number"},
-            "command_nm": {"type": "number"},
-            "wake_latency_us": pct, "compute_us": pct, "frame_to_command_us": pct,
-            "cmd_tv_nm_per_s": {"type": "number"}, "at_limit_pct": {"type": "number"},
-            "drive_voltage_enabled": {"type": "boolean"},
-            "recording": {"type": ["string", "null"]}, "realtime": {"type": "boolean"},
-            "lease": {"type": "object"}, "clients": {"type": "integer"},
-            "max_clients": {"type": "integer"}, "force_zero_n": {"type": "number"},
-            "spring_zero_lsb": {"type": "number"},
-            "law": {"type": ["string", "null"], "description": "the law axis 0 runs"},
-            "gains": {"type": ["object", "null"], "description": "the gains axis 0's law runs"},
-        },
-    })
+pub(crate) fn status_schema() -> &'static str {
+    sead_wire::telemetry::MCAP_STATUS_SCHEMA
 }
 
 pub(crate) fn log_schema() -> serde_json::Value {

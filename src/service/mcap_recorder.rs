@@ -31,9 +31,10 @@ use crate::service::mcap_messages::{
     APPLIED_TOPIC, BUILD_METADATA, COMMAND_SCHEMA, COMMAND_TOPIC, CONFIG_METADATA, ConfigSource,
     InputsMessage, LOG_ERROR, LOG_INFO, LOG_SCHEMA, LOG_TOPIC, LogMessage, LogTime, Note,
     RECORDING_METADATA, REPLAY_ENCODING, SNAPSHOT_TOPIC, STATUS_SCHEMA, STATUS_TOPIC,
-    TELEMETRY_SCHEMA, TelemetryMessage, build_id, command_schema, inputs_topic, log_schema,
-    status_schema, telemetry_schema, telemetry_topic,
+    TELEMETRY_SCHEMA, build_id, command_schema, inputs_topic, log_schema, status_schema,
+    telemetry_schema, telemetry_topic,
 };
+use crate::service::records;
 use crate::service::state_log::StateLog;
 
 /// Longest stretch of loop time one chunk covers: what a SIGKILL can cost at most.
@@ -176,19 +177,27 @@ impl<W: Write + Seek> McapRecorder<W> {
             .library(format!("sead {}", env!("CARGO_PKG_VERSION")))
             .create(w)?;
         let json = "jsonschema";
-        let telemetry_schema = out.add_schema(
-            TELEMETRY_SCHEMA,
-            json,
-            &serde_json::to_vec(&telemetry_schema())?,
-        )?;
-        let channel = |out: &mut mcap::Writer<W>, name: &str, schema, topic: &str| {
-            let s = out.add_schema(name, json, &serde_json::to_vec(&schema)?)?;
+        let telemetry_schema =
+            out.add_schema(TELEMETRY_SCHEMA, json, telemetry_schema().as_bytes())?;
+        let channel = |out: &mut mcap::Writer<W>, name: &str, schema: &[u8], topic: &str| {
+            let s = out.add_schema(name, json, schema)?;
             let id = out.add_channel(s, topic, "json", &BTreeMap::new())?;
             Ok::<_, McapRecordError>(Channel { id, sequence: 0 })
         };
-        let status = channel(&mut out, STATUS_SCHEMA, status_schema(), STATUS_TOPIC)?;
-        let log = channel(&mut out, LOG_SCHEMA, log_schema(), LOG_TOPIC)?;
-        let commands = channel(&mut out, COMMAND_SCHEMA, command_schema(), COMMAND_TOPIC)?;
+        let schema = |v: serde_json::Value| serde_json::to_vec(&v);
+        let status = channel(
+            &mut out,
+            STATUS_SCHEMA,
+            status_schema().as_bytes(),
+            STATUS_TOPIC,
+        )?;
+        let log = channel(&mut out, LOG_SCHEMA, &schema(log_schema())?, LOG_TOPIC)?;
+        let commands = channel(
+            &mut out,
+            COMMAND_SCHEMA,
+            &schema(command_schema())?,
+            COMMAND_TOPIC,
+        )?;
         let cbor = |out: &mut mcap::Writer<W>, topic: &str| {
             let id = out.add_channel(0, topic, REPLAY_ENCODING, &BTreeMap::new())?;
             Ok::<_, McapRecordError>(Channel { id, sequence: 0 })
@@ -342,7 +351,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             self.log(s.t_s, level, message, format!("sead/axis{i}"))?;
         }
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, &TelemetryMessage::of(s))?;
+        serde_json::to_writer(&mut self.buf, &records::message(s))?;
         self.put(ChannelRef::Telemetry(i), s.t_s)?;
         self.cbor(&InputsMessage::of(s))?;
         self.put(ChannelRef::Inputs(i), s.t_s)?;

@@ -2,100 +2,27 @@
 //! validation are pure; a request that is malformed or beyond the limits becomes an error reply and changes
 //! nothing.
 
-use serde::{Deserialize, Serialize};
-
 use crate::control::ModeKind;
 use crate::io::actuator::{Axis, MAX_AXES};
 use crate::rt::command::{Command, Target};
-use crate::rt::histogram::Percentiles;
 use crate::rt::lease::{MAX_LEASE_MS, MIN_LEASE_MS};
 use crate::service::config::{GainKeys, Limits, SINGLE_AXIS_NAME};
+use crate::service::status::gain_keys;
 
-/// What a client may ask, as it arrives on the wire (and as `seactl` writes it). Argument-less requests are
-/// empty struct variants so that unknown fields are refused for them too.
-#[derive(Debug, Deserialize, Serialize, PartialEq)]
-#[serde(tag = "cmd", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum Request {
-    Status {},
-    Enable {},
-    Disable {},
-    Reset {},
-    Mode {
-        #[serde(with = "mode_name")]
-        mode: ModeKind,
-        /// Impedance mode only: joint stiffness K (Nm/deg) of F_d = −K·q/r (eq 64).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        stiffness_nm_per_deg: Option<f64>,
-    },
-    Setpoint {
-        force_n: f64,
-    },
-    Sine {
-        amplitude_n: f64,
-        frequency_hz: f64,
-        #[serde(default)]
-        offset_n: f64,
-    },
-    /// Only the keys given change; which keys apply depends on the running law.
-    Gains(GainKeys),
-    Record {
-        path: String,
-    },
-    RecordStop {},
-    Subscribe {
-        decimation: u32,
-    },
-    /// Every raw frame the loop's transports send and receive, from now on, one line each (`FrameLine`).
-    SubscribeFrames {},
-    /// Take (or extend) the command lease for `ms` (the configured `[socket] lease_ms` when absent); `ms = 0`
-    /// releases it (and leaves an expired lease's fallback).
-    Lease {
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        ms: Option<u32>,
-    },
-    /// Renew the lease this connection holds (any request does; this one does nothing else).
-    Renew {},
-    /// Take the spring force zero from a short average (drive disabled, joint still).
-    Tare {},
-    /// Every named axis' streamed setpoint (N), applied at the same cycle boundary.
-    Setpoints {
-        axes: std::collections::BTreeMap<String, f64>,
-    },
-}
+// The shapes are the wire crate's (one definition for sead, seactl and the bridge); the names stay here
+// for the code and tests that use them by this path.
+pub use crate::service::status::{AxisView, LeaseView, Status};
+pub use sead_wire::{MAX_DECIMATION, Request, TelemetryLine};
 
-impl Request {
-    /// The request's `cmd`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Request::Status {} => "status",
-            Request::Enable {} => "enable",
-            Request::Disable {} => "disable",
-            Request::Reset {} => "reset",
-            Request::Mode { .. } => "mode",
-            Request::Setpoint { .. } => "setpoint",
-            Request::Sine { .. } => "sine",
-            Request::Gains(_) => "gains",
-            Request::Record { .. } => "record",
-            Request::RecordStop {} => "record-stop",
-            Request::Subscribe { .. } => "subscribe",
-            Request::SubscribeFrames {} => "subscribe-frames",
-            Request::Lease { .. } => "lease",
-            Request::Renew {} => "renew",
-            Request::Tare {} => "tare",
-            Request::Setpoints { .. } => "setpoints",
-        }
-    }
+/// One reply line, with sead's status and gain keys in it.
+pub type Reply = sead_wire::Reply<Status, GainKeys>;
 
-    /// Requests that address one axis (`"axis"`); the others act on the group (or on none).
-    pub fn is_per_axis(&self) -> bool {
-        matches!(
-            self,
-            Request::Mode { .. }
-                | Request::Setpoint { .. }
-                | Request::Sine { .. }
-                | Request::Gains(_)
-                | Request::Tare {}
-        )
+/// The loop's mode of a wire mode (the names are the same: a test holds them so).
+pub fn mode_kind(m: sead_wire::Mode) -> ModeKind {
+    match m {
+        sead_wire::Mode::Tracking => ModeKind::Tracking,
+        sead_wire::Mode::ZeroForce => ModeKind::ZeroForce,
+        sead_wire::Mode::Impedance => ModeKind::Impedance,
     }
 }
 
@@ -111,24 +38,6 @@ pub struct AxisTarget {
 pub struct Addressed {
     pub axis: Axis,
     pub action: Action,
-}
-
-/// A mode on the wire is its name (`ModeKind::name`): "tracking", "zero-force", "impedance".
-mod mode_name {
-    use serde::de::Error;
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    use crate::control::ModeKind;
-
-    pub fn serialize<S: Serializer>(mode: &ModeKind, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(mode.name())
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<ModeKind, D::Error> {
-        const NAMES: [&str; 3] = ["tracking", "zero-force", "impedance"];
-        let name = String::deserialize(d)?;
-        ModeKind::from_name(&name).ok_or_else(|| D::Error::unknown_variant(&name, &NAMES))
-    }
 }
 
 /// A validated request: either for the loop or for the non-real-time side.
@@ -147,9 +56,6 @@ pub enum Action {
     /// Renew this connection's lease (answered by the service side; the loop sees the renewal).
     Renew,
 }
-
-/// Largest telemetry decimation a subscriber may ask (one sample per 10 s at 1 kHz).
-pub const MAX_DECIMATION: u32 = 10_000;
 
 /// The paper's impedance stiffness (eq 64), used when a mode request does not give one.
 pub const DEFAULT_STIFFNESS_NM_PER_DEG: f64 = 0.035;
@@ -298,7 +204,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
         Request::Mode {
             mode,
             stiffness_nm_per_deg,
-        } => Action::Loop(match (mode, stiffness_nm_per_deg) {
+        } => Action::Loop(match (mode_kind(mode), stiffness_nm_per_deg) {
             (mode @ (ModeKind::Tracking | ModeKind::ZeroForce), None) => Command::Mode {
                 mode,
                 stiffness_nm_per_rad: 0.0,
@@ -358,6 +264,7 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             }))
         }
         Request::Gains(keys) => {
+            let keys = gain_keys(&keys);
             if keys == GainKeys::default() {
                 return Err(RequestError::NoGains);
             }
@@ -408,179 +315,6 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             Action::Subscribe { decimation }
         }
     })
-}
-
-/// Everything `status` reports.
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct Status {
-    pub state: String,
-    pub fault: Option<String>,
-    pub mode: String,
-    /// Loop time (s since the loop started): cycles / time_s is the achieved rate.
-    pub time_s: f64,
-    pub cycles: u64,
-    pub overruns: u64,
-    pub missed_periods: u64,
-    pub telemetry_dropped: u64,
-    pub force_n: f64,
-    pub reference_n: f64,
-    pub command_nm: f64,
-    pub wake_latency_us: Percentiles,
-    pub compute_us: Percentiles,
-    pub frame_to_command_us: Percentiles,
-    /// Total variation of the command per second of enabled time since the latest enable (Nm/s).
-    pub cmd_tv_nm_per_s: f64,
-    /// Share of enabled cycles since the latest enable whose command sat at the torque limit (%).
-    pub at_limit_pct: f64,
-    /// The drive's power stage is supplied (CiA 402 "voltage enabled"); false under STO.
-    pub drive_voltage_enabled: bool,
-    pub recording: Option<String>,
-    pub realtime: bool,
-    /// The command lease.
-    #[serde(default)]
-    pub lease: LeaseView,
-    /// Clients served now, of `max_clients`.
-    #[serde(default)]
-    pub clients: usize,
-    #[serde(default)]
-    pub max_clients: usize,
-    /// The spring force zero in use: the tare's offset from the configured zero (N) ...
-    #[serde(default)]
-    pub force_zero_n: f64,
-    /// ... and the spring potentiometer reading that means 0 N (LSB).
-    #[serde(default)]
-    pub spring_zero_lsb: f64,
-    /// The law axis 0 runs ("eeso-mffc", "leso-mffc", "pid-fc", "dobc") ...
-    #[serde(default)]
-    pub law: Option<String>,
-    /// ... and its gains (the keys `gains` takes for that law); both `null` before the loop's first cycle.
-    #[serde(default)]
-    pub gains: Option<GainKeys>,
-    /// Every axis, in configuration order; the top-level per-axis fields above are axis 0's.
-    #[serde(default)]
-    pub axes: Vec<AxisView>,
-}
-
-/// One axis in `status`: the per-axis fields of the top level, for that axis.
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct AxisView {
-    pub name: String,
-    pub state: String,
-    pub fault: Option<String>,
-    pub mode: String,
-    pub force_n: f64,
-    pub reference_n: f64,
-    pub command_nm: f64,
-    pub drive_voltage_enabled: bool,
-    pub force_zero_n: f64,
-    pub spring_zero_lsb: f64,
-    /// This axis' command total variation per second of enabled time since the latest enable (Nm/s) ...
-    #[serde(default)]
-    pub cmd_tv_nm_per_s: f64,
-    /// ... and its share of enabled cycles at the torque limit (%).
-    #[serde(default)]
-    pub at_limit_pct: f64,
-    /// The law it runs now and its gains, as the loop published them (the keys `gains` takes for that law).
-    #[serde(default)]
-    pub law: Option<String>,
-    #[serde(default)]
-    pub gains: Option<GainKeys>,
-}
-
-/// The command lease in `status`.
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct LeaseView {
-    /// "none" (anyone may command), "held", or "expired" (the axis is in its fallback until a client takes
-    /// a new lease or releases it).
-    pub state: String,
-    /// Client number and process of the holder (or of the holder whose lease expired).
-    pub holder: Option<u64>,
-    pub holder_pid: Option<u32>,
-    /// Held: loop time left before it expires unless renewed.
-    pub expires_in_ms: Option<f64>,
-    pub expired: bool,
-    /// Expired: "timeout" or "disconnected".
-    pub reason: Option<String>,
-    /// What an expiry does: "zero-force" or "disable" (`[socket] on_lease_expired`).
-    pub fallback: String,
-}
-
-/// One telemetry line sent to a subscriber.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct TelemetryLine {
-    /// The axis' name (`[[axis]] name`).
-    #[serde(default)]
-    pub axis: String,
-    /// The axis' index in the configuration (the MCAP topics' and the CSV's axis, the live view's channel).
-    #[serde(default)]
-    pub axis_index: usize,
-    /// The loop's cycle count: consecutive lines of one axis differ by the decimation; a larger step is
-    /// a sample lost on the way (a missed period skips `t_s`, not the cycle).
-    #[serde(default)]
-    pub cycle: u64,
-    pub t_s: f64,
-    pub ref_n: f64,
-    pub force_n: f64,
-    pub cmd_nm: f64,
-    pub d_hat: f64,
-    pub alpha_hat: f64,
-    /// The law's force-rate estimate F̂' (N/s).
-    #[serde(default)]
-    pub force_rate_hat: f64,
-    pub state: String,
-    pub fault: Option<String>,
-    pub mode: String,
-    pub wake_latency_us: f64,
-    pub compute_us: f64,
-}
-
-/// One reply line.
-#[derive(Debug, Serialize, Deserialize, PartialEq)]
-pub struct Reply {
-    pub ok: bool,
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub error: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub status: Option<Status>,
-    /// `gains`: the gains the loop applied and now runs.
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub gains: Option<GainKeys>,
-}
-
-impl Reply {
-    pub fn ok() -> Self {
-        Self {
-            ok: true,
-            error: None,
-            status: None,
-            gains: None,
-        }
-    }
-
-    pub fn error(e: impl ToString) -> Self {
-        Self {
-            ok: false,
-            error: Some(e.to_string()),
-            status: None,
-            gains: None,
-        }
-    }
-
-    pub fn status(s: Status) -> Self {
-        Self {
-            ok: true,
-            error: None,
-            status: Some(s),
-            gains: None,
-        }
-    }
-
-    pub fn gains(g: GainKeys) -> Self {
-        Self {
-            gains: Some(g),
-            ..Self::ok()
-        }
-    }
 }
 
 #[cfg(test)]

@@ -11,27 +11,12 @@ use std::path::{Path, PathBuf};
 
 use crate::rt::channels::Sample;
 
-pub const HEADER: &str = "t_s,ref_n,force_n,cmd_nm,d_hat,alpha_hat,state,fault,mode,wake_latency_us,compute_us,axis,force_rate_hat";
+/// The header and rows are the wire crate's (generated from its value list, `sead_wire::telemetry`).
+pub const HEADER: &str = sead_wire::CSV_HEADER;
 
 /// Write one sample as a CSV row.
 pub fn write_row(w: &mut impl Write, s: &Sample) -> io::Result<()> {
-    writeln!(
-        w,
-        "{:.6},{},{},{},{},{},{},{},{},{:.3},{:.3},{},{}",
-        s.t_s,
-        s.ref_n,
-        s.force_n,
-        s.cmd_nm,
-        s.d_hat,
-        s.alpha_hat,
-        s.state.name(),
-        s.state.fault().map_or("", |f| f.name()),
-        s.mode.name(),
-        s.wake_latency_ns as f64 / 1e3,
-        s.compute_ns as f64 / 1e3,
-        s.axis.index(),
-        s.force_rate_hat,
-    )
+    crate::service::records::write_csv_row(w, s)
 }
 
 /// An open recording.

@@ -3,7 +3,7 @@
 //! taking samples from another. A slow subscriber loses its own samples (its bounded queue is full), never
 //! the recorder's or another subscriber's. New consumers (network bridges) subscribe here, not to the loop.
 //!
-//! The recorder writes on its own thread (`sead-recorder`) behind a bounded queue of `RECORDER_QUEUE`
+//! The recorder writes on its own thread (`service::recording`) behind a bounded queue of `RECORDER_QUEUE`
 //! samples: the fan-out only ever `try_send`s to it, so a stalled disk drops recording rows (counted,
 //! logged, reported when the recording stops) and never blocks the fan-out, the socket or the loop.
 //! The file's extension picks the format (`service::record_sink`); an MCAP recording also gets the
@@ -12,13 +12,12 @@
 //! `start_recorder_at_snapshot` starts at the loop's state snapshot (`rt::snapshot`): its samples from the
 //! snapshot's cycle on, the snapshot itself and every command the loop applied (for exact replay).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-use std::thread::JoinHandle;
+use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
-use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
+use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 use crossbeam::queue::ArrayQueue;
 
 use crate::io::frame_tap::{FrameTap, TappedFrame};
@@ -26,207 +25,27 @@ use crate::rt::channels::{Ack, Sample};
 use crate::rt::snapshot::SnapshotSlot;
 use crate::service::journal::{Journal, Line};
 use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
-use crate::service::mcap_recorder::{Dropped, STATUS_PERIOD_S};
-use crate::service::protocol::Status;
+use crate::service::mcap_recorder::STATUS_PERIOD_S;
 use crate::service::record_sink::{Entry, Sink};
+use crate::service::status::Status;
+
+// The recording lives in `service::recording`; these names stay here for the code that uses them by
+// this path.
+pub use crate::service::recording::{
+    RECORDER_FINISH_TIMEOUT, RECORDER_IDLE_FLUSH, RECORDER_QUEUE, Recording, RecordingSummary,
+    finish_recording, open_recorder,
+};
 use crate::service::state_log::StateLog;
 
 /// Samples buffered per subscriber before its samples are dropped.
 pub const SUBSCRIBER_QUEUE: usize = 1024;
 /// Frames buffered per frame subscriber before its frames are dropped (about 3 s of one axis on CAN).
 pub const FRAME_SUBSCRIBER_QUEUE: usize = 16 * 1024;
-/// Samples buffered for the recorder's thread (4 s at 1 kHz) before recording rows are dropped.
-pub const RECORDER_QUEUE: usize = 4096;
-/// How long stopping a recording waits for its thread to write what is queued and flush.
-pub const RECORDER_FINISH_TIMEOUT: Duration = Duration::from_secs(2);
-/// After this long without anything to write the recorder puts what it has on storage (an MCAP chunk).
-pub const RECORDER_IDLE_FLUSH: Duration = Duration::from_millis(500);
 
 struct Subscriber {
     tx: Sender<Sample>,
     decimation: u32,
     count: u32,
-}
-
-/// What a recording's queue had no room for, counted by the fan-out as it happens; the recorder thread
-/// writes the totals (`Dropped`) into an MCAP's counts at the end.
-#[derive(Debug, Default)]
-struct DropCounts {
-    samples: AtomicU64,
-    notes: AtomicU64,
-    frames: AtomicU64,
-}
-
-impl DropCounts {
-    fn totals(&self) -> Dropped {
-        Dropped {
-            samples: self.samples.load(Relaxed),
-            notes: self.notes.load(Relaxed),
-            frames: self.frames.load(Relaxed),
-        }
-    }
-
-    /// The counter an entry goes to when it is dropped, what it counts, and by how much.
-    fn of(&self, e: &Entry) -> (&AtomicU64, &'static str, u64) {
-        match e {
-            Entry::Sample(_) => (&self.samples, "rows", 1),
-            Entry::Note(_) => (&self.notes, "notes (status, commands)", 1),
-            Entry::Frames { frames, .. } => (&self.frames, "frames", frames.len() as u64),
-        }
-    }
-}
-
-/// A recording in progress: its thread, the queue into it, the rows it could not take.
-pub struct Recording {
-    path: PathBuf,
-    tx: Option<Sender<Entry>>,
-    /// The thread's outcome: rows written, or why it stopped.
-    done: Receiver<Result<u64, String>>,
-    thread: Option<JoinHandle<()>>,
-    /// Samples, notes and frames dropped (shared with the thread).
-    dropped: Arc<DropCounts>,
-    takes_notes: bool,
-    /// The first cycle recorded: samples of older cycles still queued when the recording starts are not.
-    from_cycle: u64,
-    /// Waiting for the loop's state snapshot: nothing is recorded until it comes, then the cycles from
-    /// its own on.
-    awaiting_snapshot: bool,
-    /// The frame tap's drop count when this recording started (the tap may have been on already for a
-    /// frame subscriber).
-    tap_dropped_at_start: u64,
-}
-
-/// How a recording ended.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct RecordingSummary {
-    pub path: PathBuf,
-    /// Rows on storage.
-    pub rows: u64,
-    /// Rows dropped because the recorder's queue was full (storage slower than the loop).
-    pub dropped: u64,
-}
-
-impl Recording {
-    /// Start `sink`'s thread.
-    pub fn start(sink: impl Into<Sink>) -> Result<Self, String> {
-        let sink = sink.into();
-        let path = sink.path().to_path_buf();
-        let takes_notes = sink.takes_notes();
-        let (tx, rx) = bounded::<Entry>(RECORDER_QUEUE);
-        let (done_tx, done) = bounded(1);
-        let dropped = Arc::new(DropCounts::default());
-        let counts = dropped.clone();
-        let thread = std::thread::Builder::new()
-            .name("sead-recorder".into())
-            .spawn(move || {
-                let mut r = sink;
-                let mut outcome = Ok(());
-                loop {
-                    let step = match rx.recv_timeout(RECORDER_IDLE_FLUSH) {
-                        Ok(e) => r.write(&e),
-                        Err(RecvTimeoutError::Timeout) => r.idle(),
-                        Err(RecvTimeoutError::Disconnected) => break,
-                    };
-                    if let Err(e) = step {
-                        outcome = Err(e);
-                        break;
-                    }
-                }
-                let rows = r.rows();
-                let result = outcome.and_then(|()| r.finish(counts.totals()));
-                let _ = done_tx.send(result.map(|_| rows));
-            })
-            .map_err(|e| format!("cannot start the recorder thread: {e}"))?;
-        Ok(Self {
-            path,
-            tx: Some(tx),
-            done,
-            thread: Some(thread),
-            dropped,
-            takes_notes,
-            from_cycle: 0,
-            awaiting_snapshot: false,
-            tap_dropped_at_start: 0,
-        })
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// Rows dropped so far because the recorder's queue was full.
-    pub fn dropped(&self) -> u64 {
-        self.dropped.samples.load(Relaxed)
-    }
-
-    /// Queue one sample; `false` once the recorder's thread has stopped (a write failed).
-    fn offer(&mut self, s: &Sample) -> bool {
-        self.queue(Entry::Sample(*s))
-    }
-
-    /// Queue a note if the format keeps notes (dropped and counted like rows when the queue is full).
-    fn note(&mut self, n: Note) {
-        if self.takes_notes {
-            self.queue(Entry::Note(n));
-        }
-    }
-
-    fn queue(&mut self, e: Entry) -> bool {
-        let Some(tx) = &self.tx else { return false };
-        let (counter, what, count) = self.dropped.of(&e);
-        match tx.try_send(e) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) => {
-                let before = counter.fetch_add(count, Relaxed);
-                let n = before + count;
-                // The first, then each time the count passes a power of two.
-                if before == 0 || before.ilog2() != n.ilog2() {
-                    tracing::warn!(
-                        "recording to {}: storage is not keeping up, {n} {what} dropped so far",
-                        self.path.display(),
-                    );
-                }
-                true
-            }
-            Err(TrySendError::Disconnected(_)) => false,
-        }
-    }
-
-    /// Close the queue and wait (at most `timeout`) for the thread to write what is queued and flush.
-    pub fn finish(mut self, timeout: Duration) -> Result<RecordingSummary, String> {
-        self.tx = None;
-        let path = self.path.clone();
-        let dropped = self.dropped();
-        match self.done.recv_timeout(timeout) {
-            Ok(Ok(rows)) => {
-                if let Some(t) = self.thread.take() {
-                    let _ = t.join();
-                }
-                if dropped > 0 {
-                    tracing::warn!(
-                        "recording {}: {rows} rows written, {dropped} dropped (storage too slow)",
-                        path.display()
-                    );
-                }
-                Ok(RecordingSummary {
-                    path,
-                    rows,
-                    dropped,
-                })
-            }
-            Ok(Err(e)) => Err(format!("recording {}: {e}", path.display())),
-            Err(RecvTimeoutError::Timeout) => Err(format!(
-                "recording {}: storage stalled, not finished within {} ms ({dropped} rows dropped \
-                 before; what was queued may be lost)",
-                path.display(),
-                timeout.as_millis()
-            )),
-            Err(RecvTimeoutError::Disconnected) => Err(format!(
-                "recording {}: the recorder thread died",
-                path.display()
-            )),
-        }
-    }
 }
 
 /// Every consumer of the loop's telemetry.
@@ -554,20 +373,6 @@ impl Fanout {
             self.deliver(&s);
         }
         n
-    }
-}
-
-/// Open a recording file in the format its extension names (storage IO: call it outside the lock that
-/// guards the `Fanout`).
-pub fn open_recorder(path: &Path, config: Option<&ConfigSource>) -> Result<Sink, String> {
-    Sink::open(path, config)
-}
-
-/// Finish a recording taken out of a `Fanout` (bounded by `RECORDER_FINISH_TIMEOUT`); rows written.
-pub fn finish_recording(r: Option<Recording>) -> Result<u64, String> {
-    match r {
-        Some(r) => r.finish(RECORDER_FINISH_TIMEOUT).map(|s| s.rows),
-        None => Err("not recording".into()),
     }
 }
 

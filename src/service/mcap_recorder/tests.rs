@@ -6,8 +6,10 @@ use crate::control::ModeKind;
 use crate::io::actuator::Axis;
 use crate::rt::supervisor::{Fault, State};
 use crate::service::mcap_messages::CommandNote;
+use crate::service::mcap_messages::TelemetryMessage;
 use crate::service::mcap_read::read_telemetry;
-use crate::service::protocol::Status;
+use crate::service::records;
+use crate::service::status::Status;
 
 /// A writer whose bytes the test can look at while the recording is still open (what a SIGKILL leaves).
 #[derive(Clone, Default)]
@@ -218,7 +220,7 @@ fn a_finished_recording_lists_its_channels_schemas_counts_and_config() {
             "/sead/axis0/telemetry" => {
                 let t: TelemetryMessage<'_> = serde_json::from_slice(&m.data).expect("telemetry");
                 let s = sample(telemetry, state_at(telemetry));
-                assert_eq!(t, TelemetryMessage::of(&s));
+                assert_eq!(t, records::message(&s));
                 telemetry += 1;
             }
             LOG_TOPIC => logs.push(serde_json::from_slice::<LogMessage>(&m.data).expect("log")),
@@ -327,7 +329,7 @@ fn non_finite_values_are_null_in_json_and_nan_when_read() {
     let mut s = sample(1, State::Enabled);
     s.alpha_hat = f64::NAN;
     s.d_hat = f64::INFINITY;
-    let json = serde_json::to_string(&TelemetryMessage::of(&s)).expect("json");
+    let json = serde_json::to_string(&records::message(&s)).expect("json");
     assert!(json.contains(r#""alpha_hat":null"#), "{json}");
     let back: TelemetryMessage<'_> = serde_json::from_str(&json).expect("read");
     assert!(back.alpha_hat.is_nan() && back.d_hat.is_nan());

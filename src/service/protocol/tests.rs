@@ -84,9 +84,9 @@ fn every_request_kind_parses() {
 fn requests_serialize_to_lines_that_parse_back() {
     let l = limits();
     let line = |r: &Request| serde_json::to_string(r).expect("serializes");
-    let gains = Request::Gains(GainKeys {
+    let gains = Request::Gains(sead_wire::GainKeys {
         wc: Some(12.0),
-        ..GainKeys::default()
+        ..sead_wire::GainKeys::default()
     });
     assert_eq!(line(&gains), r#"{"cmd":"gains","wc":12.0}"#);
     assert_eq!(
@@ -97,7 +97,7 @@ fn requests_serialize_to_lines_that_parse_back() {
         }))
     );
     let mode = Request::Mode {
-        mode: ModeKind::ZeroForce,
+        mode: sead_wire::Mode::ZeroForce,
         stiffness_nm_per_deg: None,
     };
     assert_eq!(line(&mode), r#"{"cmd":"mode","mode":"zero-force"}"#);
@@ -303,4 +303,69 @@ fn setpoints_sets_every_named_axis_within_its_limits() {
     assert!(e.contains("no axis named \"ankle\""), "{e}");
     let e = err_for(r#"{"cmd":"setpoints","axes":{}}"#);
     assert!(e.contains("at least one axis"), "{e}");
+}
+
+/// The wire crate's modes are the loop's, by name and in order.
+#[test]
+fn wire_modes_are_the_loops_modes() {
+    for (w, m) in sead_wire::Mode::ALL.into_iter().zip(ModeKind::ALL) {
+        assert_eq!(mode_kind(w), m);
+        assert_eq!(w.name(), m.name());
+    }
+}
+
+/// The request lines of docs/control-socket.md: each one sead reads is accepted (against config/sim.toml's
+/// one axis), and reads and writes back as the same request. Replies in the document are sead's output:
+/// each reads as a `Reply` and writes back to its own bytes.
+#[test]
+fn every_example_in_the_protocol_document_parses() {
+    let doc = include_str!("../../../docs/control-socket.md");
+    let l = limits();
+    let mut requests = 0;
+    let mut replies = 0;
+    for piece in doc.split('`') {
+        if piece.starts_with("{\"cmd\"") && piece.ends_with('}') && !piece.contains("...") {
+            let line = piece.replace(r#","axis":"knee_l""#, "");
+            let req: Request =
+                serde_json::from_str(&line).unwrap_or_else(|e| panic!("{piece}: {e}"));
+            let again: Request =
+                serde_json::from_str(&serde_json::to_string(&req).expect("json")).expect("again");
+            assert_eq!(again, req, "{piece}");
+            if piece.contains("\"setpoints\"") || piece.contains("\"axis\"") {
+                let axes = ["hip_l", "knee_l"].map(|name| AxisTarget {
+                    name: name.into(),
+                    limits: l,
+                });
+                parse_for(piece, &axes).unwrap_or_else(|e| panic!("{piece}: {e}"));
+            } else {
+                parse(piece, &l).unwrap_or_else(|e| panic!("{piece}: {e}"));
+            }
+            requests += 1;
+        } else if piece.starts_with("{\"ok\"") && !piece.contains("...") {
+            let r: Reply = serde_json::from_str(piece).unwrap_or_else(|e| panic!("{piece}: {e}"));
+            assert_eq!(serde_json::to_string(&r).expect("json"), piece);
+            replies += 1;
+        }
+    }
+    assert!(
+        requests >= 20 && replies >= 2,
+        "{requests} requests, {replies} replies"
+    );
+}
+
+/// The status example of docs/control-socket.md (its `axes` elided) reads as sead's `Status`.
+#[test]
+fn the_documented_status_reads() {
+    let doc = include_str!("../../../docs/control-socket.md");
+    let start = doc.find("```json\n").expect("status example") + "```json\n".len();
+    let text = &doc[start..];
+    let text = &text[..text.find("```").expect("end")];
+    let text = text.replace(r#""axes":[...]"#, r#""axes":[]"#);
+    let r: Reply = serde_json::from_str(&text).expect("documented status");
+    let s = r.status.expect("status");
+    assert_eq!(
+        (s.cycles, s.max_clients, s.lease.holder_pid),
+        (12476, 16, Some(4711))
+    );
+    assert_eq!(s.gains.and_then(|g| g.wo), Some(200.0));
 }
