@@ -5,12 +5,12 @@ string axis                     # the axis' name ([[axis]] name; "sea" with one 
 uint32 axis_index               # its index in sead's configuration
 uint64 cycle                    # sead's loop cycle: t_s = cycle x 1 ms; consecutive at decimation 1
 float64 t_s
-float64 ref_n                   # force reference (N)
-float64 force_n                 # measured spring force (N)
-float64 cmd_nm                  # motor torque command (Nm)
-float64 d_hat                   # disturbance estimate
-float64 alpha_hat               # control-gain estimate
-float64 force_rate_hat          # the running law's force-rate estimate F_hat' (N/s)
+float64 ref_n                   # force reference F_d (N)
+float64 force_n                 # measured spring force F (N)
+float64 cmd_nm                  # motor torque command u (Nm)
+float64 d_hat                   # observer's disturbance estimate
+float64 alpha_hat               # estimated input gain (N/(Nm s^2))
+float64 force_rate_hat          # observer's force-rate estimate F_hat' (N/s)
 string state                    # disabled | enabled | fault
 string fault                    # the fault's name; empty when none
 string mode                     # tracking | zero-force | impedance

@@ -4,8 +4,8 @@
 //! zenoh. The faces (`face::Face`) are the outside views, on the same telemetry, status and events.
 //!
 //! - `config` — `--config FILE` → validated `Settings`
-//! - `wire` — sead's socket format, as far as the bridge speaks it; `sead_client` — the socket's client;
-//!   `relay` — the faces' one way to command sead
+//! - `wire` — sead's socket format (the `sead-wire` crate) as the bridge reads it; `sead_client` — the
+//!   socket's client; `relay` — the faces' one way to command sead
 //! - `bridge` — subscription + status poll, reconnect with `backoff`; `gaps`, `events` — pure counters
 //! - `face`, `foxglove_face`, `params` — the faces and the parameters they show; `frames` (pure: topics,
 //!   schemas, lines, who wants them) and `frame_feed` (the frames connection, open while asked)

@@ -2,7 +2,7 @@
 //! gain keys). Pure: Foxglove parameters ↔ sead's `mode` / `gains` requests; ranges are sead's to check.
 
 use crate::face::Status;
-use crate::wire::{GainKeys, MODES, Reply, Request, status_gains, status_mode};
+use crate::wire::{GainKeys, MODES, Mode, Reply, Request, status_gains, status_mode};
 use foxglove::websocket::{Parameter, ParameterValue};
 
 pub const MODE: &str = "mode";
@@ -75,7 +75,7 @@ impl Known {
                     self.gains = g;
                 }
             }
-            Request::Mode { mode, .. } => self.mode = Some(mode.clone()),
+            Request::Mode { mode, .. } => self.mode = Some(mode.name().to_string()),
             _ => {}
         }
     }
@@ -109,7 +109,7 @@ impl Known {
 /// A client's set, as sead requests.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ParamRequest {
-    pub mode: Option<String>,
+    pub mode: Option<Mode>,
     pub gains: GainKeys,
     names: Vec<String>,
 }
@@ -125,9 +125,8 @@ impl ParamRequest {
         if let Some(mode) = &self.mode {
             out.push((
                 Request::Mode {
-                    mode: mode.clone(),
+                    mode: *mode,
                     stiffness_nm_per_deg: None,
-                    axis: None,
                 },
                 vec![MODE.to_string()],
             ));
@@ -152,13 +151,13 @@ pub fn parse_set(parameters: &[Parameter]) -> Result<ParamRequest, String> {
                     "sead-bridge: {MODE} must be a string, got {value:?}"
                 ));
             };
-            if !MODES.contains(&m.as_str()) {
+            let Some(mode) = Mode::from_name(m) else {
                 return Err(format!(
                     "sead-bridge: mode {m:?} is not one of {}",
                     MODES.join(", ")
                 ));
-            }
-            req.mode = Some(m.clone());
+            };
+            req.mode = Some(mode);
         } else if let Some(slot) = gain_slot(&mut req.gains, name) {
             *slot = Some(match value {
                 Some(ParameterValue::Float64(v)) => *v,

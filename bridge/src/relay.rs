@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use crate::sead_client::{ClientError, SeadClient};
-use crate::wire::{Reply, Request};
+use crate::sead_client::{ClientError, Outgoing, SeadClient};
+use crate::wire::Reply;
 
 pub struct Relay {
     socket: PathBuf,
@@ -23,7 +23,7 @@ impl Relay {
 
     /// Send one request and return sead's reply. The connection is opened on first use and again after
     /// sead closed it (a restart, or its idle timeout).
-    pub fn request(&self, req: &Request) -> Result<Reply, ClientError> {
+    pub fn request(&self, req: &impl Outgoing) -> Result<Reply, ClientError> {
         let mut guard = self.conn.lock().unwrap_or_else(|p| p.into_inner());
         if guard.as_ref().is_some_and(|c| !c.is_open()) {
             *guard = None;

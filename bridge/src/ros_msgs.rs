@@ -7,6 +7,8 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+use crate::wire::Telemetry;
+
 /// CDR, little endian (`CDR_LE`), options 0.
 const ENCAPSULATION_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// CDR, big endian (`CDR_BE`): accepted on input.
@@ -126,26 +128,101 @@ impl Log {
     pub const ERROR: u8 = 40;
 }
 
-/// `sead_msgs/msg/AxisTelemetry` (bridge/msg/AxisTelemetry.msg).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct AxisTelemetry {
-    pub stamp: Time,
-    pub axis: String,
-    pub axis_index: u32,
-    pub cycle: u64,
-    pub t_s: f64,
-    pub ref_n: f64,
-    pub force_n: f64,
-    pub cmd_nm: f64,
-    pub d_hat: f64,
-    pub alpha_hat: f64,
-    /// F̂' (N/s).
-    pub force_rate_hat: f64,
-    pub state: String,
-    pub fault: String,
-    pub mode: String,
-    pub wake_latency_us: f64,
-    pub compute_us: f64,
+macro_rules! axis_telemetry {
+    (
+        first { $($f:ident: $ft:ty, $fu:literal, $fd:literal;)* }
+        added { $($a:ident: $at:ty, $au:literal, $ad:literal;)* }
+    ) => {
+        /// `sead_msgs/msg/AxisTelemetry` (bridge/msg/AxisTelemetry.msg, [`axis_telemetry_msg`]): the
+        /// socket's telemetry line; its values are the wire crate's list, in its order (the CDR layout).
+        #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+        pub struct AxisTelemetry {
+            pub stamp: Time,
+            pub axis: String,
+            pub axis_index: u32,
+            pub cycle: u64,
+            pub t_s: f64,
+            $(#[doc = $fd] pub $f: $ft,)*
+            $(#[doc = $ad] pub $a: $at,)*
+            pub state: String,
+            pub fault: String,
+            pub mode: String,
+            pub wake_latency_us: f64,
+            pub compute_us: f64,
+        }
+
+        impl AxisTelemetry {
+            /// One telemetry line, stamped.
+            pub fn of(line: &Telemetry, stamp: Time) -> Self {
+                let v = &line.values;
+                Self {
+                    stamp,
+                    axis: line.axis_name(),
+                    axis_index: u32::try_from(line.axis).unwrap_or(u32::MAX),
+                    cycle: line.cycle(),
+                    t_s: line.t_s,
+                    $($f: v.$f,)*
+                    $($a: v.$a,)*
+                    state: line.state.clone(),
+                    fault: line.fault.clone().unwrap_or_default(),
+                    mode: line.mode.clone(),
+                    wake_latency_us: v.wake_latency_us,
+                    compute_us: v.compute_us,
+                }
+            }
+        }
+    };
+}
+
+sead_wire::telemetry_values!(axis_telemetry);
+
+/// bridge/msg/AxisTelemetry.msg, generated from the wire crate's value list (a test holds the file to it).
+pub fn axis_telemetry_msg() -> String {
+    let field = |decl: String, comment: &str| {
+        if comment.is_empty() {
+            format!("{decl}\n")
+        } else {
+            format!("{decl:<32}# {comment}\n")
+        }
+    };
+    let mut out = String::from(
+        "# sead_msgs/msg/AxisTelemetry: one sample of one axis of sead's loop, its telemetry line re-encoded by\n\
+         # sead-bridge (docs/ros2.md). Published on sead/<instance>/<axis>/telemetry.\n",
+    );
+    for (decl, comment) in [
+        (
+            "builtin_interfaces/Time stamp",
+            "when the bridge received the sample (wall clock)",
+        ),
+        (
+            "string axis",
+            "the axis' name ([[axis]] name; \"sea\" with one axis)",
+        ),
+        ("uint32 axis_index", "its index in sead's configuration"),
+        (
+            "uint64 cycle",
+            "sead's loop cycle: t_s = cycle x 1 ms; consecutive at decimation 1",
+        ),
+        ("float64 t_s", ""),
+    ] {
+        out.push_str(&field(decl.to_string(), comment));
+    }
+    for v in sead_wire::VALUES {
+        out.push_str(&field(
+            format!("{} {}", v.ros_type, v.name),
+            &v.description(),
+        ));
+    }
+    for (decl, comment) in [
+        ("string state", "disabled | enabled | fault"),
+        ("string fault", "the fault's name; empty when none"),
+        ("string mode", "tracking | zero-force | impedance"),
+        ("float64 wake_latency_us", ""),
+        ("float64 compute_us", ""),
+    ] {
+        out.push_str(&field(decl.to_string(), comment));
+    }
+    out
 }
 
 /// `sead_msgs/msg/Status` (bridge/msg/Status.msg).
@@ -207,7 +284,59 @@ impl RosMessage for Mode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wire::Values;
     use proptest::prelude::*;
+
+    /// The checked-in message definition (what ROS 2 peers build `sead_msgs` from) is the generated one.
+    #[test]
+    fn the_msg_file_is_generated_from_the_wire_list() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/msg/AxisTelemetry.msg");
+        assert_eq!(
+            std::fs::read_to_string(path).unwrap(),
+            axis_telemetry_msg(),
+            "bridge/msg/AxisTelemetry.msg differs from ros_msgs::axis_telemetry_msg(): write it again"
+        );
+    }
+
+    /// The CDR field order is the one of before the wire crate (tests/data/wire/AxisTelemetry.msg: names
+    /// and types, comments aside).
+    #[test]
+    fn the_cdr_field_order_is_as_before() {
+        let fields = |text: &str| -> Vec<String> {
+            text.lines()
+                .filter(|l| !l.starts_with('#'))
+                .map(|l| l.split('#').next().unwrap().trim().to_string())
+                .collect()
+        };
+        let before = include_str!("../../tests/data/wire/AxisTelemetry.msg");
+        // Values added to the wire list since come after `force_rate_hat`, the rest unchanged.
+        let now: Vec<String> = fields(&axis_telemetry_msg())
+            .into_iter()
+            .filter(|f| {
+                let name = f.split(' ').nth(1).unwrap_or_default();
+                before.contains(&format!(" {name} ")) || before.contains(&format!(" {name}\n"))
+            })
+            .collect();
+        assert_eq!(now, fields(before));
+        // And the encoding follows it: a value's bytes sit where its field is.
+        let msg = AxisTelemetry {
+            cycle: 7,
+            ref_n: 1.5,
+            force_rate_hat: -2.0,
+            ..AxisTelemetry::default()
+        };
+        let bytes = encode(&msg);
+        // Body offsets: stamp 0..8, axis "" (length 1, NUL, 3 pad) 8..16, axis_index 16..20, cycle at 24
+        // (aligned to 8), t_s at 32, the values from 40 in the list's order.
+        assert_eq!(&bytes[4 + 24..4 + 32], &7u64.to_le_bytes());
+        assert_eq!(&bytes[4 + 40..4 + 48], &1.5f64.to_le_bytes());
+        let at = 40
+            + 8 * sead_wire::VALUES
+                .iter()
+                .position(|v| v.name == "force_rate_hat")
+                .unwrap();
+        assert_eq!(&bytes[4 + at..4 + at + 8], &(-2.0f64).to_le_bytes());
+    }
 
     #[test]
     fn layout_is_ros2_cdr_with_alignment_from_the_body() {
@@ -271,15 +400,17 @@ mod tests {
 
         #[test]
         fn telemetry_round_trips(
-            sec in any::<i32>(), nanosec in 0u32..1_000_000_000, axis in text(), index in any::<u32>(),
-            cycle in any::<u64>(), x in proptest::array::uniform9(-1e9f64..1e9), state in text(),
+            sec in any::<i32>(), nanosec in 0u32..1_000_000_000, axis in text(), index in 0usize..64,
+            cycle in any::<u64>(), x in proptest::collection::vec(-1e9f64..1e9, 32), state in text(),
             fault in text(), mode in text(),
         ) {
-            let msg = AxisTelemetry {
-                stamp: Time { sec, nanosec }, axis, axis_index: index, cycle, t_s: x[0], ref_n: x[1],
-                force_n: x[2], cmd_nm: x[3], d_hat: x[4], alpha_hat: x[5], force_rate_hat: x[6], state,
-                fault, mode, wake_latency_us: x[7], compute_us: x[8],
+            let mut next = x.into_iter();
+            let line = Telemetry {
+                axis: index, name: Some(axis), line_cycle: Some(cycle), t_s: 1.5,
+                values: Values::from_fn(|_| next.next().unwrap_or(0.0)),
+                state, fault: Some(fault), mode,
             };
+            let msg = AxisTelemetry::of(&line, Time { sec, nanosec });
             let bytes = encode(&msg);
             prop_assert_eq!(&bytes[..4], &ENCAPSULATION_LE);
             prop_assert_eq!(decode::<AxisTelemetry>(&bytes).unwrap(), msg);

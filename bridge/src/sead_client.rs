@@ -8,6 +8,10 @@ use std::time::Duration;
 
 use crate::wire::{Reply, Request, Telemetry};
 
+/// What the bridge sends: a [`Request`], or one addressed to an axis (`crate::wire::Addressed`).
+pub trait Outgoing: serde::Serialize + std::fmt::Debug {}
+impl<T: serde::Serialize + std::fmt::Debug> Outgoing for T {}
+
 /// A reply not back within this is a broken connection (sead answers a loop command within cycles).
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 /// Telemetry silent this long means sead has stopped publishing (it publishes every cycle).
@@ -54,7 +58,7 @@ impl SeadClient {
     }
 
     /// Send one request and read its reply (an error reply is `Ok` with `ok: false`).
-    pub fn request(&mut self, req: &Request) -> Result<Reply, ClientError> {
+    pub fn request(&mut self, req: &impl Outgoing) -> Result<Reply, ClientError> {
         let mut text = serde_json::to_string(req).map_err(|e| ClientError::Unreadable {
             error: e.to_string(),
             line: format!("{req:?}"),

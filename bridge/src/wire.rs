@@ -1,83 +1,50 @@
-//! Not real-time. sead's control-socket wire format (docs/control-socket.md), only as much as the bridge
-//! speaks. Written here instead of taken from sead's `service::protocol`: depending on the sead crate
-//! compiled sead's whole tree a second time under the bridge's features (nalgebra, ethercrab, sead itself:
-//! +7 min of release build here), for five small types. What the bridge does not read it forwards as sead
-//! wrote it (telemetry lines, the status object), so it cannot drift from sead there; the rest is checked
-//! against a running sead by scripts/bridge-tests.sh.
+//! Not real-time. sead's control-socket wire format (docs/control-socket.md): the `sead-wire` crate's
+//! types (one definition with sead and seactl; it depends on serde only, so the bridge does not compile
+//! sead's tree). What is here is the bridge's own reading of them: a request addressed to an axis, the
+//! status object kept as sead wrote it (forwarded whole), and a lenient telemetry line (older seads lack
+//! fields) whose values come from the wire crate's one list.
 
 use serde::{Deserialize, Serialize};
 
-/// Largest decimation sead accepts on `subscribe`.
-pub const MAX_DECIMATION: u32 = 10_000;
-/// The modes sead knows (`ModeKind::name`); sead validates what is sent.
-pub const MODES: [&str; 3] = ["tracking", "zero-force", "impedance"];
+pub use sead_wire::{ForAxis, GainKeys, MAX_DECIMATION, MODES, Mode, Request};
 
-/// The requests the bridge makes.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(tag = "cmd", rename_all = "kebab-case")]
-pub enum Request {
-    Status {},
-    Subscribe {
-        decimation: u32,
-    },
-    /// Every raw frame from now on, one line each (`crate::frames::FrameLine`).
-    SubscribeFrames {},
-    Mode {
-        mode: String,
-        /// `impedance` only (sead's default when absent).
-        #[serde(skip_serializing_if = "Option::is_none")]
-        stiffness_nm_per_deg: Option<f64>,
-        /// The axis' name; needed only with several axes.
-        #[serde(skip_serializing_if = "Option::is_none")]
-        axis: Option<String>,
-    },
-    Gains(GainKeys),
-    Setpoint {
-        force_n: f64,
-        #[serde(skip_serializing_if = "Option::is_none")]
-        axis: Option<String>,
-    },
-    /// Several axes' setpoints in one cycle, by axis name.
-    Setpoints {
-        axes: std::collections::BTreeMap<String, f64>,
-    },
-    /// Take or extend the command lease (`ms: 0` releases it).
-    Lease {
-        ms: u64,
-    },
-    Enable {},
-    Disable {},
-    Reset {},
+/// One reply line; `status` is the object as sead sent it (forwarded whole; the bridge reads `mode` and
+/// `gains`).
+pub type Reply = sead_wire::Reply<serde_json::Map<String, serde_json::Value>>;
+
+/// A request and, with several axes, the name of the axis it addresses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Addressed {
+    pub request: Request,
+    pub axis: Option<String>,
 }
 
-/// sead's gain keys (the body of `gains`, and what its reply says the law runs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct GainKeys {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub wc: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub wo: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub alpha0: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub kp: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub ki: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub kd: Option<f64>,
+impl From<Request> for Addressed {
+    fn from(request: Request) -> Self {
+        Self {
+            request,
+            axis: None,
+        }
+    }
 }
 
-/// One reply line.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-pub struct Reply {
-    pub ok: bool,
-    #[serde(default)]
-    pub error: Option<String>,
-    /// `status`: the object as sead sent it (forwarded whole; the bridge reads `mode`).
-    #[serde(default)]
-    pub status: Option<serde_json::Map<String, serde_json::Value>>,
-    #[serde(default)]
-    pub gains: Option<GainKeys>,
+impl Addressed {
+    pub fn to(axis: &str, request: Request) -> Self {
+        Self {
+            request,
+            axis: Some(axis.to_string()),
+        }
+    }
+}
+
+impl Serialize for Addressed {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        ForAxis {
+            request: &self.request,
+            axis: self.axis.as_deref(),
+        }
+        .serialize(s)
+    }
 }
 
 /// The mode a status object shows.
@@ -115,27 +82,38 @@ pub struct Telemetry {
     pub mode: String,
 }
 
-/// A sample's numbers (the faces that re-encode samples read them; Foxglove's forwards the line).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
-pub struct Values {
-    #[serde(default)]
-    pub ref_n: f64,
-    #[serde(default)]
-    pub force_n: f64,
-    #[serde(default)]
-    pub cmd_nm: f64,
-    #[serde(default)]
-    pub d_hat: f64,
-    #[serde(default)]
-    pub alpha_hat: f64,
-    /// F̂' (N/s); absent from a sead before it was sent.
-    #[serde(default)]
-    pub force_rate_hat: f64,
-    #[serde(default)]
-    pub wake_latency_us: f64,
-    #[serde(default)]
-    pub compute_us: f64,
+macro_rules! values {
+    (
+        first { $($f:ident: $ft:ty, $fu:literal, $fd:literal;)* }
+        added { $($a:ident: $at:ty, $au:literal, $ad:literal;)* }
+    ) => {
+        /// A sample's numbers (the faces that re-encode samples read them; Foxglove's forwards the line):
+        /// the wire crate's values, each 0 when a sead did not send it, and the latencies.
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+        pub struct Values {
+            $(#[doc = $fd] #[serde(default)] pub $f: $ft,)*
+            $(#[doc = $ad] #[serde(default)] pub $a: $at,)*
+            #[serde(default)]
+            pub wake_latency_us: f64,
+            #[serde(default)]
+            pub compute_us: f64,
+        }
+
+        impl Values {
+            /// Every value from `f(name)`, latencies included (tests build samples with it).
+            pub fn from_fn(mut f: impl FnMut(&str) -> f64) -> Self {
+                Self {
+                    $($f: f(stringify!($f)),)*
+                    $($a: f(stringify!($a)),)*
+                    wake_latency_us: f("wake_latency_us"),
+                    compute_us: f("compute_us"),
+                }
+            }
+        }
+    };
 }
+
+sead_wire::telemetry_values!(values);
 
 impl Telemetry {
     /// The loop's cycle count: the line's own, else (an older sead) `t_s` at 1 ms a cycle, which a
@@ -159,43 +137,48 @@ mod tests {
 
     #[test]
     fn requests_are_written_as_sead_reads_them() {
-        let cases = [
-            (Request::Status {}, r#"{"cmd":"status"}"#),
+        let cases: [(Addressed, &str); 11] = [
+            (Request::Status {}.into(), r#"{"cmd":"status"}"#),
             (
-                Request::Subscribe { decimation: 10 },
+                Request::Subscribe { decimation: 10 }.into(),
                 r#"{"cmd":"subscribe","decimation":10}"#,
             ),
-            (Request::SubscribeFrames {}, r#"{"cmd":"subscribe-frames"}"#),
+            (
+                Request::SubscribeFrames {}.into(),
+                r#"{"cmd":"subscribe-frames"}"#,
+            ),
             (
                 Request::Mode {
-                    mode: "zero-force".into(),
+                    mode: Mode::ZeroForce,
                     stiffness_nm_per_deg: None,
-                    axis: None,
-                },
+                }
+                .into(),
                 r#"{"cmd":"mode","mode":"zero-force"}"#,
             ),
             (
-                Request::Setpoint {
-                    force_n: 12.5,
-                    axis: Some("knee_l".into()),
-                },
+                Addressed::to("knee_l", Request::Setpoint { force_n: 12.5 }),
                 r#"{"cmd":"setpoint","force_n":12.5,"axis":"knee_l"}"#,
             ),
             (
                 Request::Setpoints {
                     axes: [("hip_l".to_string(), 12.0), ("knee_l".to_string(), -3.5)].into(),
-                },
+                }
+                .into(),
                 r#"{"cmd":"setpoints","axes":{"hip_l":12.0,"knee_l":-3.5}}"#,
             ),
-            (Request::Lease { ms: 200 }, r#"{"cmd":"lease","ms":200}"#),
-            (Request::Enable {}, r#"{"cmd":"enable"}"#),
-            (Request::Disable {}, r#"{"cmd":"disable"}"#),
-            (Request::Reset {}, r#"{"cmd":"reset"}"#),
+            (
+                Request::Lease { ms: Some(200) }.into(),
+                r#"{"cmd":"lease","ms":200}"#,
+            ),
+            (Request::Enable {}.into(), r#"{"cmd":"enable"}"#),
+            (Request::Disable {}.into(), r#"{"cmd":"disable"}"#),
+            (Request::Reset {}.into(), r#"{"cmd":"reset"}"#),
             (
                 Request::Gains(GainKeys {
                     wc: Some(12.0),
                     ..GainKeys::default()
-                }),
+                })
+                .into(),
                 r#"{"cmd":"gains","wc":12.0}"#,
             ),
         ];
@@ -230,5 +213,30 @@ mod tests {
         let t: Telemetry = serde_json::from_str(&format!("{{\"cycle\":1497,{base}}}")).unwrap();
         assert_eq!(t.cycle(), 1497, "the line's own cycle, not t_s's");
         assert!(serde_json::from_str::<Telemetry>(r#"{"t_s":1}"#).is_err());
+    }
+
+    /// Every telemetry line sead wrote (tests/data/wire) reads, with the values the line has.
+    #[test]
+    fn seads_lines_read_with_every_value() {
+        let exchange = include_str!("../../tests/data/wire/socket_exchange.jsonl");
+        let lines: Vec<String> = exchange
+            .lines()
+            .filter_map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                v["req"]
+                    .is_null()
+                    .then(|| v["reply"].as_str().unwrap().to_string())
+            })
+            .collect();
+        assert_eq!(lines.len(), 3);
+        for line in lines {
+            let t: Telemetry = serde_json::from_str(&line).unwrap();
+            let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+            // Each value (by its name in the wire list) is the number the line has, to the bit.
+            let want = Values::from_fn(|name| v[name].as_f64().unwrap_or(f64::NAN));
+            assert_eq!(t.values, want);
+            assert!(sead_wire::VALUES.iter().all(|f| v[f.name].is_number()));
+            assert_eq!(Some(t.cycle()), v["cycle"].as_u64());
+        }
     }
 }

@@ -25,7 +25,7 @@ use crate::events::{Event, Level};
 use crate::face::{BridgeStatus, Face, Status};
 use crate::relay::Relay;
 use crate::ros_msgs::{self, AxisTelemetry, Float64, JointState, Log, Mode, RosMessage, RosString};
-use crate::wire::{self, Request, Telemetry};
+use crate::wire::{self, Addressed, Request, Telemetry};
 
 /// How often the command thread checks the commander's silence.
 const TICK: Duration = Duration::from_millis(5);
@@ -89,31 +89,43 @@ impl Keys {
 /// A command from the network, decoded.
 #[derive(Clone, Debug, PartialEq)]
 enum NetCommand {
-    Setpoint { axis: String, force_n: f64 },
+    Setpoint {
+        axis: String,
+        force_n: f64,
+    },
     Setpoints(BTreeMap<String, f64>),
-    Mode { axis: String, mode: Mode },
+    Mode {
+        axis: String,
+        mode: wire::Mode,
+        /// Impedance only; `None`: sead's default.
+        stiffness_nm_per_deg: Option<f64>,
+    },
     Enable,
     Disable,
     Reset,
 }
 
 impl NetCommand {
-    fn request(&self) -> Request {
+    fn request(&self) -> Addressed {
         match self {
-            Self::Setpoint { axis, force_n } => Request::Setpoint {
-                force_n: *force_n,
-                axis: Some(axis.clone()),
-            },
-            Self::Setpoints(axes) => Request::Setpoints { axes: axes.clone() },
-            Self::Mode { axis, mode } => Request::Mode {
-                mode: mode.mode.clone(),
-                stiffness_nm_per_deg: (mode.stiffness_nm_per_deg != 0.0)
-                    .then_some(mode.stiffness_nm_per_deg),
-                axis: Some(axis.clone()),
-            },
-            Self::Enable => Request::Enable {},
-            Self::Disable => Request::Disable {},
-            Self::Reset => Request::Reset {},
+            Self::Setpoint { axis, force_n } => {
+                Addressed::to(axis, Request::Setpoint { force_n: *force_n })
+            }
+            Self::Setpoints(axes) => Request::Setpoints { axes: axes.clone() }.into(),
+            Self::Mode {
+                axis,
+                mode,
+                stiffness_nm_per_deg,
+            } => Addressed::to(
+                axis,
+                Request::Mode {
+                    mode: *mode,
+                    stiffness_nm_per_deg: *stiffness_nm_per_deg,
+                },
+            ),
+            Self::Enable => Request::Enable {}.into(),
+            Self::Disable => Request::Disable {}.into(),
+            Self::Reset => Request::Reset {}.into(),
         }
     }
 }
@@ -420,17 +432,18 @@ fn decode_setpoints(sample: &Sample) -> Result<NetCommand, String> {
 }
 
 fn decode_mode(sample: &Sample) -> Result<NetCommand, String> {
-    let mode = payload::<Mode>(sample)?;
-    if !wire::MODES.contains(&mode.mode.as_str()) {
+    let m = payload::<Mode>(sample)?;
+    let Some(mode) = wire::Mode::from_name(&m.mode) else {
         return Err(format!(
             "mode {:?} is none of {}",
-            mode.mode,
+            m.mode,
             wire::MODES.join(", ")
         ));
-    }
+    };
     Ok(NetCommand::Mode {
         axis: axis_of(sample),
         mode,
+        stiffness_nm_per_deg: (m.stiffness_nm_per_deg != 0.0).then_some(m.stiffness_nm_per_deg),
     })
 }
 
@@ -516,7 +529,8 @@ impl CommandWorker {
         if command != NetCommand::Disable {
             match self.commanders.command(from, now) {
                 Ok(r) if r.take_lease => {
-                    if let Err(why) = self.send(&Request::Lease { ms: self.lease_ms }) {
+                    let ms = Some(u32::try_from(self.lease_ms).unwrap_or(u32::MAX));
+                    if let Err(why) = self.send(&Request::Lease { ms }) {
                         self.commanders.lease_refused();
                         return self.refuse(format!("sead refused the lease: {why}"));
                     }
@@ -547,7 +561,7 @@ impl CommandWorker {
         }
     }
 
-    fn send(&self, req: &Request) -> Result<(), String> {
+    fn send(&self, req: &impl crate::sead_client::Outgoing) -> Result<(), String> {
         match self.relay.request(req) {
             Ok(reply) if reply.ok => Ok(()),
             Ok(reply) => Err(reply.error.unwrap_or_default()),
@@ -566,25 +580,7 @@ impl Face for ZenohFace {
     }
 
     fn telemetry(&self, sample: &Telemetry, _json: &str) {
-        let v = &sample.values;
-        let msg = AxisTelemetry {
-            stamp: ros_msgs::Time::now(),
-            axis: sample.axis_name(),
-            axis_index: sample.axis as u32,
-            cycle: sample.cycle(),
-            t_s: sample.t_s,
-            ref_n: v.ref_n,
-            force_n: v.force_n,
-            cmd_nm: v.cmd_nm,
-            d_hat: v.d_hat,
-            alpha_hat: v.alpha_hat,
-            force_rate_hat: v.force_rate_hat,
-            state: sample.state.clone(),
-            fault: sample.fault.clone().unwrap_or_default(),
-            mode: sample.mode.clone(),
-            wake_latency_us: v.wake_latency_us,
-            compute_us: v.compute_us,
-        };
+        let msg = AxisTelemetry::of(sample, ros_msgs::Time::now());
         {
             let mut pubs = lock(&self.telemetry);
             if pubs.len() <= sample.axis {
@@ -706,10 +702,8 @@ mod tests {
     fn network_commands_become_seads_requests() {
         let mode = NetCommand::Mode {
             axis: "sea".into(),
-            mode: Mode {
-                mode: "impedance".into(),
-                stiffness_nm_per_deg: 0.02,
-            },
+            mode: wire::Mode::Impedance,
+            stiffness_nm_per_deg: Some(0.02),
         };
         assert_eq!(
             serde_json::to_string(&mode.request()).unwrap(),

@@ -126,18 +126,24 @@ mod tests {
         let lines = include_str!("../../tests/data/wire/telemetry_lines.jsonl");
         let messages = include_str!("../../tests/data/wire/mcap_telemetry.jsonl");
         let csv = include_str!("../../tests/data/wire/recording.csv");
+        use sead_wire::compat::{csv_as_of, json_as_of};
         let mut rows = csv.lines();
-        assert_eq!(rows.next(), Some(sead_wire::CSV_HEADER));
+        let header = rows.next().expect("header");
+        assert_eq!(csv_as_of(header, sead_wire::CSV_HEADER), header);
         for (((s, name), l), (m, r)) in samples()
             .iter()
             .zip(lines.lines())
             .zip(messages.lines().zip(rows))
         {
-            assert_eq!(serde_json::to_string(&line(s, name)).expect("json"), l);
-            assert_eq!(serde_json::to_string(&message(s)).expect("json"), m);
+            // Values added to the wire list since the capture aside (`sead_wire::compat`).
+            let json = serde_json::to_string(&line(s, name)).expect("json");
+            assert_eq!(json_as_of(l, &json), l);
+            let json = serde_json::to_string(&message(s)).expect("json");
+            assert_eq!(json_as_of(m, &json), m);
             let mut row = Vec::new();
             write_csv_row(&mut row, s).expect("row");
-            assert_eq!(String::from_utf8(row).expect("utf8").trim_end(), r);
+            let row = String::from_utf8(row).expect("utf8");
+            assert_eq!(csv_as_of(header, row.trim_end()), r);
         }
     }
 

@@ -12,6 +12,7 @@
 //! the shapes. Architecture invariant: names no sead type; a shape sead holds in its own type (gain keys,
 //! latency percentiles) is a type parameter with this crate's plain mirror as default (see [`reply`]).
 
+pub mod compat;
 pub mod reply;
 pub mod request;
 pub mod telemetry;

@@ -94,7 +94,7 @@ macro_rules! records {
         );
 
         /// One telemetry line sent to a subscriber (`subscribe`), one axis in one cycle.
-        #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+        #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
         pub struct TelemetryLine {
             /// The axis' name (`[[axis]] name`).
             #[serde(default)]
@@ -118,6 +118,16 @@ macro_rules! records {
         }
 
         impl TelemetryLine {
+            /// A value by its name in the list (`None`: no value of that name). Lets code and tests
+            /// that fill values by name stay as they are when one is added.
+            pub fn value_mut(&mut self, name: &str) -> Option<&mut f64> {
+                match name {
+                    $(stringify!($f) => Some(&mut self.$f),)*
+                    $(stringify!($a) => Some(&mut self.$a),)*
+                    _ => None,
+                }
+            }
+
             /// One CSV row (the columns of [`CSV_HEADER`]): time to µs, latencies to ns, values exact.
             pub fn write_csv(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
                 write!(w, "{:.6}", self.t_s)?;
@@ -138,7 +148,7 @@ macro_rules! records {
         }
 
         /// One MCAP telemetry message (`/sead/axis<N>/telemetry`): every field of the loop's sample.
-        #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+        #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
         pub struct TelemetryMessage<'a> {
             pub axis: u8,
             pub cycle: u64,

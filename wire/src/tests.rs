@@ -3,6 +3,7 @@
 
 use proptest::prelude::*;
 
+use crate::compat::{csv_as_of, json_as_of};
 use crate::telemetry::{line_schema, mcap_telemetry_schema};
 use crate::*;
 
@@ -16,10 +17,12 @@ macro_rules! fixture {
     };
 }
 
-/// Parse a line as `T` and write it again: the same bytes.
+/// Parse a line as `T` and write it again: the same bytes (values added to the list since the line was
+/// written aside, `compat`).
 fn same_bytes<T: serde::Serialize + serde::de::DeserializeOwned>(line: &str) {
     let v: T = serde_json::from_str(line).unwrap_or_else(|e| panic!("{line}: {e}"));
-    assert_eq!(serde_json::to_string(&v).expect("serialise"), line);
+    let again = serde_json::to_string(&v).expect("serialise");
+    assert_eq!(json_as_of(line, &again), line);
 }
 
 #[test]
@@ -80,48 +83,69 @@ fn a_recorded_exchange_reads_and_writes_back_byte_for_byte() {
 fn telemetry_lines_write_as_before_and_null_is_not_a_number() {
     // Lines written from values: the same bytes as the fixture (NaN and ∞ as null).
     let lines: Vec<&str> = fixture!("telemetry_lines.jsonl").lines().collect();
-    assert_eq!(serde_json::to_string(&line_a()).expect("json"), lines[0]);
-    assert_eq!(serde_json::to_string(&line_b()).expect("json"), lines[1]);
+    let json = |l: &TelemetryLine| serde_json::to_string(l).expect("json");
+    assert_eq!(json_as_of(lines[0], &json(&line_a())), lines[0]);
+    assert_eq!(json_as_of(lines[1], &json(&line_b())), lines[1]);
+}
+
+/// A line with `values` set by name (values added to the list later stay 0).
+fn with_values(mut line: TelemetryLine, values: &[(&str, f64)]) -> TelemetryLine {
+    for &(name, v) in values {
+        *line.value_mut(name).expect("a value of the list") = v;
+    }
+    line
 }
 
 fn line_a() -> TelemetryLine {
-    TelemetryLine {
+    let line = TelemetryLine {
         axis: "sea".into(),
         axis_index: 0,
         cycle: 12476,
         t_s: 12.476,
-        ref_n: 19.9,
-        force_n: 19.812345678901234,
-        cmd_nm: 0.012,
-        d_hat: -0.5,
-        alpha_hat: 1.2e6,
-        force_rate_hat: -42.5,
         state: "enabled".into(),
         fault: None,
         mode: "tracking".into(),
         wake_latency_us: 49.213,
         compute_us: 10.801,
-    }
+        ..TelemetryLine::default()
+    };
+    with_values(
+        line,
+        &[
+            ("ref_n", 19.9),
+            ("force_n", 19.812345678901234),
+            ("cmd_nm", 0.012),
+            ("d_hat", -0.5),
+            ("alpha_hat", 1.2e6),
+            ("force_rate_hat", -42.5),
+        ],
+    )
 }
 
 fn line_b() -> TelemetryLine {
-    TelemetryLine {
+    let line = TelemetryLine {
         axis: "knee_l".into(),
         axis_index: 1,
         cycle: 3,
         t_s: 0.003,
-        ref_n: 0.0,
-        force_n: 1.25,
-        cmd_nm: -0.0,
-        d_hat: f64::NAN,
-        alpha_hat: 1e-300,
-        force_rate_hat: f64::INFINITY,
         state: "fault".into(),
         fault: Some("sensor-stale".into()),
         mode: "impedance".into(),
         wake_latency_us: 12.345,
         compute_us: 2.5,
-    }
+        ..TelemetryLine::default()
+    };
+    with_values(
+        line,
+        &[
+            ("ref_n", 0.0),
+            ("force_n", 1.25),
+            ("cmd_nm", -0.0),
+            ("d_hat", f64::NAN),
+            ("alpha_hat", 1e-300),
+            ("force_rate_hat", f64::INFINITY),
+        ],
+    )
 }
 
 #[test]
@@ -136,11 +160,15 @@ fn a_line_of_a_sead_before_force_rate_hat_reads_it_as_zero_but_the_first_values_
 #[test]
 fn the_csv_header_and_rows_are_as_before() {
     let mut csv = fixture!("recording.csv").lines();
-    assert_eq!(csv.next(), Some(CSV_HEADER));
+    let header = csv.next().expect("header");
+    assert!(CSV_HEADER.starts_with(header), "added columns go last");
+    assert_eq!(CSV_HEADER.split(',').count(), 7 + VALUES.len());
     for (line, want) in [line_a(), line_b()].iter().zip(csv) {
         let mut row = Vec::new();
         line.write_csv(&mut row).expect("row");
-        assert_eq!(String::from_utf8(row).expect("utf8").trim_end(), want);
+        let row = String::from_utf8(row).expect("utf8");
+        assert_eq!(row.split(',').count(), CSV_HEADER.split(',').count());
+        assert_eq!(csv_as_of(header, row.trim_end()), want);
     }
 }
 
@@ -148,7 +176,10 @@ fn the_csv_header_and_rows_are_as_before() {
 fn mcap_messages_and_schemas_are_as_before() {
     for line in fixture!("mcap_telemetry.jsonl").lines() {
         let m: TelemetryMessage = serde_json::from_str(line).expect(line);
-        assert_eq!(serde_json::to_string(&m).expect("json"), line);
+        assert_eq!(
+            json_as_of(line, &serde_json::to_string(&m).expect("json")),
+            line
+        );
     }
     let second = fixture!("mcap_telemetry.jsonl")
         .lines()
@@ -160,7 +191,8 @@ fn mcap_messages_and_schemas_are_as_before() {
         "null reads as NaN"
     );
     let mut schemas = fixture!("mcap_schemas.jsonl").lines();
-    assert_eq!(schemas.next(), Some(mcap_telemetry_schema().as_str()));
+    let telemetry = schemas.next().expect("telemetry schema");
+    assert_eq!(json_as_of(telemetry, &mcap_telemetry_schema()), telemetry);
     assert_eq!(schemas.next(), Some(telemetry::MCAP_STATUS_SCHEMA));
     // A message of a recording before force_rate_hat: NaN.
     let old = second.replace(r#""force_rate_hat":null,"#, "");
@@ -194,7 +226,7 @@ fn the_foxglove_schema_has_the_fields_and_types_of_before() {
             })
             .collect()
     };
-    assert_eq!(strip(&now), strip(before));
+    assert_eq!(strip(&json_as_of(before, &now)), strip(before));
     let v: serde_json::Value = serde_json::from_str(&now).expect("schema");
     assert_eq!(
         v["properties"]["force_rate_hat"]["description"],
@@ -278,17 +310,21 @@ proptest! {
         x in proptest::array::uniform9(finite()), fault in proptest::option::of("[a-z-]{1,20}"),
         state in "(disabled|enabled|fault)", mode in proptest::sample::select(MODES.to_vec()),
     ) {
-        let line = TelemetryLine {
-            axis, axis_index: index, cycle, t_s: x[0], ref_n: x[1], force_n: x[2], cmd_nm: x[3],
-            d_hat: x[4], alpha_hat: x[5], force_rate_hat: x[6], state, fault, mode: mode.to_string(),
-            wake_latency_us: x[7], compute_us: x[8],
+        let mut line = TelemetryLine {
+            axis, axis_index: index, cycle, t_s: x[0], state, fault, mode: mode.to_string(),
+            wake_latency_us: x[1], compute_us: x[2], ..TelemetryLine::default()
         };
+        for (v, x) in VALUES.iter().zip(x.iter().skip(3).cycle()) {
+            *line.value_mut(v.name).expect("value") = *x;
+        }
         let json = serde_json::to_string(&line).expect("json");
         let back: TelemetryLine = serde_json::from_str(&json).expect("read back");
         prop_assert_eq!(serde_json::to_string(&back).expect("json"), json);
-        for (a, b) in [(line.t_s, back.t_s), (line.ref_n, back.ref_n), (line.force_rate_hat, back.force_rate_hat),
-                       (line.alpha_hat, back.alpha_hat), (line.compute_us, back.compute_us)] {
-            prop_assert_eq!(a.to_bits(), b.to_bits());
+        let mut back = back;
+        for v in VALUES {
+            let a = *line.clone().value_mut(v.name).expect("value");
+            let b = *back.value_mut(v.name).expect("value");
+            prop_assert_eq!(a.to_bits(), b.to_bits(), "{}", v.name);
         }
         prop_assert_eq!(back, line);
     }
