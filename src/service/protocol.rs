@@ -1,6 +1,7 @@
-//! Service side. The control socket's wire format (docs/control-socket.md): one JSON object per line each way. Parsing and
-//! validation are pure; a request that is malformed or beyond the limits becomes an error reply and changes
-//! nothing.
+//! Service side. The control socket's requests read and validated (docs/control-socket.md): one JSON object per
+//! line each way, in the shapes of the `sead-wire` crate; here they become the loop's `rt::command::Command`
+//! (or a request for the service side). Parsing and validation are pure; a request that is malformed or
+//! beyond the limits becomes an error reply and changes nothing.
 
 use crate::control::ModeKind;
 use crate::io::actuator::{Axis, MAX_AXES};
