@@ -105,7 +105,8 @@ mod tests {
             at_limit: false,
             voltage_enabled: true,
             axis: crate::io::actuator::Axis::FIRST,
-            inputs: crate::rt::snapshot::CycleInputs::NONE,
+            // What a test does not set is the idle sample's (so a field added to `Sample` needs no edit here).
+            ..Sample::IDLE
         }
     }
 

@@ -55,7 +55,8 @@ fn sample(cycle: u64, state: State) -> Sample {
         sensor_fresh: !cycle.is_multiple_of(7),
         at_limit: cycle.is_multiple_of(11),
         voltage_enabled: true,
-        inputs: crate::rt::snapshot::CycleInputs::NONE,
+        // What a test does not set is the idle sample's (so a field added to `Sample` needs no edit here).
+        ..Sample::IDLE
     }
 }
 
