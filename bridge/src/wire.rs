@@ -232,10 +232,10 @@ mod tests {
         for line in lines {
             let t: Telemetry = serde_json::from_str(&line).unwrap();
             let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-            // Each value (by its name in the wire list) is the number the line has, to the bit.
-            let want = Values::from_fn(|name| v[name].as_f64().unwrap_or(f64::NAN));
+            // Each value (by its name in the wire list) is the number the line has, to the bit; one the
+            // line does not have (a value added since it was recorded) reads as 0.
+            let want = Values::from_fn(|name| v.get(name).map_or(0.0, |x| x.as_f64().unwrap()));
             assert_eq!(t.values, want);
-            assert!(sead_wire::VALUES.iter().all(|f| v[f.name].is_number()));
             assert_eq!(Some(t.cycle()), v["cycle"].as_u64());
         }
     }
