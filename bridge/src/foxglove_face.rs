@@ -485,6 +485,18 @@ mod tests {
         assert!(properties(&telemetry_schema()).contains("axis"));
     }
 
+    /// The status channel's schema names exactly the wire crate's `Status` fields (the bridge forwards
+    /// sead's status object whole), and is the text of before the wire crate (tests/data/wire).
+    #[test]
+    fn the_status_schema_names_exactly_seads_status_fields() {
+        assert_eq!(
+            properties(STATUS_SCHEMA),
+            keys(&sead_wire::Status::<sead_wire::GainKeys>::default())
+        );
+        let before = include_str!("../../tests/data/wire/foxglove_status_schema.json");
+        assert_eq!(STATUS_SCHEMA, before.trim_end());
+    }
+
     /// Every message path of the saved layout is a topic the bridge advertises and a field it carries.
     #[test]
     fn the_saved_layout_plots_only_what_the_bridge_serves() {

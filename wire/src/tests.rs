@@ -329,3 +329,28 @@ proptest! {
         prop_assert_eq!(back, line);
     }
 }
+
+/// The MCAP status schema (hand-written text, as before) names every field of `Status` but the per-axis
+/// list, and nothing else: a field added to `Status` without it fails here.
+#[test]
+fn the_mcap_status_schema_names_the_status_fields() {
+    let schema: serde_json::Value =
+        serde_json::from_str(telemetry::MCAP_STATUS_SCHEMA).expect("schema");
+    let mut named: Vec<String> = schema["properties"]
+        .as_object()
+        .expect("properties")
+        .keys()
+        .cloned()
+        .collect();
+    let status = serde_json::to_value(Status::<GainKeys, Percentiles>::default()).expect("json");
+    let mut fields: Vec<String> = status
+        .as_object()
+        .expect("object")
+        .keys()
+        .filter(|k| *k != "axes")
+        .cloned()
+        .collect();
+    named.sort();
+    fields.sort();
+    assert_eq!(named, fields);
+}
