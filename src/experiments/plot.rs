@@ -497,17 +497,13 @@ mod tests {
                 ref_n: f64::from(k),
                 force_n: f64::from(k) * 0.5,
                 cmd_nm: -f64::from(k) * 1e-3,
-                d_hat: 0.0,
                 alpha_hat: 1e6 + f64::from(k),
-                force_rate_hat: 0.0,
                 state: crate::rt::supervisor::State::Enabled,
                 mode: crate::control::ModeKind::Tracking,
-                wake_latency_ns: 0,
                 compute_ns: 1,
                 sensor_fresh: true,
-                at_limit: false,
                 voltage_enabled: true,
-                inputs: crate::rt::snapshot::CycleInputs::NONE,
+                ..Sample::IDLE
             })
             .collect();
         let mut r =

@@ -146,16 +146,4 @@ mod tests {
             assert_eq!(csv_as_of(header, row.trim_end()), r);
         }
     }
-
-    /// The socket's own conversion (`server::telemetry_line`) writes what this one writes.
-    #[test]
-    fn the_servers_line_is_this_line() {
-        for (s, name) in samples() {
-            assert_eq!(
-                serde_json::to_string(&crate::service::server::telemetry_line(&s, name))
-                    .expect("json"),
-                serde_json::to_string(&line(&s, name)).expect("json")
-            );
-        }
-    }
 }

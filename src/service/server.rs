@@ -8,7 +8,7 @@
 mod shared;
 mod socket;
 
-pub use shared::{Outcome, Peer, Session, Shared, telemetry_line};
+pub use shared::{Outcome, Peer, Session, Shared};
 pub use socket::{
     CLIENT_STACK_BYTES, IDLE_TIMEOUT, MAX_LINE, OVERFLOW_CONNECTIONS, OVERFLOW_DEADLINE,
     ServerError, WRITE_TIMEOUT, bind, client, serve,

@@ -20,9 +20,7 @@ use crate::rt::command::Command;
 use crate::rt::lease::{ClientId, LOCAL, LeaseState};
 use crate::service::config::SINGLE_AXIS_NAME;
 use crate::service::config::{Limits, SocketSettings, keys_of};
-use crate::service::protocol::{
-    self, Action, AxisTarget, AxisView, LeaseView, Reply, Status, TelemetryLine,
-};
+use crate::service::protocol::{self, Action, AxisTarget, AxisView, LeaseView, Reply, Status};
 use crate::service::telemetry::Fanout;
 
 /// How long a client waits for the loop to acknowledge a command.
@@ -536,26 +534,6 @@ impl Shared {
             "busy: all {} client slots are taken; a further connection may send one status or disable",
             self.socket.max_clients
         )
-    }
-}
-
-pub fn telemetry_line(s: &Sample, axis: &str) -> TelemetryLine {
-    TelemetryLine {
-        axis: axis.to_string(),
-        axis_index: s.axis.index(),
-        cycle: s.cycle,
-        t_s: s.t_s,
-        ref_n: s.ref_n,
-        force_n: s.force_n,
-        cmd_nm: s.cmd_nm,
-        d_hat: s.d_hat,
-        alpha_hat: s.alpha_hat,
-        force_rate_hat: s.force_rate_hat,
-        state: s.state.name().to_string(),
-        fault: s.state.fault().map(|f| f.name().to_string()),
-        mode: s.mode.name().to_string(),
-        wake_latency_us: s.wake_latency_ns as f64 / 1e3,
-        compute_us: s.compute_ns as f64 / 1e3,
     }
 }
 

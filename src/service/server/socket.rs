@@ -16,7 +16,7 @@ use crossbeam::channel::{Receiver, bounded};
 use crate::service::mcap_frames::FrameMessage;
 use crate::service::protocol::Reply;
 
-use super::shared::{Outcome, Session, Shared, telemetry_line};
+use super::shared::{Outcome, Session, Shared};
 
 /// Longest request line accepted (bytes).
 pub const MAX_LINE: u64 = 4096;
@@ -323,7 +323,7 @@ fn serve_session(stream: UnixStream, shared: &Shared, session: &mut Session) {
                     if s.cycle % u64::from(cycles.max(1)) != 0 {
                         continue;
                     }
-                    let line = telemetry_line(&s, shared.axis_name(s.axis));
+                    let line = crate::service::records::line(&s, shared.axis_name(s.axis));
                     if write_json(&mut out, &line).is_err() {
                         return;
                     }
