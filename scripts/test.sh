@@ -46,6 +46,10 @@ cargo clippy --all-targets -- -D warnings
 section "cargo clippy -p sead-bridge --all-targets -- -D warnings"
 cargo clippy -p sead-bridge --all-targets -- -D warnings
 
+# The small workspace crates on their own (each builds only itself and serde / roxmltree).
+section "cargo clippy -p sead-wire --all-targets -- -D warnings"
+cargo clippy -p sead-wire --all-targets -- -D warnings
+
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
 
@@ -55,6 +59,9 @@ trap 'rm -f "$results"' EXIT
 
 section "cargo test"
 cargo test 2>&1 | tee -a "$results"
+
+section "cargo test -p sead-wire (the wire format, byte for byte against tests/data/wire)"
+cargo test -p sead-wire 2>&1 | tee -a "$results"
 
 section "MCAP recordings read back by the mcap Python package (scripts/mcap-tests.sh)"
 scripts/mcap-tests.sh 2>&1 | tee -a "$results"
