@@ -491,7 +491,7 @@ mod tests {
     fn the_status_schema_names_exactly_seads_status_fields() {
         assert_eq!(
             properties(STATUS_SCHEMA),
-            keys(&sead_wire::Status::<sead_wire::GainKeys>::default())
+            keys(&sead_wire::Status::default())
         );
         let before = include_str!("../../tests/data/wire/foxglove_status_schema.json");
         assert_eq!(STATUS_SCHEMA, before.trim_end());

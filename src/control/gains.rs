@@ -2,45 +2,10 @@
 //! ranges they may take: checked the same way at start-up, on SIGHUP, from the control socket and by the loop
 //! (which applies a retune itself). Pure: no IO, no allocation.
 
-use serde::{Deserialize, Serialize};
-
 use crate::control::{ControlConfigError, Controller, Gains, NominalModel};
 
-/// The gain keys a person may set; which apply depends on the law. Also the body of a socket `gains` request.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct GainKeys {
-    /// Controller bandwidth ωc (rad/s), MFFC laws.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub wc: Option<f64>,
-    /// Observer bandwidth ωo (rad/s), MFFC laws.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub wo: Option<f64>,
-    /// Input gain α0 (EESO: initial value; LESO: the fixed α), N/s² per Nm.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub alpha0: Option<f64>,
-    /// PID-FC and DOBC gains (Nm/N, Nm/(N s), Nm s/N).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub kp: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub ki: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub kd: Option<f64>,
-}
-
-impl GainKeys {
-    /// Every key with its name, in the order wc, wo, alpha0, kp, ki, kd; `None` for a key not given.
-    pub fn entries(&self) -> [(&'static str, Option<f64>); 6] {
-        [
-            ("wc", self.wc),
-            ("wo", self.wo),
-            ("alpha0", self.alpha0),
-            ("kp", self.kp),
-            ("ki", self.ki),
-            ("kd", self.kd),
-        ]
-    }
-}
+/// The gain keys a person may set (one representation: the socket's `gains` body, the loop's retune).
+pub use sead_wire::GainKeys;
 
 /// `entries()`'s keys as the configuration names them (errors point at `[controller]`).
 const CONFIG_KEYS: [&str; 6] = [
@@ -210,18 +175,16 @@ impl GainError {
     }
 }
 
-impl GainKeys {
-    /// The value given for a dotted key such as `controller.wc`.
-    pub fn value_of(&self, key: &str) -> Option<f64> {
-        match key.strip_prefix("controller.")? {
-            "wc" => self.wc,
-            "wo" => self.wo,
-            "alpha0" => self.alpha0,
-            "kp" => self.kp,
-            "ki" => self.ki,
-            "kd" => self.kd,
-            _ => None,
-        }
+/// The value `k` gives for a dotted key such as `controller.wc`.
+pub fn value_of(k: &GainKeys, key: &str) -> Option<f64> {
+    match key.strip_prefix("controller.")? {
+        "wc" => k.wc,
+        "wo" => k.wo,
+        "alpha0" => k.alpha0,
+        "kp" => k.kp,
+        "ki" => k.ki,
+        "kd" => k.kd,
+        _ => None,
     }
 }
 

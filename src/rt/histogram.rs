@@ -17,14 +17,8 @@ pub struct Histogram {
     max_ns: AtomicU64,
 }
 
-/// Percentiles in microseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
+/// Percentiles in microseconds (as `status` reports them: one representation).
+pub use sead_wire::Percentiles;
 
 fn bucket(v: u64) -> usize {
     if v < SUB {

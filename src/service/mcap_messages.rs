@@ -13,7 +13,7 @@ use crate::io::actuator::Axis;
 use crate::rt::channels::{AppliedAt, Envelope, Sample};
 use crate::rt::snapshot::{CycleInputs, LoopSnapshot};
 use crate::rt::supervisor::State;
-use crate::service::status::Status;
+use sead_wire::Status;
 
 /// The telemetry message and its schema are the wire crate's (one list of values: `sead_wire::telemetry`).
 pub use sead_wire::TelemetryMessage;

@@ -23,5 +23,4 @@ pub mod replay;
 pub mod server;
 pub mod simulated;
 pub mod state_log;
-pub mod status;
 pub mod telemetry;

@@ -8,15 +8,14 @@ use crate::io::actuator::{Axis, MAX_AXES};
 use crate::rt::command::{Command, Target};
 use crate::rt::lease::{MAX_LEASE_MS, MIN_LEASE_MS};
 use crate::service::config::{GainKeys, Limits, SINGLE_AXIS_NAME};
-use crate::service::status::gain_keys;
 
 // The shapes are the wire crate's (one definition for sead, seactl and the bridge); the names stay here
 // for the code and tests that use them by this path.
-pub use crate::service::status::{AxisView, LeaseView, Status};
+pub use sead_wire::{AxisView, LeaseView, Status};
 pub use sead_wire::{MAX_DECIMATION, Request, TelemetryLine};
 
 /// One reply line, with sead's status and gain keys in it.
-pub type Reply = sead_wire::Reply<Status, GainKeys>;
+pub type Reply = sead_wire::Reply;
 
 /// The loop's mode of a wire mode (the names are the same: a test holds them so).
 pub fn mode_kind(m: sead_wire::Mode) -> ModeKind {
@@ -265,7 +264,6 @@ pub fn validate(req: Request, limits: &Limits) -> Result<Action, RequestError> {
             }))
         }
         Request::Gains(keys) => {
-            let keys = gain_keys(&keys);
             if keys == GainKeys::default() {
                 return Err(RequestError::NoGains);
             }

@@ -27,7 +27,7 @@ use crate::service::journal::{Journal, Line};
 use crate::service::mcap_messages::{AppliedMessage, CommandNote, ConfigSource, Note};
 use crate::service::mcap_recorder::STATUS_PERIOD_S;
 use crate::service::record_sink::{Entry, Sink};
-use crate::service::status::Status;
+use sead_wire::Status;
 
 // The recording lives in `service::recording`; these names stay here for the code that uses them by
 // this path.

@@ -1,12 +1,8 @@
 //! The control socket's replies and the `status` object.
 //!
-//! `Status`, `AxisView` and `Reply` take the gain keys (`G`) and latency percentiles (`P`) as type
-//! parameters, with this crate's plain types as defaults. Why: sead fills `status` from its own
-//! `service::config::GainKeys` and `rt::histogram::Percentiles` (same shape, same JSON: sead's tests hold
-//! them to these), and a parameter lets it do so without a copy per field or a conversion at every place
-//! that builds one; clients (seactl, the bridge) use the defaults. Once sead's types are these, the
-//! parameters can go. `Reply`'s status is a parameter too, so that the bridge can forward the object as
-//! sead wrote it.
+//! The gain keys and latency percentiles are this crate's plain types, which sead's loop and histograms
+//! use too (one representation). `Reply`'s status is a type parameter, so that the bridge can forward the
+//! object as sead wrote it.
 
 use serde::{Deserialize, Serialize};
 
@@ -23,7 +19,7 @@ pub struct Percentiles {
 
 /// Everything `status` reports.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct Status<G = GainKeys, P = Percentiles> {
+pub struct Status {
     pub state: String,
     pub fault: Option<String>,
     pub mode: String,
@@ -36,9 +32,9 @@ pub struct Status<G = GainKeys, P = Percentiles> {
     pub force_n: f64,
     pub reference_n: f64,
     pub command_nm: f64,
-    pub wake_latency_us: P,
-    pub compute_us: P,
-    pub frame_to_command_us: P,
+    pub wake_latency_us: Percentiles,
+    pub compute_us: Percentiles,
+    pub frame_to_command_us: Percentiles,
     /// Total variation of the command per second of enabled time since the latest enable (Nm/s).
     pub cmd_tv_nm_per_s: f64,
     /// Share of enabled cycles since the latest enable whose command sat at the torque limit (%).
@@ -66,10 +62,10 @@ pub struct Status<G = GainKeys, P = Percentiles> {
     pub law: Option<String>,
     /// ... and its gains (the keys `gains` takes for that law); both `null` before the loop's first cycle.
     #[serde(default = "none")]
-    pub gains: Option<G>,
+    pub gains: Option<GainKeys>,
     /// Every axis, in configuration order; the top-level per-axis fields above are axis 0's.
     #[serde(default = "Vec::new")]
-    pub axes: Vec<AxisView<G>>,
+    pub axes: Vec<AxisView>,
 }
 
 // `#[serde(default)]` on a generic field would ask `G: Default` of every deserialisation.
@@ -79,7 +75,7 @@ fn none<T>() -> Option<T> {
 
 /// One axis in `status`: the per-axis fields of the top level, for that axis.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct AxisView<G = GainKeys> {
+pub struct AxisView {
     pub name: String,
     pub state: String,
     pub fault: Option<String>,
@@ -100,7 +96,7 @@ pub struct AxisView<G = GainKeys> {
     #[serde(default)]
     pub law: Option<String>,
     #[serde(default = "none")]
-    pub gains: Option<G>,
+    pub gains: Option<GainKeys>,
 }
 
 /// The command lease in `status`.
@@ -123,7 +119,7 @@ pub struct LeaseView {
 
 /// One reply line: `{"ok":true}`, `{"ok":false,"error":...}`, with `status` or with `gains`.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct Reply<S = Status, G = GainKeys> {
+pub struct Reply<S = Status> {
     pub ok: bool,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub error: Option<String>,
@@ -131,10 +127,10 @@ pub struct Reply<S = Status, G = GainKeys> {
     pub status: Option<S>,
     /// `gains`: the gains the loop applied and now runs.
     #[serde(skip_serializing_if = "Option::is_none", default = "none")]
-    pub gains: Option<G>,
+    pub gains: Option<GainKeys>,
 }
 
-impl<S, G> Reply<S, G> {
+impl<S> Reply<S> {
     pub fn ok() -> Self {
         Self {
             ok: true,
@@ -160,7 +156,7 @@ impl<S, G> Reply<S, G> {
         }
     }
 
-    pub fn gains(g: G) -> Self {
+    pub fn gains(g: GainKeys) -> Self {
         Self {
             gains: Some(g),
             ..Self::ok()

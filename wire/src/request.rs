@@ -33,8 +33,7 @@ impl Mode {
 }
 
 /// The gain keys a person may set; which apply depends on the law. The body of a `gains` request and what
-/// a reply and `status` say a law runs. Plain data: sead's `service::config::GainKeys` has the same shape
-/// (a test in sead holds their JSON equal) until it becomes this type.
+/// a reply and `status` say a law runs; also what the loop applies (sead's `control::gains`). Plain data.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct GainKeys {

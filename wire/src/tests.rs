@@ -342,7 +342,7 @@ fn the_mcap_status_schema_names_the_status_fields() {
         .keys()
         .cloned()
         .collect();
-    let status = serde_json::to_value(Status::<GainKeys, Percentiles>::default()).expect("json");
+    let status = serde_json::to_value(Status::default()).expect("json");
     let mut fields: Vec<String> = status
         .as_object()
         .expect("object")

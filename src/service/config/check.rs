@@ -578,8 +578,7 @@ impl Checker<'_> {
         crate::control::gains::apply(Gains::default_for(kind), &keys, torque_limit_nm)
             .and_then(|g| limits.gains.check(&g).map(|()| g))
             .map_err(|e| {
-                let value = keys
-                    .value_of(e.key())
+                let value = crate::control::gains::value_of(&keys, e.key())
                     .map_or_else(|| "(set)".to_string(), |v| v.to_string());
                 ConfigError::Invalid {
                     key: e.key(),

@@ -9,7 +9,7 @@ use crate::service::mcap_messages::CommandNote;
 use crate::service::mcap_messages::TelemetryMessage;
 use crate::service::mcap_read::read_telemetry;
 use crate::service::records;
-use crate::service::status::Status;
+use sead_wire::Status;
 
 /// A writer whose bytes the test can look at while the recording is still open (what a SIGKILL leaves).
 #[derive(Clone, Default)]
