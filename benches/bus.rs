@@ -13,8 +13,7 @@ use sead::io::canopen::sdo::{ObjAddr, SdoRequest, SdoResponse};
 use sead::io::canopen::{NodeId, cob};
 use sead::io::sensor::{RawSample, SHIPPED_DBC, SensorDecoder, SensorLayout};
 
-#[path = "../tests/bus_support/mod.rs"]
-mod bus_support;
+use sead_test_support::bus as bus_support;
 
 /// A master driven through start-up by answering its SDO requests with bare acknowledgements.
 fn running_master() -> DriveMaster {

@@ -6,83 +6,20 @@ use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sead::io::actuator::{ActuatorIo, Axis};
-use sead::io::can::{Bus, BusError, CanFrame, Received};
+use sead::io::can::{Bus, Received};
 use sead::io::can_actuators::CanActuators;
-use sead::io::canopen::nmt::is_sync;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::supervisor::State;
 use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::{self, Recording, Replay};
 
 /// Cycles recorded; the first `WARM` bring the drive up and are replayed outside the measurement.
 const RECORDED: usize = 30_000;
 const WARM: usize = 3_000;
-
-/// Wraps the simulator and keeps what each cycle received (a cycle starts at each SYNC sent).
-struct Recording {
-    bus: SimBus,
-    cycles: Vec<Vec<Received>>,
-}
-
-impl Bus for Recording {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        if is_sync(frame) {
-            self.cycles.push(Vec::new());
-        }
-        self.bus.send(frame)
-    }
-
-    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
-        let rx = self.bus.try_recv()?;
-        if let (Some(r), Some(c)) = (rx, self.cycles.last_mut()) {
-            c.push(r);
-        }
-        Ok(rx)
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Result<bool, BusError> {
-        self.bus.wait(timeout)
-    }
-}
-
-/// Hands back the recorded events, cycle by cycle; sending costs nothing.
-struct Replay {
-    cycles: std::sync::Arc<Vec<Vec<Received>>>,
-    cycle: usize,
-    next: usize,
-}
-
-impl Bus for Replay {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        if is_sync(frame) {
-            self.cycle += 1;
-            self.next = 0;
-        }
-        Ok(())
-    }
-
-    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
-        let Some(c) = self.cycle.checked_sub(1).and_then(|i| self.cycles.get(i)) else {
-            return Ok(None);
-        };
-        let r = c.get(self.next).copied();
-        self.next += 1;
-        Ok(r)
-    }
-
-    fn wait(&mut self, _: Duration) -> Result<bool, BusError> {
-        Ok(false)
-    }
-}
-
-fn settings() -> Settings {
-    Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml")
-}
 
 /// The cycle on CANopen over `bus` (the recording or the replay), as the settings say.
 fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
@@ -91,11 +28,8 @@ fn cycle<B: Bus>(bus: B, s: &Settings) -> ControlCycle<CanActuators<B>> {
 }
 
 fn record() -> Vec<Vec<Received>> {
-    let s = settings();
-    let bus = Recording {
-        bus: SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim"),
-        cycles: Vec::with_capacity(RECORDED),
-    };
+    let s = inproc::sim_settings();
+    let bus = Recording::new(inproc::sim_bus(&s, FaultsConfig::default()), RECORDED);
     let mut c = cycle(bus, &s);
     let ch = Channels::new(16);
     for k in 0..RECORDED as u64 {
@@ -107,13 +41,9 @@ fn record() -> Vec<Vec<Received>> {
 
 fn whole_cycle(cr: &mut Criterion) {
     let recorded = std::sync::Arc::new(record());
-    let s = settings();
+    let s = inproc::sim_settings();
     let fresh = || {
-        let bus = Replay {
-            cycles: recorded.clone(),
-            cycle: 0,
-            next: 0,
-        };
+        let bus = Replay::new(recorded.clone());
         let mut c = cycle(bus, &s);
         let ch = Channels::new(4096);
         for k in 0..WARM as u64 {

@@ -1,8 +1,11 @@
 //! The cyclic bus path allocates nothing: once the master runs, `handle` + `poll`, the sensor decoder and
 //! encoder, the codecs, the candump writer and the in-process bus are checked with a counting allocator.
 
-mod alloc_count;
-mod bus_support;
+use sead_test_support::alloc as alloc_count;
+
+#[global_allocator]
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
+use sead_test_support::bus as bus_support;
 
 use bus_support::TestDrive;
 use sead::io::can::{Bus, BusEvent, InProcBus, Outbox, candump};

@@ -2,7 +2,7 @@
 //! CST mode, torque commands, drive fault and reset, quick stop, heartbeat loss, enable timeout, start-up
 //! failures, verify mode.
 
-mod bus_support;
+use sead_test_support::bus as bus_support;
 
 use bus_support::TestDrive;
 use sead::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox};

@@ -1,7 +1,7 @@
 //! Property tests for the bus codecs: every encoder round-trips through its decoder, and no decoder (nor the
 //! master or the SDO client) panics on arbitrary frames. Deterministic: fixed RNG seed.
 
-mod bus_support;
+use sead_test_support::bus as bus_support;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};

@@ -1,6 +1,6 @@
 //! The SDO client against a scripted server: expedited and segmented both ways, aborts, timeout, toggles.
 
-mod bus_support;
+use sead_test_support::bus as bus_support;
 
 use bus_support::TestDrive;
 use sead::io::can::{CanFrame, Outbox};

@@ -2,7 +2,10 @@
 //! observer and the Tustin filters), `retune`, `switch` and the reference sources, under a counting allocator
 //! (this thread only: the test harness allocates on its own threads whenever it likes).
 
-mod alloc_count;
+use sead_test_support::alloc as alloc_count;
+
+#[global_allocator]
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
 
 use sead::control::*;
 

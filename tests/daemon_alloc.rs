@@ -5,13 +5,11 @@
 //! the group reset and enable; and four axes on two buses (`config/exo-2bus.toml`) likewise. The frame
 //! tap is on throughout, as during an MCAP recording (frames kept, and dropped once its queue is full).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
 use sead::io::actuator::ActuatorIo;
-use sead::io::can::{Bus, BusError, CanFrame, Received};
-use sead::io::canopen::nmt::is_sync;
+use sead::io::can::Bus;
 use sead::rt::channels::{Applied, Channels};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
@@ -20,47 +18,21 @@ use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::service::app;
 use sead::service::config::{GainKeys, Settings};
-use sead::service::simulated::{sim_params, sim_params_all};
+use sead::service::simulated::sim_params_all;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
-
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static COUNTING: AtomicBool = AtomicBool::new(false);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Relaxed) {
-            ALLOCATIONS.fetch_add(1, Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Relaxed) {
-            ALLOCATIONS.fetch_add(1, Relaxed);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use sead_test_support::alloc;
+use sead_test_support::inproc::{self, Recording, Replay, tapped};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc::Counting = alloc::Counting;
 
 fn settings() -> Settings {
-    Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml")
+    inproc::sim_settings()
 }
 
 fn sim_bus(s: &Settings) -> SimBus {
-    SimBus::new(&sim_params(s, 1, FaultsConfig::default())).expect("sim")
+    inproc::sim_bus(s, FaultsConfig::default())
 }
 
 fn cycle<A: ActuatorIo>(io: A) -> (ControlCycle<A>, Channels) {
@@ -69,89 +41,16 @@ fn cycle<A: ActuatorIo>(io: A) -> (ControlCycle<A>, Channels) {
     (ControlCycle::new(io, &settings()).expect("cycle"), ch)
 }
 
-/// `io` putting its frames on `ch`'s tap, turned on as an MCAP recording does: keeping frames (and
-/// dropping them once the queue is full) allocates nothing either.
-fn tapped<A: ActuatorIo>(mut io: A, ch: &Channels) -> A {
-    io.tap_frames(ch.frames.clone());
-    ch.frames.start();
-    io
-}
-
-/// Keeps what each cycle received (a cycle starts at each SYNC sent).
-struct Recording {
-    bus: SimBus,
-    cycles: Vec<Vec<Received>>,
-}
-
-impl Bus for Recording {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        if is_sync(frame) {
-            self.cycles.push(Vec::new());
-        }
-        self.bus.send(frame)
-    }
-
-    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
-        let rx = self.bus.try_recv()?;
-        if let (Some(r), Some(c)) = (rx, self.cycles.last_mut()) {
-            c.push(r);
-        }
-        Ok(rx)
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Result<bool, BusError> {
-        self.bus.wait(timeout)
-    }
-}
-
-/// Hands back a recorded run's frames, cycle by cycle (sending goes nowhere): CANopen over a bus with no
-/// simulator behind it.
-struct Replay {
-    cycles: Vec<Vec<Received>>,
-    cycle: usize,
-    next: usize,
-}
-
-impl Bus for Replay {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        if is_sync(frame) {
-            self.cycle += 1;
-            self.next = 0;
-        }
-        Ok(())
-    }
-
-    fn try_recv(&mut self) -> Result<Option<Received>, BusError> {
-        let Some(c) = self.cycle.checked_sub(1).and_then(|i| self.cycles.get(i)) else {
-            return Ok(None);
-        };
-        let r = c.get(self.next).copied();
-        self.next += 1;
-        Ok(r)
-    }
-
-    fn wait(&mut self, _: Duration) -> Result<bool, BusError> {
-        Ok(false)
-    }
-}
-
 /// `cycles` cycles of the simulated SEA as received, recorded before anything is counted.
 fn recorded(cycles: u64) -> Replay {
     let s = settings();
-    let bus = Recording {
-        bus: sim_bus(&s),
-        cycles: Vec::with_capacity(cycles as usize),
-    };
+    let bus = Recording::new(sim_bus(&s), cycles as usize);
     let (mut c, ch) = cycle(app::can_actuators(bus, &s, os::now_ns).expect("actuators"));
     for k in 0..cycles {
         c.step(k * 1_000_000, false, &ch);
         while ch.telemetry.pop().is_some() {}
     }
-    Replay {
-        cycles: c.into_io().into_bus().cycles,
-        cycle: 0,
-        next: 0,
-    }
+    Replay::new(std::sync::Arc::new(c.into_io().into_bus().cycles))
 }
 
 /// 10 000 stepped cycles after a warm-up of 1000, a command crossing the queue half-way.
@@ -161,8 +60,7 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         c.step(k * 1_000_000, false, &ch);
         while ch.telemetry.pop().is_some() {}
     }
-    ALLOCATIONS.store(0, Relaxed);
-    COUNTING.store(true, Relaxed);
+    let counted_from = alloc::total();
     for k in 1000..11_000 {
         let send = |id, client, command| {
             ch.queue(id, client, 0, command).expect("queue");
@@ -223,12 +121,8 @@ fn stepped_cycles_allocate_nothing<A: ActuatorIo>(io: A, what: &str) {
         assert!(s.cmd_nm.is_finite());
         // The telemetry queue fills and drops here: dropping must not allocate either.
     }
-    COUNTING.store(false, Relaxed);
-    assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
-        "allocations in 10 000 cycles ({what})"
-    );
+    let allocations = alloc::total().saturating_sub(counted_from);
+    assert_eq!(allocations, 0, "allocations in 10 000 cycles ({what})");
     assert!(
         ch.frames.dropped() > 0,
         "{what}: nobody drained the frame tap, so it filled and dropped (without allocating)"
@@ -272,8 +166,7 @@ fn lifecycle_allocates_nothing(s: &Settings) {
         NmtCommand::ResetNode,
         NmtTarget::Node(NodeId::new(1).unwrap()),
     );
-    ALLOCATIONS.store(0, Relaxed);
-    COUNTING.store(true, Relaxed);
+    let counted_from = alloc::total();
     c.io_mut().bus_mut().send(&reset_node).expect("send");
     let mut k = 3000;
     let mut run = |c: &mut ControlCycle<_>, n: u64| {
@@ -291,10 +184,9 @@ fn lifecycle_allocates_nothing(s: &Settings) {
     ch.queue(2, sead::rt::lease::LOCAL, 0, Command::Enable)
         .expect("queue");
     run(&mut c, 500);
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations through a drive reset, reset and enable"
     );
     assert!(faulted.fault().is_some(), "{faulted:?}");
@@ -336,8 +228,7 @@ fn six_axes_allocate_nothing() {
         }
     };
     run(&mut c, 1500);
-    ALLOCATIONS.store(0, Relaxed);
-    COUNTING.store(true, Relaxed);
+    let counted_from = alloc::total();
     let mut forces = [None; MAX_AXES];
     forces[..6].copy_from_slice(&[Some(5.0); 6]);
     ch.queue(1, sead::rt::lease::LOCAL, 0, Command::Setpoints(forces))
@@ -352,10 +243,9 @@ fn six_axes_allocate_nothing() {
     ch.queue(3, sead::rt::lease::LOCAL, 0, Command::Enable)
         .expect("queue");
     run(&mut c, 500);
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations with six axes through setpoints, a fault, reset and enable"
     );
     // Six drives and boards: at least a SYNC, an RPDO1 and a sensor frame per axis and cycle.
@@ -376,8 +266,8 @@ fn six_axes_allocate_nothing() {
         &ch,
     );
     let mut c = ControlCycle::new(io, &exo).expect("cycle");
-    ALLOCATIONS.store(0, Relaxed);
-    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let mut counted_from = u64::MAX;
+    let mut start_counting = || counted_from = alloc::total();
     let report = runner::run(
         &mut c,
         &ch,
@@ -385,10 +275,9 @@ fn six_axes_allocate_nothing() {
         RunFor::Cycles(1500),
         &mut start_counting,
     );
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations in the running loop with six axes"
     );
     assert!(report.stopped_safely, "{report:?}");
@@ -418,8 +307,7 @@ fn two_buses_allocate_nothing() {
         }
     };
     run(&mut c, 1500);
-    ALLOCATIONS.store(0, Relaxed);
-    COUNTING.store(true, Relaxed);
+    let counted_from = alloc::total();
     run(&mut c, 1600);
     let all_faulted = c.states().all(|s| s.fault().is_some());
     run(&mut c, 1500);
@@ -429,10 +317,9 @@ fn two_buses_allocate_nothing() {
     ch.queue(3, sead::rt::lease::LOCAL, 0, Command::Enable)
         .expect("queue");
     run(&mut c, 500);
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations with two buses through a fault, reset and enable"
     );
     assert!(
@@ -448,8 +335,8 @@ fn two_buses_allocate_nothing() {
         &ch,
     );
     let mut c = ControlCycle::new(io, &two).expect("cycle");
-    ALLOCATIONS.store(0, Relaxed);
-    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let mut counted_from = u64::MAX;
+    let mut start_counting = || counted_from = alloc::total();
     let report = runner::run(
         &mut c,
         &ch,
@@ -457,10 +344,9 @@ fn two_buses_allocate_nothing() {
         RunFor::Cycles(1500),
         &mut start_counting,
     );
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations in the running loop on two buses"
     );
     assert!(report.stopped_safely, "{report:?}");
@@ -484,8 +370,8 @@ fn the_loop_allocates_nothing_after_start_up() {
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
     let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));
-    ALLOCATIONS.store(0, Relaxed);
-    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let mut counted_from = u64::MAX;
+    let mut start_counting = || counted_from = alloc::total();
     let report = runner::run(
         &mut c,
         &ch,
@@ -493,12 +379,8 @@ fn the_loop_allocates_nothing_after_start_up() {
         RunFor::Cycles(1500),
         &mut start_counting,
     );
-    COUNTING.store(false, Relaxed);
-    assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
-        "allocations in the running loop"
-    );
+    let allocations = alloc::total().saturating_sub(counted_from);
+    assert_eq!(allocations, 0, "allocations in the running loop");
     assert!(report.stopped_safely, "{report:?}");
     assert!(report.cycles >= 2500);
     assert!(
@@ -516,8 +398,8 @@ fn the_loop_allocates_nothing_after_start_up() {
     // The running loop on the replayed recording: the drive's replayed statusword never confirms the
     // disable, so only the allocations are judged.
     let (mut c, ch) = cycle(app::can_actuators(recorded(3000), &s, os::now_ns).expect("actuators"));
-    ALLOCATIONS.store(0, Relaxed);
-    let mut start_counting = || COUNTING.store(true, Relaxed);
+    let mut counted_from = u64::MAX;
+    let mut start_counting = || counted_from = alloc::total();
     runner::run(
         &mut c,
         &ch,
@@ -525,10 +407,9 @@ fn the_loop_allocates_nothing_after_start_up() {
         RunFor::Cycles(1500),
         &mut start_counting,
     );
-    COUNTING.store(false, Relaxed);
+    let allocations = alloc::total().saturating_sub(counted_from);
     assert_eq!(
-        ALLOCATIONS.load(Relaxed),
-        0,
+        allocations, 0,
         "allocations in the running loop on a replayed recording"
     );
 }

@@ -4,7 +4,7 @@
 //! loop refuses commands, and the daemon ends with an error (the `sead` binary exits non-zero on it).
 //! The periods from the panic to zero torque and to the disabled drive are printed (`--nocapture`).
 
-mod failsafe_support;
+use sead_test_support::failsafe as failsafe_support;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -71,7 +71,7 @@ fn sead_runs_answers_status_and_stops_safely_on_sigterm() {
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
-mod failsafe_support;
+use sead_test_support::failsafe as failsafe_support;
 
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;

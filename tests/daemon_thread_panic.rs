@@ -3,7 +3,7 @@
 //! thread until it is done; the drive ends disabled with zero torque, and the daemon ends with an error.
 //! Its own test binary: the hook is process-wide. Periods to zero torque / disabled printed (`--nocapture`).
 
-mod failsafe_support;
+use sead_test_support::failsafe as failsafe_support;
 
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};

@@ -8,48 +8,14 @@
 //! exchange per cycle for all six, and one drive leaving OP faults every axis, the segment recovers and
 //! all six enable again.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
 use sead::io::actuator::{ActuatorIo, Axis, DriveCommand, Power};
 use sead::service::config::{BusSettings, Settings};
-
-struct Counting;
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-static ON_LOOP_THREAD: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    // Const-initialised and without Drop, so reading it never allocates.
-    static LOOP_THREAD: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-fn count() {
-    ALLOCATIONS.fetch_add(1, Relaxed);
-    if LOOP_THREAD.with(std::cell::Cell::get) {
-        ON_LOOP_THREAD.fetch_add(1, Relaxed);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use sead_test_support::alloc;
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc::Counting = alloc::Counting;
 
 fn now_ns() -> u64 {
     let mut ts = libc::timespec {
@@ -99,9 +65,9 @@ fn cyclic_allocates_nothing(settings: &Settings, what: &str) {
     let mut enabled_cycles = [0u64; 8];
     for k in 0..warm + counted {
         if k == warm {
-            before = ALLOCATIONS.load(Relaxed);
-            before_loop = ON_LOOP_THREAD.load(Relaxed);
-            LOOP_THREAD.with(|c| c.set(true));
+            before = alloc::total();
+            before_loop = alloc::marked();
+            alloc::mark_this_thread(true);
         }
         let t = now_ns();
         io.begin_cycle(t);
@@ -128,9 +94,9 @@ fn cyclic_allocates_nothing(settings: &Settings, what: &str) {
             std::thread::sleep(d);
         }
     }
-    LOOP_THREAD.with(|c| c.set(false));
-    let allocations = ALLOCATIONS.load(Relaxed) - before;
-    let on_loop = ON_LOOP_THREAD.load(Relaxed) - before_loop;
+    alloc::mark_this_thread(false);
+    let allocations = alloc::total() - before;
+    let on_loop = alloc::marked() - before_loop;
     let last = *io.feedback(Axis::FIRST);
     let faults: Vec<_> = axes(n).map(|a| io.axis_fault(a)).collect();
     let frames = io.frame_stats();
@@ -208,8 +174,8 @@ fn recovery_handover(settings: &Settings, pid_var: &str, what: &str) {
             )
             .expect("SIGUSR1 to the simulator");
         }
-        let before = ON_LOOP_THREAD.load(Relaxed);
-        LOOP_THREAD.with(|c| c.set(true));
+        let before = alloc::marked();
+        alloc::mark_this_thread(true);
         let t = now_ns();
         io.begin_cycle(t);
         away_cycles += u64::from(io.recovering());
@@ -246,8 +212,8 @@ fn recovery_handover(settings: &Settings, pid_var: &str, what: &str) {
             }
         }
         io.end_cycle(t);
-        LOOP_THREAD.with(|c| c.set(false));
-        on_loop += ON_LOOP_THREAD.load(Relaxed) - before;
+        alloc::mark_this_thread(false);
+        on_loop += alloc::marked() - before;
         let next = start + Duration::from_millis(k + 1);
         if let Some(d) = next.checked_duration_since(Instant::now()) {
             std::thread::sleep(d);

@@ -1,8 +1,11 @@
 //! The emulated ESC's per-frame path allocates nothing: process data cycles (LRW + AL status), SDO
 //! exchanges through the mailbox, DC reads and the timers; nor does a `Line` of simulated drives.
 
-mod alloc_count;
-mod esc_support;
+use sead_test_support::alloc as alloc_count;
+
+#[global_allocator]
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{ETHERCRAB_MAC, ST, esc, frame, phys, to_op};
 use sead::sim::ethercat::esc::cmd::{FPRD, FPWR, FRMW, LRW};

@@ -2,7 +2,7 @@
 //! → OP, CoE SDO read/write/abort, process data with working counter 3, DC, SM watchdog, a SubDevice
 //! leaving OP, lost frames, frozen inputs. No network, no root.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{Clock, IDENTITY, NAME, ORDER, Wire, esc, run};
 use ethercrab::error::{Error, MailboxError};

@@ -1,7 +1,7 @@
 //! The emulated ESC under arbitrary traffic (proptest): raw bytes, and well-formed frames of random
 //! datagrams against an ESC in INIT and in OP. It never panics, and a reply is as long as the request.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{ETHERCRAB_MAC, ST, esc, frame, phys, to_op, to_pre_op};
 use proptest::prelude::*;

@@ -5,7 +5,7 @@
 //! the whole image (working counter 3 per drive), each drive configured and synchronised; with fewer
 //! SubDevices than axes the start-up fails naming the first axis without one.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{Clock, ETHERCRAB_MAC, Wire, esc, frame, parse, phys, run};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};

@@ -2,7 +2,7 @@
 //! addressing, the AL state machine and its status codes, SII reads (4/8 bytes, busy), the mailbox and
 //! CoE SDO (expedited, normal, segmented, aborts), DC latch and system time, the reply MAC.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{
     ETHERCRAB_MAC, Returned, SOEM_MAC, ST, al, config, esc, exchange, frame, one, parse, phys, sm,

@@ -2,7 +2,7 @@
 //! behind the ESC: objects and aborts from the CAN face's dictionary, CST, the 402 enable sequence over
 //! process data, torque reaching the plant, sensor inputs, SM watchdog → zero torque and drive disabled.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{Clock, Wire, run};
 use ethercrab::error::{Error, MailboxError};

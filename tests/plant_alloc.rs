@@ -1,6 +1,9 @@
 //! `Sea::step`, `sample` and `state` allocate nothing: counted with a global allocator in this test binary.
 
-mod alloc_count;
+use sead_test_support::alloc as alloc_count;
+
+#[global_allocator]
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
 
 use sead::plant::{HumanMotion, Sea, SeaParams, SensorParams};
 

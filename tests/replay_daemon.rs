@@ -8,7 +8,7 @@
 //!
 //! `sea-sim replay` reproduces every cycle of every axis.
 
-mod replay_support;
+use sead_test_support::replay as replay_support;
 
 use std::path::Path;
 use std::process::{Command, Output};

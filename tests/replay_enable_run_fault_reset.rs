@@ -6,7 +6,7 @@
 //! Re-record (after a change to the master or the simulator) with
 //! `SEAD_RECORD=1 cargo test --test replay_enable_run_fault_reset`.
 
-mod sim_harness;
+use sead_test_support::harness as sim_harness;
 
 use core::time::Duration;
 

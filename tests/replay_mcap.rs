@@ -5,7 +5,7 @@
 //! recorded command bit for bit; a recording with one corrupted input, and a replay with other gains,
 //! do not.
 
-mod replay_support;
+use sead_test_support::replay as replay_support;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,6 +1,9 @@
 //! The simulator's per-cycle path (SYNC in, plant step, sensor frame + TPDO out, RPDO in) allocates nothing.
 
-mod alloc_count;
+use sead_test_support::alloc as alloc_count;
+
+#[global_allocator]
+static GLOBAL: alloc_count::Counting = alloc_count::Counting;
 
 use sead::io::can::Bus;
 use sead::io::canopen::NodeId;

@@ -1,7 +1,7 @@
 //! The project's CANopen master against the simulated drive over the in-process bus: the vcan scenarios
 //! (tests/vcan/can.rs), runnable everywhere and deterministic (lockstep, simulated time).
 
-mod sim_harness;
+use sead_test_support::harness as sim_harness;
 
 use core::time::Duration;
 

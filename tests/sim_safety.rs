@@ -4,8 +4,7 @@
 //! the lifecycle faults (drive reboot, NMT resets, STO, quick-stop input, sensor board reboot, TPDO1 stop,
 //! bus-off, sensor frame id).
 
-#[path = "sim_harness/frames.rs"]
-mod frames;
+use sead_test_support::frames;
 
 use core::time::Duration;
 

@@ -17,7 +17,7 @@ use sead::service::simulated::sim_params_all;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
-use crate::sea_sim::{IFACE, SeaSim};
+use sead_test_support::vcan::{IFACE, SeaSim};
 
 const MS: u64 = 1_000_000;
 

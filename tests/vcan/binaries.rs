@@ -12,7 +12,7 @@ use sead::io::can::candump::parse_line;
 use sead::io::can::{BusEvent, CanFrame};
 use sead::io::canopen::pdo::Rpdo1;
 
-use crate::guest;
+use sead_test_support::vcan::guest;
 
 const IFACE: &str = "vcan0";
 /// Generous: the emulated guest is 15-20x slower than the host. It only stops a hung test.

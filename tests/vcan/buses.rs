@@ -13,7 +13,7 @@ use sead::rt::supervisor::{Fault, State};
 use sead::service::app;
 use sead::service::config::Settings;
 
-use crate::sea_sim::SeaSim;
+use sead_test_support::vcan::SeaSim;
 
 const MS: u64 = 1_000_000;
 

@@ -2,13 +2,11 @@
 //! tests/sim_master.rs, through real sockets and the kernel. The master side runs on real monotonic time;
 //! the simulator runs lockstep, so its plant advances one period per SYNC whatever the guest's speed.
 
-#[path = "../sim_harness/mod.rs"]
-mod sim_harness;
+use sead_test_support::harness as sim_harness;
 
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use crate::sea_sim::{IFACE, SeaSim};
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can::{Bus, BusEvent, CanErrorKind};
 use sead::io::canopen::master::{DriveConfig, DriveFault, MasterPhase};
@@ -16,6 +14,7 @@ use sead::io::canopen::nmt::encode_sync;
 use sead::io::canopen::sdo::{ObjAddr, SdoAbort};
 use sead::io::canopen::sdo_client::SdoError;
 use sead::io::cia402::Cia402State;
+use sead_test_support::vcan::{IFACE, SeaSim};
 use sim_harness::Rig;
 
 /// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.

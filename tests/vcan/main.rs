@@ -6,8 +6,8 @@ mod binaries;
 mod buses;
 mod can;
 mod daemon;
-mod guest;
+
 mod master;
-mod sea_sim;
+
 mod sim_safety;
 mod smoke;

@@ -11,7 +11,6 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::sea_sim::IFACE;
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can::{Bus, BusEvent, CanFrame};
 use sead::io::canopen::NodeId;
@@ -22,6 +21,7 @@ use sead::io::canopen::nmt::{
 use sead::io::canopen::pdo::{Rpdo1, Tpdo1};
 use sead::io::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
 use sead::io::cia402::{Cia402State, Command as Cmd};
+use sead_test_support::vcan::IFACE;
 
 /// Generous for an emulated guest: it only stops a hung test.
 const BOUND: Duration = Duration::from_secs(30);

@@ -2,8 +2,6 @@
 //! (expedited and segmented), NMT, heartbeat, TPDO1 on SYNC, the 402 state machine driven by RPDO1.
 //! Test-only; the real emulated drive lives in the simulator.
 
-#![allow(dead_code)]
-
 use std::collections::BTreeMap;
 
 use sead::io::can::CanFrame;

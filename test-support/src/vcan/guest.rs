@@ -18,7 +18,7 @@ pub const MASTER_TIMEOUT_MS: u64 = 1000;
 
 /// config/vcan.toml for the guest, with `sock` as its control socket.
 pub fn sead_config(sock: &str) -> String {
-    let shipped = include_str!("../../config/vcan.toml");
+    let shipped = include_str!("../../../config/vcan.toml");
     let replacements = [
         (
             "path = \"/tmp/sead-vcan.sock\"",

@@ -1,8 +1,6 @@
 //! What the replay tests check a recording holds: the commands the loop applied, and axis 0's state in
 //! every recorded cycle.
 
-#![allow(dead_code)]
-
 use sead::rt::supervisor::State;
 use sead::service::replay::Recorded;
 

@@ -2,8 +2,6 @@
 //! shared codecs (SDO expedited read/write, one cycle = RPDO1 + SYNC, TPDO1 decode). Used by
 //! `tests/sim_safety.rs` (`#[path]`-included there).
 
-#![allow(dead_code)]
-
 use sead::io::can::{Bus, BusEvent, CanFrame};
 use sead::io::canopen::NodeId;
 use sead::io::canopen::emcy::Emcy;

@@ -1,4 +1,7 @@
-//! `sea-sim run` on vcan0 as a child process, shared by the master's and the daemon's vcan tests.
+//! The vcan tests' rig: `sea-sim run` on vcan0 as a child process (the master's, the daemon's, the axes' and
+//! the buses' tests), and the `sead` binary's configuration in the emulated guest ([`guest`]).
+
+pub mod guest;
 
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -22,7 +25,7 @@ impl SeaSim {
 
     /// `sea-sim run --iface <iface> <extra>`, waiting for its boot-up message on `bus` (open on `iface`).
     pub fn start_on(iface: &str, bus: &mut SocketCanBus, extra: &[&str]) -> Self {
-        let child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        let child = Command::new(crate::process::bin("sea-sim"))
             .args(["run", "--iface", iface])
             .args(extra)
             .spawn()

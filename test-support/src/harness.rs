@@ -2,8 +2,6 @@
 //! runs a control cycle (SYNC, collect, master frames). Shared by the in-process tests (over `SimBus`) and
 //! the vcan tests (over SocketCAN to `sea-sim run`); it records all traffic for candump logs.
 
-#![allow(dead_code)] // each test crate uses its own part of the rig
-
 use core::time::Duration;
 
 use sead::io::can::{Bus, BusEvent, CanErrorKind, CanFrame, Outbox};

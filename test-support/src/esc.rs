@@ -3,10 +3,7 @@
 //! through the emulated ESC, with no network and no root. ethercrab's async calls run under
 //! `futures_lite::future::block_on`, raced against a pump future that the PDU loop wakes.
 
-#![allow(dead_code)]
-
 use sead::sim::ethercat::demo::DemoDrive;
-#[allow(unused_imports)]
 pub use sead::sim::ethercat::demo::{IDENTITY, NAME, ORDER};
 use sead::sim::ethercat::{Esc, EscConfig};
 
@@ -18,7 +15,6 @@ pub fn esc() -> Esc<DemoDrive> {
     Esc::new(&config(), DemoDrive::new(IDENTITY, NAME)).expect("valid ESC config")
 }
 
-#[allow(unused_imports)]
 pub use wire::*;
 
 mod wire {

@@ -3,8 +3,6 @@
 //! RT-thread panic; test code only). Periods are SYNCs: on the embedded simulator (lockstep) one period is
 //! one millisecond of the simulator's clock.
 
-#![allow(dead_code)]
-
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 
