@@ -1,46 +1,15 @@
 //! The `sead` binary end to end on the embedded simulator: it starts, tracks, answers `seactl status
 //! --json` with the documented fields, and SIGTERM stops it safely with exit status 0.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 #[test]
 fn sead_runs_answers_status_and_stops_safely_on_sigterm() {
-    let dir = std::env::temp_dir().join(format!("sead-proc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let sock = dir.join("sead.sock");
-    let cfg = dir.join("sim.toml");
-    let text = include_str!("../config/sim.toml").replace(
-        "path = \"/tmp/sead.sock\"",
-        &format!("path = \"{}\"", sock.display()),
-    );
-    std::fs::write(&cfg, text).expect("config");
-    let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&cfg)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sead");
-    let status = || {
-        Command::new(env!("CARGO_BIN_EXE_seactl"))
-            .arg("--socket")
-            .arg(&sock)
-            .args(["status", "--json"])
-            .output()
-            .expect("seactl")
-    };
-    let t = Instant::now();
-    let mut json = serde_json::Value::Null;
-    while t.elapsed() < Duration::from_secs(30) {
-        let out = status();
-        if out.status.success() {
-            json = serde_json::from_slice(&out.stdout).expect("status JSON");
-            if json["state"] == "enabled" && json["cycles"].as_u64().is_some_and(|c| c > 1000) {
-                break;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let dir = temp_dir("proc");
+    let mut sead = Sead::on_config(&dir, "sim", include_str!("../config/sim.toml"));
+    let sock = sead.sock.clone();
+    let json = sead.wait_enabled();
     let fields = [
         "state",
         "mode",
@@ -51,13 +20,7 @@ fn sead_runs_answers_status_and_stops_safely_on_sigterm() {
         "force_n",
         "reference_n",
     ];
-    let sigterm = || {
-        let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
-        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    };
-    sigterm();
-    let out = sead.wait_with_output().expect("sead exit");
-    let log = String::from_utf8_lossy(&out.stderr);
+    let (exit, log) = sead.stop();
     assert_eq!(json["state"], "enabled", "{log}");
     for f in fields {
         assert!(!json[f].is_null(), "status lacks {f}: {json}");
@@ -65,61 +28,29 @@ fn sead_runs_answers_status_and_stops_safely_on_sigterm() {
     for p in ["p50", "p99", "p999", "max"] {
         assert!(json["wake_latency_us"][p].is_number());
     }
-    assert!(out.status.success(), "exit {:?}: {log}", out.status);
+    assert!(exit.success(), "exit {exit:?}: {log}");
     assert!(log.contains("zero torque, drive disabled"), "{log}");
     assert!(!sock.exists(), "the socket file is removed");
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
-use sead_test_support::failsafe as failsafe_support;
-
 use std::os::unix::fs::MetadataExt;
 use std::path::Path;
 
-use failsafe_support::{request, sim_settings};
+use sead_test_support::failsafe::sim_settings;
+use sead_test_support::process::{ReachableCopy, Sead, bin, request, temp_dir};
 
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("sead-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    dir
-}
-
-fn spawn_sead(cfg: &Path, log: &Path, envs: &[(&str, &Path)]) -> std::process::Child {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sead"));
-    c.arg("--config")
-        .arg(cfg)
-        .env_remove("NOTIFY_SOCKET")
-        .stderr(std::fs::File::create(log).expect("log file"));
-    for (k, v) in envs {
-        c.env(k, v);
-    }
-    c.spawn().expect("spawn sead")
-}
-
-fn status(sock: &Path) -> Option<serde_json::Value> {
-    request(sock, r#"{"cmd":"status"}"#).map(|r| r["status"].clone())
-}
-
-fn wait_enabled(sock: &Path, child: &mut std::process::Child) -> serde_json::Value {
-    let t = Instant::now();
-    while t.elapsed() < Duration::from_secs(60) {
-        assert!(child.try_wait().expect("wait").is_none(), "sead exited");
-        if let Some(s) = status(sock)
-            && s["state"] == "enabled"
-            && s["cycles"].as_u64().is_some_and(|c| c > 1000)
-        {
-            return s;
+fn spawn_sead(cfg: &Path, sock: &Path, log: &Path, envs: &[(&str, &Path)]) -> Sead {
+    Sead::spawn_with(cfg, sock, log, |c| {
+        for (k, v) in envs {
+            c.env(k, v);
         }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    panic!("sead did not come up enabled");
+    })
 }
 
-fn stop(mut child: std::process::Child, log: &Path) -> String {
-    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let st = child.wait().expect("exit");
-    let text = std::fs::read_to_string(log).unwrap_or_default();
+/// SIGTERM: a safe stop and exit 0; its log.
+fn stop(sead: Sead) -> String {
+    let (st, text) = sead.stop();
     assert!(st.success(), "exit {st:?}: {text}");
     assert!(text.contains("zero torque, drive disabled"), "{text}");
     text
@@ -130,25 +61,14 @@ fn a_second_sead_on_the_same_config_refuses_and_touches_nothing_of_the_first() {
     let dir = temp_dir("second");
     let (s, cfg) = sim_settings(&dir);
     let sock = s.socket.path.clone();
-    let mut first = spawn_sead(&cfg, &dir.join("first.log"), &[]);
-    wait_enabled(&sock, &mut first);
+    let mut first = spawn_sead(&cfg, &sock, &dir.join("first.log"), &[]);
+    first.wait_enabled();
     let inode = std::fs::metadata(&sock).expect("socket").ino();
-    let before = status(&sock).expect("status");
+    let before = first.status().expect("status");
 
-    let log2 = dir.join("second.log");
-    let mut second = spawn_sead(&cfg, &log2, &[]);
-    let t = Instant::now();
-    let exit = loop {
-        if let Some(st) = second.try_wait().expect("wait") {
-            break st;
-        }
-        if t.elapsed() > Duration::from_secs(30) {
-            let _ = second.kill();
-            panic!("the second sead did not refuse");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    let text = std::fs::read_to_string(&log2).expect("log");
+    // It refuses: it exits by itself (bounded wait).
+    let second = spawn_sead(&cfg, &sock, &dir.join("second.log"), &[]);
+    let (exit, text) = second.wait_exit();
     println!("second sead: {exit:?}: {text}");
     assert!(!exit.success(), "{text}");
     assert!(
@@ -161,11 +81,11 @@ fn a_second_sead_on_the_same_config_refuses_and_touches_nothing_of_the_first() {
     );
     // The first one's socket is the same file, and it still answers: enabled, cycles going on.
     assert_eq!(std::fs::metadata(&sock).expect("socket").ino(), inode);
-    let after = status(&sock).expect("the first still answers");
+    let after = first.status().expect("the first still answers");
     assert_eq!(after["state"], "enabled", "{after}");
     assert_eq!(after["fault"], serde_json::Value::Null, "{after}");
     assert!(after["cycles"].as_u64() > before["cycles"].as_u64());
-    stop(first, &dir.join("first.log"));
+    stop(first);
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
@@ -184,8 +104,8 @@ fn a_stalled_recording_drops_rows_while_the_loop_telemetry_and_watchdog_go_on() 
         .set_read_timeout(Some(Duration::from_millis(50)))
         .expect("timeout");
     let log = dir.join("sead.log");
-    let mut sead = spawn_sead(&cfg, &log, &[("NOTIFY_SOCKET", &notify_path)]);
-    wait_enabled(&sock, &mut sead);
+    let mut sead = spawn_sead(&cfg, &sock, &log, &[("NOTIFY_SOCKET", &notify_path)]);
+    sead.wait_enabled();
 
     // The "disk": a FIFO whose reader never reads (a 4 KiB pipe, full after a few dozen rows).
     let fifo = dir.join("stall.csv");
@@ -236,7 +156,7 @@ fn a_stalled_recording_drops_rows_while_the_loop_telemetry_and_watchdog_go_on() 
     // loop runs, the watchdog is fed, the subscriber gets its telemetry, the loop drops none.
     let drain = Instant::now();
     while drain.elapsed() < Duration::from_millis(200) && notify.recv(&mut [0u8; 256]).is_ok() {}
-    let st0 = status(&sock).expect("status");
+    let st0 = sead.status().expect("status");
     let lines0 = lines.load(std::sync::atomic::Ordering::Relaxed);
     let window = Instant::now();
     let mut watchdogs = 0;
@@ -249,7 +169,7 @@ fn a_stalled_recording_drops_rows_while_the_loop_telemetry_and_watchdog_go_on() 
         }
     }
     drop(notify);
-    let st1 = status(&sock).expect("status");
+    let st1 = sead.status().expect("status");
     let got = lines.load(std::sync::atomic::Ordering::Relaxed) - lines0;
     let cycles = st1["cycles"].as_u64().unwrap_or(0) - st0["cycles"].as_u64().unwrap_or(0);
     println!(
@@ -279,7 +199,7 @@ fn a_stalled_recording_drops_rows_while_the_loop_telemetry_and_watchdog_go_on() 
         "{r}"
     );
     drop(reader);
-    stop(sead, &log);
+    stop(sead);
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }
 
@@ -290,14 +210,21 @@ fn require_rt_refuses_to_run_without_fifo_mlockall_or_the_latency_request() {
     let dir = temp_dir("require-rt");
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).expect("chmod");
     let (s, cfg) = sim_settings(&dir);
-    let mut c = Command::new(env!("CARGO_BIN_EXE_sead"));
-    c.arg("--config").arg(&cfg).arg("--require-rt");
     // As root every setting may be granted: run as nobody, who gets none of them (no CAP_SYS_NICE, no
-    // CAP_IPC_LOCK, /dev/cpu_dma_latency is root's 0600).
-    if nix::unistd::geteuid().is_root() {
+    // CAP_IPC_LOCK, /dev/cpu_dma_latency is root's 0600). Nobody runs a copy it can reach: the build's
+    // own may lie under a folder of mode 0700 (a clone in root's home or in `mktemp -d`).
+    let as_nobody = nix::unistd::geteuid().is_root();
+    let copy = as_nobody.then(|| ReachableCopy::of(&bin("sead")));
+    let mut c = Command::new(
+        copy.as_ref()
+            .map_or_else(|| bin("sead"), |c| c.path.clone()),
+    );
+    c.arg("--config").arg(&cfg).arg("--require-rt");
+    if as_nobody {
         c.uid(65534).gid(65534);
     }
     let out = c.output().expect("sead");
+    drop(copy);
     let log = String::from_utf8_lossy(&out.stderr);
     println!("{log}");
     assert!(!out.status.success(), "{log}");
