@@ -3,6 +3,8 @@
 
 use std::process::Command;
 
+use sead_test_support::process::{bin, sead_check, temp_dir, with_socket};
+
 fn check(text: &str, name: &str) -> (bool, String) {
     let (ok, _, err) = check_output(text, name);
     (ok, err)
@@ -10,22 +12,7 @@ fn check(text: &str, name: &str) -> (bool, String) {
 
 /// Exit success, stdout, stderr of `sead --check` on `text`.
 fn check_output(text: &str, name: &str) -> (bool, String, String) {
-    let dir = std::env::temp_dir().join(format!("sead-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let path = dir.join("sead.toml");
-    std::fs::write(&path, text).expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .args(["--check", "--config"])
-        .arg(&path)
-        .env_remove("RUST_BACKTRACE")
-        .output()
-        .expect("run sead");
-    std::fs::remove_dir_all(&dir).expect("cleanup");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    sead_check(&format!("cli-{name}"), text)
 }
 
 /// config/vcan.toml with `n` axes and the collect deadline `deadline_us`.
@@ -116,22 +103,17 @@ fn an_unknown_key_stops_start_up() {
 /// the suggestion in the error, and a non-zero exit.
 #[test]
 fn the_daemon_refuses_a_configuration_over_the_bus_budget_before_opening_anything() {
-    let dir = std::env::temp_dir().join(format!("sead-cli-{}-overbudget", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("cli-overbudget");
     let sock = dir.join("sead.sock");
-    let text = vcan_axes(2, 400)
-        .replace("iface = \"vcan0\"", "iface = \"nocan9\"")
-        .replace(
-            "path = \"/tmp/sead-vcan.sock\"",
-            &format!("path = \"{}\"", sock.display()),
-        );
+    let text =
+        with_socket(&vcan_axes(2, 400), &sock).replace("iface = \"vcan0\"", "iface = \"nocan9\"");
     assert!(
         text.contains(&sock.display().to_string()),
         "socket path replaced"
     );
     let path = dir.join("sead.toml");
     std::fs::write(&path, &text).expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
+    let out = Command::new(bin("sead"))
         .arg("--config")
         .arg(&path)
         .env_remove("RUST_BACKTRACE")
@@ -154,7 +136,7 @@ fn the_daemon_refuses_a_configuration_over_the_bus_budget_before_opening_anythin
         text.replace("collect_deadline_us = 400", "collect_deadline_us = 620"),
     )
     .expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
+    let out = Command::new(bin("sead"))
         .arg("--config")
         .arg(&path)
         .output()

@@ -14,28 +14,14 @@
 //! `_PEER`), → every axis at zero torque (policy "all") in the same cycle, exit 0 on SIGTERM.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
+
+use sead_test_support::process::{Sead, bin, seactl, status, with_socket};
 
 fn iface() -> String {
     std::env::var("SEAD_ETHERCAT_IFACE")
         .expect("SEAD_ETHERCAT_IFACE names the MainDevice's interface")
-}
-
-fn seactl(sock: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .arg("--socket")
-        .arg(sock)
-        .args(args)
-        .output()
-        .expect("seactl")
-}
-
-fn status(sock: &Path) -> Option<serde_json::Value> {
-    let out = seactl(sock, &["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).expect("status JSON"))
 }
 
 /// Force RMSE against the reference (N) over the rows of a telemetry CSV, skipping the first `skip_s`.
@@ -64,7 +50,7 @@ fn rmse(csv: &Path, skip_s: f64) -> (f64, usize) {
 }
 
 struct Run {
-    sead: Child,
+    sead: Sead,
     sock: PathBuf,
 }
 
@@ -77,27 +63,15 @@ fn start(
 ) -> (Run, serde_json::Value) {
     let sock = dir.join(format!("{name}.sock"));
     let cfg = dir.join(format!("{name}.toml"));
-    let mut text = String::new();
-    let mut table = String::new();
-    for l in config.lines() {
-        if l.starts_with('[') {
-            table = l.to_string();
-        }
-        let line = match l.split('=').next().map(str::trim) {
-            Some("path") if table == "[socket]" => format!("path = \"{}\"", sock.display()),
-            Some("status_line") => "status_line = false".to_string(),
-            _ => l.to_string(),
-        };
-        text.push_str(&line);
-        text.push('\n');
-    }
+    let text: String = with_socket(config, &sock)
+        .lines()
+        .map(|l| match l.split('=').next().map(str::trim) {
+            Some("status_line") => "status_line = false\n".to_string(),
+            _ => format!("{l}\n"),
+        })
+        .collect();
     std::fs::write(&cfg, edit(text)).expect("config");
-    let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&cfg)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sead");
+    let sead = Sead::spawn(&cfg, &sock, &dir.join(format!("{name}.log")));
     let t = Instant::now();
     let mut json = serde_json::Value::Null;
     while t.elapsed() < Duration::from_secs(30) {
@@ -131,13 +105,7 @@ impl Run {
     }
 
     fn stop(self) -> (std::process::ExitStatus, String) {
-        let pid = nix::unistd::Pid::from_raw(self.sead.id() as i32);
-        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-        let out = self.sead.wait_with_output().expect("sead exit");
-        (
-            out.status,
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
+        self.sead.stop()
     }
 }
 
@@ -444,7 +412,7 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
     let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let (_, sim_log) = simulator();
-    let (mut run, json) = ecat_config(&dir, "kill", true);
+    let (run, json) = ecat_config(&dir, "kill", true);
     if json["state"] != "enabled" {
         let (_, log) = run.stop();
         panic!("not enabled over EtherCAT: {json}\n{log}");
@@ -461,8 +429,7 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
     let expiries_before = before.matches("SM watchdog expired").count();
     let killed_at = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("clock");
     let killed_ns = killed_at.tv_sec() as u64 * 1_000_000_000 + killed_at.tv_nsec() as u64;
-    run.sead.kill().expect("SIGKILL");
-    let _ = run.sead.wait();
+    run.sead.kill();
     // The configured SM watchdog is 100 ms; the simulator logs its expiry.
     let t = Instant::now();
     let mut line = None;
@@ -812,7 +779,7 @@ fn every_axis_stops_with(csv: &Path, faulted: usize, cause: &str, what: &str) {
 }
 
 /// A simulator this test starts (on the script's spare veth pair), stopped when dropped.
-struct OwnSimulator(Child);
+struct OwnSimulator(std::process::Child);
 
 impl Drop for OwnSimulator {
     fn drop(&mut self) {
@@ -834,7 +801,7 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
     // enabled by then (asserted below through the recording).
     let log = dir.join("sim.log");
     let sim = OwnSimulator(
-        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        Command::new(bin("sea-sim"))
             .args([
                 "ethercat",
                 "--iface",

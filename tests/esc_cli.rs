@@ -1,18 +1,10 @@
 //! `sea-sim ethercat` rejects bad arguments and a missing interface with an error, not a panic, before
 //! it needs CAP_NET_RAW.
 
-use std::process::Command;
+use sead_test_support::process::sea_sim;
 
 fn run(args: &[&str]) -> (Option<i32>, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-        .arg("ethercat")
-        .args(args)
-        .output()
-        .expect("spawn sea-sim");
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    sea_sim(&[&["ethercat"][..], args].concat())
 }
 
 #[test]

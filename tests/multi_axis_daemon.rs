@@ -2,78 +2,23 @@
 //! 1000 cycles/s ± 1 %, `seactl status --json` with an `axes` array, `seactl --axis` addressing one axis,
 //! `seactl setpoints` several, `seactl status` printing every axis, SIGTERM stopping all with exit 0.
 
-use std::path::Path;
-use std::process::{Command, Output};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-fn seactl(sock: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .arg("--socket")
-        .arg(sock)
-        .args(args)
-        .output()
-        .expect("seactl")
-}
-
-fn status(sock: &Path) -> Option<serde_json::Value> {
-    let out = seactl(sock, &["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).expect("status JSON"))
-}
-
-/// The daemon, killed if the test fails before it stops it.
-struct Daemon(Option<std::process::Child>);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(c) = &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
+use sead_test_support::process::{Sead, temp_dir};
 
 #[test]
 fn six_axes_run_at_1_khz_and_answer_per_axis() {
-    let dir = std::env::temp_dir().join(format!("sead-exo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let sock = dir.join("sead.sock");
-    let cfg = dir.join("exo-sim.toml");
-    let text = include_str!("../config/exo-sim.toml").replace(
-        "path = \"/tmp/sead-exo.sock\"",
-        &format!("path = \"{}\"", sock.display()),
-    );
-    std::fs::write(&cfg, text).expect("config");
-    let log_path = dir.join("sead.log");
-    let mut daemon = Daemon(Some(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(&cfg)
-            .env_remove("NOTIFY_SOCKET")
-            .stderr(std::fs::File::create(&log_path).expect("log"))
-            .spawn()
-            .expect("spawn sead"),
-    ));
-    let sead = daemon.0.as_mut().expect("child");
-    let t = Instant::now();
-    let mut first = serde_json::Value::Null;
-    while t.elapsed() < Duration::from_secs(60) {
-        assert!(sead.try_wait().expect("wait").is_none(), "sead exited");
-        if let Some(s) = status(&sock)
-            && s["axes"]
-                .as_array()
-                .is_some_and(|a| a.len() == 6 && a.iter().all(|x| x["state"] == "enabled"))
+    let dir = temp_dir("exo");
+    let mut sead = Sead::on_config(&dir, "exo-sim", include_str!("../config/exo-sim.toml"));
+    let first = sead.wait_for("six axes enabled past 1000 cycles", |s| {
+        s["axes"]
+            .as_array()
+            .is_some_and(|a| a.len() == 6 && a.iter().all(|x| x["state"] == "enabled"))
             && s["cycles"].as_u64().is_some_and(|c| c > 1000)
-        {
-            first = s;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    });
     assert_eq!(first["axes"].as_array().map(Vec::len), Some(6), "{first}");
     std::thread::sleep(Duration::from_secs(3));
-    let later = status(&sock).expect("status");
+    let later = sead.status().expect("status");
     let cycles = later["cycles"].as_u64().unwrap_or(0) - first["cycles"].as_u64().unwrap_or(0);
     let secs = later["time_s"].as_f64().unwrap_or(0.0) - first["time_s"].as_f64().unwrap_or(0.0);
     let rate = cycles as f64 / secs;
@@ -100,30 +45,30 @@ fn six_axes_run_at_1_khz_and_answer_per_axis() {
     );
 
     // One axis by name; an ambiguous one is refused naming the axes.
-    let out = seactl(&sock, &["force", "7"]);
+    let out = sead.seactl(&["force", "7"]);
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("add \"axis\"") && e.contains("knee_l"), "{e}");
-    let out = seactl(&sock, &["--axis", "knee_l", "force", "7"]);
+    let out = sead.seactl(&["--axis", "knee_l", "force", "7"]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = seactl(&sock, &["setpoints", "hip_l=3", "ankle_r=-4"]);
+    let out = sead.seactl(&["setpoints", "hip_l=3", "ankle_r=-4"]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     std::thread::sleep(Duration::from_millis(500));
-    let s = status(&sock).expect("status");
+    let s = sead.status().expect("status");
     let reference = |i: usize| s["axes"][i]["reference_n"].as_f64().unwrap_or(f64::NAN);
     // The prefilter has (nearly) reached each new setpoint; the others still track the sine.
     assert!((reference(2) - 7.0).abs() < 0.05, "{s}");
     assert!((reference(0) - 3.0).abs() < 0.05, "{s}");
     assert!((reference(5) + 4.0).abs() < 0.05, "{s}");
-    let out = seactl(&sock, &["status"]);
+    let out = sead.seactl(&["status"]);
     let text = String::from_utf8_lossy(&out.stdout);
     for name in ["hip_l", "hip_r", "knee_l", "knee_r", "ankle_l", "ankle_r"] {
         assert!(text.contains(name), "{text}");
@@ -140,11 +85,7 @@ fn six_axes_run_at_1_khz_and_answer_per_axis() {
         "{text}"
     );
 
-    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let status = sead.wait().expect("sead exit");
-    daemon.0 = None;
-    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let (status, log) = sead.stop();
     assert!(status.success(), "exit {status:?}: {log}");
     assert!(log.contains("zero torque, drive disabled"), "{log}");
     std::fs::remove_dir_all(&dir).expect("cleanup");

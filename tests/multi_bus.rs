@@ -4,8 +4,6 @@
 //! stops the axes of both buses in the same cycle (policy "all"); `sead --check` prints each bus's budget
 //! and refuses the bus that does not fit, naming it.
 
-use std::process::Command;
-
 use sead::io::actuator::{ActuatorIo, Axis};
 use sead::io::can::Bus;
 use sead::io::can_actuators::CanActuators;
@@ -258,21 +256,7 @@ fn a_sensor_fault_on_one_bus_stops_the_axes_of_both_buses_in_the_same_cycle() {
 
 /// `sead --check` on `text`: success, stdout, stderr.
 fn check(text: &str, name: &str) -> (bool, String, String) {
-    let dir = std::env::temp_dir().join(format!("sead-2bus-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let path = dir.join("sead.toml");
-    std::fs::write(&path, text).expect("write");
-    let out = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .args(["--check", "--config"])
-        .arg(&path)
-        .output()
-        .expect("run sead");
-    std::fs::remove_dir_all(&dir).expect("cleanup");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    sead_test_support::process::sead_check(&format!("2bus-{name}"), text)
 }
 
 /// exo-2bus.toml on two SocketCAN interfaces, with `extra` more axes on the right bus.

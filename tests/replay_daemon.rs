@@ -8,80 +8,12 @@
 //!
 //! `sea-sim replay` reproduces every cycle of every axis.
 
+use sead_test_support::process::{Sead, bin, config_in, temp_dir, with_socket};
 use sead_test_support::replay as replay_support;
 
 use std::path::Path;
-use std::process::{Command, Output};
-use std::time::{Duration, Instant};
-
-fn seactl(sock: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .arg("--socket")
-        .arg(sock)
-        .args(args)
-        .output()
-        .expect("seactl")
-}
-
-fn ok(sock: &Path, args: &[&str]) {
-    let out = seactl(sock, args);
-    assert!(
-        out.status.success(),
-        "seactl {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-fn status(sock: &Path) -> Option<serde_json::Value> {
-    let out = seactl(sock, &["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).expect("status JSON"))
-}
-
-/// The daemon, killed if the test fails before it stops it.
-struct Daemon(Option<std::process::Child>);
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(c) = &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn spawn_sead(cfg: &Path, log: &Path) -> Daemon {
-    Daemon(Some(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(cfg)
-            .env_remove("NOTIFY_SOCKET")
-            .stderr(std::fs::File::create(log).expect("log"))
-            .spawn()
-            .expect("spawn sead"),
-    ))
-}
-
-/// Poll `seactl status --json` until `done` holds (a bound against a hang, not a speed check).
-fn wait_for(
-    sock: &Path,
-    daemon: &mut Daemon,
-    what: &str,
-    done: impl Fn(&serde_json::Value) -> bool,
-) -> serde_json::Value {
-    let sead = daemon.0.as_mut().expect("child");
-    let t = Instant::now();
-    loop {
-        assert!(sead.try_wait().expect("wait").is_none(), "sead exited");
-        let s = status(sock);
-        if let Some(s) = s.as_ref().filter(|s| done(s)) {
-            return s.clone();
-        }
-        assert!(t.elapsed() < Duration::from_secs(180), "{what}: {s:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use std::process::Command;
+use std::time::Duration;
 
 fn cycles(s: &serde_json::Value) -> u64 {
     s["cycles"].as_u64().expect("cycles")
@@ -104,7 +36,7 @@ fn sim_toml_with_its_fault_example() -> String {
 
 /// `sea-sim replay FILE`: it succeeds, every cycle identical, none left out; the cycles compared.
 fn replay_exactly(file: &Path) -> (u64, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+    let out = Command::new(bin("sea-sim"))
         .arg("replay")
         .arg(file)
         .output()
@@ -129,55 +61,35 @@ fn replay_exactly(file: &Path) -> (u64, String) {
 
 #[test]
 fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
-    let dir = std::env::temp_dir().join(format!("sead-replay-exo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let sock = dir.join("sead.sock");
-    let cfg = dir.join("exo-sim.toml");
-    let text = include_str!("../config/exo-sim.toml").replace(
-        "path = \"/tmp/sead-exo.sock\"",
-        &format!("path = \"{}\"", sock.display()),
-    );
-    std::fs::write(&cfg, &text).expect("config");
-    let log_path = dir.join("sead.log");
-    let mut daemon = spawn_sead(&cfg, &log_path);
-    let sead = daemon.0.as_mut().expect("child");
-    let t = Instant::now();
-    loop {
-        assert!(t.elapsed() < Duration::from_secs(60), "not enabled");
-        assert!(sead.try_wait().expect("wait").is_none(), "sead exited");
-        if let Some(s) = status(&sock)
-            && s["axes"]
-                .as_array()
-                .is_some_and(|a| a.len() == 6 && a.iter().all(|x| x["state"] == "enabled"))
+    let dir = temp_dir("replay-exo");
+    let (cfg, sock) = config_in(&dir, "exo-sim", include_str!("../config/exo-sim.toml"));
+    let text = std::fs::read_to_string(&cfg).expect("config");
+    let mut sead = Sead::spawn(&cfg, &sock, &dir.join("sead.log"));
+    sead.wait_for("six axes enabled past 1500 cycles", |s| {
+        s["axes"]
+            .as_array()
+            .is_some_and(|a| a.len() == 6 && a.iter().all(|x| x["state"] == "enabled"))
             && s["cycles"].as_u64().is_some_and(|c| c > 1500)
-        {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    });
     let file = dir.join("exo.mcap");
     let _ = std::fs::remove_file(&file);
-    ok(&sock, &["record", file.to_str().expect("path")]);
+    sead.seactl_ok(&["record", file.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(300));
-    ok(&sock, &["--axis", "knee_l", "gains", "--wc", "14"]);
+    sead.seactl_ok(&["--axis", "knee_l", "gains", "--wc", "14"]);
     std::thread::sleep(Duration::from_millis(200));
-    ok(&sock, &["--axis", "hip_r", "mode", "zero-force"]);
-    ok(&sock, &["setpoints", "hip_l=3", "ankle_r=-4"]);
+    sead.seactl_ok(&["--axis", "hip_r", "mode", "zero-force"]);
+    sead.seactl_ok(&["setpoints", "hip_l=3", "ankle_r=-4"]);
     std::thread::sleep(Duration::from_millis(200));
     // SIGHUP: the daemon reloads the gains of every axis from the file (a changed wc).
     std::fs::write(&cfg, text.replacen("wc = 10.0", "wc = 12.0", 1)).expect("config");
-    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGHUP).expect("SIGHUP");
+    sead.signal(nix::sys::signal::Signal::SIGHUP);
     std::thread::sleep(Duration::from_millis(300));
-    ok(&sock, &["disable"]);
+    sead.seactl_ok(&["disable"]);
     std::thread::sleep(Duration::from_millis(100));
-    ok(&sock, &["enable"]);
+    sead.seactl_ok(&["enable"]);
     std::thread::sleep(Duration::from_millis(400));
-    ok(&sock, &["record", "stop"]);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let st = sead.wait().expect("exit");
-    daemon.0 = None;
-    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    sead.seactl_ok(&["record", "stop"]);
+    let (st, log) = sead.stop();
     assert!(st.success(), "{log}");
     assert!(
         log.contains("gains reloaded"),
@@ -196,17 +108,7 @@ fn six_axes_recorded_mid_run_by_the_sead_binary_replay_exactly() {
             .values()
             .all(|c| c[..6].iter().all(Option::is_some))
     );
-    let kinds: Vec<String> = rec
-        .applied
-        .values()
-        .map(|a| format!("{:?}", a.envelope.command))
-        .collect();
-    for want in ["Retune", "Mode", "Setpoints", "Gains", "Enable"] {
-        assert!(
-            kinds.iter().any(|k| k.starts_with(want)),
-            "{want} in {kinds:?}"
-        );
-    }
+    replay_support::assert_applied(&rec, &["Retune", "Mode", "Setpoints", "Gains", "Enable"]);
     assert!(
         rec.cycles
             .values()
@@ -222,15 +124,10 @@ const DROP_TO_S: f64 = 8.01;
 
 #[test]
 fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
-    let dir = std::env::temp_dir().join(format!("sead-replay-fault-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("replay-fault");
     let sock = dir.join("sead.sock");
     let cfg = dir.join("sim.toml");
-    let text = sim_toml_with_its_fault_example()
-        .replace(
-            "path = \"/tmp/sead.sock\"",
-            &format!("path = \"{}\"", sock.display()),
-        )
+    let text = with_socket(&sim_toml_with_its_fault_example(), &sock)
         .replace("status_line = true", "status_line = false");
     assert!(
         text.contains(&format!(
@@ -239,7 +136,7 @@ fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
         "the example's schedule is the one this test expects"
     );
     std::fs::write(&cfg, &text).expect("config");
-    let check = Command::new(env!("CARGO_BIN_EXE_sead"))
+    let check = Command::new(bin("sead"))
         .arg("--config")
         .arg(&cfg)
         .arg("--check")
@@ -254,52 +151,34 @@ fn a_recording_with_a_simulator_fault_reset_and_enable_replays_exactly() {
         "{check_out}"
     );
 
-    let log_path = dir.join("sead.log");
-    let mut daemon = spawn_sead(&cfg, &log_path);
+    let mut sead = Sead::spawn(&cfg, &sock, &dir.join("sead.log"));
     // Recording from cycle ~1500 on: the drop (≈ cycle 8000) comes well after its first cycle.
-    let up = wait_for(&sock, &mut daemon, "enabled", |s| {
-        s["state"] == "enabled" && cycles(s) > 1500
-    });
+    let up = sead.wait_for("enabled", |s| s["state"] == "enabled" && cycles(s) > 1500);
     println!("recording from about cycle {}", cycles(&up));
     let file = dir.join("fault.mcap");
     let _ = std::fs::remove_file(&file);
-    ok(&sock, &["record", file.to_str().expect("path")]);
+    sead.seactl_ok(&["record", file.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(200));
-    ok(&sock, &["gains", "--wc", "14"]);
+    sead.seactl_ok(&["gains", "--wc", "14"]);
     std::thread::sleep(Duration::from_millis(200));
-    ok(&sock, &["mode", "zero-force"]);
+    sead.seactl_ok(&["mode", "zero-force"]);
     std::thread::sleep(Duration::from_millis(200));
-    ok(&sock, &["mode", "tracking"]);
+    sead.seactl_ok(&["mode", "tracking"]);
     // The simulator's drop, seen by sead: latched until a reset.
-    let faulted = wait_for(&sock, &mut daemon, "the sensor-stale fault", |s| {
-        s["state"] == "fault"
-    });
+    let faulted = sead.wait_for("the sensor-stale fault", |s| s["state"] == "fault");
     assert_eq!(faulted["fault"], "sensor-stale", "{faulted}");
     println!("fault seen at cycle {}", cycles(&faulted));
     // Reset once the window is over (simulated time: cycles, however slow the machine).
     let at = cycles(&faulted);
-    wait_for(&sock, &mut daemon, "the drop's window over", |s| {
-        cycles(s) > at + 200
-    });
-    ok(&sock, &["reset"]);
-    wait_for(&sock, &mut daemon, "the fault cleared", |s| {
-        s["state"] == "disabled"
-    });
-    ok(&sock, &["enable"]);
-    let enabled = wait_for(&sock, &mut daemon, "enabled again", |s| {
-        s["state"] == "enabled"
-    });
+    sead.wait_for("the drop's window over", |s| cycles(s) > at + 200);
+    sead.seactl_ok(&["reset"]);
+    sead.wait_for("the fault cleared", |s| s["state"] == "disabled");
+    sead.seactl_ok(&["enable"]);
+    let enabled = sead.wait_for("enabled again", |s| s["state"] == "enabled");
     let at = cycles(&enabled);
-    wait_for(&sock, &mut daemon, "running after the enable", |s| {
-        cycles(s) > at + 300
-    });
-    ok(&sock, &["record", "stop"]);
-    let sead = daemon.0.as_mut().expect("child");
-    let pid = nix::unistd::Pid::from_raw(sead.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let st = sead.wait().expect("exit");
-    daemon.0 = None;
-    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    sead.wait_for("running after the enable", |s| cycles(s) > at + 300);
+    sead.seactl_ok(&["record", "stop"]);
+    let (st, log) = sead.stop();
     assert!(st.success(), "{log}");
 
     let (compared, report) = replay_exactly(&file);

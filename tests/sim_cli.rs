@@ -1,17 +1,9 @@
 //! `sea-sim run` rejects bad arguments with an error before it opens a socket (so this runs without vcan).
 
-use std::process::Command;
+use sead_test_support::process::sea_sim;
 
 fn run(args: &[&str]) -> (Option<i32>, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-        .args(["run", "--iface", "sead-none0"])
-        .args(args)
-        .output()
-        .expect("spawn sea-sim");
-    (
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    sea_sim(&[&["run", "--iface", "sead-none0"][..], args].concat())
 }
 
 #[test]

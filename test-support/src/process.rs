@@ -294,3 +294,35 @@ impl Drop for ReachableCopy {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
+
+/// `sead --check --config FILE` on `text` (written to a temp folder of its own, `name` in its name,
+/// removed after): exit success, stdout, stderr.
+pub fn sead_check(name: &str, text: &str) -> (bool, String, String) {
+    let dir = temp_dir(&format!("check-{name}"));
+    let path = dir.join("sead.toml");
+    std::fs::write(&path, text).expect("write");
+    let out = Command::new(bin("sead"))
+        .args(["--check", "--config"])
+        .arg(&path)
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("run sead");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `sea-sim ARGS...` run to its end: exit code (`None`: a signal) and stderr.
+pub fn sea_sim(args: &[&str]) -> (Option<i32>, String) {
+    let out = Command::new(bin("sea-sim"))
+        .args(args)
+        .output()
+        .expect("spawn sea-sim");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}

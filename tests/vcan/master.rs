@@ -7,13 +7,13 @@
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use crate::guest::{self, MASTER_TIMEOUT_MS};
 use crate::sim_safety::{Sim, field_ms};
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can::{Bus, BusEvent, CanFrame};
 use sead::io::canopen::NodeId;
 use sead::io::canopen::sdo::{Initiate, ObjAddr, SdoRequest, SdoResponse};
 use sead_test_support::vcan::IFACE;
+use sead_test_support::vcan::guest::{self, MASTER_TIMEOUT_MS};
 
 /// Generous for an emulated guest: it only stops a hung test.
 const BOUND: Duration = Duration::from_secs(60);
