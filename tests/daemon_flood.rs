@@ -8,24 +8,15 @@ use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Duration, Instant};
 
 use nix::sys::mman::{MlockAllFlags, mlockall};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-use sead::rt::channels::Channels;
-use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
-use sead::rt::runner::{self, RunFor};
-use sead::service::app;
 use sead::service::config::{OverrunPolicy, Settings};
 use sead::service::protocol::{Reply, Status};
-use sead::service::server::{self, Shared};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
-use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::{Daemon, Options};
+use sead_test_support::process::{bin, temp_dir};
 
 const IDLE_CONNECTIONS: usize = 2000;
 
@@ -66,8 +57,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     // Locked memory as under sead (which runs its loop after mlockall(MCL_CURRENT | MCL_FUTURE)).
     let locked = mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).is_ok();
     let mut s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let dir = std::env::temp_dir().join(format!("sead-flood-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("flood");
     let path = dir.join("sead.sock");
     s.socket.path = path.clone();
     assert_eq!(s.socket.max_clients, 16, "the default");
@@ -78,38 +68,8 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     };
     s.first_mut().sensor.stale_cycles = 1000;
 
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
-    let loop_ch = ch.clone();
-    let period = s.cycle.period;
-    let rt_thread = std::thread::spawn(move || {
-        runner::run(
-            &mut cycle,
-            &loop_ch,
-            period,
-            RunFor::UntilStopped,
-            &mut || {},
-        )
-    });
-    let listener = server::bind(&path, None).expect("bind");
-    let shared = Arc::new(Shared::new(
-        ch.clone(),
-        s.first().limits,
-        s.socket.clone(),
-        false,
-    ));
-    let srv = shared.clone();
-    std::thread::spawn(move || server::serve(listener, srv));
-    let fan = shared.clone();
-    let fan_ch = ch.clone();
-    std::thread::spawn(move || {
-        while !fan_ch.status.finished.load(Relaxed) {
-            fan.fan_out();
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    });
+    let daemon = Daemon::start(s.clone(), Options::default());
+    daemon.serve(&path);
     wait_for("the loop to enable", Duration::from_secs(20), || {
         let st = status(&path);
         st.state == "enabled" && st.cycles > 500
@@ -117,8 +77,8 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     let (threads_idle, locked_idle, rss_idle) = threads_and_locked_kb();
 
     // Slot 1: a lease holder streaming a setpoint, then stopped.
-    let seactl = env!("CARGO_BIN_EXE_seactl");
-    let mut holder = Command::new(seactl)
+    let seactl = bin("seactl");
+    let mut holder = Command::new(&seactl)
         .args(["--socket", path.to_str().expect("utf-8")])
         .args(["force", "10", "--lease-ms", "200"])
         .stdout(Stdio::null())
@@ -138,7 +98,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
         .map(|_| UnixStream::connect(&path).expect("connect"))
         .collect();
     wait_for("every slot taken", Duration::from_secs(20), || {
-        shared.clients() == s.socket.max_clients
+        daemon.shared.clients() == s.socket.max_clients
     });
     // 2000 more, all idle.
     let flood_start = Instant::now();
@@ -165,7 +125,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
             "locked memory bounded: {locked_idle} kB -> {locked_full} kB"
         );
     }
-    assert_eq!(shared.clients(), s.socket.max_clients);
+    assert_eq!(daemon.shared.clients(), s.socket.max_clients);
 
     // The stopped holder sends nothing: its lease expires into zero force on the loop's clock.
     let mut expired = None;
@@ -206,7 +166,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
 
     // seactl disable through the full house.
     let t0 = Instant::now();
-    let out = Command::new(seactl)
+    let out = Command::new(&seactl)
         .args(["--socket", path.to_str().expect("utf-8"), "disable"])
         .output()
         .expect("seactl disable");
@@ -226,8 +186,7 @@ fn a_disable_gets_through_a_full_house_and_a_stopped_lease_holder_expires() {
     kill(Pid::from_raw(holder_pid as i32), Signal::SIGCONT).ok();
     holder.wait().ok();
     drop(idle);
-    ch.stop.store(true, Relaxed);
-    let report = rt_thread.join().expect("loop thread");
+    let report = daemon.stop();
     assert!(report.stopped_safely);
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -5,16 +5,8 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
-use sead::io::actuator::ActuatorIo;
-use sead::rt::channels::Channels;
-use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
-use sead::rt::runner::{self, RunFor};
-use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::mcap_frames::{CanFrameMessage, can_frames_topic};
 use sead::service::mcap_messages::{
@@ -22,9 +14,8 @@ use sead::service::mcap_messages::{
 };
 use sead::service::protocol::Status;
 use sead::service::server::{Outcome, Shared};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
-use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::{Daemon, Options};
+use sead_test_support::process::temp_dir;
 
 fn reply(
     shared: &Shared,
@@ -43,54 +34,26 @@ fn reply(
 fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() {
     let text = include_str!("../config/sim.toml");
     let s = Settings::parse(text).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let mut io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    // As `app::run_with` wires it.
-    io.tap_frames(ch.frames.clone());
-    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
-    let loop_ch = ch.clone();
-    let period = s.cycle.period;
-    let rt_thread = std::thread::spawn(move || {
-        runner::run(
-            &mut cycle,
-            &loop_ch,
-            period,
-            RunFor::UntilStopped,
-            &mut || {},
-        )
-    });
-    let shared = Arc::new(Shared::new(
-        ch.clone(),
-        s.first().limits,
-        s.socket.clone(),
-        false,
-    ));
+    // The frames on the tap, as `app::run_with` wires it.
+    let daemon = Daemon::start(
+        s.clone(),
+        Options {
+            tap_frames: true,
+            config: Some(("config/sim.toml", text.to_string())),
+            ..Options::default()
+        },
+    );
+    let shared = daemon.shared.clone();
     let config = ConfigSource::new(Path::new("config/sim.toml"), text.to_string());
-    shared.set_config(config.clone());
-    let fan = shared.clone();
-    let fan_ch = ch.clone();
-    let fan_thread = std::thread::spawn(move || {
-        while !fan_ch.status.finished.load(Relaxed) {
-            fan.fan_out();
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    });
     let mut session = shared.session(std::process::id());
-    for _ in 0..300 {
-        if shared.status().state == "enabled" && shared.status().cycles > 500 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    daemon.wait_for(300, |st| st.state == "enabled" && st.cycles > 500);
     assert_eq!(
         shared.status().state,
         "enabled",
         "config/sim.toml enables on start"
     );
 
-    let dir = std::env::temp_dir().join(format!("sead-daemon-mcap-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("daemon-mcap");
     let path = dir.join("run.mcap");
     let _ = std::fs::remove_file(&path);
     let record = format!(r#"{{"cmd":"record","path":"{}"}}"#, path.display());
@@ -126,9 +89,7 @@ fn an_mcap_recording_of_the_running_loop_holds_its_commands_status_and_config() 
         (true, None)
     );
     let after = shared.status();
-    ch.stop.store(true, Relaxed);
-    assert!(rt_thread.join().expect("loop thread").stopped_safely);
-    fan_thread.join().expect("fan-out thread");
+    assert!(daemon.stop().stopped_safely);
 
     let bytes = std::fs::read(&path).expect("recording");
     let summary = mcap::Summary::read(&bytes)

@@ -5,11 +5,11 @@
 //! The periods from the panic to zero torque and to the disabled drive are printed (`--nocapture`).
 
 use sead_test_support::failsafe as failsafe_support;
+use sead_test_support::process::temp_dir;
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
 
-use failsafe_support::{Watched, request, sim_settings};
+use failsafe_support::{Watched, run_app, served_enabled, sim_settings};
 use sead::io::actuator::{ActuatorIo, Axis, DriveCommand, Power};
 use sead::rt::channels::Channels;
 use sead::rt::command::Command;
@@ -17,20 +17,13 @@ use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::rt::supervisor::Fault;
-use sead::service::app::{self, AppError, Options};
-use sead::service::instance;
+use sead::service::app::{self, AppError};
 use sead::service::server::{Peer, Shared};
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
 const PANIC_AT: u64 = 1500;
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("sead-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    dir
-}
 
 #[test]
 fn rt_thread_panic_stops_the_drive_and_status_says_so() {
@@ -135,23 +128,8 @@ fn the_daemon_ends_with_an_error_after_an_rt_thread_panic() {
     // Late enough that the status below has seen the drive enabled.
     let panic_at = 4000;
     let (io, log) = Watched::new(io, Some(panic_at));
-    let lock = instance::acquire(&sock).expect("instance lock");
-    let opts = Options {
-        config: cfg,
-        require_rt: false,
-    };
-    let daemon = std::thread::spawn(move || app::run_with(io, s, &opts, lock));
-    let t = Instant::now();
-    let mut enabled = false;
-    while t.elapsed() < Duration::from_secs(30) && !daemon.is_finished() {
-        if let Some(r) = request(&sock, r#"{"cmd":"status"}"#)
-            && r["status"]["state"] == "enabled"
-        {
-            enabled = true;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let daemon = run_app(io, s, cfg);
+    let enabled = served_enabled(&sock, &daemon, 0);
     assert!(enabled, "status served, enabled, before the panic");
     let result = daemon.join().expect("run_with returns");
     let err = result.expect_err("a panic of the loop is an error");
@@ -161,7 +139,7 @@ fn the_daemon_ends_with_an_error_after_an_rt_thread_panic() {
     for part in [
         "control loop panicked",
         "injected panic",
-        "failsafe_support",
+        "test-support/src/failsafe.rs",
         "zero torque and power off",
     ] {
         assert!(text.contains(part), "{part:?} missing in: {text}");

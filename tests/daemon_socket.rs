@@ -4,21 +4,13 @@
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixStream;
-use std::sync::Arc;
-use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
-use sead::rt::channels::Channels;
-use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
-use sead::rt::runner::{self, RunFor};
-use sead::service::app;
 use sead::service::config::{GainKeys, Settings};
 use sead::service::protocol::{Reply, TelemetryLine};
-use sead::service::server::{self, Shared};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
-use sead::sim::faults::FaultsConfig;
+use sead::service::server::{self};
+use sead_test_support::inproc::{Daemon, Options};
+use sead_test_support::process::temp_dir;
 
 struct Client {
     out: UnixStream,
@@ -36,24 +28,8 @@ impl Client {
 #[test]
 fn socket_requests_against_the_running_loop() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
-    let loop_ch = ch.clone();
-    let period = s.cycle.period;
-    let rt_thread = std::thread::spawn(move || {
-        runner::run(
-            &mut cycle,
-            &loop_ch,
-            period,
-            RunFor::UntilStopped,
-            &mut || {},
-        )
-    });
-
-    let dir = std::env::temp_dir().join(format!("sead-sock-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let daemon = Daemon::start(s, Options::default());
+    let dir = temp_dir("sock");
     let path = dir.join("sead.sock");
     let listener = server::bind(&path, None).expect("bind");
     let mode = std::fs::metadata(&path)
@@ -62,22 +38,7 @@ fn socket_requests_against_the_running_loop() {
         .mode()
         & 0o777;
     assert_eq!(mode, 0o660);
-    let shared = Arc::new(Shared::new(
-        ch.clone(),
-        s.first().limits,
-        s.socket.clone(),
-        false,
-    ));
-    let srv = shared.clone();
-    std::thread::spawn(move || server::serve(listener, srv));
-    let fan = shared.clone();
-    let fan_ch = ch.clone();
-    std::thread::spawn(move || {
-        while !fan_ch.status.finished.load(Relaxed) {
-            fan.fan_out();
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    });
+    daemon.serve_on(listener);
 
     let stream = UnixStream::connect(&path).expect("connect");
     let mut c = Client {
@@ -304,8 +265,7 @@ fn socket_requests_against_the_running_loop() {
         st.force_zero_n != 0.0 && st.spring_zero_lsb != 2048.0,
         "{st:?}"
     );
-    ch.stop.store(true, Relaxed);
-    let report = rt_thread.join().expect("loop thread");
+    let report = daemon.stop();
     assert!(report.stopped_safely);
     std::fs::remove_dir_all(&dir).expect("cleanup");
 }

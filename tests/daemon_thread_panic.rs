@@ -6,43 +6,25 @@
 use sead_test_support::failsafe as failsafe_support;
 
 use std::sync::atomic::Ordering::Relaxed;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use failsafe_support::{Watched, request, sim_settings};
+use failsafe_support::{Watched, run_app, served_enabled, sim_settings};
 use sead::rt::os;
-use sead::service::app::{self, AppError, Options};
-use sead::service::instance;
+use sead::service::app::{self, AppError};
 use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
 #[test]
 fn a_panic_on_another_thread_stops_the_loop_safely_and_ends_the_daemon_with_an_error() {
-    let dir = std::env::temp_dir().join(format!("sead-thread-panic-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = sead_test_support::process::temp_dir("thread-panic");
     let (s, cfg) = sim_settings(&dir);
     let sock = s.socket.path.clone();
     let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
     let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
     let (io, log) = Watched::new(io, None);
-    let lock = instance::acquire(&sock).expect("instance lock");
-    let opts = Options {
-        config: cfg,
-        require_rt: false,
-    };
-    let daemon = std::thread::spawn(move || app::run_with(io, s, &opts, lock));
-    let t = Instant::now();
-    let mut enabled = false;
-    while t.elapsed() < Duration::from_secs(30) && !daemon.is_finished() {
-        if let Some(r) = request(&sock, r#"{"cmd":"status"}"#)
-            && r["status"]["state"] == "enabled"
-            && r["status"]["cycles"].as_u64().is_some_and(|c| c > 1500)
-        {
-            enabled = true;
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let daemon = run_app(io, s, cfg);
+    let enabled = served_enabled(&sock, &daemon, 1500);
     assert!(enabled, "enabled and running before the panic");
     let at = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let (at_panic, periods) = (at.clone(), log.clone());

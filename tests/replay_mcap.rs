@@ -9,22 +9,14 @@ use sead_test_support::replay as replay_support;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
-use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
-use sead::rt::channels::Channels;
-use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
-use sead::rt::runner::{self, RunFor};
-use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::mcap_messages::ConfigSource;
 use sead::service::replay::{ReplayOptions, read_recording, replay};
 use sead::service::server::{Outcome, Shared};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
 use sead::sim::faults::{DropConfig, FaultsConfig};
+use sead_test_support::inproc::{Daemon, Options};
+use sead_test_support::process::bin;
 
 fn reply(shared: &Shared, session: &mut sead::service::server::Session, line: &str) -> bool {
     match shared.handle_line(session, line) {
@@ -59,39 +51,15 @@ fn record(dir: &Path) -> PathBuf {
         }),
         ..FaultsConfig::default()
     };
-    let bus = SimBus::new(&sim_params(&s, 1, faults)).expect("sim");
-    let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    let mut cycle = ControlCycle::new(io, &s).expect("cycle");
-    let loop_ch = ch.clone();
-    let period = s.cycle.period;
-    let rt_thread = std::thread::spawn(move || {
-        runner::run(
-            &mut cycle,
-            &loop_ch,
-            period,
-            RunFor::UntilStopped,
-            &mut || {},
-        )
-    });
-    let shared = Arc::new(Shared::new(
-        ch.clone(),
-        s.first().limits,
-        s.socket.clone(),
-        false,
-    ));
-    shared.set_config(ConfigSource::new(
-        Path::new("config/sim.toml"),
-        text.to_string(),
-    ));
-    let fan = shared.clone();
-    let fan_ch = ch.clone();
-    let fan_thread = std::thread::spawn(move || {
-        while !fan_ch.status.finished.load(Relaxed) {
-            fan.fan_out();
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    });
+    let daemon = Daemon::start(
+        s,
+        Options {
+            faults,
+            config: Some(("config/sim.toml", text.to_string())),
+            ..Options::default()
+        },
+    );
+    let shared = daemon.shared.clone();
     let mut session = shared.session(std::process::id());
     // Running for a while (controller, observer, prefilter all moving) before the recording starts.
     wait_for(&shared, "enabled", |st| {
@@ -128,15 +96,13 @@ fn record(dir: &Path) -> PathBuf {
     assert!(reply(&shared, &mut session, r#"{"cmd":"enable"}"#));
     std::thread::sleep(Duration::from_millis(300));
     assert!(reply(&shared, &mut session, r#"{"cmd":"record-stop"}"#));
-    ch.stop.store(true, Relaxed);
-    let report = rt_thread.join().expect("loop");
-    fan_thread.join().expect("fan-out");
+    let report = daemon.stop();
     assert!(report.stopped_safely, "{report:?}");
     path
 }
 
 fn sea_sim_replay(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+    let out = Command::new(bin("sea-sim"))
         .arg("replay")
         .args(args)
         .output()

@@ -8,7 +8,11 @@ use std::sync::{Arc, Mutex};
 
 use sead::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport, Power};
 use sead::io::cia402::Cia402State;
+use sead::service::app::{self, AppError, Options};
 use sead::service::config::Settings;
+use sead::service::instance;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Event {
@@ -191,14 +195,38 @@ pub fn sim_settings(dir: &std::path::Path) -> (Settings, std::path::PathBuf) {
     (Settings::parse(&text).expect("sim.toml"), cfg)
 }
 
-/// One request on the control socket, its reply as JSON (`None` while nobody listens).
-pub fn request(sock: &std::path::Path, line: &str) -> Option<serde_json::Value> {
-    use std::io::{BufRead, BufReader, Write};
-    let mut s = std::os::unix::net::UnixStream::connect(sock).ok()?;
-    s.set_read_timeout(Some(std::time::Duration::from_secs(5)))
-        .ok()?;
-    writeln!(s, "{line}").ok()?;
-    let mut reply = String::new();
-    BufReader::new(s).read_line(&mut reply).ok()?;
-    serde_json::from_str(&reply).ok()
+pub use crate::process::request;
+
+/// The daemon in this process (`app::run_with`: socket, signals, the loop on `io`) on a thread of its
+/// own, the instance lock on `s`'s socket taken first; `cfg` is the file `s` was read from.
+pub fn run_app<A: ActuatorIo + Send + 'static>(
+    io: A,
+    s: Settings,
+    cfg: std::path::PathBuf,
+) -> JoinHandle<Result<(), AppError>> {
+    let lock = instance::acquire(&s.socket.path).expect("instance lock");
+    let opts = Options {
+        config: cfg,
+        require_rt: false,
+    };
+    std::thread::spawn(move || app::run_with(io, s, &opts, lock))
+}
+
+/// Whether, within 30 s and before the daemon ended, its socket answered `status` enabled past `cycles`.
+pub fn served_enabled(
+    sock: &std::path::Path,
+    daemon: &JoinHandle<Result<(), AppError>>,
+    cycles: u64,
+) -> bool {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(30) && !daemon.is_finished() {
+        if let Some(r) = request(sock, r#"{"cmd":"status"}"#)
+            && r["status"]["state"] == "enabled"
+            && r["status"]["cycles"].as_u64().is_some_and(|c| c > cycles)
+        {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
 }

@@ -107,7 +107,11 @@ impl Daemon {
 
     /// Serves the control socket at `path` (bound now; the server on a thread of its own).
     pub fn serve(&self, path: &Path) {
-        let listener = server::bind(path, None).expect("bind");
+        self.serve_on(server::bind(path, None).expect("bind"));
+    }
+
+    /// Serves the control socket `listener` was bound to (on a thread of its own).
+    pub fn serve_on(&self, listener: std::os::unix::net::UnixListener) {
         let srv = self.shared.clone();
         std::thread::spawn(move || server::serve(listener, srv));
     }
