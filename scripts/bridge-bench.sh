@@ -18,6 +18,8 @@
 # scripts/mcap-tests.sh install them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# shellcheck source=scripts/lib/sead.sh
+source "$root/scripts/lib/sead.sh"
 seconds=20 rounds=3 json=0 zenoh=0 config=$root/config/sim.toml
 while [[ $# -gt 0 ]]; do
     case $1 in
@@ -38,16 +40,15 @@ pids=()
 cleanup() {
     for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
     for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
+    sead_cleanup
     rm -rf "$dir"
 }
 trap cleanup EXIT
 sock=$dir/sead.sock
-sed -e "s#^path = \"/tmp/sead[a-z-]*.sock\"#path = \"$sock\"#" -e "s|^status_line = .*|status_line = false|" \
-    "$config" >"$dir/sim.toml"
-grep -q "^path = \"$sock\"" "$dir/sim.toml" || { echo "no socket path to replace in $config" >&2; exit 1; }
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+sead_config "$config" "$dir/sim.toml" "$sock"
+port=$(free_port)
 printf '[socket]\npath = "%s"\n[foxglove]\nlisten = "127.0.0.1:%s"\ndecimation = 1\n' "$sock" "$port" >"$dir/bridge.toml"
-zport=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+zport=$(free_port)
 if [[ $zenoh == 1 ]]; then
     printf '[zenoh]\nmode = "peer"\nlisten = ["tcp/127.0.0.1:%s"]\ninstance = "bench"\ndecimation = 1\n' "$zport" >>"$dir/bridge.toml"
 fi
@@ -158,10 +159,8 @@ ctl() { "$root/target/release/seactl" --socket "$sock" "$@"; }
 run() { # case
     : >"$dir/sead.log"
     rm -f "$dir/run.mcap"
-    "$sead_bin" --config "$dir/sim.toml" >>"$dir/sead.log" 2>&1 &
-    local sead=$! bridge="" got="{}" rec='{}' zpeer="" zn=0
-    pids+=("$sead")
-    for _ in $(seq 100); do [[ -S $sock ]] && status >/dev/null 2>&1 && break; sleep 0.1; done
+    sead_start "$sead_bin" "$dir/sim.toml" "$dir/sead.log" "$sock" 10 >&2
+    local sead=$sead_pid bridge="" got="{}" rec='{}' zpeer="" zn=0
     local t0
     t0=$(date +%s.%N)
     [[ $1 == record ]] && ctl record "$dir/run.mcap" >/dev/null
@@ -169,7 +168,7 @@ run() { # case
         "$bridge_bin" --config "$dir/bridge.toml" >"$dir/bridge.log" 2>&1 &
         bridge=$!
         pids+=("$bridge")
-        for _ in $(seq 100); do python3 -c "import socket; socket.create_connection(('127.0.0.1', $port), 1)" 2>/dev/null && break; sleep 0.1; done
+        wait_for "sead-bridge on $port" 10 port_open "$port" >&2 || true
         [[ $zenoh == 1 ]] && { zenoh_peer >"$dir/zenoh.out" 2>"$dir/zenoh.err" & zpeer=$!; }
         got=$(client)
         [[ $zenoh == 1 ]] && { wait "$zpeer" || true; zn=$(cat "$dir/zenoh.out"); }

@@ -17,6 +17,8 @@ cd "$root"
 export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 
 log() { printf '[bridge-tests] %s\n' "$*"; }
+# shellcheck source=scripts/lib/sead.sh
+source "$root/scripts/lib/sead.sh"
 
 log "unit tests of sead-bridge"
 cargo test -p sead-bridge
@@ -45,6 +47,7 @@ cleanup() {
     for pid in "${pids[@]}"; do
         wait "$pid" 2>/dev/null || true
     done
+    sead_cleanup
     if [[ $status -ne 0 ]]; then
         for f in "$dir"/*.log; do
             [[ -f $f ]] && { echo "--- $f"; tail -n 30 "$f"; }
@@ -55,43 +58,9 @@ cleanup() {
 trap cleanup EXIT
 
 sock=$dir/sead.sock
-sed "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" config/sim.toml >"$dir/sim.toml"
-grep -q "^path = \"$sock\"" "$dir/sim.toml" || { log "config/sim.toml has no [socket] path line to replace"; exit 1; }
+sead_config config/sim.toml "$dir/sim.toml" "$sock"
 
-wait_for() { # what, seconds, command...
-    local what=$1 seconds=$2
-    shift 2
-    for _ in $(seq $((seconds * 10))); do
-        if "$@" 2>/dev/null; then return 0; fi
-        sleep 0.1
-    done
-    log "$what did not come up within $seconds s"
-    return 1
-}
-sead_answers() {
-    python3 - "$sock" <<'EOF'
-import socket, sys
-s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
-s.sendall(b'{"cmd":"status"}\n'); assert b'"ok":true' in s.recv(65536)
-EOF
-}
-sead_field() { # the value of one status field
-    python3 - "$sock" "$1" <<'EOF'
-import json, socket, sys
-s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
-s.sendall(b'{"cmd":"status"}\n'); print(json.loads(s.makefile("rb").readline())["status"][sys.argv[2]])
-EOF
-}
-port_open() { python3 -c "import socket,sys; socket.create_connection(('127.0.0.1', int(sys.argv[1])), 1)" "$1"; }
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
-
-sead_pid=""
-start_sead() {
-    "$sead_bin" --config "$dir/sim.toml" >>"$dir/sead.log" 2>&1 &
-    sead_pid=$!
-    pids+=("$sead_pid")
-    wait_for "sead" 20 sead_answers
-}
+start_sead() { sead_start "$sead_bin" "$dir/sim.toml" "$dir/sead.log" "$sock"; }
 
 start_sead
 port_set=$(free_port)
@@ -123,10 +92,10 @@ wait_for "sead-bridge (read-only) on $port_ro" 20 port_open "$port_ro"
 log "allow_set, decimation 1 (full rate), raw frames when asked"
 python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_set" --socket "$sock" --decimation 1 --allow-set --frames
 log "read-only, decimation 10, while the full-rate bridge is stopped (SIGSTOP): sead drops that one's samples only"
-dropped_before=$(sead_field telemetry_dropped)
+dropped_before=$(sead_field "$sock" telemetry_dropped)
 kill -STOP "$bridge_set_pid"
 python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_ro" --socket "$sock" --decimation 10 --read-only
-dropped_after=$(sead_field telemetry_dropped)
+dropped_after=$(sead_field "$sock" telemetry_dropped)
 kill -CONT "$bridge_set_pid"
 if [[ $dropped_after != "$dropped_before" ]]; then
     log "the loop's telemetry queue dropped $((dropped_after - dropped_before)) samples while a bridge was stopped"
@@ -139,8 +108,7 @@ wait_for "the resumed bridge's new subscription" 15 subscribed_again
 echo "test result: ok. 1 passed; 0 failed; (bridge-tests.sh: the stopped bridge resubscribed once resumed)"
 
 log "sead restarts: the bridge reconnects by itself"
-kill -TERM "$sead_pid"
-wait "$sead_pid" || { log "sead did not stop cleanly"; exit 1; }
+sead_stop || { log "sead did not stop cleanly"; exit 1; }
 start_sead
 python3 bridge/tests/live_view.py --url "ws://127.0.0.1:$port_ro" --socket "$sock" --decimation 10 --read-only
 subscribed=$(grep -c "subscribed to" "$dir/bridge-ro.log" || true)

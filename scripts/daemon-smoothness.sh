@@ -9,6 +9,8 @@
 # Uses a temporary copy of config/sim.toml with its own socket path, so it does not collide with another sead.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
+# shellcheck source=scripts/lib/sead.sh
+source "$here/scripts/lib/sead.sh"
 kind="eeso-mffc"; seconds=15; json=0; settle=2
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -21,18 +23,15 @@ done
 tmp="$(mktemp -d /tmp/sead-smooth.XXXXXX)"
 sock="$tmp/sead.sock"
 csv="$tmp/run.csv"
-sed -e "s|^path = .*|path = \"$sock\"|" -e "s|^kind = \"eeso-mffc\"|kind = \"$kind\"|" \
-    -e "s|^status_line = .*|status_line = false|" "$here/config/sim.toml" > "$tmp/sim.toml"
+sead_config "$here/config/sim.toml" "$tmp/sim.toml" "$sock"
+sed -i -e "s|^kind = \"eeso-mffc\"|kind = \"$kind\"|" "$tmp/sim.toml"
 # PID-FC and DOBC take kp/ki/kd, not the MFFC keys: they run with their defaults.
 case "$kind" in pid-fc|dobc) sed -i -e '/^wc = /d' -e '/^wo = /d' -e '/^alpha0 = /d' "$tmp/sim.toml";; esac
 # Relative paths in the config (the DBC) resolve against the config's own directory.
 cp "$here/config/sensor_board.dbc" "$tmp/" 2>/dev/null || true
-"$here/target/release/sead" --config "$tmp/sim.toml" >"$tmp/sead.log" 2>&1 &
-pid=$!
-cleanup() { kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; rm -rf "$tmp"; }
+cleanup() { sead_cleanup; rm -rf "$tmp"; }
 trap cleanup EXIT
-for _ in $(seq 100); do [ -S "$sock" ] && break; sleep 0.1; done
-[ -S "$sock" ] || { echo "sead did not start:" >&2; cat "$tmp/sead.log" >&2; exit 1; }
+sead_start "$here/target/release/sead" "$tmp/sim.toml" "$tmp/sead.log" "$sock" 10
 sleep "$settle"
 "$here/target/release/seactl" --socket "$sock" record "$csv" >/dev/null
 sleep "$seconds"

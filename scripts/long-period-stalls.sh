@@ -13,6 +13,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
+# shellcheck source=scripts/lib/sead.sh
+source "$root/scripts/lib/sead.sh"
 
 period_us=10000 stall_s=0.07 stalls=10 laws="eeso-mffc leso-mffc"
 while [[ $# -gt 0 ]]; do
@@ -30,22 +32,20 @@ sead=target/debug/sead seactl=target/debug/seactl
 dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-long-period.XXXXXX")
 pid=""
 cleanup() {
-    [[ -n $pid ]] && { kill -CONT "$pid" 2>/dev/null || true; kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; }
+    sead_cleanup
     rm -rf "$dir"
 }
 trap cleanup EXIT
 sock=$dir/sead.sock
+sead_config config/sim.toml "$dir/sim.toml" "$sock"
 
 for law in $laws; do
     sed -e "s/^period_us = 1000$/period_us = $period_us/" \
         -e 's/^stale_cycles = 2$/stale_cycles = 1000/' \
-        -e "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" \
-        -e 's/^status_line = true$/status_line = false/' \
-        -e "s/^kind = \"eeso-mffc\"$/kind = \"$law\"/" config/sim.toml >"$dir/$law.toml"
+        -e "s/^kind = \"eeso-mffc\"$/kind = \"$law\"/" "$dir/sim.toml" >"$dir/$law.toml"
     grep -q "^kind = \"$law\"" "$dir/$law.toml" || { echo "config/sim.toml changed: no [controller] kind" >&2; exit 1; }
-    "$sead" --config "$dir/$law.toml" 2>"$dir/$law.log" &
-    pid=$!
-    for _ in $(seq 100); do [[ -S $sock ]] && break; sleep 0.05; done
+    sead_start "$sead" "$dir/$law.toml" "$dir/$law.log" "$sock" 10
+    pid=$sead_pid
     "$seactl" --socket "$sock" record "$dir/$law.csv" >/dev/null
     sleep 2
     for _ in $(seq "$stalls"); do

@@ -14,6 +14,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
+# shellcheck source=scripts/lib/sead.sh
+source "$root/scripts/lib/sead.sh"
 export CARGO_INCREMENTAL=0
 cargo build --quiet --bin sead --bin seactl --bin sea-sim
 if ! python3 -c 'import mcap, lz4, cantools' 2>/dev/null; then
@@ -24,26 +26,18 @@ fi
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/sead-mcap.XXXXXX")
 pid=""
 cleanup() {
-    if [[ -n $pid ]]; then kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; fi
+    sead_cleanup
     if [[ -n ${SEAD_MCAP_KEEP:-} ]]; then echo "kept $tmp"; else rm -rf "$tmp"; fi
 }
 trap cleanup EXIT
 sock="$tmp/sead.sock"
-sed -e "s|^path = .*|path = \"$sock\"|" -e "s|^status_line = .*|status_line = false|" \
-    config/sim.toml >"$tmp/sim.toml"
+sead_config config/sim.toml "$tmp/sim.toml" "$sock"
 cp config/sensor_board.dbc "$tmp/"
 ctl() { target/debug/seactl --socket "$sock" "$@"; }
 
 start_sead() {
-    target/debug/sead --config "$tmp/sim.toml" >>"$tmp/sead.log" 2>&1 &
-    pid=$!
-    for _ in $(seq 100); do
-        ctl status >/dev/null 2>&1 && return 0
-        sleep 0.1
-    done
-    echo "sead did not start:" >&2
-    cat "$tmp/sead.log" >&2
-    exit 1
+    sead_start target/debug/sead "$tmp/sim.toml" "$tmp/sead.log" "$sock" 10
+    pid=$sead_pid
 }
 
 # CPU time (clock ticks) of sead's recorder thread so far.

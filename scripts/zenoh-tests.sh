@@ -22,6 +22,8 @@ cd "$root"
 export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 
 log() { printf '[zenoh-tests] %s\n' "$*"; }
+# shellcheck source=scripts/lib/sead.sh
+source "$root/scripts/lib/sead.sh"
 
 clippy_driver=$(command -v clippy-driver) || { log "clippy-driver not found (rustup component add clippy)"; exit 1; }
 bridge_cargo() { RUSTC_WORKSPACE_WRAPPER=$clippy_driver CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__" cargo "$@"; }
@@ -53,6 +55,7 @@ cleanup() {
     for pid in "${pids[@]}"; do
         wait "$pid" 2>/dev/null || true
     done
+    sead_cleanup
     if [[ $status -ne 0 ]]; then
         for f in "$dir"/*.log; do
             [[ -f $f ]] && { echo "--- $f"; tail -n 40 "$f"; }
@@ -63,33 +66,10 @@ cleanup() {
 trap cleanup EXIT
 
 sock=$dir/sead.sock
-sed "s#^path = \"/tmp/sead.sock\"#path = \"$sock\"#" config/sim.toml >"$dir/sim.toml"
-grep -q "^path = \"$sock\"" "$dir/sim.toml" || { log "config/sim.toml has no [socket] path line to replace"; exit 1; }
+sead_config config/sim.toml "$dir/sim.toml" "$sock"
 fallback=$(sed -n 's/^on_lease_expired = "\(.*\)"/\1/p' "$dir/sim.toml")
 
-wait_for() { # what, seconds, command...
-    local what=$1 seconds=$2
-    shift 2
-    for _ in $(seq $((seconds * 10))); do
-        if "$@" 2>/dev/null; then return 0; fi
-        sleep 0.1
-    done
-    log "$what did not come up within $seconds s"
-    return 1
-}
-sead_answers() {
-    python3 - "$sock" <<'EOF'
-import socket, sys
-s = socket.socket(socket.AF_UNIX); s.settimeout(1); s.connect(sys.argv[1])
-s.sendall(b'{"cmd":"status"}\n'); assert b'"ok":true' in s.recv(65536)
-EOF
-}
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
-port_open() { python3 -c "import socket,sys; socket.create_connection(('127.0.0.1', int(sys.argv[1])), 1)" "$1"; }
-
-"$sead_bin" --config "$dir/sim.toml" >"$dir/sead.log" 2>&1 &
-pids+=($!)
-wait_for "sead" 20 sead_answers
+sead_start "$sead_bin" "$dir/sim.toml" "$dir/sead.log" "$sock"
 
 zenoh_port=$(free_port)
 fox_port=$(free_port)

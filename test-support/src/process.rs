@@ -135,11 +135,45 @@ impl Drop for Killed {
     }
 }
 
+/// A child process ended when dropped: SIGTERM, then SIGKILL after `grace` (a simulator that must leave the
+/// bus, a candump).
+pub struct Terminated {
+    pub child: Child,
+    grace: Duration,
+}
+
+impl Terminated {
+    pub fn new(child: Child, grace: Duration) -> Self {
+        Self { child, grace }
+    }
+
+    /// SIGKILL now (the process vanishes mid-run).
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Terminated {
+    fn drop(&mut self) {
+        let _ = kill(Pid::from_raw(self.child.id() as i32), Signal::SIGTERM);
+        let t = Instant::now();
+        while t.elapsed() < self.grace {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill();
+    }
+}
+
 /// A running `sead` with its socket and its log (its stderr), SIGKILLed when dropped unless stopped.
 pub struct Sead {
     process: Killed,
     pub sock: PathBuf,
     pub log: PathBuf,
+    poll: Duration,
 }
 
 impl Sead {
@@ -165,7 +199,14 @@ impl Sead {
             process: Killed(Some(c.spawn().expect("spawn sead"))),
             sock: sock.to_path_buf(),
             log: log.to_path_buf(),
+            poll: Duration::from_millis(20),
         }
+    }
+
+    /// Status polls `every` apart from now on (an emulated guest wants fewer `seactl` runs).
+    pub fn polling(mut self, every: Duration) -> Self {
+        self.poll = every;
+        self
     }
 
     /// `config` in `dir` as `<name>.toml` with its own socket, `sead` on it logging to `<name>.log`.
@@ -218,7 +259,7 @@ impl Sead {
                 return s.clone();
             }
             assert!(t.elapsed() < WAIT_BOUND, "{what}: {s:?}");
-            std::thread::sleep(Duration::from_millis(20));
+            std::thread::sleep(self.poll);
         }
     }
 
@@ -246,11 +287,10 @@ impl Sead {
         }
     }
 
-    /// SIGTERM, then its exit status and log.
-    pub fn stop(mut self) -> (ExitStatus, String) {
+    /// SIGTERM, then (bounded) its exit status and log.
+    pub fn stop(self) -> (ExitStatus, String) {
         self.signal(Signal::SIGTERM);
-        let st = self.process.take().wait().expect("sead exit");
-        (st, self.log_text())
+        self.wait_exit()
     }
 
     /// SIGKILL now (the process vanishes mid-run); its exit status.

@@ -4,6 +4,7 @@
 //! `sea-sim run` and stops it safely, as `candump` and `seactl` see it.
 
 use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -12,34 +13,21 @@ use sead::io::can::candump::parse_line;
 use sead::io::can::{BusEvent, CanFrame};
 use sead::io::canopen::pdo::Rpdo1;
 
+use sead_test_support::process::{Sead, Terminated, bin, status, temp_dir};
 use sead_test_support::vcan::guest;
 
 const IFACE: &str = "vcan0";
 /// Generous: the emulated guest is 15-20x slower than the host. It only stops a hung test.
 const BOUND: Duration = Duration::from_secs(30);
 
-/// A child process ended (SIGTERM, then SIGKILL) when dropped.
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(5) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
+/// A child process ended (SIGTERM, then SIGKILL after 5 s) when dropped.
+fn proc(child: Child) -> Terminated {
+    Terminated::new(child, Duration::from_secs(5))
 }
 
 /// `candump -L vcan0`, its lines parsed into frames as they come.
 struct Candump {
-    _proc: Proc,
+    _proc: Terminated,
     frames: Arc<Mutex<Vec<CanFrame>>>,
 }
 
@@ -66,7 +54,7 @@ impl Candump {
         });
         // candump has its socket bound once it has seen one frame; send one of our own until it shows up.
         let dump = Self {
-            _proc: Proc(child),
+            _proc: proc(child),
             frames,
         };
         dump.wait_for("candump to listen", || cansend("7FF#"), |f| f.id() == 0x7FF);
@@ -111,8 +99,8 @@ fn cansend(frame: &str) {
 #[test]
 fn sea_sim_speaks_cia_301_402_to_cansend_and_candump() {
     let dump = Candump::start();
-    let _sim = Proc(
-        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+    let _sim = proc(
+        Command::new(bin("sea-sim"))
             .args(["run", "--iface", IFACE])
             .spawn()
             .expect("spawn sea-sim run"),
@@ -177,46 +165,33 @@ fn sea_sim_speaks_cia_301_402_to_cansend_and_candump() {
     assert_eq!(sensor.len(), 8, "sensor frame {sensor}");
 }
 
-fn status(sock: &str) -> Option<serde_json::Value> {
-    let out = Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .args(["--socket", sock, "status", "--json"])
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        return None;
-    }
-    serde_json::from_slice(&out.stdout).ok()
-}
-
-#[test]
-fn sead_binary_drives_sea_sim_and_stops_safely() {
-    let dir = std::env::temp_dir();
-    let sock = dir.join(format!("sead-binaries-{}.sock", std::process::id()));
-    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
-    let config = dir.join(format!("sead-binaries-{}.toml", std::process::id()));
-    std::fs::write(&config, guest::sead_config(&sock)).expect("write config");
-    let sim_config = dir.join(format!("sea-sim-binaries-{}.toml", std::process::id()));
+/// The guest's sead config and `sea-sim run`'s (`tag` in their names, in the temp folder), candump on the
+/// bus, `sea-sim run` on it and booted: (candump, simulator, sead's config, its socket, the simulator's).
+fn sea_sim_running(tag: &str) -> (Candump, Terminated, PathBuf, PathBuf) {
+    let dir = temp_dir(&format!("binaries-{tag}"));
+    let sock = dir.join("sead.sock");
+    let config = dir.join("sead.toml");
+    std::fs::write(&config, guest::sead_config(sock.to_str().expect("utf-8"))).expect("config");
+    let sim_config = dir.join("sea-sim.toml");
     std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
-
     let dump = Candump::start();
-    let _sim = Proc(
-        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+    let sim = proc(
+        Command::new(bin("sea-sim"))
             .args(["run", "--iface", IFACE, "--config"])
             .arg(&sim_config)
             .spawn()
             .expect("spawn sea-sim run"),
     );
     dump.wait_for("sea-sim's boot-up", || {}, |f| f.id() == 0x701);
-    // In a Proc, so that a failing assertion below still stops it: a sead left running keeps sending SYNC
-    // and RPDO1 on vcan0 and breaks the tests after this one.
-    let mut sead = Proc(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(&config)
-            .spawn()
-            .expect("spawn sead"),
-    );
+    (dump, sim, config, sock)
+}
 
+#[test]
+fn sead_binary_drives_sea_sim_and_stops_safely() {
+    let (dump, _sim, config, sock) = sea_sim_running("drives");
+    // Killed if a failing assertion below ends the test: a sead left running keeps sending SYNC and RPDO1
+    // on vcan0 and breaks the tests after this one.
+    let mut sead = Sead::spawn(&config, &sock, &sock.with_extension("log"));
     // Running: enabled, no fault, cycles advancing, torque actually commanded in operation enabled.
     let t = Instant::now();
     let first = loop {
@@ -233,8 +208,9 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
             }
         }
         assert!(
-            sead.0.try_wait().expect("poll sead").is_none(),
-            "sead exited early"
+            sead.child().try_wait().expect("poll sead").is_none(),
+            "sead exited early: {}",
+            sead.log_text()
         );
         std::thread::sleep(Duration::from_millis(200));
     };
@@ -262,17 +238,8 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
     );
 
     // SIGTERM: exit 0, and the last command on the bus is zero torque with the drive no longer enabled.
-    let pid = nix::unistd::Pid::from_raw(sead.0.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM sead");
-    let t = Instant::now();
-    let code = loop {
-        if let Some(st) = sead.0.try_wait().expect("poll sead") {
-            break st;
-        }
-        assert!(t.elapsed() < BOUND, "sead did not stop within {BOUND:?}");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(code.success(), "sead exit status {code:?}");
+    let (code, log) = sead.stop();
+    assert!(code.success(), "sead exit status {code:?}: {log}");
     std::thread::sleep(Duration::from_millis(500));
     let last = *rpdos().last().expect("RPDOs were seen");
     assert_eq!(last.target_torque, 0, "last command {last:?}");
@@ -281,58 +248,13 @@ fn sead_binary_drives_sea_sim_and_stops_safely() {
         0x000F,
         "drive still told 'enable operation': {last:?}"
     );
-    let _ = std::fs::remove_file(&config);
-    let _ = std::fs::remove_file(&sim_config);
-}
-
-/// Waits (bounded) for `child` to exit; its status and stderr.
-fn exit_of(child: Child) -> (std::process::ExitStatus, String) {
-    let mut child = Proc(child);
-    let t = Instant::now();
-    loop {
-        if let Some(st) = child.0.try_wait().expect("poll") {
-            let mut err = String::new();
-            if let Some(mut e) = child.0.stderr.take() {
-                use std::io::Read;
-                let _ = e.read_to_string(&mut err);
-            }
-            return (st, err);
-        }
-        assert!(
-            t.elapsed() < BOUND * 2,
-            "did not exit within {:?}",
-            BOUND * 2
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let _ = std::fs::remove_dir_all(config.parent().expect("its folder"));
 }
 
 #[test]
 fn a_second_sead_on_the_same_config_sends_nothing_to_the_live_drive() {
-    let dir = std::env::temp_dir();
-    let sock = dir.join(format!("sead-second-{}.sock", std::process::id()));
-    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
-    let config = dir.join(format!("sead-second-{}.toml", std::process::id()));
-    std::fs::write(&config, guest::sead_config(&sock)).expect("write config");
-    let sim_config = dir.join(format!("sea-sim-second-{}.toml", std::process::id()));
-    std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
-
-    let dump = Candump::start();
-    let _sim = Proc(
-        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", IFACE, "--config"])
-            .arg(&sim_config)
-            .spawn()
-            .expect("spawn sea-sim run"),
-    );
-    dump.wait_for("sea-sim's boot-up", || {}, |f| f.id() == 0x701);
-    let first = Proc(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(&config)
-            .spawn()
-            .expect("spawn sead"),
-    );
+    let (dump, _sim, config, sock) = sea_sim_running("second");
+    let first = Sead::spawn(&config, &sock, &sock.with_extension("log"));
     // Running (its state is the guest's business: a stalled guest may fault it; the second must change
     // none of it).
     let t = Instant::now();
@@ -353,16 +275,10 @@ fn a_second_sead_on_the_same_config_sends_nothing_to_the_live_drive() {
     // The second one: refused, naming the first's PID; nothing of it on the bus (no NMT 0x000, no SDO
     // request 0x601: the first one's start-up is long over, so any such frame would be the second's).
     let seen_before = dump.frames.lock().unwrap().len();
-    let second = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&config)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn the second sead");
-    let (code, err) = exit_of(second);
+    let (code, err) = Sead::spawn(&config, &sock, &sock.with_extension("second.log")).wait_exit();
     assert!(!code.success(), "the second sead ran: {err}");
     assert!(
-        err.contains(&format!("another sead (PID {})", first.0.id())),
+        err.contains(&format!("another sead (PID {})", first.id())),
         "{err}"
     );
     std::thread::sleep(Duration::from_millis(500));
@@ -384,32 +300,26 @@ fn a_second_sead_on_the_same_config_sends_nothing_to_the_live_drive() {
         after["cycles"].as_u64() > before["cycles"].as_u64(),
         "the first stopped running: {before} -> {after}"
     );
-    drop(first);
-    let _ = std::fs::remove_file(&config);
-    let _ = std::fs::remove_file(&sim_config);
+    let _ = first.stop();
+    let _ = std::fs::remove_dir_all(config.parent().expect("its folder"));
 }
 
 #[test]
 fn enable_on_start_is_refused_when_no_drive_says_it_is_the_simulator() {
     // vcan.toml enables on start; with no sea-sim on the bus the identity 0x1018 cannot be read.
-    let dir = std::env::temp_dir();
-    let sock = dir.join(format!("sead-noid-{}.sock", std::process::id()));
-    let sock = sock.to_str().expect("utf-8 temp dir").to_owned();
-    let config = dir.join(format!("sead-noid-{}.toml", std::process::id()));
-    let text = guest::sead_config(&sock).replace("sdo_timeout_ms = 5000", "sdo_timeout_ms = 500");
+    let dir = temp_dir("binaries-noid");
+    let sock = dir.join("sead.sock");
+    let config = dir.join("sead.toml");
+    let text = guest::sead_config(sock.to_str().expect("utf-8"))
+        .replace("sdo_timeout_ms = 5000", "sdo_timeout_ms = 500");
     std::fs::write(&config, text).expect("write config");
-    let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&config)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sead");
-    let (code, err) = exit_of(sead);
+    let sead = Sead::spawn(&config, &sock, &dir.join("sead.log"));
+    let (code, err) = sead.wait_exit();
     assert!(!code.success(), "{err}");
     assert!(
         err.contains("enable_on_start = true is refused") && err.contains("could not be read"),
         "{err}"
     );
-    assert!(!std::path::Path::new(&sock).exists(), "no socket was made");
-    let _ = std::fs::remove_file(&config);
+    assert!(!sock.exists(), "no socket was made");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,18 +3,20 @@
 
 pub mod guest;
 
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use sead::io::can::socketcan::SocketCanBus;
 use sead::io::can::{Bus, BusEvent, CanFrame};
+
+use crate::process::Terminated;
 
 pub const IFACE: &str = "vcan0";
 /// Generous for an emulated guest (15-20x slower than the host): it only stops a hung test.
 const BOOT_BOUND: Duration = Duration::from_secs(30);
 
 /// The simulator, stopped with SIGTERM (SIGKILL after 10 s) when dropped.
-pub struct SeaSim(Child);
+pub struct SeaSim(Terminated);
 
 impl SeaSim {
     /// Runs `sea-sim run --iface vcan0 <extra>` and waits for its boot-up message on `bus`, opened before so
@@ -31,7 +33,7 @@ impl SeaSim {
             .spawn()
             .expect("spawn sea-sim run");
         // Owned from here: a panic below stops the child.
-        let sim = Self(child);
+        let sim = Self(Terminated::new(child, Duration::from_secs(10)));
         let boot = BusEvent::Frame(CanFrame::new(0x701, &[0]).expect("frame"));
         let t = Instant::now();
         while t.elapsed() < BOOT_BOUND {
@@ -47,22 +49,6 @@ impl SeaSim {
 
     /// SIGKILL now: the simulator vanishes from the bus mid-run.
     pub fn kill(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Drop for SeaSim {
-    fn drop(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        self.kill();
+        self.0.kill();
     }
 }
