@@ -4,7 +4,7 @@
 //! and `seactl reset` + `seactl enable` bring the same process back to operation enabled in CST.
 //! Times are the simulator's (its log), never the guest's wall clock; bounds are guest-sized.
 
-use std::process::{Child, Command};
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crate::sim_safety::{Sim, field_ms};
@@ -12,6 +12,7 @@ use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can::{Bus, BusEvent, CanFrame};
 use sead::io::canopen::NodeId;
 use sead::io::canopen::sdo::{Initiate, ObjAddr, SdoRequest, SdoResponse};
+use sead_test_support::process::{self, Sead, temp_dir};
 use sead_test_support::vcan::IFACE;
 use sead_test_support::vcan::guest::{self, MASTER_TIMEOUT_MS};
 
@@ -20,57 +21,42 @@ const BOUND: Duration = Duration::from_secs(60);
 /// The drive's quick-stop ramp, config/vcan.toml's `quick_stop_ramp_ms`.
 const RAMP_MS: u64 = 100;
 
-/// SIGKILL on drop: a failing test leaves no sead on the bus.
-struct Sead(Child);
-
-impl Drop for Sead {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 struct Files {
-    sock: String,
-    config: std::path::PathBuf,
-    sim_config: std::path::PathBuf,
+    dir: PathBuf,
+    sock: PathBuf,
+    config: PathBuf,
+    sim_config: PathBuf,
 }
 
 impl Drop for Files {
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.config);
-        let _ = std::fs::remove_file(&self.sim_config);
-        let _ = std::fs::remove_file(&self.sock);
+        let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
 
 fn files(tag: &str) -> Files {
-    let dir = std::env::temp_dir();
-    let pid = std::process::id();
-    let sock = dir.join(format!("sead-master-{tag}-{pid}.sock"));
-    let sock = sock.to_str().expect("utf-8").to_owned();
-    let text = guest::sead_config(&sock);
+    let dir = temp_dir(&format!("master-{tag}"));
+    let sock = dir.join("sead.sock");
+    let text = guest::sead_config(sock.to_str().expect("utf-8"));
     assert!(
         text.contains(&format!("quick_stop_ramp_ms = {RAMP_MS}")),
         "config/vcan.toml changed: quick_stop_ramp_ms"
     );
-    let config = dir.join(format!("sead-master-{tag}-{pid}.toml"));
+    let config = dir.join("sead.toml");
     std::fs::write(&config, text).expect("write config");
-    let sim_config = dir.join(format!("sea-sim-master-{tag}-{pid}.toml"));
+    let sim_config = dir.join("sea-sim.toml");
     std::fs::write(&sim_config, guest::sea_sim_config()).expect("write sea-sim config");
     Files {
+        dir,
         sock,
         config,
         sim_config,
     }
 }
 
-fn seactl(sock: &str, args: &[&str]) -> Option<serde_json::Value> {
-    let out = Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .args(["--socket", sock])
-        .args(args)
-        .output()
-        .ok()?;
+/// `seactl ARGS` on `sock`: its JSON output (`Null` for none), `None` when it failed.
+fn seactl(sock: &Path, args: &[&str]) -> Option<serde_json::Value> {
+    let out = process::seactl(sock, args);
     if !out.status.success() {
         eprintln!(
             "seactl {args:?}: {}",
@@ -83,46 +69,12 @@ fn seactl(sock: &str, args: &[&str]) -> Option<serde_json::Value> {
         .or(Some(serde_json::Value::Null))
 }
 
-fn status(sock: &str) -> Option<serde_json::Value> {
-    seactl(sock, &["status", "--json"])
-}
-
-fn wait_status(
-    sead: &mut Sead,
-    sock: &str,
-    what: &str,
-    ok: impl Fn(&serde_json::Value) -> bool,
-) -> serde_json::Value {
-    let t = Instant::now();
-    loop {
-        assert!(
-            t.elapsed() < BOUND,
-            "{what}: never; last {:?}",
-            status(sock)
-        );
-        assert!(
-            sead.0.try_wait().expect("poll sead").is_none(),
-            "sead exited ({what})"
-        );
-        if let Some(s) = status(sock)
-            && ok(&s)
-        {
-            return s;
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
-}
-
+/// The simulator, then sead (killed if the test ends before it stops it), polled every 200 ms.
 fn start(f: &Files, bus: &mut SocketCanBus) -> (Sim, Sead) {
     let sim_config = f.sim_config.to_str().expect("utf-8");
-    let sim = Sim::start_with(bus, &["--config", sim_config]);
-    let sead = Sead(
-        Command::new(env!("CARGO_BIN_EXE_sead"))
-            .arg("--config")
-            .arg(&f.config)
-            .spawn()
-            .expect("spawn sead"),
-    );
+    let sim = Sim::start(bus, &["--config", sim_config]);
+    let sead = Sead::spawn(&f.config, &f.sock, &f.dir.join("sead.log"))
+        .polling(Duration::from_millis(200));
     (sim, sead)
 }
 
@@ -185,7 +137,7 @@ fn sigkill_of_sead_leaves_the_drive_at_zero_torque_on_its_own() {
     let f = files("kill");
     let mut bus = open_bus();
     let (sim, mut sead) = start(&f, &mut bus);
-    wait_status(&mut sead, &f.sock, "enabled", enabled);
+    sead.wait_for("enabled", enabled);
     // Read back what sead's start-up wrote.
     assert_eq!(
         sdo_read(&mut bus, 0x1016, 1),
@@ -196,10 +148,9 @@ fn sigkill_of_sead_leaves_the_drive_at_zero_torque_on_its_own() {
     // 0.15 Nm of 0.05 Nm rated; the simulated power stage caps below at 2760 ‰.
     assert_eq!(sdo_read(&mut bus, 0x6072, 0), 3000, "0x6072");
     assert_eq!(sdo_read(&mut bus, 0x6073, 0), 3000, "0x6073");
-    let s = status(&f.sock).expect("status");
+    let s = sead.status().expect("status");
     assert_eq!(s["state"], "enabled", "{s}");
-    let _ = sead.0.kill();
-    let _ = sead.0.wait();
+    sead.kill();
     // The simulator goes on alone; give it the consumer time, the ramp and a guest's stall.
     let t = Instant::now();
     while sdo_read(&mut bus, 0x6077, 0) != 0 || sdo_read(&mut bus, 0x6041, 0) & 0x6F == 0x27 {
@@ -243,18 +194,9 @@ fn sigterm_of_sead_trips_no_consumer_heartbeat_emcy() {
     let f = files("term");
     let mut bus = open_bus();
     let (sim, mut sead) = start(&f, &mut bus);
-    wait_status(&mut sead, &f.sock, "enabled", enabled);
-    let pid = nix::unistd::Pid::from_raw(sead.0.id() as i32);
-    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let t = Instant::now();
-    let code = loop {
-        if let Some(c) = sead.0.try_wait().expect("poll") {
-            break c;
-        }
-        assert!(t.elapsed() < BOUND, "sead did not stop");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(code.success(), "{code:?}");
+    sead.wait_for("enabled", enabled);
+    let (code, log) = sead.stop();
+    assert!(code.success(), "{code:?}: {log}");
     // What crossed the bus around the stop: the last SDO traffic and heartbeats of sead.
     let mut seen = Vec::new();
     while let Some(r) = bus.try_recv().unwrap() {
@@ -311,12 +253,12 @@ fn nmt_reset_node_mid_run_then_reset_and_enable_in_the_same_process() {
     let f = files("nmt");
     let mut bus = open_bus();
     let (sim, mut sead) = start(&f, &mut bus);
-    wait_status(&mut sead, &f.sock, "enabled", enabled);
-    let pid_before = sead.0.id();
+    sead.wait_for("enabled", enabled);
+    let pid_before = sead.id();
     // NMT reset node 1 (as `cansend vcan0 000#8101`).
     bus.send(&CanFrame::new(0x000, &[0x81, 0x01]).unwrap())
         .unwrap();
-    let s = wait_status(&mut sead, &f.sock, "a fault", |s| s["state"] == "fault");
+    let s = sead.wait_for("a fault", |s| s["state"] == "fault");
     println!("after NMT reset node: {s}");
     assert_eq!(s["fault"], "drive-reboot", "{s}");
     assert_eq!(
@@ -339,13 +281,9 @@ fn nmt_reset_node_mid_run_then_reset_and_enable_in_the_same_process() {
         assert!(t.elapsed() < BOUND, "reset refused");
         std::thread::sleep(Duration::from_millis(500));
     }
-    wait_status(&mut sead, &f.sock, "disabled after reset", |s| {
-        s["state"] == "disabled"
-    });
+    sead.wait_for("disabled after reset", |s| s["state"] == "disabled");
     assert!(seactl(&f.sock, &["enable"]).is_some(), "enable after reset");
-    wait_status(&mut sead, &f.sock, "enabled again", |s| {
-        s["state"] == "enabled"
-    });
+    sead.wait_for("enabled again", |s| s["state"] == "enabled");
     // The drive: configured again (CST, supervision) and in operation enabled.
     let t = Instant::now();
     while sdo_read(&mut bus, 0x6041, 0) & 0x6F != 0x27 {
@@ -357,8 +295,8 @@ fn nmt_reset_node_mid_run_then_reset_and_enable_in_the_same_process() {
         sdo_read(&mut bus, 0x1016, 1),
         0x7F << 16 | MASTER_TIMEOUT_MS as u32
     );
-    assert_eq!(sead.0.id(), pid_before);
-    assert!(sead.0.try_wait().unwrap().is_none(), "same process");
+    assert_eq!(sead.id(), pid_before);
+    assert!(sead.child().try_wait().unwrap().is_none(), "same process");
     drop(sead);
     let log = sim.stop();
     let boots = log

@@ -6,9 +6,6 @@
 //! simulator logs on its own clock (`state_since_ms`, `consumer_timed_out_ms`). Also: a clean stop trips
 //! nothing, and the `--sto` / `--drive-reboot` flags show on the bus as a CiA 402 drive shows them.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
@@ -38,89 +35,7 @@ fn node() -> NodeId {
 }
 
 /// `sea-sim run` with its log captured (lines kept for the test, and echoed to stderr).
-pub(crate) struct Sim {
-    child: Child,
-    log: Arc<Mutex<Vec<String>>>,
-}
-
-impl Sim {
-    fn start(bus: &mut SocketCanBus) -> Self {
-        Self::start_with(bus, &[])
-    }
-
-    pub(crate) fn start_with(bus: &mut SocketCanBus, extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_sea-sim"))
-            .args(["run", "--iface", IFACE])
-            .args(extra)
-            .env("NO_COLOR", "1")
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn sea-sim run");
-        let log = Arc::new(Mutex::new(Vec::new()));
-        let stderr = child.stderr.take().expect("piped stderr");
-        let sink = Arc::clone(&log);
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("sea-sim: {line}");
-                sink.lock().unwrap().push(strip_ansi(&line));
-            }
-        });
-        let sim = Self { child, log };
-        let boot = BusEvent::Frame(CanFrame::new(0x701, &[0]).unwrap());
-        let t = Instant::now();
-        while t.elapsed() < BOUND {
-            if bus.wait(Duration::from_millis(100)).unwrap()
-                && let Some(r) = bus.try_recv().unwrap()
-                && r.event == boot
-            {
-                return sim;
-            }
-        }
-        panic!("no boot-up message from sea-sim within {BOUND:?}");
-    }
-
-    /// SIGTERM, wait, and the whole log.
-    pub(crate) fn stop(mut self) -> Vec<String> {
-        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        // The reader thread ends at EOF; give it a moment to take the last lines.
-        std::thread::sleep(Duration::from_millis(200));
-        self.log.lock().unwrap().clone()
-    }
-}
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn strip_ansi(s: &str) -> String {
-    let mut out = String::new();
-    let mut chars = s.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for c in chars.by_ref() {
-                if c.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
+pub(crate) use sead_test_support::vcan::SeaSim as Sim;
 
 /// `key=value` of a tracing line (value up to the next space).
 pub(crate) fn field<'a>(line: &'a str, key: &str) -> Option<&'a str> {
@@ -283,7 +198,7 @@ impl Master {
 #[test]
 fn sea_sim_leaves_operation_enabled_on_its_own_clock_when_its_master_falls_silent() {
     let mut m = Master::open();
-    let sim = Sim::start(&mut m.bus);
+    let sim = Sim::start(&mut m.bus, &[]);
     m.supervise();
     let t = m.enable_and_run(300);
     assert_eq!(
@@ -357,7 +272,7 @@ fn sea_sim_leaves_operation_enabled_on_its_own_clock_when_its_master_falls_silen
 #[test]
 fn a_clean_stop_switches_the_consumer_off_and_trips_nothing() {
     let mut m = Master::open();
-    let sim = Sim::start(&mut m.bus);
+    let sim = Sim::start(&mut m.bus, &[]);
     m.supervise();
     m.enable_and_run(100);
     // sead's clean stop: disable, 0x1016:1 = 0, then stop the heartbeat.
@@ -387,7 +302,7 @@ fn a_clean_stop_switches_the_consumer_off_and_trips_nothing() {
 fn sea_sim_fault_flags_sto_then_a_drive_reboot_show_on_the_bus() {
     let mut m = Master::open();
     // Lockstep: simulated time is SYNCs × 1 ms, so the faults come at fixed SYNC counts.
-    let sim = Sim::start_with(
+    let sim = Sim::start(
         &mut m.bus,
         &[
             "--sto",
