@@ -4,37 +4,18 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use sead::io::can::Bus;
 use sead::io::canopen::NodeId;
-use sead::io::canopen::nmt::{NmtCommand, NmtTarget, encode_nmt, encode_sync};
+use sead::io::canopen::nmt::encode_sync;
 use sead::io::canopen::pdo::Rpdo1;
-use sead::io::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoRequest};
 use sead::io::cia402::Command;
-use sead::io::cia402::MODE_CST;
 use sead::sim::{SimBus, SimParams};
+use sead_test_support::frames;
 use std::hint::black_box;
 
 fn sim_cycle(c: &mut Criterion) {
     let mut bus = SimBus::new(&SimParams::default()).unwrap();
     let node = NodeId::default();
     // Cyclic synchronous torque, or the drive ignores the target torque and the plant runs unpowered.
-    let mode = SdoRequest::InitiateDownload {
-        addr: ObjAddr::new(0x6060, 0),
-        init: Initiate::Expedited(Expedited::new(&[MODE_CST as u8]).unwrap()),
-    };
-    bus.send(&mode.to_frame(node)).unwrap();
-    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::All))
-        .unwrap();
-    for cmd in [
-        Command::Shutdown,
-        Command::SwitchOn,
-        Command::EnableOperation,
-    ] {
-        let r = Rpdo1 {
-            controlword: cmd.controlword(),
-            target_torque: 0,
-        };
-        bus.send(&r.encode(node)).unwrap();
-        bus.send(&encode_sync()).unwrap();
-    }
+    frames::enable(&mut bus);
     while bus.try_recv().unwrap().is_some() {}
     let torque = Rpdo1 {
         controlword: Command::EnableOperation.controlword(),

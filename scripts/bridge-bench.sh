@@ -35,15 +35,7 @@ sead_bin=$root/target/release/sead
 bridge_bin=$root/target/release/sead-bridge
 for b in "$sead_bin" "$bridge_bin"; do [[ -x $b ]] || { echo "no $b (build --release first)" >&2; exit 1; }; done
 
-dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-bridge-bench.XXXXXX")
-pids=()
-cleanup() {
-    for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-    for p in "${pids[@]}"; do wait "$p" 2>/dev/null || true; done
-    sead_cleanup
-    rm -rf "$dir"
-}
-trap cleanup EXIT
+sead_workdir sead-bridge-bench
 sock=$dir/sead.sock
 sead_config "$config" "$dir/sim.toml" "$sock"
 port=$(free_port)
@@ -123,18 +115,6 @@ with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_siz
                                 "subscriptions": [{"id": start + i, "channelId": c["id"]} for i, c in enumerate(new)]}))
     print(json.dumps(per))
 EOF
-}
-
-# CPU time (clock ticks) of sead's recorder thread so far (its whole life: it starts with the recording).
-recorder_ticks() { # pid
-    local t
-    for t in /proc/"$1"/task/*; do
-        if [[ $(cat "$t/comm" 2>/dev/null) == sead-recorder ]]; then
-            awk '{ print $14 + $15 }' "$t/stat"
-            return
-        fi
-    done
-    echo 0
 }
 
 # The `sead.recording` counts of a finished MCAP recording.

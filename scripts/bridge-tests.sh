@@ -32,30 +32,11 @@ fi
 
 cargo build --bin sead -p sead
 cargo build --bin sead-bridge -p sead-bridge
-target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+target=$(target_dir)
 sead_bin=$target/debug/sead
 bridge_bin=$target/debug/sead-bridge
 
-dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-bridge-tests.XXXXXX")
-pids=()
-cleanup() {
-    local status=$?
-    for pid in "${pids[@]}"; do
-        kill -CONT "$pid" 2>/dev/null || true
-        kill "$pid" 2>/dev/null || true
-    done
-    for pid in "${pids[@]}"; do
-        wait "$pid" 2>/dev/null || true
-    done
-    sead_cleanup
-    if [[ $status -ne 0 ]]; then
-        for f in "$dir"/*.log; do
-            [[ -f $f ]] && { echo "--- $f"; tail -n 30 "$f"; }
-        done
-    fi
-    rm -rf "$dir"
-}
-trap cleanup EXIT
+sead_workdir sead-bridge-tests 30
 
 sock=$dir/sead.sock
 sead_config config/sim.toml "$dir/sim.toml" "$sock"

@@ -40,18 +40,6 @@ start_sead() {
     pid=$sead_pid
 }
 
-# CPU time (clock ticks) of sead's recorder thread so far.
-recorder_ticks() {
-    local t
-    for t in /proc/"$pid"/task/*; do
-        if [[ $(cat "$t/comm" 2>/dev/null) == sead-recorder ]]; then
-            awk '{ print $14 + $15 }' "$t/stat"
-            return
-        fi
-    done
-    echo 0
-}
-
 passed=0
 failed=0
 run_check() {
@@ -63,7 +51,7 @@ start_sead
 sleep 1
 ctl status --json >"$tmp/before.json"
 ctl record "$tmp/run.mcap" >/dev/null
-ticks0=$(recorder_ticks)
+ticks0=$(recorder_ticks "$pid")
 t0=$(date +%s.%N)
 sleep 2
 ctl gains --wc 12 >/dev/null
@@ -76,7 +64,7 @@ ctl disable >/dev/null
 sleep 0.5
 ctl enable >/dev/null
 sleep 3.5
-ticks1=$(recorder_ticks)
+ticks1=$(recorder_ticks "$pid")
 t1=$(date +%s.%N)
 ctl record stop >/dev/null
 ctl status --json >"$tmp/after.json"

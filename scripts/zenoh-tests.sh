@@ -40,30 +40,11 @@ fi
 
 cargo build --bin sead -p sead
 bridge_cargo build --bin sead-bridge -p sead-bridge --features zenoh
-target=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+target=$(target_dir)
 sead_bin=$target/debug/sead
 bridge_bin=$target/debug/sead-bridge
 
-dir=$(mktemp -d "${TMPDIR:-/tmp}/sead-zenoh-tests.XXXXXX")
-pids=()
-cleanup() {
-    local status=$?
-    for pid in "${pids[@]}"; do
-        kill -CONT "$pid" 2>/dev/null || true
-        kill "$pid" 2>/dev/null || true
-    done
-    for pid in "${pids[@]}"; do
-        wait "$pid" 2>/dev/null || true
-    done
-    sead_cleanup
-    if [[ $status -ne 0 ]]; then
-        for f in "$dir"/*.log; do
-            [[ -f $f ]] && { echo "--- $f"; tail -n 40 "$f"; }
-        done
-    fi
-    rm -rf "$dir"
-}
-trap cleanup EXIT
+sead_workdir sead-zenoh-tests 40
 
 sock=$dir/sead.sock
 sead_config config/sim.toml "$dir/sim.toml" "$sock"

@@ -14,14 +14,12 @@ use sead::io::actuator::{ActuatorIo, Axis, DriveCommand, Power};
 use sead::rt::channels::Channels;
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::runner::{self, RunFor};
 use sead::rt::supervisor::Fault;
 use sead::service::app::{self, AppError};
 use sead::service::server::{Peer, Shared};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_actuators;
 
 const PANIC_AT: u64 = 1500;
 
@@ -29,8 +27,7 @@ const PANIC_AT: u64 = 1500;
 fn rt_thread_panic_stops_the_drive_and_status_says_so() {
     let dir = temp_dir("rtpanic-loop");
     let (s, _) = sim_settings(&dir);
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let io = sim_actuators(&s, FaultsConfig::default());
     let (io, log) = Watched::new(io, Some(PANIC_AT));
     let mut cycle = ControlCycle::new(io, &s).expect("cycle");
     let ch = Arc::new(Channels::new(s.telemetry.queue_len));
@@ -123,8 +120,7 @@ fn the_daemon_ends_with_an_error_after_an_rt_thread_panic() {
     let dir = temp_dir("rtpanic-app");
     let (s, cfg) = sim_settings(&dir);
     let sock = s.socket.path.clone();
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let io = sim_actuators(&s, FaultsConfig::default());
     // Late enough that the status below has seen the drive enabled.
     let panic_at = 4000;
     let (io, log) = Watched::new(io, Some(panic_at));

@@ -7,16 +7,14 @@ use sead::rt::cycle::ControlCycle;
 use sead::rt::os;
 use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_cycle;
 
 #[test]
 fn status_smoothness_matches_the_telemetry_it_summarizes() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    let mut c = ControlCycle::new(io, &s).expect("cycle");
+    let mut c = sim_cycle(&s, FaultsConfig::default());
     let ch = Channels::new(16);
     let limit = s.first().limits.torque_nm;
 

@@ -9,19 +9,16 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::Instant;
 
 use failsafe_support::{Watched, run_app, served_enabled, sim_settings};
-use sead::rt::os;
-use sead::service::app::{self, AppError};
-use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
+use sead::service::app::AppError;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_actuators;
 
 #[test]
 fn a_panic_on_another_thread_stops_the_loop_safely_and_ends_the_daemon_with_an_error() {
     let dir = sead_test_support::process::temp_dir("thread-panic");
     let (s, cfg) = sim_settings(&dir);
     let sock = s.socket.path.clone();
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let io = sim_actuators(&s, FaultsConfig::default());
     let (io, log) = Watched::new(io, None);
     let daemon = run_app(io, s, cfg);
     let enabled = served_enabled(&sock, &daemon, 1500);

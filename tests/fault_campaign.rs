@@ -10,12 +10,10 @@ use sead::io::can_actuators::CanActuators;
 use sead::rt::channels::{Channels, Sample};
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
-use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_cycle;
 
 const PERIOD_NS: u64 = 1_000_000;
 /// The faults are scheduled at 3 s of simulated time. The simulator's lockstep clock is one period ahead of
@@ -33,9 +31,7 @@ fn settings() -> Settings {
 fn build(faults: &str) -> (Loop, Channels) {
     let s = settings();
     let faults: FaultsConfig = toml::from_str(faults).expect("fault schedule");
-    let bus = SimBus::new(&sim_params(&s, 1, faults)).expect("sim");
-    let io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
-    (ControlCycle::new(io, &s).expect("cycle"), Channels::new(16))
+    (sim_cycle(&s, faults), Channels::new(16))
 }
 
 /// What one run showed.

@@ -16,9 +16,10 @@ use sead::rt::os;
 use sead::rt::supervisor::Fault;
 use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::{sim_params, sim_params_all};
+use sead::service::simulated::sim_params_all;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_cycle;
 
 const PERIOD_NS: u64 = 1_000_000;
 const EXO: &str = include_str!("../config/exo-sim.toml");
@@ -84,9 +85,7 @@ fn exo_sim_has_six_axes_on_distinct_ids() {
 fn six_axes_enabled_and_tracking_with_the_single_axis_rmse() {
     // The single axis of config/sim.toml, same reference, same plant.
     let single = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&single, 1, FaultsConfig::default())).expect("sim");
-    let io = app::can_actuators(bus, &single, os::now_ns).expect("actuators");
-    let mut one = ControlCycle::new(io, &single).expect("cycle");
+    let mut one = sim_cycle(&single, FaultsConfig::default());
     let ch1 = Channels::new(16);
     let trace: Vec<Sample> = (0..4000)
         .map(|k| one.step(k * PERIOD_NS, false, &ch1))

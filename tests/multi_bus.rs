@@ -14,7 +14,6 @@ use sead::rt::os;
 use sead::rt::supervisor::Fault;
 use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
 
@@ -137,12 +136,7 @@ fn four_axes_on_two_buses_enabled_and_tracking_with_the_single_axis_rmse() {
     let single = Settings::parse(include_str!("../config/exo-sim.toml")).expect("exo-sim");
     // The single-axis reference: config/sim.toml's loop on one simulated axis.
     let one_axis = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&one_axis, 1, FaultsConfig::default())).expect("sim");
-    let mut one = ControlCycle::new(
-        app::can_actuators(bus, &one_axis, os::now_ns).expect("io"),
-        &one_axis,
-    )
-    .expect("cycle");
+    let mut one = sead_test_support::inproc::sim_cycle(&one_axis, FaultsConfig::default());
     let ch1 = Channels::new(16);
     let trace: Vec<Sample> = (0..4000)
         .map(|k| one.step(k * PERIOD_NS, false, &ch1))

@@ -8,13 +8,11 @@ use sead::io::actuator::{ActuatorIo, Axis, DriveCommand, Feedback, LinkReport};
 use sead::io::can_actuators::CanActuators;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::runner::{self, RunFor, WARMUP_CYCLES};
-use sead::service::app;
 use sead::service::config::Settings;
-use sead::service::simulated::sim_params;
 use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
+use sead_test_support::inproc::sim_actuators;
 
 /// The simulated actuators, stalling in the first cycle of the 100 before the warm-up one until 2.5 periods
 /// past it, so that the runner's next wake skips the warm-up cycle.
@@ -57,8 +55,7 @@ impl ActuatorIo for Stalling {
 #[test]
 fn an_overrun_over_the_warm_up_cycle_still_marks_the_warm_up_once() {
     let s = Settings::parse(include_str!("../config/sim.toml")).expect("sim.toml");
-    let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-    let inner = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+    let inner = sim_actuators(&s, FaultsConfig::default());
     let mut c = ControlCycle::new(
         Stalling {
             inner,

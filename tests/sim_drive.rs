@@ -9,8 +9,8 @@ use sead::io::canopen::emcy::Emcy;
 use sead::io::canopen::nmt::{
     NmtCommand, NmtState, NmtTarget, decode_heartbeat, encode_nmt, encode_sync,
 };
-use sead::io::canopen::pdo::{Rpdo1, Tpdo1};
-use sead::io::canopen::sdo::{Expedited, Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
+use sead::io::canopen::pdo::Rpdo1;
+use sead::io::canopen::sdo::{Initiate, ObjAddr, SdoAbort, SdoRequest, SdoResponse};
 use sead::io::cia402::{Cia402State, Command};
 use sead::io::sensor::{SHIPPED_DBC, SensorLayout};
 use sead::plant::HumanMotion;
@@ -20,98 +20,9 @@ use sead::sim::faults::{
 };
 use sead::sim::{SimBus, SimParams};
 
-const NODE: u8 = 1;
-
-fn node() -> NodeId {
-    NodeId::new(NODE).unwrap()
-}
-
-fn drain(bus: &mut SimBus) -> Vec<BusEvent> {
-    let mut v = Vec::new();
-    while let Some(r) = bus.try_recv().unwrap() {
-        v.push(r.event);
-    }
-    v
-}
-
-fn frames_with_id(events: &[BusEvent], id: u32) -> Vec<CanFrame> {
-    events
-        .iter()
-        .filter_map(|e| match e {
-            BusEvent::Frame(f) if f.id() == id => Some(*f),
-            _ => None,
-        })
-        .collect()
-}
-
-fn sdo(bus: &mut SimBus, req: SdoRequest) -> SdoResponse {
-    bus.send(&req.to_frame(node())).unwrap();
-    let ev = drain(bus);
-    let resp = frames_with_id(&ev, 0x580 + u32::from(NODE));
-    assert_eq!(resp.len(), 1, "one SDO response per request: {ev:?}");
-    SdoResponse::from_bytes(resp[0].data()).unwrap()
-}
-
-fn read(bus: &mut SimBus, index: u16, sub: u8) -> Result<u32, SdoAbort> {
-    let addr = ObjAddr::new(index, sub);
-    match sdo(bus, SdoRequest::InitiateUpload { addr }) {
-        SdoResponse::InitiateUpload {
-            addr: a,
-            init: Initiate::Expedited(e),
-        } if a == addr => Ok(e.as_u32()),
-        SdoResponse::Abort { addr: a, abort } if a == addr => Err(abort),
-        other => panic!("unexpected response {other:?}"),
-    }
-}
-
-fn write(bus: &mut SimBus, index: u16, sub: u8, data: &[u8]) -> Result<(), SdoAbort> {
-    let addr = ObjAddr::new(index, sub);
-    let init = Initiate::Expedited(Expedited::new(data).unwrap());
-    match sdo(bus, SdoRequest::InitiateDownload { addr, init }) {
-        SdoResponse::InitiateDownload { addr: a } if a == addr => Ok(()),
-        SdoResponse::Abort { addr: a, abort } if a == addr => Err(abort),
-        other => panic!("unexpected response {other:?}"),
-    }
-}
-
-/// One cycle as the daemon runs it: RPDO (if operational), SYNC; returns what came back.
-fn cycle(bus: &mut SimBus, rpdo: Option<Rpdo1>) -> Vec<BusEvent> {
-    if let Some(r) = rpdo {
-        bus.send(&r.encode(node())).unwrap();
-    }
-    bus.send(&encode_sync()).unwrap();
-    drain(bus)
-}
-
-fn tpdo(events: &[BusEvent]) -> Option<Tpdo1> {
-    frames_with_id(events, 0x180 + u32::from(NODE))
-        .first()
-        .map(|f| Tpdo1::decode(f).unwrap())
-}
-
-fn state_of(events: &[BusEvent]) -> Cia402State {
-    Cia402State::from_statusword(tpdo(events).expect("a TPDO1 each SYNC").statusword).unwrap()
-}
-
-/// NMT start and the 402 enable sequence, one command per cycle; returns the state after each.
-fn enable(bus: &mut SimBus) -> Vec<Cia402State> {
-    write(bus, 0x6060, 0, &[10]).unwrap();
-    bus.send(&encode_nmt(NmtCommand::Start, NmtTarget::Node(node())))
-        .unwrap();
-    let mut seen = Vec::new();
-    for cmd in [
-        Command::Shutdown,
-        Command::SwitchOn,
-        Command::EnableOperation,
-    ] {
-        let r = Rpdo1 {
-            controlword: cmd.controlword(),
-            target_torque: 0,
-        };
-        seen.push(state_of(&cycle(bus, Some(r))));
-    }
-    seen
-}
+use sead_test_support::frames::{
+    cycle, drain, enable, frames_with_id, node, read, sdo, state_of, tpdo, write,
+};
 
 fn bus_with(faults: FaultsConfig) -> SimBus {
     SimBus::new(&SimParams {

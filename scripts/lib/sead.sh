@@ -9,9 +9,53 @@
 #   sead_cleanup                   every sead started here and still running: SIGCONT, SIGTERM, reaped. The
 #                                  script's EXIT trap calls it; sead_start installs `trap sead_cleanup EXIT`
 #                                  itself when the script has no EXIT trap
-#   sead_answers SOCK, sead_field SOCK FIELD, wait_for WHAT SECONDS CMD..., free_port, port_open PORT
+#   sead_workdir NAME [TAIL]       a fresh temp folder in $dir; on exit (its EXIT trap) every PID in $pids
+#                                  and every sead ended, on a failure the last TAIL lines of its *.log
+#                                  shown, the folder removed
+#   sead_answers SOCK, sead_field SOCK FIELD, wait_for WHAT SECONDS CMD..., free_port, port_open PORT,
+#   target_dir (cargo's), recorder_ticks PID (CPU ticks of sead's recorder thread so far)
 sead_pids=()
 sead_pid=""
+pids=()
+
+sead_workdir() { # name [tail]
+    dir=$(mktemp -d "${TMPDIR:-/tmp}/$1.XXXXXX")
+    sead_log_tail=${2:-30}
+    trap sead_workdir_cleanup EXIT
+}
+
+sead_workdir_cleanup() {
+    local status=$? pid f
+    for pid in "${pids[@]}"; do
+        kill -CONT "$pid" 2>/dev/null || true
+        kill "$pid" 2>/dev/null || true
+    done
+    for pid in "${pids[@]}"; do
+        wait "$pid" 2>/dev/null || true
+    done
+    sead_cleanup
+    if [[ $status -ne 0 ]]; then
+        for f in "$dir"/*.log; do
+            [[ -f $f ]] && { echo "--- $f"; tail -n "$sead_log_tail" "$f"; }
+        done
+    fi
+    rm -rf "$dir"
+}
+
+target_dir() {
+    cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])'
+}
+
+recorder_ticks() { # pid
+    local t
+    for t in /proc/"$1"/task/*; do
+        if [[ $(cat "$t/comm" 2>/dev/null) == sead-recorder ]]; then
+            awk '{ print $14 + $15 }' "$t/stat"
+            return
+        fi
+    done
+    echo 0
+}
 
 sead_config() { # shipped out sock
     awk -v sock="$3" '

@@ -65,7 +65,12 @@ pub fn sdo(bus: &mut SimBus, req: SdoRequest) -> SdoResponse {
 
 pub fn read(bus: &mut SimBus, index: u16, sub: u8) -> Result<u32, SdoAbort> {
     let addr = ObjAddr::new(index, sub);
-    match sdo(bus, SdoRequest::InitiateUpload { addr }) {
+    uploaded(addr, sdo(bus, SdoRequest::InitiateUpload { addr }))
+}
+
+/// The answer to an expedited upload of `addr`: its value or its abort (anything else fails the test).
+pub fn uploaded(addr: ObjAddr, response: SdoResponse) -> Result<u32, SdoAbort> {
+    match response {
         SdoResponse::InitiateUpload {
             addr: a,
             init: Initiate::Expedited(e),

@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::{Bus, BusError, CanFrame, Received};
+use sead::io::can_actuators::CanActuators;
 use sead::io::canopen::nmt::is_sync;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
@@ -33,6 +34,16 @@ pub fn sim_settings() -> Settings {
 /// The embedded simulator of axis 1 of `s`, with `faults`.
 pub fn sim_bus(s: &Settings, faults: FaultsConfig) -> SimBus {
     SimBus::new(&sim_params(s, 1, faults)).expect("sim")
+}
+
+/// CANopen over the embedded simulator of axis 1 of `s` (with `faults`), on the monotonic clock.
+pub fn sim_actuators(s: &Settings, faults: FaultsConfig) -> CanActuators<SimBus> {
+    app::can_actuators(sim_bus(s, faults), s, os::now_ns).expect("actuators")
+}
+
+/// The control cycle of `s` over [`sim_actuators`].
+pub fn sim_cycle(s: &Settings, faults: FaultsConfig) -> ControlCycle<CanActuators<SimBus>> {
+    ControlCycle::new(sim_actuators(s, faults), s).expect("cycle")
 }
 
 /// What to wire besides the loop and the request handling.
@@ -58,9 +69,8 @@ pub struct Daemon {
 impl Daemon {
     /// The loop on `s` over the embedded simulator, the request handling and the fan-out every 2 ms.
     pub fn start(s: Settings, opts: Options) -> Self {
-        let bus = sim_bus(&s, opts.faults);
         let ch = Arc::new(Channels::new(s.telemetry.queue_len));
-        let mut io = app::can_actuators(bus, &s, os::now_ns).expect("actuators");
+        let mut io = sim_actuators(&s, opts.faults);
         if opts.tap_frames {
             io.tap_frames(ch.frames.clone());
         }

@@ -125,14 +125,7 @@ impl Master {
 
     fn read(&mut self, index: u16, sub: u8) -> Result<u32, SdoAbort> {
         let addr = ObjAddr::new(index, sub);
-        match self.sdo(SdoRequest::InitiateUpload { addr }) {
-            SdoResponse::InitiateUpload {
-                addr: a,
-                init: Initiate::Expedited(e),
-            } if a == addr => Ok(e.as_u32()),
-            SdoResponse::Abort { addr: a, abort } if a == addr => Err(abort),
-            other => panic!("unexpected response {other:?}"),
-        }
+        sead_test_support::frames::uploaded(addr, self.sdo(SdoRequest::InitiateUpload { addr }))
     }
 
     fn write(&mut self, index: u16, sub: u8, data: &[u8]) {
