@@ -5,61 +5,44 @@
 //! cycles to zero torque and to a disabled drive.
 
 use proptest::prelude::*;
-use sead::io::can_actuators::CanActuators;
-use sead::rt::channels::{Ack, Applied, Channels, CommandError, Sample};
+use sead::rt::channels::{Ack, Applied, CommandError, Sample};
 use sead::rt::command::{Command, Target};
-use sead::rt::cycle::ControlCycle;
 use sead::rt::lease::{ClientId, Fallback, LOCAL, LeaseState};
 use sead::rt::supervisor::State;
-use sead::service::app;
 use sead::service::config::{GainKeys, Settings, apply_gains, keys_of};
 use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
-
-const MS: u64 = 1_000_000;
-
-/// A clock for the collect phase that moves 50 µs per reading (the simulator answers in lockstep anyway).
-fn ticking() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static T: AtomicU64 = AtomicU64::new(0);
-    T.fetch_add(50_000, Ordering::Relaxed)
-}
-
-type Cycle = ControlCycle<CanActuators<SimBus>>;
+use sead_test_support::inproc::Stepped;
 
 struct Rig {
-    c: Cycle,
-    ch: Channels,
+    st: Stepped,
     s: Settings,
-    k: u64,
     next_id: u64,
+}
+
+impl std::ops::Deref for Rig {
+    type Target = Stepped;
+    fn deref(&self) -> &Stepped {
+        &self.st
+    }
+}
+
+impl std::ops::DerefMut for Rig {
+    fn deref_mut(&mut self) -> &mut Stepped {
+        &mut self.st
+    }
 }
 
 impl Rig {
     fn new(s: Settings) -> Self {
-        let bus = SimBus::new(&sim_params(&s, 1, FaultsConfig::default())).expect("sim");
-        let io = app::can_actuators(bus, &s, ticking).expect("actuators");
-        let mut r = Self {
-            c: ControlCycle::new(io, &s).expect("cycle"),
-            ch: Channels::new(64),
+        // The drive comes up and the configured sine runs (config/sim.toml enables on start).
+        let r = Self {
+            st: Stepped::up(&s, &sim_params(&s, 1, FaultsConfig::default())),
             s,
-            k: 0,
             next_id: 0,
         };
-        // The drive comes up and the configured sine runs (config/sim.toml enables on start).
-        for _ in 0..1200 {
-            r.step();
-        }
         assert_eq!(r.c.state(), State::Enabled);
         r
-    }
-
-    fn step(&mut self) -> Sample {
-        let s = self.c.step(self.k * MS, false, &self.ch);
-        self.k += 1;
-        while self.ch.telemetry.pop().is_some() {}
-        s
     }
 
     fn send(&mut self, client: ClientId, command: Command) -> u64 {

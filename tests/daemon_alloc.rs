@@ -15,7 +15,7 @@ use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::lease::LeaseState;
 use sead::rt::os;
-use sead::rt::runner::{self, RunFor};
+use sead::rt::runner::{self, RunFor, RunReport};
 use sead::service::app;
 use sead::service::config::{GainKeys, Settings};
 use sead::service::simulated::sim_params_all;
@@ -39,6 +39,21 @@ fn cycle<A: ActuatorIo>(io: A) -> (ControlCycle<A>, Channels) {
     let ch = Channels::new(256);
     let io = tapped(io, &ch);
     (ControlCycle::new(io, &settings()).expect("cycle"), ch)
+}
+
+/// The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) for 1500 cycles of `c`,
+/// every allocation of the process counted from its warm-up mark on: its report and that count.
+fn run_counted<A: ActuatorIo>(c: &mut ControlCycle<A>, ch: &Channels) -> (RunReport, u64) {
+    let mut counted_from = u64::MAX;
+    let mut start_counting = || counted_from = alloc::total();
+    let report = runner::run(
+        c,
+        ch,
+        Duration::from_millis(1),
+        RunFor::Cycles(1500),
+        &mut start_counting,
+    );
+    (report, alloc::total().saturating_sub(counted_from))
 }
 
 /// `cycles` cycles of the simulated SEA as received, recorded before anything is counted.
@@ -266,16 +281,7 @@ fn six_axes_allocate_nothing() {
         &ch,
     );
     let mut c = ControlCycle::new(io, &exo).expect("cycle");
-    let mut counted_from = u64::MAX;
-    let mut start_counting = || counted_from = alloc::total();
-    let report = runner::run(
-        &mut c,
-        &ch,
-        Duration::from_millis(1),
-        RunFor::Cycles(1500),
-        &mut start_counting,
-    );
-    let allocations = alloc::total().saturating_sub(counted_from);
+    let (report, allocations) = run_counted(&mut c, &ch);
     assert_eq!(
         allocations, 0,
         "allocations in the running loop with six axes"
@@ -335,16 +341,7 @@ fn two_buses_allocate_nothing() {
         &ch,
     );
     let mut c = ControlCycle::new(io, &two).expect("cycle");
-    let mut counted_from = u64::MAX;
-    let mut start_counting = || counted_from = alloc::total();
-    let report = runner::run(
-        &mut c,
-        &ch,
-        Duration::from_millis(1),
-        RunFor::Cycles(1500),
-        &mut start_counting,
-    );
-    let allocations = alloc::total().saturating_sub(counted_from);
+    let (report, allocations) = run_counted(&mut c, &ch);
     assert_eq!(
         allocations, 0,
         "allocations in the running loop on two buses"
@@ -370,16 +367,7 @@ fn the_loop_allocates_nothing_after_start_up() {
 
     // The real loop (sleep on the absolute grid, histograms, telemetry, safe stop) likewise.
     let (mut c, ch) = cycle(app::can_actuators(sim_bus(&s), &s, os::now_ns).expect("actuators"));
-    let mut counted_from = u64::MAX;
-    let mut start_counting = || counted_from = alloc::total();
-    let report = runner::run(
-        &mut c,
-        &ch,
-        Duration::from_millis(1),
-        RunFor::Cycles(1500),
-        &mut start_counting,
-    );
-    let allocations = alloc::total().saturating_sub(counted_from);
+    let (report, allocations) = run_counted(&mut c, &ch);
     assert_eq!(allocations, 0, "allocations in the running loop");
     assert!(report.stopped_safely, "{report:?}");
     assert!(report.cycles >= 2500);
@@ -398,16 +386,7 @@ fn the_loop_allocates_nothing_after_start_up() {
     // The running loop on the replayed recording: the drive's replayed statusword never confirms the
     // disable, so only the allocations are judged.
     let (mut c, ch) = cycle(app::can_actuators(recorded(3000), &s, os::now_ns).expect("actuators"));
-    let mut counted_from = u64::MAX;
-    let mut start_counting = || counted_from = alloc::total();
-    runner::run(
-        &mut c,
-        &ch,
-        Duration::from_millis(1),
-        RunFor::Cycles(1500),
-        &mut start_counting,
-    );
-    let allocations = alloc::total().saturating_sub(counted_from);
+    let (_, allocations) = run_counted(&mut c, &ch);
     assert_eq!(
         allocations, 0,
         "allocations in the running loop on a replayed recording"

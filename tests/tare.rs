@@ -2,31 +2,31 @@
 //! average with the drive disabled and the joint still; refused while enabled, when the zero found is
 //! implausible, or when the joint moves; status shows the zero in use.
 
-use sead::io::can_actuators::CanActuators;
 use sead::plant::HumanMotion;
-use sead::rt::channels::{Ack, Channels, CommandError, Sample, TareRefusal};
+use sead::rt::channels::{Ack, CommandError, TareRefusal};
 use sead::rt::command::Command;
-use sead::rt::cycle::ControlCycle;
 use sead::rt::supervisor::State;
-use sead::service::app;
 use sead::service::config::Settings;
 use sead::service::simulated::sim_params;
-use sead::sim::SimBus;
 use sead::sim::faults::FaultsConfig;
-
-const MS: u64 = 1_000_000;
-
-fn ticking() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static T: AtomicU64 = AtomicU64::new(0);
-    T.fetch_add(50_000, Ordering::Relaxed)
-}
+use sead_test_support::inproc::Stepped;
 
 struct Rig {
-    c: ControlCycle<CanActuators<SimBus>>,
-    ch: Channels,
-    k: u64,
+    st: Stepped,
     id: u64,
+}
+
+impl std::ops::Deref for Rig {
+    type Target = Stepped;
+    fn deref(&self) -> &Stepped {
+        &self.st
+    }
+}
+
+impl std::ops::DerefMut for Rig {
+    fn deref_mut(&mut self) -> &mut Stepped {
+        &mut self.st
+    }
 }
 
 impl Rig {
@@ -36,25 +36,12 @@ impl Rig {
         let mut p = sim_params(&s, 1, FaultsConfig::default());
         p.sensors.spring_pot_offset_lsb += error_n / s.first().sensor.params.spring.scale;
         p.human = human;
-        let io = app::can_actuators(SimBus::new(&p).expect("sim"), &s, ticking).expect("io");
-        let mut r = Self {
-            c: ControlCycle::new(io, &s).expect("cycle"),
-            ch: Channels::new(64),
-            k: 0,
+        let r = Self {
+            st: Stepped::up(&s, &p),
             id: 0,
         };
-        for _ in 0..1200 {
-            r.step();
-        }
         assert_eq!(r.c.state(), State::Enabled);
         r
-    }
-
-    fn step(&mut self) -> Sample {
-        let s = self.c.step(self.k * MS, false, &self.ch);
-        self.k += 1;
-        while self.ch.telemetry.pop().is_some() {}
-        s
     }
 
     /// Send `command`, step until its ack; the ack and the cycles it took.

@@ -245,3 +245,43 @@ pub fn tapped<A: ActuatorIo>(mut io: A, ch: &Channels) -> A {
     ch.frames.start();
     io
 }
+
+/// A clock for the collect phase that moves 50 µs per reading (the simulator answers in lockstep anyway).
+pub fn ticking() -> u64 {
+    use std::sync::atomic::AtomicU64;
+    static T: AtomicU64 = AtomicU64::new(0);
+    T.fetch_add(50_000, Relaxed)
+}
+
+/// The control cycle over the embedded simulator, stepped by hand on a 1 ms grid (collect phase on
+/// [`ticking`]), the telemetry drained every cycle.
+pub struct Stepped {
+    pub c: ControlCycle<CanActuators<SimBus>>,
+    pub ch: Channels,
+    /// Cycles stepped so far.
+    pub k: u64,
+}
+
+impl Stepped {
+    /// `s`'s cycle over the simulator `params`, stepped until config/sim.toml's enable on start has the
+    /// drive up and the configured sine running (1200 cycles).
+    pub fn up(s: &Settings, params: &sead::sim::SimParams) -> Self {
+        let io = app::can_actuators(SimBus::new(params).expect("sim"), s, ticking).expect("io");
+        let mut r = Self {
+            c: ControlCycle::new(io, s).expect("cycle"),
+            ch: Channels::new(64),
+            k: 0,
+        };
+        for _ in 0..1200 {
+            r.step();
+        }
+        r
+    }
+
+    pub fn step(&mut self) -> sead::rt::channels::Sample {
+        let s = self.c.step(self.k * 1_000_000, false, &self.ch);
+        self.k += 1;
+        while self.ch.telemetry.pop().is_some() {}
+        s
+    }
+}
