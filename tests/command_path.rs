@@ -20,18 +20,7 @@ struct Rig {
     next_id: u64,
 }
 
-impl std::ops::Deref for Rig {
-    type Target = Stepped;
-    fn deref(&self) -> &Stepped {
-        &self.st
-    }
-}
-
-impl std::ops::DerefMut for Rig {
-    fn deref_mut(&mut self) -> &mut Stepped {
-        &mut self.st
-    }
-}
+sead_test_support::stepped_rig!(Rig, st);
 
 impl Rig {
     fn new(s: Settings) -> Self {

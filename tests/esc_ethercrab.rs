@@ -19,13 +19,9 @@ const FRAME_DATA: usize = PduStorage::element_size(1100);
 
 fn timeouts() -> Timeouts {
     Timeouts {
-        // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
-        // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
-        pdu: Duration::from_millis(200),
-        eeprom: Duration::from_secs(1),
         state_transition: Duration::from_millis(1000),
         mailbox_response: Duration::from_millis(200),
-        ..Timeouts::default()
+        ..esc_support::timeouts(Duration::from_millis(200))
     }
 }
 

@@ -8,7 +8,7 @@
 use sead_test_support::esc as esc_support;
 
 use esc_support::{Clock, ETHERCRAB_MAC, Wire, esc, frame, parse, phys, run};
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use ethercrab::{MainDevice, PduStorage, Timeouts};
 use sead::service::config::{BusSettings, Settings};
 use sead::sim::SimParams;
 use sead::sim::ethercat::sim_drive::{SimDrive, sim_esc};
@@ -84,20 +84,14 @@ fn main_device(
     ethercrab::PduRx<'static>,
 ) {
     let (tx, rx, pdu_loop) = storage.try_split().expect("split once");
-    let md = MainDevice::new(
+    let md = esc_support::main_device(
         pdu_loop,
         Timeouts {
-            // Generous: the wall clock runs ethercrab's timeouts on a loaded 2-core machine.
-            pdu: Duration::from_millis(200),
-            eeprom: Duration::from_secs(1),
             mailbox_echo: Duration::from_secs(1),
             mailbox_response: Duration::from_secs(1),
-            ..Timeouts::default()
+            ..esc_support::timeouts(Duration::from_millis(200))
         },
-        MainDeviceConfig {
-            dc_static_sync_iterations: 20,
-            ..MainDeviceConfig::default()
-        },
+        20,
     );
     (md, tx, rx)
 }

@@ -4,9 +4,9 @@
 
 use sead_test_support::esc as esc_support;
 
-use esc_support::{Clock, Wire, run};
+use esc_support::{Clock, Wire, main_device, run, timeouts};
 use ethercrab::error::{Error, MailboxError};
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
+use ethercrab::{PduRx, PduStorage, PduTx};
 use sead::io::cia402::{Cia402State, Command, MODE_CST};
 use sead::sim::SimParams;
 use sead::sim::ethercat::AlState;
@@ -15,29 +15,24 @@ use std::time::Duration;
 
 const FRAME_DATA: usize = PduStorage::element_size(1100);
 
+/// The in-process wire to the simulated drive (`SimDrive` behind the ESC, default parameters).
+fn sim_wire(
+    tx: PduTx<'static>,
+    rx: PduRx<'static>,
+) -> std::cell::RefCell<Wire<sead::sim::ethercat::Esc<sead::sim::ethercat::sim_drive::SimDrive>>> {
+    Wire::new(
+        sim_esc(&SimParams::default()).expect("simulated ESC"),
+        tx,
+        rx,
+    )
+}
+
 #[test]
 fn simulated_drive_over_ethercat() {
     static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
     let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
-    let md = MainDevice::new(
-        pdu_loop,
-        Timeouts {
-            // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
-            // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
-            pdu: Duration::from_millis(200),
-            eeprom: Duration::from_secs(1),
-            ..Timeouts::default()
-        },
-        MainDeviceConfig {
-            dc_static_sync_iterations: 20,
-            ..MainDeviceConfig::default()
-        },
-    );
-    let wire = Wire::new(
-        sim_esc(&SimParams::default()).expect("simulated ESC"),
-        tx,
-        rx,
-    );
+    let md = main_device(pdu_loop, timeouts(Duration::from_millis(200)), 20);
+    let wire = sim_wire(tx, rx);
     let clock = Clock::new();
     let now = || clock.now();
     let group = run(&wire, &clock, md.init_single_group::<4, 64>(now)).expect("init");
@@ -154,23 +149,8 @@ fn sead_bring_up_sets_the_drive_limits_and_supervision() {
     use sead::service::config::{BusSettings, Settings};
     static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
     let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
-    let md = MainDevice::new(
-        pdu_loop,
-        Timeouts {
-            pdu: Duration::from_millis(200),
-            eeprom: Duration::from_secs(1),
-            ..Timeouts::default()
-        },
-        MainDeviceConfig {
-            dc_static_sync_iterations: 20,
-            ..MainDeviceConfig::default()
-        },
-    );
-    let wire = Wire::new(
-        sim_esc(&SimParams::default()).expect("simulated ESC"),
-        tx,
-        rx,
-    );
+    let md = main_device(pdu_loop, timeouts(Duration::from_millis(200)), 20);
+    let wire = sim_wire(tx, rx);
     let clock = Clock::new();
     let settings = Settings::parse(include_str!("../config/ethercat.toml")).expect("config");
     let BusSettings::Ethercat(e) = &settings.bus else {

@@ -4,7 +4,7 @@
 //! Tests run one at a time (`--test-threads=1`): each one initialises the segment from scratch.
 
 use ethercrab::error::{Error, MailboxError};
-use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, SubDeviceState, Timeouts};
+use ethercrab::{MainDevice, PduStorage, SubDeviceState};
 use sead::io::cia402::{Cia402State, Command, MODE_CST};
 use sead::io::ethercat::clock::{ethercat_now, monotonic_ns};
 use sead::io::ethercat::raw::{PduLink, RawSocket};
@@ -35,19 +35,10 @@ macro_rules! run {
 fn main_device(storage: &'static PduStorage<FRAMES, FRAME_DATA>) -> (MainDevice<'static>, PduLink) {
     let (tx, rx, pdu_loop) = storage.try_split().expect("split once");
     let socket = RawSocket::open(&iface()).expect("open the interface (root?)");
-    let md = MainDevice::new(
+    let md = sead_test_support::esc::main_device(
         pdu_loop,
-        Timeouts {
-            // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
-            // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
-            pdu: Duration::from_millis(100),
-            eeprom: Duration::from_secs(1),
-            ..Timeouts::default()
-        },
-        MainDeviceConfig {
-            dc_static_sync_iterations: 100,
-            ..MainDeviceConfig::default()
-        },
+        sead_test_support::esc::timeouts(Duration::from_millis(100)),
+        100,
     );
     (md, PduLink::new(socket, tx, rx))
 }

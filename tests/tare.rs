@@ -16,18 +16,7 @@ struct Rig {
     id: u64,
 }
 
-impl std::ops::Deref for Rig {
-    type Target = Stepped;
-    fn deref(&self) -> &Stepped {
-        &self.st
-    }
-}
-
-impl std::ops::DerefMut for Rig {
-    fn deref_mut(&mut self) -> &mut Stepped {
-        &mut self.st
-    }
-}
+sead_test_support::stepped_rig!(Rig, st);
 
 impl Rig {
     /// The simulated spring pot reads `error_n` off the configured zero; the person does `human`.

@@ -261,3 +261,31 @@ pub fn to_op<A: sead::sim::ethercat::EscApplication>(esc: &mut Esc<A>) {
     assert_eq!(al(esc, 0x04), (0x04, 0));
     assert_eq!(al(esc, 0x08), (0x08, 0));
 }
+
+/// Timeouts for a MainDevice on a loaded 2-core machine: ethercrab runs them on the wall clock, which can
+/// stall a test thread for tens of ms (an EEPROM read once timed out at the 10 ms default). PDU `pdu`,
+/// EEPROM 1 s, the rest ethercrab's defaults.
+pub fn timeouts(pdu: std::time::Duration) -> ethercrab::Timeouts {
+    ethercrab::Timeouts {
+        pdu,
+        eeprom: std::time::Duration::from_secs(1),
+        ..ethercrab::Timeouts::default()
+    }
+}
+
+/// ethercrab's MainDevice on `pdu_loop` with `timeouts` and `dc_iterations` static DC sync iterations
+/// (ethercrab's default is 10 000: tests want fewer).
+pub fn main_device<'sto>(
+    pdu_loop: ethercrab::PduLoop<'sto>,
+    timeouts: ethercrab::Timeouts,
+    dc_iterations: u32,
+) -> ethercrab::MainDevice<'sto> {
+    ethercrab::MainDevice::new(
+        pdu_loop,
+        timeouts,
+        ethercrab::MainDeviceConfig {
+            dc_static_sync_iterations: dc_iterations,
+            ..ethercrab::MainDeviceConfig::default()
+        },
+    )
+}

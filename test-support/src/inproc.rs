@@ -285,3 +285,23 @@ impl Stepped {
         s
     }
 }
+
+/// `impl Deref<Target = Stepped>` (and `DerefMut`) for a test's rig struct holding a [`Stepped`] in
+/// `$field`: the rig's own helpers beside the stepped cycle's fields and `step`.
+#[macro_export]
+macro_rules! stepped_rig {
+    ($rig:ty, $field:ident) => {
+        impl std::ops::Deref for $rig {
+            type Target = $crate::inproc::Stepped;
+            fn deref(&self) -> &$crate::inproc::Stepped {
+                &self.$field
+            }
+        }
+
+        impl std::ops::DerefMut for $rig {
+            fn deref_mut(&mut self) -> &mut $crate::inproc::Stepped {
+                &mut self.$field
+            }
+        }
+    };
+}
