@@ -17,11 +17,23 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use sead_test_support::process::{Sead, bin, seactl, status, with_socket};
+use sead_test_support::process::{Sead, bin, seactl, seactl_ok, status, with_socket};
 
 fn iface() -> String {
     std::env::var("SEAD_ETHERCAT_IFACE")
         .expect("SEAD_ETHERCAT_IFACE names the MainDevice's interface")
+}
+
+/// `run` if `json` shows its six axes enabled; else the test fails with sead's log.
+fn six_enabled(run: Run, json: &serde_json::Value) -> Run {
+    if json["axes"]
+        .as_array()
+        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
+    {
+        let (_, log) = run.stop();
+        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
+    }
+    run
 }
 
 /// Force RMSE against the reference (N) over the rows of a telemetry CSV, skipping the first `skip_s`.
@@ -94,13 +106,11 @@ impl Run {
                 .and_then(|j| j["cycles"].as_u64())
                 .unwrap_or(0)
         };
-        let out = seactl(&self.sock, &["record", csv.to_str().expect("path")]);
-        assert!(out.status.success(), "record: {out:?}");
+        seactl_ok(&self.sock, &["record", csv.to_str().expect("path")]);
         let (c0, t0) = (cycles(), Instant::now());
         std::thread::sleep(Duration::from_secs(seconds));
         let (c1, dt) = (cycles(), t0.elapsed().as_secs_f64());
-        let out = seactl(&self.sock, &["record", "stop"]);
-        assert!(out.status.success(), "record stop: {out:?}");
+        seactl_ok(&self.sock, &["record", "stop"]);
         ((c1 - c0) as f64 / dt) as u64
     }
 
@@ -337,8 +347,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     }
     let pid = run.sead.id();
     let csv = dir.join("rec.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(500));
     // The SubDevice drops out of OP (SAFE-OP + AL status code 0x001A).
     nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1)
@@ -348,8 +357,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
     assert_eq!(faulted["fault"], "drive-not-operational", "{faulted}");
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let r = rows(&csv);
     let first = r
         .iter()
@@ -572,14 +580,7 @@ fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
     );
 
     let (run, json) = exo_config(&dir, "exo");
-    if json["axes"].as_array().map(Vec::len) != Some(6)
-        || json["axes"]
-            .as_array()
-            .is_some_and(|a| a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let c0 = json["cycles"].as_u64().expect("cycles");
     let m0 = json["missed_periods"].as_u64().expect("missed_periods");
     let t0 = Instant::now();
@@ -700,16 +701,9 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
         .parse()
         .expect("a PID");
     let (run, json) = exo_config(&dir, "exof");
-    if json["axes"]
-        .as_array()
-        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let csv = dir.join("exof.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(500));
     // The script's simulator takes its third SubDevice (knee_l) out of OP on SIGUSR1.
     nix::sys::signal::kill(
@@ -723,8 +717,7 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
             .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
     });
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let (st, log) = run.stop();
     assert!(st.success(), "exit {st:?}: {log}");
     let axes = faulted["axes"].as_array().expect("axes");
@@ -823,24 +816,16 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
     let _ = unsafe { libc::sched_setscheduler(sim.0.id() as i32, libc::SCHED_FIFO, &param) };
     std::thread::sleep(Duration::from_millis(300));
     let (run, json) = exo_config_on(&dir, "exod", &iface);
-    if json["axes"]
-        .as_array()
-        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let csv = dir.join("exod.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     let faulted = wait_status(&run.sock, 15, |j| {
         j["axes"]
             .as_array()
             .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
     });
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let (st, log) = run.stop();
     assert!(st.success(), "exit {st:?}: {log}");
     for (k, a) in faulted["axes"].as_array().expect("axes").iter().enumerate() {
