@@ -36,18 +36,9 @@ fn sim_toml_with_its_fault_example() -> String {
 
 /// `sea-sim replay FILE`: it succeeds, every cycle identical, none left out; the cycles compared.
 fn replay_exactly(file: &Path) -> (u64, String) {
-    let out = Command::new(bin("sea-sim"))
-        .arg("replay")
-        .arg(file)
-        .output()
-        .expect("sea-sim");
-    let report = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (ok, report) = sead_test_support::process::sea_sim_replay(&[file]);
     println!("{report}");
-    assert!(out.status.success(), "{report}");
+    assert!(ok, "{report}");
     assert!(report.contains("mismatched cycles: 0"), "{report}");
     assert!(!report.contains("stopped early"), "{report}");
     let compared: u64 = report

@@ -8,7 +8,6 @@
 use sead_test_support::replay as replay_support;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
 use sead::service::config::Settings;
@@ -16,7 +15,6 @@ use sead::service::replay::{ReplayOptions, read_recording, replay};
 use sead::service::server::{Outcome, Shared};
 use sead::sim::faults::{DropConfig, FaultsConfig};
 use sead_test_support::inproc::{Daemon, Options};
-use sead_test_support::process::bin;
 
 fn reply(shared: &Shared, session: &mut sead::service::server::Session, line: &str) -> bool {
     match shared.handle_line(session, line) {
@@ -102,17 +100,7 @@ fn record(dir: &Path) -> PathBuf {
 }
 
 fn sea_sim_replay(args: &[&str]) -> (bool, String) {
-    let out = Command::new(bin("sea-sim"))
-        .arg("replay")
-        .args(args)
-        .output()
-        .expect("sea-sim");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.success(), text)
+    sead_test_support::process::sea_sim_replay(args)
 }
 
 /// The recording with one axis-0 input changed: its force reading at `cycle` moved by 1 N.

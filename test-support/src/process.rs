@@ -366,3 +366,18 @@ pub fn sea_sim(args: &[&str]) -> (Option<i32>, String) {
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// `sea-sim replay ARGS...` run to its end: whether it succeeded, and its stdout then stderr.
+pub fn sea_sim_replay<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> (bool, String) {
+    let out = Command::new(bin("sea-sim"))
+        .arg("replay")
+        .args(args)
+        .output()
+        .expect("sea-sim");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
