@@ -17,11 +17,20 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use sead_test_support::process::{Sead, bin, seactl, seactl_ok, status, with_socket};
+use sead_test_support::process::{Sead, bin, seactl, seactl_ok, status, temp_dir, with_socket};
 
 fn iface() -> String {
     std::env::var("SEAD_ETHERCAT_IFACE")
         .expect("SEAD_ETHERCAT_IFACE names the MainDevice's interface")
+}
+
+/// `run` if `json` shows it enabled; else the test fails with sead's log (`how`: what was tried).
+fn enabled(run: Run, json: &serde_json::Value, how: &str) -> Run {
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT{how}: {json}\n{log}");
+    }
+    run
 }
 
 /// `run` if `json` shows its six axes enabled; else the test fails with sead's log.
@@ -121,8 +130,7 @@ impl Run {
 
 #[test]
 fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat");
 
     // The embedded simulator: the reference figure.
     let (run, json) = start(&dir, "sim", include_str!("../config/sim.toml"), |t| t);
@@ -146,10 +154,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
             .replace("dc_sync0 = true", "dc_sync0 = false")
             .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
     });
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     assert_eq!(json["mode"], "tracking");
     let csv = dir.join("ecat.csv");
     let rate = run.record(&csv, 8);
@@ -186,10 +191,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     // The shipped configuration, SYNC0 at the loop's period: the simulated drive applies its outputs
     // and samples on its own SYNC0, a real drive's timing, one period later than the embedded model.
     let (run, json) = ecat_config(&dir, "dc", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT with DC: {json}\n{log}");
-    }
+    let run = enabled(run, &json, " with DC");
     let csv = dir.join("dc.csv");
     let rate = run.record(&csv, 4);
     let mcap = dir.join("dc.mcap");
@@ -337,14 +339,10 @@ fn rows(csv: &Path) -> Vec<(f64, f64, String, String)> {
 
 #[test]
 fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_process() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-rec-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-rec");
     let (sim, _) = simulator();
     let (run, json) = ecat_config(&dir, "rec", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     let pid = run.sead.id();
     let csv = dir.join("rec.csv");
     seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
@@ -417,14 +415,10 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
 
 #[test]
 fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-kill");
     let (_, sim_log) = simulator();
     let (run, json) = ecat_config(&dir, "kill", true);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     // Torque flowing: the sine's command is not zero most of the time.
     let j = wait_status(&run.sock, 5, |j| {
         j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3)
@@ -470,13 +464,9 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
 
 #[test]
 fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-10s-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-10s");
     let (run, json) = ecat_config(&dir, "wkc", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     let c0 = json["cycles"].as_u64().expect("cycles");
     let t0 = Instant::now();
     // A little over 10 s: ≥ 10 000 cycles at 1000 - 1 % per second.
@@ -565,8 +555,7 @@ fn rmse_per_axis(csv: &Path, skip_s: f64) -> Vec<(f64, usize)> {
 
 #[test]
 fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo");
     // The reference figure: one drive over EtherCAT, the same shipped timing (SYNC0) and simulator model.
     let (run, json) = ecat_config(&dir, "one", false);
     assert_eq!(json["state"], "enabled", "one drive: {json}");
@@ -694,8 +683,7 @@ fn axis_rows(csv: &Path) -> Vec<(f64, f64, String, String, usize)> {
 
 #[test]
 fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-fault-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo-fault");
     let sim: i32 = std::env::var("SEAD_ESC6_PID")
         .expect("SEAD_ESC6_PID: the six-axis simulator's PID (scripts/ethercat-tests.sh)")
         .parse()
@@ -784,8 +772,7 @@ impl Drop for OwnSimulator {
 
 #[test]
 fn six_axes_a_drive_fault_on_one_stops_every_axis() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-drive-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo-drive");
     let iface = std::env::var("SEAD_ETHERCAT_SPARE_IFACE").expect(
         "SEAD_ETHERCAT_SPARE_IFACE: a veth end with nothing on it (scripts/ethercat-tests.sh)",
     );

@@ -27,13 +27,21 @@ fn sim_wire(
     )
 }
 
+/// ethercrab's MainDevice, the in-process wire to the simulated drive and the clock; one PDU storage per
+/// test (they run on parallel threads).
+macro_rules! setup {
+    ($md:ident, $wire:ident, $clock:ident) => {
+        static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
+        let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
+        let $md = main_device(pdu_loop, timeouts(Duration::from_millis(200)), 20);
+        let $wire = sim_wire(tx, rx);
+        let $clock = Clock::new();
+    };
+}
+
 #[test]
 fn simulated_drive_over_ethercat() {
-    static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
-    let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
-    let md = main_device(pdu_loop, timeouts(Duration::from_millis(200)), 20);
-    let wire = sim_wire(tx, rx);
-    let clock = Clock::new();
+    setup!(md, wire, clock);
     let now = || clock.now();
     let group = run(&wire, &clock, md.init_single_group::<4, 64>(now)).expect("init");
     let sd = group.subdevice(&md, 0).expect("subdevice 0");
@@ -147,11 +155,7 @@ fn simulated_drive_over_ethercat() {
 #[test]
 fn sead_bring_up_sets_the_drive_limits_and_supervision() {
     use sead::service::config::{BusSettings, Settings};
-    static STORAGE: PduStorage<16, FRAME_DATA> = PduStorage::new();
-    let (tx, rx, pdu_loop) = STORAGE.try_split().expect("split once");
-    let md = main_device(pdu_loop, timeouts(Duration::from_millis(200)), 20);
-    let wire = sim_wire(tx, rx);
-    let clock = Clock::new();
+    setup!(md, wire, clock);
     let settings = Settings::parse(include_str!("../config/ethercat.toml")).expect("config");
     let BusSettings::Ethercat(e) = &settings.bus else {
         panic!("not an EtherCAT config")
