@@ -33,6 +33,12 @@ mod wire {
         skip: Cell<u64>,
     }
 
+    impl Default for Clock {
+        fn default() -> Self {
+            Self::new()
+        }
+    }
+
     impl Clock {
         pub fn new() -> Self {
             Self {

@@ -274,8 +274,9 @@ impl Sead {
     pub fn wait_exit(mut self) -> (ExitStatus, String) {
         let t = Instant::now();
         loop {
-            if let Some(st) = self.child().try_wait().expect("wait") {
-                self.process.take();
+            if self.child().try_wait().expect("wait").is_some() {
+                // Reaped already: `wait` hands back the status it kept.
+                let st = self.process.take().wait().expect("exit status");
                 return (st, self.log_text());
             }
             assert!(
