@@ -14,28 +14,35 @@
 //! `_PEER`), → every axis at zero torque (policy "all") in the same cycle, exit 0 on SIGTERM.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
+
+use sead_test_support::process::{Sead, bin, seactl, seactl_ok, status, temp_dir, with_socket};
 
 fn iface() -> String {
     std::env::var("SEAD_ETHERCAT_IFACE")
         .expect("SEAD_ETHERCAT_IFACE names the MainDevice's interface")
 }
 
-fn seactl(sock: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_seactl"))
-        .arg("--socket")
-        .arg(sock)
-        .args(args)
-        .output()
-        .expect("seactl")
+/// `run` if `json` shows it enabled; else the test fails with sead's log (`how`: what was tried).
+fn enabled(run: Run, json: &serde_json::Value, how: &str) -> Run {
+    if json["state"] != "enabled" {
+        let (_, log) = run.stop();
+        panic!("not enabled over EtherCAT{how}: {json}\n{log}");
+    }
+    run
 }
 
-fn status(sock: &Path) -> Option<serde_json::Value> {
-    let out = seactl(sock, &["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).expect("status JSON"))
+/// `run` if `json` shows its six axes enabled; else the test fails with sead's log.
+fn six_enabled(run: Run, json: &serde_json::Value) -> Run {
+    if json["axes"]
+        .as_array()
+        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
+    {
+        let (_, log) = run.stop();
+        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
+    }
+    run
 }
 
 /// Force RMSE against the reference (N) over the rows of a telemetry CSV, skipping the first `skip_s`.
@@ -64,7 +71,7 @@ fn rmse(csv: &Path, skip_s: f64) -> (f64, usize) {
 }
 
 struct Run {
-    sead: Child,
+    sead: Sead,
     sock: PathBuf,
 }
 
@@ -77,27 +84,15 @@ fn start(
 ) -> (Run, serde_json::Value) {
     let sock = dir.join(format!("{name}.sock"));
     let cfg = dir.join(format!("{name}.toml"));
-    let mut text = String::new();
-    let mut table = String::new();
-    for l in config.lines() {
-        if l.starts_with('[') {
-            table = l.to_string();
-        }
-        let line = match l.split('=').next().map(str::trim) {
-            Some("path") if table == "[socket]" => format!("path = \"{}\"", sock.display()),
-            Some("status_line") => "status_line = false".to_string(),
-            _ => l.to_string(),
-        };
-        text.push_str(&line);
-        text.push('\n');
-    }
+    let text: String = with_socket(config, &sock)
+        .lines()
+        .map(|l| match l.split('=').next().map(str::trim) {
+            Some("status_line") => "status_line = false\n".to_string(),
+            _ => format!("{l}\n"),
+        })
+        .collect();
     std::fs::write(&cfg, edit(text)).expect("config");
-    let sead = Command::new(env!("CARGO_BIN_EXE_sead"))
-        .arg("--config")
-        .arg(&cfg)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn sead");
+    let sead = Sead::spawn(&cfg, &sock, &dir.join(format!("{name}.log")));
     let t = Instant::now();
     let mut json = serde_json::Value::Null;
     while t.elapsed() < Duration::from_secs(30) {
@@ -120,31 +115,22 @@ impl Run {
                 .and_then(|j| j["cycles"].as_u64())
                 .unwrap_or(0)
         };
-        let out = seactl(&self.sock, &["record", csv.to_str().expect("path")]);
-        assert!(out.status.success(), "record: {out:?}");
+        seactl_ok(&self.sock, &["record", csv.to_str().expect("path")]);
         let (c0, t0) = (cycles(), Instant::now());
         std::thread::sleep(Duration::from_secs(seconds));
         let (c1, dt) = (cycles(), t0.elapsed().as_secs_f64());
-        let out = seactl(&self.sock, &["record", "stop"]);
-        assert!(out.status.success(), "record stop: {out:?}");
+        seactl_ok(&self.sock, &["record", "stop"]);
         ((c1 - c0) as f64 / dt) as u64
     }
 
     fn stop(self) -> (std::process::ExitStatus, String) {
-        let pid = nix::unistd::Pid::from_raw(self.sead.id() as i32);
-        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-        let out = self.sead.wait_with_output().expect("sead exit");
-        (
-            out.status,
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
+        self.sead.stop()
     }
 }
 
 #[test]
 fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat");
 
     // The embedded simulator: the reference figure.
     let (run, json) = start(&dir, "sim", include_str!("../config/sim.toml"), |t| t);
@@ -168,10 +154,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
             .replace("dc_sync0 = true", "dc_sync0 = false")
             .replace("sm_watchdog_ms = 100", "sm_watchdog_ms = 1000")
     });
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     assert_eq!(json["mode"], "tracking");
     let csv = dir.join("ecat.csv");
     let rate = run.record(&csv, 8);
@@ -208,10 +191,7 @@ fn sead_over_ethercat_tracks_the_sine_and_stops_safely() {
     // The shipped configuration, SYNC0 at the loop's period: the simulated drive applies its outputs
     // and samples on its own SYNC0, a real drive's timing, one period later than the embedded model.
     let (run, json) = ecat_config(&dir, "dc", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT with DC: {json}\n{log}");
-    }
+    let run = enabled(run, &json, " with DC");
     let csv = dir.join("dc.csv");
     let rate = run.record(&csv, 4);
     let mcap = dir.join("dc.mcap");
@@ -359,18 +339,13 @@ fn rows(csv: &Path) -> Vec<(f64, f64, String, String)> {
 
 #[test]
 fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_process() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-rec-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-rec");
     let (sim, _) = simulator();
     let (run, json) = ecat_config(&dir, "rec", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     let pid = run.sead.id();
     let csv = dir.join("rec.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(500));
     // The SubDevice drops out of OP (SAFE-OP + AL status code 0x001A).
     nix::sys::signal::kill(sim, nix::sys::signal::Signal::SIGUSR1)
@@ -380,8 +355,7 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
     assert_eq!(faulted["command_nm"], 0.0, "{faulted}");
     assert_eq!(faulted["fault"], "drive-not-operational", "{faulted}");
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let r = rows(&csv);
     let first = r
         .iter()
@@ -441,14 +415,10 @@ fn subdevice_dropping_out_of_op_faults_recovers_and_enables_again_in_the_same_pr
 
 #[test]
 fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-kill-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-kill");
     let (_, sim_log) = simulator();
-    let (mut run, json) = ecat_config(&dir, "kill", true);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let (run, json) = ecat_config(&dir, "kill", true);
+    let run = enabled(run, &json, "");
     // Torque flowing: the sine's command is not zero most of the time.
     let j = wait_status(&run.sock, 5, |j| {
         j["command_nm"].as_f64().is_some_and(|c| c.abs() > 1e-3)
@@ -461,8 +431,7 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
     let expiries_before = before.matches("SM watchdog expired").count();
     let killed_at = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("clock");
     let killed_ns = killed_at.tv_sec() as u64 * 1_000_000_000 + killed_at.tv_nsec() as u64;
-    run.sead.kill().expect("SIGKILL");
-    let _ = run.sead.wait();
+    run.sead.kill();
     // The configured SM watchdog is 100 ms; the simulator logs its expiry.
     let t = Instant::now();
     let mut line = None;
@@ -495,13 +464,9 @@ fn sigkill_from_enabled_the_drive_watchdog_stops_the_torque() {
 
 #[test]
 fn ten_seconds_of_process_data_at_1_khz_without_a_working_counter_error() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-10s-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-10s");
     let (run, json) = ecat_config(&dir, "wkc", false);
-    if json["state"] != "enabled" {
-        let (_, log) = run.stop();
-        panic!("not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = enabled(run, &json, "");
     let c0 = json["cycles"].as_u64().expect("cycles");
     let t0 = Instant::now();
     // A little over 10 s: ≥ 10 000 cycles at 1000 - 1 % per second.
@@ -590,8 +555,7 @@ fn rmse_per_axis(csv: &Path, skip_s: f64) -> Vec<(f64, usize)> {
 
 #[test]
 fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo");
     // The reference figure: one drive over EtherCAT, the same shipped timing (SYNC0) and simulator model.
     let (run, json) = ecat_config(&dir, "one", false);
     assert_eq!(json["state"], "enabled", "one drive: {json}");
@@ -605,14 +569,7 @@ fn six_axes_on_one_segment_run_at_1_khz_without_a_working_counter_error() {
     );
 
     let (run, json) = exo_config(&dir, "exo");
-    if json["axes"].as_array().map(Vec::len) != Some(6)
-        || json["axes"]
-            .as_array()
-            .is_some_and(|a| a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let c0 = json["cycles"].as_u64().expect("cycles");
     let m0 = json["missed_periods"].as_u64().expect("missed_periods");
     let t0 = Instant::now();
@@ -726,23 +683,15 @@ fn axis_rows(csv: &Path) -> Vec<(f64, f64, String, String, usize)> {
 
 #[test]
 fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-fault-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo-fault");
     let sim: i32 = std::env::var("SEAD_ESC6_PID")
         .expect("SEAD_ESC6_PID: the six-axis simulator's PID (scripts/ethercat-tests.sh)")
         .parse()
         .expect("a PID");
     let (run, json) = exo_config(&dir, "exof");
-    if json["axes"]
-        .as_array()
-        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let csv = dir.join("exof.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     std::thread::sleep(Duration::from_millis(500));
     // The script's simulator takes its third SubDevice (knee_l) out of OP on SIGUSR1.
     nix::sys::signal::kill(
@@ -756,8 +705,7 @@ fn six_axes_one_subdevice_out_of_op_stops_every_axis() {
             .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
     });
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let (st, log) = run.stop();
     assert!(st.success(), "exit {st:?}: {log}");
     let axes = faulted["axes"].as_array().expect("axes");
@@ -812,7 +760,7 @@ fn every_axis_stops_with(csv: &Path, faulted: usize, cause: &str, what: &str) {
 }
 
 /// A simulator this test starts (on the script's spare veth pair), stopped when dropped.
-struct OwnSimulator(Child);
+struct OwnSimulator(std::process::Child);
 
 impl Drop for OwnSimulator {
     fn drop(&mut self) {
@@ -824,8 +772,7 @@ impl Drop for OwnSimulator {
 
 #[test]
 fn six_axes_a_drive_fault_on_one_stops_every_axis() {
-    let dir = std::env::temp_dir().join(format!("sead-ecat-exo-drive-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = temp_dir("ecat-exo-drive");
     let iface = std::env::var("SEAD_ETHERCAT_SPARE_IFACE").expect(
         "SEAD_ETHERCAT_SPARE_IFACE: a veth end with nothing on it (scripts/ethercat-tests.sh)",
     );
@@ -834,7 +781,7 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
     // enabled by then (asserted below through the recording).
     let log = dir.join("sim.log");
     let sim = OwnSimulator(
-        Command::new(env!("CARGO_BIN_EXE_sea-sim"))
+        Command::new(bin("sea-sim"))
             .args([
                 "ethercat",
                 "--iface",
@@ -856,24 +803,16 @@ fn six_axes_a_drive_fault_on_one_stops_every_axis() {
     let _ = unsafe { libc::sched_setscheduler(sim.0.id() as i32, libc::SCHED_FIFO, &param) };
     std::thread::sleep(Duration::from_millis(300));
     let (run, json) = exo_config_on(&dir, "exod", &iface);
-    if json["axes"]
-        .as_array()
-        .is_none_or(|a| a.len() != 6 || a.iter().any(|x| x["state"] != "enabled"))
-    {
-        let (_, log) = run.stop();
-        panic!("six axes not enabled over EtherCAT: {json}\n{log}");
-    }
+    let run = six_enabled(run, &json);
     let csv = dir.join("exod.csv");
-    let out = seactl(&run.sock, &["record", csv.to_str().expect("path")]);
-    assert!(out.status.success(), "record: {out:?}");
+    seactl_ok(&run.sock, &["record", csv.to_str().expect("path")]);
     let faulted = wait_status(&run.sock, 15, |j| {
         j["axes"]
             .as_array()
             .is_some_and(|a| a.iter().all(|x| x["state"] == "fault"))
     });
     std::thread::sleep(Duration::from_millis(300));
-    let out = seactl(&run.sock, &["record", "stop"]);
-    assert!(out.status.success(), "record stop: {out:?}");
+    seactl_ok(&run.sock, &["record", "stop"]);
     let (st, log) = run.stop();
     assert!(st.success(), "exit {st:?}: {log}");
     for (k, a) in faulted["axes"].as_array().expect("axes").iter().enumerate() {

@@ -2,7 +2,7 @@
 //! → OP, CoE SDO read/write/abort, process data with working counter 3, DC, SM watchdog, a SubDevice
 //! leaving OP, lost frames, frozen inputs. No network, no root.
 
-mod esc_support;
+use sead_test_support::esc as esc_support;
 
 use esc_support::{Clock, IDENTITY, NAME, ORDER, Wire, esc, run};
 use ethercrab::error::{Error, MailboxError};
@@ -19,13 +19,9 @@ const FRAME_DATA: usize = PduStorage::element_size(1100);
 
 fn timeouts() -> Timeouts {
     Timeouts {
-        // Generous: ethercrab's timeouts run on the wall clock, and a loaded 2-core CI machine can stall
-        // this thread for tens of ms (an EEPROM read once timed out at the 10 ms default).
-        pdu: Duration::from_millis(200),
-        eeprom: Duration::from_secs(1),
         state_transition: Duration::from_millis(1000),
         mailbox_response: Duration::from_millis(200),
-        ..Timeouts::default()
+        ..esc_support::timeouts(Duration::from_millis(200))
     }
 }
 

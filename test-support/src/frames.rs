@@ -2,8 +2,6 @@
 //! shared codecs (SDO expedited read/write, one cycle = RPDO1 + SYNC, TPDO1 decode). Used by
 //! `tests/sim_safety.rs` (`#[path]`-included there).
 
-#![allow(dead_code)]
-
 use sead::io::can::{Bus, BusEvent, CanFrame};
 use sead::io::canopen::NodeId;
 use sead::io::canopen::emcy::Emcy;
@@ -67,7 +65,12 @@ pub fn sdo(bus: &mut SimBus, req: SdoRequest) -> SdoResponse {
 
 pub fn read(bus: &mut SimBus, index: u16, sub: u8) -> Result<u32, SdoAbort> {
     let addr = ObjAddr::new(index, sub);
-    match sdo(bus, SdoRequest::InitiateUpload { addr }) {
+    uploaded(addr, sdo(bus, SdoRequest::InitiateUpload { addr }))
+}
+
+/// The answer to an expedited upload of `addr`: its value or its abort (anything else fails the test).
+pub fn uploaded(addr: ObjAddr, response: SdoResponse) -> Result<u32, SdoAbort> {
+    match response {
         SdoResponse::InitiateUpload {
             addr: a,
             init: Initiate::Expedited(e),
