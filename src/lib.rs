@@ -3,6 +3,7 @@
 //! See ARCHITECTURE.md for the code map and the invariants.
 
 pub mod control;
+pub mod counting_alloc;
 pub mod experiments;
 pub mod fixed;
 pub mod io;

@@ -10,11 +10,11 @@ use std::time::Duration;
 
 use sead::io::actuator::ActuatorIo;
 use sead::io::can::Bus;
+use sead::os;
 use sead::rt::channels::{Applied, Channels};
 use sead::rt::command::{Command, Target};
 use sead::rt::cycle::ControlCycle;
 use sead::rt::lease::LeaseState;
-use sead::rt::os;
 use sead::rt::runner::{self, RunFor, RunReport};
 use sead::service::app;
 use sead::service::config::{GainKeys, Settings};

@@ -2,9 +2,9 @@
 //! figures computed independently from the loop's own telemetry samples, on the embedded simulated SEA with
 //! `config/sim.toml` (20 N, 0.5 Hz sine, enabled on start).
 
+use sead::os;
 use sead::rt::channels::Channels;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::service::app;
 use sead::service::config::Settings;
 use sead::sim::SimBus;

@@ -8,11 +8,11 @@
 use sead::control::ModeKind;
 use sead::io::actuator::{ActuatorIo, Axis, MAX_AXES};
 use sead::io::can_actuators::CanActuators;
+use sead::os;
 use sead::plant::HumanMotion;
 use sead::rt::channels::{Channels, Sample};
 use sead::rt::command::Command;
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::supervisor::Fault;
 use sead::service::app;
 use sead::service::config::Settings;

@@ -1,8 +1,6 @@
 //! `sead`: the real-time force-control daemon. Thin: parses arguments, sets up logging, calls the library.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
@@ -13,34 +11,11 @@ use sead::service::config::Settings;
 use sead::service::config::budget::can_budgets;
 
 /// Counts heap allocations so that `bench-loop` can prove the loop makes none (one relaxed add each).
-struct Counting;
-
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: sead::counting_alloc::Counting = sead::counting_alloc::Counting;
 
 fn allocations() -> u64 {
-    ALLOCATIONS.load(Relaxed)
+    sead::counting_alloc::total()
 }
 
 #[derive(Parser)]

@@ -1,6 +1,6 @@
 //! 1 kHz path. The real-time side: what runs on the 1 kHz thread (the cycle, the supervisor, the limiter, the
-//! runner, the queues to the rest, the histograms, the loop's OS code). No allocation, no lock, no blocking
-//! after start-up.
+//! runner, the queues to the rest, the histograms; its OS calls are `crate::os`). No allocation, no lock,
+//! no blocking after start-up.
 
 mod axis;
 pub mod channels;
@@ -10,8 +10,6 @@ pub mod histogram;
 pub mod lease;
 pub mod limiter;
 pub mod messages;
-/// The OS calls moved below `rt` and `io` (`crate::os`); the old path for existing callers.
-pub use crate::os;
 pub mod params;
 pub mod probe;
 pub mod runner;

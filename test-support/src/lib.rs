@@ -1,6 +1,6 @@
 //! sead's test rigs, in one place (dev-only; `tests/` and `benches/` use it, nothing ships it):
 //!
-//! - [`alloc`]: the counting global allocator of the zero-allocation tests and benches;
+//! - [`alloc`]: the counting global allocator of the zero-allocation tests and benches (`sead::counting_alloc`);
 //! - [`process`]: the `sead`, `seactl` and `sea-sim` binaries: a temp directory, a shipped config with its
 //!   socket moved into it, `sead` started and waited for (killed on drop), `seactl` and socket requests,
 //!   a copy of a binary that another user can run;
@@ -11,7 +11,7 @@
 //! - [`bus`]: a scripted CiA 402 drive; [`esc`]: the emulated ESC's in-process wire for ethercrab;
 //! - [`failsafe`]: the `Watched` actuators of the fail-safe tests; [`replay`]: what a recording holds.
 
-pub mod alloc;
+pub use sead::counting_alloc as alloc;
 pub mod bus;
 pub mod esc;
 pub mod failsafe;

@@ -7,9 +7,9 @@
 use sead::io::actuator::{ActuatorIo, Axis};
 use sead::io::can::socketcan::{SocketCanBus, SocketCanOptions};
 use sead::io::can_actuators::CanActuators;
+use sead::os;
 use sead::rt::channels::{Channels, Sample};
 use sead::rt::cycle::ControlCycle;
-use sead::rt::os;
 use sead::rt::supervisor::{Fault, State};
 use sead::service::app;
 use sead::service::config::Settings;

@@ -1,9 +1,9 @@
-//! The counting global allocator of every zero-allocation test and bench (one definition). A test binary
-//! installs it itself:
+//! Not on the 1 kHz path (it counts it). The counting global allocator of `sead bench-loop` and of every
+//! zero-allocation test and bench (one definition). A binary installs it itself:
 //!
-//! ```ignore
+//! ```no_run
 //! #[global_allocator]
-//! static GLOBAL: sead_test_support::alloc::Counting = sead_test_support::alloc::Counting;
+//! static GLOBAL: sead::counting_alloc::Counting = sead::counting_alloc::Counting;
 //! ```
 //!
 //! It counts every allocation and reallocation three ways, one relaxed add each and never allocating:
