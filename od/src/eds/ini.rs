@@ -1,0 +1,101 @@
+//! A small INI tokenizer for CiA 306 files, hand-written on purpose: the INI crates (rust-ini,
+//! configparser) return values without their line numbers, and every error here must name its line.
+//! CiA 306 quirks it keeps: section and key names are case-insensitive, `;` starts a comment line only
+//! at the line's start (a value may contain `;`), a repeated section adds to the first (later keys win).
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Location};
+
+#[derive(Debug)]
+pub struct Entry {
+    pub key: String,
+    pub value: String,
+    pub line: u32,
+}
+
+#[derive(Debug)]
+pub struct Section {
+    /// As written, without brackets.
+    pub name: String,
+    pub line: u32,
+    pub entries: Vec<Entry>,
+}
+
+impl Section {
+    /// The entry of a key, case-insensitive; the last one where a key repeats.
+    pub fn get(&self, key: &str) -> Option<&Entry> {
+        self.entries
+            .iter()
+            .rev()
+            .find(|e| e.key.eq_ignore_ascii_case(key))
+    }
+}
+
+#[derive(Debug, Default)]
+pub struct Ini {
+    pub sections: Vec<Section>,
+    by_name: HashMap<String, usize>,
+}
+
+impl Ini {
+    pub fn parse(text: &str, file: &str) -> Result<Ini, Error> {
+        let mut ini = Ini::default();
+        let mut current: Option<usize> = None;
+        for (n, raw) in text.split('\n').enumerate() {
+            let line = u32::try_from(n + 1).unwrap_or(u32::MAX);
+            let l = raw.trim_end_matches('\r').trim();
+            if l.is_empty() || l.starts_with(';') || l.starts_with('#') {
+                continue;
+            }
+            let at = |context: &str| Location::Line {
+                line,
+                context: context.to_owned(),
+            };
+            if let Some(rest) = l.strip_prefix('[') {
+                let Some(name) = rest.strip_suffix(']') else {
+                    return Err(Error::parse(file, at("section header"), "`]` closing the section name", l));
+                };
+                let name = name.trim().to_owned();
+                let key = name.to_ascii_uppercase();
+                let idx = match ini.by_name.get(&key) {
+                    Some(&i) => i,
+                    None => {
+                        ini.sections.push(Section {
+                            name,
+                            line,
+                            entries: Vec::new(),
+                        });
+                        ini.by_name.insert(key, ini.sections.len() - 1);
+                        ini.sections.len() - 1
+                    }
+                };
+                current = Some(idx);
+                continue;
+            }
+            let Some((k, v)) = l.split_once('=') else {
+                return Err(Error::parse(
+                    file,
+                    at("entry"),
+                    "`key=value`, a `[section]` or a `;` comment",
+                    l,
+                ));
+            };
+            let Some(idx) = current else {
+                return Err(Error::parse(file, at("before any section"), "a `[section]` first", l));
+            };
+            ini.sections[idx].entries.push(Entry {
+                key: k.trim().to_owned(),
+                value: v.trim().to_owned(),
+                line,
+            });
+        }
+        Ok(ini)
+    }
+
+    pub fn section(&self, name: &str) -> Option<&Section> {
+        self.by_name
+            .get(&name.to_ascii_uppercase())
+            .map(|&i| &self.sections[i])
+    }
+}
