@@ -39,7 +39,11 @@ pub enum Error {
         found: String,
     },
     #[error("{file}: XML not well-formed at line {line}: {message}")]
-    Xml { file: String, line: u32, message: String },
+    Xml {
+        file: String,
+        line: u32,
+        message: String,
+    },
     #[error("{file}: device {requested} requested, the file describes {count} (0-based)")]
     NoSuchDevice {
         file: String,

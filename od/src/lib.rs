@@ -18,6 +18,7 @@
 //! # Ok::<(), sead_od::Error>(())
 //! ```
 
+pub mod dump;
 pub mod eds;
 pub mod error;
 pub mod esi;

@@ -40,10 +40,20 @@ pub fn encode_latin1(s: &str) -> Option<Vec<u8>> {
 /// Whether an XML declaration (the first line) names a Latin-1 family encoding.
 pub fn xml_declares_latin1(bytes: &[u8]) -> bool {
     let head: String = latin1(&bytes[..bytes.len().min(200)]).to_ascii_lowercase();
-    let Some(decl) = head.strip_prefix("<?xml").and_then(|h| h.split("?>").next()) else {
+    let Some(decl) = head
+        .strip_prefix("<?xml")
+        .and_then(|h| h.split("?>").next())
+    else {
         return false;
     };
-    ["iso-8859-1", "iso8859-1", "latin1", "latin-1", "windows-1252", "cp1252"]
-        .iter()
-        .any(|e| decl.contains(e))
+    [
+        "iso-8859-1",
+        "iso8859-1",
+        "latin1",
+        "latin-1",
+        "windows-1252",
+        "cp1252",
+    ]
+    .iter()
+    .any(|e| decl.contains(e))
 }

@@ -54,7 +54,12 @@ impl Ini {
             };
             if let Some(rest) = l.strip_prefix('[') {
                 let Some(name) = rest.strip_suffix(']') else {
-                    return Err(Error::parse(file, at("section header"), "`]` closing the section name", l));
+                    return Err(Error::parse(
+                        file,
+                        at("section header"),
+                        "`]` closing the section name",
+                        l,
+                    ));
                 };
                 let name = name.trim().to_owned();
                 let key = name.to_ascii_uppercase();
@@ -82,7 +87,12 @@ impl Ini {
                 ));
             };
             let Some(idx) = current else {
-                return Err(Error::parse(file, at("before any section"), "a `[section]` first", l));
+                return Err(Error::parse(
+                    file,
+                    at("before any section"),
+                    "a `[section]` first",
+                    l,
+                ));
             };
             ini.sections[idx].entries.push(Entry {
                 key: k.trim().to_owned(),

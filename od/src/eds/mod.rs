@@ -84,8 +84,14 @@ impl Ctx<'_> {
     }
 
     fn required<'s>(&self, sec: &'s Section, key: &str) -> Result<&'s Entry> {
-        sec.get(key)
-            .ok_or_else(|| Error::parse(self.file, self.at(sec, None), format!("a `{key}=` entry"), "none"))
+        sec.get(key).ok_or_else(|| {
+            Error::parse(
+                self.file,
+                self.at(sec, None),
+                format!("a `{key}=` entry"),
+                "none",
+            )
+        })
     }
 
     fn uint(&self, sec: &Section, key: &str) -> Result<Option<u64>> {
@@ -93,7 +99,12 @@ impl Ctx<'_> {
             None => Ok(None),
             Some(e) if e.value.is_empty() => Ok(None),
             Some(e) => parse_uint(&e.value).map(Some).ok_or_else(|| {
-                Error::parse(self.file, self.at(sec, Some(e)), "an unsigned integer", e.value.as_str())
+                Error::parse(
+                    self.file,
+                    self.at(sec, Some(e)),
+                    "an unsigned integer",
+                    e.value.as_str(),
+                )
             }),
         }
     }
@@ -120,29 +131,41 @@ impl Ctx<'_> {
                 "" => Ok(None),
                 "0" | "false" => Ok(Some(false)),
                 "1" | "true" => Ok(Some(true)),
-                _ => Err(Error::parse(self.file, self.at(sec, Some(e)), "0 or 1", e.value.as_str())),
+                _ => Err(Error::parse(
+                    self.file,
+                    self.at(sec, Some(e)),
+                    "0 or 1",
+                    e.value.as_str(),
+                )),
             },
         }
     }
 
     fn text(sec: &Section, key: &str) -> Option<String> {
-        sec.get(key).map(|e| e.value.clone()).filter(|v| !v.is_empty())
+        sec.get(key)
+            .map(|e| e.value.clone())
+            .filter(|v| !v.is_empty())
     }
 
     fn value(&self, sec: &Section, key: &str, dt: DataType) -> Result<Option<Value>> {
         match sec.get(key) {
             None => Ok(None),
             Some(e) if e.value.is_empty() => Ok(None),
-            Some(e) => parse_eds_value(&e.value, dt)
-                .map(Some)
-                .map_err(|exp| Error::parse(self.file, self.at(sec, Some(e)), exp, e.value.as_str())),
+            Some(e) => parse_eds_value(&e.value, dt).map(Some).map_err(|exp| {
+                Error::parse(self.file, self.at(sec, Some(e)), exp, e.value.as_str())
+            }),
         }
     }
 
     fn access(&self, sec: &Section) -> Result<Access> {
         let e = self.required(sec, "AccessType")?;
         Access::parse(&e.value).ok_or_else(|| {
-            Error::parse(self.file, self.at(sec, Some(e)), "ro, wo, rw, rwr, rww or const", e.value.as_str())
+            Error::parse(
+                self.file,
+                self.at(sec, Some(e)),
+                "ro, wo, rw, rwr, rww or const",
+                e.value.as_str(),
+            )
         })
     }
 
@@ -151,7 +174,12 @@ impl Ctx<'_> {
         let code = parse_uint(&e.value)
             .and_then(|c| u16::try_from(c).ok())
             .ok_or_else(|| {
-                Error::parse(self.file, self.at(sec, Some(e)), "a data type code such as 0x0007", e.value.as_str())
+                Error::parse(
+                    self.file,
+                    self.at(sec, Some(e)),
+                    "a data type code such as 0x0007",
+                    e.value.as_str(),
+                )
             })?;
         Ok(DataType::from_code(code))
     }
@@ -164,7 +192,10 @@ impl Ctx<'_> {
         s.parameter = self.value(sec, "ParameterValue", dt)?;
         s.low_limit = self.value(sec, "LowLimit", dt)?;
         s.high_limit = self.value(sec, "HighLimit", dt)?;
-        s.pdo_mapping = self.flag(sec, "PDOMapping")?.unwrap_or(false).then_some(PdoMapping::Allowed);
+        s.pdo_mapping = self
+            .flag(sec, "PDOMapping")?
+            .unwrap_or(false)
+            .then_some(PdoMapping::Allowed);
         s.obj_flags = self.num(sec, "ObjFlags")?.unwrap_or(0);
         Ok(s)
     }
@@ -195,14 +226,23 @@ pub fn parse(text: &str, file: &str) -> Result<ObjectDictionary> {
     }
     // Every object the lists name must have its section.
     for list in ["MandatoryObjects", "OptionalObjects", "ManufacturerObjects"] {
-        let Some(sec) = ini.section(list) else { continue };
+        let Some(sec) = ini.section(list) else {
+            continue;
+        };
         for e in &sec.entries {
             if e.key.eq_ignore_ascii_case("SupportedObjects") {
                 continue;
             }
             let idx = parse_uint(&e.value)
                 .and_then(|v| u16::try_from(v).ok())
-                .ok_or_else(|| Error::parse(file, cx.at(sec, Some(e)), "an object index such as 0x1000", e.value.as_str()))?;
+                .ok_or_else(|| {
+                    Error::parse(
+                        file,
+                        cx.at(sec, Some(e)),
+                        "an object index such as 0x1000",
+                        e.value.as_str(),
+                    )
+                })?;
             if !objects_sec.contains_key(&idx) {
                 return Err(Error::parse(
                     file,
@@ -215,7 +255,14 @@ pub fn parse(text: &str, file: &str) -> Result<ObjectDictionary> {
     }
     let mut od = ObjectDictionary::default();
     for (&index, sec) in &objects_sec {
-        let obj = read_object(&cx, index, sec, subs.get(&index), compact_names.get(&index), compact_values.get(&index))?;
+        let obj = read_object(
+            &cx,
+            index,
+            sec,
+            subs.get(&index),
+            compact_names.get(&index),
+            compact_values.get(&index),
+        )?;
         od.objects.insert(index, obj);
     }
     read_header(&cx, &ini, &mut od)?;
@@ -261,7 +308,10 @@ fn read_object(
         s0.default = Some(Value::Unsigned(u64::from(compact)));
         obj.subs.insert(0, s0);
         let common_default = cx.value(sec, "DefaultValue", dt)?;
-        let mapping = cx.flag(sec, "PDOMapping")?.unwrap_or(false).then_some(PdoMapping::Allowed);
+        let mapping = cx
+            .flag(sec, "PDOMapping")?
+            .unwrap_or(false)
+            .then_some(PdoMapping::Allowed);
         for k in 1..=compact {
             let key = k.to_string();
             let sub_name = names

@@ -7,7 +7,8 @@ use roxmltree::Node;
 use super::{Cx, child, children, name_of, text};
 use crate::error::Result;
 use crate::model::{
-    Access, DataType, Object, ObjectKind, PdoMapping, SubObject, Value, parse_esi_data, parse_esi_value,
+    Access, DataType, Object, ObjectKind, PdoMapping, SubObject, Value, parse_esi_data,
+    parse_esi_value,
 };
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -42,12 +43,17 @@ struct Slot {
 }
 
 fn flags(cx: &Cx<'_, '_>, n: Option<Node<'_, '_>>) -> Result<Flags> {
-    let Some(n) = n else { return Ok(Flags::default()) };
+    let Some(n) = n else {
+        return Ok(Flags::default());
+    };
     let access = match child(n, "Access") {
         None => None,
         Some(a) => {
             let t = text(a);
-            Some(Access::parse(&t).ok_or_else(|| cx.err(a, "ro, rw, wo (or rwr, rww, const)", t.as_str()))?)
+            Some(
+                Access::parse(&t)
+                    .ok_or_else(|| cx.err(a, "ro, rw, wo (or rwr, rww, const)", t.as_str()))?,
+            )
         }
     };
     let pdo = match child(n, "PdoMapping") {
@@ -115,7 +121,10 @@ fn basic(types: &HashMap<String, DtDef>, name: &str) -> DataType {
     DataType::Other(0)
 }
 
-pub(super) fn read_dictionary(cx: &Cx<'_, '_>, dict: Node<'_, '_>) -> Result<BTreeMap<u16, Object>> {
+pub(super) fn read_dictionary(
+    cx: &Cx<'_, '_>,
+    dict: Node<'_, '_>,
+) -> Result<BTreeMap<u16, Object>> {
     let types = match child(dict, "DataTypes") {
         Some(d) => read_types(cx, d)?,
         None => HashMap::new(),
@@ -130,9 +139,18 @@ pub(super) fn read_dictionary(cx: &Cx<'_, '_>, dict: Node<'_, '_>) -> Result<BTr
     Ok(out)
 }
 
-fn array_slots(types: &HashMap<String, DtDef>, name: &str, start: Option<u8>, def: &DtDef, flags: Flags) -> Vec<Slot> {
+fn array_slots(
+    types: &HashMap<String, DtDef>,
+    name: &str,
+    start: Option<u8>,
+    def: &DtDef,
+    flags: Flags,
+) -> Vec<Slot> {
     let (lb, n) = def.array.unwrap_or((1, 0));
-    let dt = def.base.as_deref().map_or(DataType::Other(0), |b| basic(types, b));
+    let dt = def
+        .base
+        .as_deref()
+        .map_or(DataType::Other(0), |b| basic(types, b));
     let bits = dt.bit_size().or_else(|| def.bits.map(|b| b / n.max(1)));
     let first = start.map_or(lb, u32::from);
     (0..n)
@@ -257,14 +275,18 @@ fn apply_values(cx: &Cx<'_, '_>, info: Node<'_, '_>, s: &mut SubObject) -> Resul
             if t.is_empty() {
                 return Ok(None);
             }
-            return parse_esi_value(&t, dt).map(Some).map_err(|e| cx.err(n, e, t.as_str()));
+            return parse_esi_value(&t, dt)
+                .map(Some)
+                .map_err(|e| cx.err(n, e, t.as_str()));
         }
         if let Some(n) = child(info, data) {
             let t = text(n);
             if t.is_empty() {
                 return Ok(None);
             }
-            return parse_esi_data(&t, dt).map(Some).map_err(|e| cx.err(n, e, t.as_str()));
+            return parse_esi_data(&t, dt)
+                .map(Some)
+                .map_err(|e| cx.err(n, e, t.as_str()));
         }
         Ok(None)
     };

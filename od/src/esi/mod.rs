@@ -9,8 +9,8 @@ use roxmltree::{Document, Node};
 
 use crate::error::{Error, Location, Result};
 use crate::model::{
-    CoeFlags, DcOpMode, DcTime, EsiDevice, Identity, InitCmd, Mailbox, ObjectDictionary, PdoDirection,
-    PdoMap, SyncManager, layout,
+    CoeFlags, DcOpMode, DcTime, EsiDevice, Identity, InitCmd, Mailbox, ObjectDictionary,
+    PdoDirection, PdoMap, SyncManager, layout,
 };
 
 /// The devices of one ESI file, in file order.
@@ -32,7 +32,8 @@ impl EsiFile {
     /// The device with this product code and revision.
     pub fn find(&self, product_code: u32, revision: u32) -> Option<&EsiDevice> {
         self.devices.iter().find(|d| {
-            d.od.identity.product_code == Some(product_code) && d.od.identity.revision == Some(revision)
+            d.od.identity.product_code == Some(product_code)
+                && d.od.identity.revision == Some(revision)
         })
     }
 }
@@ -65,7 +66,11 @@ pub fn parse(text: &str, file: &str) -> Result<EsiFile> {
     let cx = Cx { file, doc: &doc };
     let root = doc.root_element();
     if root.tag_name().name() != "EtherCATInfo" {
-        return Err(cx.err(root, "an <EtherCATInfo> root element", root.tag_name().name()));
+        return Err(cx.err(
+            root,
+            "an <EtherCATInfo> root element",
+            root.tag_name().name(),
+        ));
     }
     let vendor = child(root, "Vendor");
     let vendor_id = match vendor.and_then(|v| child(v, "Id")) {
@@ -86,10 +91,14 @@ pub fn parse(text: &str, file: &str) -> Result<EsiFile> {
 }
 
 pub(crate) fn child<'a, 'i>(n: Node<'a, 'i>, name: &str) -> Option<Node<'a, 'i>> {
-    n.children().find(|c| c.is_element() && c.tag_name().name() == name)
+    n.children()
+        .find(|c| c.is_element() && c.tag_name().name() == name)
 }
 
-pub(crate) fn children<'a, 'i: 'a>(n: Node<'a, 'i>, name: &'a str) -> impl Iterator<Item = Node<'a, 'i>> + 'a {
+pub(crate) fn children<'a, 'i: 'a>(
+    n: Node<'a, 'i>,
+    name: &'a str,
+) -> impl Iterator<Item = Node<'a, 'i>> + 'a {
     n.children()
         .filter(move |c| c.is_element() && c.tag_name().name() == name)
 }
@@ -161,7 +170,12 @@ impl<'a, 'i> Cx<'a, 'i> {
         }
     }
 
-    pub fn err(&self, n: Node<'_, '_>, expected: impl Into<String>, found: impl Into<String>) -> Error {
+    pub fn err(
+        &self,
+        n: Node<'_, '_>,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Error {
         Error::parse(self.file, self.location(n), expected, found)
     }
 
@@ -174,7 +188,16 @@ impl<'a, 'i> Cx<'a, 'i> {
         let t = text(n);
         esi_int(&t)
             .and_then(|v| T::try_from(v).ok())
-            .ok_or_else(|| self.err(n, format!("a number (#x hex or decimal) of {} bits", std::mem::size_of::<T>() * 8), t))
+            .ok_or_else(|| {
+                self.err(
+                    n,
+                    format!(
+                        "a number (#x hex or decimal) of {} bits",
+                        std::mem::size_of::<T>() * 8
+                    ),
+                    t,
+                )
+            })
     }
 
     pub fn opt_num<T: TryFrom<i128>>(&self, n: Node<'_, '_>, name: &str) -> Result<Option<T>> {
@@ -219,7 +242,8 @@ impl<'a, 'i> Cx<'a, 'i> {
         };
         let mut profile_no = None;
         if let Some(p) = profile {
-            let no = child(p, "ProfileNo").or_else(|| child(p, "ChannelInfo").and_then(|c| child(c, "ProfileNo")));
+            let no = child(p, "ProfileNo")
+                .or_else(|| child(p, "ChannelInfo").and_then(|c| child(c, "ProfileNo")));
             profile_no = no.map(|n| self.num(n)).transpose()?;
             if let Some(dict) = child(p, "Dictionary") {
                 od.objects = dict::read_dictionary(self, dict)?;
@@ -314,7 +338,8 @@ impl<'a, 'i> Cx<'a, 'i> {
     fn init_cmd(&self, c: Node<'_, '_>) -> Result<InitCmd> {
         let data_node = self.required(c, "Data")?;
         let data_text = text(data_node);
-        let data = hex_bytes(&data_text).ok_or_else(|| self.err(data_node, "hex bytes", data_text.as_str()))?;
+        let data = hex_bytes(&data_text)
+            .ok_or_else(|| self.err(data_node, "hex bytes", data_text.as_str()))?;
         Ok(InitCmd {
             transitions: children(c, "Transition").map(text).collect(),
             index: self.num(self.required(c, "Index")?)?,

@@ -162,8 +162,8 @@ impl EsiDevice {
             PdoDirection::Rx => 0x1C12,
             PdoDirection::Tx => 0x1C13,
         };
-        let by_dict: Option<Vec<u16>> = self.od.object(assign_obj).map(|_| {
-            let n = self.od.uint(assign_obj, 0, ValueSel::Default).unwrap_or(0);
+        // Without a sub-0 default (Elmo's ESI) the dictionary says nothing about the assignment.
+        let by_dict: Option<Vec<u16>> = self.od.uint(assign_obj, 0, ValueSel::Default).map(|n| {
             (1..=n.min(255))
                 .filter_map(|k| self.od.uint(assign_obj, k as u8, ValueSel::Default))
                 .filter_map(|v| u16::try_from(v).ok())
@@ -172,7 +172,9 @@ impl EsiDevice {
         });
         let can_assign = self.mailbox.coe.is_none_or(|c| c.pdo_assign);
         let (pdos, source, other) = match by_dict {
-            Some(d) if !can_assign && !d.is_empty() => (d, AssignmentSource::Dictionary, Some(by_sm)),
+            Some(d) if !can_assign && !d.is_empty() => {
+                (d, AssignmentSource::Dictionary, Some(by_sm))
+            }
             d => (by_sm, AssignmentSource::SmAttribute, d),
         };
         let disagreeing = other.filter(|o| *o != pdos).map(|o| {

@@ -11,13 +11,14 @@ use std::collections::BTreeMap;
 
 pub use datatype::{DataType, ValueKind};
 pub use ethercat::{
-    Assignment, AssignmentSource, CoeFlags, DcOpMode, DcTime, EsiDevice, InitCmd, Mailbox, SyncManager,
+    Assignment, AssignmentSource, CoeFlags, DcOpMode, DcTime, EsiDevice, InitCmd, Mailbox,
+    SyncManager,
 };
 pub use modes::{Mode, SupportedModes};
 pub use pdo::{PdoComm, PdoDirection, PdoEntry, PdoMap, layout};
 pub use value::{
-    Value, decode_le, encode_le, format_eds_value, parse_eds_value, parse_esi_data, parse_esi_value,
-    parse_uint,
+    Value, decode_le, encode_le, format_eds_value, parse_eds_value, parse_esi_data,
+    parse_esi_value, parse_uint,
 };
 
 /// CiA 306 access types; ESI's ro/rw/wo map onto the first three.

@@ -59,7 +59,10 @@ impl SupportedModes {
     }
 
     pub fn modes(self) -> Vec<Mode> {
-        Mode::ALL.into_iter().filter(|m| self.contains(*m)).collect()
+        Mode::ALL
+            .into_iter()
+            .filter(|m| self.contains(*m))
+            .collect()
     }
 
     /// Bits 16..31: manufacturer-specific modes.

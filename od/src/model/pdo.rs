@@ -79,7 +79,9 @@ impl PdoMap {
 
     /// The first entry mapping `index:sub`.
     pub fn entry(&self, index: u16, sub: u8) -> Option<&PdoEntry> {
-        self.entries.iter().find(|e| e.index == index && e.sub == sub)
+        self.entries
+            .iter()
+            .find(|e| e.index == index && e.sub == sub)
     }
 
     /// The mapped objects without padding, as (index, sub).
@@ -137,7 +139,9 @@ impl ObjectDictionary {
                     None => obj
                         .subs
                         .iter()
-                        .filter(|(k, s)| **k > 0 && s.value(sel).and_then(|v| v.as_u64()).unwrap_or(0) != 0)
+                        .filter(|(k, s)| {
+                            **k > 0 && s.value(sel).and_then(|v| v.as_u64()).unwrap_or(0) != 0
+                        })
                         .count() as u64,
                 };
                 let mut items = Vec::new();
@@ -158,23 +162,33 @@ impl ObjectDictionary {
                         (raw >> 16) as u16,
                         (raw >> 8) as u8,
                         (raw & 0xFF) as u16,
-                        self.sub((raw >> 16) as u16, (raw >> 8) as u8).map(|s| s.name.clone()),
+                        self.sub((raw >> 16) as u16, (raw >> 8) as u8)
+                            .map(|s| s.name.clone()),
                     ));
                 }
                 let comm = self.object(comm_base + n).map(|_| PdoComm {
-                    cob_id: self.value(comm_base + n, 1, sel).map(|v| match (v, self.node_id()) {
-                        (Value::NodeIdPlus(_), Some(id)) => v.resolve(id),
-                        _ => v.clone(),
-                    }),
-                    transmission_type: self.uint(comm_base + n, 2, sel).and_then(|v| u8::try_from(v).ok()),
-                    inhibit_time: self.uint(comm_base + n, 3, sel).and_then(|v| u16::try_from(v).ok()),
-                    event_timer: self.uint(comm_base + n, 5, sel).and_then(|v| u16::try_from(v).ok()),
+                    cob_id: self
+                        .value(comm_base + n, 1, sel)
+                        .map(|v| match (v, self.node_id()) {
+                            (Value::NodeIdPlus(_), Some(id)) => v.resolve(id),
+                            _ => v.clone(),
+                        }),
+                    transmission_type: self
+                        .uint(comm_base + n, 2, sel)
+                        .and_then(|v| u8::try_from(v).ok()),
+                    inhibit_time: self
+                        .uint(comm_base + n, 3, sel)
+                        .and_then(|v| u16::try_from(v).ok()),
+                    event_timer: self
+                        .uint(comm_base + n, 5, sel)
+                        .and_then(|v| u16::try_from(v).ok()),
                 });
                 out.push(PdoMap {
                     direction: dir,
                     index,
                     name: obj.name.clone(),
-                    fixed: count_sub.is_some_and(|s| matches!(s.access, Access::Ro | Access::Const)),
+                    fixed: count_sub
+                        .is_some_and(|s| matches!(s.access, Access::Ro | Access::Const)),
                     mandatory: false,
                     sm: None,
                     exclude: Vec::new(),

@@ -55,8 +55,12 @@ impl Value {
 /// What a literal of this kind must look like, for error messages.
 pub fn expected_literal(dt: DataType) -> String {
     match dt.kind() {
-        ValueKind::Unsigned(b) => format!("an unsigned {b}-bit integer (decimal, 0x hex, 0 octal) or $NODEID+n"),
-        ValueKind::Signed(b) => format!("a signed {b}-bit integer (decimal, or 0x hex two's complement)"),
+        ValueKind::Unsigned(b) => {
+            format!("an unsigned {b}-bit integer (decimal, 0x hex, 0 octal) or $NODEID+n")
+        }
+        ValueKind::Signed(b) => {
+            format!("a signed {b}-bit integer (decimal, or 0x hex two's complement)")
+        }
         ValueKind::Real32 | ValueKind::Real64 => "a real number".to_owned(),
         ValueKind::Text => "text".to_owned(),
         ValueKind::Bytes => "hex bytes".to_owned(),
@@ -208,8 +212,10 @@ fn parse_typed(s: &str, dt: DataType) -> Option<Value> {
 
 /// Reads an ESI `DefaultData`: the value's bytes, little-endian, as hex digits.
 pub fn parse_esi_data(s: &str, dt: DataType) -> Result<Value, String> {
-    let bytes = parse_hex_bytes(s.trim()).ok_or_else(|| "an even number of hex digits".to_owned())?;
-    decode_le(&bytes, dt).ok_or_else(|| format!("{} in little-endian hex bytes", expected_literal(dt)))
+    let bytes =
+        parse_hex_bytes(s.trim()).ok_or_else(|| "an even number of hex digits".to_owned())?;
+    decode_le(&bytes, dt)
+        .ok_or_else(|| format!("{} in little-endian hex bytes", expected_literal(dt)))
 }
 
 /// A value from its little-endian bytes (ESI DefaultData, InitCmd Data).
