@@ -13,12 +13,10 @@ pub fn decode(bytes: &[u8], latin1_declared: bool) -> String {
     if let Some(rest) = bytes.strip_prefix(&[0xFE, 0xFF]) {
         return utf16(rest, u16::from_be_bytes);
     }
-    if !latin1_declared {
-        if let Ok(s) = std::str::from_utf8(bytes) {
-            return s.to_owned();
-        }
+    match std::str::from_utf8(bytes) {
+        Ok(s) if !latin1_declared => s.to_owned(),
+        _ => latin1(bytes),
     }
-    latin1(bytes)
 }
 
 pub fn latin1(bytes: &[u8]) -> String {

@@ -250,10 +250,8 @@ fn read_object(cx: &Cx<'_, '_>, types: &HashMap<String, DtDef>, o: Node<'_, '_>)
             let values = if kind == ObjectKind::Var {
                 Some(*inf)
             } else {
-                if slot.from_array {
-                    if let Some(n) = name_of(*inf).filter(|n| !n.is_empty()) {
-                        s.name = n;
-                    }
+                if let Some(n) = name_of(*inf).filter(|n| slot.from_array && !n.is_empty()) {
+                    s.name = n;
                 }
                 child(*inf, "Info")
             };

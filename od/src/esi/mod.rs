@@ -10,7 +10,7 @@ use roxmltree::{Document, Node};
 use crate::error::{Error, Location, Result};
 use crate::model::{
     CoeFlags, DcOpMode, DcTime, EsiDevice, Identity, InitCmd, Mailbox, ObjectDictionary,
-    PdoDirection, PdoMap, SyncManager, layout,
+    PdoDirection, PdoMap, SyncManager, layout, parse_hex_bytes,
 };
 
 /// The devices of one ESI file, in file order.
@@ -338,7 +338,7 @@ impl<'a, 'i> Cx<'a, 'i> {
     fn init_cmd(&self, c: Node<'_, '_>) -> Result<InitCmd> {
         let data_node = self.required(c, "Data")?;
         let data_text = text(data_node);
-        let data = hex_bytes(&data_text)
+        let data = parse_hex_bytes(&data_text)
             .ok_or_else(|| self.err(data_node, "hex bytes", data_text.as_str()))?;
         Ok(InitCmd {
             transitions: children(c, "Transition").map(text).collect(),
@@ -370,14 +370,4 @@ impl<'a, 'i> Cx<'a, 'i> {
             shift_time_sync1: time("ShiftTimeSync1")?,
         })
     }
-}
-
-fn hex_bytes(s: &str) -> Option<Vec<u8>> {
-    let d: Vec<u8> = s.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
-    if d.len() % 2 != 0 {
-        return None;
-    }
-    d.chunks(2)
-        .map(|p| u8::from_str_radix(std::str::from_utf8(p).ok()?, 16).ok())
-        .collect()
 }

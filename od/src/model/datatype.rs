@@ -136,10 +136,12 @@ impl DataType {
         if n.starts_with("UNICODE_STRING") {
             return Some(DataType::UnicodeString);
         }
-        if let Some(bits) = n.strip_prefix("BIT").and_then(|b| b.parse::<u8>().ok()) {
-            if (1..=8).contains(&bits) {
-                return Some(DataType::Bits(bits));
-            }
+        if let Some(bits) = n
+            .strip_prefix("BIT")
+            .and_then(|b| b.parse::<u8>().ok())
+            .filter(|b| (1..=8).contains(b))
+        {
+            return Some(DataType::Bits(bits));
         }
         None
     }

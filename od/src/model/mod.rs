@@ -18,7 +18,7 @@ pub use modes::{Mode, SupportedModes};
 pub use pdo::{PdoComm, PdoDirection, PdoEntry, PdoMap, layout};
 pub use value::{
     Value, decode_le, encode_le, format_eds_value, parse_eds_value, parse_esi_data,
-    parse_esi_value, parse_uint,
+    parse_esi_value, parse_hex_bytes, parse_uint,
 };
 
 /// CiA 306 access types; ESI's ro/rw/wo map onto the first three.

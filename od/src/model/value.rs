@@ -79,10 +79,12 @@ pub fn parse_uint(s: &str) -> Option<u64> {
     {
         return u64::from_str_radix(h, 16).ok();
     }
-    if s.len() > 1 && s.starts_with('0') && s.bytes().all(|b| b.is_ascii_digit()) {
-        if let Ok(v) = u64::from_str_radix(&s[1..], 8) {
-            return Some(v);
-        }
+    let octal = s.len() > 1 && s.starts_with('0') && s.bytes().all(|b| b.is_ascii_digit());
+    if let Some(v) = octal
+        .then(|| u64::from_str_radix(&s[1..], 8).ok())
+        .flatten()
+    {
+        return Some(v);
     }
     s.parse::<u64>().ok()
 }
@@ -133,9 +135,10 @@ fn parse_signed(s: &str, bits: u32) -> Option<i64> {
     (min..=max).contains(&v).then_some(v)
 }
 
-fn parse_hex_bytes(s: &str) -> Option<Vec<u8>> {
+/// Hex digit pairs (whitespace between them allowed) as bytes.
+pub fn parse_hex_bytes(s: &str) -> Option<Vec<u8>> {
     let digits: Vec<u8> = s.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
-    if digits.len() % 2 != 0 {
+    if !digits.len().is_multiple_of(2) {
         return None;
     }
     digits
