@@ -45,17 +45,16 @@ fn modes_and_torque(out: &mut String, od: &ObjectDictionary, sel: ValueSel) {
         Some(n) => {
             let _ = writeln!(
                 out,
-                "torque: {n:.9} Nm per unit of 0x6071/0x6077 ({:?})",
+                "torque: {n:.9} Nm per unit of 0x6071/0x6077 ({})",
                 t.source
             );
         }
         None => {
-            let _ = writeln!(
-                out,
-                "torque: scale not given ({:?}): the axis config must state it",
-                t.source
-            );
+            let _ = writeln!(out, "torque: {}", t.source);
         }
+    }
+    if let Some(i) = t.rated_current_ma {
+        let _ = writeln!(out, "  0x6075 rated current: {i} mA");
     }
 }
 
@@ -164,10 +163,11 @@ pub fn render_esi(d: &EsiDevice) -> String {
     if let Some(t) = d.min_cycle_time_ns() {
         let _ = writeln!(out, "0x1C32:05 minimum cycle time: {t} ns");
     }
-    for c in &d.init_cmds {
+    // The plan's own writes (mode and interpolation period) override a vendor's InitCmds.
+    for (c, fate) in d.init_cmd_plan(&[(0x6060, 0), (0x60C2, 1), (0x60C2, 2)]) {
         let _ = writeln!(
             out,
-            "InitCmd {:?} 0x{:04X}:{:02X} := {:?} ({}) [shown, not replayed]",
+            "InitCmd {:?} 0x{:04X}:{:02X} := {:?} ({}): {fate:?}",
             c.transitions,
             c.index,
             c.sub,

@@ -31,6 +31,10 @@ pub enum TorqueScaleSource {
     /// No rated torque in the description: 0x6071/0x6077 are relative to a rating the file does not
     /// give (e.g. rated current on drives without 0x6076). The caller must state the scale.
     NotGiven(NotGivenReason),
+    /// Stated by the caller (axis config), not read from the description.
+    Stated,
+    /// Rated current × a torque constant stated by the caller.
+    StatedTorqueConstant { nm_per_a: f64 },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,12 +52,85 @@ pub struct TorqueScale {
     pub source: TorqueScaleSource,
     /// Motor rated torque in Nm, where known.
     pub rated_torque_nm: Option<f64>,
+    /// CiA 402 motor rated current 0x6075 in mA, where the description gives a non-zero value: with a
+    /// torque constant the caller knows, [`TorqueScale::from_torque_constant`] turns it into a scale.
+    pub rated_current_ma: Option<u64>,
 }
 
 impl TorqueScale {
     /// Nm per unit of 0x6071/0x6077: per mille of the rated torque (CiA 402).
     pub fn nm_per_unit(&self) -> Option<f64> {
         self.rated_torque_nm.map(|t| t / 1000.0)
+    }
+
+    /// A scale the axis config states (for devices whose description gives none).
+    pub fn stated(rated_torque_nm: f64) -> TorqueScale {
+        TorqueScale {
+            source: TorqueScaleSource::Stated,
+            rated_torque_nm: Some(rated_torque_nm),
+            rated_current_ma: None,
+        }
+    }
+
+    /// Rated current (mA) × a torque constant the caller states (Nm/A): for drives whose torque values
+    /// are relative to the rated current.
+    pub fn from_torque_constant(rated_current_ma: u64, nm_per_a: f64) -> TorqueScale {
+        TorqueScale {
+            source: TorqueScaleSource::StatedTorqueConstant { nm_per_a },
+            rated_torque_nm: Some(rated_current_ma as f64 * 1e-3 * nm_per_a),
+            rated_current_ma: Some(rated_current_ma),
+        }
+    }
+}
+
+impl std::fmt::Display for TorqueScaleSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TorqueScaleSource::RatedTorqueCia402 { value } => {
+                write!(f, "0x6076 = {value} mNm (CiA 402 unit)")
+            }
+            TorqueScaleSource::RatedTorqueWithUnit { value, unit_code } => {
+                write!(
+                    f,
+                    "0x6076 = {value} in unit code 0x{unit_code:08X} (newton metre with prefix)"
+                )
+            }
+            TorqueScaleSource::RatedTorqueMaxonMicroNm {
+                value,
+                motor_data_agrees,
+            } => write!(
+                f,
+                "0x6076 = {value} µNm (vendor rule maxon EPOS4; 0x3001:01 × 0x3001:05 {})",
+                match motor_data_agrees {
+                    Some(true) => "agrees",
+                    Some(false) => "DISAGREES",
+                    None => "not given",
+                }
+            ),
+            TorqueScaleSource::MaxonMotorData {
+                nominal_current_ma,
+                torque_constant_unm_per_a,
+            } => write!(
+                f,
+                "0x3001:01 = {nominal_current_ma} mA × 0x3001:05 = {torque_constant_unm_per_a} µNm/A (vendor rule maxon EPOS4)"
+            ),
+            TorqueScaleSource::NotGiven(r) => write!(
+                f,
+                "not given ({}): the axis config must state it",
+                match r {
+                    NotGivenReason::Absent => "no 0x6076",
+                    NotGivenReason::NoValue => "0x6076 has no value",
+                    NotGivenReason::Zero => "0x6076 is 0",
+                }
+            ),
+            TorqueScaleSource::Stated => write!(f, "stated by the axis config"),
+            TorqueScaleSource::StatedTorqueConstant { nm_per_a } => {
+                write!(
+                    f,
+                    "rated current × torque constant {nm_per_a} Nm/A stated by the axis config"
+                )
+            }
+        }
     }
 }
 
@@ -65,6 +142,12 @@ fn maxon_motor_data(od: &ObjectDictionary, sel: ValueSel) -> Option<(u64, u64)> 
 
 /// The torque scale of a device from its dictionary (defaults, or a DCF's commissioned values).
 pub fn torque_scale(od: &ObjectDictionary, sel: ValueSel) -> TorqueScale {
+    let mut t = scale_of(od, sel);
+    t.rated_current_ma = od.uint(0x6075, 0, sel).filter(|c| *c > 0);
+    t
+}
+
+fn scale_of(od: &ObjectDictionary, sel: ValueSel) -> TorqueScale {
     let maxon = od.identity.vendor_id == Some(MAXON);
     let Some(sub) = od.sub(0x6076, 0) else {
         return not_given(NotGivenReason::Absent);
@@ -74,13 +157,17 @@ pub fn torque_scale(od: &ObjectDictionary, sel: ValueSel) -> TorqueScale {
         let md = maxon_motor_data(od, sel);
         match (value, md) {
             (Some(v), _) if v > 0 => {
-                let agrees = md.map(|(i, k)| (i * k / 1000).abs_diff(v) <= 1);
+                let agrees = md.map(|(i, k)| {
+                    i.checked_mul(k)
+                        .is_some_and(|p| (p / 1000).abs_diff(v) <= 1)
+                });
                 return TorqueScale {
                     source: TorqueScaleSource::RatedTorqueMaxonMicroNm {
                         value: v,
                         motor_data_agrees: agrees,
                     },
                     rated_torque_nm: Some(v as f64 * 1e-6),
+                    rated_current_ma: None,
                 };
             }
             (_, Some((i, k))) => {
@@ -90,6 +177,7 @@ pub fn torque_scale(od: &ObjectDictionary, sel: ValueSel) -> TorqueScale {
                         torque_constant_unm_per_a: k,
                     },
                     rated_torque_nm: Some(i as f64 * 1e-3 * k as f64 * 1e-6),
+                    rated_current_ma: None,
                 };
             }
             _ => {}
@@ -108,11 +196,13 @@ pub fn torque_scale(od: &ObjectDictionary, sel: ValueSel) -> TorqueScale {
                         unit_code,
                     },
                     rated_torque_nm: Some(v as f64 * 10f64.powi(exp)),
+                    rated_current_ma: None,
                 }
             }
             None => TorqueScale {
                 source: TorqueScaleSource::RatedTorqueCia402 { value: v },
                 rated_torque_nm: Some(v as f64 * 1e-3),
+                rated_current_ma: None,
             },
         },
     }
@@ -122,6 +212,7 @@ fn not_given(r: NotGivenReason) -> TorqueScale {
     TorqueScale {
         source: TorqueScaleSource::NotGiven(r),
         rated_torque_nm: None,
+        rated_current_ma: None,
     }
 }
 
@@ -229,6 +320,23 @@ mod tests {
             }
         ));
         assert!((s.rated_torque_nm.unwrap_or(0.0) - 0.512_871).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rated_current_is_carried_for_a_stated_torque_constant() {
+        let mut od = ObjectDictionary::default();
+        var(&mut od, 0x6075, 0, Some(4760), None);
+        let s = torque_scale(&od, ValueSel::Default);
+        assert_eq!(
+            (s.source.clone(), s.rated_current_ma),
+            (
+                TorqueScaleSource::NotGiven(NotGivenReason::Absent),
+                Some(4760)
+            )
+        );
+        let c = TorqueScale::from_torque_constant(4760, 0.107_746);
+        assert!((c.nm_per_unit().unwrap_or(0.0) - 0.000_512_871).abs() < 1e-9);
+        assert!(s.source.to_string().contains("must state"));
     }
 
     #[test]

@@ -4,8 +4,8 @@
 
 use sead_od::units::{TorqueScaleSource, torque_scale};
 use sead_od::{
-    Access, AssignmentSource, DataType, Error, Location, Mode, ObjectKind, PdoDirection, Value,
-    ValueSel, eds, esi, parse_eds_value,
+    Access, AssignmentSource, DataType, Error, InitCmdFate, Location, Mode, ObjectKind,
+    PdoDirection, Value, ValueSel, eds, esi, parse_eds_value,
 };
 
 /// A DCF in the shape of a commissioned maxon file: device defaults and one node's parameter values.
@@ -573,6 +573,25 @@ fn esi_dictionary_types_values_and_extras() {
         d.init_cmds[1].overridden_by(&[(0x60C2, 1)])
             && !d.init_cmds[1].overridden_by(&[(0x60C2, 2)])
     );
+    let plan: Vec<(u16, InitCmdFate)> = d
+        .init_cmd_plan(&[(0x6060, 0)])
+        .into_iter()
+        .map(|(c, f)| (c.index, f))
+        .collect();
+    assert_eq!(
+        plan,
+        [
+            (0x6060, InitCmdFate::Overridden),
+            (0x60C2, InitCmdFate::NotReplayed)
+        ]
+    );
+    let shown = sead_od::dump::render_esi(d);
+    assert!(
+        shown.contains("0x6060:00 := Some(8) (Op mode): Overridden"),
+        "{shown}"
+    );
+    assert!(shown.contains("@  24 bit  0x6071:00 16 bits"), "{shown}");
+    assert!(shown.contains("0.001000000 Nm per unit"), "{shown}");
     let dc: Vec<(&str, u16, Option<i64>)> = d
         .dc_op_modes
         .iter()

@@ -153,8 +153,8 @@ fn array_slots(
         .map_or(DataType::Other(0), |b| basic(types, b));
     let bits = dt.bit_size().or_else(|| def.bits.map(|b| b / n.max(1)));
     let first = start.map_or(lb, u32::from);
-    (0..n)
-        .filter_map(|i| u8::try_from(first + i).ok())
+    (0..n.min(256))
+        .filter_map(|i| first.checked_add(i).and_then(|s| u8::try_from(s).ok()))
         .map(|sub| Slot {
             sub,
             name: format!("{name} {sub}"),

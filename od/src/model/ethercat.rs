@@ -92,6 +92,15 @@ impl InitCmd {
     }
 }
 
+/// What the start-up does with a vendor's InitCmd.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InitCmdFate {
+    /// The caller writes the same object with its own value.
+    Overridden,
+    /// Shown in the plan, not written.
+    NotReplayed,
+}
+
 /// Where the default PDO assignment of a sync manager came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AssignmentSource {
@@ -137,6 +146,23 @@ impl EsiDevice {
             .iter()
             .chain(&self.tx_pdos)
             .find(|p| p.index == index)
+    }
+
+    /// The InitCmds with what becomes of each, given the SDO writes the caller makes itself: a command on
+    /// an object the caller writes is overridden (and shown as such), the rest are left to the caller to
+    /// adopt or not; none is replayed here.
+    pub fn init_cmd_plan(&self, own_writes: &[(u16, u8)]) -> Vec<(&InitCmd, InitCmdFate)> {
+        self.init_cmds
+            .iter()
+            .map(|c| {
+                let fate = if c.overridden_by(own_writes) {
+                    InitCmdFate::Overridden
+                } else {
+                    InitCmdFate::NotReplayed
+                };
+                (c, fate)
+            })
+            .collect()
     }
 
     /// 0x1C32:05 minimum cycle time in ns, where the ESI gives it.

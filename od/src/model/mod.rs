@@ -11,8 +11,8 @@ use std::collections::BTreeMap;
 
 pub use datatype::{DataType, ValueKind};
 pub use ethercat::{
-    Assignment, AssignmentSource, CoeFlags, DcOpMode, DcTime, EsiDevice, InitCmd, Mailbox,
-    SyncManager,
+    Assignment, AssignmentSource, CoeFlags, DcOpMode, DcTime, EsiDevice, InitCmd, InitCmdFate,
+    Mailbox, SyncManager,
 };
 pub use modes::{Mode, SupportedModes};
 pub use pdo::{PdoComm, PdoDirection, PdoEntry, PdoMap, layout};

@@ -107,7 +107,7 @@ pub fn layout(items: impl IntoIterator<Item = (u16, u8, u16, Option<String>)>) -
                 bit_offset: offset,
                 name,
             };
-            offset += u32::from(bit_len);
+            offset = offset.saturating_add(u32::from(bit_len));
             e
         })
         .collect()

@@ -232,6 +232,8 @@ pub fn decode_le(bytes: &[u8], dt: DataType) -> Option<Value> {
         })
     };
     match dt.kind() {
+        // A BOOL's byte is true when non-zero (ESI writes whole bytes for 1-bit types).
+        ValueKind::Unsigned(1) => Some(Value::Unsigned(u64::from(int()? != 0))),
         ValueKind::Unsigned(bits) => {
             let v = int()?;
             fits_unsigned(v, bits).then_some(Value::Unsigned(v))
