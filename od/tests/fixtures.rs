@@ -743,3 +743,143 @@ fn esi_errors_name_the_element_path_and_line() {
         Err(Error::Parse { .. })
     ));
 }
+
+/// What different EDS tools write: hex flags, `Sub` capitalised, decimal codes, upper-case access,
+/// `n+$NODEID`, gaps in the sub-indices, unknown keys, a complex type, an array with neither subs nor
+/// CompactSubObj, a list count that does not match its entries.
+const TOOL_QUIRKS: &str = "\
+[FileInfo]\n\
+FileName=quirks.eds\n\
+[Comments]\n\
+Lines=1\n\
+Line1=|--- do not panic ---|\n\
+[DeviceInfo]\n\
+VendorNumber=1\n\
+[MandatoryObjects]\n\
+SupportedObjects=1\n\
+1=0x1000\n\
+[ManufacturerObjects]\n\
+SupportedObjects=0\n\
+1=0x2020\n\
+[1000]\n\
+ParameterName=Device type\n\
+ObjectType=7\n\
+DataType=7\n\
+AccessType=RO\n\
+PDOMapping=0x0\n\
+[1400]\n\
+ParameterName=RPDO comm\n\
+ObjectType=9\n\
+[1400sub0]\n\
+ParameterName=Count\n\
+DataType=5\n\
+AccessType=ro\n\
+DefaultValue=2\n\
+[1400sub1]\n\
+ParameterName=COB-ID\n\
+DataType=7\n\
+AccessType=RW\n\
+DefaultValue=1280+$NODEID\n\
+[1400Sub3]\n\
+ParameterName=Inhibit\n\
+DataType=6\n\
+AccessType=rw\n\
+DefaultValue=0x64\n\
+Factor=0.1\n\
+Unit=100us\n\
+[2020]\n\
+ParameterName=Complex\n\
+ObjectType=0x7\n\
+DataType=0x40\n\
+AccessType=rw\n\
+DefaultValue=0x0\n\
+[3002]\n\
+ParameterName=Rate (Hz)\n\
+DataType=0x0008\n\
+AccessType=ro\n\
+DefaultValue=5.2\n\
+LowLimit=4.5\n\
+[3003]\n\
+ParameterName=Array without subs\n\
+ObjectType=0x8\n\
+DataType=0x0008\n\
+AccessType=rw\n\
+DefaultValue=\n\
+[3004]\n\
+CompactSubObj=2\n\
+ParameterName=Status\n\
+ObjectType=8\n\
+DataType=0x0006\n\
+AccessType=ro\n\
+DefaultValue=3\n\
+PDOMapping=1\n\
+[3004Name]\n\
+NrOfEntries=2\n\
+1=Status one\n\
+2=Status two\n\
+[3040]\n\
+ParameterName=Wide\n\
+DataType=0x15\n\
+AccessType=rw\n\
+LowLimit=0xFFFFFFFFFFFFFFF6\n\
+HighLimit=0x000000000000000A\n\
+[3063]\n\
+ParameterName=Domain\n\
+ObjectType=0x2\n\
+AccessType=rw\n\
+";
+
+#[test]
+fn eds_tool_quirks_are_read() {
+    let od = eds::parse(TOOL_QUIRKS, "quirks.eds").unwrap_or_else(|e| panic!("{e}"));
+    let d = ValueSel::Default;
+    assert_eq!(
+        od.sub(0x1000, 0).map(|s| (s.access, s.pdo_mappable())),
+        Some((Access::Ro, false))
+    );
+    assert_eq!(od.value(0x1400, 1, d), Some(&Value::NodeIdPlus(1280)));
+    assert_eq!(
+        od.object(0x1400)
+            .map(|o| o.subs.keys().copied().collect::<Vec<_>>()),
+        Some(vec![0, 1, 3])
+    );
+    let ps = od
+        .canopen_pdos(d, "quirks")
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        ps.is_empty(),
+        "a communication object without a mapping object is no PDO"
+    );
+    assert_eq!(od.value(0x1400, 3, d), Some(&Value::Unsigned(0x64)));
+    assert_eq!(
+        od.sub(0x2020, 0).map(|s| s.data_type),
+        Some(DataType::Other(0x40))
+    );
+    assert_eq!(od.value(0x2020, 0, d), Some(&Value::Text("0x0".to_owned())));
+    assert_eq!(od.value(0x3002, 0, d), Some(&Value::Real(5.2)));
+    assert!(
+        od.object(0x3003)
+            .is_some_and(|o| o.kind == ObjectKind::Array && o.subs.is_empty())
+    );
+    let st = od.object(0x3004).unwrap_or_else(|| panic!("0x3004"));
+    let names: Vec<&str> = st.subs.values().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["Number of entries", "Status one", "Status two"]);
+    assert_eq!(
+        od.value(0x3004, 2, d),
+        Some(&Value::Unsigned(3)),
+        "the object's DefaultValue for each entry"
+    );
+    assert!(
+        od.sub(0x3004, 1)
+            .is_some_and(|s| s.pdo_mappable() && s.access == Access::Ro)
+    );
+    let w = od.sub(0x3040, 0).unwrap_or_else(|| panic!("0x3040"));
+    assert_eq!(
+        (w.low_limit.clone(), w.high_limit.clone()),
+        (Some(Value::Signed(-10)), Some(Value::Signed(10)))
+    );
+    assert_eq!(
+        od.sub(0x3063, 0).map(|s| s.data_type),
+        Some(DataType::Domain)
+    );
+}

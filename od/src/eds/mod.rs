@@ -125,12 +125,17 @@ impl Ctx<'_> {
     }
 
     fn flag(&self, sec: &Section, key: &str) -> Result<Option<bool>> {
-        match sec.get(key) {
-            None => Ok(None),
-            Some(e) => match e.value.to_ascii_lowercase().as_str() {
-                "" => Ok(None),
-                "0" | "false" => Ok(Some(false)),
-                "1" | "true" => Ok(Some(true)),
+        let Some(e) = sec.get(key) else {
+            return Ok(None);
+        };
+        // Written as 0/1, 0x0/0x1 or true/false by different tools.
+        match e.value.to_ascii_lowercase().as_str() {
+            "" => Ok(None),
+            "false" => Ok(Some(false)),
+            "true" => Ok(Some(true)),
+            v => match parse_uint(v) {
+                Some(0) => Ok(Some(false)),
+                Some(1) => Ok(Some(true)),
                 _ => Err(Error::parse(
                     self.file,
                     self.at(sec, Some(e)),
