@@ -377,6 +377,11 @@ const ESI: &str = r##"<?xml version="1.0" encoding="ISO-8859-1"?>
                 <SubItem><Name>Elements</Name><Type>DT1C12ARR</Type><BitSize>32</BitSize><BitOffs>16</BitOffs><Flags><Access>rw</Access></Flags></SubItem>
               </DataType>
               <DataType><Name>DT1C12ARR</Name><BaseType>UINT</BaseType><BitSize>32</BitSize><ArrayInfo><LBound>1</LBound><Elements>2</Elements></ArrayInfo></DataType>
+              <DataType><Name>DT60C2</Name><BitSize>24</BitSize>
+                <SubItem><SubIdx>0</SubIdx><Name>Highest</Name><Type>USINT</Type><BitSize>8</BitSize><BitOffs>0</BitOffs></SubItem>
+                <SubItem><SubIdx>1</SubIdx><Name>Period</Name><Type>USINT</Type><BitSize>8</BitSize><BitOffs>8</BitOffs><Flags><Access>rw</Access></Flags></SubItem>
+                <SubItem><SubIdx>2</SubIdx><Name>Index</Name><Type>SINT</Type><BitSize>8</BitSize><BitOffs>16</BitOffs><Flags><Access>rw</Access></Flags></SubItem>
+              </DataType>
               <DataType><Name>DT1C32</Name><BitSize>80</BitSize>
                 <SubItem><SubIdx>0</SubIdx><Name>Count</Name><Type>USINT</Type><BitSize>8</BitSize><BitOffs>0</BitOffs></SubItem>
                 <SubItem><SubIdx>2</SubIdx><Name>Cycle time</Name><Type>UDINT</Type><BitSize>32</BitSize><BitOffs>16</BitOffs></SubItem>
@@ -396,6 +401,9 @@ const ESI: &str = r##"<?xml version="1.0" encoding="ISO-8859-1"?>
                   <SubItem><Name>Cycle time</Name><Info><DefaultValue>#x000F4240</DefaultValue></Info></SubItem>
                   <SubItem><Name>Minimum cycle time</Name><Info><DefaultData>a0860100</DefaultData></Info></SubItem>
                 </Info>
+              </Object>
+              <Object><Index>#x60C2</Index><Name>Interpolation time period</Name><Type>DT60C2</Type><BitSize>24</BitSize>
+                <Info><SubItem><Name>Index</Name><Info><DefaultData>fd</DefaultData></Info></SubItem></Info>
               </Object>
               <Object><Index>#x6071</Index><Name>Target torque</Name><Type>INT</Type><BitSize>16</BitSize>
                 <Info><MinValue>#xF060</MinValue><MaxValue>#x0FA0</MaxValue><DefaultData>18fc</DefaultData></Info>
@@ -507,6 +515,12 @@ fn esi_dictionary_types_values_and_extras() {
     // SubIdx gaps (no sub 1, 3, 4) follow the DataType, values the Info order.
     assert_eq!(od.uint(0x1C32, 2, def), Some(1_000_000));
     assert_eq!(d.min_cycle_time_ns(), Some(100_000));
+    // An Info that names one member only: matched by name, not by position.
+    assert_eq!(
+        (od.value(0x60C2, 0, def), od.value(0x60C2, 1, def)),
+        (None, None)
+    );
+    assert_eq!(od.value(0x60C2, 2, def), Some(&Value::Signed(-3)));
     let tt = od.sub(0x6071, 0).unwrap_or_else(|| panic!("0x6071"));
     assert_eq!(
         (
@@ -705,7 +719,7 @@ fn esi_errors_name_the_element_path_and_line() {
             ..
         }) => {
             assert!(
-                path.ends_with("Devices/Device[2]/Profile/Dictionary/Objects/Object[4]/Index"),
+                path.ends_with("Devices/Device[2]/Profile/Dictionary/Objects/Object[5]/Index"),
                 "{path}"
             );
             let want = ESI

@@ -241,19 +241,33 @@ fn read_object(cx: &Cx<'_, '_>, types: &HashMap<String, DtDef>, o: Node<'_, '_>)
         (_, Some(i)) => children(i, "SubItem").collect(),
         (_, None) => Vec::new(),
     };
-    for (k, slot) in slots.into_iter().enumerate() {
+    // Info SubItems are matched to the expanded sub-indices by name where a record member has that
+    // name (an ESI may leave members out), else by position (array elements have neither SubIdx nor a
+    // fixed name).
+    let mut info_of: Vec<Option<Node<'_, '_>>> = vec![None; slots.len()];
+    for (k, inf) in infos.iter().enumerate() {
+        let by_name = name_of(*inf).and_then(|n| {
+            slots
+                .iter()
+                .enumerate()
+                .position(|(j, sl)| !sl.from_array && sl.name == n && info_of[j].is_none())
+        });
+        if let Some(j) = by_name.or(Some(k).filter(|k| *k < slots.len() && info_of[*k].is_none())) {
+            info_of[j] = Some(*inf);
+        }
+    }
+    for (slot, inf) in slots.into_iter().zip(info_of) {
         let mut s = SubObject::new(slot.name, slot.dt, slot.flags.access.unwrap_or(Access::Ro));
         s.pdo_mapping = slot.flags.pdo;
         s.bit_size = slot.bits;
-        // Info SubItems follow the expanded sub-indices in order (array elements have no SubIdx).
-        if let Some(inf) = infos.get(k) {
+        if let Some(inf) = inf {
             let values = if kind == ObjectKind::Var {
-                Some(*inf)
+                Some(inf)
             } else {
-                if let Some(n) = name_of(*inf).filter(|n| slot.from_array && !n.is_empty()) {
+                if let Some(n) = name_of(inf).filter(|n| slot.from_array && !n.is_empty()) {
                     s.name = n;
                 }
-                child(*inf, "Info")
+                child(inf, "Info")
             };
             if let Some(v) = values {
                 apply_values(cx, v, &mut s)?;
