@@ -681,7 +681,7 @@ fn line_of(at: &Location) -> u32 {
 #[test]
 fn eds_errors_name_the_line_and_what_was_expected() {
     let (at, exp, found) =
-        parse_err("[DeviceInfo]\r\nVendorNumber=0x1\r\nthis line has no equals sign\r\n");
+        parse_err("[1000]\r\nParameterName=x\r\nthis line has no equals sign\r\n");
     assert_eq!(line_of(&at), 3);
     assert!(exp.contains("key=value"), "{exp}");
     assert_eq!(found, "this line has no equals sign");
@@ -692,8 +692,8 @@ fn eds_errors_name_the_line_and_what_was_expected() {
         parse_err("[1000]\nParameterName=x\nDataType=0x5\nAccessType=ro\nDefaultValue=0x1FF\n");
     assert_eq!((line_of(&at), found.as_str()), (5, "0x1FF"));
     assert!(exp.contains("unsigned 8-bit"), "{exp}");
-    let (at, exp, _) = parse_err("[OptionalObjects]\nSupportedObjects=1\n1=0x6502\n");
-    assert_eq!(line_of(&at), 3);
+    let (at, exp, _) = parse_err("[DeviceInfo]\n[OptionalObjects]\nSupportedObjects=1\n1=0x6502\n");
+    assert_eq!(line_of(&at), 4);
     assert!(exp.contains("[6502]"), "{exp}");
     let (at, exp, _) = parse_err("[1000\nParameterName=x\n");
     assert_eq!(line_of(&at), 1);
@@ -701,6 +701,15 @@ fn eds_errors_name_the_line_and_what_was_expected() {
     let (at, exp, _) = parse_err("\n[1000]\nParameterName=x\nAccessType=ro\n");
     assert_eq!(line_of(&at), 2, "the section's line when a key is missing");
     assert!(exp.contains("DataType"), "{exp}");
+    // The same line in a vendor's free-text section or before the first section is noise.
+    let od = eds::parse(
+        "garbage first\n[Comments]\nfree text\n[1000]\nParameterName=x\nDataType=7\nAccessType=ro\n",
+        "ok.eds",
+    );
+    assert!(od.is_ok_and(|od| od.contains(0x1000)));
+    let (at, exp, _) = parse_err("# configuration\nvendor_id: 0xfb\n");
+    assert_eq!(line_of(&at), 2);
+    assert!(exp.contains("CiA 306"), "{exp}");
     let shown = eds::parse("[1000]\nx\n", "bad.eds")
         .err()
         .map(|e| e.to_string())

@@ -1,7 +1,8 @@
 //! A small INI tokenizer for CiA 306 files, hand-written on purpose: the INI crates (rust-ini,
 //! configparser) return values without their line numbers, and every error here must name its line.
 //! CiA 306 quirks it keeps: section and key names are case-insensitive, `;` starts a comment line only
-//! at the line's start (a value may contain `;`), a repeated section adds to the first (later keys win).
+//! at the line's start (a value may contain `;`), a repeated section adds to the first (later keys win),
+//! and lines that are no `key=value` are kept aside as [`Stray`] for the reader to judge.
 
 use std::collections::HashMap;
 
@@ -32,9 +33,18 @@ impl Section {
     }
 }
 
+/// A line that is neither `key=value`, a section header nor a comment, or one before any section.
+#[derive(Debug)]
+pub struct Stray {
+    pub line: u32,
+    pub section: Option<usize>,
+    pub text: String,
+}
+
 #[derive(Debug, Default)]
 pub struct Ini {
     pub sections: Vec<Section>,
+    pub stray: Vec<Stray>,
     by_name: HashMap<String, usize>,
 }
 
@@ -78,23 +88,20 @@ impl Ini {
                 current = Some(idx);
                 continue;
             }
-            let Some((k, v)) = l.split_once('=') else {
-                return Err(Error::parse(
-                    file,
-                    at("entry"),
-                    "`key=value`, a `[section]` or a `;` comment",
-                    l,
-                ));
+            let Some((k, v)) = l.split_once('=').filter(|_| current.is_some()) else {
+                // Kept for the reader to judge: inside an object it is an error, in a vendor's
+                // free-text section or before the first section it is noise.
+                ini.stray.push(Stray {
+                    line,
+                    section: current,
+                    text: l.to_owned(),
+                });
+                continue;
             };
-            let Some(idx) = current else {
-                return Err(Error::parse(
-                    file,
-                    at("before any section"),
-                    "a `[section]` first",
-                    l,
-                ));
+            let Some(sec) = current.and_then(|i| ini.sections.get_mut(i)) else {
+                continue;
             };
-            ini.sections[idx].entries.push(Entry {
+            sec.entries.push(Entry {
                 key: k.trim().to_owned(),
                 value: v.trim().to_owned(),
                 line,

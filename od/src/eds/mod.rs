@@ -229,6 +229,39 @@ pub fn parse(text: &str, file: &str) -> Result<ObjectDictionary> {
             SectionName::Other => {}
         }
     }
+    if objects_sec.is_empty() && ini.section("DeviceInfo").is_none() {
+        let (line, found) = ini
+            .stray
+            .first()
+            .map_or((1, String::new()), |s| (s.line, s.text.clone()));
+        return Err(Error::parse(
+            file,
+            Location::Line {
+                line,
+                context: "file".to_owned(),
+            },
+            "a CiA 306 file: a [DeviceInfo] or object sections",
+            found,
+        ));
+    }
+    // A stray line inside an object's sections is an error; elsewhere (vendor sections, free text
+    // before the first section) it is left alone.
+    for st in &ini.stray {
+        let Some(sec) = st.section.and_then(|i| ini.sections.get(i)) else {
+            continue;
+        };
+        if !matches!(classify(&sec.name), SectionName::Other) {
+            return Err(Error::parse(
+                file,
+                Location::Line {
+                    line: st.line,
+                    context: format!("[{}]", sec.name),
+                },
+                "`key=value`, a `[section]` or a `;` comment",
+                st.text.as_str(),
+            ));
+        }
+    }
     // Every object the lists name must have its section.
     for list in ["MandatoryObjects", "OptionalObjects", "ManufacturerObjects"] {
         let Some(sec) = ini.section(list) else {
@@ -292,7 +325,9 @@ fn read_object(
         subs: BTreeMap::new(),
         obj_flags: cx.num(sec, "ObjFlags")?.unwrap_or(0),
     };
-    if !kind.has_subs() {
+    // DEFSTRUCT (6) and other codes are read with sub-indices where the file gives them.
+    let has_subs = kind.has_subs() || (matches!(kind, ObjectKind::Other(_)) && subs.is_some());
+    if !has_subs {
         let mut s = if kind == ObjectKind::Domain && sec.get("DataType").is_none() {
             SubObject::new(name.clone(), DataType::Domain, Access::Rw)
         } else {
