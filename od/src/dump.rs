@@ -103,7 +103,7 @@ fn pdo(out: &mut String, p: &PdoMap) {
 pub fn render_canopen(od: &ObjectDictionary, file: &str) -> String {
     let mut out = String::new();
     identity(&mut out, od);
-    let dcf = od.commissioning.is_some();
+    let dcf = od.is_commissioned();
     let sel = if dcf {
         ValueSel::Commissioned
     } else {

@@ -121,6 +121,7 @@ fn ros_industrial_cia402vtd_eds() {
     let od = eds::read(&file).unwrap_or_else(|e| panic!("{e}"));
     let d = ValueSel::Default;
     assert_eq!(od.identity.vendor_id, Some(0x555));
+    assert!(!od.is_commissioned(), "an EDS");
     assert_eq!(od.identity.product_name.as_deref(), Some("CIA402VTD"));
     assert_eq!(od.uint(0x1000, 0, d), Some(0xFFFF_0192));
     assert_eq!(
@@ -195,6 +196,10 @@ fn pilz_prbt_dcf() {
     };
     let od = eds::read(&dir.join("pilz-prbt.dcf")).unwrap_or_else(|e| panic!("{e}"));
     let (d, c) = (ValueSel::Default, ValueSel::Commissioned);
+    assert!(
+        od.is_commissioned() && od.commissioning.is_none(),
+        "ParameterValues, no [DeviceComissioning]"
+    );
     assert!(
         od.file_info
             .created_by

@@ -247,6 +247,15 @@ impl ObjectDictionary {
         }
     }
 
+    /// A DCF: a `[DeviceComissioning]` section or any ParameterValue.
+    pub fn is_commissioned(&self) -> bool {
+        self.commissioning.is_some()
+            || self
+                .objects
+                .values()
+                .any(|o| o.subs.values().any(|s| s.parameter.is_some()))
+    }
+
     pub fn node_id(&self) -> Option<u8> {
         self.commissioning.as_ref()?.node_id
     }
