@@ -440,6 +440,14 @@ proptest! {
     }
 
     #[test]
+    fn eds_reader_never_panics_on_a_mutated_file(od in eds_dictionary(), cut in any::<prop::sample::Index>(), byte in any::<u8>()) {
+        let mut bytes = write_eds(&od, Encoding::default()).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let at = cut.index(bytes.len());
+        bytes[at] = byte;
+        let _ = eds::parse_bytes(&bytes, "mutated.eds");
+    }
+
+    #[test]
     fn esi_reader_never_panics(devs in esi_devices(), cut in any::<prop::sample::Index>(), byte in any::<u8>()) {
         // A valid file with one byte changed: the reader answers Ok or a typed error, never panics.
         let mut bytes = write_esi(&devs, Encoding::default()).map_err(|e| TestCaseError::fail(e.to_string()))?;
