@@ -3,6 +3,7 @@
 //! sheet), not against a snapshot of this crate's own output. Where the folder is not there, each test
 //! says it did not run; the script is what refuses to pass silently.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use sead_od::units::{NotGivenReason, TorqueScaleSource, torque_scale};
@@ -12,20 +13,14 @@ use sead_od::{
 };
 
 fn devices_dir(test: &str) -> Option<PathBuf> {
-    match std::env::var_os("SEAD_DEVICES_DIR").map(PathBuf::from) {
-        Some(d) if d.is_dir() => Some(d),
-        Some(d) => {
-            println!(
-                "{test}: did not run: SEAD_DEVICES_DIR={} is not a folder",
-                d.display()
-            );
-            None
-        }
-        None => {
-            println!("{test}: did not run: SEAD_DEVICES_DIR is not set");
-            None
-        }
-    }
+    let why = match std::env::var_os("SEAD_DEVICES_DIR").map(PathBuf::from) {
+        Some(d) if d.is_dir() => return Some(d),
+        Some(d) => format!("SEAD_DEVICES_DIR={} is not a folder", d.display()),
+        None => "SEAD_DEVICES_DIR is not set".to_owned(),
+    };
+    // Straight to stderr: the test harness captures println!, and this must be seen.
+    let _ = writeln!(std::io::stderr(), "{test}: DID NOT RUN: {why}");
+    None
 }
 
 /// CiA 402 / CiA 301 bit lengths of the objects the fact sheet names in PDOs; independent of the files.
