@@ -361,7 +361,9 @@ fn smoothness_the_default_eeso_stays_off_the_torque_limit_where_the_old_update_c
     let (old, _) = daemon_sine(before, 1, Length::Quick).unwrap();
     assert_eq!(now.at_limit_pct, 0.0, "{now:?}");
     assert!(old.at_limit_pct > 0.0, "{old:?}");
-    assert!(now.rmse_n <= 1.6, "{now:?}");
+    // 1.38 N when the plant took each command in the period it was computed; 1.77 N with the one-period
+    // actuation delay a drive's synchronous RPDO has (the simulators and this experiment since issue 20).
+    assert!(now.rmse_n <= 1.9, "{now:?}");
     assert!(
         now.cmd_tv_nm_per_s < 0.8 * old.cmd_tv_nm_per_s,
         "{now:?} vs {old:?}"

@@ -662,3 +662,40 @@ fn an_unread_bus_drops_the_newest_and_counts_them() {
         BusEvent::Frame(CanFrame::new(0x701, &[0]).unwrap())
     );
 }
+
+/// Motor current after one cycle (RPDO1 with `torque` ‰, then SYNC), from an enabled drive at rest.
+fn current_after_cycles(rpdo_transmission: u8) -> [f64; 2] {
+    let mut bus = bus_with(FaultsConfig::default());
+    write(&mut bus, 0x1400, 2, &[rpdo_transmission]).unwrap();
+    enable(&mut bus);
+    for _ in 0..3 {
+        cycle(
+            &mut bus,
+            Some(Rpdo1 {
+                controlword: Command::EnableOperation.controlword(),
+                target_torque: 0,
+            }),
+        );
+    }
+    assert_eq!(bus.node().plant().state().current_a, 0.0);
+    let torque = Rpdo1 {
+        controlword: Command::EnableOperation.controlword(),
+        target_torque: 500,
+    };
+    std::array::from_fn(|_| {
+        cycle(&mut bus, Some(torque));
+        bus.node().plant().state().current_a
+    })
+}
+
+#[test]
+fn a_synchronous_rpdo_acts_at_the_next_sync_an_event_driven_one_at_once() {
+    // Transmission type 1 (what sead's start-up writes): the command of cycle k drives the plant from
+    // the SYNC of cycle k+1 on, as a drive latches it. The period after cycle k's SYNC ran on the one before.
+    let [k, k1] = current_after_cycles(1);
+    assert_eq!(k, 0.0, "acted in the period it arrived");
+    assert!(k1 > 0.0, "not acted at the next SYNC");
+    // Type 255 (event-driven, the device's default): on receipt, so already over cycle k's period.
+    let [k, _] = current_after_cycles(255);
+    assert!(k > 0.0, "an event-driven RPDO waited for a SYNC");
+}

@@ -82,7 +82,8 @@ pub fn daemon_sine_with(
         .validate()?,
     );
     let setup = Setup {
-        command_delay: 0,
+        // One period, as the daemon's simulators and a drive with a synchronous RPDO act on a command.
+        command_delay: 1,
         sensors,
         ..Setup::bench(seed, SETTLE_S + record_s(len))
     };

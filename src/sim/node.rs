@@ -66,6 +66,8 @@ pub const DEFAULT_SENSOR_FRAME_ID: u32 = 0x120;
 const MAX_CATCH_UP_NS: u64 = 1_000_000_000;
 /// Bytes RPDO1 maps: controlword + target torque.
 const RPDO1_LEN: usize = 4;
+/// The highest synchronous PDO transmission type (CiA 301: 1..=240 every n-th SYNC, 0 acyclic on SYNC).
+const SYNC_TYPE_MAX: u8 = 240;
 /// The visible strings (0x1008 device name, 0x100A software version): longer than 4 bytes, so a master
 /// reads them with a segmented upload.
 const DEVICE_NAME: &[u8] = b"sead sea-sim CiA 402 drive";
@@ -228,6 +230,10 @@ pub struct SimNode {
     last_sync_ns: Option<u64>,
     /// Lockstep only: the master is lost and no SYNC has come since, so the plant runs on the node's clock.
     unsynced: bool,
+    /// A synchronous RPDO1 received since the last SYNC: actuated at the next one.
+    pending_rpdo: Option<Rpdo1>,
+    /// Every RPDO1 acts at the next SYNC whatever 0x1400:2 says (behind an ESC: EtherCAT outputs).
+    outputs_on_sync: bool,
     /// The 0x6007 "fault" reaction fired; the fault is present while the master stays lost.
     master_fault: bool,
     /// Injected faults in force.
@@ -338,6 +344,8 @@ impl SimNode {
             consumer: HeartbeatConsumer::off(),
             last_sync_ns: None,
             unsynced: false,
+            pending_rpdo: None,
+            outputs_on_sync: false,
             master_fault: false,
             bus_off: false,
             sto: false,
@@ -358,6 +366,12 @@ impl SimNode {
         };
         n.boot(false);
         Ok(n)
+    }
+
+    /// Act on every RPDO1 at the next SYNC, as EtherCAT outputs are (latched on SYNC0, or on the frame's
+    /// SYNC without DC), whatever 0x1400:2 says. Kept across resets.
+    pub fn actuate_outputs_on_sync(&mut self) {
+        self.outputs_on_sync = true;
     }
 
     pub fn nmt_state(&self) -> NmtState {
@@ -556,6 +570,11 @@ impl SimNode {
             } else {
                 self.step_plant();
             }
+        }
+        // What arrived in the last period acts from this SYNC on: the plant just ran the period on the
+        // command before it, as a drive with a synchronous RPDO does.
+        if let Some(r) = self.pending_rpdo.take() {
+            self.actuate(r);
         }
         self.release_delayed();
         let sample = self.sea.sample();

@@ -79,7 +79,8 @@ fn le(data: &[u8]) -> u32 {
 impl SimDrive {
     /// Build the node (plant at rest, drive in pre-operational) behind the adapter.
     pub fn new(params: &SimParams) -> Result<Self, SimError> {
-        let node = SimNode::new(params)?;
+        let mut node = SimNode::new(params)?;
+        node.actuate_outputs_on_sync();
         let id = NodeId::new(params.node_id)?;
         let layout = SensorLayout::from_dbc(SHIPPED_DBC)?;
         let mut d = Self {

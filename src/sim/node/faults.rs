@@ -28,6 +28,8 @@ impl SimNode {
     /// The drive lost its master (consumer heartbeat timeout, bus-off): EMCY `code` and the reaction 0x6007
     /// names.
     pub(super) fn abort_connection(&mut self, code: u16) {
+        // A lost master's last command is never actuated.
+        self.pending_rpdo = None;
         let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | ERR_GENERIC | ERR_COMMUNICATION;
         self.od.set(idx::ERROR_REGISTER, 0, u32::from(register));
         self.emcy(code, register);

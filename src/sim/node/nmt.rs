@@ -12,6 +12,7 @@ impl SimNode {
         self.od.reset(&self.od_defaults, communication_only);
         self.consumer = HeartbeatConsumer::off();
         self.upload = None;
+        self.pending_rpdo = None;
         if !communication_only {
             self.drive = Drive402::new();
             self.drive.set_sto(self.sto);

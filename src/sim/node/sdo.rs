@@ -49,6 +49,17 @@ impl SimNode {
         let Ok(r) = Rpdo1::decode(&CanFrame::std_from_parts(frame.id(), mapped)) else {
             return;
         };
+        // CiA 301: a synchronous RPDO (transmission type 0..=240) is actuated at the next SYNC, not on
+        // receipt; the latest one received before it counts. Event-driven types (254, 255) act at once.
+        if self.outputs_on_sync || self.od.get(idx::RPDO1_COMM, 2) <= u32::from(SYNC_TYPE_MAX) {
+            self.pending_rpdo = Some(r);
+        } else {
+            self.actuate(r);
+        }
+    }
+
+    /// RPDO1's objects written, with their side effects.
+    pub(super) fn actuate(&mut self, r: Rpdo1) {
         self.od
             .set(idx::TARGET_TORQUE, 0, u32::from(r.target_torque as u16));
         self.od.set(idx::CONTROLWORD, 0, u32::from(r.controlword));
