@@ -38,6 +38,7 @@ pub mod dump;
 pub mod eds;
 pub mod error;
 pub mod esi;
+pub mod index;
 pub mod model;
 pub mod text;
 pub mod units;

@@ -97,6 +97,16 @@ pub struct DriveIdentity {
     pub product_code: u32,
 }
 
+impl std::fmt::Display for DriveIdentity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "vendor {:#010x}, product {:#010x}",
+            self.vendor_id, self.product_code
+        )
+    }
+}
+
 /// The drive as the loop sees it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DriveStatus {

@@ -12,8 +12,8 @@ use std::sync::Arc;
 
 use crate::fixed::FixedVec;
 use crate::io::actuator::{
-    ActuatorFault, ActuatorIo, Axis, DriveCommand, DriveIdentity, DrivePhase, DriveStatus,
-    Feedback, LinkReport, MAX_AXES, Power,
+    ActuatorFault, ActuatorIo, Axis, DriveCommand, DrivePhase, DriveStatus, Feedback, LinkReport,
+    MAX_AXES, Power,
 };
 use crate::io::can::{Bus, BusEvent, CanErrorKind, Outbox, Received};
 use crate::io::canopen::master::{self, DriveConfig, DriveMaster, MasterPhase};
@@ -106,10 +106,7 @@ fn drive_status(s: &master::DriveStatus) -> DriveStatus {
         torque_actual_nm: s.torque_actual_nm,
         position_counts: s.position_actual_counts,
         voltage_enabled: s.statusword & cia402::sw::VOLTAGE_ENABLED != 0,
-        identity: s.identity.map(|i| DriveIdentity {
-            vendor_id: i.vendor_id,
-            product_code: i.product_code,
-        }),
+        identity: s.identity,
     }
 }
 

@@ -8,32 +8,16 @@
 
 use std::time::Duration;
 
+use crate::io::actuator::DriveIdentity;
 use crate::io::can::{Bus, BusError, BusEvent, Outbox};
 use crate::io::canopen::NodeId;
 use crate::io::canopen::sdo::ObjAddr;
 use crate::io::canopen::sdo_client::{SdoClient, SdoDone, SdoError};
-use crate::sim::od::idx;
-
-/// A drive's 0x1018:1 and 0x1018:2.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Identity {
-    pub vendor_id: u32,
-    pub product_code: u32,
-}
-
-impl std::fmt::Display for Identity {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "vendor {:#010x}, product {:#010x}",
-            self.vendor_id, self.product_code
-        )
-    }
-}
+use sead_od::index;
 
 /// The identity the project's simulated drive reports (`sim::od`'s 0x1018).
-pub fn simulator_identity() -> Identity {
-    Identity {
+pub fn simulator_identity() -> DriveIdentity {
+    DriveIdentity {
         vendor_id: crate::sim::od::VENDOR_ID,
         product_code: crate::sim::od::PRODUCT_CODE,
     }
@@ -59,8 +43,8 @@ pub enum EnableOnStartRefused {
     )]
     NotSimulator {
         node: u8,
-        found: Identity,
-        sim: Identity,
+        found: DriveIdentity,
+        sim: DriveIdentity,
     },
     #[error(
         "[cycle] enable_on_start = true is refused: the identity 0x1018 of the drive at node {node} \
@@ -77,7 +61,7 @@ pub enum EnableOnStartRefused {
 /// Whether `identity` (read from the drive at `node`) may be enabled on start.
 pub fn check_enable_on_start(
     node: NodeId,
-    identity: Result<Identity, IdentityError>,
+    identity: Result<DriveIdentity, IdentityError>,
 ) -> Result<(), EnableOnStartRefused> {
     let sim = simulator_identity();
     match identity {
@@ -100,10 +84,10 @@ pub fn read_identity<B: Bus>(
     node: NodeId,
     timeout: Duration,
     now: fn() -> u64,
-) -> Result<Identity, IdentityError> {
+) -> Result<DriveIdentity, IdentityError> {
     let mut sdo = SdoClient::new(node, timeout.as_nanos() as u64);
     let mut read = |sub: u8| -> Result<u32, IdentityError> {
-        sdo.start_upload(ObjAddr::new(idx::IDENTITY, sub), now())
+        sdo.start_upload(ObjAddr::new(index::IDENTITY, sub), now())
             .map_err(IdentityError::Sdo)?;
         let response_id = node.cob_id(0x580);
         loop {
@@ -130,7 +114,7 @@ pub fn read_identity<B: Bus>(
             }
         }
     };
-    Ok(Identity {
+    Ok(DriveIdentity {
         vendor_id: read(1)?,
         product_code: read(2)?,
     })
@@ -145,7 +129,7 @@ mod tests {
     /// A drive that answers SDO uploads of 0x1018 with the given identity, or says nothing.
     struct Drive {
         node: NodeId,
-        identity: Option<Identity>,
+        identity: Option<DriveIdentity>,
         inbox: Vec<CanFrame>,
     }
 
@@ -185,7 +169,7 @@ mod tests {
         }
     }
 
-    fn ask(identity: Option<Identity>) -> Result<(), EnableOnStartRefused> {
+    fn ask(identity: Option<DriveIdentity>) -> Result<(), EnableOnStartRefused> {
         let node = NodeId::new(1).expect("node");
         let mut bus = Drive {
             node,
@@ -198,7 +182,7 @@ mod tests {
 
     #[test]
     fn the_simulator_may_be_enabled_on_start() {
-        use crate::sim::od::{ObjectDictionary, OdDefaults, idx};
+        use crate::sim::od::{ObjectDictionary, OdDefaults};
         let od = ObjectDictionary::new(&OdDefaults {
             node_id: 1,
             heartbeat_ms: 0,
@@ -210,7 +194,7 @@ mod tests {
         let sim = simulator_identity();
         assert_eq!(
             (sim.vendor_id, sim.product_code),
-            (od.get(idx::IDENTITY, 1), od.get(idx::IDENTITY, 2)),
+            (od.get(index::IDENTITY, 1), od.get(index::IDENTITY, 2)),
             "what the simulated drive's 0x1018 answers"
         );
         ask(Some(sim)).expect("the simulator's identity is accepted");
@@ -218,7 +202,7 @@ mod tests {
 
     #[test]
     fn another_drive_is_refused_naming_both_identities() {
-        let other = Identity {
+        let other = DriveIdentity {
             vendor_id: 0x9A,
             product_code: 0x0003_0924,
         };
@@ -232,7 +216,7 @@ mod tests {
         ] {
             assert!(text.contains(part), "{part:?} missing in: {text}");
         }
-        let same_product = Identity {
+        let same_product = DriveIdentity {
             vendor_id: 0x9A,
             ..simulator_identity()
         };

@@ -41,9 +41,10 @@ use crate::plant::{ADC_MAX, HumanMotion, PlantError, Sea, SeaParams, SensorParam
 use super::consumer::{ConsumerState, HeartbeatConsumer};
 use super::drive402::{Drive402, PowerState};
 use super::faults::{FaultConfigError, Faults, FaultsConfig, NoiseGen, SensorChannel};
-use super::od::{ObjectDictionary, OdDefaults, OdError, abort_connection, consumer_entry, idx};
+use super::od::{ObjectDictionary, OdDefaults, OdError, abort_connection, consumer_entry};
 use crate::fixed::Fifo;
 use sdo::UploadTransfer;
+use sead_od::index;
 
 /// Frames the node can hold for the runner between two `pop` drains.
 pub const OUTBOX_CAPACITY: usize = 64;
@@ -424,7 +425,7 @@ impl SimNode {
 
     /// Torque actual 0x6077 (per mille of rated torque), as the drive reports it.
     pub fn torque_actual_permille(&self) -> i16 {
-        self.od.get(idx::TORQUE_ACTUAL, 0) as u16 as i16
+        self.od.get(index::TORQUE_ACTUAL, 0) as u16 as i16
     }
 
     /// The node's clock: the latest time passed to `handle` / `poll`.
@@ -434,21 +435,21 @@ impl SimNode {
 
     /// (current A, whether a limit clamped it).
     fn drive_output(&self) -> (f64, bool) {
-        let mode = self.od.get(idx::MODE_DISPLAY, 0) as u8 as i8;
+        let mode = self.od.get(index::MODES_OF_OPERATION_DISPLAY, 0) as u8 as i8;
         let demand_pm = match self.drive.state() {
             _ if mode != MODE_CST || self.drive_down || self.sto => 0.0,
             PowerState::OperationEnabled => {
-                f64::from(self.od.get(idx::TARGET_TORQUE, 0) as u16 as i16)
+                f64::from(self.od.get(index::TARGET_TORQUE, 0) as u16 as i16)
             }
             PowerState::QuickStopActive | PowerState::FaultReactionActive => {
                 self.ramp_pm.unwrap_or(0.0)
             }
             _ => 0.0,
         };
-        let max_t = f64::from(self.od.get(idx::MAX_TORQUE, 0) as u16);
+        let max_t = f64::from(self.od.get(index::MAX_TORQUE, 0) as u16);
         let torque_pm = demand_pm.clamp(-max_t, max_t);
         let current = torque_pm * self.rated_torque_nm / 1000.0 / self.k_m;
-        let max_i = (f64::from(self.od.get(idx::MAX_CURRENT, 0) as u16) * self.rated_current_a
+        let max_i = (f64::from(self.od.get(index::MAX_CURRENT, 0) as u16) * self.rated_current_a
             / 1000.0)
             .min(self.current_limit_a);
         let i = current.clamp(-max_i, max_i);
@@ -591,20 +592,20 @@ impl SimNode {
         }
         if self.nmt == NmtState::Operational && self.tpdo_due() {
             let tpdo = Tpdo1 {
-                statusword: self.od.get(idx::STATUSWORD, 0) as u16,
-                torque_actual: self.od.get(idx::TORQUE_ACTUAL, 0) as u16 as i16,
-                position_actual: self.od.get(idx::POSITION_ACTUAL, 0) as i32,
+                statusword: self.od.get(index::STATUSWORD, 0) as u16,
+                torque_actual: self.od.get(index::TORQUE_ACTUAL, 0) as u16 as i16,
+                position_actual: self.od.get(index::POSITION_ACTUAL, 0) as i32,
             };
             self.push_frame(tpdo.encode(self.node));
         }
     }
 
     fn tpdo_due(&self) -> bool {
-        if !self.od.pdo_enabled(idx::TPDO1_COMM, idx::TPDO1_MAP) {
+        if !self.od.pdo_enabled(index::TPDO1_COMM, index::TPDO1_MAP) {
             return false;
         }
         // Types 1..=240: every n-th SYNC. Acyclic (0) and event-driven (254, 255) are sent every SYNC.
-        match self.od.get(idx::TPDO1_COMM, 2) as u64 {
+        match self.od.get(index::TPDO1_COMM, 2) as u64 {
             n @ 1..=240 => self.stats.syncs.is_multiple_of(n),
             _ => true,
         }
@@ -634,7 +635,7 @@ impl SimNode {
         let Some(r) = self.ramp_pm else {
             return;
         };
-        let d = f64::from(self.od.get(idx::TORQUE_SLOPE, 0)) * self.period_s;
+        let d = f64::from(self.od.get(index::TORQUE_SLOPE, 0)) * self.period_s;
         let r = if r > 0.0 {
             (r - d).max(0.0)
         } else {
@@ -644,7 +645,10 @@ impl SimNode {
         if r == 0.0 {
             match self.drive.state() {
                 PowerState::QuickStopActive
-                    if matches!(self.od.get(idx::QUICK_STOP_OPTION, 0) as u16 as i16, 1 | 2) =>
+                    if matches!(
+                        self.od.get(index::QUICK_STOP_OPTION, 0) as u16 as i16,
+                        1 | 2
+                    ) =>
                 {
                     self.drive.quick_stop_done()
                 }
@@ -661,7 +665,7 @@ impl SimNode {
             self.entered(from, to);
         }
         let word = self.drive.statusword(self.internal_limit);
-        self.od.set(idx::STATUSWORD, 0, u32::from(word));
+        self.od.set(index::STATUSWORD, 0, u32::from(word));
     }
 
     /// The 402 state changed: a quick stop or a fault reaction takes over the torque applied so far as the
@@ -677,7 +681,7 @@ impl SimNode {
         };
         self.ramp_pm = match to {
             PowerState::QuickStopActive => {
-                if self.od.get(idx::QUICK_STOP_OPTION, 0) == 0 {
+                if self.od.get(index::QUICK_STOP_OPTION, 0) == 0 {
                     self.drive.quick_stop_done();
                     None
                 } else {
@@ -685,7 +689,7 @@ impl SimNode {
                 }
             }
             PowerState::FaultReactionActive => {
-                (self.od.get(idx::FAULT_REACTION_OPTION, 0) != 0).then_some(carried)
+                (self.od.get(index::FAULT_REACTION_OPTION, 0) != 0).then_some(carried)
             }
             _ => None,
         };
@@ -693,7 +697,8 @@ impl SimNode {
 
     /// After a SYNC's sample (torque and current actual are fresh from the last plant step).
     fn refresh_actuals(&mut self, encoder_counts: i32) {
-        self.od.set(idx::POSITION_ACTUAL, 0, encoder_counts as u32);
+        self.od
+            .set(index::POSITION_ACTUAL, 0, encoder_counts as u32);
         self.refresh_status();
     }
 
@@ -703,9 +708,9 @@ impl SimNode {
         let rated_current_a = self.rated_torque_nm / self.k_m;
         let current_pm = torque_to_per_mille(current_a, rated_current_a);
         self.od
-            .set(idx::TORQUE_ACTUAL, 0, u32::from(torque_pm as u16));
+            .set(index::TORQUE_ACTUAL, 0, u32::from(torque_pm as u16));
         self.od
-            .set(idx::CURRENT_ACTUAL, 0, u32::from(current_pm as u16));
+            .set(index::CURRENT_ACTUAL, 0, u32::from(current_pm as u16));
     }
 
     /// The sensor board's frame for this SYNC, shaped by the sensor faults.

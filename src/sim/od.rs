@@ -6,6 +6,7 @@
 
 use crate::io::canopen::pdo::{MappingEntry, RPDO1_MAPPING, TPDO1_MAPPING};
 use crate::io::canopen::sdo::SdoAbort;
+use sead_od::index;
 
 /// CiA 402 device type: bits 0..15 the profile (402), bits 16..23 the type (2 = servo drive).
 pub const DEVICE_TYPE_SERVO_402: u32 = 0x0002_0192;
@@ -17,37 +18,6 @@ pub const SUPPORTED_MODES_CST: u32 = 1 << 9;
 pub const VENDOR_ID: u32 = 0;
 /// The simulated drive's 0x1018:2 product code.
 pub const PRODUCT_CODE: u32 = 0x5EA0_0001;
-
-/// Object indices the simulator itself reads or writes.
-pub mod idx {
-    pub const DEVICE_TYPE: u16 = 0x1000;
-    pub const ERROR_REGISTER: u16 = 0x1001;
-    pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
-    pub const HEARTBEAT_TIME: u16 = 0x1017;
-    pub const IDENTITY: u16 = 0x1018;
-    pub const RPDO1_COMM: u16 = 0x1400;
-    pub const RPDO1_MAP: u16 = 0x1600;
-    pub const TPDO1_COMM: u16 = 0x1800;
-    pub const TPDO1_MAP: u16 = 0x1A00;
-    pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
-    pub const ERROR_CODE: u16 = 0x603F;
-    pub const CONTROLWORD: u16 = 0x6040;
-    pub const STATUSWORD: u16 = 0x6041;
-    pub const QUICK_STOP_OPTION: u16 = 0x605A;
-    pub const FAULT_REACTION_OPTION: u16 = 0x605E;
-    pub const MODE: u16 = 0x6060;
-    pub const MODE_DISPLAY: u16 = 0x6061;
-    pub const POSITION_ACTUAL: u16 = 0x6064;
-    pub const TARGET_TORQUE: u16 = 0x6071;
-    pub const MAX_TORQUE: u16 = 0x6072;
-    pub const MAX_CURRENT: u16 = 0x6073;
-    pub const RATED_CURRENT: u16 = 0x6075;
-    pub const RATED_TORQUE: u16 = 0x6076;
-    pub const TORQUE_ACTUAL: u16 = 0x6077;
-    pub const CURRENT_ACTUAL: u16 = 0x6078;
-    pub const TORQUE_SLOPE: u16 = 0x6087;
-    pub const SUPPORTED_MODES: u16 = 0x6502;
-}
 
 /// Who may touch an object over SDO. `Ro` objects change inside the drive (statusword, actual values);
 /// `Const` ones never change.
@@ -172,14 +142,14 @@ pub struct ObjectDictionary {
 impl ObjectDictionary {
     pub fn new(d: &OdDefaults) -> Self {
         use Access::*;
-        use idx::*;
+        use index::*;
         let id = u32::from(d.node_id);
         let entries = [
             e(DEVICE_TYPE, 0, Const, 4, DEVICE_TYPE_SERVO_402),
             e(ERROR_REGISTER, 0, Ro, 1, 0),
             e(CONSUMER_HEARTBEAT, 0, Const, 1, 1),
             e(CONSUMER_HEARTBEAT, 1, Rw, 4, 0), // off until the master configures it
-            e(HEARTBEAT_TIME, 0, Rw, 2, u32::from(d.heartbeat_ms)),
+            e(PRODUCER_HEARTBEAT, 0, Rw, 2, u32::from(d.heartbeat_ms)),
             e(IDENTITY, 0, Const, 1, 4),
             e(IDENTITY, 1, Const, 4, VENDOR_ID),
             e(IDENTITY, 2, Const, 4, PRODUCT_CODE),
@@ -225,8 +195,8 @@ impl ObjectDictionary {
                 2,
                 FAULT_REACTION_OPTION_DEFAULT as u16 as u32,
             ),
-            e(MODE, 0, Rw, 1, 0),
-            e(MODE_DISPLAY, 0, Ro, 1, 0),
+            e(MODES_OF_OPERATION, 0, Rw, 1, 0),
+            e(MODES_OF_OPERATION_DISPLAY, 0, Ro, 1, 0),
             e(POSITION_ACTUAL, 0, Ro, 4, 0),
             e(TARGET_TORQUE, 0, Rw, 2, 0),
             e(MAX_TORQUE, 0, Rw, 2, u32::from(d.max_torque_permille)),
@@ -316,37 +286,37 @@ impl ObjectDictionary {
         pre_operational: bool,
     ) -> Result<(), OdError> {
         match index {
-            idx::MODE => {
+            index::MODES_OF_OPERATION => {
                 // 0 = no mode; the drive runs cyclic synchronous torque only.
                 let mode = value as u8 as i8;
                 if mode != 0 && mode != MODE_CST {
                     return Err(OdError::InvalidValue);
                 }
             }
-            idx::MAX_TORQUE | idx::MAX_CURRENT | idx::TORQUE_SLOPE if value == 0 => {
+            index::MAX_TORQUE | index::MAX_CURRENT | index::TORQUE_SLOPE if value == 0 => {
                 return Err(OdError::ValueTooLow);
             }
-            idx::CONSUMER_HEARTBEAT => {
+            index::CONSUMER_HEARTBEAT => {
                 // Bits 24..31 are reserved; a monitored producer needs a valid node id.
                 let (node, time_ms) = consumer_entry(value);
                 if value >> 24 != 0 || node > 127 || (time_ms != 0 && node == 0) {
                     return Err(OdError::InvalidValue);
                 }
             }
-            idx::ABORT_CONNECTION_OPTION => {
+            index::ABORT_CONNECTION_OPTION => {
                 // Negative codes are manufacturer-specific: this drive has none.
                 option_in(value, &[0, 1, 2, 3], 3)?;
             }
-            idx::QUICK_STOP_OPTION => option_in(value, &QUICK_STOP_OPTIONS, 8)?,
-            idx::FAULT_REACTION_OPTION => option_in(value, &FAULT_REACTION_OPTIONS, 4)?,
-            idx::RPDO1_COMM | idx::TPDO1_COMM | idx::RPDO1_MAP | idx::TPDO1_MAP
+            index::QUICK_STOP_OPTION => option_in(value, &QUICK_STOP_OPTIONS, 8)?,
+            index::FAULT_REACTION_OPTION => option_in(value, &FAULT_REACTION_OPTIONS, 4)?,
+            index::RPDO1_COMM | index::TPDO1_COMM | index::RPDO1_MAP | index::TPDO1_MAP
                 if !pre_operational =>
             {
                 return Err(OdError::DeviceState);
             }
-            idx::RPDO1_COMM | idx::TPDO1_COMM if sub == 1 => {
+            index::RPDO1_COMM | index::TPDO1_COMM if sub == 1 => {
                 // The COB-ID may be switched on/off (bit 31) but stays on the id this drive uses.
-                let base = if index == idx::RPDO1_COMM {
+                let base = if index == index::RPDO1_COMM {
                     0x200
                 } else {
                     0x180
@@ -355,7 +325,7 @@ impl ObjectDictionary {
                     return Err(OdError::InvalidValue);
                 }
             }
-            idx::RPDO1_MAP | idx::TPDO1_MAP => self.check_mapping(index, sub, value)?,
+            index::RPDO1_MAP | index::TPDO1_MAP => self.check_mapping(index, sub, value)?,
             _ => {}
         }
         Ok(())
@@ -365,7 +335,7 @@ impl ObjectDictionary {
     /// the CiA 301 way (sub 0 = 0, entries, sub 0 = n) as long as it writes that mapping, or switch the PDO off
     /// with sub 0 = 0.
     fn check_mapping(&self, index: u16, sub: u8, value: u32) -> Result<(), OdError> {
-        let fixed: &[MappingEntry] = if index == idx::RPDO1_MAP {
+        let fixed: &[MappingEntry] = if index == index::RPDO1_MAP {
             &RPDO1_MAPPING
         } else {
             &TPDO1_MAPPING

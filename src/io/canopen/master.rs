@@ -17,17 +17,15 @@ use super::pdo::{Rpdo1, Tpdo1};
 use super::sdo::ObjAddr;
 use super::sdo_client::{SdoClient, SdoDone, SdoError};
 use super::{CobKind, classify};
+use crate::io::actuator::DriveIdentity;
 use crate::io::can::{BusEvent, CanErrorKind, CanFrame, Outbox};
 use crate::io::cia402::sequencer::{Sequencer, StatusEvent, gated_torque_per_mille};
-use crate::io::cia402::{Cia402State, obj, per_mille_to_torque};
+use crate::io::cia402::{Cia402State, per_mille_to_torque};
+use sead_od::index;
 
 pub use config::{
-    DriveConfig, DriveConfigError, FAULT_REACTION_OPTION, Identity, OnMasterLoss, PdoSetup,
+    DriveConfig, DriveConfigError, FAULT_REACTION_OPTION, OnMasterLoss, PdoSetup,
     QUICK_STOP_OPTION, Supervision,
-};
-pub use startup::{
-    ABORT_CONNECTION_OPTION, CONSUMER_HEARTBEAT, FAULT_REACTION_OPTION_CODE, IDENTITY, MAX_CURRENT,
-    MAX_TORQUE, QUICK_STOP_OPTION_CODE, TORQUE_SLOPE,
 };
 use startup::{COB_ID_MASK, PROFILE_402, STEPS, Step, addr, startup_steps};
 
@@ -105,7 +103,7 @@ pub struct DriveStatus {
     /// Error-passive / warning / other non-fatal bus error events seen.
     pub bus_warnings: u64,
     /// 0x1018 vendor id and product code, once start-up has read them.
-    pub identity: Option<Identity>,
+    pub identity: Option<DriveIdentity>,
     /// The master's own heartbeat is being produced.
     pub master_heartbeat: bool,
     /// Where a clean stop's release of the drive's supervision (0x1016:1 = 0) is.
@@ -151,7 +149,7 @@ pub struct DriveMaster {
     fault: Option<DriveFault>,
     bus_warnings: u64,
     target_torque_nm: f64,
-    identity: Identity,
+    identity: DriveIdentity,
     identity_read: bool,
     /// When the master's next heartbeat is due (grid time); `None` before the first poll.
     next_master_hb_ns: Option<u64>,
@@ -165,7 +163,7 @@ pub struct DriveMaster {
 }
 
 /// Drive-off writes by SDO after a reboot or an NMT change is seen mid-run.
-const SAFE_OFF_WRITES: [(u16, u32); 2] = [(obj::TARGET_TORQUE, 0), (obj::CONTROLWORD, 0)];
+const SAFE_OFF_WRITES: [(u16, u32); 2] = [(index::TARGET_TORQUE, 0), (index::CONTROLWORD, 0)];
 
 impl DriveMaster {
     pub fn new(cfg: DriveConfig) -> Self {
@@ -187,7 +185,7 @@ impl DriveMaster {
             fault: None,
             bus_warnings: 0,
             target_torque_nm: 0.0,
-            identity: Identity::default(),
+            identity: DriveIdentity::default(),
             identity_read: false,
             next_master_hb_ns: None,
             release: Release::No,
@@ -522,7 +520,7 @@ impl DriveMaster {
         );
         if off {
             if self
-                .download(addr(CONSUMER_HEARTBEAT, 1), 0, 4, now_ns)
+                .download(addr(index::CONSUMER_HEARTBEAT, 1), 0, 4, now_ns)
                 .is_err()
             {
                 self.release = Release::Done { written: false };
@@ -562,12 +560,12 @@ impl DriveMaster {
                 } => self.download(addr, value, len, now_ns),
                 Step::Expect { addr, .. } => self.sdo.start_upload(addr, now_ns),
                 Step::DeviceType => self.sdo.start_upload(addr(0x1000, 0), now_ns),
-                Step::Identity(sub) => self.sdo.start_upload(addr(IDENTITY, sub), now_ns),
+                Step::Identity(sub) => self.sdo.start_upload(addr(index::IDENTITY, sub), now_ns),
                 Step::Skip => {
                     self.step += 1;
                     continue;
                 }
-                Step::RatedTorque => self.sdo.start_upload(addr(obj::RATED_TORQUE, 0), now_ns),
+                Step::RatedTorque => self.sdo.start_upload(addr(index::RATED_TORQUE, 0), now_ns),
             };
             if let Err(e) = started {
                 self.fail_startup(DriveFault::Sdo(e));

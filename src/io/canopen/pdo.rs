@@ -5,7 +5,7 @@
 
 use super::{NodeId, WrongLength, cob, need_len, std_frame};
 use crate::io::can::CanFrame;
-use crate::io::cia402::obj;
+use sead_od::index;
 
 /// One mapped object: index, sub-index, length in bits; the value of a PDO mapping entry 0x1600/0x1A00:n.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,15 +36,15 @@ impl MappingEntry {
 
 /// TPDO1 mapping 0x1A00:1..=3.
 pub const TPDO1_MAPPING: [MappingEntry; 3] = [
-    MappingEntry::new(obj::STATUSWORD, 0, 16),
-    MappingEntry::new(obj::TORQUE_ACTUAL, 0, 16),
-    MappingEntry::new(obj::POSITION_ACTUAL, 0, 32),
+    MappingEntry::new(index::STATUSWORD, 0, 16),
+    MappingEntry::new(index::TORQUE_ACTUAL, 0, 16),
+    MappingEntry::new(index::POSITION_ACTUAL, 0, 32),
 ];
 
 /// RPDO1 mapping 0x1600:1..=2.
 pub const RPDO1_MAPPING: [MappingEntry; 2] = [
-    MappingEntry::new(obj::CONTROLWORD, 0, 16),
-    MappingEntry::new(obj::TARGET_TORQUE, 0, 16),
+    MappingEntry::new(index::CONTROLWORD, 0, 16),
+    MappingEntry::new(index::TARGET_TORQUE, 0, 16),
 ];
 
 /// Transmission type 1: the PDO is sent (TPDO) or applied (RPDO) on every SYNC.

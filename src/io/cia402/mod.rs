@@ -6,19 +6,6 @@
 
 pub mod sequencer;
 
-/// The 402 objects sead uses (index; sub-index 0).
-pub mod obj {
-    pub const CONTROLWORD: u16 = 0x6040;
-    pub const STATUSWORD: u16 = 0x6041;
-    pub const MODES_OF_OPERATION: u16 = 0x6060;
-    pub const MODES_OF_OPERATION_DISPLAY: u16 = 0x6061;
-    pub const POSITION_ACTUAL: u16 = 0x6064;
-    pub const TARGET_TORQUE: u16 = 0x6071;
-    /// Motor rated torque, mNm: the unit of 0x6071 and 0x6077 is a per mille of it.
-    pub const RATED_TORQUE: u16 = 0x6076;
-    pub const TORQUE_ACTUAL: u16 = 0x6077;
-}
-
 /// Torque in Nm → per mille of `rated_nm`, rounded and saturated to i16 (NaN → 0).
 pub fn torque_to_per_mille(torque_nm: f64, rated_nm: f64) -> i16 {
     let pm = (torque_nm / rated_nm * 1000.0).round();

@@ -15,8 +15,9 @@ use ethercrab::{DcSync, DefaultLock, MainDevice, SubDeviceGroup};
 use super::link::{DriveLink, LinkConfig};
 use super::pdo::{INPUT_BYTES, OUTPUT_BYTES};
 use super::{MAX_PDI, MAX_SUBDEVICES, OpGroup};
-use crate::io::cia402::{MODE_CST, obj};
+use crate::io::cia402::MODE_CST;
 use crate::io::sensor::{SensorDecoder, SensorLayout, SensorParamError, SensorScaling};
+use sead_od::index;
 
 /// The group as the scan leaves it.
 type PreOpGroup = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, PreOp>;
@@ -264,8 +265,14 @@ async fn configure(
     {
         let sd = group.subdevice(md, index).map_err(StartError::Scan)?;
         if let Some((want_vendor, want_product)) = setup.required_identity {
-            let vendor: u32 = sd.sdo_read(0x1018, 1).await.map_err(sdo(0x1018, 1))?;
-            let product: u32 = sd.sdo_read(0x1018, 2).await.map_err(sdo(0x1018, 2))?;
+            let vendor: u32 = sd
+                .sdo_read(index::IDENTITY, 1)
+                .await
+                .map_err(sdo(index::IDENTITY, 1))?;
+            let product: u32 = sd
+                .sdo_read(index::IDENTITY, 2)
+                .await
+                .map_err(sdo(index::IDENTITY, 2))?;
             if (vendor, product) != (want_vendor, want_product) {
                 return Err(StartError::NotSimulator {
                     vendor,
@@ -275,20 +282,20 @@ async fn configure(
                 });
             }
         }
-        sd.sdo_write(obj::MODES_OF_OPERATION, 0, MODE_CST)
+        sd.sdo_write(index::MODES_OF_OPERATION, 0, MODE_CST)
             .await
-            .map_err(sdo(obj::MODES_OF_OPERATION, 0))?;
+            .map_err(sdo(index::MODES_OF_OPERATION, 0))?;
         let mode: i8 = sd
-            .sdo_read(obj::MODES_OF_OPERATION_DISPLAY, 0)
+            .sdo_read(index::MODES_OF_OPERATION_DISPLAY, 0)
             .await
-            .map_err(sdo(obj::MODES_OF_OPERATION_DISPLAY, 0))?;
+            .map_err(sdo(index::MODES_OF_OPERATION_DISPLAY, 0))?;
         if mode != MODE_CST {
             return Err(StartError::Mode(mode));
         }
         let got_mnm: u32 = sd
-            .sdo_read(obj::RATED_TORQUE, 0)
+            .sdo_read(index::RATED_TORQUE, 0)
             .await
-            .map_err(sdo(obj::RATED_TORQUE, 0))?;
+            .map_err(sdo(index::RATED_TORQUE, 0))?;
         let expected_mnm = (d.expected_rated_torque_nm * 1000.0).round() as u32;
         if got_mnm == 0 || got_mnm != expected_mnm {
             return Err(StartError::RatedTorque {
@@ -302,25 +309,30 @@ async fn configure(
             .clamp(1.0, f64::from(u16::MAX)) as u16;
         // The drive's own clamps, as the CAN path sets them: max torque 0x6072 and max current 0x6073,
         // both the torque limit in per mille (of rated torque / rated current), each read back.
-        for index in [0x6072u16, 0x6073] {
-            sd.sdo_write(index, 0, max_torque)
+        for object in [index::MAX_TORQUE, index::MAX_CURRENT] {
+            sd.sdo_write(object, 0, max_torque)
                 .await
-                .map_err(sdo(index, 0))?;
-            let got: u16 = sd.sdo_read(index, 0).await.map_err(sdo(index, 0))?;
+                .map_err(sdo(object, 0))?;
+            let got: u16 = sd.sdo_read(object, 0).await.map_err(sdo(object, 0))?;
             if got != max_torque {
                 return Err(StartError::ReadBack {
-                    index,
+                    index: object,
                     wrote: max_torque,
                     got,
                 });
             }
         }
-        for (index, value) in [
-            (0x6007, setup.abort_connection_option),
-            (0x605A, setup.quick_stop_option),
-            (0x605E, setup.fault_reaction_option),
+        for (object, value) in [
+            (
+                index::ABORT_CONNECTION_OPTION,
+                setup.abort_connection_option,
+            ),
+            (index::QUICK_STOP_OPTION, setup.quick_stop_option),
+            (index::FAULT_REACTION_OPTION, setup.fault_reaction_option),
         ] {
-            sd.sdo_write(index, 0, value).await.map_err(sdo(index, 0))?;
+            sd.sdo_write(object, 0, value)
+                .await
+                .map_err(sdo(object, 0))?;
         }
         let ticks = (setup.sm_watchdog.as_micros() / 100).clamp(1, u128::from(u16::MAX)) as u16;
         for (register, value) in [(0x0400u16, WD_DIVIDER_100US), (0x0420, ticks)] {

@@ -11,6 +11,7 @@
 use super::{AlState, AlStatusCode, EscApplication, EscConfig, Identity, SiiConfig, SmLayout};
 use crate::io::canopen::sdo::SdoAbort;
 use crate::io::cia402::{Cia402State, Command, MODE_CST, cw, transition};
+use sead_od::index;
 
 /// The simulated SubDevice's identity (SII words 0x0008-0x000F and object 0x1018).
 pub const IDENTITY: Identity = Identity {
@@ -44,9 +45,9 @@ pub fn esc_config() -> EscConfig {
     }
 }
 
-pub const RXPDO: u16 = 0x1600;
-pub const TXPDO_DRIVE: u16 = 0x1A00;
-pub const TXPDO_SENSOR: u16 = 0x1A01;
+pub const RXPDO: u16 = index::RPDO1_MAP;
+pub const TXPDO_DRIVE: u16 = index::TPDO1_MAP;
+pub const TXPDO_SENSOR: u16 = index::TPDO1_MAP + 1;
 pub const SENSOR_OBJECT: u16 = 0x2100;
 
 const RXPDO_MAP: [u32; 2] = [0x6040_0010, 0x6071_0010];
@@ -146,48 +147,56 @@ impl DemoDrive {
         use Value::*;
         let none = SdoAbort::NoSuchSubIndex;
         Ok(match (index, sub) {
-            (0x1000, 0) => U32(0x0002_0192),
-            (0x1008, 0) => Str(self.name),
-            (0x100A, 0) => Str(env!("CARGO_PKG_VERSION")),
-            (0x1018, 0) => U8(4),
-            (0x1018, 1) => U32(self.identity.vendor_id),
-            (0x1018, 2) => U32(self.identity.product_code),
-            (0x1018, 3) => U32(self.identity.revision),
-            (0x1018, 4) => U32(self.identity.serial),
-            (0x1018, _) => return Err(none),
-            (0x1C00, 0) => U8(4),
-            (0x1C00, 1..=4) => U8(sub),
-            (0x1C00, _) => return Err(none),
-            (0x1C12, 0) => U8(self.rx_count),
-            (0x1C12, 1) => U16(self.rx_assign[0]),
-            (0x1C12, _) => return Err(none),
-            (0x1C13, 0) => U8(self.tx_count),
-            (0x1C13, 1..=2) => U16(self.tx_assign[usize::from(sub) - 1]),
-            (0x1C13, _) => return Err(none),
+            (index::DEVICE_TYPE, 0) => U32(0x0002_0192),
+            (index::DEVICE_NAME, 0) => Str(self.name),
+            (index::SOFTWARE_VERSION, 0) => Str(env!("CARGO_PKG_VERSION")),
+            (index::IDENTITY, 0) => U8(4),
+            (index::IDENTITY, 1) => U32(self.identity.vendor_id),
+            (index::IDENTITY, 2) => U32(self.identity.product_code),
+            (index::IDENTITY, 3) => U32(self.identity.revision),
+            (index::IDENTITY, 4) => U32(self.identity.serial),
+            (index::IDENTITY, _) => return Err(none),
+            (index::SM_COMM_TYPE, 0) => U8(4),
+            (index::SM_COMM_TYPE, 1..=4) => U8(sub),
+            (index::SM_COMM_TYPE, _) => return Err(none),
+            (index::SM2_PDO_ASSIGN, 0) => U8(self.rx_count),
+            (index::SM2_PDO_ASSIGN, 1) => U16(self.rx_assign[0]),
+            (index::SM2_PDO_ASSIGN, _) => return Err(none),
+            (index::SM3_PDO_ASSIGN, 0) => U8(self.tx_count),
+            (index::SM3_PDO_ASSIGN, 1..=2) => U16(self.tx_assign[usize::from(sub) - 1]),
+            (index::SM3_PDO_ASSIGN, _) => return Err(none),
             (RXPDO | TXPDO_DRIVE | TXPDO_SENSOR, 0) => U8(map_of(index).len() as u8),
             (RXPDO | TXPDO_DRIVE | TXPDO_SENSOR, s) => {
                 U32(*map_of(index).get(usize::from(s) - 1).ok_or(none)?)
             }
-            (0x6007, 0) => I16(self.abort_connection_option),
-            (0x6040, 0) => U16(self.s.controlword),
-            (0x6041, 0) => U16(self.statusword()),
-            (0x6060, 0) => I8(self.s.mode),
-            (0x6061, 0) => I8(self.s.mode),
-            (0x6064, 0) => I32(self.s.position),
-            (0x6071, 0) => I16(self.s.target_torque),
-            (0x6076, 0) => U32(self.rated_torque_mnm),
-            (0x6077, 0) => I16(self.s.torque_actual),
+            (index::ABORT_CONNECTION_OPTION, 0) => I16(self.abort_connection_option),
+            (index::CONTROLWORD, 0) => U16(self.s.controlword),
+            (index::STATUSWORD, 0) => U16(self.statusword()),
+            (index::MODES_OF_OPERATION, 0) => I8(self.s.mode),
+            (index::MODES_OF_OPERATION_DISPLAY, 0) => I8(self.s.mode),
+            (index::POSITION_ACTUAL, 0) => I32(self.s.position),
+            (index::TARGET_TORQUE, 0) => I16(self.s.target_torque),
+            (index::RATED_TORQUE, 0) => U32(self.rated_torque_mnm),
+            (index::TORQUE_ACTUAL, 0) => I16(self.s.torque_actual),
             (SENSOR_OBJECT, 0) => U8(4),
             (SENSOR_OBJECT, 1) => U16(self.s.spring_adc),
             (SENSOR_OBJECT, 2) => U16(self.s.joint_adc),
             (SENSOR_OBJECT, 3) => I32(self.s.encoder),
             (SENSOR_OBJECT, 4) => U8(self.s.counter),
             (
-                0x1000 | 0x1008 | 0x100A | 0x6007 | 0x6040 | 0x6041 | 0x6060 | 0x6061 | 0x6064
-                | 0x6071,
+                0x1000
+                | index::DEVICE_NAME
+                | index::SOFTWARE_VERSION
+                | index::ABORT_CONNECTION_OPTION
+                | index::CONTROLWORD
+                | index::STATUSWORD
+                | index::MODES_OF_OPERATION
+                | index::MODES_OF_OPERATION_DISPLAY
+                | index::POSITION_ACTUAL
+                | index::TARGET_TORQUE,
                 _,
             )
-            | (0x6076 | 0x6077 | SENSOR_OBJECT, _) => return Err(none),
+            | (index::RATED_TORQUE | index::TORQUE_ACTUAL | SENSOR_OBJECT, _) => return Err(none),
             _ => return Err(SdoAbort::NoSuchObject),
         })
     }
@@ -282,21 +291,23 @@ impl EscApplication for DemoDrive {
         let v = le_u32(data);
         let pre_op = self.s.al == AlState::PreOp;
         match (index, sub) {
-            (0x1C12 | 0x1C13, _) if !pre_op => Err(SdoAbort::WrongDeviceState),
-            (0x1C12, 0) if v <= 1 => {
+            (index::SM2_PDO_ASSIGN | index::SM3_PDO_ASSIGN, _) if !pre_op => {
+                Err(SdoAbort::WrongDeviceState)
+            }
+            (index::SM2_PDO_ASSIGN, 0) if v <= 1 => {
                 self.rx_count = v as u8;
                 Ok(())
             }
-            (0x1C12, 1) if v as u16 == RXPDO => Ok(()),
-            (0x1C13, 0) if v <= 2 => {
+            (index::SM2_PDO_ASSIGN, 1) if v as u16 == RXPDO => Ok(()),
+            (index::SM3_PDO_ASSIGN, 0) if v <= 2 => {
                 self.tx_count = v as u8;
                 Ok(())
             }
-            (0x1C13, 1..=2) if matches!(v as u16, TXPDO_DRIVE | TXPDO_SENSOR) => {
+            (index::SM3_PDO_ASSIGN, 1..=2) if matches!(v as u16, TXPDO_DRIVE | TXPDO_SENSOR) => {
                 self.tx_assign[usize::from(sub) - 1] = v as u16;
                 Ok(())
             }
-            (0x1C12 | 0x1C13, _) => Err(SdoAbort::InvalidValue),
+            (index::SM2_PDO_ASSIGN | index::SM3_PDO_ASSIGN, _) => Err(SdoAbort::InvalidValue),
             // The mappings are fixed: rewritable only as themselves.
             (RXPDO | TXPDO_DRIVE | TXPDO_SENSOR, 0)
                 if v == 0 || v as usize == map_of(index).len() =>
@@ -309,21 +320,21 @@ impl EscApplication for DemoDrive {
                 Ok(())
             }
             (RXPDO | TXPDO_DRIVE | TXPDO_SENSOR, _) => Err(SdoAbort::NotMappable),
-            (0x6007, 0) => {
+            (index::ABORT_CONNECTION_OPTION, 0) => {
                 self.abort_connection_option = v as i16;
                 Ok(())
             }
-            (0x6060, 0) if v as i8 == MODE_CST => Ok(()),
-            (0x6060, 0) => Err(SdoAbort::InvalidValue),
-            (0x6040, 0) => {
+            (index::MODES_OF_OPERATION, 0) if v as i8 == MODE_CST => Ok(()),
+            (index::MODES_OF_OPERATION, 0) => Err(SdoAbort::InvalidValue),
+            (index::CONTROLWORD, 0) => {
                 self.apply_outputs(v as u16, self.s.target_torque);
                 Ok(())
             }
-            (0x6071, 0) => {
+            (index::TARGET_TORQUE, 0) => {
                 self.s.target_torque = v as i16;
                 Ok(())
             }
-            (0x6076, 0) => {
+            (index::RATED_TORQUE, 0) => {
                 self.rated_torque_mnm = v;
                 Ok(())
             }

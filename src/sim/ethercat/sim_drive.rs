@@ -20,10 +20,11 @@ use crate::io::canopen::sdo::{
 use crate::io::canopen::{CobKind, NodeId, classify};
 use crate::io::sensor::{RawSample, SHIPPED_DBC, SensorLayout};
 use crate::sim::{SimError, SimNode, SimOutput, SimParams};
+use sead_od::index;
 
-pub const RXPDO: u16 = 0x1600;
-pub const TXPDO_DRIVE: u16 = 0x1A00;
-pub const TXPDO_SENSOR: u16 = 0x1A01;
+pub const RXPDO: u16 = index::RPDO1_MAP;
+pub const TXPDO_DRIVE: u16 = index::TPDO1_MAP;
+pub const TXPDO_SENSOR: u16 = index::TPDO1_MAP + 1;
 pub const SENSOR_OBJECT: u16 = 0x2100;
 const TXPDO_SENSOR_MAP: [u32; 4] = [0x2100_0110, 0x2100_0210, 0x2100_0320, 0x2100_0408];
 const RXPDO_BYTES: usize = 4;
@@ -123,7 +124,8 @@ impl SimDrive {
     pub fn identity(&mut self) -> Identity {
         let mut sub = |s: u8| {
             let mut b = [0u8; 4];
-            self.upload(0x1018, s, &mut b).map_or(0, |n| le(&b[..n]))
+            self.upload(index::IDENTITY, s, &mut b)
+                .map_or(0, |n| le(&b[..n]))
         };
         Identity {
             vendor_id: sub(1),
@@ -259,12 +261,14 @@ impl SimDrive {
     fn local_read(&self, index: u16, sub: u8, buf: &mut [u8]) -> Option<Result<usize, SdoAbort>> {
         let s = &self.sensor;
         Some(match (index, sub) {
-            (0x1C00, 0) => put(buf, &[4]),
-            (0x1C00, 1..=4) => put(buf, &[sub]),
-            (0x1C12, 0) => put(buf, &[self.rx_count]),
-            (0x1C12, 1) => put(buf, &RXPDO.to_le_bytes()),
-            (0x1C13, 0) => put(buf, &[self.tx_count]),
-            (0x1C13, 1..=2) => put(buf, &self.tx_assign[usize::from(sub) - 1].to_le_bytes()),
+            (index::SM_COMM_TYPE, 0) => put(buf, &[4]),
+            (index::SM_COMM_TYPE, 1..=4) => put(buf, &[sub]),
+            (index::SM2_PDO_ASSIGN, 0) => put(buf, &[self.rx_count]),
+            (index::SM2_PDO_ASSIGN, 1) => put(buf, &RXPDO.to_le_bytes()),
+            (index::SM3_PDO_ASSIGN, 0) => put(buf, &[self.tx_count]),
+            (index::SM3_PDO_ASSIGN, 1..=2) => {
+                put(buf, &self.tx_assign[usize::from(sub) - 1].to_le_bytes())
+            }
             (TXPDO_SENSOR, 0) => put(buf, &[4]),
             (TXPDO_SENSOR, 1..=4) => {
                 put(buf, &TXPDO_SENSOR_MAP[usize::from(sub) - 1].to_le_bytes())
@@ -274,9 +278,14 @@ impl SimDrive {
             (SENSOR_OBJECT, 2) => put(buf, &s.joint_adc.to_le_bytes()),
             (SENSOR_OBJECT, 3) => put(buf, &s.encoder_counts.to_le_bytes()),
             (SENSOR_OBJECT, 4) => put(buf, &[s.counter]),
-            (0x1C00 | 0x1C12 | 0x1C13 | TXPDO_SENSOR | SENSOR_OBJECT, _) => {
-                Err(SdoAbort::NoSuchSubIndex)
-            }
+            (
+                index::SM_COMM_TYPE
+                | index::SM2_PDO_ASSIGN
+                | index::SM3_PDO_ASSIGN
+                | TXPDO_SENSOR
+                | SENSOR_OBJECT,
+                _,
+            ) => Err(SdoAbort::NoSuchSubIndex),
             _ => return None,
         })
     }
@@ -306,19 +315,23 @@ impl EscApplication for SimDrive {
             _ => Err(SdoAbort::LengthTooLow),
         };
         match (index, sub) {
-            (0x1C12 | 0x1C13, 0) => len_is(1)?,
-            (0x1C12 | 0x1C13, _) => len_is(2)?,
-            (0x1C00 | TXPDO_SENSOR | SENSOR_OBJECT, _) => return Err(SdoAbort::ReadOnly),
+            (index::SM2_PDO_ASSIGN | index::SM3_PDO_ASSIGN, 0) => len_is(1)?,
+            (index::SM2_PDO_ASSIGN | index::SM3_PDO_ASSIGN, _) => len_is(2)?,
+            (index::SM_COMM_TYPE | TXPDO_SENSOR | SENSOR_OBJECT, _) => {
+                return Err(SdoAbort::ReadOnly);
+            }
             _ => return self.download(index, sub, data),
         }
         match (index, sub) {
-            (0x1C12, 0) if v <= 1 => self.rx_count = v as u8,
-            (0x1C12, 1) if v as u16 == RXPDO => {}
-            (0x1C13, 0) if v <= 2 => self.tx_count = v as u8,
-            (0x1C13, 1..=2) if matches!(v as u16, TXPDO_DRIVE | TXPDO_SENSOR) => {
+            (index::SM2_PDO_ASSIGN, 0) if v <= 1 => self.rx_count = v as u8,
+            (index::SM2_PDO_ASSIGN, 1) if v as u16 == RXPDO => {}
+            (index::SM3_PDO_ASSIGN, 0) if v <= 2 => self.tx_count = v as u8,
+            (index::SM3_PDO_ASSIGN, 1..=2) if matches!(v as u16, TXPDO_DRIVE | TXPDO_SENSOR) => {
                 self.tx_assign[usize::from(sub) - 1] = v as u16;
             }
-            (0x1C12, 2..) | (0x1C13, 3..) => return Err(SdoAbort::NoSuchSubIndex),
+            (index::SM2_PDO_ASSIGN, 2..) | (index::SM3_PDO_ASSIGN, 3..) => {
+                return Err(SdoAbort::NoSuchSubIndex);
+            }
             _ => return Err(SdoAbort::InvalidValue),
         }
         Ok(())
@@ -425,7 +438,7 @@ pub enum SimEscError {
 }
 
 /// The simulated drive behind an ESC configured like [`super::demo::esc_config`], with the node's identity
-/// (0x1018) in the SII.
+/// (index::IDENTITY) in the SII.
 pub fn sim_esc(params: &SimParams) -> Result<super::Esc<SimDrive>, SimEscError> {
     let mut app = SimDrive::new(params)?;
     let mut cfg = super::demo::esc_config();

@@ -30,13 +30,14 @@ impl SimNode {
     pub(super) fn abort_connection(&mut self, code: u16) {
         // A lost master's last command is never actuated.
         self.pending_rpdo = None;
-        let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | ERR_GENERIC | ERR_COMMUNICATION;
-        self.od.set(idx::ERROR_REGISTER, 0, u32::from(register));
+        let register =
+            self.od.get(index::ERROR_REGISTER, 0) as u8 | ERR_GENERIC | ERR_COMMUNICATION;
+        self.od.set(index::ERROR_REGISTER, 0, u32::from(register));
         self.emcy(code, register);
-        match self.od.get(idx::ABORT_CONNECTION_OPTION, 0) as u16 as i16 {
+        match self.od.get(index::ABORT_CONNECTION_OPTION, 0) as u16 as i16 {
             abort_connection::FAULT => {
                 self.master_fault = true;
-                self.od.set(idx::ERROR_CODE, 0, u32::from(code));
+                self.od.set(index::ERROR_CODE, 0, u32::from(code));
                 self.drive.raise_fault();
             }
             abort_connection::DISABLE_VOLTAGE => self.drive.command(Command::DisableVoltage),
@@ -126,7 +127,7 @@ impl SimNode {
                 self.abort_connection(EMCY_BUS_OFF_RECOVERED);
             } else if !active && self.bus_off {
                 self.bus_off = false;
-                let register = self.od.get(idx::ERROR_REGISTER, 0) as u8;
+                let register = self.od.get(index::ERROR_REGISTER, 0) as u8;
                 self.emcy(EMCY_BUS_OFF_RECOVERED, register);
                 self.update_fault_present();
             }
@@ -155,8 +156,8 @@ impl SimNode {
                 0x4 => 0x08, // temperature
                 _ => 0x00,
             };
-        self.od.set(idx::ERROR_CODE, 0, u32::from(f.code));
-        self.od.set(idx::ERROR_REGISTER, 0, register);
+        self.od.set(index::ERROR_CODE, 0, u32::from(f.code));
+        self.od.set(index::ERROR_REGISTER, 0, register);
         self.emcy(f.code, register as u8);
         self.refresh_status();
     }

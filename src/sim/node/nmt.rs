@@ -50,11 +50,11 @@ impl SimNode {
         self.stats.master_heartbeats += 1;
         if self.consumer.on_heartbeat(self.now_ns) {
             // The master is back: the communication error is gone (a latched fault still needs a reset).
-            let mut register = self.od.get(idx::ERROR_REGISTER, 0) as u8 & !ERR_COMMUNICATION;
+            let mut register = self.od.get(index::ERROR_REGISTER, 0) as u8 & !ERR_COMMUNICATION;
             if register == ERR_GENERIC && !self.drive.state().is_fault() {
                 register = 0;
             }
-            self.od.set(idx::ERROR_REGISTER, 0, u32::from(register));
+            self.od.set(index::ERROR_REGISTER, 0, u32::from(register));
             self.emcy(0, register);
             self.update_fault_present();
         }
@@ -79,7 +79,7 @@ impl SimNode {
     }
 
     pub(super) fn heartbeat(&mut self) {
-        let hb_ns = u64::from(self.od.get(idx::HEARTBEAT_TIME, 0) as u16) * 1_000_000;
+        let hb_ns = u64::from(self.od.get(index::PRODUCER_HEARTBEAT, 0) as u16) * 1_000_000;
         if hb_ns == 0 {
             self.next_heartbeat_ns = None;
             return;

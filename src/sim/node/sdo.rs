@@ -28,7 +28,7 @@ pub(super) struct UploadTransfer {
 
 impl SimNode {
     pub(super) fn on_rpdo(&mut self, frame: &CanFrame) {
-        if !self.od.pdo_enabled(idx::RPDO1_COMM, idx::RPDO1_MAP) {
+        if !self.od.pdo_enabled(index::RPDO1_COMM, index::RPDO1_MAP) {
             return;
         }
         // CiA 301: a shorter PDO is not processed; of a longer one the mapped bytes are used.
@@ -40,7 +40,7 @@ impl SimNode {
         };
         if let Some(code) = code {
             // Communication error, and the generic bit CiA 301 sets with any error.
-            let register = self.od.get(idx::ERROR_REGISTER, 0) as u8 | 0x11;
+            let register = self.od.get(index::ERROR_REGISTER, 0) as u8 | 0x11;
             self.emcy(code, register);
         }
         let Some(mapped) = d.get(..RPDO1_LEN) else {
@@ -51,7 +51,7 @@ impl SimNode {
         };
         // CiA 301: a synchronous RPDO (transmission type 0..=240) is actuated at the next SYNC, not on
         // receipt; the latest one received before it counts. Event-driven types (254, 255) act at once.
-        if self.outputs_on_sync || self.od.get(idx::RPDO1_COMM, 2) <= u32::from(SYNC_TYPE_MAX) {
+        if self.outputs_on_sync || self.od.get(index::RPDO1_COMM, 2) <= u32::from(SYNC_TYPE_MAX) {
             self.pending_rpdo = Some(r);
         } else {
             self.actuate(r);
@@ -61,32 +61,32 @@ impl SimNode {
     /// RPDO1's objects written, with their side effects.
     pub(super) fn actuate(&mut self, r: Rpdo1) {
         self.od
-            .set(idx::TARGET_TORQUE, 0, u32::from(r.target_torque as u16));
-        self.od.set(idx::CONTROLWORD, 0, u32::from(r.controlword));
-        self.after_write(idx::CONTROLWORD);
+            .set(index::TARGET_TORQUE, 0, u32::from(r.target_torque as u16));
+        self.od.set(index::CONTROLWORD, 0, u32::from(r.controlword));
+        self.after_write(index::CONTROLWORD);
     }
 
     /// Side effects of a value the master wrote.
     pub(super) fn after_write(&mut self, index: u16) {
         match index {
-            idx::CONTROLWORD => {
-                let word = self.od.get(idx::CONTROLWORD, 0) as u16;
+            index::CONTROLWORD => {
+                let word = self.od.get(index::CONTROLWORD, 0) as u16;
                 if self.drive.controlword(word) {
                     // Fault reset: the error is gone; say so with an EMCY "error reset".
                     self.master_fault = false;
-                    self.od.set(idx::ERROR_CODE, 0, 0);
-                    self.od.set(idx::ERROR_REGISTER, 0, 0);
+                    self.od.set(index::ERROR_CODE, 0, 0);
+                    self.od.set(index::ERROR_REGISTER, 0, 0);
                     self.emcy(0, 0);
                 }
                 self.refresh_status();
             }
-            idx::MODE => {
-                let mode = self.od.get(idx::MODE, 0);
-                self.od.set(idx::MODE_DISPLAY, 0, mode);
+            index::MODES_OF_OPERATION => {
+                let mode = self.od.get(index::MODES_OF_OPERATION, 0);
+                self.od.set(index::MODES_OF_OPERATION_DISPLAY, 0, mode);
             }
-            idx::HEARTBEAT_TIME => self.next_heartbeat_ns = None,
-            idx::CONSUMER_HEARTBEAT => {
-                let (producer, time_ms) = consumer_entry(self.od.get(idx::CONSUMER_HEARTBEAT, 1));
+            index::PRODUCER_HEARTBEAT => self.next_heartbeat_ns = None,
+            index::CONSUMER_HEARTBEAT => {
+                let (producer, time_ms) = consumer_entry(self.od.get(index::CONSUMER_HEARTBEAT, 1));
                 self.consumer.configure(producer, time_ms);
                 self.update_fault_present();
             }

@@ -85,13 +85,6 @@ impl Supervision {
     }
 }
 
-/// The drive's identity 0x1018 as read at start-up.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Identity {
-    pub vendor_id: u32,
-    pub product_code: u32,
-}
-
 /// A [`DriveConfig`] that cannot work.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum DriveConfigError {

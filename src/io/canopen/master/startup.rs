@@ -5,7 +5,8 @@ use crate::io::canopen::cob;
 use crate::io::canopen::nmt::NmtCommand;
 use crate::io::canopen::pdo::{RPDO1_MAPPING, TPDO1_MAPPING, TRANSMISSION_SYNC_EVERY};
 use crate::io::canopen::sdo::ObjAddr;
-use crate::io::cia402::{MODE_CST, obj};
+use crate::io::cia402::MODE_CST;
+use sead_od::index;
 
 use super::config::{DriveConfig, FAULT_REACTION_OPTION, QUICK_STOP_OPTION, Supervision};
 
@@ -80,17 +81,6 @@ fn checked(
     }
 }
 
-/// Object 0x1016 (consumer heartbeat time), sub 1.
-pub const CONSUMER_HEARTBEAT: u16 = 0x1016;
-/// 0x6007 abort connection option code.
-pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
-pub const QUICK_STOP_OPTION_CODE: u16 = 0x605A;
-pub const FAULT_REACTION_OPTION_CODE: u16 = 0x605E;
-pub const MAX_TORQUE: u16 = 0x6072;
-pub const MAX_CURRENT: u16 = 0x6073;
-pub const TORQUE_SLOPE: u16 = 0x6087;
-pub const IDENTITY: u16 = 0x1018;
-
 pub(super) fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
     let sup = cfg.supervision.as_ref();
     let rpdo = cfg.node.cob_id(cob::RPDO1);
@@ -104,23 +94,33 @@ pub(super) fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
     let t = u32::from(TRANSMISSION_SYNC_EVERY);
     // Before anything else, by SDO (PDOs do not reach a pre-operational drive): zero torque and disable
     // voltage, for a drive still enabled after a communication reset.
-    let safe_off = checked(sup, obj::TARGET_TORQUE, 0, 2, |_| 0);
-    let disable = checked(sup, obj::CONTROLWORD, 0, 2, |_| 0);
-    let abort = checked(sup, ABORT_CONNECTION_OPTION, 0, 2, |s| {
+    let safe_off = checked(sup, index::TARGET_TORQUE, 0, 2, |_| 0);
+    let disable = checked(sup, index::CONTROLWORD, 0, 2, |_| 0);
+    let abort = checked(sup, index::ABORT_CONNECTION_OPTION, 0, 2, |s| {
         s.on_loss.abort_connection_code() as u16 as u32
     });
-    let qs = checked(sup, QUICK_STOP_OPTION_CODE, 0, 2, |_| {
+    let qs = checked(sup, index::QUICK_STOP_OPTION, 0, 2, |_| {
         QUICK_STOP_OPTION as u16 as u32
     });
-    let fr = checked(sup, FAULT_REACTION_OPTION_CODE, 0, 2, |_| {
+    let fr = checked(sup, index::FAULT_REACTION_OPTION, 0, 2, |_| {
         FAULT_REACTION_OPTION as u16 as u32
     });
-    let slope = checked(sup, TORQUE_SLOPE, 0, 4, |s| s.torque_slope_permille_per_s);
-    let max_t = checked(sup, MAX_TORQUE, 0, 2, |s| u32::from(s.max_torque_permille));
-    let max_i = checked(sup, MAX_CURRENT, 0, 2, |s| {
+    let slope = checked(sup, index::TORQUE_SLOPE, 0, 4, |s| {
+        s.torque_slope_permille_per_s
+    });
+    let max_t = checked(sup, index::MAX_TORQUE, 0, 2, |s| {
+        u32::from(s.max_torque_permille)
+    });
+    let max_i = checked(sup, index::MAX_CURRENT, 0, 2, |s| {
         u32::from(s.max_current_permille)
     });
-    let consumer = checked(sup, CONSUMER_HEARTBEAT, 1, 4, Supervision::consumer_entry);
+    let consumer = checked(
+        sup,
+        index::CONSUMER_HEARTBEAT,
+        1,
+        4,
+        Supervision::consumer_entry,
+    );
     let identity = |sub| {
         if sup.is_some() {
             Step::Identity(sub)
@@ -156,12 +156,12 @@ pub(super) fn startup_steps(cfg: &DriveConfig) -> [Step; STEPS] {
         pw(0x1A00, 0, TPDO1_MAPPING.len() as u32, 1, false),
         pw(0x1800, 1, tpdo, 4, false),
         Step::Write {
-            addr: addr(obj::MODES_OF_OPERATION, 0),
+            addr: addr(index::MODES_OF_OPERATION, 0),
             value: MODE_CST as u8 as u32,
             len: 1,
         },
         Step::Expect {
-            addr: addr(obj::MODES_OF_OPERATION_DISPLAY, 0),
+            addr: addr(index::MODES_OF_OPERATION_DISPLAY, 0),
             value: MODE_CST as u8 as u32,
             mask: 0xFF,
         },
