@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The one test command, locally and in CI: formatting and lints (sead, and sead-bridge, the workspace member),
-# every test, MCAP recordings read back by an independent reader, the live view end to end (sead + sead-bridge
+# The one test command, locally and in CI: formatting and lints (sead and the workspace's other members),
+# every test, the device-description readers on the vendors' files in ../shared/devices, MCAP recordings read back by an independent reader, the live view end to end (sead + sead-bridge
 # + a WebSocket client), the systemd units, the EtherCAT tests over veth in a network namespace, then the vcan
 # tests (on the host's vcan0, or in a QEMU guest where this kernel has no CAN). Stops at the first failing
 # step.
@@ -50,6 +50,9 @@ cargo clippy -p sead-bridge --all-targets -- -D warnings
 section "cargo clippy -p sead-wire --all-targets -- -D warnings"
 cargo clippy -p sead-wire --all-targets -- -D warnings
 
+section "cargo clippy -p sead-od --all-targets -- -D warnings"
+cargo clippy -p sead-od --all-targets -- -D warnings
+
 section "cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings"
 cargo clippy --all-targets --features vcan-tests,ethercat-tests -- -D warnings
 
@@ -62,6 +65,14 @@ cargo test 2>&1 | tee -a "$results"
 
 section "cargo test -p sead-wire (the wire format, byte for byte against tests/data/wire)"
 cargo test -p sead-wire 2>&1 | tee -a "$results"
+
+section "cargo test -p sead-od (the description readers on the project's own fixtures, property tests)"
+cargo test -p sead-od 2>&1 | tee -a "$results"
+
+# The real vendors' files beside the repository (../shared/devices), never copied into it; the step says
+# so when the folder is absent.
+section "device descriptions: sead-od on the vendors' files (scripts/device-tests.sh)"
+scripts/device-tests.sh 2>&1 | tee -a "$results"
 
 section "MCAP recordings read back by the mcap Python package (scripts/mcap-tests.sh)"
 scripts/mcap-tests.sh 2>&1 | tee -a "$results"
