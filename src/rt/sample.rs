@@ -57,3 +57,20 @@ impl Sample {
         inputs: CycleInputs::NONE,
     };
 }
+
+#[cfg(test)]
+impl Sample {
+    /// Axis 0 enabled and tracking at `cycle` (1 ms periods), a fresh sensor frame: the service side's
+    /// unit tests' sample.
+    pub(crate) fn enabled_at(cycle: u64) -> Sample {
+        Sample {
+            cycle,
+            t_s: cycle as f64 * 1e-3,
+            state: State::Enabled,
+            mode: ModeKind::Tracking,
+            sensor_fresh: true,
+            voltage_enabled: true,
+            ..Sample::IDLE
+        }
+    }
+}

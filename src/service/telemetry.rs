@@ -379,20 +379,10 @@ impl Fanout {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::ModeKind;
-    use crate::rt::supervisor::State;
     use crate::service::recorder::Recorder;
 
     fn sample(cycle: u64) -> Sample {
-        Sample {
-            cycle,
-            t_s: cycle as f64 * 1e-3,
-            state: State::Enabled,
-            mode: ModeKind::Tracking,
-            sensor_fresh: true,
-            voltage_enabled: true,
-            ..Sample::IDLE
-        }
+        Sample::enabled_at(cycle)
     }
 
     #[test]

@@ -14,15 +14,7 @@ fn shared() -> Shared {
 }
 
 fn sample(cycle: u64) -> Sample {
-    Sample {
-        cycle,
-        t_s: cycle as f64 * 1e-3,
-        state: State::Enabled,
-        mode: ModeKind::Tracking,
-        sensor_fresh: true,
-        voltage_enabled: true,
-        ..Sample::IDLE
-    }
+    Sample::enabled_at(cycle)
 }
 
 fn reply(sh: &Shared, line: &str) -> Reply {
